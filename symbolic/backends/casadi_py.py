@@ -1,0 +1,67 @@
+"""A generated Python module that builds named casadi.Function objects from plain SX operations."""
+
+from __future__ import annotations
+
+from ..models.base import Model
+from .lowering import CasadiPrinter, Lowered, array_name
+
+
+def emit_casadi_module(model: Model, lowered: list[Lowered], banner: str) -> str:
+    pr = CasadiPrinter()
+    name = model.name
+    lines = [
+        banner,
+        f'"""CasADi functions of model {name}: build() returns {{name: casadi.Function}} with named inputs',
+        "and outputs. Functions with validity checks have a second output `checks`: each entry must be > 0.",
+        '"""',
+        "",
+        "import casadi as ca",
+        "",
+        f"NP = {len(model.params)}",
+        "",
+    ]
+    for low in lowered:
+        s = low.spec
+        used = low.used_symbols()
+        argnames = [array_name(a) for a in s.args] + ["p"]
+        lines.append(f"def _{s.name}({', '.join(argnames)}):")
+        lines.append(f'    """{s.doc}."""')
+        for a in s.args:
+            for i, sym in enumerate(a.symbols):
+                if sym in used:
+                    lines.append(f"    {sym.name} = {array_name(a)}[{i}]")
+        for i, p in enumerate(model.params):
+            if any(sym.name == p.name for sym in used):
+                lines.append(f"    {p.name} = p[{i}]")
+        for sym, e in low.assignments:
+            lines.append(f"    {sym.name} = {pr(e)}")
+        outs = [pr(e) for e in low.outputs]
+        if len(s.shape) == 2:
+            r, c = s.shape
+            rows = ", ".join("ca.horzcat(" + ", ".join(outs[i * c:(i + 1) * c]) + ")" for i in range(r))
+            out = f"ca.vertcat({rows})"
+        else:
+            out = f"ca.vertcat({', '.join(outs)})"
+        if low.checks:
+            lines.append(f"    return {out}, ca.vertcat({', '.join(pr(c) for c in low.checks)})")
+        else:
+            lines.append(f"    return ({out},)")
+        lines.append("")
+        lines.append("")
+    lines.append("def build():")
+    lines.append('    """All functions of this model as casadi.Function, by name."""')
+    lines.append(f'    p = ca.SX.sym("p", {len(model.params)})')
+    lines.append("    fns = {}")
+    for low in lowered:
+        s = low.spec
+        syms = ", ".join(f'ca.SX.sym("{a.name}", {len(a.symbols)})' for a in s.args)
+        ins = [a.name for a in s.args] + ["p"]
+        outs = [s.out_name] + (["checks"] if low.checks else [])
+        lines.append(f"    args = [{syms}, p]")
+        lines.append(
+            f'    fns["{s.name}"] = ca.Function("{name}_{s.name}", args, list(_{s.name}(*args)), '
+            f"{ins!r}, {outs!r})"
+        )
+    lines.append("    return fns")
+    lines.append("")
+    return "\n".join(lines)

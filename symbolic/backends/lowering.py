@@ -1,0 +1,163 @@
+"""CSE once per function, shared by every backend, and an explicit expression printer.
+
+The printer walks the sympy tree with an explicit op table per backend and raises on any node it does
+not know, so that an unsupported function never reaches generated code silently.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import sympy as sp
+
+from ..derive.spec import FunctionSpec
+
+TEMP_PREFIX = "w_"
+# Names that generated code uses itself or that C/Python would misread.
+RESERVED = {
+    "x", "u", "v", "p", "out", "status", "n", "i", "ca", "np", "tau_ext_", "math",
+    "auto", "break", "case", "char", "const", "continue", "default", "do", "double", "else", "enum", "extern",
+    "float", "for", "goto", "if", "inline", "int", "long", "register", "restrict", "return", "short",
+    "signed", "sizeof", "static", "struct", "switch", "typedef", "union", "unsigned", "void", "volatile",
+    "while", "and", "as", "assert", "class", "def", "del", "elif", "except", "finally", "from", "global",
+    "import", "in", "is", "lambda", "nonlocal", "not", "or", "pass", "raise", "try", "with", "yield",
+    "None", "True", "False",
+}
+
+
+class UnsupportedExpression(ValueError):
+    pass
+
+
+def array_name(arg) -> str:
+    """Name of the array parameter carrying `arg` (tau_ext's array cannot share its element's name)."""
+    return arg.name + "_in" if any(s.name == arg.name for s in arg.symbols) else arg.name
+
+
+@dataclass(frozen=True)
+class Lowered:
+    spec: FunctionSpec
+    assignments: tuple[tuple[sp.Symbol, sp.Expr], ...]
+    outputs: tuple[sp.Expr, ...]  # row-major flattening of spec.out
+    checks: tuple[sp.Expr, ...]
+    ops: int  # sympy count_ops after CSE
+
+    def used_symbols(self) -> set[sp.Symbol]:
+        used: set[sp.Symbol] = set()
+        for e in (*[a[1] for a in self.assignments], *self.outputs, *self.checks):
+            used |= e.free_symbols
+        return used
+
+
+def lower(spec: FunctionSpec) -> Lowered:
+    for arg in spec.args:
+        for s in arg.symbols:
+            if s.name in RESERVED or s.name.startswith(TEMP_PREFIX):
+                raise UnsupportedExpression(f"function {spec.name}: symbol name {s.name!r} is reserved; rename it")
+    outs = list(spec.out)  # Matrix iteration is row-major
+    exprs = outs + [c.expr for c in spec.checks]
+    repl, red = sp.cse(exprs, symbols=sp.numbered_symbols(TEMP_PREFIX), optimizations=None, order="canonical")
+    ops = sum(sp.count_ops(e) for _, e in repl) + sum(sp.count_ops(e) for e in red)
+    return Lowered(spec, tuple(repl), tuple(red[: len(outs)]), tuple(red[len(outs):]), int(ops))
+
+
+class Printer:
+    """Prints a sympy expression for one backend. `functions` maps sympy function classes to names."""
+
+    functions: dict[type, str] = {}
+    power: str = "pow({b}, {e})"
+    sqrt: str = "sqrt({b})"
+
+    def number(self, value: sp.Number) -> str:
+        if isinstance(value, sp.Integer):
+            return f"{int(value)}.0"
+        if isinstance(value, sp.Rational):
+            return f"({int(value.p)}.0/{int(value.q)}.0)"
+        if isinstance(value, sp.Float):
+            return repr(float(value))
+        if value is sp.pi:
+            return repr(float(sp.pi))
+        raise UnsupportedExpression(f"unsupported number {value!r}")
+
+    def __call__(self, e: sp.Expr) -> str:
+        return self.print(e)
+
+    def print(self, e: sp.Expr) -> str:
+        if isinstance(e, sp.Symbol):
+            return e.name
+        if e.is_Number or e is sp.pi:
+            s = self.number(e)
+            return f"({s})" if s.startswith("-") else s
+        if isinstance(e, sp.Add):
+            parts = []
+            for i, t in enumerate(e.args):
+                c, _ = t.as_coeff_Mul()
+                if c.is_Number and c < 0:
+                    parts.append((" - " if i else "-") + self.print(-t))
+                else:
+                    parts.append((" + " if i else "") + self.print(t))
+            return "".join(parts)
+        if isinstance(e, sp.Mul):
+            return self.mul(e)
+        if isinstance(e, sp.Pow):
+            return self.pow(e)
+        fn = self.functions.get(type(e))
+        if fn is not None:
+            return f"{fn}({', '.join(self.print(a) for a in e.args)})"
+        raise UnsupportedExpression(
+            f"expression node {type(e).__name__} ({e}) has no translation for this backend; supported: "
+            f"+, *, powers, {', '.join(sorted(f.__name__ for f in self.functions))}"
+        )
+
+    def factor(self, e: sp.Expr) -> str:
+        s = self.print(e)
+        return f"({s})" if isinstance(e, sp.Add) else s
+
+    def mul(self, e: sp.Mul) -> str:
+        c, rest = e.as_coeff_Mul()
+        sign = ""
+        if c.is_Number and c < 0:
+            sign, c = "-", -c
+        num, den = [], []
+        if c != 1:
+            num.append(self.number(c))
+        for f in sp.Mul.make_args(rest):
+            if isinstance(f, sp.Pow) and f.exp.is_Number and f.exp < 0:
+                den.append(sp.Pow(f.base, -f.exp))
+            else:
+                num.append(self.factor(f))
+        top = "*".join(num) if num else "1.0"
+        if not den:
+            return sign + top
+        bottom = self.factor(den[0]) if len(den) == 1 else "(" + "*".join(self.factor(d) for d in den) + ")"
+        return f"{sign}{top}/{bottom}"
+
+    def pow(self, e: sp.Pow) -> str:
+        b, x = e.base, e.exp
+        if x == sp.Rational(1, 2):
+            return self.sqrt.format(b=self.print(b))
+        if x.is_Integer and x < 0:
+            return f"1.0/({self.print(sp.Pow(b, -x))})"
+        if x.is_Integer and 2 <= x <= 4 and isinstance(b, sp.Symbol):
+            return "(" + "*".join([b.name] * int(x)) + ")"
+        if x == sp.Rational(-1, 2):
+            return f"1.0/{self.sqrt.format(b=self.print(b))}"
+        return self.power.format(b=self.print(b), e=self.print(x))
+
+
+class CPrinter(Printer):
+    functions = {
+        sp.sin: "sin", sp.cos: "cos", sp.tan: "tan", sp.asin: "asin", sp.acos: "acos", sp.atan: "atan",
+        sp.atan2: "atan2", sp.exp: "exp", sp.log: "log", sp.sinh: "sinh", sp.cosh: "cosh", sp.tanh: "tanh",
+        sp.Abs: "fabs", sp.Max: "fmax", sp.Min: "fmin",
+    }
+
+
+class CasadiPrinter(Printer):
+    functions = {
+        sp.sin: "ca.sin", sp.cos: "ca.cos", sp.tan: "ca.tan", sp.asin: "ca.asin", sp.acos: "ca.acos",
+        sp.atan: "ca.atan", sp.atan2: "ca.atan2", sp.exp: "ca.exp", sp.log: "ca.log", sp.sinh: "ca.sinh",
+        sp.cosh: "ca.cosh", sp.tanh: "ca.tanh", sp.Abs: "ca.fabs", sp.Max: "ca.fmax", sp.Min: "ca.fmin",
+    }
+    power = "({b})**({e})"
+    sqrt = "ca.sqrt({b})"

@@ -1,0 +1,103 @@
+"""The generated Python wrapper of a model: metadata, signatures, and a typed load()."""
+
+from __future__ import annotations
+
+from ..derive.lie import Derivation
+from ..models.base import Model
+from .lowering import Lowered
+
+
+def _method(low: Lowered, model: Model) -> list[str]:
+    s = low.spec
+    plain = [a.name for a in s.args if a.name != "tau_ext"]
+    has_ext = any(a.name == "tau_ext" for a in s.args)
+    params = ", ".join(["self", *plain, "p=None"] + (["tau_ext=0.0"] if has_ext else []))
+    call = ", ".join([a.name for a in s.args] + ["p=p"])
+    shape = "float" if not s.shape else f"ndarray {tuple(s.shape)}"
+    doc = [f'        """{s.doc[0].upper() + s.doc[1:]}.', ""]
+    for a in s.args:
+        doc.append(f"        {a.name}: ({len(a.symbols)},) {a.doc}")
+    doc.append("        p: None for the nominal PARAMS, a dict overriding some, or param_vector(...)")
+    doc.append(f"        Returns {s.out_name}: {shape}, {s.out_doc}.")
+    for c in s.checks:
+        doc.append(f"        Raises CheckError where the {c.message}.")
+    doc.append('        """')
+    return [f"    def {s.name}({params}):", *doc, f"        return self._{s.name}({call})", ""]
+
+
+def emit_wrapper(model: Model, d: Derivation, lowered: list[Lowered], banner: str, input_hash: str) -> str:
+    state = model.state_names()
+    sigs = []
+    for low in lowered:
+        s = low.spec
+        args = tuple((a.name, len(a.symbols)) for a in s.args)
+        checks = tuple(c.message for c in s.checks)
+        sigs.append(f"    {s.name!r}: _support.Signature({s.name!r}, {args!r}, {s.out_name!r}, {tuple(s.shape)!r}, "
+                    f"{checks!r}, {s.doc!r}),")
+    params = "\n".join(f"    {p.name!r}: {p.value!r}," for p in model.params)
+    info = "\n".join(f"    {p.name!r}: ({p.unit!r}, {p.tag!r}, {p.note!r})," for p in model.params)
+    lines = [
+        banner,
+        f'"""{model.description}.',
+        "",
+        f"Model {model.name!r} ({model.typology}), generated from the symbolic model by codegen.py.",
+        f"State x = ({', '.join(state)}), inputs u = ({', '.join(s.name for s in model.inputs)}), "
+        f"outputs y = ({', '.join(o for o, _ in model.outputs)}).",
+        "Parameters in SI units: PARAMS (nominal values) and PARAM_INFO (unit, provenance tag, note);",
+        "tags: T thesis value, D derived, A assumed, U user.",
+        "",
+        "    from generated import " + model.name,
+        f"    f = {model.name}.load()          # backend 'c' (default) or 'casadi'",
+        "    f.fbl(x, v)                # u = A(x)^-1 (v - b(x))",
+        '"""',
+        "",
+        "import sys as _sys",
+        "",
+        "from .. import _support",
+        "from .._support import CheckError, EvaluationError, ModelInputError  # noqa: F401",
+        "",
+        f"MODEL = {model.name!r}",
+        f"TYPOLOGY = {model.typology!r}",
+        f"DESCRIPTION = {model.description!r}",
+        f"INPUT_HASH = {input_hash!r}",
+        f"STATE = {state!r}",
+        f"INPUT = {tuple(s.name for s in model.inputs)!r}",
+        f"OUTPUT = {tuple(o for o, _ in model.outputs)!r}",
+        f"RELATIVE_DEGREES = {d.relative_degrees!r}",
+        f"COORDINATES = {d.coordinate_names!r}",
+        f"FLEXIBILITY = {tuple(k for k, _ in model.flexibility)!r}",
+        f"NOMINAL_STATE = {tuple(model.nominal_state)!r}",
+        "# Sampling box: q, deflections phi (motor angle theta = q - phi), theta_c, velocities.",
+        f"DOMAIN = {dict(model.domain)!r}",
+        f"DEFLECTIONS = {dict(model.deflections)!r}",
+        "PARAMS = {",
+        params,
+        "}",
+        "PARAM_INFO = {",
+        info,
+        "}",
+        "OP_COUNTS = {" + ", ".join(f"{low.spec.name!r}: {low.ops}" for low in lowered) + "}",
+        "FUNCTIONS = {",
+        *sigs,
+        "}",
+        "",
+        "",
+        "class Functions(_support.ModelFunctions):",
+        f'    """Numeric functions of {model.name}; get an instance with load(). Arrays are 1-D numpy arrays."""',
+        "",
+    ]
+    for low in lowered:
+        lines += _method(low, model)
+    lines += [
+        "",
+        'def load(backend: str = "c") -> Functions:',
+        '    """Compiled C functions (default; falls back to casadi without a C compiler) or casadi ones."""',
+        "    return _support.load(_sys.modules[__name__], Functions, backend)",
+        "",
+        "",
+        "def sample_states(n: int, seed: int = 0):",
+        '    """n states drawn uniformly from DOMAIN, shape (n, len(STATE))."""',
+        "    return _support.sample_states(_sys.modules[__name__], n, seed)",
+        "",
+    ]
+    return "\n".join(lines)

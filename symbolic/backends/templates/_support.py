@@ -1,0 +1,426 @@
+"""Runtime support of the generated model modules: parameters, input checks, the C and casadi backends.
+
+Needs numpy, and a C compiler (backend "c") or casadi (backend "casadi"); never sympy. The C library of a
+model is compiled on first use into a cache whose file names carry the hash of the C source, header,
+compiler and flags, next to a .sha256 of the library itself: a stale library is never found under the
+new name, and a corrupt one fails the checksum and is rebuilt. Loaded objects keep preallocated
+buffers: use one per thread.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+CFLAGS = ("-O2", "-std=c99", "-fPIC", "-shared")
+BUILD_DIR_ENV = "COMPLIANT_BUILD_DIR"
+
+
+class ModelInputError(ValueError):
+    """Bad input: wrong shape, unknown parameter, non-numeric value."""
+
+
+class EvaluationError(FloatingPointError):
+    """A generated function could not produce a finite, valid result at the given input."""
+
+
+class CheckError(EvaluationError):
+    """A validity check of a generated function failed (e.g. singular decoupling matrix)."""
+
+
+class CompilerNotFound(RuntimeError):
+    pass
+
+
+class BuildError(RuntimeError):
+    pass
+
+
+@dataclass(frozen=True)
+class Signature:
+    name: str
+    args: tuple[tuple[str, int], ...]  # (name, size), C argument order, p implicit and last
+    out_name: str
+    shape: tuple[int, ...]
+    checks: tuple[str, ...]  # messages of the validity checks, status k -> checks[k - 1]
+    doc: str
+
+    @property
+    def size(self) -> int:
+        return int(np.prod(self.shape, dtype=int)) if self.shape else 1
+
+
+# ---------------------------------------------------------------------------------------------- helpers
+
+
+def _state_text(module, x) -> str:
+    try:
+        return ", ".join(f"{n}={float(v):.6g}" for n, v in zip(module.STATE, np.ravel(x)))
+    except (TypeError, ValueError):
+        return repr(x)
+
+
+def _names_for(module, sig: Signature, argname: str) -> tuple[str, ...]:
+    return {"x": module.STATE, "u": module.INPUT, "tau_ext": ("tau_ext",)}.get(
+        argname, tuple(f"{argname}{i + 1}" for i in range(dict(sig.args)[argname]))
+    )
+
+
+class Parameters:
+    """p = None (nominal), a dict overriding some parameters, or a vector from vector()."""
+
+    def __init__(self, module) -> None:
+        self.model = module.MODEL
+        self.names = tuple(module.PARAMS)
+        self.index = {n: i for i, n in enumerate(self.names)}
+        self.nominal = np.array([module.PARAMS[n] for n in self.names], dtype=float)
+        self.nominal.flags.writeable = False
+
+    def vector(self, p=None) -> np.ndarray:
+        if p is None:
+            return self.nominal
+        if isinstance(p, dict):
+            unknown = [k for k in p if k not in self.index]
+            if unknown:
+                raise ModelInputError(
+                    f"model {self.model}: unknown parameter(s) {', '.join(map(repr, unknown))}; "
+                    f"known parameters: {', '.join(self.names)}"
+                )
+            vec = self.nominal.copy()
+            for k, val in p.items():
+                try:
+                    vec[self.index[k]] = float(val)
+                except (TypeError, ValueError):
+                    raise ModelInputError(f"model {self.model}: parameter {k!r} must be a number, got {val!r}") from None
+                if not np.isfinite(vec[self.index[k]]):
+                    raise ModelInputError(f"model {self.model}: parameter {k!r} must be finite, got {val!r}")
+            return vec
+        arr = np.asarray(p)
+        if arr.shape == (len(self.names),) and arr.dtype == np.float64:
+            return arr
+        raise ModelInputError(
+            f"model {self.model}: p must be None (nominal), a dict name -> value, or a float vector of "
+            f"length {len(self.names)} in the order ({', '.join(self.names)}); got {type(p).__name__} "
+            f"with shape {getattr(arr, 'shape', None)}"
+        )
+
+
+class _Function:
+    """Common input handling and error reporting of one generated function."""
+
+    def __init__(self, owner: "ModelFunctions", sig: Signature) -> None:
+        self.owner, self.sig, self.module = owner, sig, owner.module
+        self.label = f"{self.module.MODEL}.{sig.name}"
+
+    def coerce(self, i: int, a) -> np.ndarray:
+        argname, size = self.sig.args[i]
+        try:
+            arr = np.asarray(a, dtype=float)
+        except (TypeError, ValueError):
+            raise ModelInputError(f"{self.label}: argument {argname} must be numeric, got {a!r}") from None
+        if arr.shape == (size,):
+            return arr
+        if size == 1 and arr.shape == ():
+            return arr.reshape(1)
+        names = _names_for(self.module, self.sig, argname)
+        raise ModelInputError(
+            f"{self.label}: argument {argname} must be a 1-D array of shape ({size},) in the order "
+            f"({', '.join(names)}); got shape {arr.shape}"
+        )
+
+    def coerce_rows(self, i: int, a) -> np.ndarray:
+        argname, size = self.sig.args[i]
+        try:
+            arr = np.ascontiguousarray(a, dtype=float)
+        except (TypeError, ValueError):
+            raise ModelInputError(f"{self.label}: batch argument {argname} must be numeric") from None
+        if size == 1 and arr.ndim == 1:
+            arr = arr.reshape(-1, 1)
+        if arr.ndim != 2 or arr.shape[1] != size:
+            names = _names_for(self.module, self.sig, argname)
+            raise ModelInputError(
+                f"{self.label}: batch argument {argname} must have shape (N, {size}), rows in the order "
+                f"({', '.join(names)}); got shape {arr.shape}"
+            )
+        return arr
+
+    def failure(self, code: int, inputs: list[np.ndarray], p, out) -> EvaluationError:
+        bad = [
+            f"{name}[{j}] ({_names_for(self.module, self.sig, name)[j]}) = {v}"
+            for (name, _), arr in zip(self.sig.args, inputs)
+            for j, v in enumerate(np.ravel(arr))
+            if not np.isfinite(v)
+        ]
+        where = f"at x = ({_state_text(self.module, inputs[0])})"
+        if bad:
+            return EvaluationError(f"{self.label}: input is not finite: {', '.join(bad)}")
+        if code > 0:
+            return CheckError(f"{self.label}: {self.sig.checks[code - 1]} {where}")
+        return EvaluationError(
+            f"{self.label}: the result {self.sig.out_name} is not finite {where} (p = {p!r}); the state is "
+            f"outside the model's valid range (domain: {self.module.DOMAIN})"
+        )
+
+
+# ------------------------------------------------------------------------------------------------ C
+
+
+class _CFunction(_Function):
+    def __init__(self, owner: "ModelFunctions", sig: Signature, lib: ctypes.CDLL) -> None:
+        super().__init__(owner, sig)
+        k = len(sig.args)
+        self.fn = getattr(lib, f"{self.module.MODEL}_{sig.name}")
+        self.fn.restype, self.fn.argtypes = ctypes.c_int, [ctypes.c_void_p] * (k + 2)
+        self.bfn = getattr(lib, f"{self.module.MODEL}_{sig.name}_batch")
+        self.bfn.restype = ctypes.c_int
+        self.bfn.argtypes = [ctypes.c_long] + [ctypes.c_void_p] * (k + 3)
+        self.bufs = [np.zeros(size) for _, size in sig.args]
+        self.out = np.zeros(sig.size)
+        self.ptrs = [b.ctypes.data for b in self.bufs]
+        self.out_ptr = self.out.ctypes.data
+        self.nominal_args = (*self.ptrs, owner.parameters.nominal.ctypes.data, self.out_ptr)
+
+    def __call__(self, *args, p=None):
+        bufs = self.bufs
+        for i, a in enumerate(args):
+            buf = bufs[i]
+            if type(a) is np.ndarray and a.shape == buf.shape:
+                buf[:] = a
+            elif type(a) is float and buf.shape == (1,):
+                buf[0] = a
+            else:
+                buf[:] = self.coerce(i, a)
+        if p is None:
+            status = self.fn(*self.nominal_args)
+        else:
+            pv = self.owner.parameters.vector(p)
+            status = self.fn(*self.ptrs, pv.ctypes.data, self.out_ptr)
+        if status:
+            raise self.failure(status, [b.copy() for b in bufs], p, self.out)
+        return float(self.out[0]) if not self.sig.shape else self.out.reshape(self.sig.shape).copy()
+
+    def batch(self, *arrays, p=None) -> np.ndarray:
+        rows = [self.coerce_rows(i, a) for i, a in enumerate(arrays)]
+        n = _common_rows(self.label, rows)
+        pv = self.owner.parameters.vector(p)
+        out = np.empty((n, self.sig.size))
+        status = np.zeros(n, dtype=np.int32)
+        failed = self.bfn(n, *[r.ctypes.data for r in rows], pv.ctypes.data, out.ctypes.data, status.ctypes.data)
+        if failed:
+            i = int(np.flatnonzero(status)[0])
+            err = self.failure(int(status[i]), [r[i] for r in rows], p, out[i])
+            raise type(err)(f"{failed} of {n} rows failed; first is row {i}: {err}")
+        return out.reshape((n, *self.sig.shape))
+
+
+def _common_rows(label: str, rows: list[np.ndarray]) -> int:
+    counts = {r.shape[0] for r in rows}
+    if len(counts) != 1:
+        raise ModelInputError(f"{label}: batch arguments have different numbers of rows {sorted(counts)}")
+    return counts.pop()
+
+
+def build_dir() -> Path:
+    env = os.environ.get(BUILD_DIR_ENV)
+    if env:
+        return Path(env)
+    here = Path(__file__).resolve().parent / "_build"
+    if os.access(here.parent, os.W_OK):
+        return here
+    return Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "compliant-codegen"
+
+
+def find_compiler() -> str:
+    cc = os.environ.get("CC", "cc")
+    path = shutil.which(cc)
+    if path is None:
+        raise CompilerNotFound(f"C compiler {cc!r} (from $CC or the default 'cc') not found on PATH")
+    return path
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-")
+    with os.fdopen(fd, "w") as fh:
+        fh.write(text)
+    os.replace(tmp, path)
+
+
+def library_path(module) -> Path:
+    """Where the compiled library of this model's current C source lives (built or not)."""
+    src_dir = Path(module.__file__).parent
+    cc = find_compiler()
+    h = hashlib.sha256()
+    for f in (f"{module.MODEL}.c", f"{module.MODEL}.h"):
+        h.update((src_dir / f).read_bytes())
+    h.update(" ".join((os.path.basename(cc), *CFLAGS)).encode())
+    return build_dir() / f"{module.MODEL}-{h.hexdigest()[:20]}.so"
+
+
+def _compile(module, lib: Path) -> None:
+    src_dir = Path(module.__file__).parent
+    lib.parent.mkdir(parents=True, exist_ok=True)
+    cmd = [find_compiler(), *CFLAGS, "-I", str(src_dir), str(src_dir / f"{module.MODEL}.c"), "-o"]
+    with tempfile.TemporaryDirectory(dir=lib.parent, prefix=".tmp-") as tmp:
+        out = Path(tmp) / lib.name
+        proc = subprocess.run([*cmd, str(out), "-lm"], capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise BuildError(
+                f"model {module.MODEL}: compiling the generated C source failed:\n  {' '.join(cmd)} ...\n"
+                f"{proc.stderr.strip()}"
+            )
+        digest = _sha256(out)
+        os.replace(out, lib)
+    _write_atomic(lib.with_name(lib.name + ".sha256"), digest + "\n")
+
+
+_LOADED: dict[Path, ctypes.CDLL] = {}
+
+
+def load_library(module, rebuild: bool = False) -> ctypes.CDLL:
+    """The model's compiled library: found in the cache if intact, else (re)built, then verified."""
+    lib = library_path(module)
+    if lib in _LOADED and not rebuild:
+        return _LOADED[lib]
+    sig = lib.with_name(lib.name + ".sha256")
+    intact = lib.exists() and sig.exists() and sig.read_text().strip() == _sha256(lib)
+    if rebuild or not intact:
+        _compile(module, lib)
+    handle = ctypes.CDLL(str(lib))
+    getter = getattr(handle, f"{module.MODEL}_input_hash")
+    getter.restype = ctypes.c_char_p
+    if getter().decode() != module.INPUT_HASH:
+        raise BuildError(
+            f"model {module.MODEL}: library {lib} was built from other inputs than the generated module "
+            f"(input hash {getter().decode()} != {module.INPUT_HASH}); run `python codegen.py clean`"
+        )
+    _LOADED[lib] = handle
+    return handle
+
+
+# ------------------------------------------------------------------------------------------- casadi
+
+
+class _CasadiFunction(_Function):
+    def __init__(self, owner: "ModelFunctions", sig: Signature, fn) -> None:
+        super().__init__(owner, sig)
+        self.fn = fn
+
+    def _evaluate(self, fn, inputs, pv):
+        res = fn.call([*inputs, pv])
+        out = np.asarray(res[0], dtype=float)
+        checks = np.asarray(res[1], dtype=float) if self.sig.checks else None
+        return out, checks
+
+    def __call__(self, *args, p=None):
+        inputs = [self.coerce(i, a) for i, a in enumerate(args)]
+        out, checks = self._evaluate(self.fn, inputs, self.owner.parameters.vector(p))
+        if checks is not None:
+            failed = np.flatnonzero(~(checks.reshape(-1) > 0))
+            if failed.size:
+                raise self.failure(int(failed[0]) + 1, inputs, p, out)
+        if not np.all(np.isfinite(out)):
+            raise self.failure(-1, inputs, p, out)
+        return float(out.reshape(-1)[0]) if not self.sig.shape else out.reshape(self.sig.shape).copy()
+
+    def batch(self, *arrays, p=None) -> np.ndarray:
+        rows = [self.coerce_rows(i, a) for i, a in enumerate(arrays)]
+        n = _common_rows(self.label, rows)
+        pv = self.owner.parameters.vector(p)
+        out, checks = self._evaluate(self.fn.map(n), [r.T for r in rows], np.tile(pv[:, None], (1, n)))
+        # casadi returns (rows, cols * n) blocks for matrices; reorder to (n, *shape)
+        shape = self.sig.shape
+        if len(shape) == 2:
+            out = out.reshape(shape[0], n, shape[1]).transpose(1, 0, 2)
+        else:
+            out = out.T.reshape((n, *shape))
+        bad = ~np.all(np.isfinite(out.reshape(n, -1)), axis=1)
+        if checks is not None:
+            bad |= ~np.all(checks.T > 0, axis=1)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            code = -1
+            if checks is not None and not np.all(checks[:, i] > 0):
+                code = int(np.flatnonzero(~(checks[:, i] > 0))[0]) + 1
+            err = self.failure(code, [r[i] for r in rows], p, out[i])
+            raise type(err)(f"{int(bad.sum())} of {n} rows failed; first is row {i}: {err}")
+        return out
+
+
+# ------------------------------------------------------------------------------------------- public
+
+
+class ModelFunctions:
+    """Numeric callables of one generated model; obtain with `<model>.load(backend)`."""
+
+    def __init__(self, module, backend: str) -> None:
+        self.module = module
+        self.model = module.MODEL
+        self.parameters = Parameters(module)
+        self.backend = backend
+        if backend == "c":
+            lib = load_library(module)
+            fns = {n: _CFunction(self, s, lib) for n, s in module.FUNCTIONS.items()}
+        else:
+            import importlib
+
+            built = importlib.import_module(f"{module.__name__}.casadi_functions").build()
+            fns = {n: _CasadiFunction(self, s, built[n]) for n, s in module.FUNCTIONS.items()}
+        self._functions = fns
+        for n, f in fns.items():
+            setattr(self, "_" + n, f)
+
+    def param_vector(self, p: dict | None = None) -> np.ndarray:
+        """The parameter vector (PARAMS order) for p; pass it as p to skip the dict lookup per call."""
+        return self.parameters.vector(p).copy() if p is not None else self.parameters.nominal.copy()
+
+    def batch(self, function: str, *arrays, p=None) -> np.ndarray:
+        """Evaluate `function` at N rows at once (one C loop): arrays of shape (N, size); p shared."""
+        try:
+            f = self._functions[function]
+        except KeyError:
+            raise ModelInputError(
+                f"model {self.model}: no function {function!r}; functions: {', '.join(self._functions)}"
+            ) from None
+        return f.batch(*arrays, p=p)
+
+    def __repr__(self) -> str:
+        return f"<{self.model} functions, backend={self.backend!r}: {', '.join(self._functions)}>"
+
+
+def load(module, cls: type, backend: str = "c") -> ModelFunctions:
+    if backend not in ("c", "casadi"):
+        raise ModelInputError(f"model {module.MODEL}: backend must be 'c' or 'casadi', got {backend!r}")
+    if backend == "c":
+        try:
+            return cls(module, "c")
+        except CompilerNotFound as exc:
+            warnings.warn(
+                f"model {module.MODEL}: {exc}; falling back to the casadi backend", RuntimeWarning, stacklevel=3
+            )
+            backend = "casadi"
+    return cls(module, backend)
+
+
+def sample_states(module, n: int, seed: int = 0) -> np.ndarray:
+    """n states drawn uniformly from module.DOMAIN (deflections phi mapped to theta = q - phi)."""
+    rng = np.random.default_rng(seed)
+    out = np.empty((n, len(module.STATE)))
+    for i in range(n):
+        draw = {k: rng.uniform(lo, hi) for k, (lo, hi) in module.DOMAIN.items()}
+        for phi_name, motor in module.DEFLECTIONS.items():
+            draw[motor] = draw["q"] - draw.pop(phi_name)
+        out[i] = [draw[s] for s in module.STATE]
+    return out

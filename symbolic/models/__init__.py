@@ -1,0 +1,32 @@
+"""Model catalog: the built-in models and the public constructors for user models."""
+
+from __future__ import annotations
+
+from typing import Callable
+
+from .antagonistic import antagonistic, avsa_cubic, vsa2
+from .base import PHI, TAU_EXT, THETA_C, Model, ModelDefinitionError, Parameter
+from .saft import saft, saft_cubic, saft_elastic
+from .serial import awas, serial
+
+#: Built-in models by name, in catalog order.
+BUILTIN: dict[str, Callable[[], Model]] = {
+    "saft_elastic": saft_elastic,
+    "saft_cubic": saft_cubic,
+    "avsa_cubic": avsa_cubic,
+    "vsa2": vsa2,
+    "awas": awas,
+}
+
+
+def get(name: str) -> Model:
+    try:
+        return BUILTIN[name]()
+    except KeyError:
+        raise KeyError(f"unknown model {name!r}; built-in models: {', '.join(BUILTIN)}") from None
+
+
+__all__ = [
+    "BUILTIN", "PHI", "TAU_EXT", "THETA_C", "Model", "ModelDefinitionError", "Parameter",
+    "antagonistic", "awas", "avsa_cubic", "get", "saft", "saft_cubic", "saft_elastic", "serial", "vsa2",
+]

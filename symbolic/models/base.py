@@ -1,0 +1,168 @@
+"""The symbolic model object shared by the three typologies (thesis ch. 3).
+
+A model is x' = f(x) + G(x) u + e tau_ext with plain sympy Symbols for the state, the inputs and the
+parameters. Builders in saft.py, antagonistic.py and serial.py fill it from a flexibility torque or a
+potential energy; everything downstream (symbolic.derive, the backends) only sees this object.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Mapping
+
+import sympy as sp
+
+#: Symbols users write their transmissions in: the deflection phi = q - theta and, for a serial VSA,
+#: the set-point variable theta_c.
+PHI = sp.Symbol("phi")
+THETA_C = sp.Symbol("theta_c")
+TAU_EXT = sp.Symbol("tau_ext")
+
+TAGS = {"T": "thesis value", "D": "derived", "A": "assumed", "U": "user"}
+
+
+class ModelDefinitionError(ValueError):
+    """A model description that cannot be turned into a valid model."""
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """A named physical parameter, SI units, with provenance (parameters.md tags T, D, A; U = user)."""
+
+    name: str
+    value: float
+    unit: str = ""
+    tag: str = "U"
+    note: str = ""
+
+    def __post_init__(self) -> None:
+        if self.tag not in TAGS:
+            raise ModelDefinitionError(
+                f"parameter {self.name!r}: provenance tag {self.tag!r} is not one of {sorted(TAGS)}"
+            )
+
+
+@dataclass
+class Model:
+    """A 1-dof compliant joint, fully symbolic. Conventions (fixed, public): phi_i = q - theta_i."""
+
+    name: str
+    typology: str  # "saft" | "antagonistic" | "serial"
+    description: str
+    state: tuple[sp.Symbol, ...]
+    inputs: tuple[sp.Symbol, ...]
+    params: tuple[Parameter, ...]
+    f: sp.Matrix  # drift, u = 0 and tau_ext = 0, shape (n, 1)
+    G: sp.Matrix  # input matrix, shape (n, m)
+    e_ext: sp.Matrix  # direction of the link-side external torque, shape (n, 1)
+    outputs: tuple[tuple[str, sp.Expr], ...]  # (q,) or (q, sigma)
+    stiffness: sp.Expr  # device stiffness sigma(x) (3.4), (3.10), (3.14)
+    flexibility: tuple[tuple[str, sp.Expr], ...]  # tau_e per transmission; psi_e for serial
+    kinetic: sp.Expr
+    potential: sp.Expr | None  # elastic + gravity; None if the elastic potential is unknown
+    nominal_state: tuple[float, ...]  # a regular state: A(x) must be invertible there
+    domain: Mapping[str, tuple[float, float]]  # sampling box over q, deflections, theta_c, velocities
+    deflections: Mapping[str, str] = field(default_factory=dict)  # deflection name -> motor state
+
+    @property
+    def param_symbols(self) -> tuple[sp.Symbol, ...]:
+        return tuple(sp.Symbol(p.name) for p in self.params)
+
+    @property
+    def nominal(self) -> dict[sp.Symbol, float]:
+        return {sp.Symbol(p.name): p.value for p in self.params}
+
+    def dynamics(self) -> sp.Matrix:
+        """x' = f(x) + G(x) u + e tau_ext."""
+        return self.f + self.G * sp.Matrix(self.inputs) + self.e_ext * TAU_EXT
+
+    def state_names(self) -> tuple[str, ...]:
+        return tuple(s.name for s in self.state)
+
+
+def make_params(model: str, params: Mapping[str, Parameter | float] | tuple | list) -> tuple[Parameter, ...]:
+    """Accept a sequence of Parameter or a mapping name -> Parameter | float (floats become user params)."""
+    if isinstance(params, Mapping):
+        items = [
+            v if isinstance(v, Parameter) else Parameter(k, float(v), tag="U") for k, v in params.items()
+        ]
+    else:
+        items = list(params)
+    out: dict[str, Parameter] = {}
+    for p in items:
+        if not isinstance(p, Parameter):
+            raise ModelDefinitionError(f"model {model!r}: parameters must be Parameter objects, got {p!r}")
+        if p.name in out:
+            raise ModelDefinitionError(f"model {model!r}: parameter {p.name!r} given twice")
+        if not p.name.isidentifier():
+            raise ModelDefinitionError(f"model {model!r}: parameter name {p.name!r} is not an identifier")
+        out[p.name] = p
+    return tuple(out.values())
+
+
+def require_params(model: str, params: tuple[Parameter, ...], names: tuple[str, ...], typology: str) -> None:
+    have = {p.name for p in params}
+    missing = [n for n in names if n not in have]
+    if missing:
+        raise ModelDefinitionError(
+            f"model {model!r}: a {typology} model needs the parameters {', '.join(names)}; missing "
+            f"{', '.join(missing)}. Add them to params (SI units), e.g. params={{'{missing[0]}': 0.1, ...}}."
+        )
+
+
+def check_free_symbols(model: str, what: str, expr: sp.Expr, allowed: set[sp.Symbol]) -> None:
+    unknown = sorted((s.name for s in expr.free_symbols if s not in allowed))
+    if unknown:
+        raise ModelDefinitionError(
+            f"model {model!r}: {what} uses symbols {', '.join(unknown)} that are neither parameters nor "
+            f"allowed variables ({', '.join(sorted(s.name for s in allowed))}); declare them in params "
+            f"or write the expression in phi = q - theta (symbolic.models.PHI)"
+        )
+
+
+def transmission_from(
+    model: str, *, tau_e: sp.Expr | None, potential: sp.Expr | None, variables: tuple[sp.Symbol, ...]
+) -> tuple[sp.Expr, sp.Expr | None]:
+    """Return (tau_e, U_e) of a transmission from exactly one of a torque or a potential energy.
+
+    tau_e = dU_e/dphi (thesis ch. 3). From a torque alone, U_e = int_0^phi tau_e is attempted so that
+    the energy function exists; it is None when sympy cannot integrate.
+    """
+    if (tau_e is None) == (potential is None):
+        raise ModelDefinitionError(
+            f"model {model!r}: give exactly one of tau_e= (flexibility torque) or potential= "
+            f"(elastic potential energy), as a sympy expression of phi"
+        )
+    phi = variables[-1]
+    if potential is not None:
+        potential = sp.sympify(potential)
+        return sp.diff(potential, phi), potential
+    tau_e = sp.sympify(tau_e)
+    s = sp.Dummy("s")
+    U = sp.integrate(tau_e.subs(phi, s), (s, 0, phi))
+    return tau_e, (None if U.has(sp.Integral) else U)
+
+
+def gravity_torque(gravity: sp.Expr | None, q: sp.Symbol) -> tuple[sp.Expr, sp.Expr]:
+    """g(q) and its potential U_g = int_0^q g. Default: g(q) = m g0 d sin q, q = 0 hanging down."""
+    m, g0, d = sp.symbols("m g0 d")
+    g = m * g0 * d * sp.sin(q) if gravity is None else sp.sympify(gravity)
+    s = sp.Dummy("s")
+    Ug = sp.integrate(g.subs(q, s), (s, 0, q))
+    return g, (None if Ug.has(sp.Integral) else Ug)
+
+
+LINK_PARAMS = ("M", "D_q")
+GRAVITY_PARAMS = ("m", "d", "g0")
+
+
+def sample_states(model: Model, rng, n: int) -> list[tuple[float, ...]]:
+    """n states drawn uniformly from model.domain (deflections mapped to motor angles theta = q - phi)."""
+    motor_of = dict(model.deflections)
+    out = []
+    for _ in range(n):
+        draw = {k: rng.uniform(lo, hi) for k, (lo, hi) in model.domain.items()}
+        for phi_name, motor in motor_of.items():
+            draw[motor] = draw["q"] - draw.pop(phi_name)
+        out.append(tuple(float(draw[s.name]) for s in model.state))
+    return out
