@@ -352,3 +352,40 @@ def clean(out_dir: Path = DEFAULT_OUT, progress: Progress = print) -> None:
         progress(f"removed {cache}")
     for pyc in out_dir.rglob("__pycache__"):
         shutil.rmtree(pyc, ignore_errors=True)
+
+
+def _median_us(call, n: int) -> float:
+    import statistics
+
+    samples = []
+    for _ in range(7):
+        t0 = time.perf_counter()
+        for _ in range(n):
+            call()
+        samples.append((time.perf_counter() - t0) / n * 1e6)
+    return statistics.median(samples)
+
+
+def summary(models: Iterable[str] | None = None, progress: Progress = print) -> None:
+    """Per model: each function's signature, op count and median call latency in both backends,
+    at the nominal state (v, u = 0)."""
+    import numpy as np
+
+    if str(ROOT) not in sys.path:
+        sys.path.insert(0, str(ROOT))
+    gen = importlib.import_module("generated")
+    for name in models or gen.MODELS:
+        mod = importlib.import_module(f"generated.{name}")
+        fc, fk = mod.load("c"), mod.load("casadi")
+        x = np.array(mod.NOMINAL_STATE)
+        progress(f"\n{name} ({mod.TYPOLOGY}): state ({', '.join(mod.STATE)}), inputs ({', '.join(mod.INPUT)}), "
+                 f"outputs ({', '.join(mod.OUTPUT)}), relative degrees {mod.RELATIVE_DEGREES}")
+        progress(f"  {'function':24} {'arguments':26} {'output':12} {'ops':>5} {'C [us]':>8} {'casadi [us]':>12}")
+        for fname, sig in mod.FUNCTIONS.items():
+            args = [x] + [np.zeros(size) for a, size in sig.args[1:] if a != "tau_ext"]
+            c_fn, k_fn = getattr(fc, fname), getattr(fk, fname)
+            c_us = _median_us(lambda: c_fn(*args), 2000)
+            k_us = _median_us(lambda: k_fn(*args), 100)
+            argtxt = ", ".join(f"{a}[{n}]" for a, n in sig.args) + ", p"
+            out = f"{sig.out_name}{list(sig.shape) if sig.shape else ''}"
+            progress(f"  {fname:24} {argtxt:26} {out:12} {mod.OP_COUNTS[fname]:>5} {c_us:>8.2f} {k_us:>12.1f}")

@@ -199,14 +199,73 @@ class _CFunction(_Function):
                 buf[0] = a
             else:
                 buf[:] = self.coerce(i, a)
+        return self._run(p)
+
+    def _run(self, p):
         if p is None:
             status = self.fn(*self.nominal_args)
         else:
-            pv = self.owner.parameters.vector(p)
-            status = self.fn(*self.ptrs, pv.ctypes.data, self.out_ptr)
+            status = self.fn(*self.ptrs, self.owner.parameters.vector(p).ctypes.data, self.out_ptr)
         if status:
-            raise self.failure(status, [b.copy() for b in bufs], p, self.out)
+            raise self.failure(status, [b.copy() for b in self.bufs], p, self.out)
         return float(self.out[0]) if not self.sig.shape else self.out.reshape(self.sig.shape).copy()
+
+    def fast(self):
+        """A loop-free closure with the public signature, for array outputs of functions with one or two
+        arguments (plus tau_ext): the per-call cost matters in a 1 kHz loop. Same checks, same errors."""
+        names = [n for n, _ in self.sig.args]
+        ext = names[-1] == "tau_ext"
+        plain = len(names) - ext
+        if not self.sig.shape or plain not in (1, 2) or "tau_ext" in names[:plain]:
+            return None
+        fn, nominal, run, coerce, ndarray = self.fn, self.nominal_args, self._run, self.coerce, np.ndarray
+        view = self.out.reshape(self.sig.shape)
+        b0, b1, b2 = (self.bufs + [None, None])[:3]
+        s0, s1 = b0.shape, (b1.shape if b1 is not None else None)
+
+        def put(i, buf, shape, a):
+            if type(a) is ndarray and a.shape == shape:
+                buf[:] = a
+            else:
+                buf[:] = coerce(i, a)
+
+        if plain == 1 and not ext:
+            def call1(x, p=None):
+                if type(x) is ndarray and x.shape == s0:
+                    b0[:] = x
+                else:
+                    b0[:] = coerce(0, x)
+                if p is None and not fn(*nominal):
+                    return view.copy()
+                return run(p)
+            return call1
+        if plain == 2 and not ext:
+            def call2(x, v, p=None):
+                if type(x) is ndarray and x.shape == s0:
+                    b0[:] = x
+                else:
+                    b0[:] = coerce(0, x)
+                if type(v) is ndarray and v.shape == s1:
+                    b1[:] = v
+                else:
+                    b1[:] = coerce(1, v)
+                if p is None and not fn(*nominal):
+                    return view.copy()
+                return run(p)
+            return call2
+        if plain == 2:
+            def call2_ext(x, u, p=None, tau_ext=0.0):
+                put(0, b0, s0, x)
+                put(1, b1, s1, u)
+                if type(tau_ext) is float:
+                    b2[0] = tau_ext
+                else:
+                    b2[:] = coerce(2, tau_ext)
+                if p is None and not fn(*nominal):
+                    return view.copy()
+                return run(p)
+            return call2_ext
+        return None
 
     def batch(self, *arrays, p=None) -> np.ndarray:
         rows = [self.coerce_rows(i, a) for i, a in enumerate(arrays)]
@@ -381,6 +440,9 @@ class ModelFunctions:
         self._functions = fns
         for n, f in fns.items():
             setattr(self, "_" + n, f)
+            fast = f.fast() if backend == "c" else None
+            if fast is not None:  # the class method documents the call; this is its fast path
+                setattr(self, n, fast)
 
     def param_vector(self, p: dict | None = None) -> np.ndarray:
         """The parameter vector (PARAMS order) for p; pass it as p to skip the dict lookup per call."""

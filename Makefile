@@ -1,0 +1,44 @@
+# Every target creates .venv and installs the project into it on first use.
+PY      ?= python3
+VENV    := .venv
+BIN     := $(VENV)/bin
+STAMP   := $(VENV)/.installed
+
+.PHONY: demo test test-fast bench generate check build clean venv
+
+$(STAMP): pyproject.toml
+	$(PY) -m venv $(VENV)
+	$(BIN)/pip install --quiet -e ".[test]"
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+# The main job: regenerate (cached by input hash), build the C libraries, print a table per model.
+demo: $(STAMP)
+	$(BIN)/python codegen.py generate
+	$(BIN)/python codegen.py build
+	$(BIN)/python codegen.py summary
+
+# Everything CI runs: the generated code is fresh, then the whole test suite (slow tests included).
+test: $(STAMP)
+	$(BIN)/python codegen.py check
+	$(BIN)/python -m pytest -q
+
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -q -m "not slow"
+
+bench: $(STAMP)
+	$(BIN)/python bench/bench_core.py
+
+generate: $(STAMP)
+	$(BIN)/python codegen.py generate
+
+check: $(STAMP)
+	$(BIN)/python codegen.py check
+
+build: $(STAMP)
+	$(BIN)/python codegen.py build
+
+clean:
+	-$(BIN)/python codegen.py clean
+	rm -rf $(VENV) .pytest_cache
