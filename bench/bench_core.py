@@ -172,6 +172,9 @@ c_worst = max(c_nom, c_smp)
 over = f", {c_worst - GOAL_CALL_US:.3f} us ({c_worst / GOAL_CALL_US - 1:.0%}) over" if c_worst > GOAL_CALL_US else ""
 goals.append(goal("C fbl per call", c_worst <= GOAL_CALL_US,
                   f"nominal {c_nom:.3f} us, sampled {c_smp:.3f} us vs {GOAL_CALL_US} us{over}"))
+noop_us = per_call_us(lambda x, v: None, keep)
+emit(f"- harness overhead (loop + call of a no-op Python function of (x, v)): {noop_us:.3f} us per call, "
+     "included in every figure above")
 emit(f"- max abs difference vs C at the sampled states: "
      + ", ".join(f"{k} {v:.2e}" for k, v in diffs.items()))
 emit()

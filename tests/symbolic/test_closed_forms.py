@@ -50,11 +50,9 @@ def test_antagonistic_decoupling_matches_6_9():
     for m in (models.avsa_cubic(), models.vsa2()):
         d = derive(m)
         assert d.relative_degrees == (4, 2)
-        phis = {"1": q - t1, "2": q - t2}
         s = [sp.diff(tau, q) for _, tau in m.flexibility]  # sigma_i = d tau_ei / d phi_i
         ds = [sp.diff(s[0], t1), sp.diff(s[1], t2)]  # d sigma_i / d theta_i
         A = sp.Matrix([[s[0] / (M * B), s[1] / (M * B)], [ds[0] / B, ds[1] / B]])  # Gamma [...] (6.9)
-        del phis
         for i in range(2):
             for j in range(2):
                 _numeric_equal(m, d.A[i, j], A[i, j])
