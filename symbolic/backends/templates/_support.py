@@ -211,15 +211,15 @@ class _CFunction(_Function):
         return float(self.out[0]) if not self.sig.shape else self.out.reshape(self.sig.shape).copy()
 
     def fast(self):
-        """A loop-free closure with the public signature, for array outputs of functions with one or two
-        arguments (plus tau_ext): the per-call cost matters in a 1 kHz loop. Same checks, same errors."""
+        """A loop-free closure with the public signature for functions of one or two arguments (plus
+        tau_ext): the per-call cost matters in a 1 kHz loop. Same checks, same errors."""
         names = [n for n, _ in self.sig.args]
         ext = names[-1] == "tau_ext"
         plain = len(names) - ext
-        if not self.sig.shape or plain not in (1, 2) or "tau_ext" in names[:plain]:
+        if plain not in (1, 2) or "tau_ext" in names[:plain]:
             return None
         fn, nominal, run, coerce, ndarray = self.fn, self.nominal_args, self._run, self.coerce, np.ndarray
-        view = self.out.reshape(self.sig.shape)
+        finish = self.out.reshape(self.sig.shape).copy if self.sig.shape else self.out.item
         b0, b1, b2 = (self.bufs + [None, None])[:3]
         s0, s1 = b0.shape, (b1.shape if b1 is not None else None)
 
@@ -236,7 +236,7 @@ class _CFunction(_Function):
                 else:
                     b0[:] = coerce(0, x)
                 if p is None and not fn(*nominal):
-                    return view.copy()
+                    return finish()
                 return run(p)
             return call1
         if plain == 2 and not ext:
@@ -250,7 +250,7 @@ class _CFunction(_Function):
                 else:
                     b1[:] = coerce(1, v)
                 if p is None and not fn(*nominal):
-                    return view.copy()
+                    return finish()
                 return run(p)
             return call2
         if plain == 2:
@@ -262,7 +262,7 @@ class _CFunction(_Function):
                 else:
                     b2[:] = coerce(2, tau_ext)
                 if p is None and not fn(*nominal):
-                    return view.copy()
+                    return finish()
                 return run(p)
             return call2_ext
         return None
