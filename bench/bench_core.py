@@ -175,7 +175,7 @@ goals.append(goal("C fbl per call", c_worst <= GOAL_CALL_US,
 noop_us = per_call_us(lambda x, v: None, keep)
 emit(f"- harness overhead (loop + call of a no-op Python function of (x, v)): {noop_us:.3f} us per call, "
      "included in every figure above")
-emit(f"- max abs difference vs C at the sampled states: "
+emit("- max abs difference vs C at the sampled states: "
      + ", ".join(f"{k} {v:.2e}" for k, v in diffs.items()))
 emit()
 

@@ -384,8 +384,8 @@ def summary(models: Iterable[str] | None = None, progress: Progress = print) -> 
         for fname, sig in mod.FUNCTIONS.items():
             args = [x] + [np.zeros(size) for a, size in sig.args[1:] if a != "tau_ext"]
             c_fn, k_fn = getattr(fc, fname), getattr(fk, fname)
-            c_us = _median_us(lambda: c_fn(*args), 2000)
-            k_us = _median_us(lambda: k_fn(*args), 100)
+            c_us = _median_us(lambda c_fn=c_fn, args=args: c_fn(*args), 2000)
+            k_us = _median_us(lambda k_fn=k_fn, args=args: k_fn(*args), 100)
             argtxt = ", ".join(f"{a}[{n}]" for a, n in sig.args) + ", p"
             out = f"{sig.out_name}{list(sig.shape) if sig.shape else ''}"
             progress(f"  {fname:24} {argtxt:26} {out:12} {mod.OP_COUNTS[fname]:>5} {c_us:>8.2f} {k_us:>12.1f}")

@@ -42,7 +42,7 @@ def emit_header(model: Model, lowered: list[Lowered], banner: str, input_hash: s
         f"#define {name.upper()}_NP {len(model.params)}",
         f"#define {name.upper()}_ABI_VERSION {ABI_VERSION}",
         "",
-        f"/* Hash of the generator inputs this source was produced from. */",
+        "/* Hash of the generator inputs this source was produced from. */",
         f"const char *{name}_input_hash(void);",
         f"int {name}_abi_version(void);",
         "",

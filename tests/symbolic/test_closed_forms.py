@@ -89,7 +89,8 @@ def test_serial_decoupling_matches_6_14():
     d = derive(m)
     tau_e = dict(m.flexibility)["tau_e"]
     sigma = m.stiffness
-    A = sp.Matrix([[sigma / (M * B), -sp.diff(tau_e, tc) / (M * B_c)], [sp.diff(sigma, th) / B, sp.diff(sigma, tc) / B_c]])
+    A = sp.Matrix([[sigma / (M * B), -sp.diff(tau_e, tc) / (M * B_c)],
+                   [sp.diff(sigma, th) / B, sp.diff(sigma, tc) / B_c]])
     for i in range(2):
         for j in range(2):
             _numeric_equal(m, d.A[i, j], A[i, j])

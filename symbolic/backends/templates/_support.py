@@ -100,7 +100,9 @@ class Parameters:
                 try:
                     vec[self.index[k]] = float(val)
                 except (TypeError, ValueError):
-                    raise ModelInputError(f"model {self.model}: parameter {k!r} must be a number, got {val!r}") from None
+                    raise ModelInputError(
+                        f"model {self.model}: parameter {k!r} must be a number, got {val!r}"
+                    ) from None
                 if not np.isfinite(vec[self.index[k]]):
                     raise ModelInputError(f"model {self.model}: parameter {k!r} must be finite, got {val!r}")
             return vec
