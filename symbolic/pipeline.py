@@ -14,7 +14,6 @@ import importlib
 import json
 import os
 import shutil
-import sys
 import tempfile
 import time
 from dataclasses import dataclass
@@ -327,8 +326,6 @@ def check(out_dir: Path = DEFAULT_OUT, models: Iterable[str | Model] | None = No
 
 def build(models: Iterable[str] | None = None, progress: Progress = print) -> dict[str, Path]:
     """Compile the C library of each generated model of the default package (cached by source hash)."""
-    if str(ROOT) not in sys.path:
-        sys.path.insert(0, str(ROOT))
     gen = importlib.import_module("generated")
     out = {}
     for name in models or gen.MODELS:
@@ -343,8 +340,6 @@ def build(models: Iterable[str] | None = None, progress: Progress = print) -> di
 def clean(out_dir: Path = DEFAULT_OUT, progress: Progress = print) -> None:
     """Remove compiled libraries (the build cache) and leftovers of interrupted runs."""
     _recover(out_dir)
-    if str(ROOT) not in sys.path:
-        sys.path.insert(0, str(ROOT))
     support = importlib.import_module("generated._support")
     cache = support.build_dir()
     if cache.exists():
@@ -371,8 +366,6 @@ def summary(models: Iterable[str] | None = None, progress: Progress = print) -> 
     at the nominal state (v, u = 0)."""
     import numpy as np
 
-    if str(ROOT) not in sys.path:
-        sys.path.insert(0, str(ROOT))
     gen = importlib.import_module("generated")
     for name in models or gen.MODELS:
         mod = importlib.import_module(f"generated.{name}")
