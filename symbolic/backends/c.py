@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+from ..derive.functions import MAX_SUBSTEPS
 from ..models.base import Model
-from .lowering import CPrinter, Lowered, array_name
+from .lowering import C_HELPERS, CPrinter, Lowered, array_name
 
 ABI_VERSION = 1
 
@@ -63,7 +64,21 @@ def emit_header(model: Model, lowered: list[Lowered], banner: str, input_hash: s
         lines.append(_signature(name, low) + ";")
         lines.append(_batch_signature(name, low) + ";")
         lines.append("")
-    lines += [f"#endif /* {guard} */", ""]
+    tracking = next(low for low in lowered if low.spec.name == "fbl_tracking")
+    nref, ngain = (len(a.symbols) for a in tracking.spec.args[1:])
+    n, m = len(model.state), len(model.inputs)
+    lines += [
+        "/* rollout: n control periods of the tracking controller on the model, all in C. Period k holds",
+        f" * u_k = fbl_tracking(X[k], ref + {nref} k, gains), clipped to +-umax[j] where umax[j] > 0 (bit j of",
+        " * saturated[k] set), and integrates rk4(X[k], u_k, step) with tau_ext = 0 into X[k + 1].",
+        f" *   x0[{n}], ref[n * {nref}], gains[{ngain}], step[2] = (h, substeps), umax[{m}], p[{len(model.params)}]",
+        f" *   X[(n + 1) * {n}], U[n * {m}], saturated[n]; fail[2] = (period, 0 controller | 1 plant) on error.",
+        " *   returns 0, or the status of the failing fbl_tracking (fail[1] = 0) or rk4 (fail[1] = 1). */",
+        rollout_signature(model) + ";",
+        "",
+        f"#endif /* {guard} */",
+        "",
+    ]
     return "\n".join(lines)
 
 
@@ -88,6 +103,63 @@ def _body(model: Model, low: Lowered, pr: CPrinter) -> list[str]:
     return lines
 
 
+def _rk4_body(model: Model, max_substeps: int) -> list[str]:
+    """Classic RK4 over `substeps` steps of size h with u and tau_ext held, on dynamics_impl."""
+    n = len(model.state)
+    return [
+        "    const double h = step[0], ns = step[1];",
+        f"    if (!(h > 0.0 && ns >= 1.0 && ns <= {max_substeps}.0 && ns == floor(ns))) return 1;",
+        f"    double xc[{n}], xs[{n}], k1[{n}], k2[{n}], k3[{n}], k4[{n}];",
+        f"    for (int i = 0; i < {n}; ++i) xc[i] = x[i];",
+        "    for (int s = 0; s < (int)ns; ++s) {",
+        "        int st = dynamics_impl(xc, u, tau_ext_in, p, k1);",
+        f"        for (int i = 0; i < {n}; ++i) xs[i] = xc[i] + 0.5 * h * k1[i];",
+        "        st = st ? st : dynamics_impl(xs, u, tau_ext_in, p, k2);",
+        f"        for (int i = 0; i < {n}; ++i) xs[i] = xc[i] + 0.5 * h * k2[i];",
+        "        st = st ? st : dynamics_impl(xs, u, tau_ext_in, p, k3);",
+        f"        for (int i = 0; i < {n}; ++i) xs[i] = xc[i] + h * k3[i];",
+        "        st = st ? st : dynamics_impl(xs, u, tau_ext_in, p, k4);",
+        "        if (st) return -1;",
+        f"        for (int i = 0; i < {n}; ++i) xc[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);",
+        "    }",
+        f"    for (int i = 0; i < {n}; ++i) out[i] = xc[i];",
+        "    return (" + " && ".join(f"isfinite(out[{i}])" for i in range(n)) + ") ? 0 : -1;",
+    ]
+
+
+def rollout_signature(model: Model) -> str:
+    return (f"int {model.name}_rollout(long n, const double *x0, const double *ref, const double *gains, "
+            "const double *step, const double *umax, const double *p, double *X, double *U, int *saturated, "
+            "long *fail)")
+
+
+def _rollout(model: Model, nref: int) -> list[str]:
+    """n control periods: u = fbl_tracking(x_k, ref_k) held (clipped to +-umax), then rk4 over step."""
+    n, m = len(model.state), len(model.inputs)
+    return [
+        "/* rollout: see the header. */",
+        rollout_signature(model),
+        "{",
+        "    const double no_ext = 0.0;",
+        f"    for (int i = 0; i < {n}; ++i) X[i] = x0[i];",
+        "    for (long k = 0; k < n; ++k) {",
+        f"        double *u = U + {m} * k;",
+        f"        int st = fbl_tracking_impl(X + {n} * k, ref + {nref} * k, gains, p, u);",
+        "        if (st) { fail[0] = k; fail[1] = 0; return st; }",
+        "        int flags = 0;",
+        f"        for (int j = 0; j < {m}; ++j) {{",
+        "            if (umax[j] > 0.0 && fabs(u[j]) > umax[j]) { u[j] = copysign(umax[j], u[j]); flags |= 1 << j; }",
+        "        }",
+        "        saturated[k] = flags;",
+        f"        st = rk4_impl(X + {n} * k, u, step, &no_ext, p, X + {n} * (k + 1));",
+        "        if (st) { fail[0] = k; fail[1] = 1; return st; }",
+        "    }",
+        "    return 0;",
+        "}",
+        "",
+    ]
+
+
 def emit_source(model: Model, lowered: list[Lowered], banner: str, input_hash: str) -> str:
     name = model.name
     pr = CPrinter()
@@ -95,6 +167,9 @@ def emit_source(model: Model, lowered: list[Lowered], banner: str, input_hash: s
         banner.replace("#", "//"),
         "#include <math.h>",
         f'#include "{name}.h"',
+        "",
+        "/* Integer powers as multiplications (see symbolic/backends/lowering.py). */",
+        C_HELPERS,
         "",
         f'const char *{name}_input_hash(void) {{ return "{input_hash}"; }}',
         f"int {name}_abi_version(void) {{ return {ABI_VERSION}; }}",
@@ -107,14 +182,14 @@ def emit_source(model: Model, lowered: list[Lowered], banner: str, input_hash: s
         lines.append(f"/* {s.name}: {s.doc} */")
         lines.append(f"static int {s.name}_impl({', '.join(impl_args)})")
         lines.append("{")
-        lines += _body(model, low, pr)
+        lines += _rk4_body(model, MAX_SUBSTEPS) if s.template == "rk4" else _body(model, low, pr)
         lines.append("}")
         lines.append("")
         call = ", ".join([array_name(a) for a in s.args] + ["p", "out"])
         lines.append(_signature(name, low))
         lines.append(f"{{\n    return {s.name}_impl({call});\n}}")
         lines.append("")
-        size = len(low.outputs)
+        size = len(s.out)
         rows = ", ".join([f"{array_name(a)} + {len(a.symbols)} * i" for a in s.args] + ["p", f"out + {size} * i"])
         lines.append(_batch_signature(name, low))
         lines.append("{")
@@ -127,4 +202,6 @@ def emit_source(model: Model, lowered: list[Lowered], banner: str, input_hash: s
         lines.append("    return failed;")
         lines.append("}")
         lines.append("")
+    tracking = next(low for low in lowered if low.spec.name == "fbl_tracking")
+    lines += _rollout(model, len(tracking.spec.args[1].symbols))
     return "\n".join(lines)

@@ -2,8 +2,26 @@
 
 from __future__ import annotations
 
+from ..derive.functions import MAX_SUBSTEPS
 from ..models.base import Model
 from .lowering import CasadiPrinter, Lowered, array_name
+
+
+def _rk4(argnames: list[str]) -> list[str]:
+    """RK4 unrolled MAX_SUBSTEPS times; substep s applies only where s < substeps (same as the C loop)."""
+    x, u, step, ext, p = argnames
+    return [
+        f"    h, ns = {step}[0], {step}[1]",
+        f"    xc = {x}",
+        f"    for s in range({MAX_SUBSTEPS}):",
+        f"        k1 = _dynamics(xc, {u}, {ext}, {p})[0]",
+        f"        k2 = _dynamics(xc + h / 2 * k1, {u}, {ext}, {p})[0]",
+        f"        k3 = _dynamics(xc + h / 2 * k2, {u}, {ext}, {p})[0]",
+        f"        k4 = _dynamics(xc + h * k3, {u}, {ext}, {p})[0]",
+        "        xc = ca.if_else(ns > s, xc + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), xc)",
+        f"    ok = ca.logic_and(ca.logic_and(h > 0, ns >= 1), ca.logic_and(ns <= {MAX_SUBSTEPS}, ns == ca.floor(ns)))",
+        "    return xc, ca.if_else(ok, 1.0, -1.0)",
+    ]
 
 
 def emit_casadi_module(model: Model, lowered: list[Lowered], banner: str) -> str:
@@ -26,6 +44,10 @@ def emit_casadi_module(model: Model, lowered: list[Lowered], banner: str) -> str
         argnames = [array_name(a) for a in s.args] + ["p"]
         lines.append(f"def _{s.name}({', '.join(argnames)}):")
         lines.append(f'    """{s.doc}."""')
+        if s.template == "rk4":
+            lines += _rk4(argnames)
+            lines += ["", ""]
+            continue
         for a in s.args:
             for i, sym in enumerate(a.symbols):
                 if sym in used:
@@ -56,7 +78,7 @@ def emit_casadi_module(model: Model, lowered: list[Lowered], banner: str) -> str
         s = low.spec
         syms = ", ".join(f'ca.SX.sym("{a.name}", {len(a.symbols)})' for a in s.args)
         ins = [a.name for a in s.args] + ["p"]
-        outs = [s.out_name] + (["checks"] if low.checks else [])
+        outs = [s.out_name] + (["checks"] if s.checks else [])
         lines.append(f"    args = [{syms}, p]")
         lines.append(
             f'    fns["{s.name}"] = ca.Function("{name}_{s.name}", args, list(_{s.name}(*args)), '

@@ -54,6 +54,8 @@ def lower(spec: FunctionSpec) -> Lowered:
         for s in arg.symbols:
             if s.name in RESERVED or s.name.startswith(TEMP_PREFIX):
                 raise UnsupportedExpression(f"function {spec.name}: symbol name {s.name!r} is reserved; rename it")
+    if spec.template is not None:  # emitted by each backend's template, not from expressions
+        return Lowered(spec, (), (), (), 0)
     outs = list(spec.out)  # Matrix iteration is row-major
     exprs = outs + [c.expr for c in spec.checks]
     repl, red = sp.cse(exprs, symbols=sp.numbered_symbols(TEMP_PREFIX), optimizations=None, order="canonical")
@@ -146,11 +148,38 @@ class Printer:
 
 
 class CPrinter(Printer):
+    """C99. Integer powers up to MAX_INT_POWER and half-integer powers use multiplications and sqrt
+    (helpers in C_HELPERS) instead of pow(): exact for integers, within an ulp or two for halves."""
+
+    MAX_INT_POWER = 8
+
+    def pow(self, e: sp.Pow) -> str:
+        b, x = e.base, e.exp
+        k = 2 * x
+        if x.is_Rational and k.is_Integer and abs(x) <= self.MAX_INT_POWER and x not in (0, 1, -1, sp.S.Half):
+            neg = x < 0
+            whole, half = divmod(int(abs(k)), 2)
+            parts = []
+            if whole:
+                parts.append("(" + "*".join([b.name] * whole) + ")" if isinstance(b, sp.Symbol) and whole <= 4
+                             else f"p{whole}({self.print(b)})" if whole > 1 else self.factor(b))
+            if half:
+                parts.append(f"sqrt({self.print(b)})")
+            text = "*".join(parts)
+            return f"1.0/({text})" if neg else f"({text})"
+        return super().pow(e)
+
     functions = {
         sp.sin: "sin", sp.cos: "cos", sp.tan: "tan", sp.asin: "asin", sp.acos: "acos", sp.atan: "atan",
         sp.atan2: "atan2", sp.exp: "exp", sp.log: "log", sp.sinh: "sinh", sp.cosh: "cosh", sp.tanh: "tanh",
         sp.Abs: "fabs", sp.Max: "fmax", sp.Min: "fmin",
     }
+
+
+C_HELPERS = "\n".join(
+    f"static inline double p{n}(double x) {{ return {'*'.join(['x'] * n)}; }}"
+    for n in range(2, CPrinter.MAX_INT_POWER + 1)
+)
 
 
 class CasadiPrinter(Printer):

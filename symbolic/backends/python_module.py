@@ -25,6 +25,42 @@ def _method(low: Lowered, model: Model) -> list[str]:
     return [f"    def {s.name}({params}):", *doc, f"        return self._{s.name}({call})", ""]
 
 
+def _spec(lowered: list[Lowered], name: str):
+    return next(low.spec for low in lowered if low.spec.name == name)
+
+
+def _fast(low: Lowered) -> list[str]:
+    """A loop-free closure with the public signature over the C function's preallocated buffers."""
+    s = low.spec
+    names = [a.name for a in s.args]
+    plain = [n for n in names if n != "tau_ext"]
+    params = ", ".join(plain + ["p=None"] + (["tau_ext=0.0"] if "tau_ext" in names else []))
+    lines = [
+        f"def _c_{s.name}(f):",
+        "    fn, nominal, run, coerce, finish, nd = f.fn, f.nominal_args, f.run, f.coerce, f.finish, _ndarray",
+        f"    {', '.join(f'b_{n}' for n in names)}, = f.bufs",
+        f"    {', '.join(f's_{n}' for n in names)}, = ({', '.join(f'b_{n}.shape' for n in names)},)",
+        "",
+        f"    def {s.name}({params}):",
+    ]
+    for i, n in enumerate(names):
+        if n == "tau_ext":
+            lines += [f"        if type({n}) is float:", f"            b_{n}[0] = {n}"]
+        else:
+            lines += [f"        if type({n}) is nd and {n}.shape == s_{n}:", f"            b_{n}[:] = {n}"]
+        lines += ["        else:", f"            b_{n}[:] = coerce({i}, {n})"]
+    lines += [
+        "        if p is None and not fn(*nominal):",
+        "            return finish()",
+        "        return run(p)",
+        "",
+        f"    return {s.name}",
+        "",
+        "",
+    ]
+    return lines
+
+
 def emit_wrapper(model: Model, d: Derivation, lowered: list[Lowered], banner: str, input_hash: str) -> str:
     state = model.state_names()
     sigs = []
@@ -53,6 +89,8 @@ def emit_wrapper(model: Model, d: Derivation, lowered: list[Lowered], banner: st
         "",
         "import sys as _sys",
         "",
+        "from numpy import ndarray as _ndarray",
+        "",
         "from .. import _support",
         "from .._support import CheckError, EvaluationError, ModelInputError  # noqa: F401",
         "",
@@ -65,6 +103,8 @@ def emit_wrapper(model: Model, d: Derivation, lowered: list[Lowered], banner: st
         f"OUTPUT = {tuple(o for o, _ in model.outputs)!r}",
         f"RELATIVE_DEGREES = {d.relative_degrees!r}",
         f"COORDINATES = {d.coordinate_names!r}",
+        f"REFERENCE = {tuple(s.name for s in _spec(lowered, 'fbl_tracking').args[1].symbols)!r}",
+        f"GAINS = {tuple(s.name for s in _spec(lowered, 'fbl_tracking').args[2].symbols)!r}",
         f"FLEXIBILITY = {tuple(k for k, _ in model.flexibility)!r}",
         f"NOMINAL_STATE = {tuple(model.nominal_state)!r}",
         "# Sampling box: q, deflections phi (motor angle theta = q - phi), theta_c, velocities.",
@@ -88,7 +128,13 @@ def emit_wrapper(model: Model, d: Derivation, lowered: list[Lowered], banner: st
     ]
     for low in lowered:
         lines += _method(low, model)
+    lines += ["", ""]
+    for low in lowered:
+        lines += _fast(low)
     lines += [
+        "# Fast paths bound on the C backend: same arguments, checks and errors as the methods above.",
+        "FAST = {" + ", ".join(f"{low.spec.name!r}: _c_{low.spec.name}" for low in lowered) + "}",
+        "",
         "",
         'def load(backend: str = "c") -> Functions:',
         '    """Compiled C functions (default; falls back to casadi without a C compiler) or casadi ones."""',

@@ -9,6 +9,8 @@ from .control import fbl_law
 from .lie import Derivation, derive
 from .spec import Arg, Check, FunctionSpec
 
+MAX_SUBSTEPS = 16  # RK4 substeps per rk4() call; casadi unrolls this many
+
 
 def model_functions(model: Model, d: Derivation | None = None) -> list[FunctionSpec]:
     d = derive(model) if d is None else d
@@ -28,6 +30,23 @@ def model_functions(model: Model, d: Derivation | None = None) -> list[FunctionS
     hess = sp.Matrix([[sp.diff(sigma, a, b) for b in pos] for a in pos])
     flex_names = ", ".join(k for k, _ in model.flexibility)
 
+    # Tracking (6.15): ref = (q_d, ..., q_d^[4][, sigma_d, dsigma_d, ddsigma_d]), gains k_i on (ref_i - z_i)
+    # in z order (k_q0, k_q1, k_q2, k_q3[, k_s0, k_s1]); v_j = y_dj^[r_j] + sum_i k_i (ref_i - z_i).
+    ref_names, gain_names, v_track, i = [], [], [], 0
+    ref = []
+    for (o, _), r in zip(model.outputs, d.relative_degrees):
+        rs = [sp.Symbol(f"{'d' * k}{o}_d") for k in range(r + 1)]
+        ks = [sp.Symbol(f"k_{o}{k}") for k in range(r)]
+        ref += rs
+        ref_names += [s.name for s in rs]
+        gain_names += [s.name for s in ks]
+        v_track.append(rs[r] + sum(k * (rs[j] - d.coordinates[i + j]) for j, k in enumerate(ks)))
+        i += r
+    gains = tuple(sp.Symbol(g) for g in gain_names)
+    u_track, _ = fbl_law(d, tuple(v_track))
+    R = Arg("ref", tuple(ref), f"reference and derivatives ({', '.join(ref_names)})")
+    Kg = Arg("gains", gains, f"gains ({', '.join(gain_names)}) on (ref_i - z_i)")
+
     specs = [
         FunctionSpec("dynamics", "x' = f(x) + G(x) u + e tau_ext (thesis ch. 3 model)", (X, U, T), "dx",
                      model.dynamics(), (n,), "state derivative"),
@@ -42,6 +61,9 @@ def model_functions(model: Model, d: Derivation | None = None) -> list[FunctionS
         FunctionSpec("fbl", "feedback linearization u = A(x)^-1 (v - b(x)) (6.3, 6.9, 6.12)", (X, V), "u",
                      u_fbl, (m,), f"motor torques ({', '.join(s.name for s in model.inputs)}) [N m]",
                      (Check(margin, "decoupling matrix A(x) is singular (or numerically so) at this state"),)),
+        FunctionSpec("fbl_tracking", "tracking controller: fbl (6.9) with v from the linear law (6.15)", (X, R, Kg),
+                     "u", u_track, (m,), f"motor torques ({', '.join(s.name for s in model.inputs)}) [N m]",
+                     (Check(margin, "decoupling matrix A(x) is singular (or numerically so) at this state"),)),
         FunctionSpec("stiffness", "device stiffness sigma(x) (3.4, 3.10, 3.14)", (X,), "sigma",
                      sp.Matrix([sigma]), (), "device stiffness [N m/rad]"),
         FunctionSpec("stiffness_gradient", "partial derivatives of sigma w.r.t. the positions", (X,), "dsigma",
@@ -52,6 +74,11 @@ def model_functions(model: Model, d: Derivation | None = None) -> list[FunctionS
                      "tau_e", sp.Matrix([e for _, e in model.flexibility]), (len(model.flexibility),),
                      f"({flex_names}) [N m]"),
     ]
+    step = Arg("step", (sp.Symbol("h"), sp.Symbol("substeps")), f"(h [s], substeps in 1..{MAX_SUBSTEPS})")
+    specs.append(FunctionSpec(
+        "rk4", "fixed-step RK4 of the dynamics over substeps steps of size h, u and tau_ext held", (X, U, step, T),
+        "x_next", sp.Matrix(model.state), (n,), "state after substeps * h seconds",
+        (Check(sp.S.One, f"step must be (h > 0, integer substeps in 1..{MAX_SUBSTEPS})"),), template="rk4"))
     if model.potential is not None:
         specs.append(FunctionSpec("energy", "kinetic and potential (elastic + gravity) energy", (X,), "energy",
                                   sp.Matrix([model.kinetic, model.potential]), (2,), "(kinetic, potential) [J]"))

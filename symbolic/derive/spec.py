@@ -32,3 +32,6 @@ class FunctionSpec:
     shape: tuple[int, ...]  # () scalar, (k,) vector, (r, c) matrix, as numpy returns it
     out_doc: str
     checks: tuple[Check, ...] = ()
+    # None: `out` is emitted from its expressions. "rk4": each backend emits its integration loop over
+    # the model's dynamics instead (out then only documents the result's layout).
+    template: str | None = None

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from conftest import call_single, gen_module, random_args, reference, rel_err, specs
+from generated._support import CheckError
 from symbolic import models
 
 N = 120
@@ -25,6 +26,8 @@ def test_every_function_matches_sympy(model_name, backend):
     model = models.get(model_name)
     assert set(mod.FUNCTIONS) == set(specs(model_name))
     for k, (fname, spec) in enumerate(specs(model_name).items()):
+        if spec.template:  # rk4: checked against a numpy RK4 below
+            continue
         for p in (None, _perturbed(mod, k)):
             arrays = random_args(mod, spec, N, seed=100 + k)
             pvec = fns.param_vector(p)
@@ -44,5 +47,29 @@ def test_c_and_casadi_agree_bitwise_close(model_name):
     c, k = mod.load("c"), mod.load("casadi")
     for fname, spec in specs(model_name).items():
         arrays = random_args(mod, spec, 50, seed=7)
+        if fname == "rk4":
+            arrays[2] = np.tile([1e-3, 3.0], (50, 1))
         a, b = c.batch(fname, *arrays).reshape(50, -1), k.batch(fname, *arrays).reshape(50, -1)
         assert rel_err(a, b) <= 1e-13, fname
+
+
+@pytest.mark.parametrize("backend", ["c", "casadi"])
+def test_rk4_equals_numpy_rk4_on_dynamics(model_name, backend):
+    mod = gen_module(model_name)
+    f = mod.load(backend)
+    rng = np.random.default_rng(1)
+    for x in mod.sample_states(10, seed=3):
+        u, ext, h = rng.uniform(-1, 1, len(mod.INPUT)), float(rng.uniform(-1, 1)), 2e-4
+        y = x.copy()
+        for _ in range(3):
+            k1 = f.dynamics(y, u, tau_ext=ext)
+            k2 = f.dynamics(y + h / 2 * k1, u, tau_ext=ext)
+            k3 = f.dynamics(y + h / 2 * k2, u, tau_ext=ext)
+            k4 = f.dynamics(y + h * k3, u, tau_ext=ext)
+            y = y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        got = f.rk4(x, u, np.array([h, 3.0]), tau_ext=ext)
+        assert rel_err(got, y) <= 1e-13
+    x = mod.sample_states(1)[0]
+    for bad in ([0.0, 1.0], [1e-3, 0.0], [1e-3, 1.5], [1e-3, 17.0]):
+        with pytest.raises(CheckError, match="step must be"):
+            f.rk4(x, np.zeros(len(mod.INPUT)), np.array(bad))

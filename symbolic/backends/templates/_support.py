@@ -21,7 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-CFLAGS = ("-O2", "-std=c99", "-fPIC", "-shared")
+# -fno-math-errno lets sqrt inline; the generated code reports non-finite results itself, not via errno.
+CFLAGS = ("-O2", "-std=c99", "-fPIC", "-shared", "-fno-math-errno")
 BUILD_DIR_ENV = "COMPLIANT_BUILD_DIR"
 
 
@@ -35,6 +36,21 @@ class EvaluationError(FloatingPointError):
 
 class CheckError(EvaluationError):
     """A validity check of a generated function failed (e.g. singular decoupling matrix)."""
+
+
+class RolloutError(EvaluationError):
+    """A compiled rollout stopped: .step is the failing control period, .result the partial arrays."""
+
+    def __init__(self, message: str, step: int, result: "Rollout") -> None:
+        super().__init__(message)
+        self.step, self.result = step, result
+
+
+@dataclass(frozen=True)
+class Rollout:
+    states: "np.ndarray"  # (n + 1, nx), NaN after a failure
+    inputs: "np.ndarray"  # (n, nu)
+    saturated: "np.ndarray"  # (n,) bit j: input j was clipped in that period
 
 
 class CompilerNotFound(RuntimeError):
@@ -190,6 +206,7 @@ class _CFunction(_Function):
         self.ptrs = [b.ctypes.data for b in self.bufs]
         self.out_ptr = self.out.ctypes.data
         self.nominal_args = (*self.ptrs, owner.parameters.nominal.ctypes.data, self.out_ptr)
+        self.finish = self.out.reshape(sig.shape).copy if sig.shape else self.out.item
 
     def __call__(self, *args, p=None):
         bufs = self.bufs
@@ -201,73 +218,16 @@ class _CFunction(_Function):
                 buf[0] = a
             else:
                 buf[:] = self.coerce(i, a)
-        return self._run(p)
+        return self.run(p)
 
-    def _run(self, p):
+    def run(self, p):
         if p is None:
             status = self.fn(*self.nominal_args)
         else:
             status = self.fn(*self.ptrs, self.owner.parameters.vector(p).ctypes.data, self.out_ptr)
         if status:
             raise self.failure(status, [b.copy() for b in self.bufs], p, self.out)
-        return float(self.out[0]) if not self.sig.shape else self.out.reshape(self.sig.shape).copy()
-
-    def fast(self):
-        """A loop-free closure with the public signature for functions of one or two arguments (plus
-        tau_ext): the per-call cost matters in a 1 kHz loop. Same checks, same errors."""
-        names = [n for n, _ in self.sig.args]
-        ext = names[-1] == "tau_ext"
-        plain = len(names) - ext
-        if plain not in (1, 2) or "tau_ext" in names[:plain]:
-            return None
-        fn, nominal, run, coerce, ndarray = self.fn, self.nominal_args, self._run, self.coerce, np.ndarray
-        finish = self.out.reshape(self.sig.shape).copy if self.sig.shape else self.out.item
-        b0, b1, b2 = (self.bufs + [None, None])[:3]
-        s0, s1 = b0.shape, (b1.shape if b1 is not None else None)
-
-        def put(i, buf, shape, a):
-            if type(a) is ndarray and a.shape == shape:
-                buf[:] = a
-            else:
-                buf[:] = coerce(i, a)
-
-        if plain == 1 and not ext:
-            def call1(x, p=None):
-                if type(x) is ndarray and x.shape == s0:
-                    b0[:] = x
-                else:
-                    b0[:] = coerce(0, x)
-                if p is None and not fn(*nominal):
-                    return finish()
-                return run(p)
-            return call1
-        if plain == 2 and not ext:
-            def call2(x, v, p=None):
-                if type(x) is ndarray and x.shape == s0:
-                    b0[:] = x
-                else:
-                    b0[:] = coerce(0, x)
-                if type(v) is ndarray and v.shape == s1:
-                    b1[:] = v
-                else:
-                    b1[:] = coerce(1, v)
-                if p is None and not fn(*nominal):
-                    return finish()
-                return run(p)
-            return call2
-        if plain == 2:
-            def call2_ext(x, u, p=None, tau_ext=0.0):
-                put(0, b0, s0, x)
-                put(1, b1, s1, u)
-                if type(tau_ext) is float:
-                    b2[0] = tau_ext
-                else:
-                    b2[:] = coerce(2, tau_ext)
-                if p is None and not fn(*nominal):
-                    return finish()
-                return run(p)
-            return call2_ext
-        return None
+        return self.finish()
 
     def batch(self, *arrays, p=None) -> np.ndarray:
         rows = [self.coerce_rows(i, a) for i, a in enumerate(arrays)]
@@ -434,6 +394,9 @@ class ModelFunctions:
         if backend == "c":
             lib = load_library(module)
             fns = {n: _CFunction(self, s, lib) for n, s in module.FUNCTIONS.items()}
+            self._rollout_fn = getattr(lib, f"{module.MODEL}_rollout")
+            self._rollout_fn.restype = ctypes.c_int
+            self._rollout_fn.argtypes = [ctypes.c_long] + [ctypes.c_void_p] * 10
         else:
             import importlib
 
@@ -442,9 +405,47 @@ class ModelFunctions:
         self._functions = fns
         for n, f in fns.items():
             setattr(self, "_" + n, f)
-            fast = f.fast() if backend == "c" else None
-            if fast is not None:  # the class method documents the call; this is its fast path
-                setattr(self, n, fast)
+            if backend == "c":  # the class method documents the call; FAST holds its fast path
+                setattr(self, n, module.FAST[n](f))
+
+    def rollout(self, x0, ref, gains, step, umax=None, p=None) -> "Rollout":
+        """The tracking controller (fbl_tracking, held over each period) on the model, looped in C.
+
+        ref: (n, len(REFERENCE)) reference row per control period; gains: (len(GAINS),);
+        step: (h, substeps) of the plant RK4 per period; umax: (len(INPUT),) torque limits (<= 0: none).
+        Returns X (n + 1, nx), U (n, nu) and the saturation flags; raises RolloutError (with the partial
+        arrays) where the controller or the plant fails.
+        """
+        if self.backend != "c":
+            raise ModelInputError(f"model {self.model}: rollout() runs in C; load the model with backend 'c'")
+        mod = self.module
+        nx, nu = len(mod.STATE), len(mod.INPUT)
+        x0 = self._fbl_tracking.coerce(0, x0).copy()
+        ref = np.ascontiguousarray(ref, dtype=float)
+        if ref.ndim != 2 or ref.shape[1] != len(mod.REFERENCE):
+            raise ModelInputError(
+                f"{self.model}.rollout: ref must have shape (n, {len(mod.REFERENCE)}), columns "
+                f"({', '.join(mod.REFERENCE)}); got {ref.shape}"
+            )
+        gains = self._fbl_tracking.coerce(2, gains).copy()
+        step = self._rk4.coerce(2, step).copy()
+        umax = np.zeros(nu) if umax is None else np.ascontiguousarray(np.broadcast_to(umax, (nu,)), dtype=float)
+        pv = self.parameters.vector(p)
+        n = ref.shape[0]
+        X, U = np.full((n + 1, nx), np.nan), np.full((n, nu), np.nan)
+        sat, fail = np.zeros(n, dtype=np.int32), np.zeros(2, dtype=np.int_)
+        fn = self._rollout_fn
+        status = fn(n, x0.ctypes.data, ref.ctypes.data, gains.ctypes.data, step.ctypes.data, umax.ctypes.data,
+                    pv.ctypes.data, X.ctypes.data, U.ctypes.data, sat.ctypes.data, fail.ctypes.data)
+        result = Rollout(X, U, sat)
+        if status:
+            k, stage = int(fail[0]), int(fail[1])
+            func = self._rk4 if stage else self._fbl_tracking
+            args = [X[k], U[k], step, np.zeros(1)] if stage else [X[k], ref[k], gains]
+            err = func.failure(status, args, p, None)
+            raise RolloutError(f"{self.model}.rollout: period {k} ({'plant' if stage else 'controller'}): {err}",
+                               k, result)
+        return result
 
     def param_vector(self, p: dict | None = None) -> np.ndarray:
         """The parameter vector (PARAMS order) for p; pass it as p to skip the dict lookup per call."""
