@@ -81,6 +81,7 @@ def model_fingerprint(model: Model) -> str:
         "nominal_state": [repr(v) for v in model.nominal_state],
         "domain": {k: [repr(a), repr(b)] for k, (a, b) in sorted(model.domain.items())},
         "deflections": dict(sorted(model.deflections.items())),
+        "limits": [[k, s(v)] for k, v in model.limits],
     }
     return json.dumps(data, sort_keys=True)
 

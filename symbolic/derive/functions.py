@@ -74,6 +74,11 @@ def model_functions(model: Model, d: Derivation | None = None) -> list[FunctionS
                      "tau_e", sp.Matrix([e for _, e in model.flexibility]), (len(model.flexibility),),
                      f"({flex_names}) [N m]"),
     ]
+    if model.limits:
+        specs.append(FunctionSpec(
+            "range_margin", "margins to the mechanical range: all > 0 inside", (X,), "margin",
+            sp.Matrix([e for _, e in model.limits]), (len(model.limits),),
+            "; ".join(text for text, _ in model.limits)))
     step = Arg("step", (sp.Symbol("h"), sp.Symbol("substeps")), f"(h [s], substeps in 1..{MAX_SUBSTEPS})")
     specs.append(FunctionSpec(
         "rk4", "fixed-step RK4 of the dynamics over substeps steps of size h, u and tau_ext held", (X, U, step, T),

@@ -33,6 +33,7 @@ def antagonistic(
     motors: tuple[tuple[str, str], tuple[str, str]] = (("B", "D_theta"), ("B", "D_theta")),
     gravity: sp.Expr | None = None,
     preload: float = 0.5,
+    limits: tuple[tuple[str, sp.Expr], ...] = (),
     description: str = "",
     domain: Mapping[str, tuple[float, float]] | None = None,
 ) -> Model:
@@ -43,7 +44,8 @@ def antagonistic(
     State (q, theta1, theta2, dq, dtheta1, dtheta2), inputs (tau1, tau2), outputs (q, sigma) with the
     device stiffness sigma = d tau_e1/d phi1 + d tau_e2/d phi2 (3.10). `motors` names the inertia and
     damping parameters of each motor (shared by default). `preload` sets the nominal state
-    phi1 = -phi2 = preload, away from theta1 = theta2 where A(x) is singular (6.9).
+    phi1 = -phi2 = preload, away from theta1 = theta2 where A(x) is singular (6.9). `limits` are
+    (description, margin(phi)) pairs, margin > 0 inside the mechanical range of each transmission.
     """
     P = make_params(name, params)
     motor_names = tuple(n for pair in motors for n in pair)
@@ -90,6 +92,7 @@ def antagonistic(
                 "dtheta1": (-2.0, 2.0), "dtheta2": (-2.0, 2.0)}
         ),
         deflections={"phi1": "theta1", "phi2": "theta2"},
+        limits=tuple((f"{text} (phi{i})", expr.subs(PHI, ph)) for text, expr in limits for i, ph in enumerate(phis, 1)),
     )
 
 
@@ -137,6 +140,8 @@ def vsa2() -> Model:
         ],
         potential=k * beta**2,
         preload=0.8,
+        limits=(("|phi| < phi_max = 2 asin(L/R), the four-bar stop (4.1)",
+                 2 * sp.asin(1 / R_over_L) - sp.Abs(PHI)),),
         description="VSA-II, antagonistic four-bar VSA (thesis 4.1-4.6)",
         # Mechanical stop |phi_i| < phi_max = 2 asin(L/R) = 1.2165 rad; sample pre-loaded states inside.
         domain={"q": (-3.0, 3.0), "phi1": (0.3, 1.1), "phi2": (-1.1, -0.3), "dq": (-2.0, 2.0),

@@ -63,6 +63,8 @@ class Model:
     nominal_state: tuple[float, ...]  # a regular state: A(x) must be invertible there
     domain: Mapping[str, tuple[float, float]]  # sampling box over q, deflections, theta_c, velocities
     deflections: Mapping[str, str] = field(default_factory=dict)  # deflection name -> motor state
+    # Mechanical range: (description, margin(x)) with margin > 0 inside, e.g. a VSA-II four-bar stop.
+    limits: tuple[tuple[str, sp.Expr], ...] = ()
 
     @property
     def param_symbols(self) -> tuple[sp.Symbol, ...]:

@@ -30,6 +30,7 @@ def serial(
     potential: sp.Expr | None = None,
     psi_e: sp.Expr | None = None,
     gravity: sp.Expr | None = None,
+    limits: tuple[tuple[str, sp.Expr], ...] = (),
     description: str = "",
     domain: Mapping[str, tuple[float, float]] | None = None,
 ) -> Model:
@@ -40,6 +41,7 @@ def serial(
     with tau_e = dU/dphi and psi_e = dU/dtheta_c. Given tau_e alone, U = int_0^phi tau_e dphi is
     integrated to get psi_e; pass psi_e= where sympy cannot. State (q, theta, theta_c, dq, dtheta,
     dtheta_c), inputs (tau, tau_c), outputs (q, sigma) with sigma = d tau_e / d phi (3.14).
+    `limits`: (description, margin(theta_c, phi)) pairs, margin > 0 inside the mechanical range.
     """
     P = make_params(name, params)
     require_params(
@@ -92,6 +94,7 @@ def serial(
                 "dtheta": (-2.0, 2.0), "dtheta_c": (-2.0, 2.0)}
         ),
         deflections={"phi": "theta"},
+        limits=tuple((text, sp.sympify(expr).subs(sub)) for text, expr in limits),
     )
 
 
@@ -121,6 +124,8 @@ def awas() -> Model:
             Parameter("g0", 9.81, "m/s^2", "T", "gravity acceleration; set 0 for a gravity-free twin"),
         ],
         potential=k_s * r**2 * sp.sin(PHI) ** 2,
+        limits=(("lever r = r_0 - b theta_c > 0 (4.7)", r),
+                ("|phi| < pi/4, where sigma > 0 (4.9)", sp.pi / 4 - sp.Abs(PHI))),
         description="AwAS, serial VSA with a lever of adjustable length (thesis 4.2, 4.7-4.11)",
         # Lever r in (30 mm, 100 mm): theta_c in (0, 0.07 / b); |phi| < pi/4 keeps sigma > 0.
         domain={"q": (-3.0, 3.0), "phi": (-0.3, 0.3), "theta_c": (0.0, 0.07 / lead), "dq": (-2.0, 2.0),

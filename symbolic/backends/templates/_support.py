@@ -207,6 +207,7 @@ class _CFunction(_Function):
         self.out_ptr = self.out.ctypes.data
         self.nominal_args = (*self.ptrs, owner.parameters.nominal.ctypes.data, self.out_ptr)
         self.finish = self.out.reshape(sig.shape).copy if sig.shape else self.out.item
+        self.last_p, self.last_args = None, ()
 
     def __call__(self, *args, p=None):
         bufs = self.bufs
@@ -223,8 +224,14 @@ class _CFunction(_Function):
     def run(self, p):
         if p is None:
             status = self.fn(*self.nominal_args)
+        elif p is self.last_p:  # same parameter array as last call: reuse its pointer (it is read live)
+            status = self.fn(*self.last_args)
         else:
-            status = self.fn(*self.ptrs, self.owner.parameters.vector(p).ctypes.data, self.out_ptr)
+            pv = self.owner.parameters.vector(p)
+            args = (*self.ptrs, pv.ctypes.data, self.out_ptr)
+            if type(p) is np.ndarray:
+                self.last_p, self.last_args = p, args
+            status = self.fn(*args)
         if status:
             raise self.failure(status, [b.copy() for b in self.bufs], p, self.out)
         return self.finish()

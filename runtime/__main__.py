@@ -1,0 +1,54 @@
+"""python -m runtime list | run NAME [NAME ...] [--out DIR] [--no-plots] | demo [--out DIR]"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from .scenarios import DEMO, SCENARIOS, run
+from .simulate import SimulationError
+
+
+def _print(name: str, m: dict, folder) -> None:
+    keys = [k for k in ("q_error_max_rad", "q_error_final_rad", "sigma_rel_error_max", "sigma_rel_error_final",
+                        "det_A_min_abs", "wall_time_s") if k in m]
+    print(f"{name}: {m['description'].strip()}")
+    for k in keys:
+        print(f"  {k:24} {m[k]:.3e}")
+    print(f"  {'torque_max_Nm':24} {json.dumps({k: round(v, 6) for k, v in m['torque_max_Nm'].items()})}")
+    print(f"  outputs in {folder}/ (trajectory.csv, metrics.json{', plots' if 'plots' in m else ''})")
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m runtime", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    sub.add_parser("list", help="list the scenarios")
+    r = sub.add_parser("run", help="run scenarios")
+    r.add_argument("names", nargs="+")
+    d = sub.add_parser("demo", help=f"run the demo scenarios ({', '.join(DEMO)})")
+    for p in (r, d):
+        p.add_argument("--out", default="out", help="output directory (default: out/)")
+        p.add_argument("--no-plots", action="store_true")
+    args = parser.parse_args(argv)
+    if args.command == "list":
+        for name, s in SCENARIOS.items():
+            print(f"{name:22} {s.description.strip()}")
+        return 0
+    names = DEMO if args.command == "demo" else args.names
+    unknown = [n for n in names if n not in SCENARIOS]
+    if unknown:
+        print(f"unknown scenario(s) {', '.join(unknown)}; scenarios: {', '.join(SCENARIOS)}", file=sys.stderr)
+        return 2
+    for name in names:
+        try:
+            _, m, folder = run(name, args.out, plots=not args.no_plots)
+        except SimulationError as exc:
+            print(f"{name}: {exc}", file=sys.stderr)
+            return 1
+        _print(name, m, folder)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,175 @@
+"""Feedback-linearizing tracking (6.9 with 6.15), gains from poles, and states matched to a reference."""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+from scipy import optimize
+
+from .references import Reference, ReferenceError
+
+
+def poles_to_gains(poles: Sequence[complex]) -> np.ndarray:
+    """Gains (k_0, ..., k_{r-1}) with s^r + k_{r-1} s^{r-1} + ... + k_0 = prod (s - pole) (6.15).
+
+    (-1, -1, -10, -10) -> (100, 220, 141, 22); the thesis lists them from k_3 down to k_0.
+    """
+    poles = np.asarray(poles, dtype=complex)
+    if poles.size == 0 or np.any(poles.real >= 0):
+        raise ValueError(f"closed-loop poles must all have negative real part (Hurwitz), got {poles.tolist()}")
+    coeffs = np.poly(poles)
+    if np.abs(coeffs.imag).max() > 1e-9 * np.abs(coeffs).max():
+        raise ValueError(f"complex poles must come in conjugate pairs, got {poles.tolist()}")
+    return coeffs.real[1:][::-1].copy()
+
+
+def stiffness_range(fns, p=None, n: int = 61) -> tuple[float, float]:
+    """(min, max) device stiffness over a grid of deflections (and theta_c): the sampling box widened by
+    its width on each side, zero deflection included, inside the mechanical range (range_margin > 0)."""
+    mod = fns.module
+    axes = {}
+    for key, (lo, hi) in mod.DOMAIN.items():
+        if key in mod.DEFLECTIONS or key == "theta_c":
+            w = hi - lo
+            axes[key] = np.unique(np.concatenate([np.linspace(lo - w, hi + w, n), [0.0]]))
+    grids = np.meshgrid(*axes.values(), indexing="ij")
+    pts = {k: g.ravel() for k, g in zip(axes, grids)}
+    X = np.zeros((grids[0].size, len(mod.STATE)))
+    for phi, motor in mod.DEFLECTIONS.items():
+        X[:, mod.STATE.index(motor)] = -pts[phi]  # q = 0, theta = -phi
+    if "theta_c" in pts:
+        X[:, mod.STATE.index("theta_c")] = pts["theta_c"]
+    if "range_margin" in mod.FUNCTIONS:
+        X = X[np.all(fns.batch("range_margin", X, p=p) > 0, axis=1)]
+    sig = fns.batch("stiffness", X, p=p)
+    return float(sig.min()), float(sig.max())
+
+
+class FeedbackLinearization:
+    """u = fbl_tracking(x, ref(t), gains): feedback linearization (6.9) with the linear law (6.15).
+
+    position: q_d (C^4); stiffness: sigma_d (C^2), for VSAs only. Gains in the order of the model's
+    GAINS (k_q0..k_q3[, k_sigma0, k_sigma1]), from poles unless given directly.
+    """
+
+    def __init__(
+        self,
+        fns,
+        position: Reference,
+        stiffness: Reference | None = None,
+        *,
+        position_poles: Sequence[complex] = (-1, -1, -10, -10),
+        stiffness_poles: Sequence[complex] = (-10, -10),
+        position_gains: Sequence[float] | None = None,
+        stiffness_gains: Sequence[float] | None = None,
+        p=None,
+    ) -> None:
+        mod = fns.module
+        self.fns, self.model = fns, mod.MODEL
+        self.p = None if p is None else fns.param_vector(p)
+        degrees = mod.RELATIVE_DEGREES
+        position.require(degrees[0], f"{mod.MODEL}: position reference q_d")
+        self.references = [position]
+        kq = np.asarray(position_gains if position_gains is not None else poles_to_gains(position_poles), float)
+        gains = [kq]
+        if len(degrees) > 1:
+            if stiffness is None:
+                raise ReferenceError(f"{mod.MODEL} is a VSA: give a stiffness reference sigma_d (C^2) as well")
+            stiffness.require(degrees[1], f"{mod.MODEL}: stiffness reference sigma_d")
+            self.references.append(stiffness)
+            ks = stiffness_gains if stiffness_gains is not None else poles_to_gains(stiffness_poles)
+            gains.append(np.asarray(ks, float))
+        elif stiffness is not None:
+            raise ReferenceError(f"{mod.MODEL} is a SAFT: its stiffness is not controlled; drop the stiffness reference")
+        for g, r, what in zip(gains, degrees, ("position", "stiffness")):
+            if g.shape != (r,):
+                raise ValueError(f"{mod.MODEL}: {what} gains must be {r} values (k_0..k_{r - 1}), got {g.tolist()}")
+        self.gains = np.concatenate(gains)
+        self.degrees = degrees
+
+    def reference(self, t) -> np.ndarray:
+        """The ref vector (REFERENCE order) at t: shape (nref,), or (len(t), nref) for an array."""
+        rows = [r.derivatives(t, k) for r, k in zip(self.references, self.degrees)]
+        out = np.concatenate(rows, axis=0)
+        return out.T.copy() if out.ndim == 2 else out
+
+    def validate(self, times: np.ndarray) -> None:
+        """Reject, before a run, references that are not smooth or ask for an infeasible stiffness."""
+        what = ("position reference q_d", "stiffness reference sigma_d")
+        for r, k, w in zip(self.references, self.degrees, what):
+            r.check_consistent(times, k, f"{self.model}: {w}")
+        if len(self.references) > 1:
+            lo, hi = stiffness_range(self.fns, self.p)
+            sig = self.references[1].derivatives(times, 0)[0]
+            bad = np.flatnonzero((sig <= lo) | (sig >= hi))
+            if bad.size:
+                i = int(bad[0])
+                raise ReferenceError(
+                    f"{self.model}: sigma_d({times[i]:.4g} s) = {sig[i]:.6g} N m/rad is outside the stiffness the "
+                    f"device can reach, ({lo:.6g}, {hi:.6g}) N m/rad over its mechanical range; at the minimum "
+                    f"an antagonistic device has theta1 = theta2, where A(x) is singular. Keep sigma_d inside."
+                )
+
+    def __call__(self, t: float, x) -> np.ndarray:
+        return self.fns.fbl_tracking(x, self.reference(t), self.gains, p=self.p)
+
+    def law(self, times: np.ndarray):
+        """A sampled-time law u_k = law(k, x) with the references tabulated at `times` once."""
+        table = self.reference(np.asarray(times, dtype=float))
+        track, gains, p = self.fns.fbl_tracking, self.gains, self.p
+        return (lambda k, x: track(x, table[k], gains, p)), table
+
+
+def state_from_coordinates(fns, z, guess=None, p=None) -> np.ndarray:
+    """The state x with linearizing_coordinates(x) = z (q, dq, ddq, dddq[, sigma, dsigma]).
+
+    Newton-type solve (scipy hybr) from `guess` or from the nominal deflections (antagonistic devices
+    keep their pre-load sign, theta1 != theta2), then from the sampling-box centre.
+    """
+    mod = fns.module
+    z = np.asarray(z, dtype=float)
+    pv = fns.param_vector(p)
+    guesses = [np.asarray(guess, float)] if guess is not None else []
+    for theta_c in (mod.NOMINAL_STATE[mod.STATE.index("theta_c")],
+                    sum(mod.DOMAIN["theta_c"]) / 2) if "theta_c" in mod.STATE else (None,):
+        g = np.array(mod.NOMINAL_STATE, dtype=float)
+        npos = len(g) // 2
+        g[npos:] = z[1]
+        for motor in mod.DEFLECTIONS.values():
+            i = mod.STATE.index(motor)
+            g[i] = z[0] + (mod.NOMINAL_STATE[i] - mod.NOMINAL_STATE[0])
+        if theta_c is not None:
+            g[mod.STATE.index("theta_c")], g[mod.STATE.index("dtheta_c")] = theta_c, 0.0
+        g[0] = z[0]
+        guesses.append(g)
+
+    def residual(x):
+        try:
+            return fns.linearizing_coordinates(x, p=pv) - z
+        except FloatingPointError:
+            return np.full(len(z), 1e6)
+
+    best = None
+    for g in guesses:
+        sol = optimize.root(residual, g, method="hybr", options={"xtol": 1e-15})
+        err = np.abs(residual(sol.x)).max()
+        if best is None or err < best[1]:
+            best = (sol.x, err)
+        if err <= 1e-10 * max(1.0, np.abs(z).max()):
+            return sol.x
+    raise ValueError(
+        f"{mod.MODEL}: no state with linearizing coordinates z = {z.tolist()} found (best residual "
+        f"{best[1]:.3g}); the target may be outside the device's range (e.g. a stiffness it cannot reach)"
+    )
+
+
+def matched_state(controller: FeedbackLinearization, t: float = 0.0, offset=None) -> np.ndarray:
+    """The state whose linearizing coordinates equal the reference at t (plus `offset`, in z order)."""
+    ref = controller.reference(t)
+    keep, i = [], 0
+    for r in controller.degrees:
+        keep += list(range(i, i + r))  # drop the top derivative of each output (it is v, not a state)
+        i += r + 1
+    z = ref[keep] + (0.0 if offset is None else np.asarray(offset, dtype=float))
+    return state_from_coordinates(controller.fns, z, p=controller.p)

@@ -1,0 +1,137 @@
+"""The thesis' feedback-linearization scenarios (Sect. 6.6) and their outputs: CSV, PNG plots, JSON metrics.
+
+Each scenario builds its model, references, controller and initial state from parameters.md and
+returns a SimulationResult; run() writes <out>/<name>/{trajectory.csv, *.png, metrics.json}.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+import generated
+
+from .controllers import FeedbackLinearization, matched_state
+from .references import Logistic, StiffWhenSlow
+from .simulate import SimulationResult, simulate
+
+DEG = math.pi / 180.0
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    description: str
+    build: Callable[[], SimulationResult]
+
+
+def _vsa2_controller(f, sampled: bool = False):
+    # (6.16) as reconstructed in parameters.md: 90 deg rest-to-rest in 5 s, sigma_init = 3.5 N m/rad
+    q_d = Logistic(0.0, math.pi / 2, 10.0, 4.0)
+    sigma_d = StiffWhenSlow(q_d, sigma_init=3.5, c_sigma=0.5)
+    return FeedbackLinearization(f, q_d, sigma_d, position_poles=(-1, -1, -10, -10), stiffness_poles=(-10, -10))
+
+
+def vsa2_fbl_matched() -> SimulationResult:
+    """VSA-II, feedback linearization, initial state matched to the reference (thesis Fig. 6.2)."""
+    f = generated.load("vsa2")
+    c = _vsa2_controller(f)
+    return simulate(f, 5.0, matched_state(c), c, mode="continuous")
+
+
+def vsa2_fbl_unmatched() -> SimulationResult:
+    """VSA-II, +10 deg and +0.05 N m/rad initial errors, poles (-1,-1,-10,-10) and (-10,-10) (Fig. 6.3)."""
+    f = generated.load("vsa2")
+    c = _vsa2_controller(f)
+    x0 = matched_state(c, offset=[10 * DEG, 0, 0, 0, 0.05, 0])
+    return simulate(f, 5.0, x0, c, mode="continuous")
+
+
+def vsa2_fbl_sampled() -> SimulationResult:
+    """VSA-II, matched start, controller sampled at 1 kHz (zero-order hold, RK4 plant)."""
+    f = generated.load("vsa2")
+    c = _vsa2_controller(f)
+    return simulate(f, 5.0, matched_state(c), c, mode="sampled", period=1e-3, substeps=4)
+
+
+def awas_fbl_unmatched() -> SimulationResult:
+    """AwAS, gains of Sect. 6.6, +10 deg and +3.2 N m/rad initial errors (Fig. 6.4)."""
+    f = generated.load("awas")
+    q_d = Logistic(0.0, math.pi / 2, 10.0, 4.0)
+    sigma_d = StiffWhenSlow(q_d, sigma_init=150.0, c_sigma=0.5)  # sigma_init [A]
+    c = FeedbackLinearization(f, q_d, sigma_d, position_gains=(100, 140, 69, 14), stiffness_gains=(9, 6))
+    x0 = matched_state(c, offset=[10 * DEG, 0, 0, 0, 3.2, 0])
+    return simulate(f, 5.0, x0, c, mode="continuous")
+
+
+def saft_cubic_tracking() -> SimulationResult:
+    """Cubic SAFT, 90 deg rest-to-rest with poles (-1,-1,-10,-10), +5 deg initial error (6.3)."""
+    f = generated.load("saft_cubic")
+    q_d = Logistic(0.0, math.pi / 2, 10.0, 4.0)
+    c = FeedbackLinearization(f, q_d, position_poles=(-1, -1, -10, -10))
+    x0 = matched_state(c, offset=[5 * DEG, 0, 0, 0])
+    return simulate(f, 5.0, x0, c, mode="continuous")
+
+
+SCENARIOS: dict[str, Scenario] = {
+    s.name: s
+    for s in (
+        Scenario("vsa2_fbl_matched", vsa2_fbl_matched.__doc__, vsa2_fbl_matched),
+        Scenario("vsa2_fbl_unmatched", vsa2_fbl_unmatched.__doc__, vsa2_fbl_unmatched),
+        Scenario("vsa2_fbl_sampled", vsa2_fbl_sampled.__doc__, vsa2_fbl_sampled),
+        Scenario("awas_fbl_unmatched", awas_fbl_unmatched.__doc__, awas_fbl_unmatched),
+        Scenario("saft_cubic_tracking", saft_cubic_tracking.__doc__, saft_cubic_tracking),
+    )
+}
+DEMO = ("vsa2_fbl_matched", "vsa2_fbl_unmatched", "vsa2_fbl_sampled")
+
+
+def metrics(result: SimulationResult) -> dict:
+    """Max and final tracking errors, max torque, min |det A| along the run, wall time."""
+    f = generated.load(result.model)
+    out = {"model": result.model, "mode": result.info["mode"], "duration_s": float(result.time[-1]),
+           "wall_time_s": result.info["wall_time_s"]}
+    if result.references is not None:
+        eq = result["q"] - result["q_d"]
+        out["q_error_max_rad"], out["q_error_final_rad"] = float(np.abs(eq).max()), float(abs(eq[-1]))
+        if "sigma" in result.output_names:
+            es = (result["y_sigma"] - result["sigma_d"]) / result["sigma_d"]
+            out["sigma_rel_error_max"], out["sigma_rel_error_final"] = float(np.abs(es).max()), float(abs(es[-1]))
+    out["torque_max_Nm"] = {u: float(np.nanmax(np.abs(result[u]))) for u in result.input_names}
+    A = f.batch("decoupling_matrix", result.states)
+    out["det_A_min_abs"] = float(np.abs(np.linalg.det(A)).min())
+    for key in ("saturation", "rhs_evaluations"):
+        if key in result.info:
+            out[key] = result.info[key]
+    return out
+
+
+def run(name: str, out_dir: str | Path = "out", plots: bool = True) -> tuple[SimulationResult, dict, Path]:
+    """Run a scenario and write trajectory.csv, metrics.json and the plots into out_dir/name."""
+    try:
+        scenario = SCENARIOS[name]
+    except KeyError:
+        raise KeyError(f"unknown scenario {name!r}; scenarios: {', '.join(SCENARIOS)}") from None
+    t0 = time.perf_counter()
+    result = scenario.build()
+    folder = Path(out_dir) / name
+    folder.mkdir(parents=True, exist_ok=True)
+    f = generated.load(result.model)
+    flex = f.batch("flexibility_torque", result.states)
+    names = generated.load(result.model).module.FLEXIBILITY
+    result.to_csv(folder / "trajectory.csv", {n: flex[:, i] for i, n in enumerate(names)})
+    m = metrics(result)
+    m["scenario"], m["description"] = name, scenario.description
+    m["total_time_s"] = time.perf_counter() - t0
+    if plots:
+        from .plots import plot_tracking
+
+        m["plots"] = [str(p) for p in plot_tracking(result, flex, names, folder, title=scenario.description)]
+    (folder / "metrics.json").write_text(json.dumps(m, indent=2) + "\n")
+    return result, m, folder
