@@ -13,11 +13,13 @@ $(STAMP): pyproject.toml
 
 venv: $(STAMP)
 
-# The main job: regenerate (cached by input hash), build the C libraries, print a table per model.
+# The main job: regenerate (cached by input hash), build the C libraries, print a table per model,
+# then run the VSA-II feedback-linearization scenarios (CSV, plots and metrics under out/).
 demo: $(STAMP)
 	$(BIN)/python codegen.py generate
 	$(BIN)/python codegen.py build
 	$(BIN)/python codegen.py summary
+	$(BIN)/python -m runtime demo --out out
 
 # Everything CI runs: the generated code is fresh, then the whole test suite (slow tests included).
 test: $(STAMP)
@@ -29,6 +31,7 @@ test-fast: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python bench/bench_core.py
+	$(BIN)/python bench/bench_runtime.py
 
 generate: $(STAMP)
 	$(BIN)/python codegen.py generate
@@ -41,4 +44,4 @@ build: $(STAMP)
 
 clean:
 	-$(BIN)/python codegen.py clean
-	rm -rf $(VENV) .pytest_cache
+	rm -rf $(VENV) .pytest_cache out

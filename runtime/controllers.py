@@ -81,7 +81,8 @@ class FeedbackLinearization:
             ks = stiffness_gains if stiffness_gains is not None else poles_to_gains(stiffness_poles)
             gains.append(np.asarray(ks, float))
         elif stiffness is not None:
-            raise ReferenceError(f"{mod.MODEL} is a SAFT: its stiffness is not controlled; drop the stiffness reference")
+            raise ReferenceError(
+                f"{mod.MODEL} is a SAFT: its stiffness is not controlled; drop the stiffness reference")
         for g, r, what in zip(gains, degrees, ("position", "stiffness")):
             if g.shape != (r,):
                 raise ValueError(f"{mod.MODEL}: {what} gains must be {r} values (k_0..k_{r - 1}), got {g.tolist()}")

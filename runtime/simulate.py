@@ -131,7 +131,8 @@ def simulate(
     if mode not in MODES:
         raise ValueError(f"{mod.MODEL}: mode must be one of {MODES}, got {mode!r}")
     if x0 is None:
-        raise ValueError(f"{mod.MODEL}: x0 is required, shape ({len(mod.STATE)},) in the order ({', '.join(mod.STATE)})")
+        raise ValueError(
+            f"{mod.MODEL}: x0 is required, shape ({len(mod.STATE)},) in the order ({', '.join(mod.STATE)})")
     x0 = np.array(x0, dtype=float)
     if x0.shape != (len(mod.STATE),):
         raise ValueError(f"{mod.MODEL}: x0 must have shape ({len(mod.STATE)},) in the order ({', '.join(mod.STATE)}), "
@@ -205,8 +206,22 @@ def _result(fns, times, X, U, controller, info, sat) -> SimulationResult:
     return SimulationResult(mod.MODEL, times, X, U[:n], Y, refs, mod.STATE, mod.INPUT, mod.OUTPUT, ref_names, info)
 
 
+def _nearest_limit(fns, x) -> str:
+    """The mechanical limit closest to x, for error messages ('' if the model has none)."""
+    mod = fns.module
+    if "range_margin" not in mod.FUNCTIONS:
+        return ""
+    try:
+        margins = fns.range_margin(x)
+    except FloatingPointError:
+        return ""
+    j = int(np.argmin(margins))
+    return f"; nearest mechanical limit: {mod.RANGE[j]} (margin {margins[j]:.3g})"
+
+
 def _fail(fns, times, X, U, controller, info, sat, k: int, t: float, x, cause: str) -> SimulationError:
     mod = fns.module
+    cause += _nearest_limit(fns, x)
     partial = _result(fns, times, X[:k + 1], U[:k + 1], controller, dict(info), sat)
     return SimulationError(f"{mod.MODEL}: simulation stopped at t = {t:.6g} s, state ({_state_text(mod, x)}): {cause}",
                            t, np.array(x), partial)

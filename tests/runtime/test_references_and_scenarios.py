@@ -1,0 +1,76 @@
+"""References (analytic derivatives) and the scenario runner (CSV, PNG, JSON)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import ROOT
+from runtime import Logistic, StiffWhenSlow, scenarios
+from runtime.references import ReferenceError
+
+
+def _fd(f, t, k, h=1e-4):
+    return (f.derivatives(t + h, k)[k - 1] - f.derivatives(t - h, k)[k - 1]) / (2 * h)
+
+
+def test_logistic_matches_6_16_and_its_derivatives():
+    q = Logistic(0.0, math.pi / 2, 10.0, 4.0)
+    t = np.linspace(0.0, 5.0, 101)
+    assert np.allclose(q(t), (math.pi / 2) / (1 + np.exp(10 - 4 * t)), rtol=0, atol=1e-15)
+    for k in range(1, 6):
+        assert np.allclose(q.derivatives(t, k)[k], _fd(q, t, k), rtol=1e-6, atol=1e-6 * 4**k)
+    assert abs(q.derivatives(2.5, 1)[1] - math.pi / 2) < 1e-12  # peak speed (pi/2) * b / 4 at t = a / b
+
+
+def test_stiff_when_slow():
+    q = Logistic()
+    s = StiffWhenSlow(q, 3.5, 0.5)
+    t = np.linspace(0.0, 5.0, 101)
+    assert np.allclose(s(t), 3.5 / (1 + 0.5 * q.derivatives(t, 1)[1]))
+    assert abs(s(2.5) - 3.5 / (1 + 0.5 * math.pi / 2)) < 1e-12  # about 1.96 N m/rad at peak speed
+    for k in (1, 2):
+        assert np.allclose(s.derivatives(t, k)[k], _fd(s, t, k), rtol=1e-6, atol=1e-6)
+    with pytest.raises(ReferenceError, match="above order 2"):
+        s.derivatives(t, 3)
+
+
+def test_scenarios_write_csv_plots_and_metrics(tmp_path):
+    assert set(scenarios.DEMO) <= set(scenarios.SCENARIOS)
+    result, m, folder = scenarios.run("vsa2_fbl_unmatched", tmp_path)
+    for name in ("trajectory.csv", "metrics.json", "position.png", "stiffness.png", "torques.png", "flexibility.png"):
+        assert (folder / name).stat().st_size > 0, name
+    with open(folder / "trajectory.csv") as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0][:7] == ["t", "q", "theta1", "theta2", "dq", "dtheta1", "dtheta2"]
+    assert "tau_e1" in rows[0] and "sigma_d" in rows[0] and len(rows) == len(result.time) + 1
+    saved = json.loads((folder / "metrics.json").read_text())
+    assert saved["q_error_max_rad"] == pytest.approx(10 * math.pi / 180, rel=1e-9)  # the initial error
+    assert saved["q_error_final_rad"] < 0.02 and saved["det_A_min_abs"] > 0
+    assert {"tau1", "tau2"} == set(saved["torque_max_Nm"])
+
+
+@pytest.mark.slow
+def test_every_scenario_runs(tmp_path):
+    for name in scenarios.SCENARIOS:
+        _, m, _ = scenarios.run(name, tmp_path, plots=False)
+        assert m["q_error_final_rad"] < 0.01, (name, m)
+
+
+def test_cli_lists_and_runs(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "runtime", "list"], cwd=ROOT, capture_output=True, text=True)
+    assert out.returncode == 0
+    for name in scenarios.SCENARIOS:
+        assert name in out.stdout
+    run = subprocess.run([sys.executable, "-m", "runtime", "run", "saft_cubic_tracking", "--out", str(tmp_path),
+                          "--no-plots"], cwd=ROOT, capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    assert "q_error_final_rad" in run.stdout and (tmp_path / "saft_cubic_tracking" / "metrics.json").exists()
+    bad = subprocess.run([sys.executable, "-m", "runtime", "run", "nope"], cwd=ROOT, capture_output=True, text=True)
+    assert bad.returncode == 2 and "unknown scenario" in bad.stderr
