@@ -92,8 +92,15 @@ class FeedbackLinearization:
     def reference(self, t) -> np.ndarray:
         """The ref vector (REFERENCE order) at t: shape (nref,), or (len(t), nref) for an array."""
         rows = [r.derivatives(t, k) for r, k in zip(self.references, self.degrees)]
-        out = np.concatenate(rows, axis=0)
-        return out.T.copy() if out.ndim == 2 else out
+        if np.ndim(t) == 0:
+            return np.concatenate(rows)
+        out = np.empty((np.size(t), sum(len(r) for r in rows)))
+        col = 0
+        for block in rows:
+            for row in block:  # column by column: much cheaper than concatenating and transposing
+                out[:, col] = row
+                col += 1
+        return out
 
     def validate(self, times: np.ndarray) -> None:
         """Reject, before a run, references that are not smooth or ask for an infeasible stiffness."""

@@ -83,13 +83,21 @@ class Logistic(Reference):
         for _ in range(self.order):
             polys.append(P.polymul(c, P.polyder(polys[-1])))
         self.polys = polys
+        self._memo = None
 
     def derivatives(self, t, k: int) -> np.ndarray:
         t = np.asarray(t, dtype=float)
+        memo = self._memo
+        if memo is not None and memo[1] >= k and memo[0].shape == t.shape and np.array_equal(memo[0], t):
+            return memo[2][: k + 1].copy()  # StiffWhenSlow asks again for the same times
         s = 1.0 / (1.0 + np.exp(self.a - self.b * t))
-        out = np.stack([self.amplitude * P.polyval(s, self.polys[j]) for j in range(k + 1)])
+        out = np.empty((k + 1, *t.shape))
+        for j in range(k + 1):
+            out[j] = P.polyval(s, self.polys[j])
+        out *= self.amplitude
         out[0] += self.start
-        return out
+        self._memo = (t.copy(), k, out)
+        return out.copy()
 
 
 class StiffWhenSlow(Reference):

@@ -168,7 +168,7 @@ def simulate(
         exc.result.info.update(info, wall_time_s=_time.perf_counter() - t0, failed=str(exc))
         raise
     info["wall_time_s"] = _time.perf_counter() - t0
-    result = _result(fns, times, X, U, controller, info, sat)
+    result = _result(fns, times, X, U, controller, info, sat, info.pop("_table", None))
     _check_range(fns, result, pv)
     return result
 
@@ -187,13 +187,14 @@ def _saturate(u: np.ndarray, limits):
     return (np.clip(u, -limits, limits), flags) if flags else (u, 0)
 
 
-def _result(fns, times, X, U, controller, info, sat) -> SimulationResult:
+def _result(fns, times, X, U, controller, info, sat, table=None) -> SimulationResult:
     mod = fns.module
     n = len(X)
     times = times[:n]
     refs, ref_names = None, ()
     if isinstance(controller, FeedbackLinearization):
-        refs, ref_names = controller.reference(times), mod.REFERENCE
+        refs = table[:n] if table is not None else controller.reference(times)
+        ref_names = mod.REFERENCE
     Y = fns.batch("outputs", X) if n else np.zeros((0, len(mod.OUTPUT)))
     if sat is not None:
         sat = np.asarray(sat[:n])
@@ -303,11 +304,12 @@ def _safe_inputs(fns, controller, times, X, limits, sat):
         return np.full((len(X), len(fns.module.INPUT)), np.nan)
 
 
-def _law(controller, times):
+def _law(controller, times, info):
     if controller is None:
         return None
     if isinstance(controller, FeedbackLinearization):
-        return controller.law(times)[0]
+        law, info["_table"] = controller.law(times)
+        return law
     return lambda k, x: controller(times[k], x)
 
 
@@ -320,7 +322,7 @@ def _sampled(fns, times, x0, controller, pv, ext, period, substeps, sensors, lim
     U = np.full((n + 1, nu), np.nan)
     sat = np.zeros(n + 1, dtype=np.int64)
     X[0] = x0
-    law = _law(controller, times)
+    law = _law(controller, times, info)
     measure = sensors.bind(mod.MODEL, mod.STATE) if sensors is not None else None
     h = period / substeps
     chunks = [min(16, substeps - i) for i in range(0, substeps, 16)]  # rk4 takes at most 16 substeps
@@ -377,6 +379,7 @@ def _compiled(fns, times, x0, controller, pv, ext, period, substeps, sensors, li
         raise ValueError(f"{mod.MODEL}: mode='compiled' uses one parameter set for plant and controller; "
                          "give the controller and simulate() the same p, or use mode='sampled'")
     law, table = controller.law(times)
+    info["_table"] = table
     umax = np.zeros(len(mod.INPUT)) if limits is None else limits
     n = len(times) - 1
     try:
