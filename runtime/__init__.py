@@ -3,13 +3,16 @@
 Imports numpy, scipy, matplotlib (plots only) and the generated package; never sympy.
 """
 
-from .controllers import FeedbackLinearization, matched_state, poles_to_gains, state_from_coordinates, stiffness_range
+from .controllers import (
+    FeedbackLinearization, GravityCancellation, PDGravityCancellation, matched_state, poles_to_gains,
+    state_from_coordinates, stiffness_range,
+)
 from .references import Constant, Logistic, Reference, ReferenceError, StiffWhenSlow, UserReference
 from .sensors import Sensors
 from .simulate import SimulationError, SimulationResult, simulate
 
 __all__ = [
-    "Constant", "FeedbackLinearization", "Logistic", "Reference", "ReferenceError", "Sensors", "SimulationError",
+    "Constant", "FeedbackLinearization", "GravityCancellation", "PDGravityCancellation", "Logistic", "Reference", "ReferenceError", "Sensors", "SimulationError",
     "SimulationResult", "StiffWhenSlow", "UserReference", "matched_state", "poles_to_gains", "simulate",
     "state_from_coordinates", "stiffness_range",
 ]

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from typing import Sequence
+import inspect
+from typing import Callable, Sequence
 
 import numpy as np
 from scipy import optimize
@@ -181,3 +182,48 @@ def matched_state(controller: FeedbackLinearization, t: float = 0.0, offset=None
         i += r + 1
     z = ref[keep] + (0.0 if offset is None else np.asarray(offset, dtype=float))
     return state_from_coordinates(controller.fns, z, p=controller.p)
+
+
+class GravityCancellation:
+    """u = gravity_cancellation(x, u0): the loaded joint reproduces its gravity-free twin driven by u0
+    (7.12, 7.19, 7.32, 7.45). u0 is open loop, u0(t), or a controller of the twin, u0(t, x0), which
+    then sees the gravity-free state x0."""
+
+    def __init__(self, fns, u0: Callable, p=None) -> None:
+        self.fns, self.u0, self.p = fns, u0, None if p is None else fns.param_vector(p)
+        self.model = fns.module.MODEL
+        self.last_info: dict = {}
+        try:
+            self._closed_loop = len(inspect.signature(u0).parameters) >= 2
+        except (TypeError, ValueError):
+            self._closed_loop = False
+
+    def __call__(self, t: float, x) -> np.ndarray:
+        if self._closed_loop:
+            x0, _ = self.fns.gravity_free_state(x, p=self.p)
+            u0 = self.u0(t, x0)
+        else:
+            u0 = self.u0(t)
+        u, _, self.last_info = self.fns.gravity_cancellation(x, np.atleast_1d(np.asarray(u0, float)), p=self.p)
+        return u
+
+
+class PDGravityCancellation:
+    """PD regulator with exact gravity cancellation (7.65-7.67) for SAFT joints: tau = tau_g + tau_0,
+    tau_0 = K_P (q_d - theta0) - K_D dtheta0 on the gravity-free motor variables."""
+
+    def __init__(self, fns, q_d: float, K_P: float, K_D: float, p=None) -> None:
+        if "pd_regulator" not in fns.module.FUNCTIONS:
+            raise ValueError(f"{fns.module.MODEL}: the PD regulator needs a SAFT with a closed-form "
+                             "gravity-free state (saft_elastic, saft_cubic)")
+        if not (K_P > 0 and K_D >= 0):
+            raise ValueError(f"PD gains must satisfy K_P > 0, K_D >= 0 (Theorem 1), got K_P={K_P}, K_D={K_D}")
+        self.fns, self.pd, self.p = fns, np.array([q_d, K_P, K_D], float), None if p is None else fns.param_vector(p)
+        self.model = fns.module.MODEL
+
+    def __call__(self, t: float, x) -> np.ndarray:
+        return self.fns.pd_regulator(x, self.pd, p=self.p)
+
+    def lyapunov(self, states: np.ndarray) -> np.ndarray:
+        """V of Sect. 7.7 along a trajectory (rows of states)."""
+        return self.fns.batch("lyapunov", states, np.tile(self.pd, (len(states), 1)), p=self.p)

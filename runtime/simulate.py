@@ -116,6 +116,7 @@ def simulate(
     torque_limit=None,
     rtol: float = 1e-12,
     atol: float = 1e-12,
+    max_step: float = np.inf,
     backend: str = "c",
     validate: bool = True,
 ) -> SimulationResult:
@@ -123,7 +124,8 @@ def simulate(
 
     controller: None (zero torque), a callable u = controller(t, x), or a FeedbackLinearization;
     tau_ext: None, a constant or a callable tau_ext(t, x) [N m] on the link; timepts: output times of a
-    continuous run (default every `period` up to t_final). In sampled and compiled modes the output times
+    continuous run (default every `period` up to t_final); rtol, atol, max_step: of the continuous
+    integrator (max_step keeps it from stepping over short input pulses). In sampled and compiled modes the output times
     are the control instants k * period, and inputs[k] is the torque held over [t_k, t_k+1).
     """
     fns = _resolve(model, backend)
@@ -163,7 +165,8 @@ def simulate(
     run = {"continuous": _continuous, "sampled": _sampled, "compiled": _compiled}[mode]
     info = {"mode": mode, "backend": fns.backend, "model": mod.MODEL}
     try:
-        X, U, sat = run(fns, times, x0, controller, pv, ext, period, int(substeps), sensors, limits, rtol, atol, info)
+        X, U, sat = run(fns, times, x0, controller, pv, ext, period, int(substeps), sensors, limits,
+                        (rtol, atol, max_step), info)
     except SimulationError as exc:
         exc.result.info.update(info, wall_time_s=_time.perf_counter() - t0, failed=str(exc))
         raise
@@ -254,24 +257,35 @@ def _inputs_at(fns, controller, times, X, limits, sat):
     return U
 
 
-def _continuous(fns, times, x0, controller, pv, ext, period, substeps, sensors, limits, rtol, atol, info):
+def _continuous(fns, times, x0, controller, pv, ext, period, substeps, sensors, limits, tolerances, info):
     from generated._support import EvaluationError
 
+    rtol, atol, max_step = tolerances
     mod = fns.module
     nu = len(mod.INPUT)
     zero = np.zeros(nu)
     dyn = fns.dynamics
     evals = [0]
 
+    last_error = [None]
+    nan = np.full(len(x0), np.nan)
+
     def rhs(t, x):
+        # A trial step of the adaptive integrator may probe a stage outside the model's valid range; a
+        # NaN derivative makes it reject the step and shrink it. A run that really leaves the range ends
+        # with the integrator's failure, reported with this last cause.
         evals[0] += 1
-        u = zero if controller is None else _saturate(np.asarray(controller(t, x), dtype=float), limits)[0]
-        return dyn(x, u, p=pv, tau_ext=0.0 if ext is None else float(ext(t, x)))
+        try:
+            u = zero if controller is None else _saturate(np.asarray(controller(t, x), dtype=float), limits)[0]
+            return dyn(x, u, p=pv, tau_ext=0.0 if ext is None else float(ext(t, x)))
+        except EvaluationError as exc:
+            last_error[0] = exc
+            return nan
 
     X = np.full((len(times), len(x0)), np.nan)
     X[0] = x0
     sat = np.zeros(len(times), dtype=np.int64)
-    solver = DOP853(rhs, times[0], x0, times[-1], rtol=rtol, atol=atol)
+    solver = DOP853(rhs, times[0], x0, times[-1], rtol=rtol, atol=atol, max_step=max_step)
     idx = 1
     has_range = "range_margin" in mod.FUNCTIONS
     while solver.status == "running":
@@ -283,8 +297,8 @@ def _continuous(fns, times, x0, controller, pv, ext, period, substeps, sensors, 
             raise _fail(fns, times, X[:idx], U, controller, info, sat, k, solver.t, solver.y, str(exc)) from exc
         if solver.status == "failed":
             U = _safe_inputs(fns, controller, times, X[:idx], limits, sat)
-            raise _fail(fns, times, X[:idx], U, controller, info, sat, idx - 1, solver.t, solver.y,
-                        f"integrator failed: {message}")
+            cause = f"integrator failed: {message}" + (f"; last failure: {last_error[0]}" if last_error[0] else "")
+            raise _fail(fns, times, X[:idx], U, controller, info, sat, idx - 1, solver.t, solver.y, cause)
         dense = solver.dense_output()
         while idx < len(times) and times[idx] <= solver.t:
             X[idx] = dense(times[idx])
@@ -313,7 +327,7 @@ def _law(controller, times, info):
     return lambda k, x: controller(times[k], x)
 
 
-def _sampled(fns, times, x0, controller, pv, ext, period, substeps, sensors, limits, rtol, atol, info):
+def _sampled(fns, times, x0, controller, pv, ext, period, substeps, sensors, limits, tolerances, info):
     from generated._support import EvaluationError
 
     mod = fns.module
@@ -364,7 +378,7 @@ def _final_input(law, n, x, measure, limits, nu):
         return np.full(nu, np.nan)
 
 
-def _compiled(fns, times, x0, controller, pv, ext, period, substeps, sensors, limits, rtol, atol, info):
+def _compiled(fns, times, x0, controller, pv, ext, period, substeps, sensors, limits, tolerances, info):
     from generated._support import RolloutError
 
     mod = fns.module

@@ -25,7 +25,7 @@ import sympy as sp
 from . import models as catalog
 from .backends.c import emit_header, emit_source
 from .backends.casadi_py import emit_casadi_module
-from .backends.lowering import lower
+from .backends.lowering import UnsupportedExpression, lower
 from .backends.python_module import emit_wrapper
 from .derive.functions import model_functions
 from .derive.lie import derive
@@ -82,6 +82,7 @@ def model_fingerprint(model: Model) -> str:
         "domain": {k: [repr(a), repr(b)] for k, (a, b) in sorted(model.domain.items())},
         "deflections": dict(sorted(model.deflections.items())),
         "limits": [[k, s(v)] for k, v in model.limits],
+        "gravity": s(model.gravity), "inverse_deflection": s(model.inverse_deflection),
     }
     return json.dumps(data, sort_keys=True)
 
@@ -107,6 +108,15 @@ def _sha(text: str) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
+def _emit_files(model: Model, d, lowered, mark: str, h: str) -> dict[str, str]:
+    return {
+        "__init__.py": emit_wrapper(model, d, lowered, mark, h),
+        "casadi_functions.py": emit_casadi_module(model, lowered, mark),
+        f"{model.name}.c": emit_source(model, lowered, mark, h),
+        f"{model.name}.h": emit_header(model, lowered, mark, h),
+    }
+
+
 def emit_model(model: Model, gen_hash: str, progress: Progress = lambda s: None) -> dict[str, str]:
     """All files of one model directory, name -> text (manifest.json included)."""
     t0 = time.perf_counter()
@@ -120,12 +130,10 @@ def emit_model(model: Model, gen_hash: str, progress: Progress = lambda s: None)
         progress(f"  {model.name}.{spec.name}: {lowered[-1].ops} ops after CSE ({time.perf_counter() - t:.2f} s)")
     h, inputs = input_hash(model, gen_hash)
     mark = banner(f"from model '{model.name}'", gen_hash)
-    files = {
-        "__init__.py": emit_wrapper(model, d, lowered, mark, h),
-        "casadi_functions.py": emit_casadi_module(model, lowered, mark),
-        f"{model.name}.c": emit_source(model, lowered, mark, h),
-        f"{model.name}.h": emit_header(model, lowered, mark, h),
-    }
+    try:
+        files = _emit_files(model, d, lowered, mark, h)
+    except UnsupportedExpression as exc:
+        raise UnsupportedExpression(f"model {model.name!r}: {exc}") from None
     manifest = {
         "model": model.name,
         "typology": model.typology,

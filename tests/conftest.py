@@ -28,8 +28,14 @@ def reference(model, spec, arrays, p):
     """Evaluate the un-CSE'd sympy expressions of `spec` with lambdify (numpy), rows of `arrays`."""
     import sympy as sp
 
-    syms = [s for a in spec.args for s in a.symbols] + list(model.param_symbols)
-    cols = [a[:, j] for a in arrays for j in range(a.shape[1])] + [np.full(arrays[0].shape[0], v) for v in p]
+    syms, cols = [], []
+    for a, arr in zip(spec.args, arrays):
+        for j, s in enumerate(a.symbols):
+            if s not in syms:  # x0 shares q and dq with x: the first binding wins, as in the backends
+                syms.append(s)
+                cols.append(arr[:, j])
+    syms += list(model.param_symbols)
+    cols += [np.full(arrays[0].shape[0], v) for v in p]
     n = arrays[0].shape[0]
     out = np.empty((n, len(spec.out)))
     for k, e in enumerate(spec.out):
@@ -38,19 +44,35 @@ def reference(model, spec, arrays, p):
 
 
 def random_args(mod, spec, n: int, seed: int):
-    """n rows per argument: states from the model's DOMAIN, other inputs uniform in [-1, 1]."""
+    """n rows per argument: states from the model's DOMAIN; motor positions (w, guess) and gravity-free
+    states (x0) near those of x; set-points and gains (pd) positive; other inputs uniform in [-1, 1]."""
     rng = np.random.default_rng(seed)
-    arrays = [mod.sample_states(n, seed)]
+    X = mod.sample_states(n, seed)
+    npos = X.shape[1] // 2
+    arrays = [X]
     for a in spec.args[1:]:
-        arrays.append(rng.uniform(-1.0, 1.0, size=(n, len(a.symbols))))
+        size = len(a.symbols)
+        if a.name in ("w", "guess"):
+            arrays.append(X[:, 1:npos] + rng.uniform(-0.02, 0.02, size=(n, size)))
+        elif a.name == "x0":
+            arrays.append(X + np.hstack([np.zeros((n, 1)), rng.uniform(-0.02, 0.02, (n, npos - 1)),
+                                         np.zeros((n, 1)), rng.uniform(-0.1, 0.1, (n, npos - 1))]))
+        elif a.name == "pd":
+            arrays.append(rng.uniform(0.1, 1.0, size=(n, size)))
+        elif a.name == "step":
+            arrays.append(np.tile([1e-3, 2.0], (n, 1)))
+        else:
+            arrays.append(rng.uniform(-1.0, 1.0, size=(n, size)))
     return arrays
 
 
 def call_single(fns, spec, row_args, p=None):
-    """Call the public method with one row per argument (tau_ext passed by keyword)."""
+    """Call the function with one row per argument (tau_ext by keyword): the public method, or for
+    functions with split outputs (parts) the raw one, which takes every argument positionally."""
     plain = [r for a, r in zip(spec.args, row_args) if a.name != "tau_ext"]
     kw = {a.name: r for a, r in zip(spec.args, row_args) if a.name == "tau_ext"}
-    return np.ravel(getattr(fns, spec.name)(*plain, p=p, **kw))
+    fn = getattr(fns, ("_" if spec.parts else "") + spec.name)
+    return np.ravel(fn(*plain, p=p, **kw))
 
 
 def rel_err(a: np.ndarray, b: np.ndarray) -> float:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from ..derive.functions import MAX_SUBSTEPS
+from ..derive.gravity import NEWTON_ITERATIONS, NEWTON_TOL
 from ..models.base import Model
 from .lowering import C_HELPERS, CPrinter, Lowered, array_name
 
@@ -85,9 +86,11 @@ def emit_header(model: Model, lowered: list[Lowered], banner: str, input_hash: s
 def _body(model: Model, low: Lowered, pr: CPrinter) -> list[str]:
     used = low.used_symbols()
     lines = []
+    seen = set()
     for a in low.spec.args:
         for i, s in enumerate(a.symbols):
-            if s in used:
+            if s in used and s not in seen:  # x0 shares q and dq with x: the first binding wins
+                seen.add(s)
                 lines.append(f"    const double {s.name} = {array_name(a)}[{i}];")
     for i, p in enumerate(model.params):
         if any(s.name == p.name for s in used):
@@ -125,6 +128,52 @@ def _rk4_body(model: Model, max_substeps: int) -> list[str]:
         f"    for (int i = 0; i < {n}; ++i) out[i] = xc[i];",
         "    return (" + " && ".join(f"isfinite(out[{i}])" for i in range(n)) + ") ? 0 : -1;",
     ]
+
+
+def _newton_body(model: Model, lowered: list[Lowered]) -> list[str]:
+    """Newton on the gravity-free position equations from `guess`, then the rates (gravity_free_rates).
+    Status: 1 singular Jacobian, 2 no convergence, 2 + k the k-th check of gravity_free_rates."""
+    n = len(model.state)
+    m = len(_low(lowered, "gravity_free_newton").spec.args[1].symbols)
+    return [
+        f"    double w[{m}], nw[{m + 1}];",
+        "    int it, st, done = 0;",
+        f"    for (int i = 0; i < {m}; ++i) w[i] = guess[i];",
+        f"    nw[{m}] = 0.0;",
+        f"    for (it = 1; it <= {NEWTON_ITERATIONS} && !done; ++it) {{",
+        "        st = gravity_free_newton_impl(x, w, p, nw);",
+        "        if (st) return st;",
+        "        double scale = 1.0;",
+        f"        for (int i = 0; i < {m}; ++i) {{ w[i] = nw[i]; scale = fmax(scale, fabs(w[i])); }}",
+        f"        done = nw[{m}] <= {NEWTON_TOL!r} * scale;",
+        "    }",
+        "    st = gravity_free_rates_impl(x, w, p, out);",
+        f"    out[{n}] = it - 1;",
+        f"    out[{n + 1}] = nw[{m}];",
+        "    if (st) return st > 0 ? 2 + st : st;",
+        "    return done ? 0 : 2;",
+    ]
+
+
+def _cancellation_body(model: Model, lowered: list[Lowered]) -> list[str]:
+    """gravity_free_state, then the law; codes: those of gravity_free_state, then K + the law's."""
+    n = len(model.state)
+    free = _low(lowered, "gravity_free_state")
+    m = len(model.inputs)
+    k = len(free.spec.checks)
+    return [
+        f"    double g[{n + 2}];",
+        "    int st = gravity_free_state_impl(x, guess, p, g);",
+        f"    for (int i = 0; i < {n + 2}; ++i) out[{m} + i] = g[i];",
+        "    if (st) return st;",
+        "    st = gravity_cancellation_law_impl(x, g, u0, p, out);",
+        f"    if (st) return st > 0 ? {k} + st : st;",
+        "    return (" + " && ".join(f"isfinite(out[{i}])" for i in range(m)) + ") ? 0 : -1;",
+    ]
+
+
+def _low(lowered: list[Lowered], name: str) -> Lowered:
+    return next(low for low in lowered if low.spec.name == name)
 
 
 def rollout_signature(model: Model) -> str:
@@ -168,7 +217,7 @@ def emit_source(model: Model, lowered: list[Lowered], banner: str, input_hash: s
         "#include <math.h>",
         f'#include "{name}.h"',
         "",
-        "/* Integer powers as multiplications (see symbolic/backends/lowering.py). */",
+        "/* Integer powers as multiplications, and sign (see symbolic/backends/lowering.py). */",
         C_HELPERS,
         "",
         f'const char *{name}_input_hash(void) {{ return "{input_hash}"; }}',
@@ -182,7 +231,14 @@ def emit_source(model: Model, lowered: list[Lowered], banner: str, input_hash: s
         lines.append(f"/* {s.name}: {s.doc} */")
         lines.append(f"static int {s.name}_impl({', '.join(impl_args)})")
         lines.append("{")
-        lines += _rk4_body(model, MAX_SUBSTEPS) if s.template == "rk4" else _body(model, low, pr)
+        if s.template == "rk4":
+            lines += _rk4_body(model, MAX_SUBSTEPS)
+        elif s.template == "newton":
+            lines += _newton_body(model, lowered)
+        elif s.template == "cancellation":
+            lines += _cancellation_body(model, lowered)
+        else:
+            lines += _body(model, low, pr)
         lines.append("}")
         lines.append("")
         call = ", ".join([array_name(a) for a in s.args] + ["p", "out"])

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from ..derive.functions import MAX_SUBSTEPS
+from ..derive.gravity import NEWTON_ITERATIONS, NEWTON_TOL
 from ..models.base import Model
 from .lowering import CasadiPrinter, Lowered, array_name
 
@@ -21,6 +22,34 @@ def _rk4(argnames: list[str]) -> list[str]:
         "        xc = ca.if_else(ns > s, xc + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), xc)",
         f"    ok = ca.logic_and(ca.logic_and(h > 0, ns >= 1), ca.logic_and(ns <= {MAX_SUBSTEPS}, ns == ca.floor(ns)))",
         "    return xc, ca.if_else(ok, 1.0, -1.0)",
+    ]
+
+
+def _newton(argnames: list[str], m: int, n: int, fname: str) -> list[str]:
+    """Newton unrolled NEWTON_ITERATIONS times; iterations after convergence keep the converged value,
+    exactly as the C loop stops there. Checks in the C order: Jacobian, convergence, rates."""
+    x, guess, p = argnames
+    return [
+        f"    w, done, it, last, jac = {guess}, ca.SX(0), ca.SX(0), ca.SX(0), ca.SX(1)",
+        f"    for i in range({NEWTON_ITERATIONS}):",
+        f"        nw, chk = _gravity_free_newton({x}, w, {p})",
+        f"        scale = ca.fmax(1, ca.mmax(ca.fabs(nw[:{m}])))",
+        "        jac = ca.if_else(done, jac, chk[0])",
+        f"        w = ca.if_else(done, w, nw[:{m}])",
+        f"        last = ca.if_else(done, last, nw[{m}])",
+        "        it = ca.if_else(done, it, i + 1)",
+        f"        done = ca.logic_or(done, nw[{m}] <= {NEWTON_TOL!r} * scale)",
+        f"    x0, rates = _gravity_free_rates({x}, w, {p})",
+        "    return ca.vertcat(x0, it, last), ca.vertcat(jac, ca.if_else(done, 1, -1), rates)",
+    ]
+
+
+def _cancellation(argnames: list[str], n: int) -> list[str]:
+    x, u0, guess, p = argnames
+    return [
+        f"    g, c1 = _gravity_free_state({x}, {guess}, {p})",
+        f"    u, c2 = _gravity_cancellation_law({x}, g[:{n}], {u0}, {p})",
+        "    return ca.vertcat(u, g), ca.vertcat(c1, c2)",
     ]
 
 
@@ -44,13 +73,21 @@ def emit_casadi_module(model: Model, lowered: list[Lowered], banner: str) -> str
         argnames = [array_name(a) for a in s.args] + ["p"]
         lines.append(f"def _{s.name}({', '.join(argnames)}):")
         lines.append(f'    """{s.doc}."""')
-        if s.template == "rk4":
-            lines += _rk4(argnames)
+        if s.template is not None:
+            n = len(model.state)
+            if s.template == "rk4":
+                lines += _rk4(argnames)
+            elif s.template == "newton":
+                lines += _newton(argnames, len(s.args[1].symbols), n, s.name)
+            else:
+                lines += _cancellation(argnames, n)
             lines += ["", ""]
             continue
+        seen = set()
         for a in s.args:
             for i, sym in enumerate(a.symbols):
-                if sym in used:
+                if sym in used and sym not in seen:  # x0 shares q and dq with x: the first binding wins
+                    seen.add(sym)
                     lines.append(f"    {sym.name} = {array_name(a)}[{i}]")
         for i, p in enumerate(model.params):
             if any(sym.name == p.name for sym in used):

@@ -172,13 +172,14 @@ class CPrinter(Printer):
     functions = {
         sp.sin: "sin", sp.cos: "cos", sp.tan: "tan", sp.asin: "asin", sp.acos: "acos", sp.atan: "atan",
         sp.atan2: "atan2", sp.exp: "exp", sp.log: "log", sp.sinh: "sinh", sp.cosh: "cosh", sp.tanh: "tanh",
-        sp.Abs: "fabs", sp.Max: "fmax", sp.Min: "fmin",
+        sp.Abs: "fabs", sp.Max: "fmax", sp.Min: "fmin", sp.sign: "sgn",
     }
 
 
 C_HELPERS = "\n".join(
-    f"static inline double p{n}(double x) {{ return {'*'.join(['x'] * n)}; }}"
-    for n in range(2, CPrinter.MAX_INT_POWER + 1)
+    [f"static inline double p{n}(double x) {{ return {'*'.join(['x'] * n)}; }}"
+     for n in range(2, CPrinter.MAX_INT_POWER + 1)]
+    + ["static inline double sgn(double x) { return (double)((x > 0.0) - (x < 0.0)); }"]
 )
 
 
@@ -187,6 +188,7 @@ class CasadiPrinter(Printer):
         sp.sin: "ca.sin", sp.cos: "ca.cos", sp.tan: "ca.tan", sp.asin: "ca.asin", sp.acos: "ca.acos",
         sp.atan: "ca.atan", sp.atan2: "ca.atan2", sp.exp: "ca.exp", sp.log: "ca.log", sp.sinh: "ca.sinh",
         sp.cosh: "ca.cosh", sp.tanh: "ca.tanh", sp.Abs: "ca.fabs", sp.Max: "ca.fmax", sp.Min: "ca.fmin",
+        sp.sign: "ca.sign",
     }
     power = "({b})**({e})"
     sqrt = "ca.sqrt({b})"

@@ -7,8 +7,56 @@ from ..models.base import Model
 from .lowering import Lowered
 
 
+def _parts_method(low: Lowered, model: Model) -> list[str]:
+    """Functions with named output parts (gravity_free_state, gravity_cancellation): split the result, keep
+    the solver information in a dict, and warm-start Newton from the previous solution."""
+    s = low.spec
+    plain = [a.name for a in s.args if a.name != "guess"]
+    n = len(model.state)
+    offsets, k = {}, 0
+    for name, size in s.parts:
+        offsets[name] = (k, k + size)
+        k += size
+    x0_start = offsets["x0"][0]
+    arrays = [name for name, size in s.parts if name not in ("iterations", "step")]
+    values = ", ".join(f"out[{offsets[a][0]}:{offsets[a][1]}]" for a in arrays)
+    doc = [f'        """{s.doc[0].upper() + s.doc[1:]}.', ""]
+    for a in s.args:
+        if a.name != "guess":
+            doc.append(f"        {a.name}: ({len(a.symbols)},) {a.doc}")
+    doc += [
+        "        guess: motor positions to start Newton from (default: the previous solution, else those of x)",
+        f"        Returns ({', '.join(arrays)}, info): " + ", ".join(f"{a} ({offsets[a][1] - offsets[a][0]},)" for a in arrays)
+        + "; info = {'iterations': Newton iterations (0: closed form), 'step': last Newton step}.",
+        "        Raises CheckError where no valid gravity-free state exists, Newton fails, or A(x) is singular.",
+        '        """',
+    ]
+    call = ", ".join(plain)
+    npos = n // 2
+    return [
+        f"    def {s.name}(self, {call}, p=None, guess=None):",
+        *doc,
+        f"        raw = self._{s.name}",
+        "        if guess is not None:",
+        f"            out = raw({call}, guess, p=p)",
+        "        elif self._warm is None:",
+        f"            out = raw({call}, self._cold_start(x), p=p)",
+        "        else:",
+        "            try:",
+        f"                out = raw({call}, self._warm, p=p)",
+        "            except CheckError:  # the previous solution was a poor start: retry from x",
+        f"                out = raw({call}, self._cold_start(x), p=p)",
+        f"        self._warm = out[{x0_start + 1}:{x0_start + npos}]",
+        f"        info = {{'iterations': int(out[{offsets['iterations'][0]}]), 'step': float(out[{offsets['step'][0]}])}}",
+        f"        return {values}, info",
+        "",
+    ]
+
+
 def _method(low: Lowered, model: Model) -> list[str]:
     s = low.spec
+    if s.parts:
+        return _parts_method(low, model)
     plain = [a.name for a in s.args if a.name != "tau_ext"]
     has_ext = any(a.name == "tau_ext" for a in s.args)
     params = ", ".join(["self", *plain, "p=None"] + (["tau_ext=0.0"] if has_ext else []))
@@ -69,7 +117,7 @@ def emit_wrapper(model: Model, d: Derivation, lowered: list[Lowered], banner: st
         args = tuple((a.name, len(a.symbols)) for a in s.args)
         checks = tuple(c.message for c in s.checks)
         sigs.append(f"    {s.name!r}: _support.Signature({s.name!r}, {args!r}, {s.out_name!r}, {tuple(s.shape)!r}, "
-                    f"{checks!r}, {s.doc!r}),")
+                    f"{checks!r}, {s.doc!r}, {tuple(s.parts)!r}),")
     params = "\n".join(f"    {p.name!r}: {p.value!r}," for p in model.params)
     info = "\n".join(f"    {p.name!r}: ({p.unit!r}, {p.tag!r}, {p.note!r})," for p in model.params)
     lines = [

@@ -6,6 +6,7 @@ import sympy as sp
 
 from ..models.base import TAU_EXT, Model
 from .control import fbl_law
+from .gravity import gravity_functions
 from .lie import Derivation, derive
 from .spec import Arg, Check, FunctionSpec
 
@@ -84,6 +85,8 @@ def model_functions(model: Model, d: Derivation | None = None) -> list[FunctionS
         "rk4", "fixed-step RK4 of the dynamics over substeps steps of size h, u and tau_ext held", (X, U, step, T),
         "x_next", sp.Matrix(model.state), (n,), "state after substeps * h seconds",
         (Check(sp.S.One, f"step must be (h > 0, integer substeps in 1..{MAX_SUBSTEPS})"),), template="rk4"))
+    U0 = Arg("u0", tuple(sp.Symbol(f"{s.name}_0") for s in model.inputs), "inputs of the gravity-free model [N m]")
+    specs += gravity_functions(model, d, X, U0)
     if model.potential is not None:
         specs.append(FunctionSpec("energy", "kinetic and potential (elastic + gravity) energy", (X,), "energy",
                                   sp.Matrix([model.kinetic, model.potential]), (2,), "(kinetic, potential) [J]"))

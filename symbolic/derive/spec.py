@@ -35,3 +35,5 @@ class FunctionSpec:
     # None: `out` is emitted from its expressions. "rk4": each backend emits its integration loop over
     # the model's dynamics instead (out then only documents the result's layout).
     template: str | None = None
+    # Named parts of the output vector; the generated method returns them split, e.g. (u, x0, info).
+    parts: tuple[tuple[str, int], ...] = ()

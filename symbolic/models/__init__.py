@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Callable
 
 from .antagonistic import antagonistic, avsa_cubic, vsa2
-from .base import PHI, TAU_EXT, THETA_C, Model, ModelDefinitionError, Parameter
+from .base import PHI, TAU, TAU_EXT, THETA_C, Model, ModelDefinitionError, Parameter
 from .saft import saft, saft_cubic, saft_elastic
 from .serial import awas, serial
 
@@ -27,6 +27,6 @@ def get(name: str) -> Model:
 
 
 __all__ = [
-    "BUILTIN", "PHI", "TAU_EXT", "THETA_C", "Model", "ModelDefinitionError", "Parameter",
+    "BUILTIN", "PHI", "TAU", "TAU_EXT", "THETA_C", "Model", "ModelDefinitionError", "Parameter",
     "antagonistic", "awas", "avsa_cubic", "get", "saft", "saft_cubic", "saft_elastic", "serial", "vsa2",
 ]

@@ -13,10 +13,11 @@ from typing import Mapping
 import sympy as sp
 
 #: Symbols users write their transmissions in: the deflection phi = q - theta and, for a serial VSA,
-#: the set-point variable theta_c.
+#: the set-point variable theta_c; TAU is the torque in an inverse law phi = tau_e^-1(TAU).
 PHI = sp.Symbol("phi")
 THETA_C = sp.Symbol("theta_c")
 TAU_EXT = sp.Symbol("tau_ext")
+TAU = sp.Symbol("tau_star")
 
 TAGS = {"T": "thesis value", "D": "derived", "A": "assumed", "U": "user"}
 
@@ -65,6 +66,9 @@ class Model:
     deflections: Mapping[str, str] = field(default_factory=dict)  # deflection name -> motor state
     # Mechanical range: (description, margin(x)) with margin > 0 inside, e.g. a VSA-II four-bar stop.
     limits: tuple[tuple[str, sp.Expr], ...] = ()
+    gravity: sp.Expr = sp.S.Zero  # g(q); the gravity-free twin has f0 = f + e_ext g(q) (ch. 7)
+    # SAFT only: phi = tau_e^-1(TAU) in closed form, for the gravity-free state (7.11, 7.21-7.22)
+    inverse_deflection: sp.Expr | None = None
 
     @property
     def param_symbols(self) -> tuple[sp.Symbol, ...]:

@@ -94,6 +94,7 @@ def serial(
                 "dtheta": (-2.0, 2.0), "dtheta_c": (-2.0, 2.0)}
         ),
         deflections={"phi": "theta"},
+        gravity=g,
         limits=tuple((text, sp.sympify(expr).subs(sub)) for text, expr in limits),
     )
 

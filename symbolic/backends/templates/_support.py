@@ -69,6 +69,7 @@ class Signature:
     shape: tuple[int, ...]
     checks: tuple[str, ...]  # messages of the validity checks, status k -> checks[k - 1]
     doc: str
+    parts: tuple[tuple[str, int], ...] = ()  # named parts of the output (the method splits them)
 
     @property
     def size(self) -> int:
@@ -182,7 +183,8 @@ class _Function:
         if bad:
             return EvaluationError(f"{self.label}: input is not finite: {', '.join(bad)}")
         if code > 0:
-            return CheckError(f"{self.label}: {self.sig.checks[code - 1]} {where}")
+            got = "" if out is None else f" (result {self.sig.out_name} = {np.array2string(np.ravel(out), precision=6)})"
+            return CheckError(f"{self.label}: {self.sig.checks[code - 1]} {where}{got}")
         return EvaluationError(
             f"{self.label}: the result {self.sig.out_name} is not finite {where} (p = {p!r}); the state is "
             f"outside the model's valid range (domain: {self.module.DOMAIN})"
@@ -413,7 +415,8 @@ class ModelFunctions:
         for n, f in fns.items():
             setattr(self, "_" + n, f)
             if backend == "c":  # the class method documents the call; FAST holds its fast path
-                setattr(self, n, module.FAST[n](f))
+                setattr(self, ("_" if f.sig.parts else "") + n, module.FAST[n](f))
+        self._warm = None
 
     def rollout(self, x0, ref, gains, step, umax=None, p=None) -> "Rollout":
         """The tracking controller (fbl_tracking, held over each period) on the model, looped in C.
@@ -453,6 +456,10 @@ class ModelFunctions:
             raise RolloutError(f"{self.model}.rollout: period {k} ({'plant' if stage else 'controller'}): {err}",
                                k, result)
         return result
+
+    def _cold_start(self, x) -> np.ndarray:
+        """Newton start without a previous solution: the motor positions of x itself."""
+        return np.array(x, dtype=float).reshape(-1)[1: len(self.module.STATE) // 2]
 
     def param_vector(self, p: dict | None = None) -> np.ndarray:
         """The parameter vector (PARAMS order) for p; pass it as p to skip the dict lookup per call."""
