@@ -12,7 +12,7 @@ from .sensors import Sensors
 from .simulate import SimulationError, SimulationResult, simulate
 
 __all__ = [
-    "Constant", "FeedbackLinearization", "GravityCancellation", "PDGravityCancellation", "Logistic", "Reference", "ReferenceError", "Sensors", "SimulationError",
-    "SimulationResult", "StiffWhenSlow", "UserReference", "matched_state", "poles_to_gains", "simulate",
-    "state_from_coordinates", "stiffness_range",
+    "Constant", "FeedbackLinearization", "GravityCancellation", "Logistic", "PDGravityCancellation", "Reference",
+    "ReferenceError", "Sensors", "SimulationError", "SimulationResult", "StiffWhenSlow", "UserReference",
+    "matched_state", "poles_to_gains", "simulate", "state_from_coordinates", "stiffness_range",
 ]

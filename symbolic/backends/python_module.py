@@ -26,7 +26,8 @@ def _parts_method(low: Lowered, model: Model) -> list[str]:
             doc.append(f"        {a.name}: ({len(a.symbols)},) {a.doc}")
     doc += [
         "        guess: motor positions to start Newton from (default: the previous solution, else those of x)",
-        f"        Returns ({', '.join(arrays)}, info): " + ", ".join(f"{a} ({offsets[a][1] - offsets[a][0]},)" for a in arrays)
+        f"        Returns ({', '.join(arrays)}, info): "
+        + ", ".join(f"{a} ({offsets[a][1] - offsets[a][0]},)" for a in arrays)
         + "; info = {'iterations': Newton iterations (0: closed form), 'step': last Newton step}.",
         "        Raises CheckError where no valid gravity-free state exists, Newton fails, or A(x) is singular.",
         '        """',
@@ -47,7 +48,8 @@ def _parts_method(low: Lowered, model: Model) -> list[str]:
         "            except CheckError:  # the previous solution was a poor start: retry from x",
         f"                out = raw({call}, self._cold_start(x), p=p)",
         f"        self._warm = out[{x0_start + 1}:{x0_start + npos}]",
-        f"        info = {{'iterations': int(out[{offsets['iterations'][0]}]), 'step': float(out[{offsets['step'][0]}])}}",
+        f"        info = {{'iterations': int(out[{offsets['iterations'][0]}]), "
+        f"'step': float(out[{offsets['step'][0]}])}}",
         f"        return {values}, info",
         "",
     ]

@@ -183,7 +183,8 @@ class _Function:
         if bad:
             return EvaluationError(f"{self.label}: input is not finite: {', '.join(bad)}")
         if code > 0:
-            got = "" if out is None else f" (result {self.sig.out_name} = {np.array2string(np.ravel(out), precision=6)})"
+            got = "" if out is None else \
+                f" (result {self.sig.out_name} = {np.array2string(np.ravel(out), precision=6)})"
             return CheckError(f"{self.label}: {self.sig.checks[code - 1]} {where}{got}")
         return EvaluationError(
             f"{self.label}: the result {self.sig.out_name} is not finite {where} (p = {p!r}); the state is "
