@@ -32,6 +32,7 @@ test-fast: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python bench/bench_core.py
 	$(BIN)/python bench/bench_runtime.py
+	$(BIN)/python bench/bench_gravity.py
 
 generate: $(STAMP)
 	$(BIN)/python codegen.py generate

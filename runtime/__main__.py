@@ -11,13 +11,15 @@ from .simulate import SimulationError
 
 
 def _print(name: str, m: dict, folder) -> None:
-    keys = [k for k in ("q_error_max_rad", "q_error_final_rad", "sigma_rel_error_max", "sigma_rel_error_final",
-                        "det_A_min_abs", "wall_time_s") if k in m]
     print(f"{name}: {m['description'].strip()}")
-    for k in keys:
-        print(f"  {k:24} {m[k]:.3e}")
-    print(f"  {'torque_max_Nm':24} {json.dumps({k: round(v, 6) for k, v in m['torque_max_Nm'].items()})}")
-    print(f"  outputs in {folder}/ (trajectory.csv, metrics.json{', plots' if 'plots' in m else ''})")
+    for k, v in m.items():
+        if k in ("scenario", "description", "plots", "model", "mode", "total_time_s"):
+            continue
+        if isinstance(v, float):
+            print(f"  {k:34} {v:.3e}")
+        elif isinstance(v, (dict, list)):
+            print(f"  {k:34} {json.dumps(v, default=lambda o: round(o, 6))}")
+    print(f"  outputs in {folder}/ ({', '.join(sorted(p.name for p in folder.iterdir()))})")
 
 
 def main(argv=None) -> int:

@@ -48,3 +48,34 @@ def plot_tracking(result, flex: np.ndarray, flex_names, folder: Path, title: str
     ax.legend()
     paths.append(_save(fig, folder / "flexibility.png"))
     return paths
+
+
+def plot_runs(runs: dict, folder: Path, title: str = "") -> list[Path]:
+    """Several runs of one model on common axes: link and motor positions, torques, stiffness, V."""
+    first = next(iter(runs.values()))
+    styles = {"gravity_free": "k--", "cancellation": "-", "g_only": ":", "pd": "-"}
+    panels = [("position.png", "link position q [rad]", lambda r: r["q"]),
+              ("motor.png", f"motor position {first.state_names[1]} [rad]", lambda r: r.states[:, 1]),
+              ("torques.png", "motor torques [N m]", None)]
+    if "sigma" in first.output_names:
+        panels.append(("stiffness.png", "stiffness [N m/rad]", lambda r: r["y_sigma"]))
+    paths = []
+    for fname, label, get in panels:
+        fig, ax = plt.subplots(figsize=(7, 3.5))
+        for name, r in runs.items():
+            if get is None:
+                for j, u in enumerate(r.input_names):
+                    ax.plot(r.time, r.inputs[:, j], styles.get(name, "-"), label=f"{u} ({name})")
+            else:
+                ax.plot(r.time, get(r), styles.get(name, "-"), label=name)
+        if fname == "position.png" and "q_d" in first.info:
+            ax.axhline(first.info["q_d"], color="grey", lw=0.8, label="q_d")
+        ax.set(xlabel="time [s]", ylabel=label, title=title[:90] if fname == "position.png" else "")
+        ax.legend(fontsize=8)
+        paths.append(_save(fig, folder / fname))
+    if "lyapunov" in first.info:
+        fig, ax = plt.subplots(figsize=(7, 3.5))
+        ax.plot(first.time, first.info["lyapunov"])
+        ax.set(xlabel="time [s]", ylabel="Lyapunov function V [J]")
+        paths.append(_save(fig, folder / "lyapunov.png"))
+    return paths

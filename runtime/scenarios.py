@@ -17,6 +17,7 @@ import numpy as np
 
 import generated
 
+from . import gravity_scenarios as gs
 from .controllers import FeedbackLinearization, matched_state
 from .references import Logistic, StiffWhenSlow
 from .simulate import SimulationResult, simulate
@@ -28,7 +29,7 @@ DEG = math.pi / 180.0
 class Scenario:
     name: str
     description: str
-    build: Callable[[], SimulationResult]
+    build: Callable[[], SimulationResult | dict[str, SimulationResult]]  # one run, or named runs to compare
 
 
 def _vsa2_controller(f, sampled: bool = False):
@@ -80,13 +81,11 @@ def saft_cubic_tracking() -> SimulationResult:
 
 
 SCENARIOS: dict[str, Scenario] = {
-    s.name: s
-    for s in (
-        Scenario("vsa2_fbl_matched", vsa2_fbl_matched.__doc__, vsa2_fbl_matched),
-        Scenario("vsa2_fbl_unmatched", vsa2_fbl_unmatched.__doc__, vsa2_fbl_unmatched),
-        Scenario("vsa2_fbl_sampled", vsa2_fbl_sampled.__doc__, vsa2_fbl_sampled),
-        Scenario("awas_fbl_unmatched", awas_fbl_unmatched.__doc__, awas_fbl_unmatched),
-        Scenario("saft_cubic_tracking", saft_cubic_tracking.__doc__, saft_cubic_tracking),
+    fn.__name__: Scenario(fn.__name__, " ".join(fn.__doc__.split()), fn)
+    for fn in (
+        vsa2_fbl_matched, vsa2_fbl_unmatched, vsa2_fbl_sampled, awas_fbl_unmatched, saft_cubic_tracking,
+        gs.gravity_saft_elastic, gs.gravity_saft_cubic, gs.gravity_avsa_cubic, gs.gravity_vsa2, gs.gravity_awas,
+        gs.pd_regulator_K01, gs.pd_regulator_K05,
     )
 }
 DEMO = ("vsa2_fbl_matched", "vsa2_fbl_unmatched", "vsa2_fbl_sampled")
@@ -119,19 +118,28 @@ def run(name: str, out_dir: str | Path = "out", plots: bool = True) -> tuple[Sim
     except KeyError:
         raise KeyError(f"unknown scenario {name!r}; scenarios: {', '.join(SCENARIOS)}") from None
     t0 = time.perf_counter()
-    result = scenario.build()
+    built = scenario.build()
     folder = Path(out_dir) / name
     folder.mkdir(parents=True, exist_ok=True)
-    f = generated.load(result.model)
-    flex = f.batch("flexibility_torque", result.states)
-    names = generated.load(result.model).module.FLEXIBILITY
-    result.to_csv(folder / "trajectory.csv", {n: flex[:, i] for i, n in enumerate(names)})
-    m = metrics(result)
+    if isinstance(built, dict):  # named runs compared with each other (chapter 7)
+        for run_name, r in built.items():
+            r.to_csv(folder / f"{run_name}.csv")
+        m = gs.comparison_metrics(built)
+        result = next(iter(built.values()))
+    else:
+        result = built
+        f = generated.load(result.model)
+        flex = f.batch("flexibility_torque", result.states)
+        names = f.module.FLEXIBILITY
+        result.to_csv(folder / "trajectory.csv", {n: flex[:, i] for i, n in enumerate(names)})
+        m = metrics(result)
     m["scenario"], m["description"] = name, scenario.description
     m["total_time_s"] = time.perf_counter() - t0
     if plots:
-        from .plots import plot_tracking
+        from . import plots as pl
 
-        m["plots"] = [str(p) for p in plot_tracking(result, flex, names, folder, title=scenario.description)]
+        paths = (pl.plot_runs(built, folder, title=scenario.description) if isinstance(built, dict)
+                 else pl.plot_tracking(result, flex, names, folder, title=scenario.description))
+        m["plots"] = [str(p) for p in paths]
     (folder / "metrics.json").write_text(json.dumps(m, indent=2) + "\n")
     return result, m, folder

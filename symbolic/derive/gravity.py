@@ -115,7 +115,9 @@ def cancellation_law(g: GravityFree, x0: sp.Matrix, u0: sp.Matrix) -> tuple[sp.M
 
 
 NEWTON_ITERATIONS = 20  # at most; the casadi backend unrolls this many
-NEWTON_TOL = 1e-12  # converged when the Newton step is below NEWTON_TOL * max(1, |w|)
+# Converged when the Newton step is below NEWTON_TOL * max(1, |w|): with quadratic convergence the error
+# left after that step is of order NEWTON_TOL^2, far below double precision.
+NEWTON_TOL = 1e-10
 
 
 def gravity_functions(model: Model, d: Derivation, X: Arg, U0: Arg) -> list[FunctionSpec]:
@@ -136,7 +138,8 @@ def gravity_functions(model: Model, d: Derivation, X: Arg, U0: Arg) -> list[Func
     rate_check = Check(g.rates_margin, "the gravity-free state's rate equations are singular (7.23)")
     w_next, step, jac_margin = newton_step(g)
     newton_checks = (
-        Check(jac_margin, "the Jacobian of the gravity-free position equations (7.21, 7.33, 7.46) is singular"),
+        Check(jac_margin, "the Jacobian of the gravity-free position equations (7.21, 7.33, 7.46) is singular: "
+              "Newton cannot continue, and there may be no gravity-free state here"),
         Check(sp.S.One, f"Newton's method did not converge in {NEWTON_ITERATIONS} iterations: there may be no "
               "gravity-free state with the same linearizing coordinates (the transmissions cannot carry "
               "tau_e + g(q) at this stiffness)"),

@@ -125,7 +125,9 @@ def awas() -> Model:
             Parameter("g0", 9.81, "m/s^2", "T", "gravity acceleration; set 0 for a gravity-free twin"),
         ],
         potential=k_s * r**2 * sp.sin(PHI) ** 2,
+        # The lever runs in (0, r_0] (4.7); r = r_0 itself (theta_c = 0) is allowed within 1e-12 r_0.
         limits=(("lever r = r_0 - b theta_c > 0 (4.7)", r),
+                ("lever r <= r_0, i.e. theta_c >= 0 (4.7)", b * THETA_C + 1e-12 * r_0),
                 ("|phi| < pi/4, where sigma > 0 (4.9)", sp.pi / 4 - sp.Abs(PHI))),
         description="AwAS, serial VSA with a lever of adjustable length (thesis 4.2, 4.7-4.11)",
         # Lever r in (30 mm, 100 mm): theta_c in (0, 0.07 / b); |phi| < pi/4 keeps sigma > 0.

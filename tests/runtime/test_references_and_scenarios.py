@@ -59,8 +59,13 @@ def test_scenarios_write_csv_plots_and_metrics(tmp_path):
 @pytest.mark.slow
 def test_every_scenario_runs(tmp_path):
     for name in scenarios.SCENARIOS:
-        _, m, _ = scenarios.run(name, tmp_path, plots=False)
-        assert m["q_error_final_rad"] < 0.01, (name, m)
+        _, m, folder = scenarios.run(name, tmp_path, plots=name.startswith("gravity_vsa2"))
+        if "cancellation_q_error_max_rad" in m:  # chapter 7: the loaded joint reproduces its twin
+            assert m["cancellation_q_error_max_rad"] < 1e-6, (name, m)
+            assert (folder / "gravity_free.csv").exists() and (folder / "cancellation.csv").exists()
+        else:
+            assert m["q_error_final_rad"] < 0.01, (name, m)
+    assert (tmp_path / "gravity_vsa2" / "stiffness.png").exists()
 
 
 def test_cli_lists_and_runs(tmp_path):

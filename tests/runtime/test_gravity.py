@@ -1,0 +1,102 @@
+"""Dynamic gravity cancellation (ch. 7): the loaded joint reproduces its gravity-free twin; closed form and
+Newton agree; the PD regulator with exact gravity cancellation converges with a non-increasing V."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import generated
+from generated._support import CheckError
+from runtime import gravity_scenarios as gs
+
+
+@pytest.mark.parametrize("name", ["saft_elastic", "saft_cubic"])
+@pytest.mark.parametrize("backend", ["c", "casadi"])
+def test_closed_form_and_newton_agree(name, backend):
+    f = generated.load(name, backend)
+    X = f.module.sample_states(100, seed=5)
+    worst = 0.0
+    for x in X:
+        closed = f._gravity_free_state(x, x[1:2])
+        newton = f._gravity_free_state_newton(x, x[1:2])
+        assert closed[-2] == 0 and 1 <= newton[-2] <= 20  # iterations: 0 for the closed form
+        worst = max(worst, np.abs(closed[:4] - newton[:4]).max() / max(1.0, np.abs(closed[:4]).max()))
+    assert worst <= 1e-10
+
+
+@pytest.mark.parametrize("scenario", ["gravity_saft_elastic", "gravity_saft_cubic", "gravity_avsa_cubic",
+                                      "gravity_vsa2", "gravity_awas"])
+def test_cancellation_reproduces_the_gravity_free_twin(scenario):
+    runs = getattr(gs, scenario)()
+    free, gc = runs["gravity_free"], runs["cancellation"]
+    assert np.abs(gc["q"] - free["q"]).max() <= 1e-6
+    if "sigma" in free.output_names:
+        assert (np.abs(gc["y_sigma"] - free["y_sigma"]) / free["y_sigma"]).max() <= 1e-6
+    assert np.abs(gc.states[:, 1] - free.states[:, 1]).max() > 1e-3  # the motors do differ
+    assert np.ptp(free["q"]) > 0.3  # and the link really moved
+    if "g_only" in runs:  # static compensation alone is visibly wrong (Fig. 7.2)
+        assert np.abs(runs["g_only"]["q"] - free["q"]).max() > 1e-2
+
+
+@pytest.mark.parametrize("K", [0.1, 0.5])
+def test_pd_regulator_converges_and_lyapunov_decreases(K):
+    r = gs._pd(K)["pd"]
+    assert abs(r["q"][-1] - math.pi / 2) < 1e-3
+    V = r.info["lyapunov"]
+    assert V[0] > 0.1 and V[-1] < 1e-6 * V[0]
+    assert np.diff(V).max() <= 1e-12 * V[0]  # non-increasing with D = 0, up to integration error
+
+
+def test_lyapunov_is_zero_only_at_the_desired_state():
+    f = generated.load("saft_elastic")
+    P = f.module.PARAMS
+    q_d = math.pi / 2
+    theta_d = q_d + P["m"] * P["g0"] * P["d"] * math.sin(q_d) / P["K"]  # (7.64)
+    pd = np.array([q_d, 0.1, 0.08])
+    assert abs(f.lyapunov(np.array([q_d, theta_d, 0.0, 0.0]), pd)) < 1e-15
+    assert f.lyapunov(np.array([q_d, theta_d + 0.01, 0.0, 0.0]), pd) > 0
+
+
+def test_warm_start_from_the_previous_solution():
+    f = generated.load("vsa2")
+    x = np.array(f.module.NOMINAL_STATE)
+    x[:3] += 0.3
+    _, info = f.gravity_free_state(x)
+    assert info["iterations"] >= 2
+    _, info = f.gravity_free_state(x)  # warm: already converged
+    assert info["iterations"] == 1
+    x0, info = f.gravity_free_state(x, guess=x[1:3])  # explicit cold start
+    assert info["iterations"] >= 2 and info["step"] < 1e-12
+    u, x0b, info = f.gravity_cancellation(x, np.zeros(2))
+    assert np.allclose(x0, x0b, atol=1e-14) and u.shape == (2,)
+
+
+def test_no_gravity_free_state_is_a_clear_error():
+    awas = generated.load("awas")
+    x = np.array(awas.module.NOMINAL_STATE)  # lever at r = r_0: the twin would need a longer lever
+    x[0] = x[1] = 0.5
+    with pytest.raises(CheckError, match=r"no gravity-free state inside the mechanical range: .*lever r <= r_0"):
+        awas.gravity_free_state(x)
+    vsa2 = generated.load("vsa2")
+    x = np.array(vsa2.module.NOMINAL_STATE)
+    x[:3] += 1.2
+    with pytest.raises(CheckError, match=r"vsa2.gravity_free_state: .*(did not converge|singular: Newton cannot "
+                                         r"continue|phi_max|not finite)"):
+        vsa2.gravity_free_state(x, p={"m": 5.0})  # 25x the gravity torque: beyond the four-bar stops
+    avsa = generated.load("avsa_cubic")
+    x = np.array([2.65, 2.15, 2.87, 0.0, 0.0, 0.0])
+    with pytest.raises(CheckError, match=r"did not converge in 20 iterations: there may be no gravity-free state.*"
+                                         r"\(result x0 = "):
+        avsa.gravity_free_state(x)
+
+
+def test_pd_regulator_rejects_bad_gains_and_models():
+    from runtime import PDGravityCancellation
+
+    with pytest.raises(ValueError, match="K_P > 0"):
+        PDGravityCancellation(generated.load("saft_elastic"), 1.0, 0.0, 0.1)
+    with pytest.raises(ValueError, match="closed-form gravity-free state"):
+        PDGravityCancellation(generated.load("vsa2"), 1.0, 0.1, 0.1)
