@@ -88,7 +88,7 @@ SCENARIOS: dict[str, Scenario] = {
         gs.pd_regulator_K01, gs.pd_regulator_K05,
     )
 }
-DEMO = ("vsa2_fbl_matched", "vsa2_fbl_unmatched", "vsa2_fbl_sampled")
+DEMO = ("vsa2_fbl_matched", "vsa2_fbl_unmatched", "vsa2_fbl_sampled", "gravity_vsa2")
 
 
 def metrics(result: SimulationResult) -> dict:
