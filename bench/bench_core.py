@@ -29,21 +29,10 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 import generated  # noqa: E402
+from report import emit, goal, lines  # noqa: E402
 from generated import vsa2  # noqa: E402
 
 GOAL_GEN_S, GOAL_NOCHANGE_S, GOAL_CALL_US, GOAL_BATCH = 30.0, 2.0, 1.5, 3e6
-lines: list[str] = []
-
-
-def emit(text: str = "") -> None:
-    print(text, flush=True)
-    lines.append(text)
-
-
-def goal(label: str, ok: bool, detail: str) -> str:
-    text = f"- goal {label}: **{'met' if ok else 'NOT met'}** ({detail})"
-    emit(text)
-    return text
 
 
 def per_call_us(fn, arglist, kw=None, target=0.1, repeats=15) -> float:

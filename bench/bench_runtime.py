@@ -36,6 +36,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 import generated  # noqa: E402
+from report import emit, goal, lines  # noqa: E402
 from runtime import FeedbackLinearization, Logistic, StiffWhenSlow, matched_state, simulate  # noqa: E402
 from symbolic import models  # noqa: E402
 from symbolic.derive.functions import model_functions  # noqa: E402
@@ -43,18 +44,6 @@ from symbolic.derive.functions import model_functions  # noqa: E402
 T_FINAL, PERIOD, REPEATS, FAST_REPEATS, SLOW_REPEATS = 5.0, 1e-3, 7, 31, 3
 GOAL_SAMPLED, GOAL_COMPILED = 200.0, 2000.0  # x faster than real time
 OUT = ROOT / "bench" / "results_runtime.md"
-lines: list[str] = []
-
-
-def emit(text: str = "") -> None:
-    print(text, flush=True)
-    lines.append(text)
-
-
-def goal(label: str, ok: bool, detail: str) -> str:
-    text = f"- goal {label}: **{'met' if ok else 'NOT met'}** ({detail})"
-    emit(text)
-    return text
 
 
 def measure(fn, repeats: int) -> tuple[float, float | None, object]:
