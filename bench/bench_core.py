@@ -196,7 +196,8 @@ goals.append(goal("C batch throughput", c_rate >= GOAL_BATCH,
 emit()
 
 # ------------------------------------------------------------ 4. C latency of every function
-emit("## 4. C per-call latency of every function (nominal state, zero other args; median of 7 x ~0.05 s)")
+emit("## 4. C per-call latency of every function (nominal state, `_support.example_arguments`; median of 7 x "
+     "~0.05 s)")
 emit()
 emit("| model | function | ops | us per call |")
 emit("|---|---|---:|---:|")
@@ -204,8 +205,7 @@ for mname in generated.MODELS:
     mod = importlib.import_module(f"generated.{mname}")
     f = mod.load("c")
     for fname, sig in mod.FUNCTIONS.items():
-        args = tuple(np.array(mod.NOMINAL_STATE, dtype=float) if a == "x" else np.zeros(n)
-                     for a, n in sig.args if a != "tau_ext")
+        args = tuple(mod._support.example_arguments(mod, fname))
         kw = {"tau_ext": 0.0} if any(a == "tau_ext" for a, _ in sig.args) else None
         try:
             cell = f"{per_call_us(getattr(f, fname), [args] * 100, kw, target=0.05, repeats=7):.3f}"

@@ -372,20 +372,18 @@ def _median_us(call, n: int) -> float:
 
 def summary(models: Iterable[str] | None = None, progress: Progress = print) -> None:
     """Per model: each function's signature, op count and median call latency in both backends,
-    at the nominal state (other arguments 0; rk4 with one 1 ms step)."""
+    at the nominal state (arguments from _support.example_arguments)."""
     import numpy as np
 
     gen = importlib.import_module("generated")
     for name in models or gen.MODELS:
         mod = importlib.import_module(f"generated.{name}")
         fc, fk = mod.load("c"), mod.load("casadi")
-        x = np.array(mod.NOMINAL_STATE)
         progress(f"\n{name} ({mod.TYPOLOGY}): state ({', '.join(mod.STATE)}), inputs ({', '.join(mod.INPUT)}), "
                  f"outputs ({', '.join(mod.OUTPUT)}), relative degrees {mod.RELATIVE_DEGREES}")
         progress(f"  {'function':24} {'arguments':26} {'output':12} {'ops':>5} {'C [us]':>8} {'casadi [us]':>12}")
         for fname, sig in mod.FUNCTIONS.items():
-            args = [x] + [np.array([1e-3, 1.0]) if a == "step" else np.zeros(size)
-                          for a, size in sig.args[1:] if a != "tau_ext"]
+            args = mod._support.example_arguments(mod, fname)
             c_fn, k_fn = getattr(fc, fname), getattr(fk, fname)
             c_us = _median_us(lambda c_fn=c_fn, args=args: c_fn(*args), 2000)
             k_us = _median_us(lambda k_fn=k_fn, args=args: k_fn(*args), 100)

@@ -504,3 +504,14 @@ def sample_states(module, n: int, seed: int = 0) -> np.ndarray:
             draw[motor] = draw["q"] - draw.pop(phi_name)
         out[i] = [draw[s] for s in module.STATE]
     return out
+
+
+def example_arguments(module, name: str) -> list[np.ndarray]:
+    """Valid positional arguments of the public method `name` at the nominal state (for tables and
+    benchmarks): other inputs zero, a 1 ms rk4 step, Newton guesses and x0 from the nominal state itself,
+    a PD set-point 0.1 rad away. tau_ext and guess are keywords with defaults, so they are left out."""
+    x = np.array(module.NOMINAL_STATE, dtype=float)
+    npos = len(x) // 2
+    special = {"x": x, "x0": x, "w": x[1:npos], "step": np.array([1e-3, 1.0]),
+               "pd": np.array([x[0] + 0.1, 0.1, 0.08])}
+    return [special.get(a, np.zeros(size)) for a, size in module.FUNCTIONS[name].args if a not in ("tau_ext", "guess")]
