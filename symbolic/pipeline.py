@@ -373,7 +373,6 @@ def _median_us(call, n: int) -> float:
 def summary(models: Iterable[str] | None = None, progress: Progress = print) -> None:
     """Per model: each function's signature, op count and median call latency in both backends,
     at the nominal state (arguments from _support.example_arguments)."""
-    import numpy as np
 
     gen = importlib.import_module("generated")
     for name in models or gen.MODELS:
