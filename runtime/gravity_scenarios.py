@@ -112,6 +112,11 @@ def pd_regulator_K05() -> dict[str, SimulationResult]:
 def comparison_metrics(runs: dict[str, SimulationResult]) -> dict:
     """q (and sigma) of each loaded run against the gravity-free twin; for the PD runs, convergence and V."""
     out: dict = {}
+    if "collision" in runs:
+        r = runs["collision"]
+        out.update(model=r.model, **r.info["contact"], torque_max_Nm=float(np.nanmax(np.abs(r.inputs))),
+                   wall_time_s=r.info["wall_time_s"])
+        return out
     if "pd" in runs:
         r = runs["pd"]
         e = np.abs(r["q"] - r.info["q_d"])

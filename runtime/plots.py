@@ -73,6 +73,14 @@ def plot_runs(runs: dict, folder: Path, title: str = "") -> list[Path]:
         ax.set(xlabel="time [s]", ylabel=label, title=title[:90] if fname == "position.png" else "")
         ax.legend(fontsize=8)
         paths.append(_save(fig, folder / fname))
+    if "tau_ext" in first.info and "controller_log" in first.info:
+        fig, ax = plt.subplots(figsize=(7, 3.5))
+        ax.plot(first.time, first.info["tau_ext"], "k--", label="tau_ext")
+        log = first.info["controller_log"]
+        ax.plot(log["t"], log["r"], label="residual r")
+        ax.set(xlabel="time [s]", ylabel="torque [N m]")
+        ax.legend(fontsize=8)
+        paths.append(_save(fig, folder / "residual.png"))
     if "lyapunov" in first.info:
         fig, ax = plt.subplots(figsize=(7, 3.5))
         ax.plot(first.time, first.info["lyapunov"])

@@ -17,6 +17,7 @@ import numpy as np
 
 import generated
 
+from . import collision as col
 from . import gravity_scenarios as gs
 from .controllers import FeedbackLinearization, matched_state
 from .references import Logistic, StiffWhenSlow
@@ -86,9 +87,11 @@ SCENARIOS: dict[str, Scenario] = {
         vsa2_fbl_matched, vsa2_fbl_unmatched, vsa2_fbl_sampled, awas_fbl_unmatched, saft_cubic_tracking,
         gs.gravity_saft_elastic, gs.gravity_saft_cubic, gs.gravity_avsa_cubic, gs.gravity_vsa2, gs.gravity_awas,
         gs.pd_regulator_K01, gs.pd_regulator_K05,
+        col.vsa2_collision, col.vsa2_collision_reaction, col.saft_elastic_collision,
+        col.saft_elastic_collision_reaction,
     )
 }
-DEMO = ("vsa2_fbl_matched", "vsa2_fbl_unmatched", "vsa2_fbl_sampled", "gravity_vsa2")
+DEMO = ("vsa2_fbl_matched", "vsa2_fbl_unmatched", "vsa2_fbl_sampled", "gravity_vsa2", "vsa2_collision_reaction")
 
 
 def metrics(result: SimulationResult) -> dict:

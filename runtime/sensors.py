@@ -18,6 +18,10 @@ class Sensors:
     counts_per_rev: Mapping[str, int] = field(default_factory=dict)
     noise_std: Mapping[str, float] = field(default_factory=dict)
     seed: int = 0
+    # Velocity estimation: where set (rad/s), each encoder's velocity is estimated from its quantized
+    # positions by a critically damped alpha-beta filter of that bandwidth at the sampling period.
+    velocity_bandwidth: float | None = None
+    period: float = 1e-3
 
     def bind(self, model: str, state: tuple[str, ...]):
         """A function x -> measured x for a model with this state order."""
@@ -32,9 +36,26 @@ class Sensors:
         quant, noisy = res > 0, std > 0
         rng = np.random.default_rng(self.seed)
 
+        n = len(state) // 2
+        est = np.flatnonzero(quant[:n]) if self.velocity_bandwidth else np.array([], dtype=int)
+        if self.velocity_bandwidth is not None and not self.velocity_bandwidth > 0:
+            raise ValueError(f"{model}: velocity_bandwidth must be > 0 rad/s, got {self.velocity_bandwidth}")
+        lam = math.exp(-(self.velocity_bandwidth or 0.0) * self.period)
+        alpha, beta = 1 - lam**2, (1 - lam) ** 2  # critically damped alpha-beta gains
+        filt: dict[str, np.ndarray] = {}
+
         def measure(x: np.ndarray) -> np.ndarray:
             y = x.copy()
             y[quant] = np.floor(y[quant] / res[quant]) * res[quant]
+            if est.size:
+                z = y[est]
+                if not filt:
+                    filt["pos"], filt["vel"] = z.copy(), x[est + n].copy()  # start from the known state
+                pred = filt["pos"] + self.period * filt["vel"]
+                innov = z - pred
+                filt["pos"] = pred + alpha * innov
+                filt["vel"] = filt["vel"] + beta / self.period * innov
+                y[est + n] = filt["vel"]
             if noisy.any():
                 y[noisy] += rng.normal(0.0, std[noisy])
             return y

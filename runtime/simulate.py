@@ -160,6 +160,11 @@ def simulate(
             raise ValueError(f"controller is for {controller.model}, the model is {mod.MODEL}")
         if validate:
             controller.validate(times)
+    if getattr(controller, "sampled_only", False) and mode == "continuous":
+        raise ValueError(f"{mod.MODEL}: {type(controller).__name__} keeps discrete-time state (a residual at the "
+                         "control period): run it with mode='sampled'")
+    if hasattr(controller, "reset"):
+        controller.reset(times[0], x0)
     ext = (lambda t, x: float(tau_ext)) if isinstance(tau_ext, (int, float)) else tau_ext
     t0 = _time.perf_counter()
     run = {"continuous": _continuous, "sampled": _sampled, "compiled": _compiled}[mode]
@@ -171,6 +176,8 @@ def simulate(
         exc.result.info.update(info, wall_time_s=_time.perf_counter() - t0, failed=str(exc))
         raise
     info["wall_time_s"] = _time.perf_counter() - t0
+    if hasattr(controller, "log"):
+        info["controller_log"] = {k: np.asarray(v) for k, v in controller.log.items()}
     result = _result(fns, times, X, U, controller, info, sat, info.pop("_table", None))
     _check_range(fns, result, pv)
     return result

@@ -8,6 +8,7 @@ from ..models.base import TAU_EXT, Model
 from .control import fbl_law
 from .gravity import gravity_functions
 from .lie import Derivation, derive
+from .observers import observer_functions
 from .spec import Arg, Check, FunctionSpec
 
 MAX_SUBSTEPS = 16  # RK4 substeps per rk4() call; casadi unrolls this many
@@ -87,6 +88,7 @@ def model_functions(model: Model, d: Derivation | None = None) -> list[FunctionS
         (Check(sp.S.One, f"step must be (h > 0, integer substeps in 1..{MAX_SUBSTEPS})"),), template="rk4"))
     U0 = Arg("u0", tuple(sp.Symbol(f"{s.name}_0") for s in model.inputs), "inputs of the gravity-free model [N m]")
     specs += gravity_functions(model, d, X, U0)
+    specs += observer_functions(model, X, U)
     if model.potential is not None:
         specs.append(FunctionSpec("energy", "kinetic and potential (elastic + gravity) energy", (X,), "energy",
                                   sp.Matrix([model.kinetic, model.potential]), (2,), "(kinetic, potential) [J]"))

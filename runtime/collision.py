@@ -1,0 +1,235 @@
+"""Collision detection from encoders with the momentum residual, and reaction (thesis ch. 8).
+
+- CompliantObstacle: a unilateral spring-damper on the link, tau_ext(t, x).
+- MomentumResidual: the discrete residual at the control period (generated residual_update, 8.2, 8.5).
+- continuous_residual / first_order_filter: the continuous-time residual along a simulated trajectory,
+  r' = K_I (tau_ext - r), for analysis (both integrate the same exact first-order-hold recursion).
+- CollisionReaction: feedback linearization that, once |r| exceeds the threshold, switches v1 to the
+  reflex law v1 = -k_q3 q''' - k_q2 q'' - k_q1 q' + k_R r (8.7) and drops the stiffness reference
+  smoothly (C^2) to a low value; the generated fbl_tracking evaluates both laws.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+
+from .controllers import FeedbackLinearization, poles_to_gains
+
+
+class CompliantObstacle:
+    """tau_ext = -side * max(0, K delta + D delta side dq), delta = side (q - position) > 0 in contact.
+
+    Hunt-Crossley damping (proportional to the penetration): the contact torque is continuous at impact.
+    side = +1: the obstacle stops motion towards larger q. The obstacle only pushes (unilateral)."""
+
+    def __init__(self, position: float, stiffness: float, damping: float = 0.0, side: int = 1) -> None:
+        if stiffness <= 0 or damping < 0 or side not in (1, -1):
+            raise ValueError("obstacle: stiffness must be > 0, damping >= 0 and side +1 or -1")
+        self.position, self.stiffness, self.damping, self.side = float(position), float(stiffness), float(damping), side
+
+    def torque(self, q, dq):
+        """Vectorized over arrays of q and dq."""
+        delta = self.side * (np.asarray(q) - self.position)
+        force = np.maximum(0.0, delta * (self.stiffness + self.damping * self.side * np.asarray(dq)))
+        return np.where(delta > 0, -self.side * force, 0.0)
+
+    def __call__(self, t: float, x) -> float:
+        n = len(x) // 2
+        return float(self.torque(x[0], x[n]))
+
+
+class MomentumResidual:
+    """r_k = K_I (p(x_k) - rho_k), rho_{k+1} = rho_k + T (beta(x_k, u_k) + r_k), rho_0 = p(x_0) so that r
+    starts at 0 from any initial state (moving or not)."""
+
+    def __init__(self, fns, K_I: float, period: float) -> None:
+        if not K_I > 0:
+            raise ValueError(f"residual gain K_I must be > 0 (r' = K_I (tau_ext - r) is stable only then), got {K_I}")
+        if not period > 0:
+            raise ValueError(f"control period must be > 0, got {period}")
+        self.fns, self.K_I, self.T = fns, float(K_I), float(period)
+        self.obs = np.array([0.0, self.K_I, self.T])
+
+    def reset(self, x0) -> None:
+        self.obs[0] = self.fns.momentum(x0)
+
+    def value(self, x) -> float:
+        return self.K_I * (self.fns.momentum(x) - self.obs[0])
+
+    def update(self, x, u) -> float:
+        """r_k for (x_k, u_k), and advance rho to k + 1."""
+        r, self.obs[0] = self.fns.residual_update(x, u, self.obs)
+        return float(r)
+
+
+def first_order_filter(times: np.ndarray, signal: np.ndarray, K_I: float, y0: float = 0.0) -> np.ndarray:
+    """y' = K_I (signal - y), exact for a signal linear between samples."""
+    y = np.empty(len(times))
+    y[0] = y0
+    for k in range(1, len(times)):
+        h = times[k] - times[k - 1]
+        e = math.exp(-K_I * h)
+        a, b = signal[k - 1], signal[k]
+        c = (1 - e) / (K_I * h)  # weight of the slope term
+        y[k] = y[k - 1] * e + a * (1 - e) + (b - a) * (1 - c)
+    return y
+
+
+def continuous_residual(fns, result, K_I: float) -> np.ndarray:
+    """r(t) along a simulated trajectory from the momentum and the known torques only (8.2, 8.5):
+    r = K_I (p - rho), rho' = beta + r, i.e. (p - rho)' = p' - beta - K_I (p - rho); with s = p - rho,
+    K_I s is the first-order filter of w = (p' - beta) = tau_ext, computed here from p and beta alone."""
+    p = fns.batch("momentum", result.states)
+    beta = fns.batch("momentum_rate", result.states, result.inputs)
+    t = result.time
+    # s' = p' - beta - K_I s: integrate exactly with p linear and beta linear between samples
+    s = np.empty(len(t))
+    s[0] = 0.0
+    for k in range(1, len(t)):
+        h = t[k] - t[k - 1]
+        e = math.exp(-K_I * h)
+        c = (1 - e) / (K_I * h)
+        dp = (p[k] - p[k - 1]) / h
+        a, b = beta[k - 1], beta[k]
+        s[k] = s[k - 1] * e + (dp - a) * (1 - e) / K_I - (b - a) * (1 - c) / K_I
+    return K_I * s
+
+
+def smooth_drop(t: float, t0: float, start: float, end: float, duration: float) -> np.ndarray:
+    """(value, first, second derivative) of a C^2 quintic from `start` at t0 to `end` at t0 + duration."""
+    u = min(max((t - t0) / duration, 0.0), 1.0)
+    s, ds, dds = 10 * u**3 - 15 * u**4 + 6 * u**5, (30 * u**2 - 60 * u**3 + 30 * u**4), (60 * u - 180 * u**2 + 120 * u**3)
+    d = end - start
+    return np.array([start + d * s, d * ds / duration, d * dds / duration**2])
+
+
+class CollisionReaction:
+    """Sampled-time controller: feedback linearization with the momentum residual running alongside;
+    on |r| > threshold it reacts (react=True) with the reflex law (8.7) and a stiffness drop (VSAs).
+
+    Keeps a log (time, r, detected) in .log; simulate() stores it in result.info["controller_log"]."""
+
+    sampled_only = True
+
+    def __init__(self, tracking: FeedbackLinearization, K_I: float, threshold: float, period: float = 1e-3, *,
+                 react: bool = True, k_R: float = 50.0, reflex_poles: Sequence[complex] = (-110, -87, -23),
+                 stiffness_low: float | None = None, drop_time: float = 0.2) -> None:
+        if not threshold > 0:
+            raise ValueError(f"detection threshold must be > 0, got {threshold}")
+        self.tracking, self.fns = tracking, tracking.fns
+        self.residual = MomentumResidual(self.fns, K_I, period)
+        self.threshold, self.react, self.k_R, self.drop_time = float(threshold), react, float(k_R), float(drop_time)
+        k = poles_to_gains(reflex_poles)  # (k_q1, k_q2, k_q3) of s^3 + k_q3 s^2 + k_q2 s + k_q1 (8.7)
+        if k.shape != (3,):
+            raise ValueError(f"the reflex law (8.7) needs 3 poles, got {list(reflex_poles)}")
+        self.reflex_gains = np.concatenate([[0.0], k, tracking.gains[4:]])  # no position term (8.7)
+        vsa = len(tracking.degrees) > 1
+        if vsa and stiffness_low is None:
+            raise ValueError("give stiffness_low, the stiffness to drop to after a collision (VSA)")
+        self.stiffness_low = stiffness_low
+        self.log: dict[str, list] = {"t": [], "r": []}
+        self.detected_at: float | None = None
+
+    def reset(self, t0: float, x0) -> None:
+        self.residual.reset(x0)
+        self.detected_at, self._sigma0 = None, None
+        self.log = {"t": [], "r": []}
+
+    def __call__(self, t: float, x) -> np.ndarray:
+        r = self.residual.value(x)
+        if self.detected_at is None and abs(r) > self.threshold:
+            self.detected_at = t
+            self._sigma0 = float(self.tracking.reference(t)[5]) if len(self.tracking.degrees) > 1 else None
+        if self.react and self.detected_at is not None:
+            ref = np.zeros(len(self.tracking.reference(t)))
+            ref[4] = self.k_R * r
+            if self._sigma0 is not None:
+                ref[5:8] = smooth_drop(t, self.detected_at, self._sigma0, self.stiffness_low, self.drop_time)
+            u = self.fns.fbl_tracking(x, ref, self.reflex_gains, p=self.tracking.p)
+        else:
+            u = self.tracking(t, x)
+        self.residual.update(x, u)
+        self.log["t"].append(t)
+        self.log["r"].append(r)
+        return u
+
+
+def calibrate_threshold(residual: np.ndarray, factor: float = 3.0) -> float:
+    """Detection threshold from a collision-free run with the sensors in place: factor x max |r|."""
+    return factor * float(np.abs(residual).max())
+
+
+def contact_metrics(obstacle: CompliantObstacle, result, detected_at: float | None) -> dict:
+    n = len(result.state_names) // 2
+    tau = obstacle.torque(result.states[:, 0], result.states[:, n])
+    contact = np.flatnonzero(tau != 0)
+    t = result.time
+    out = {"contact_start_s": float(t[contact[0]]) if contact.size else None,
+           "contact_time_s": float(contact.size * np.mean(np.diff(t))),
+           "contact_torque_peak_Nm": float(np.abs(tau).max()),
+           "contact_torque_integral_Nms": float(np.trapezoid(np.abs(tau), t)),
+           "detected_at_s": detected_at}
+    if detected_at is not None and contact.size:
+        out["detection_delay_s"] = detected_at - out["contact_start_s"]
+        after = t >= detected_at
+        out["retreat_angle_rad"] = float(result.states[after, 0].max() - result.states[-1, 0])
+    return out
+
+
+# ------------------------------------------------------------------------------------------- scenarios
+
+REFLEX_POLES = (-22.0, -17.4, -4.6)  # the thesis' (-110, -87, -23) / 5: see _collision below
+
+
+def _collision(name: str, react: bool) -> dict:
+    """The rest-to-rest tracking of Sect. 6.6 with a compliant obstacle where the link is at t = 2.6 s.
+
+    K_I = 1e3 (thesis); obstacle stiffness and Hunt-Crossley damping, k_R, the threshold and the reflex
+    poles are [A]. With M = 0.1 kg m^2 (parameters.md) the thesis poles (-110, -87, -23) ask the VSA-II to
+    stop a link moving at 1.4 rad/s within about 50 ms, which needs deflections beyond its four-bar stops;
+    the poles divided by 5 are feasible. Sampled at 1 kHz with 10 plant substeps.
+    """
+    import generated
+
+    from .references import Logistic, StiffWhenSlow
+    from .controllers import matched_state
+    from .simulate import simulate
+
+    f = generated.load(name)
+    q_d = Logistic(0.0, math.pi / 2, 10.0, 4.0)
+    if name == "vsa2":
+        tracking = FeedbackLinearization(f, q_d, StiffWhenSlow(q_d, 3.5, 0.5))
+        obstacle, threshold, low = CompliantObstacle(float(q_d(2.6)), 10.0, 1.0), 0.05, 2.0
+    else:
+        tracking = FeedbackLinearization(f, q_d)
+        obstacle, threshold, low = CompliantObstacle(float(q_d(2.6)), 1.0, 0.1), 0.01, None
+    ctl = CollisionReaction(tracking, K_I=1e3, threshold=threshold, react=react, k_R=50.0,
+                            reflex_poles=REFLEX_POLES, stiffness_low=low)
+    r = simulate(f, 5.0, matched_state(tracking), ctl, mode="sampled", substeps=10, tau_ext=obstacle)
+    r.info["tau_ext"] = obstacle.torque(r.states[:, 0], r.states[:, len(r.state_names) // 2])
+    r.info["contact"] = contact_metrics(obstacle, r, ctl.detected_at)
+    return {"collision": r}
+
+
+def vsa2_collision() -> dict:
+    """VSA-II rest-to-rest with a compliant obstacle midway (contact near 2.6 s), no reaction (Figs. 8.1-8.2)."""
+    return _collision("vsa2", react=False)
+
+
+def vsa2_collision_reaction() -> dict:
+    """The same with detection (K_I = 1e3) and reaction: reflex law (8.7), stiffness drop to 2 N m/rad
+    (Figs. 8.3-8.5)."""
+    return _collision("vsa2", react=True)
+
+
+def saft_elastic_collision() -> dict:
+    """Elastic SAFT, the same motion and a compliant obstacle, no reaction."""
+    return _collision("saft_elastic", react=False)
+
+
+def saft_elastic_collision_reaction() -> dict:
+    """Elastic SAFT with detection and the reflex law (8.7)."""
+    return _collision("saft_elastic", react=True)
