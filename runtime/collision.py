@@ -101,7 +101,8 @@ def continuous_residual(fns, result, K_I: float) -> np.ndarray:
 def smooth_drop(t: float, t0: float, start: float, end: float, duration: float) -> np.ndarray:
     """(value, first, second derivative) of a C^2 quintic from `start` at t0 to `end` at t0 + duration."""
     u = min(max((t - t0) / duration, 0.0), 1.0)
-    s, ds, dds = 10 * u**3 - 15 * u**4 + 6 * u**5, (30 * u**2 - 60 * u**3 + 30 * u**4), (60 * u - 180 * u**2 + 120 * u**3)
+    s = 10 * u**3 - 15 * u**4 + 6 * u**5
+    ds, dds = 30 * u**2 - 60 * u**3 + 30 * u**4, 60 * u - 180 * u**2 + 120 * u**3
     d = end - start
     return np.array([start + d * s, d * ds / duration, d * dds / duration**2])
 
