@@ -54,6 +54,8 @@ def lower(spec: FunctionSpec) -> Lowered:
         for s in arg.symbols:
             if s.name in RESERVED or s.name.startswith(TEMP_PREFIX):
                 raise UnsupportedExpression(f"function {spec.name}: symbol name {s.name!r} is reserved; rename it")
+    if spec.out_name in [a.name for a in spec.args] + ["p"]:
+        raise UnsupportedExpression(f"function {spec.name}: output name {spec.out_name!r} repeats an input name")
     if spec.template is not None:  # emitted by each backend's template, not from expressions
         return Lowered(spec, (), (), (), 0)
     outs = list(spec.out)  # Matrix iteration is row-major

@@ -47,7 +47,7 @@ def observer_functions(model: Model, X: Arg, U: Arg) -> list[FunctionSpec]:
     obs = Arg("obs", (rho, K_I, T), "residual state rho [N m s], gain K_I [1/s], control period T [s]")
     r = K_I * (p - rho)
     return [
-        FunctionSpec("momentum", "coupled generalized momentum p_sum (8.2, 8.5)", (X,), "p", sp.Matrix([p]), (),
+        FunctionSpec("momentum", "coupled generalized momentum p_sum (8.2, 8.5)", (X,), "p_sum", sp.Matrix([p]), (),
                      "p_sum [N m s]"),
         FunctionSpec("momentum_rate", "known part of dp_sum/dt: tau - damping - g(q) (8.2, 8.5)", (X, U), "beta",
                      sp.Matrix([beta]), (), "beta [N m]"),

@@ -63,6 +63,8 @@ def test_every_scenario_runs(tmp_path):
         if "cancellation_q_error_max_rad" in m:  # chapter 7: the loaded joint reproduces its twin
             assert m["cancellation_q_error_max_rad"] < 1e-6, (name, m)
             assert (folder / "gravity_free.csv").exists() and (folder / "cancellation.csv").exists()
+        elif "contact_torque_peak_Nm" in m:  # chapter 8: contact happened and was detected
+            assert m["contact_torque_peak_Nm"] > 0 and 0 <= m["detection_delay_s"] <= 0.02, (name, m)
         else:
             assert m["q_error_final_rad"] < 0.01, (name, m)
     assert (tmp_path / "gravity_vsa2" / "stiffness.png").exists()
