@@ -7,6 +7,7 @@
 - CollisionReaction: feedback linearization that, once |r| exceeds the threshold, switches v1 to the
   reflex law v1 = -k_q3 q''' - k_q2 q'' - k_q1 q' + k_R r (8.7) and drops the stiffness reference
   smoothly (C^2) to a low value; the generated fbl_tracking evaluates both laws.
+The scenarios are in collision_scenarios.py.
 """
 
 from __future__ import annotations
@@ -178,59 +179,3 @@ def contact_metrics(obstacle: CompliantObstacle, result, detected_at: float | No
         after = t >= detected_at
         out["retreat_angle_rad"] = float(result.states[after, 0].max() - result.states[-1, 0])
     return out
-
-
-# ------------------------------------------------------------------------------------------- scenarios
-
-REFLEX_POLES = (-22.0, -17.4, -4.6)  # the thesis' (-110, -87, -23) / 5: see _collision below
-
-
-def _collision(name: str, react: bool) -> dict:
-    """The rest-to-rest tracking of Sect. 6.6 with a compliant obstacle where the link is at t = 2.6 s.
-
-    K_I = 1e3 (thesis); obstacle stiffness and Hunt-Crossley damping, k_R, the threshold and the reflex
-    poles are [A]. With M = 0.1 kg m^2 (parameters.md) the thesis poles (-110, -87, -23) ask the VSA-II to
-    stop a link moving at 1.4 rad/s within about 50 ms, which needs deflections beyond its four-bar stops;
-    the poles divided by 5 are feasible. Sampled at 1 kHz with 10 plant substeps.
-    """
-    import generated
-
-    from .references import Logistic, StiffWhenSlow
-    from .controllers import matched_state
-    from .simulate import simulate
-
-    f = generated.load(name)
-    q_d = Logistic(0.0, math.pi / 2, 10.0, 4.0)
-    if name == "vsa2":
-        tracking = FeedbackLinearization(f, q_d, StiffWhenSlow(q_d, 3.5, 0.5))
-        obstacle, threshold, low = CompliantObstacle(float(q_d(2.6)), 10.0, 1.0), 0.05, 2.0
-    else:
-        tracking = FeedbackLinearization(f, q_d)
-        obstacle, threshold, low = CompliantObstacle(float(q_d(2.6)), 1.0, 0.1), 0.01, None
-    ctl = CollisionReaction(tracking, K_I=1e3, threshold=threshold, react=react, k_R=50.0,
-                            reflex_poles=REFLEX_POLES, stiffness_low=low)
-    r = simulate(f, 5.0, matched_state(tracking), ctl, mode="sampled", substeps=10, tau_ext=obstacle)
-    r.info["tau_ext"] = obstacle.torque(r.states[:, 0], r.states[:, len(r.state_names) // 2])
-    r.info["contact"] = contact_metrics(obstacle, r, ctl.detected_at)
-    return {"collision": r}
-
-
-def vsa2_collision() -> dict:
-    """VSA-II rest-to-rest with a compliant obstacle midway (contact near 2.6 s), no reaction (Figs. 8.1-8.2)."""
-    return _collision("vsa2", react=False)
-
-
-def vsa2_collision_reaction() -> dict:
-    """The same with detection (K_I = 1e3) and reaction: reflex law (8.7), stiffness drop to 2 N m/rad
-    (Figs. 8.3-8.5)."""
-    return _collision("vsa2", react=True)
-
-
-def saft_elastic_collision() -> dict:
-    """Elastic SAFT, the same motion and a compliant obstacle, no reaction."""
-    return _collision("saft_elastic", react=False)
-
-
-def saft_elastic_collision_reaction() -> dict:
-    """Elastic SAFT with detection and the reflex law (8.7)."""
-    return _collision("saft_elastic", react=True)

@@ -107,38 +107,3 @@ def pd_regulator_K01() -> dict[str, SimulationResult]:
 def pd_regulator_K05() -> dict[str, SimulationResult]:
     """The same with the stiffer joint, K = 0.5 N m/rad (Fig. 7.10)."""
     return _pd(0.5)
-
-
-def comparison_metrics(runs: dict[str, SimulationResult]) -> dict:
-    """q (and sigma) of each loaded run against the gravity-free twin; for the PD runs, convergence and V."""
-    out: dict = {}
-    if "collision" in runs:
-        r = runs["collision"]
-        out.update(model=r.model, **r.info["contact"], torque_max_Nm=float(np.nanmax(np.abs(r.inputs))),
-                   wall_time_s=r.info["wall_time_s"])
-        return out
-    if "pd" in runs:
-        r = runs["pd"]
-        e = np.abs(r["q"] - r.info["q_d"])
-        V = r.info["lyapunov"]
-        within = np.flatnonzero(e > math.radians(1.0))
-        out.update(model=r.model, q_error_final_rad=float(e[-1]), lyapunov_max_increase=float(np.diff(V).max()),
-                   lyapunov_initial=float(V[0]), lyapunov_final=float(V[-1]),
-                   settle_1deg_s=float(r.time[within[-1] + 1]) if within.size and within[-1] + 1 < len(r.time) else 0.0,
-                   torque_max_Nm=float(np.abs(r.inputs).max()), wall_time_s=r.info["wall_time_s"])
-        return out
-    free = runs["gravity_free"]
-    out["model"] = free.model
-    for name, r in runs.items():
-        if name == "gravity_free":
-            continue
-        out[f"{name}_q_error_max_rad"] = float(np.abs(r["q"] - free["q"]).max())
-        if "sigma" in r.output_names:
-            out[f"{name}_sigma_rel_error_max"] = float((np.abs(r["y_sigma"] - free["y_sigma"]) / free["y_sigma"]).max())
-        out[f"{name}_motor_difference_max_rad"] = float(np.abs(r.states[:, 1] - free.states[:, 1]).max())
-        out[f"{name}_torque_max_Nm"] = float(np.abs(r.inputs).max())
-        out[f"{name}_wall_time_s"] = r.info["wall_time_s"]
-    out["gravity_free_q_range_rad"] = float(np.ptp(free["q"]))
-    if "sigma" in free.output_names:
-        out["gravity_free_sigma_range"] = [float(free["y_sigma"].min()), float(free["y_sigma"].max())]
-    return out

@@ -17,7 +17,7 @@ import numpy as np
 
 import generated
 
-from . import collision as col
+from . import collision_scenarios as col
 from . import gravity_scenarios as gs
 from .controllers import FeedbackLinearization, matched_state
 from .references import Logistic, StiffWhenSlow
@@ -114,6 +114,42 @@ def metrics(result: SimulationResult) -> dict:
     return out
 
 
+def runs_metrics(runs: dict[str, SimulationResult]) -> dict:
+    """Metrics of named runs: a collision (contact metrics), a PD regulation (convergence and V), or
+    loaded runs against their gravity-free twin (q and sigma errors)."""
+    out: dict = {}
+    if "collision" in runs:
+        r = runs["collision"]
+        out.update(model=r.model, **r.info["contact"], torque_max_Nm=float(np.nanmax(np.abs(r.inputs))),
+                   wall_time_s=r.info["wall_time_s"])
+        return out
+    if "pd" in runs:
+        r = runs["pd"]
+        e = np.abs(r["q"] - r.info["q_d"])
+        V = r.info["lyapunov"]
+        within = np.flatnonzero(e > math.radians(1.0))
+        out.update(model=r.model, q_error_final_rad=float(e[-1]), lyapunov_max_increase=float(np.diff(V).max()),
+                   lyapunov_initial=float(V[0]), lyapunov_final=float(V[-1]),
+                   settle_1deg_s=float(r.time[within[-1] + 1]) if within.size and within[-1] + 1 < len(r.time) else 0.0,
+                   torque_max_Nm=float(np.abs(r.inputs).max()), wall_time_s=r.info["wall_time_s"])
+        return out
+    free = runs["gravity_free"]
+    out["model"] = free.model
+    for name, r in runs.items():
+        if name == "gravity_free":
+            continue
+        out[f"{name}_q_error_max_rad"] = float(np.abs(r["q"] - free["q"]).max())
+        if "sigma" in r.output_names:
+            out[f"{name}_sigma_rel_error_max"] = float((np.abs(r["y_sigma"] - free["y_sigma"]) / free["y_sigma"]).max())
+        out[f"{name}_motor_difference_max_rad"] = float(np.abs(r.states[:, 1] - free.states[:, 1]).max())
+        out[f"{name}_torque_max_Nm"] = float(np.abs(r.inputs).max())
+        out[f"{name}_wall_time_s"] = r.info["wall_time_s"]
+    out["gravity_free_q_range_rad"] = float(np.ptp(free["q"]))
+    if "sigma" in free.output_names:
+        out["gravity_free_sigma_range"] = [float(free["y_sigma"].min()), float(free["y_sigma"].max())]
+    return out
+
+
 def run(name: str, out_dir: str | Path = "out", plots: bool = True) -> tuple[SimulationResult, dict, Path]:
     """Run a scenario and write trajectory.csv, metrics.json and the plots into out_dir/name."""
     try:
@@ -127,7 +163,7 @@ def run(name: str, out_dir: str | Path = "out", plots: bool = True) -> tuple[Sim
     if isinstance(built, dict):  # named runs compared with each other (chapter 7)
         for run_name, r in built.items():
             r.to_csv(folder / f"{run_name}.csv")
-        m = gs.comparison_metrics(built)
+        m = runs_metrics(built)
         result = next(iter(built.values()))
     else:
         result = built

@@ -12,8 +12,10 @@ import generated
 from runtime import FeedbackLinearization, Logistic, Sensors, StiffWhenSlow, matched_state, simulate
 from runtime.collision import (
     CollisionReaction, CompliantObstacle, MomentumResidual, calibrate_threshold, continuous_residual,
-    first_order_filter, saft_elastic_collision, saft_elastic_collision_reaction, vsa2_collision,
-    vsa2_collision_reaction,
+    first_order_filter,
+)
+from runtime.collision_scenarios import (
+    saft_elastic_collision, saft_elastic_collision_reaction, vsa2_collision, vsa2_collision_reaction,
 )
 from runtime.gravity_scenarios import holding_torques
 
