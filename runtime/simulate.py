@@ -170,7 +170,7 @@ def simulate(
     run = {"continuous": _continuous, "sampled": _sampled, "compiled": _compiled}[mode]
     info = {"mode": mode, "backend": fns.backend, "model": mod.MODEL}
     try:
-        X, U, sat = run(fns, times, x0, controller, pv, ext, period, int(substeps), sensors, limits,
+        X, U, sat, table = run(fns, times, x0, controller, pv, ext, period, int(substeps), sensors, limits,
                         (rtol, atol, max_step), info)
     except SimulationError as exc:
         exc.result.info.update(info, wall_time_s=_time.perf_counter() - t0, failed=str(exc))
@@ -178,7 +178,7 @@ def simulate(
     info["wall_time_s"] = _time.perf_counter() - t0
     if hasattr(controller, "log"):
         info["controller_log"] = {k: np.asarray(v) for k, v in controller.log.items()}
-    result = _result(fns, times, X, U, controller, info, sat, info.pop("_table", None))
+    result = _result(fns, times, X, U, controller, info, sat, table)
     _check_range(fns, result, pv)
     return result
 
@@ -315,7 +315,7 @@ def _continuous(fns, times, x0, controller, pv, ext, period, substeps, sensors, 
     info["rhs_evaluations"] = evals[0]
     X = X[:idx]
     U = _inputs_at(fns, controller, times, X, limits, sat)
-    return X, U, sat if limits is not None else None
+    return X, U, sat if limits is not None else None, None
 
 
 def _safe_inputs(fns, controller, times, X, limits, sat):
@@ -325,13 +325,13 @@ def _safe_inputs(fns, controller, times, X, limits, sat):
         return np.full((len(X), len(fns.module.INPUT)), np.nan)
 
 
-def _law(controller, times, info):
+def _law(controller, times):
+    """(u_k = law(k, x), reference table or None) for a sampled run."""
     if controller is None:
-        return None
+        return None, None
     if isinstance(controller, FeedbackLinearization):
-        law, info["_table"] = controller.law(times)
-        return law
-    return lambda k, x: controller(times[k], x)
+        return controller.law(times)
+    return (lambda k, x: controller(times[k], x)), None
 
 
 def _sampled(fns, times, x0, controller, pv, ext, period, substeps, sensors, limits, tolerances, info):
@@ -343,7 +343,7 @@ def _sampled(fns, times, x0, controller, pv, ext, period, substeps, sensors, lim
     U = np.full((n + 1, nu), np.nan)
     sat = np.zeros(n + 1, dtype=np.int64)
     X[0] = x0
-    law = _law(controller, times, info)
+    law, table = _law(controller, times)
     measure = sensors.bind(mod.MODEL, mod.STATE) if sensors is not None else None
     h = period / substeps
     chunks = [min(16, substeps - i) for i in range(0, substeps, 16)]  # rk4 takes at most 16 substeps
@@ -373,7 +373,7 @@ def _sampled(fns, times, x0, controller, pv, ext, period, substeps, sensors, lim
         raise _fail(fns, times, X[:k + 1], U[:k + 1], controller, info, sat, k, times[k], X[k], str(exc)) from exc
     U[n] = _final_input(law, n, X[n], measure, limits, nu)
     info["control_period_s"], info["substeps"] = period, substeps
-    return X, U, sat if limits is not None else None
+    return X, U, sat if limits is not None else None, table
 
 
 def _final_input(law, n, x, measure, limits, nu):
@@ -400,7 +400,6 @@ def _compiled(fns, times, x0, controller, pv, ext, period, substeps, sensors, li
         raise ValueError(f"{mod.MODEL}: mode='compiled' uses one parameter set for plant and controller; "
                          "give the controller and simulate() the same p, or use mode='sampled'")
     law, table = controller.law(times)
-    info["_table"] = table
     umax = np.zeros(len(mod.INPUT)) if limits is None else limits
     n = len(times) - 1
     try:
@@ -412,4 +411,4 @@ def _compiled(fns, times, x0, controller, pv, ext, period, substeps, sensors, li
         raise _fail(fns, times, X, U, controller, info, sat, k, times[k], X[k], str(exc)) from exc
     U = np.vstack([roll.inputs, _final_input(law, n, roll.states[n], None, limits, len(mod.INPUT))])
     info["control_period_s"], info["substeps"] = period, substeps
-    return roll.states, U, np.append(roll.saturated, 0) if limits is not None else None
+    return roll.states, U, np.append(roll.saturated, 0) if limits is not None else None, table

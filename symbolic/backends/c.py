@@ -5,7 +5,7 @@ from __future__ import annotations
 from ..derive.functions import MAX_SUBSTEPS
 from ..derive.gravity import NEWTON_ITERATIONS, NEWTON_TOL
 from ..models.base import Model
-from .lowering import C_HELPERS, CPrinter, Lowered, array_name
+from .lowering import C_HELPERS, CPrinter, Lowered, array_name, by_name
 
 ABI_VERSION = 1
 
@@ -65,7 +65,7 @@ def emit_header(model: Model, lowered: list[Lowered], banner: str, input_hash: s
         lines.append(_signature(name, low) + ";")
         lines.append(_batch_signature(name, low) + ";")
         lines.append("")
-    tracking = next(low for low in lowered if low.spec.name == "fbl_tracking")
+    tracking = by_name(lowered, "fbl_tracking")
     nref, ngain = (len(a.symbols) for a in tracking.spec.args[1:])
     n, m = len(model.state), len(model.inputs)
     lines += [
@@ -134,7 +134,7 @@ def _newton_body(model: Model, lowered: list[Lowered]) -> list[str]:
     """Newton on the gravity-free position equations from `guess`, then the rates (gravity_free_rates).
     Status: 1 singular Jacobian, 2 no convergence, 2 + k the k-th check of gravity_free_rates."""
     n = len(model.state)
-    m = len(_low(lowered, "gravity_free_newton").spec.args[1].symbols)
+    m = len(by_name(lowered, "gravity_free_newton").spec.args[1].symbols)
     return [
         f"    double w[{m}], nw[{m + 1}];",
         "    int it, st, done = 0;",
@@ -163,7 +163,7 @@ def _newton_body(model: Model, lowered: list[Lowered]) -> list[str]:
 def _cancellation_body(model: Model, lowered: list[Lowered]) -> list[str]:
     """gravity_free_state, then the law; codes: those of gravity_free_state, then K + the law's."""
     n = len(model.state)
-    free = _low(lowered, "gravity_free_state")
+    free = by_name(lowered, "gravity_free_state")
     m = len(model.inputs)
     k = len(free.spec.checks)
     return [
@@ -175,10 +175,6 @@ def _cancellation_body(model: Model, lowered: list[Lowered]) -> list[str]:
         f"    if (st) return st > 0 ? {k} + st : st;",
         "    return (" + " && ".join(f"isfinite(out[{i}])" for i in range(m)) + ") ? 0 : -1;",
     ]
-
-
-def _low(lowered: list[Lowered], name: str) -> Lowered:
-    return next(low for low in lowered if low.spec.name == name)
 
 
 def rollout_signature(model: Model) -> str:
@@ -263,6 +259,6 @@ def emit_source(model: Model, lowered: list[Lowered], banner: str, input_hash: s
         lines.append("    return failed;")
         lines.append("}")
         lines.append("")
-    tracking = next(low for low in lowered if low.spec.name == "fbl_tracking")
+    tracking = by_name(lowered, "fbl_tracking")
     lines += _rollout(model, len(tracking.spec.args[1].symbols))
     return "\n".join(lines)

@@ -49,6 +49,10 @@ class Lowered:
         return used
 
 
+def by_name(lowered: list[Lowered], name: str) -> Lowered:
+    return next(low for low in lowered if low.spec.name == name)
+
+
 def lower(spec: FunctionSpec) -> Lowered:
     for arg in spec.args:
         for s in arg.symbols:

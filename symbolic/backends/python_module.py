@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from ..derive.lie import Derivation
 from ..models.base import Model
-from .lowering import Lowered
+from .lowering import Lowered, by_name
 
 
 def _parts_method(low: Lowered, model: Model) -> list[str]:
@@ -73,10 +73,6 @@ def _method(low: Lowered, model: Model) -> list[str]:
         doc.append(f"        Raises CheckError where the {c.message}.")
     doc.append('        """')
     return [f"    def {s.name}({params}):", *doc, f"        return self._{s.name}({call})", ""]
-
-
-def _spec(lowered: list[Lowered], name: str):
-    return next(low.spec for low in lowered if low.spec.name == name)
 
 
 def _fast(low: Lowered) -> list[str]:
@@ -153,8 +149,8 @@ def emit_wrapper(model: Model, d: Derivation, lowered: list[Lowered], banner: st
         f"OUTPUT = {tuple(o for o, _ in model.outputs)!r}",
         f"RELATIVE_DEGREES = {d.relative_degrees!r}",
         f"COORDINATES = {d.coordinate_names!r}",
-        f"REFERENCE = {tuple(s.name for s in _spec(lowered, 'fbl_tracking').args[1].symbols)!r}",
-        f"GAINS = {tuple(s.name for s in _spec(lowered, 'fbl_tracking').args[2].symbols)!r}",
+        f"REFERENCE = {tuple(s.name for s in by_name(lowered, 'fbl_tracking').spec.args[1].symbols)!r}",
+        f"GAINS = {tuple(s.name for s in by_name(lowered, 'fbl_tracking').spec.args[2].symbols)!r}",
         f"FLEXIBILITY = {tuple(k for k, _ in model.flexibility)!r}",
         f"NOMINAL_STATE = {tuple(model.nominal_state)!r}",
         "# Sampling box: q, deflections phi (motor angle theta = q - phi), theta_c, velocities.",

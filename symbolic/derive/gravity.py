@@ -87,8 +87,8 @@ def newton_step(g: GravityFree) -> tuple[sp.Matrix, sp.Expr, sp.Expr]:
     """w - J^-1 F(w), the step size max |J^-1 F|, and the regularity margin of J."""
     J = g.F.jacobian(g.w)
     delta, margin = explicit_solve(J, g.F)
-    step = delta[0] if len(g.w) == 1 else sp.Max(*[sp.Abs(e) for e in delta])
-    return sp.Matrix(g.w) - delta, sp.Abs(step) if len(g.w) == 1 else step, margin
+    step = sp.Abs(delta[0]) if len(g.w) == 1 else sp.Max(*[sp.Abs(e) for e in delta])
+    return sp.Matrix(g.w) - delta, step, margin
 
 
 def state_from_positions(g: GravityFree) -> sp.Matrix:

@@ -212,18 +212,6 @@ class _CFunction(_Function):
         self.finish = self.out.reshape(sig.shape).copy if sig.shape else self.out.item
         self.last_p, self.last_args = None, ()
 
-    def __call__(self, *args, p=None):
-        bufs = self.bufs
-        for i, a in enumerate(args):
-            buf = bufs[i]
-            if type(a) is np.ndarray and a.shape == buf.shape:
-                buf[:] = a
-            elif type(a) is float and buf.shape == (1,):
-                buf[0] = a
-            else:
-                buf[:] = self.coerce(i, a)
-        return self.run(p)
-
     def run(self, p):
         if p is None:
             status = self.fn(*self.nominal_args)
