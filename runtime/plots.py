@@ -87,3 +87,44 @@ def plot_runs(runs: dict, folder: Path, title: str = "") -> list[Path]:
         ax.set(xlabel="time [s]", ylabel="Lyapunov function V [J]")
         paths.append(_save(fig, folder / "lyapunov.png"))
     return paths
+
+
+def plot_estimation(run, folder: Path, title: str = "") -> list[Path]:
+    """Chapter 9: deflections, stiffness per mode against the actual one, flexibility torque (actual,
+    residual, sensor, RLS fit) and the stability factor a(k) (Figs. 9.2-9.9)."""
+    rec, t, paths = run.record, run.record.time, []
+    nq = rec.states.shape[1] // 2
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    for i in range(1, 1 + rec.flexibility.shape[1]):
+        ax.plot(t, rec.states[:, 0] - rec.states[:, i], label=f"phi{i}")
+    ax.set(xlabel="time [s]", ylabel="deflection [rad]", title=title[:90])
+    ax.legend()
+    paths.append(_save(fig, folder / "deflection.png"))
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    ax.plot(t, rec.stiffness, "k--", label="actual")
+    for m, e in run.estimates.items():
+        ax.plot(t, e, label=m.upper())
+    lo, hi = rec.stiffness.min(), rec.stiffness.max()
+    pad = max(hi - lo, 0.05 * hi)
+    ax.set(xlabel="time [s]", ylabel="stiffness [N m/rad]", ylim=(lo - pad, hi + pad))
+    ax.legend()
+    paths.append(_save(fig, folder / "stiffness.png"))
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    ax.plot(t, rec.sensed[:, 0], color="0.7", lw=0.5, label="torque sensor")
+    ax.plot(t, run.residual[:, 0], lw=0.5, label="residual r_e")
+    ax.plot(t, run.fits.get("residual", next(iter(run.fits.values())))[:, 0], label="residual + RLS")
+    ax.plot(t, rec.flexibility[:, 0], "k--", label="actual")
+    ax.set(xlabel="time [s]", ylabel="flexibility torque 1 [N m]")
+    ax.legend()
+    paths.append(_save(fig, folder / "flexibility.png"))
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    ax.plot(t, rec.states[:, nq + 1], "k--", label="actual")
+    ax.plot(t, run.velocity[:, 1], label="MKKF")
+    ax.set(xlabel="time [s]", ylabel="motor velocity [rad/s]")
+    ax.legend()
+    paths.append(_save(fig, folder / "velocity.png"))
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    ax.semilogy(t, run.factor)
+    ax.set(xlabel="time [s]", ylabel="stability factor a(k)")
+    paths.append(_save(fig, folder / "stability_factor.png"))
+    return paths

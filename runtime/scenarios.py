@@ -18,6 +18,7 @@ import numpy as np
 import generated
 
 from . import collision_scenarios as col
+from . import estimation_scenarios as es
 from . import gravity_scenarios as gs
 from .controllers import FeedbackLinearization, matched_state
 from .references import Logistic, StiffWhenSlow
@@ -88,7 +89,7 @@ SCENARIOS: dict[str, Scenario] = {
         gs.gravity_saft_elastic, gs.gravity_saft_cubic, gs.gravity_avsa_cubic, gs.gravity_vsa2, gs.gravity_awas,
         gs.pd_regulator_K01, gs.pd_regulator_K05,
         col.vsa2_collision, col.vsa2_collision_reaction, col.saft_elastic_collision,
-        col.saft_elastic_collision_reaction,
+        col.saft_elastic_collision_reaction, es.vsa2_estimation, es.awas_estimation,
     )
 }
 DEMO = ("vsa2_fbl_matched", "vsa2_fbl_unmatched", "vsa2_fbl_sampled", "gravity_vsa2", "vsa2_collision_reaction")
@@ -160,6 +161,12 @@ def run(name: str, out_dir: str | Path = "out", plots: bool = True) -> tuple[Sim
     built = scenario.build()
     folder = Path(out_dir) / name
     folder.mkdir(parents=True, exist_ok=True)
+    if hasattr(built, "write"):  # a report that writes its own CSV and plots (chapter 9)
+        m, paths = built.write(folder, plots, scenario.description)
+        m.update(scenario=name, description=scenario.description, total_time_s=time.perf_counter() - t0,
+                 plots=[str(p) for p in paths])
+        (folder / "metrics.json").write_text(json.dumps(m, indent=2) + "\n")
+        return built, m, folder
     if isinstance(built, dict):  # named runs compared with each other (chapter 7)
         for run_name, r in built.items():
             r.to_csv(folder / f"{run_name}.csv")

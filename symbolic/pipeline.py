@@ -81,6 +81,7 @@ def model_fingerprint(model: Model) -> str:
         "nominal_state": [repr(v) for v in model.nominal_state],
         "domain": {k: [repr(a), repr(b)] for k, (a, b) in sorted(model.domain.items())},
         "deflections": dict(sorted(model.deflections.items())),
+        "motors": {k: list(v) for k, v in sorted(model.motors.items())},
         "limits": [[k, s(v)] for k, v in model.limits],
         "gravity": s(model.gravity), "inverse_deflection": s(model.inverse_deflection),
     }

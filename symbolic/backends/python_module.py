@@ -156,6 +156,8 @@ def emit_wrapper(model: Model, d: Derivation, lowered: list[Lowered], banner: st
         "# Sampling box: q, deflections phi (motor angle theta = q - phi), theta_c, velocities.",
         f"DOMAIN = {dict(model.domain)!r}",
         f"DEFLECTIONS = {dict(model.deflections)!r}",
+        "# Motor state -> (inertia, damping) parameter names.",
+        f"MOTORS = {dict(model.motors)!r}",
         "# Mechanical range: range_margin(x)[i] > 0 inside, for each description here.",
         f"RANGE = {tuple(text for text, _ in model.limits)!r}",
         "PARAMS = {",

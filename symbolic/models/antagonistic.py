@@ -92,6 +92,7 @@ def antagonistic(
                 "dtheta1": (-2.0, 2.0), "dtheta2": (-2.0, 2.0)}
         ),
         deflections={"phi1": "theta1", "phi2": "theta2"},
+        motors={"theta1": tuple(motors[0]), "theta2": tuple(motors[1])},
         gravity=g,
         limits=tuple((f"{text} (phi{i})", expr.subs(PHI, ph)) for text, expr in limits for i, ph in enumerate(phis, 1)),
     )

@@ -77,6 +77,7 @@ def saft(
         nominal_state=(0.0, 0.0, 0.0, 0.0),
         domain=dict(domain or {"q": (-3.0, 3.0), "phi": (-0.5, 0.5), "dq": (-2.0, 2.0), "dtheta": (-2.0, 2.0)}),
         deflections={"phi": "theta"},
+        motors={"theta": ("B", "D_theta")},
         gravity=g,
         inverse_deflection=inverse,
     )

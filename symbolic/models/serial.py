@@ -94,6 +94,7 @@ def serial(
                 "dtheta": (-2.0, 2.0), "dtheta_c": (-2.0, 2.0)}
         ),
         deflections={"phi": "theta"},
+        motors={"theta": ("B", "D_theta"), "theta_c": ("B_c", "D_theta_c")},
         gravity=g,
         limits=tuple((text, sp.sympify(expr).subs(sub)) for text, expr in limits),
     )

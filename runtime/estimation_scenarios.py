@@ -1,0 +1,205 @@
+"""Chapter 9 scenarios (Sect. 9.6-9.7): open-loop sinusoids, realistic measurements, the stiffness
+estimated in the three modes MODEL, SENSOR and RESIDUAL (9.31), scored by MSE and MSREP (9.32)-(9.33)."""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+import generated
+
+from .estimation import mse_msrep
+from .stiffness_estimation import MODES, EstimatorSettings, StiffnessEstimator
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """Encoders (counts/rev per position state, floor to the last count) and zero-mean Gaussian noise on
+    the commanded motor torques (9.29) and on a simulated torque sensor per transmission (9.30)."""
+
+    counts_per_rev: dict
+    torque_noise: float
+    sensor_noise: float
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class Case:
+    model: str
+    duration: float
+    x0: tuple
+    amplitudes: tuple  # motor torque amplitudes [N m]
+    frequencies: tuple  # [rad/s]
+    measurement: Measurement
+    settings: EstimatorSettings
+    p: dict = field(default_factory=dict)
+    window: float = 5.0  # MSE/MSREP over t >= window: after the learning phase
+    substeps: int = 10
+
+
+def _vsa2() -> Case:
+    # Sect. 9.6: u1 = 10 sin(0.1 pi t), u2 = 10 sin(0.2 pi t) N mm, from rest at 0, T = 1 ms, 4096 counts
+    # [A: printed 4059], K_I = 300, n = 4, P(0) = 1e6 I, c = 1e-5, alpha = 6, V_max = 1e-5; noise [A].
+    enc = dict.fromkeys(("q", "theta1", "theta2"), 4096)
+    return Case("vsa2", 20.0, (0.0,) * 6, (1e-2, 1e-2), (0.1 * math.pi, 0.2 * math.pi),
+                Measurement(enc, torque_noise=1e-4, sensor_noise=5e-4), EstimatorSettings())
+
+
+def _awas() -> Case:
+    # Sect. 9.6: u = 0.3 sin(0.2 pi t) N m, r(0) = 70 mm, theta_c encoder 1024 counts [T]; q and theta
+    # encoders 4096 [A]; K_I = 300, n = 6, m = 3; P(0), c as for the VSA-II [A]; g0 = 0 [A]. The printed
+    # u_c = 8 sin(0.2 pi t) N m would drive the lever out of its range within a second with the B_c, D_theta_c
+    # of parameters.md; read in N mm like the VSA-II torques [A], it moves r from 70 to 62 mm.
+    b = generated.load("awas").module.PARAMS["b"]
+    enc = {"q": 4096, "theta": 4096, "theta_c": 1024}
+    return Case("awas", 20.0, (0.0, 0.0, 0.03 / b, 0.0, 0.0, 0.0), (0.3, 8e-3), (0.2 * math.pi, 0.2 * math.pi),
+                Measurement(enc, torque_noise=3e-3, sensor_noise=3e-3), EstimatorSettings(n=6, m=3),
+                p={"g0": 0.0})
+
+
+CASES = {"vsa2": _vsa2, "awas": _awas}
+
+
+@dataclass
+class Record:
+    """The true motion and what the sensors gave, at every sample."""
+
+    time: np.ndarray
+    states: np.ndarray
+    inputs: np.ndarray
+    stiffness: np.ndarray  # actual device stiffness
+    flexibility: np.ndarray  # actual flexibility torque per transmission
+    encoders: np.ndarray
+    torques: np.ndarray  # noisy commanded torques (9.29)
+    sensed: np.ndarray  # noisy torque sensor (9.30)
+
+
+def record(case: Case) -> Record:
+    """Open-loop sinusoids at 1 kHz (zero-order hold, RK4 substeps) and the measurements of each sample."""
+    f = generated.load(case.model)
+    T = case.settings.period
+    n = int(round(case.duration / T)) + 1
+    t = np.arange(n) * T
+    U = np.stack([a * np.sin(w * t) for a, w in zip(case.amplitudes, case.frequencies)], axis=1)
+    X = np.empty((n, len(case.x0)))
+    x = np.array(case.x0, dtype=float)
+    step = np.array([T / case.substeps, float(case.substeps)])
+    p = case.p or None
+    for k in range(n):
+        X[k] = x
+        x = f.rk4(x, U[k], step, p=p)
+    meas = case.measurement
+    nq = X.shape[1] // 2
+    res = np.array([2 * math.pi / meas.counts_per_rev[s] for s in f.module.STATE[:nq]])
+    rng = np.random.default_rng(meas.seed)
+    ntr = len(f.module.DEFLECTIONS)
+    flex = f.batch("flexibility_torque", X, p=p)[:, :ntr]
+    return Record(t, X, U, f.batch("stiffness", X, p=p), flex, np.floor(X[:, :nq] / res) * res,
+                  U + rng.normal(0.0, meas.torque_noise, U.shape),
+                  flex + rng.normal(0.0, meas.sensor_noise, flex.shape))
+
+
+@dataclass
+class EstimationRun:
+    """One record estimated in several modes: stiffness estimates, flexibility-torque fits, residuals."""
+
+    case: Case
+    record: Record
+    estimates: dict  # mode -> (N,) stiffness estimate
+    fits: dict  # mode -> (N, transmissions) fitted flexibility torque f(phi, alpha)
+    residual: np.ndarray  # (N, transmissions) residual r_e (RESIDUAL mode)
+    velocity: np.ndarray  # (N, positions) filtered velocities (RESIDUAL mode)
+    factor: np.ndarray  # (N,) stability factor a(k) of the first RLS (RESIDUAL mode)
+    info: dict = field(default_factory=dict)
+
+    def scores(self) -> dict:
+        w = self.record.time >= self.case.window
+        return {m: mse_msrep(self.record.stiffness[w], e[w]) for m, e in self.estimates.items()}
+
+    def metrics(self) -> dict:
+        out = {"model": self.case.model, "window_s": [self.case.window, self.case.duration]}
+        for m, (mse, msrep) in self.scores().items():
+            out[f"{m}_mse"], out[f"{m}_msrep_percent"] = mse, msrep
+        rec = self.record
+        nq, ntr = rec.states.shape[1] // 2, rec.flexibility.shape[1]
+        out["deflection_max_rad"] = float(np.abs(rec.states[:, :1] - rec.states[:, 1:1 + ntr]).max())
+        out["stiffness_range"] = [float(rec.stiffness.min()), float(rec.stiffness.max())]
+        out["velocity_error_rms"] = float(np.sqrt(np.mean((self.velocity - rec.states[:, nq:]) ** 2)))
+        return {**out, **self.info}
+
+    def write(self, folder: Path, plots: bool, title: str) -> tuple[dict, list[Path]]:
+        rec = self.record
+        cols = {"t": rec.time, "sigma": rec.stiffness}
+        cols.update({f"sigma_{m}": e for m, e in self.estimates.items()})
+        for i in range(rec.flexibility.shape[1]):
+            cols[f"tau_e{i + 1}"], cols[f"r_e{i + 1}"] = rec.flexibility[:, i], self.residual[:, i]
+            cols[f"tau_e{i + 1}_sensor"] = rec.sensed[:, i]
+            cols.update({f"tau_e{i + 1}_fit_{m}": fit[:, i] for m, fit in self.fits.items()})
+        cols["stability_factor"] = self.factor
+        with open(folder / "estimation.csv", "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(cols)
+            w.writerows(np.column_stack(list(cols.values())).tolist())
+        paths = []
+        if plots:
+            from .plots import plot_estimation
+
+            paths = plot_estimation(self, folder, title)
+        return self.metrics(), paths
+
+
+def estimate(case: Case, rec: Record | None = None, modes=MODES) -> EstimationRun:
+    """Run the estimator in each mode on the same record, sample by sample."""
+    f = generated.load(case.model)
+    rec = rec if rec is not None else record(case)
+    ests = {m: StiffnessEstimator(f, case.measurement.counts_per_rev, case.settings, mode=m, p=case.p or None)
+            for m in modes}
+    n, ntr = len(rec.time), rec.flexibility.shape[1]
+    sig = {m: np.empty(n) for m in modes}
+    fits = {m: np.empty((n, ntr)) for m in modes}
+    main = ests.get("residual", next(iter(ests.values())))
+    resid, vel, factor = np.empty((n, ntr)), np.empty((n, rec.encoders.shape[1])), np.empty(n)
+    for k in range(n):
+        for m, e in ests.items():
+            sig[m][k] = e.update(rec.encoders[k], rec.torques[k], rec.sensed[k])
+            fits[m][k] = e.transmissions()[:, 0]
+        resid[k], vel[k], factor[k] = main.residual, main.state[rec.encoders.shape[1]:], main.rls[0].a
+    return EstimationRun(case, rec, sig, fits, resid, vel, factor)
+
+
+def vsa2_estimation() -> EstimationRun:
+    """VSA-II stiffness estimation from encoders, open-loop sinusoids, MODEL / SENSOR / RESIDUAL (Figs.
+    9.2-9.4, Table 9.1)."""
+    return estimate(_vsa2())
+
+
+def awas_estimation() -> EstimationRun:
+    """AwAS stiffness estimation, poor excitation (deflection ~ 1e-3 rad), r(0) = 70 mm (Figs. 9.5-9.8,
+    Table 9.2)."""
+    return estimate(_awas())
+
+
+def encoder_sweep(model: str, counts=(256, 1024, 4096, 16384)) -> dict:
+    """MSREP per mode against the encoder resolution of q and the principal motors (Figs. 9.11-9.12)."""
+    base = CASES[model]()
+    out = {}
+    for c in counts:
+        enc = {k: (c if k != "theta_c" else v) for k, v in base.measurement.counts_per_rev.items()}
+        case = replace(base, measurement=replace(base.measurement, counts_per_rev=enc))
+        out[c] = {m: s[1] for m, s in estimate(case).scores().items()}
+    return out
+
+
+def stability_factors(factors=(1e-6, 1e-5, 1e-4, 1e-3)) -> dict:
+    """AwAS RESIDUAL MSREP with the time-varying stability factor (9.28) against constant ones (Fig. 9.10)."""
+    base = _awas()
+    rec = record(base)
+    out = {"time-varying": estimate(base, rec, ("residual",)).scores()["residual"][1]}
+    for a in factors:
+        case = replace(base, settings=replace(base.settings, factor=a))
+        out[f"a={a:g}"] = estimate(case, rec, ("residual",)).scores()["residual"][1]
+    return out

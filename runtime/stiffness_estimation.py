@@ -1,0 +1,121 @@
+"""The two-stage stiffness estimator of chapter 9 for a generated model, from encoders and motor torques.
+
+Per sample: a kinematic Kalman filter on every position encoder (9.6)-(9.8) gives positions and
+velocities; per transmission, the residual on its motor (9.3) estimates the flexibility torque, which an
+enhanced RLS (9.26)-(9.28) fits on the deflection phi_i = q - theta_i: an odd polynomial per transmission
+for SAFTs and antagonistic VSAs (9.14), a separable polynomial in (theta_c, phi) for serial VSAs (9.22).
+The mode picks what the RLS is fed (9.31): MODEL the nominal flexibility torque at the filtered state,
+SENSOR a (noisy) torque-sensor reading, RESIDUAL the residual.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .estimation import (
+    EstimatorError, FlexibilityResidual, KinematicKalmanFilter, OddPolynomial, RLS, Separable,
+)
+
+MODES = ("model", "sensor", "residual")
+
+
+@dataclass(frozen=True)
+class EstimatorSettings:
+    """Estimator parameters; defaults are the VSA-II values of Sect. 9.6 (T, K_I, n, P(0), c, alpha,
+    V_max) and [A] where the thesis lost them (V_min, V_a)."""
+
+    period: float = 1e-3
+    K_I: float = 300.0
+    n: int = 4  # odd powers phi, phi^3, ..., phi^(2n-1)
+    m: int = 3  # serial VSAs: powers 1, theta_c, ..., theta_c^(m-1)
+    P0: float = 1e6
+    c: float = 1e-5
+    factor: float | None = None  # a constant stability factor instead of (9.28)
+    V_a: float = 10.0  # [A]: tuned on the VSA-II run (velocity error 0.005 rad/s rms at 4096 counts)
+    V_max: float = 1e-5
+    V_min: float = 1e-7
+    alpha: float = 6.0
+    hold: bool = False  # residual integral: trapezoid (9.3) or zero-order hold
+
+
+class StiffnessEstimator:
+    """update(z, tau, tau_e_sensor=None) once per sample; then .stiffness, .transmissions, .state."""
+
+    def __init__(self, fns, counts_per_rev: dict[str, int], settings: EstimatorSettings = EstimatorSettings(),
+                 mode: str = "residual", p: dict | None = None) -> None:
+        mod = fns.module
+        self.fns, self.mode, self.settings, self.p = fns, mode, settings, p
+        self.name = mod.MODEL
+        if mode not in MODES:
+            raise EstimatorError(f"{self.name}: estimation mode must be one of {MODES}, got {mode!r}")
+        nq = len(mod.STATE) // 2
+        self.positions = mod.STATE[:nq]
+        missing = [s for s in self.positions if s not in counts_per_rev]
+        if missing:
+            raise EstimatorError(f"{self.name}: counts_per_rev needs every position encoder "
+                                 f"({', '.join(self.positions)}); missing {', '.join(missing)}")
+        s = settings
+        self.kalman = KinematicKalmanFilter(s.period, [counts_per_rev[n] for n in self.positions], V_a=s.V_a,
+                                            V_max=s.V_max, V_min=s.V_min, alpha=s.alpha)
+        params = {**mod.PARAMS, **(p or {})}
+        self.motors = [self.positions.index(m) for m in mod.DEFLECTIONS.values()]
+        self.residuals = []
+        for m in mod.DEFLECTIONS.values():
+            B, D = mod.MOTORS[m]
+            self.residuals.append(FlexibilityResidual(params[B], params[D], s.K_I, s.period, hold=s.hold))
+        self.serial = mod.TYPOLOGY == "serial"
+        self.theta_c = self.positions.index("theta_c") if self.serial else None
+        self.bases = ([Separable(s.n, s.m)] if self.serial
+                      else [OddPolynomial(s.n) for _ in self.motors])
+        self.rls = [RLS(b.size, s.P0, c=s.c, factor=s.factor) for b in self.bases]
+        self.state = np.zeros(len(mod.STATE))
+        self.started = False
+
+    def reset(self) -> None:
+        self.started = False
+        for r in (*self.residuals, *self.rls):
+            r.reset()
+
+    def deflections(self) -> np.ndarray:
+        x = self.state
+        return np.array([x[0] - x[i] for i in self.motors])
+
+    def update(self, z, tau, tau_e_sensor=None) -> float:
+        """z: encoder positions (state order); tau: motor torques as commanded (noisy); tau_e_sensor: one
+        torque-sensor reading per transmission (SENSOR mode). Returns the device-stiffness estimate."""
+        z = np.asarray(z, dtype=float)
+        if not self.started:
+            self.kalman.reset(z)
+            self.started = True
+        pos, vel = self.kalman.update(z)
+        nq = len(self.positions)
+        self.state[:nq], self.state[nq:] = pos, vel
+        tau = np.asarray(tau, dtype=float).reshape(-1)
+        r = [res.update(tau[i], pos[m], vel[m]) for i, (res, m) in enumerate(zip(self.residuals, self.motors))]
+        if self.mode == "residual":
+            y = r
+        elif self.mode == "sensor":
+            if tau_e_sensor is None:
+                raise EstimatorError(f"{self.name}: SENSOR mode needs tau_e_sensor, one reading per transmission")
+            y = np.asarray(tau_e_sensor, dtype=float).reshape(-1)
+        else:
+            y = np.asarray(self.fns.flexibility_torque(self.state, p=self.p)).reshape(-1)[:len(self.motors)]
+        self.residual = np.array(r)
+        phi = self.deflections()
+        for i, (b, rls) in enumerate(zip(self.bases, self.rls)):
+            F = b.regressor(pos[self.theta_c], phi[i]) if self.serial else b.regressor(phi[i])
+            rls.update(F, float(y[i]))
+        return self.stiffness
+
+    def transmissions(self) -> np.ndarray:
+        """Per transmission (tau_e, sigma, d sigma/d phi, d^2 sigma/d phi^2) from the current estimate."""
+        phi = self.deflections()
+        if self.serial:
+            return self.bases[0].derivatives(self.rls[0].alpha, self.state[self.theta_c], phi[0])[None, :]
+        return np.array([b.derivatives(r.alpha, ph) for b, r, ph in zip(self.bases, self.rls, phi)])
+
+    @property
+    def stiffness(self) -> float:
+        return float(self.transmissions()[:, 1].sum())
