@@ -89,8 +89,9 @@ class FlexibilityResidual:
     r_e' = K_I (tau_e - r_e), from the motor torque, position and velocity.
 
     The first update() starts it (r_e = 0) from whatever state the motor is in: the momentum enters
-    through differences r(k) - r(k-1), so no rest assumption is needed. `hold=True` integrates tau as
-    held over the period (exact under a zero-order hold) instead of the thesis' trapezoid.
+    through differences r(k) - r(k-1), so no rest assumption is needed. The thesis' trapezoid takes
+    tau(k), the torque of the current sample; with `hold=True` update() takes the torque held since the
+    last sample instead, which is exact under a zero-order hold and what a control loop has at hand.
     """
 
     def __init__(self, B: float, D: float, K_I: float, period: float, *, hold: bool = False) -> None:
@@ -110,7 +111,7 @@ class FlexibilityResidual:
     def update(self, tau: float, theta: float, dtheta: float) -> float:
         _finite("FlexibilityResidual", "input (tau, theta, dtheta)", (tau, theta, dtheta))
         if self.started:
-            w = (self.tau_prev if self.hold else (tau + self.tau_prev) / 2) * self.T
+            w = (tau if self.hold else (tau + self.tau_prev) / 2) * self.T
             self.integral += w
         r = self.K_I * (self.B * dtheta + self.D * theta - self.integral)
         if self.started:

@@ -86,20 +86,25 @@ class StiffnessEstimator:
         """z: encoder positions (state order); tau: motor torques as commanded (noisy); tau_e_sensor: one
         torque-sensor reading per transmission (SENSOR mode). Returns the device-stiffness estimate."""
         z = np.asarray(z, dtype=float)
+        tau = np.asarray(tau, dtype=float).reshape(-1)
+        sensed = None if tau_e_sensor is None else np.asarray(tau_e_sensor, dtype=float).reshape(-1)
+        if self.mode == "sensor" and sensed is None:
+            raise EstimatorError(f"{self.name}: SENSOR mode needs tau_e_sensor, one reading per transmission")
+        for what, v in (("encoder reading z", z), ("motor torque tau", tau), ("torque-sensor reading", sensed)):
+            if v is not None and not np.all(np.isfinite(v)):  # checked before any state changes
+                raise EstimatorError(f"{self.name}: non-finite {what} {v.tolist()}; the estimator state is left "
+                                     "as it was: check the sensor or the signal feeding it")
         if not self.started:
             self.kalman.reset(z)
             self.started = True
         pos, vel = self.kalman.update(z)
         nq = len(self.positions)
         self.state[:nq], self.state[nq:] = pos, vel
-        tau = np.asarray(tau, dtype=float).reshape(-1)
         r = [res.update(tau[i], pos[m], vel[m]) for i, (res, m) in enumerate(zip(self.residuals, self.motors))]
         if self.mode == "residual":
             y = r
         elif self.mode == "sensor":
-            if tau_e_sensor is None:
-                raise EstimatorError(f"{self.name}: SENSOR mode needs tau_e_sensor, one reading per transmission")
-            y = np.asarray(tau_e_sensor, dtype=float).reshape(-1)
+            y = sensed
         else:
             y = np.asarray(self.fns.flexibility_torque(self.state, p=self.p)).reshape(-1)[:len(self.motors)]
         self.residual = np.array(r)

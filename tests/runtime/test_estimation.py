@@ -1,0 +1,256 @@
+"""Chapter 9: the estimator's building blocks against closed forms, and the scenarios' acceptance."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+import generated
+from runtime import estimation_scenarios as es
+from runtime.collision import first_order_filter
+from runtime.estimation import (
+    EstimatorError, FlexibilityResidual, KinematicKalmanFilter, OddPolynomial, RLS, SecondOrderResidual, Separable,
+    mse_msrep,
+)
+from runtime.stiffness_estimation import EstimatorSettings, StiffnessEstimator
+
+
+# ------------------------------------------------------------------------------------ closed forms
+
+
+def test_odd_polynomial_matches_9_35_to_9_38():
+    rng = np.random.default_rng(1)
+    n = 5
+    alpha, phi = rng.normal(size=n), 0.37
+    h = np.arange(1, n + 1)
+    expected = [  # (9.35)-(9.38) with the coefficient polynomials of equations.md
+        np.sum(alpha * phi ** (2 * h - 1)),
+        np.sum(alpha * (2 * h - 1) * phi ** (2 * h - 2)),
+        np.sum((alpha * (4 * h**2 - 6 * h + 2) * phi ** (2 * h - 3))[1:]),
+        np.sum((alpha * (8 * h**3 - 24 * h**2 + 22 * h - 6) * phi ** (2 * h - 4))[1:]),
+    ]
+    np.testing.assert_allclose(OddPolynomial(n).derivatives(alpha, phi), expected, rtol=1e-13)
+
+
+def test_separable_basis_is_l_times_h_and_its_phi_derivatives():
+    rng = np.random.default_rng(2)
+    n, m = 3, 3
+    a, b = rng.normal(size=n), rng.normal(size=m)
+    eta = np.outer(b, a).reshape(-1)  # eta_{i,j} = alpha_i beta_j (9.21), ordered as (9.23)
+    basis = Separable(n, m)
+    tc, phi, d = 1.3, 0.21, 1e-5
+    lc = b @ tc ** np.arange(m)
+
+    def h(x):
+        return a @ x ** (2 * np.arange(n) + 1.0)
+
+    assert basis.regressor(tc, phi) @ eta == pytest.approx(lc * h(phi), rel=1e-13)
+    tau, sigma, dsigma, _ = basis.derivatives(eta, tc, phi)
+    assert tau == pytest.approx(lc * h(phi), rel=1e-13)
+    assert sigma == pytest.approx(lc * (h(phi + d) - h(phi - d)) / (2 * d), rel=1e-8)
+    assert dsigma == pytest.approx(lc * (h(phi + d) - 2 * h(phi) + h(phi - d)) / d**2, rel=1e-5)
+
+
+def test_rls_recovers_exact_parameters_and_the_stability_factor_meets_9_27():
+    rng = np.random.default_rng(3)
+    basis, truth = OddPolynomial(3), np.array([2.0, -0.5, 0.3])
+    plain, enhanced = RLS(3, 1e6), RLS(3, 1e6, c=1e-2)
+    phis = rng.uniform(-1, 1, 400)
+    for phi in phis:
+        F = basis.regressor(phi)
+        rho = F @ enhanced.P @ F
+        plain.update(F, F @ truth)
+        enhanced.update(F, F @ truth)
+        a = enhanced.a
+        assert a / (1 + rho - a * rho) == pytest.approx(1e-2, rel=1e-12)  # (9.27), met with equality by (9.28)
+    assert plain.a == 1.0
+    # plain RLS is the regularized batch least squares (P(0)^-1 + sum F F^T)^-1 sum F y
+    Fs = np.array([basis.regressor(phi) for phi in phis])
+    batch = np.linalg.solve(np.eye(3) / 1e6 + Fs.T @ Fs, Fs.T @ (Fs @ truth))
+    np.testing.assert_allclose(plain.alpha, batch, rtol=1e-8)
+    np.testing.assert_allclose(plain.alpha, truth, rtol=1e-4)
+    np.testing.assert_allclose(enhanced.alpha, truth, rtol=2e-3)  # slower, as Sect. 9.7 says
+    assert np.allclose(enhanced.P, enhanced.P.T) and np.linalg.eigvalsh(enhanced.P).min() > 0
+
+
+def test_first_order_residual_filters_the_flexibility_torque_noise_free():
+    """(9.2)-(9.3): r_e' = K_I (tau_e - r_e), here from true motor velocities, started away from rest."""
+    f = generated.load("vsa2")
+    T, K_I, n = 1e-3, 300.0, 3000
+    x = np.array([0.1, -0.5, 0.6, 0.3, -0.2, 0.4])  # not at rest: the residual must still start at 0
+    res = FlexibilityResidual(f.module.PARAMS["B"], 0.02, K_I, T, hold=True)
+    step = np.array([T / 10, 10.0])
+    p = {"D_theta": 0.02}
+    r, te, u = np.empty(n), np.empty(n), np.zeros(2)
+    for k in range(n):
+        te[k] = f.flexibility_torque(x, p=p)[0]
+        r[k] = res.update(u[0], x[1], x[4])  # hold: the torque applied since the last sample
+        u = np.array([0.05 * math.sin(3 * k * T), -0.04 * math.cos(2 * k * T)])
+        x = f.rk4(x, u, step, p=p)
+    # the Tustin filter K_I/(s + K_I) of the sampled tau_e, and the continuous one after the first samples
+    g = T * K_I / (2 + T * K_I)
+    tustin = np.zeros(n)
+    for k in range(1, n):
+        tustin[k] = (1 - 2 * g) * tustin[k - 1] + g * (te[k] + te[k - 1])
+    peak = np.abs(te).max()
+    assert np.abs(r - tustin).max() < 1e-4 * peak
+    cont = first_order_filter(np.arange(n) * T, te, K_I)
+    assert np.abs(r - cont)[20:].max() < 1e-3 * peak
+    assert np.abs(r - te)[500:].max() < 0.05 * np.abs(te).max()  # and it follows tau_e
+
+
+def test_second_order_residual_has_the_dynamics_of_9_5():
+    """r'' = K_1 (tau_e - r) - K_2 r' from positions only: a motor at rest with tau = 0 sees a torque step
+    through the Tustin-discretized second-order filter; compare with the exact step response."""
+    B, D, K1, K2, T = 1e-2, 1e-3, 400.0, 20.0, 1e-4
+    res = SecondOrderResidual(B, D, K1, K2, T)
+    # Motor driven by a flexibility torque step tau_e = 0.1 with tau = 0: B theta'' + D theta' = 0.1.
+    t = np.arange(10000) * T
+    a = 0.1 / D
+    theta = a * (t - B / D * (1 - np.exp(-D / B * t)))
+    r = np.array([res.update(0.0, th) for th in theta])
+    wn, zeta = math.sqrt(K1), K2 / (2 * math.sqrt(K1))
+    wd = wn * math.sqrt(1 - zeta**2)
+    exact = 0.1 * (1 - np.exp(-zeta * wn * t) * (np.cos(wd * t) + zeta * wn / wd * np.sin(wd * t)))
+    assert np.abs(r - exact).max() < 2e-3 * 0.1
+    assert r[-1] == pytest.approx(0.1, rel=1e-3)
+
+
+def test_kalman_filter_beats_finite_differences_at_low_speed():
+    """At a speed below one count per sample, the MKKF's velocity error is smaller than the finite
+    differences of the same quantized encoder signal."""
+    T, counts = 1e-3, 4096
+    res = 2 * math.pi / counts
+    t = np.arange(5000) * T
+    x, v = 0.2 * np.sin(2 * t), 0.4 * np.cos(2 * t)  # |v| <= 0.4 rad/s < w_s = 1.53 rad/s
+    z = np.floor(x / res) * res
+    kf = KinematicKalmanFilter(T, counts, V_a=10.0)
+    kf.reset(z[0], v[0])
+    vk = np.array([kf.update(zk)[1][0] for zk in z])
+    fd = np.concatenate([[v[0]], np.diff(z) / T])
+    e_kf, e_fd = np.sqrt(np.mean((vk - v)[500:] ** 2)), np.sqrt(np.mean((fd - v)[500:] ** 2))
+    assert e_kf < 0.1 * e_fd, (e_kf, e_fd)
+
+
+def test_mse_msrep_closed_form():
+    mse, msrep = mse_msrep([2.0, 4.0], [1.0, 5.0])
+    assert mse == 1.0 and msrep == pytest.approx(100 * (0.25 + 0.0625) / 2)
+
+
+# ------------------------------------------------------------------------------------ bad input
+
+
+@pytest.mark.parametrize("make, match", [
+    (lambda: FlexibilityResidual(1e-2, 0.0, 0.0, 1e-3), "K_I must be"),
+    (lambda: FlexibilityResidual(1e-2, 0.0, -5.0, 1e-3), "K_I must be"),
+    (lambda: RLS(3, 1e6, c=0.0), r"c must be in \(0, 1\]"),
+    (lambda: RLS(3, 1e6, c=1.5), r"c must be in \(0, 1\]"),
+    (lambda: RLS(2, np.array([[1.0, 2.0], [2.0, 1.0]])), "positive definite"),
+    (lambda: RLS(2, -1.0), "positive definite"),
+    (lambda: OddPolynomial(0), "order n must be an integer >= 1"),
+    (lambda: Separable(2, 0), "order m must be an integer >= 1"),
+    (lambda: KinematicKalmanFilter(1e-3, 4096, V_min=1e-3, V_max=1e-5), "V_min"),
+    (lambda: SecondOrderResidual(1e-2, 0.0, 10.0, 0.0, 1e-3), "K_2 must be"),
+])
+def test_bad_parameters_are_rejected(make, match):
+    with pytest.raises(EstimatorError, match=match):
+        make()
+
+
+def test_nan_stops_with_a_clear_error_and_leaves_the_state_untouched():
+    f = generated.load("vsa2")
+    counts = dict.fromkeys(("q", "theta1", "theta2"), 4096)
+    est, twin = (StiffnessEstimator(f, counts) for _ in range(2))
+    rng = np.random.default_rng(4)
+    samples = [(rng.normal(0, 0.05, 3), rng.normal(0, 0.01, 2)) for _ in range(50)]
+    for z, tau in samples[:25]:
+        est.update(z, tau)
+        twin.update(z, tau)
+    with pytest.raises(EstimatorError, match="non-finite"):
+        est.update(samples[25][0], np.array([np.nan, 0.0]))
+    with pytest.raises(EstimatorError, match="non-finite"):
+        est.update(np.array([0.0, np.nan, 0.0]), samples[25][1])
+    for z, tau in samples[25:]:
+        a, b = est.update(z, tau), twin.update(z, tau)
+    assert a == b and np.array_equal(est.rls[0].P, twin.rls[0].P)
+
+
+def test_estimator_names_missing_encoders_and_modes():
+    f = generated.load("awas")
+    with pytest.raises(EstimatorError, match="awas: counts_per_rev needs every position encoder.*theta_c"):
+        StiffnessEstimator(f, {"q": 4096, "theta": 4096})
+    with pytest.raises(EstimatorError, match="mode must be one of"):
+        StiffnessEstimator(f, {"q": 1, "theta": 1, "theta_c": 1}, mode="oracle")
+
+
+# ------------------------------------------------------------------------------------ scenarios
+
+
+@pytest.fixture(scope="module")
+def vsa2_run():
+    return es.vsa2_estimation()
+
+
+@pytest.fixture(scope="module")
+def awas_run():
+    return es.awas_estimation()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("which", ["vsa2_run", "awas_run"])
+def test_residual_msrep_below_1_percent_and_model_sensor_below_residual(which, request):
+    run = request.getfixturevalue(which)
+    s = {m: v[1] for m, v in run.scores().items()}
+    assert s["residual"] < 1.0, s
+    assert s["model"] < s["residual"] and s["sensor"] < s["residual"], s
+    assert run.record.stiffness.min() > 0
+
+
+@pytest.mark.slow
+def test_awas_is_poorly_excited(awas_run):
+    phi = awas_run.record.states[:, 0] - awas_run.record.states[:, 1]
+    assert 3e-4 < np.abs(phi).max() < 5e-3  # deflection of order 1e-3 rad
+
+
+@pytest.mark.slow
+def test_enhanced_rls_stays_bounded_where_plain_rls_drifts():
+    """Poor excitation (AwAS), the same large P(0) = 1e8: plain RLS (c = 1) against the enhanced one."""
+    base = es.CASES["awas"]()
+    rec = es.record(base)
+    err = {}
+    for c in (1.0, 1e-5):
+        case = replace(base, settings=replace(base.settings, P0=1e8, c=c))
+        est = es.estimate(case, rec, ("residual",)).estimates["residual"]
+        err[c] = np.abs(est / rec.stiffness - 1)[rec.time >= 1.0].max()
+    assert err[1e-5] < 0.1 and err[1.0] > 5 * err[1e-5], err
+
+
+def test_settings_reach_the_estimator():
+    f = generated.load("awas")
+    est = StiffnessEstimator(f, {"q": 4096, "theta": 4096, "theta_c": 1024}, EstimatorSettings(n=6, m=3))
+    assert est.rls[0].n == 18 and est.serial and len(est.residuals) == 1
+    assert est.residuals[0].B == f.module.PARAMS["B"]
+
+
+def test_antagonistic_terms_from_transmissions_equal_the_generated_drift_and_decoupling():
+    """(6.5)-(6.9) written on (tau_ei, sigma_i, sigma_i', sigma_i'') alone, fed the model's own
+    transmission quantities, reproduce the generated z(x), b(x) and A(x) of the VSA-II."""
+    from runtime.estimated_fbl import antagonistic_terms
+
+    f = generated.load("vsa2")
+    P = f.module.PARAMS
+    rng = np.random.default_rng(5)
+    for _ in range(5):
+        q, phi1, phi2 = rng.uniform(-1, 1), rng.uniform(0.3, 1.0), -rng.uniform(0.3, 1.0)
+        x = np.array([q, q - phi1, q - phi2, *rng.normal(0, 1, 3)])
+        A, te = f.decoupling_matrix(x), f.flexibility_torque(x)
+        grad, hess = f.stiffness_gradient(x), f.stiffness_hessian(x)
+        sig = A[0] * P["M"] * P["B"]  # row 1 of (6.9) is (sigma_1, sigma_2)/(M B)
+        trans = [[te[i], sig[i], -grad[1 + i], hess[1 + i, 1 + i]] for i in range(2)]  # d/d theta_i = -d/d phi_i
+        z, b, Ah = antagonistic_terms(x, trans, P)
+        np.testing.assert_allclose(z, f.linearizing_coordinates(x), rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(b, f.drift(x), rtol=1e-10, atol=1e-9)
+        np.testing.assert_allclose(Ah, A, rtol=1e-10)
