@@ -2,7 +2,7 @@
 
 The law (6.5)-(6.9) needs, per transmission, only tau_ei, sigma_i, d sigma_i/d phi_i and d^2 sigma_i/d phi_i^2,
 which the estimator provides (9.35)-(9.38), plus the link and motor parameters (M, D_q, B, D_theta, m g0 d).
-No model of the transmission. The closed loop on the estimates (Sect. 9.9) is not built yet.
+No model of the transmission.
 """
 
 from __future__ import annotations
@@ -10,6 +10,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
+from .controllers import poles_to_gains
+from .estimation import EstimatorError
+from .stiffness_estimation import EstimatorSettings, StiffnessEstimator
 
 
 def antagonistic_terms(x, trans, params) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -29,3 +33,59 @@ def antagonistic_terms(x, trans, params) -> tuple[np.ndarray, np.ndarray, np.nda
     b2 = s2 @ dphi**2 + s1 @ free
     A = np.array([s / (M * B), -s1 / B])
     return np.array([q, dq, ddq, dddq, s.sum(), s1 @ dphi]), np.array([b1, b2]), A
+
+
+class EstimatedFBL:
+    """Sampled controller of Sect. 9.9. First a pre-charge: opposite motor torques swept up, down and up
+    again over `precharge` seconds, with motor velocity damping `damping` (N m s/rad; the VSA-II motors
+    have none), so that the device ends near rest, loaded away from the singular theta1 = theta2, and the
+    estimator has seen the deflection range. Then (6.9) with the linear law (6.15) on the estimates, the
+    references starting at the end of the pre-charge. Encoders quantized to counts_per_rev; the estimator
+    runs in RESIDUAL mode on the torque held over the last period."""
+
+    def __init__(self, fns, q_d, sigma_d, counts_per_rev: dict, *, position_poles=(-1, -1, -10, -10),
+                 stiffness_poles=(-10, -10), precharge: float = 3.0, precharge_torque: float = 0.36,
+                 damping: float = 0.1, settings: EstimatorSettings | None = None, det_min: float = 1e-6) -> None:
+        mod = fns.module
+        if mod.TYPOLOGY != "antagonistic":
+            raise EstimatorError(f"{mod.MODEL}: EstimatedFBL is the antagonistic law (6.9); got a {mod.TYPOLOGY}")
+        self.fns, self.q_d, self.sigma_d = fns, q_d, sigma_d
+        settings = settings or EstimatorSettings(n=6, hold=True)
+        self.kq, self.ks = poles_to_gains(position_poles), poles_to_gains(stiffness_poles)
+        self.params = dict(mod.PARAMS)
+        self.precharge, self.torque, self.damping = float(precharge), float(precharge_torque), float(damping)
+        self.det_min = det_min
+        self.settings, self.counts = settings, counts_per_rev
+        self.estimator = StiffnessEstimator(fns, counts_per_rev, settings, mode="residual")
+        self.res = np.array([2 * math.pi / counts_per_rev[s] for s in self.estimator.positions])
+        self.log: dict[str, list] = {}
+
+    def reset(self, t0: float, x0) -> None:
+        self.estimator.reset()
+        self.u = np.zeros(2)
+        self.log = {k: [] for k in ("sigma_hat", "q_hat", "det_A", "fbl_on")}
+
+    def __call__(self, t: float, x) -> np.ndarray:
+        nq = len(self.res)
+        z = np.floor(np.asarray(x[:nq]) / self.res) * self.res
+        sigma_hat = self.estimator.update(z, self.u)  # the torque held since the last sample
+        xh = self.estimator.state.copy()
+        on = t >= self.precharge
+        det = float("nan")
+        if not on:
+            w = (1 - math.cos(3 * math.pi * t / self.precharge)) / 2  # up, down and up: the RLS sees the range
+            self.u = self.torque * w * np.array([-1.0, 1.0]) - self.damping * xh[nq + 1:]
+        else:
+            zc, b, A = antagonistic_terms(xh, self.estimator.transmissions(), self.params)
+            det = float(np.linalg.det(A))
+            if not abs(det) > self.det_min:
+                raise EstimatorError(f"{self.fns.module.MODEL}: estimated decoupling matrix singular at t = {t:.3f} s"
+                                     f" (det A = {det:.3g}); lengthen the pre-charge or raise its torque")
+            tr = t - self.precharge
+            qd, sd = self.q_d.derivatives(tr, 4), self.sigma_d.derivatives(tr, 2)
+            v1 = qd[4] + self.kq[::-1] @ (qd[3::-1] - zc[3::-1])
+            v2 = sd[2] + self.ks[::-1] @ (sd[1::-1] - zc[5:3:-1])
+            self.u = np.linalg.solve(A, np.array([v1, v2]) - b)
+        for k, v in (("sigma_hat", sigma_hat), ("q_hat", xh[0]), ("det_A", det), ("fbl_on", on)):
+            self.log[k].append(v)
+        return self.u.copy()

@@ -203,3 +203,58 @@ def stability_factors(factors=(1e-6, 1e-5, 1e-4, 1e-3)) -> dict:
         case = replace(base, settings=replace(base.settings, factor=a))
         out[f"a={a:g}"] = estimate(case, rec, ("residual",)).scores()["residual"][1]
     return out
+
+
+@dataclass
+class ClosedLoopRun:
+    """Sect. 9.9: the simulation, the references it tracked (after the pre-charge) and the estimates."""
+
+    result: object  # SimulationResult
+    q_d: np.ndarray
+    sigma_d: np.ndarray
+    sigma_hat: np.ndarray
+    fbl_on: np.ndarray
+    det_A: np.ndarray
+
+    def metrics(self) -> dict:
+        r, on = self.result, self.fbl_on
+        sigma = r["y_sigma"]
+        eq, es_ = (r["q"] - self.q_d)[on], ((sigma - self.sigma_d) / self.sigma_d)[on]
+        est = ((self.sigma_hat - sigma) / sigma)[on]
+        return {"model": r.model, "fbl_start_s": float(r.time[on][0]), "q_error_max_rad": float(np.abs(eq).max()),
+                "q_error_final_rad": float(abs(eq[-1])), "sigma_rel_error_max": float(np.abs(es_).max()),
+                "sigma_rel_error_final": float(abs(es_[-1])), "estimate_rel_error_max": float(np.abs(est).max()),
+                "estimate_rel_error_final": float(abs(est[-1])), "det_A_min_abs": float(np.abs(self.det_A[on]).min()),
+                "torque_max_Nm": float(np.abs(r.inputs).max()), "wall_time_s": r.info["wall_time_s"]}
+
+    def write(self, folder: Path, plots: bool, title: str) -> tuple[dict, list[Path]]:
+        self.result.to_csv(folder / "trajectory.csv", {"q_d": self.q_d, "sigma_d": self.sigma_d,
+                                                       "sigma_hat": self.sigma_hat, "fbl_on": self.fbl_on})
+        paths = []
+        if plots:
+            from .plots import plot_closed_loop
+
+            paths = plot_closed_loop(self, folder, title)
+        return self.metrics(), paths
+
+
+def vsa2_estimated_fbl() -> ClosedLoopRun:
+    """VSA-II feedback linearization on the estimated flexibility torques and stiffnesses only (Sect. 9.9):
+    pre-charge 3 s, then 90 deg rest-to-rest in 10 s with sigma_init = 3.5 N m/rad."""
+    from .estimated_fbl import EstimatedFBL
+    from .references import Logistic, StiffWhenSlow
+    from .simulate import simulate
+
+    f = generated.load("vsa2")
+    # [A] The thesis' 5 s motion (Logistic b = 4) swings transmission 1 from 0 to 1.04 rad, next to the
+    # four-bar stop, where the n = 6 fit is a few percent off and the loop goes unstable; over 10 s (b = 2)
+    # it stays in the learned range. Pre-charge: +-0.36 N m swept over 3 s with 0.1 N m s/rad motor damping.
+    q_d = Logistic(0.0, math.pi / 2, 10.0, 2.0)
+    sigma_d = StiffWhenSlow(q_d, sigma_init=3.5, c_sigma=0.5)
+    c = EstimatedFBL(f, q_d, sigma_d, dict.fromkeys(("q", "theta1", "theta2"), 4096), precharge=3.0)
+    r = simulate(f, 13.0, np.zeros(6), c, mode="sampled", substeps=10)
+    log = r.info["controller_log"]
+    n = len(r.time)
+    on = log["fbl_on"][:n].astype(bool)
+    tr = np.maximum(r.time - c.precharge, 0.0)
+    return ClosedLoopRun(r, q_d(tr), sigma_d(tr), log["sigma_hat"][:n], on, log["det_A"][:n])

@@ -128,3 +128,34 @@ def plot_estimation(run, folder: Path, title: str = "") -> list[Path]:
     ax.set(xlabel="time [s]", ylabel="stability factor a(k)")
     paths.append(_save(fig, folder / "stability_factor.png"))
     return paths
+
+
+def plot_closed_loop(run, folder: Path, title: str = "") -> list[Path]:
+    """Sect. 9.9: link position and its error, stiffness (reference, actual, estimated) and its error."""
+    r, t, paths = run.result, run.result.time, []
+    fig, (a, b) = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
+    a.plot(t, run.q_d, "k--", label="desired")
+    a.plot(t, r["q"], label="actual")
+    a.set(ylabel="link position [rad]", title=title[:90])
+    a.legend()
+    b.plot(t, np.where(run.fbl_on, r["q"] - run.q_d, np.nan))
+    b.set(xlabel="time [s]", ylabel="position error [rad]")
+    paths.append(_save(fig, folder / "position.png"))
+    fig, (a, b) = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
+    a.plot(t, run.sigma_d, "k--", label="desired")
+    a.plot(t, r["y_sigma"], label="actual")
+    a.plot(t, run.sigma_hat, label="estimated")
+    a.set(ylabel="stiffness [N m/rad]", ylim=(0, 1.5 * run.sigma_d.max()))
+    a.legend()
+    b.plot(t, np.where(run.fbl_on, run.sigma_hat - r["y_sigma"], np.nan), label="estimated - actual")
+    b.plot(t, np.where(run.fbl_on, r["y_sigma"] - run.sigma_d, np.nan), label="actual - desired")
+    b.set(xlabel="time [s]", ylabel="stiffness error [N m/rad]")
+    b.legend()
+    paths.append(_save(fig, folder / "stiffness.png"))
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    for u in r.input_names:
+        ax.plot(t, r[u], label=u)
+    ax.set(xlabel="time [s]", ylabel="motor torque [N m]")
+    ax.legend()
+    paths.append(_save(fig, folder / "torques.png"))
+    return paths

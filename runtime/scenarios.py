@@ -89,7 +89,7 @@ SCENARIOS: dict[str, Scenario] = {
         gs.gravity_saft_elastic, gs.gravity_saft_cubic, gs.gravity_avsa_cubic, gs.gravity_vsa2, gs.gravity_awas,
         gs.pd_regulator_K01, gs.pd_regulator_K05,
         col.vsa2_collision, col.vsa2_collision_reaction, col.saft_elastic_collision,
-        col.saft_elastic_collision_reaction, es.vsa2_estimation, es.awas_estimation,
+        col.saft_elastic_collision_reaction, es.vsa2_estimation, es.awas_estimation, es.vsa2_estimated_fbl,
     )
 }
 DEMO = ("vsa2_fbl_matched", "vsa2_fbl_unmatched", "vsa2_fbl_sampled", "gravity_vsa2", "vsa2_collision_reaction")

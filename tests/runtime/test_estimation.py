@@ -254,3 +254,16 @@ def test_antagonistic_terms_from_transmissions_equal_the_generated_drift_and_dec
         np.testing.assert_allclose(z, f.linearizing_coordinates(x), rtol=1e-10, atol=1e-12)
         np.testing.assert_allclose(b, f.drift(x), rtol=1e-10, atol=1e-9)
         np.testing.assert_allclose(Ah, A, rtol=1e-10)
+
+
+@pytest.mark.slow
+def test_closed_loop_on_the_estimates_tracks_with_bounded_error_and_a_regular_A():
+    """Sect. 9.9: feedback linearization fed only the estimated transmissions (no transmission model)."""
+    run = es.vsa2_estimated_fbl()
+    m = run.metrics()
+    assert m["q_error_max_rad"] < 0.1 and m["q_error_final_rad"] < 0.02, m
+    assert m["sigma_rel_error_final"] < 0.05 and m["estimate_rel_error_final"] < 0.05, m
+    f = generated.load("vsa2")
+    det = np.linalg.det(f.batch("decoupling_matrix", run.result.states[run.fbl_on]))
+    nominal = abs(np.linalg.det(f.decoupling_matrix(np.array(f.module.NOMINAL_STATE))))
+    assert np.abs(det).min() > 0.1 * nominal and m["det_A_min_abs"] > 0.1 * nominal
