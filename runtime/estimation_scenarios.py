@@ -183,26 +183,73 @@ def awas_estimation() -> EstimationRun:
     return estimate(_awas())
 
 
-def encoder_sweep(model: str, counts=(256, 1024, 4096, 16384)) -> dict:
-    """MSREP per mode against the encoder resolution of q and the principal motors (Figs. 9.11-9.12)."""
+@dataclass
+class SweepRun:
+    """MSREP of estimation runs over a swept setting: rows[setting][mode] = MSREP (%), and the stiffness
+    estimates of each setting for the plot."""
+
+    name: str
+    rows: dict
+    traces: dict
+    time: np.ndarray
+    actual: np.ndarray
+
+    def metrics(self) -> dict:
+        return {"model": self.name, "msrep_percent": self.rows}
+
+    def write(self, folder: Path, plots: bool, title: str) -> tuple[dict, list[Path]]:
+        modes = list(next(iter(self.rows.values())))
+        with open(folder / "msrep.csv", "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["setting", *modes])
+            w.writerows([[k, *(v[m] for m in modes)] for k, v in self.rows.items()])
+        paths = []
+        if plots:
+            from .plots import plot_sweep
+
+            paths = plot_sweep(self, folder, title)
+        return self.metrics(), paths
+
+
+def encoder_sweep(model: str, counts=(256, 1024, 4096, 16384)) -> SweepRun:
+    """MSREP per mode against the encoder resolution of q and the principal motors (Figs. 9.11-9.12);
+    the AwAS secondary-motor encoder keeps its 1024 counts."""
     base = CASES[model]()
-    out = {}
+    rows, traces, run = {}, {}, None
     for c in counts:
         enc = {k: (c if k != "theta_c" else v) for k, v in base.measurement.counts_per_rev.items()}
-        case = replace(base, measurement=replace(base.measurement, counts_per_rev=enc))
-        out[c] = {m: s[1] for m, s in estimate(case).scores().items()}
-    return out
+        run = estimate(replace(base, measurement=replace(base.measurement, counts_per_rev=enc)))
+        rows[c] = {m: s[1] for m, s in run.scores().items()}
+        traces[c] = run.estimates["residual"]
+    return SweepRun(model, rows, traces, run.record.time, run.record.stiffness)
 
 
-def stability_factors(factors=(1e-6, 1e-5, 1e-4, 1e-3)) -> dict:
-    """AwAS RESIDUAL MSREP with the time-varying stability factor (9.28) against constant ones (Fig. 9.10)."""
+def stability_factors(factors=(1e-6, 1e-5, 1e-4, 1e-3)) -> SweepRun:
+    """AwAS RESIDUAL estimate with the time-varying stability factor (9.28) against constant ones (Fig. 9.10)."""
     base = _awas()
     rec = record(base)
-    out = {"time-varying": estimate(base, rec, ("residual",)).scores()["residual"][1]}
-    for a in factors:
-        case = replace(base, settings=replace(base.settings, factor=a))
-        out[f"a={a:g}"] = estimate(case, rec, ("residual",)).scores()["residual"][1]
-    return out
+    cases = {"a(k) of (9.28)": base, **{f"a = {a:g}": replace(base, settings=replace(base.settings, factor=a))
+                                         for a in factors}}
+    rows, traces = {}, {}
+    for label, case in cases.items():
+        run = estimate(case, rec, ("residual",))
+        rows[label], traces[label] = {"residual": run.scores()["residual"][1]}, run.estimates["residual"]
+    return SweepRun("awas", rows, traces, rec.time, rec.stiffness)
+
+
+def vsa2_encoder_sweep() -> SweepRun:
+    """VSA-II estimation MSREP per mode for 256 to 16384 counts/rev encoders (Fig. 9.11)."""
+    return encoder_sweep("vsa2")
+
+
+def awas_encoder_sweep() -> SweepRun:
+    """AwAS estimation MSREP per mode for 256 to 16384 counts/rev encoders on q and theta (Fig. 9.12)."""
+    return encoder_sweep("awas")
+
+
+def awas_stability_factor() -> SweepRun:
+    """AwAS RESIDUAL stiffness with the time-varying stability factor against constant ones (Fig. 9.10)."""
+    return stability_factors()
 
 
 @dataclass

@@ -159,3 +159,26 @@ def plot_closed_loop(run, folder: Path, title: str = "") -> list[Path]:
     ax.legend()
     paths.append(_save(fig, folder / "torques.png"))
     return paths
+
+
+def plot_sweep(run, folder: Path, title: str = "") -> list[Path]:
+    """MSREP against the swept setting per mode (Figs. 9.11-9.12) and the RESIDUAL stiffness traces (9.10)."""
+    paths = []
+    labels = [str(k) for k in run.rows]
+    modes = list(next(iter(run.rows.values())))
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    for m in modes:
+        ax.semilogy(labels, [run.rows[k][m] for k in run.rows], "o-", label=m.upper())
+    ax.set(xlabel="setting", ylabel="MSREP [%]", title=title[:90])
+    ax.legend()
+    paths.append(_save(fig, folder / "msrep.png"))
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    ax.plot(run.time, run.actual, "k--", label="actual")
+    for k, trace in run.traces.items():
+        ax.plot(run.time, trace, lw=0.8, label=str(k))
+    lo, hi = run.actual.min(), run.actual.max()
+    pad = max(hi - lo, 0.05 * hi)
+    ax.set(xlabel="time [s]", ylabel="stiffness, RESIDUAL [N m/rad]", ylim=(lo - pad, hi + pad))
+    ax.legend(fontsize=7)
+    paths.append(_save(fig, folder / "stiffness.png"))
+    return paths

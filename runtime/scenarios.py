@@ -90,6 +90,7 @@ SCENARIOS: dict[str, Scenario] = {
         gs.pd_regulator_K01, gs.pd_regulator_K05,
         col.vsa2_collision, col.vsa2_collision_reaction, col.saft_elastic_collision,
         col.saft_elastic_collision_reaction, es.vsa2_estimation, es.awas_estimation, es.vsa2_estimated_fbl,
+        es.vsa2_encoder_sweep, es.awas_encoder_sweep, es.awas_stability_factor,
     )
 }
 DEMO = ("vsa2_fbl_matched", "vsa2_fbl_unmatched", "vsa2_fbl_sampled", "gravity_vsa2", "vsa2_collision_reaction")

@@ -267,3 +267,18 @@ def test_closed_loop_on_the_estimates_tracks_with_bounded_error_and_a_regular_A(
     det = np.linalg.det(f.batch("decoupling_matrix", run.result.states[run.fbl_on]))
     nominal = abs(np.linalg.det(f.decoupling_matrix(np.array(f.module.NOMINAL_STATE))))
     assert np.abs(det).min() > 0.1 * nominal and m["det_A_min_abs"] > 0.1 * nominal
+
+
+@pytest.mark.slow
+def test_coarser_encoders_degrade_the_residual_estimate_and_constant_small_factors_learn_slowly():
+    """Figs. 9.10-9.12 in miniature: the AwAS RESIDUAL MSREP grows from 4096 to 256 counts/rev, and a
+    constant stability factor of 1e-5 learns far slower than the time-varying one (9.28)."""
+    base = es.CASES["awas"]()
+    msrep = {}
+    for c in (256, 4096):
+        enc = {**base.measurement.counts_per_rev, "q": c, "theta": c}
+        case = replace(base, measurement=replace(base.measurement, counts_per_rev=enc))
+        msrep[c] = es.estimate(case, modes=("residual",)).scores()["residual"][1]
+    assert msrep[256] > 5 * msrep[4096], msrep
+    slow = es.estimate(replace(base, settings=replace(base.settings, factor=1e-5)), modes=("residual",))
+    assert slow.scores()["residual"][1] > 10 * msrep[4096]
