@@ -21,18 +21,29 @@ def _collision(name: str, react: bool) -> dict:
     poles are [A]. With M = 0.1 kg m^2 (parameters.md) the thesis poles (-110, -87, -23) ask the VSA-II to
     stop a link moving at 1.4 rad/s within about 50 ms, which needs deflections beyond its four-bar stops;
     the poles divided by 5 are feasible. Sampled at 1 kHz with 10 plant substeps.
+
+    The AwAS runs at 10 kHz: at 1 kHz its sampled feedback linearization is 0.65 rad off the reference
+    (README). Its transmission (about 150 N m/rad) pushes a soft obstacle aside, so the obstacle is a stiff
+    1000 N m/rad surface, and the motors saturate at (5, 0.5) N m [A]; the post-impact stiffness is 50 N m/rad.
     """
     f = generated.load(name)
     q_d = Logistic(0.0, math.pi / 2, 10.0, 4.0)
+    period, substeps, limit = 1e-3, 10, None
     if name == "vsa2":
         tracking = FeedbackLinearization(f, q_d, StiffWhenSlow(q_d, 3.5, 0.5))
         obstacle, threshold, low = CompliantObstacle(float(q_d(2.6)), 10.0, 1.0), 0.05, 2.0
+    elif name == "awas":
+        tracking = FeedbackLinearization(f, q_d, StiffWhenSlow(q_d, 150.0, 0.5), position_gains=(100, 140, 69, 14),
+                                         stiffness_gains=(9, 6))
+        obstacle, threshold, low = CompliantObstacle(float(q_d(2.6)), 1000.0, 100.0), 0.05, 50.0
+        period, substeps, limit = 1e-4, 4, (5.0, 0.5)
     else:
         tracking = FeedbackLinearization(f, q_d)
         obstacle, threshold, low = CompliantObstacle(float(q_d(2.6)), 1.0, 0.1), 0.01, None
-    ctl = CollisionReaction(tracking, K_I=1e3, threshold=threshold, react=react, k_R=50.0,
+    ctl = CollisionReaction(tracking, K_I=1e3, threshold=threshold, period=period, react=react, k_R=50.0,
                             reflex_poles=REFLEX_POLES, stiffness_low=low)
-    r = simulate(f, 5.0, matched_state(tracking), ctl, mode="sampled", substeps=10, tau_ext=obstacle)
+    r = simulate(f, 5.0, matched_state(tracking), ctl, mode="sampled", period=period, substeps=substeps,
+                 tau_ext=obstacle, torque_limit=limit)
     r.info["tau_ext"] = obstacle.torque(r.states[:, 0], r.states[:, len(r.state_names) // 2])
     r.info["contact"] = contact_metrics(obstacle, r, ctl.detected_at)
     return {"collision": r}
@@ -57,3 +68,13 @@ def saft_elastic_collision() -> dict:
 def saft_elastic_collision_reaction() -> dict:
     """Elastic SAFT with detection and the reflex law (8.7)."""
     return _collision("saft_elastic", react=True)
+
+
+def awas_collision() -> dict:
+    """AwAS, the same motion into a stiff surface, no reaction (control at 10 kHz, saturated motors)."""
+    return _collision("awas", react=False)
+
+
+def awas_collision_reaction() -> dict:
+    """AwAS with detection (K_I = 1e3), the reflex law (8.7) and a stiffness drop to 50 N m/rad."""
+    return _collision("awas", react=True)

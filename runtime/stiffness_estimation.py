@@ -71,6 +71,7 @@ class StiffnessEstimator:
                       else [OddPolynomial(s.n) for _ in self.motors])
         self.rls = [RLS(b.size, s.P0, c=s.c, factor=s.factor) for b in self.bases]
         self.state = np.zeros(len(mod.STATE))
+        self.residual = np.zeros(len(self.motors))
         self.started = False
 
     def reset(self) -> None:
@@ -88,8 +89,9 @@ class StiffnessEstimator:
         z = np.asarray(z, dtype=float)
         tau = np.asarray(tau, dtype=float).reshape(-1)
         sensed = None if tau_e_sensor is None else np.asarray(tau_e_sensor, dtype=float).reshape(-1)
-        if self.mode == "sensor" and sensed is None:
-            raise EstimatorError(f"{self.name}: SENSOR mode needs tau_e_sensor, one reading per transmission")
+        if self.mode == "sensor" and (sensed is None or sensed.size != len(self.motors)):
+            raise EstimatorError(f"{self.name}: SENSOR mode needs tau_e_sensor, one reading per transmission "
+                                 f"({len(self.motors)}), got {None if sensed is None else sensed.tolist()}")
         for what, v in (("encoder reading z", z), ("motor torque tau", tau), ("torque-sensor reading", sensed)):
             if v is not None and not np.all(np.isfinite(v)):  # checked before any state changes
                 raise EstimatorError(f"{self.name}: non-finite {what} {v.tolist()}; the estimator state is left "

@@ -15,7 +15,8 @@ from runtime.collision import (
     first_order_filter,
 )
 from runtime.collision_scenarios import (
-    saft_elastic_collision, saft_elastic_collision_reaction, vsa2_collision, vsa2_collision_reaction,
+    awas_collision, awas_collision_reaction, saft_elastic_collision, saft_elastic_collision_reaction, vsa2_collision,
+    vsa2_collision_reaction,
 )
 from runtime.gravity_scenarios import holding_torques
 
@@ -92,10 +93,13 @@ def test_bad_gains_are_rejected():
         simulate(f, 1.0, matched_state(c), CollisionReaction(c, K_I, 0.05, stiffness_low=2.0))
 
 
-def test_detection_with_quantized_encoders_and_estimated_velocities():
+@pytest.mark.parametrize("stiffness, delay_max", [(10.0, 0.1), (1000.0, 0.020)])
+def test_detection_with_quantized_encoders_and_estimated_velocities(stiffness, delay_max):
     """4096-count encoders, velocities from an alpha-beta filter (100 rad/s), K_I = 30: the calibrated
-    threshold raises no false alarm on another noise realization, and the collision is detected. The delay
-    is about 66 ms: the issue's 20 ms needs a better velocity estimator (MKKF, issue 6)."""
+    threshold raises no false alarm on another noise realization, and the collision is detected. A contact
+    is seen once it has moved the link by about one count, 2 pi/4096 rad; against the compliant obstacle
+    (10 N m/rad) that takes about 40 ms and the detection about 66 ms; against a stiff surface (1000 N m/rad)
+    it is within 20 ms."""
     f, c = _tracking("vsa2")
     x0 = matched_state(c)
     k_i = 30.0
@@ -108,25 +112,27 @@ def test_detection_with_quantized_encoders_and_estimated_velocities():
     free = CollisionReaction(c, k_i, threshold=threshold, react=False, stiffness_low=2.0)
     simulate(f, 5.0, x0, free, mode="sampled", substeps=10, sensors=sensors)
     assert free.detected_at is None  # no false alarm on the collision-free motion
-    obstacle = CompliantObstacle(float(c.references[0](2.6)), 10.0, 1.0)
+    obstacle = CompliantObstacle(float(c.references[0](2.6)), stiffness, 1.0)
     hit = CollisionReaction(c, k_i, threshold=threshold, react=False, stiffness_low=2.0)
     r = simulate(f, 5.0, x0, hit, mode="sampled", substeps=10, sensors=sensors, tau_ext=obstacle)
     contact = r.time[np.flatnonzero(obstacle.torque(r["q"], r["dq"]))[0]]
-    assert hit.detected_at is not None and 0 <= hit.detected_at - contact <= 0.1
+    assert hit.detected_at is not None and 0 <= hit.detected_at - contact <= delay_max
 
 
 def test_noise_free_detection_is_within_20_ms():
-    for scenario in (vsa2_collision, saft_elastic_collision):
+    for scenario in (vsa2_collision, saft_elastic_collision, awas_collision):
         contact = scenario()["collision"].info["contact"]
         assert contact["detected_at_s"] is not None and 0 <= contact["detection_delay_s"] <= 0.020
 
 
 @pytest.mark.parametrize("without, with_", [(vsa2_collision, vsa2_collision_reaction),
-                                            (saft_elastic_collision, saft_elastic_collision_reaction)])
+                                            (saft_elastic_collision, saft_elastic_collision_reaction),
+                                            (awas_collision, awas_collision_reaction)])
 def test_reaction_shortens_and_softens_the_contact(without, with_):
     a = without()["collision"].info["contact"]
     b = with_()["collision"].info["contact"]
     for key in ("contact_torque_peak_Nm", "contact_torque_integral_Nms", "contact_time_s"):
         assert b[key] < a[key], (key, a[key], b[key])
     assert 0 <= b["detection_delay_s"] <= 0.02
-    assert b["retreat_angle_rad"] > a["retreat_angle_rad"]
+    if without is not awas_collision:  # the saturated AwAS without reaction loses the track and swings away
+        assert b["retreat_angle_rad"] > a["retreat_angle_rad"]

@@ -1,0 +1,662 @@
+/* Real-time stiffness estimator of chapter 9; see estimator.h. The arithmetic follows
+ * runtime/estimation.py operation by operation (same association, pow() for the powers), so that the
+ * two agree to rounding. */
+#include "estimator.h"
+
+#include <math.h>
+#include <stddef.h>
+
+#if defined(__clang__)
+#pragma STDC FP_CONTRACT OFF /* no fused multiply-add: keep the rounding of the Python reference */
+#endif
+
+#define EST_PI 3.14159265358979323846
+
+static int pos_finite(double v) { return isfinite(v) && v > 0; }
+
+static int all_finite(const double *v, int n) {
+    for (int i = 0; i < n; i++)
+        if (!isfinite(v[i])) return 0;
+    return 1;
+}
+
+const char *est_strerror(int status) {
+    switch (status) {
+    case EST_OK: return "ok";
+    case EST_ERR_Z: return "non-finite encoder reading (the estimator state is left as it was)";
+    case EST_ERR_TAU: return "non-finite motor torque (the estimator state is left as it was)";
+    case EST_ERR_SENSOR: return "non-finite torque-sensor reading (the estimator state is left as it was)";
+    case EST_ERR_NONFINITE:
+        return "finite inputs gave a non-finite filter, residual or regressor value (the estimator state is "
+               "left as it was): the readings are far outside the range the settings are made for";
+    case EST_ERR_PERIOD: return "period must be a finite number > 0 [s]";
+    case EST_ERR_K_I: return "K_I must be > 0 and finite (the residual is the filter K_I/(s + K_I) of tau_e)";
+    case EST_ERR_N: return "order n must be >= 1";
+    case EST_ERR_M: return "order m must be >= 1 (serial VSA: powers 1, theta_c, ..., theta_c^(m-1))";
+    case EST_ERR_PARAMS: return "too many RLS parameters: n (n m for a serial VSA) must be <= 32 (EST_MAX_PARAMS)";
+    case EST_ERR_P0: return "P(0) must be positive definite: P0 must be a finite number > 0 (e.g. 1e6 for 1e6 I)";
+    case EST_ERR_C: return "c must be in (0, 1] (1 = plain RLS)";
+    case EST_ERR_FACTOR: return "a constant stability factor must be in (0, 1]";
+    case EST_ERR_V_A: return "V_a must be a finite number > 0";
+    case EST_ERR_V_MAX: return "V_max must be a finite number > 0";
+    case EST_ERR_V_MIN: return "V_min must be a finite number > 0";
+    case EST_ERR_V_ORDER: return "V_min must not exceed V_max";
+    case EST_ERR_ALPHA: return "alpha must be a finite number > 0";
+    case EST_ERR_CHANNELS: return "the number of encoder channels must be in 2 .. 4 (EST_MAX_CHANNELS)";
+    case EST_ERR_COUNTS: return "counts per revolution must be finite and >= 1 on every channel";
+    case EST_ERR_TRANSMISSIONS:
+        return "the number of transmissions must be in 1 .. 2 (EST_MAX_TRANSMISSIONS), exactly 1 for a serial VSA";
+    case EST_ERR_MOTOR: return "the motor channel of a transmission must be in 1 .. n_channels - 1 (0 is the link)";
+    case EST_ERR_B: return "motor inertia B must be a finite number > 0";
+    case EST_ERR_D: return "motor damping D must be finite and >= 0";
+    case EST_ERR_LINK: return "the link channel (q) must be channel 0";
+    case EST_ERR_THETA_C:
+        return "the theta_c channel must be in 1 .. n_channels - 1 and differ from the transmission's motor";
+    case EST_ERR_K_1: return "K_1 must be a finite number > 0";
+    case EST_ERR_K_2: return "K_2 must be a finite number > 0";
+    case EST_ERR_NULL: return "a required pointer is NULL";
+    default: return "unknown estimator status";
+    }
+}
+
+/* ------------------------------------------------------------------------------- MKKF (9.6)-(9.8) */
+
+int est_mkkf_init(est_mkkf *f, double period, double counts_per_rev, double V_a, double V_max, double V_min,
+                  double alpha) {
+    if (!f) return EST_ERR_NULL;
+    if (!pos_finite(period)) return EST_ERR_PERIOD;
+    if (!(isfinite(counts_per_rev) && counts_per_rev >= 1)) return EST_ERR_COUNTS;
+    if (!pos_finite(V_a)) return EST_ERR_V_A;
+    if (!pos_finite(V_max)) return EST_ERR_V_MAX;
+    if (!pos_finite(V_min)) return EST_ERR_V_MIN;
+    if (V_min > V_max) return EST_ERR_V_ORDER;
+    if (!pos_finite(alpha)) return EST_ERR_ALPHA;
+    double T = period;
+    f->T = T;
+    f->V_max = V_max;
+    f->V_min = V_min;
+    f->alpha = alpha;
+    f->w_s = 2 * EST_PI / counts_per_rev / T; /* one count per sample */
+    f->q11 = V_a * pow(T, 4) / 4;           /* Q = V_a G G^T, G = (T^2/2, T) */
+    f->q12 = V_a * pow(T, 3) / 2;
+    f->q22 = V_a * pow(T, 2);
+    est_mkkf_reset(f, 0.0, 0.0);
+    return EST_OK;
+}
+
+void est_mkkf_reset(est_mkkf *f, double position, double velocity) {
+    f->x = position;
+    f->v = velocity;
+    f->p11 = f->V_max;
+    f->p12 = 0.0;
+    f->p22 = f->V_max / pow(f->T, 2);
+}
+
+double est_mkkf_variance(const est_mkkf *f, double speed) {
+    double s = (fabs(speed) / f->w_s - 1.0) * f->alpha; /* (9.8) */
+    double e = exp(s < 700.0 ? s : 700.0);
+    return (f->V_max - f->V_min) / (1.0 + e) + f->V_min;
+}
+
+/* one predict + correct from (x, v, p11, p12, p22) = s[0..4] into s (no checks) */
+static void mkkf_step(const est_mkkf *f, double *s, double z) {
+    double T = f->T;
+    double x = s[0] + T * s[1], v = s[1];
+    double p11 = s[2] + 2 * T * s[3] + T * T * s[4] + f->q11;
+    double p12 = s[3] + T * s[4] + f->q12;
+    double p22 = s[4] + f->q22;
+    double den = p11 + est_mkkf_variance(f, v);
+    double k1 = p11 / den, k2 = p12 / den;
+    double e = z - x;
+    s[0] = x + k1 * e;
+    s[1] = v + k2 * e;
+    s[2] = (1 - k1) * p11;
+    s[3] = (1 - k1) * p12;
+    s[4] = p22 - k2 * p12;
+}
+
+int est_mkkf_update(est_mkkf *f, double z, double *position, double *velocity) {
+    if (!f) return EST_ERR_NULL;
+    if (!isfinite(z)) return EST_ERR_Z;
+    double s[5] = {f->x, f->v, f->p11, f->p12, f->p22};
+    mkkf_step(f, s, z);
+    if (!all_finite(s, 5)) return EST_ERR_NONFINITE;
+    f->x = s[0], f->v = s[1], f->p11 = s[2], f->p12 = s[3], f->p22 = s[4];
+    if (position) *position = f->x;
+    if (velocity) *velocity = f->v;
+    return EST_OK;
+}
+
+/* ----------------------------------------------------------------------- first-order residual (9.3) */
+
+int est_residual1_init(est_residual1 *r, double B, double D, double K_I, double period, int hold) {
+    if (!r) return EST_ERR_NULL;
+    if (!pos_finite(B)) return EST_ERR_B;
+    if (!pos_finite(period)) return EST_ERR_PERIOD;
+    if (!pos_finite(K_I)) return EST_ERR_K_I;
+    if (!(isfinite(D) && D >= 0)) return EST_ERR_D;
+    r->B = B, r->D = D, r->K_I = K_I, r->T = period, r->hold = hold != 0;
+    double den = 2 + period * K_I; /* Tustin on K_I s/(s + K_I) */
+    r->a = (2 - period * K_I) / den;
+    r->b = 2 / den;
+    est_residual1_reset(r);
+    return EST_OK;
+}
+
+void est_residual1_reset(est_residual1 *r) {
+    r->started = 0;
+    r->integral = r->tau_prev = r->r_prev = r->value = 0.0;
+}
+
+/* the new (integral, r, value) from the inputs, without touching r */
+static void residual1_step(const est_residual1 *r, double tau, double theta, double dtheta, double *out) {
+    double integral = r->integral, value = r->value;
+    if (r->started) integral += (r->hold ? tau : (tau + r->tau_prev) / 2) * r->T;
+    double rk = r->K_I * (r->B * dtheta + r->D * theta - integral);
+    if (r->started) value = r->a * value + r->b * (rk - r->r_prev);
+    out[0] = integral, out[1] = rk, out[2] = value;
+}
+
+static void residual1_commit(est_residual1 *r, double tau, const double *s) {
+    r->integral = s[0], r->r_prev = s[1], r->value = s[2], r->tau_prev = tau, r->started = 1;
+}
+
+int est_residual1_update(est_residual1 *r, double tau, double theta, double dtheta, double *value) {
+    if (!r) return EST_ERR_NULL;
+    if (!(isfinite(theta) && isfinite(dtheta))) return EST_ERR_Z;
+    if (!isfinite(tau)) return EST_ERR_TAU;
+    double s[3];
+    residual1_step(r, tau, theta, dtheta, s);
+    if (!all_finite(s, 3)) return EST_ERR_NONFINITE;
+    residual1_commit(r, tau, s);
+    if (value) *value = r->value;
+    return EST_OK;
+}
+
+/* --------------------------------------------------------------------- second-order residual (9.4) */
+
+int est_residual2_init(est_residual2 *r, double B, double D, double K_1, double K_2, double period) {
+    if (!r) return EST_ERR_NULL;
+    if (!pos_finite(B)) return EST_ERR_B;
+    if (!pos_finite(period)) return EST_ERR_PERIOD;
+    if (!pos_finite(K_1)) return EST_ERR_K_1;
+    if (!pos_finite(K_2)) return EST_ERR_K_2;
+    if (!(isfinite(D) && D >= 0)) return EST_ERR_D;
+    double c = 2 / period; /* Tustin: s = c (1 - z^-1)/(1 + z^-1) */
+    double a0 = c * c + K_2 * c + K_1;
+    r->den[0] = (-2 * c * c + 2 * K_1) / a0;
+    r->den[1] = (c * c - K_2 * c + K_1) / a0;
+    r->num_theta[0] = K_1 * (B * c * c + D * c) / a0;
+    r->num_theta[1] = K_1 * (-2 * B * c * c) / a0;
+    r->num_theta[2] = K_1 * (B * c * c - D * c) / a0;
+    r->num_tau[0] = -K_1 * 1.0 / a0;
+    r->num_tau[1] = -K_1 * 2.0 / a0;
+    r->num_tau[2] = -K_1 * 1.0 / a0;
+    est_residual2_reset(r);
+    return EST_OK;
+}
+
+void est_residual2_reset(est_residual2 *r) {
+    r->started = 0;
+    r->value = 0.0;
+    r->theta_h[0] = r->theta_h[1] = r->tau_h[0] = r->tau_h[1] = r->r_h[0] = r->r_h[1] = 0.0;
+}
+
+int est_residual2_update(est_residual2 *r, double tau, double theta, double *value) {
+    if (!r) return EST_ERR_NULL;
+    if (!isfinite(theta)) return EST_ERR_Z;
+    if (!isfinite(tau)) return EST_ERR_TAU;
+    const double *nt = r->num_theta, *nu = r->num_tau, *d = r->den;
+    double th0 = r->theta_h[0], th1 = r->theta_h[1], ta0 = r->tau_h[0], ta1 = r->tau_h[1];
+    double r0 = r->r_h[0], r1 = r->r_h[1];
+    if (!r->started) th0 = th1 = theta, ta0 = ta1 = tau, r0 = r1 = 0.0; /* at rest at the first position */
+    double rk = nt[0] * theta + nt[1] * th0 + nt[2] * th1 + nu[0] * tau + nu[1] * ta0 + nu[2] * ta1 - d[0] * r0
+                - d[1] * r1;
+    if (!isfinite(rk)) return EST_ERR_NONFINITE;
+    r->theta_h[0] = theta, r->theta_h[1] = th0;
+    r->tau_h[0] = tau, r->tau_h[1] = ta0;
+    r->r_h[0] = rk, r->r_h[1] = r0;
+    r->value = rk;
+    r->started = 1;
+    if (value) *value = rk;
+    return EST_OK;
+}
+
+/* ---------------------------------------------------------------------- RLS (9.11), (9.26)-(9.28) */
+
+static int rls_check(int n, double c, int use_factor, double factor) {
+    if (n < 1) return EST_ERR_N;
+    if (n > EST_MAX_PARAMS) return EST_ERR_PARAMS;
+    if (!(isfinite(c) && c > 0 && c <= 1)) return EST_ERR_C;
+    if (use_factor && !(isfinite(factor) && factor > 0 && factor <= 1)) return EST_ERR_FACTOR;
+    return EST_OK;
+}
+
+static void rls_set(est_rls *r, int n, double c, int use_factor, double factor) {
+    r->n = n, r->c = c, r->use_factor = use_factor != 0, r->factor = use_factor ? factor : 0.0;
+}
+
+int est_rls_init(est_rls *r, int n, double P0, double c, int use_factor, double factor) {
+    if (!r) return EST_ERR_NULL;
+    int status = rls_check(n, c, use_factor, factor);
+    if (status) return status;
+    if (!pos_finite(P0)) return EST_ERR_P0;
+    rls_set(r, n, c, use_factor, factor);
+    for (int i = 0; i < n * n; i++) r->P0[i] = 0.0;
+    for (int i = 0; i < n; i++) r->P0[i * n + i] = P0;
+    est_rls_reset(r);
+    return EST_OK;
+}
+
+int est_rls_init_matrix(est_rls *r, int n, const double *P0, double c, int use_factor, double factor) {
+    if (!r || !P0) return EST_ERR_NULL;
+    int status = rls_check(n, c, use_factor, factor);
+    if (status) return status;
+    if (!all_finite(P0, n * n)) return EST_ERR_P0;
+    for (int i = 0; i < n; i++)
+        for (int j = 0; j < i; j++)
+            if (fabs(P0[i * n + j] - P0[j * n + i]) > 1e-9 * (fabs(P0[i * n + i]) + fabs(P0[j * n + j])))
+                return EST_ERR_P0;
+    double L[EST_MAX_PARAMS * EST_MAX_PARAMS]; /* Cholesky: positive definite iff every pivot > 0 */
+    for (int j = 0; j < n; j++) {
+        double d = P0[j * n + j];
+        for (int k = 0; k < j; k++) d -= L[j * n + k] * L[j * n + k];
+        if (!(d > 0)) return EST_ERR_P0;
+        L[j * n + j] = sqrt(d);
+        for (int i = j + 1; i < n; i++) {
+            double s = P0[i * n + j];
+            for (int k = 0; k < j; k++) s -= L[i * n + k] * L[j * n + k];
+            L[i * n + j] = s / L[j * n + j];
+        }
+    }
+    rls_set(r, n, c, use_factor, factor);
+    for (int i = 0; i < n * n; i++) r->P0[i] = P0[i];
+    est_rls_reset(r);
+    return EST_OK;
+}
+
+void est_rls_reset(est_rls *r) {
+    int n = r->n;
+    for (int i = 0; i < n; i++) r->alpha[i] = 0.0;
+    for (int i = 0; i < n * n; i++) r->P[i] = r->P0[i];
+    r->a = 1.0;
+}
+
+/* the update itself, F and y finite */
+static void rls_step(est_rls *r, const double *F, double y) {
+    int n = r->n;
+    double *P = r->P, *al = r->alpha;
+    double PF[EST_MAX_PARAMS];
+    for (int i = 0; i < n; i++) {
+        double s = 0.0;
+        for (int j = 0; j < n; j++) s += P[i * n + j] * F[j];
+        PF[i] = s;
+    }
+    double rho = 0.0, Fa = 0.0;
+    for (int i = 0; i < n; i++) rho += F[i] * PF[i];
+    for (int i = 0; i < n; i++) Fa += F[i] * al[i];
+    double eps = y - Fa;
+    double g = 1.0 + rho, K[EST_MAX_PARAMS];
+    for (int i = 0; i < n; i++) K[i] = PF[i] / g;
+    double a = r->use_factor ? r->factor : (r->c + r->c * rho) / (1.0 + r->c * rho); /* (9.28) */
+    for (int i = 0; i < n; i++) al[i] = al[i] + a * K[i] * eps;
+    for (int i = 0; i < n; i++) { /* P - a K PF', symmetrized */
+        for (int j = i; j < n; j++) {
+            double pij = P[i * n + j] - a * (K[i] * PF[j]);
+            double pji = P[j * n + i] - a * (K[j] * PF[i]);
+            P[i * n + j] = P[j * n + i] = (pij + pji) / 2;
+        }
+    }
+    r->a = a;
+}
+
+int est_rls_update(est_rls *r, const double *F, double y) {
+    if (!r || !F) return EST_ERR_NULL;
+    if (!all_finite(F, r->n)) return EST_ERR_Z;
+    if (!isfinite(y)) return EST_ERR_SENSOR;
+    rls_step(r, F, y);
+    return EST_OK;
+}
+
+/* ------------------------------------------------------------------------------------------ bases */
+
+/* pw[e] = pow(x, e), e < count; pow(x, 0) = 1 and pow(x, 1) = x exactly (C99 F.9.4.4) */
+static void powers(double x, int count, double *pw) {
+    if (count > 0) pw[0] = 1.0;
+    if (count > 1) pw[1] = x;
+    for (int e = 2; e < count; e++) pw[e] = pow(x, (double)e);
+}
+
+/* (tau_e, sigma, dsigma, d2sigma) of sum_h alpha_h phi^(2h+1), from pw[e] = phi^e, e < 2n */
+static void odd_derivatives_pw(int n, const double *alpha, const double *pw, double out[4]) {
+    for (int k = 0; k < 4; k++) {
+        double s = 0.0;
+        for (int h = 0; h < n; h++) {
+            int p = 2 * h + 1;
+            double coef = 1.0;
+            for (int j = 0; j < k; j++) coef = coef * (double)(p - j);
+            double term = coef != 0 ? coef * pw[p - k > 0 ? p - k : 0] : 0.0;
+            s += alpha[h] * term;
+        }
+        out[k] = s;
+    }
+}
+
+static int basis_check(int n, int m, const void *in, const void *out) {
+    if (!in || !out) return EST_ERR_NULL;
+    if (n < 1) return EST_ERR_N;
+    if (m < 1) return EST_ERR_M;
+    if (n * m > EST_MAX_PARAMS) return EST_ERR_PARAMS;
+    return EST_OK;
+}
+
+int est_odd_regressor(int n, double phi, double *F) {
+    int status = basis_check(n, 1, F, F);
+    if (status) return status;
+    for (int h = 0; h < n; h++) F[h] = pow(phi, (double)(2 * h + 1));
+    return EST_OK;
+}
+
+int est_odd_derivatives(int n, const double *alpha, double phi, double out[4]) {
+    int status = basis_check(n, 1, alpha, out);
+    if (status) return status;
+    double pw[2 * EST_MAX_PARAMS];
+    powers(phi, 2 * n, pw);
+    odd_derivatives_pw(n, alpha, pw, out);
+    return EST_OK;
+}
+
+int est_separable_regressor(int n, int m, double theta_c, double phi, double *F) {
+    int status = basis_check(n, m, F, F);
+    if (status) return status;
+    for (int i = 0; i < m; i++) {
+        double l = pow(theta_c, (double)i);
+        for (int j = 0; j < n; j++) F[i * n + j] = l * pow(phi, (double)(2 * j + 1));
+    }
+    return EST_OK;
+}
+
+/* alpha_j = sum_i theta_c^i eta_{i,j} (9.22), then the odd derivatives */
+static void separable_derivatives_pw(int n, int m, const double *eta, const double *lc, const double *pw,
+                                     double out[4]) {
+    double alpha[EST_MAX_PARAMS];
+    for (int j = 0; j < n; j++) {
+        double s = 0.0;
+        for (int i = 0; i < m; i++) s += lc[i] * eta[i * n + j];
+        alpha[j] = s;
+    }
+    odd_derivatives_pw(n, alpha, pw, out);
+}
+
+int est_separable_derivatives(int n, int m, const double *eta, double theta_c, double phi, double out[4]) {
+    int status = basis_check(n, m, eta, out);
+    if (status) return status;
+    double pw[2 * EST_MAX_PARAMS], lc[EST_MAX_PARAMS];
+    powers(phi, 2 * n, pw);
+    powers(theta_c, m, lc);
+    separable_derivatives_pw(n, m, eta, lc, pw, out);
+    return EST_OK;
+}
+
+/* ----------------------------------------------------------------------------------- the estimator */
+
+void est_config_default(est_config *cfg) {
+    est_config z = {0};
+    *cfg = z;
+    cfg->period = 1e-3;
+    cfg->K_I = 300.0;
+    cfg->n = 4;
+    cfg->m = 3;
+    cfg->P0 = 1e6;
+    cfg->c = 1e-5;
+    cfg->factor = 1.0;
+    cfg->V_a = 10.0;
+    cfg->V_max = 1e-5;
+    cfg->V_min = 1e-7;
+    cfg->alpha = 6.0;
+}
+
+int est_config_check(const est_config *cfg) {
+    if (!cfg) return EST_ERR_NULL;
+    if (!pos_finite(cfg->period)) return EST_ERR_PERIOD;
+    if (!pos_finite(cfg->K_I)) return EST_ERR_K_I;
+    if (cfg->n < 1) return EST_ERR_N;
+    if (cfg->serial && cfg->m < 1) return EST_ERR_M;
+    if (cfg->n > EST_MAX_PARAMS || (cfg->serial && cfg->n * cfg->m > EST_MAX_PARAMS)) return EST_ERR_PARAMS;
+    if (!pos_finite(cfg->P0)) return EST_ERR_P0;
+    if (!(isfinite(cfg->c) && cfg->c > 0 && cfg->c <= 1)) return EST_ERR_C;
+    if (cfg->use_factor && !(isfinite(cfg->factor) && cfg->factor > 0 && cfg->factor <= 1)) return EST_ERR_FACTOR;
+    if (!pos_finite(cfg->V_a)) return EST_ERR_V_A;
+    if (!pos_finite(cfg->V_max)) return EST_ERR_V_MAX;
+    if (!pos_finite(cfg->V_min)) return EST_ERR_V_MIN;
+    if (cfg->V_min > cfg->V_max) return EST_ERR_V_ORDER;
+    if (!pos_finite(cfg->alpha)) return EST_ERR_ALPHA;
+    int nch = cfg->n_channels, ntr = cfg->n_transmissions;
+    if (nch < 2 || nch > EST_MAX_CHANNELS) return EST_ERR_CHANNELS;
+    for (int i = 0; i < nch; i++)
+        if (!(isfinite(cfg->counts[i]) && cfg->counts[i] >= 1)) return EST_ERR_COUNTS;
+    if (cfg->link != 0) return EST_ERR_LINK;
+    if (ntr < 1 || ntr > EST_MAX_TRANSMISSIONS || (cfg->serial && ntr != 1)) return EST_ERR_TRANSMISSIONS;
+    for (int i = 0; i < ntr; i++) {
+        if (cfg->motor[i] < 1 || cfg->motor[i] >= nch) return EST_ERR_MOTOR;
+        if (!pos_finite(cfg->B[i])) return EST_ERR_B;
+        if (!(isfinite(cfg->D[i]) && cfg->D[i] >= 0)) return EST_ERR_D;
+    }
+    if (cfg->serial && (cfg->theta_c < 1 || cfg->theta_c >= nch || cfg->theta_c == cfg->motor[0]))
+        return EST_ERR_THETA_C;
+    return EST_OK;
+}
+
+/* the power tables at the current positions */
+static void refresh_powers(est_state *st) {
+    const est_config *c = &st->cfg;
+    for (int i = 0; i < c->n_transmissions; i++) powers(st->pos[0] - st->pos[c->motor[i]], 2 * c->n, st->pw[i]);
+    if (c->serial) powers(st->pos[c->theta_c], c->m, st->lc);
+}
+
+int est_init(est_state *st, const est_config *cfg) {
+    if (!st) return EST_ERR_NULL;
+    int status = est_config_check(cfg);
+    if (status) return status;
+    st->cfg = *cfg;
+    const est_config *c = &st->cfg;
+    for (int i = 0; i < c->n_channels; i++) {
+        status = est_mkkf_init(&st->kf[i], c->period, c->counts[i], c->V_a, c->V_max, c->V_min, c->alpha);
+        if (status) return status;
+        st->pos[i] = st->vel[i] = 0.0;
+    }
+    for (int i = 0; i < c->n_transmissions; i++) {
+        status = est_residual1_init(&st->res[i], c->B[i], c->D[i], c->K_I, c->period, c->hold);
+        if (status) return status;
+        st->residual[i] = 0.0;
+    }
+    st->n_rls = c->serial ? 1 : c->n_transmissions;
+    st->size = c->serial ? c->n * c->m : c->n;
+    for (int i = 0; i < st->n_rls; i++) {
+        status = est_rls_init(&st->rls[i], st->size, c->P0, c->c, c->use_factor, c->factor);
+        if (status) return status;
+    }
+    est_reset(st);
+    refresh_powers(st);
+    return EST_OK;
+}
+
+void est_reset(est_state *st) {
+    st->started = 0;
+    for (int i = 0; i < st->cfg.n_transmissions; i++) est_residual1_reset(&st->res[i]);
+    for (int i = 0; i < st->n_rls; i++) est_rls_reset(&st->rls[i]);
+}
+
+int est_update(est_state *st, const double *z, const double *tau, const double *tau_e_sensor) {
+    if (!st || !z || !tau) return EST_ERR_NULL;
+    const est_config *c = &st->cfg;
+    int nch = c->n_channels, ntr = c->n_transmissions, n = c->n;
+    /* 1. every input, before anything changes */
+    if (!all_finite(z, nch)) return EST_ERR_Z;
+    if (!all_finite(tau, ntr)) return EST_ERR_TAU;
+    if (tau_e_sensor && !all_finite(tau_e_sensor, ntr)) return EST_ERR_SENSOR;
+    /* 2. the new filter (9.6)-(9.8), residual (9.3) and power tables, in locals */
+    double kf[EST_MAX_CHANNELS][5];
+    for (int i = 0; i < nch; i++) {
+        const est_mkkf *f = &st->kf[i];
+        double *s = kf[i];
+        if (st->started) {
+            s[0] = f->x, s[1] = f->v, s[2] = f->p11, s[3] = f->p12, s[4] = f->p22;
+        } else { /* the first reading starts the filter: x = z, dx = 0 */
+            s[0] = z[i], s[1] = 0.0, s[2] = f->V_max, s[3] = 0.0, s[4] = f->V_max / pow(f->T, 2);
+        }
+        mkkf_step(f, s, z[i]);
+        if (!all_finite(s, 5)) return EST_ERR_NONFINITE;
+    }
+    double res[EST_MAX_TRANSMISSIONS][3];
+    for (int i = 0; i < ntr; i++) {
+        residual1_step(&st->res[i], tau[i], kf[c->motor[i]][0], kf[c->motor[i]][1], res[i]);
+        if (!all_finite(res[i], 3)) return EST_ERR_NONFINITE;
+    }
+    double pw[EST_MAX_TRANSMISSIONS][2 * EST_MAX_PARAMS], lc[EST_MAX_PARAMS];
+    for (int i = 0; i < ntr; i++) {
+        powers(kf[0][0] - kf[c->motor[i]][0], 2 * n, pw[i]);
+        if (!all_finite(pw[i], 2 * n)) return EST_ERR_NONFINITE;
+    }
+    if (c->serial) {
+        powers(kf[c->theta_c][0], c->m, lc);
+        if (!all_finite(lc, c->m)) return EST_ERR_NONFINITE;
+    }
+    /* 3. commit, then the RLS on the regressor and the residual or the sensor (9.31) */
+    for (int i = 0; i < nch; i++) {
+        est_mkkf *f = &st->kf[i];
+        const double *s = kf[i];
+        f->x = s[0], f->v = s[1], f->p11 = s[2], f->p12 = s[3], f->p22 = s[4];
+        st->pos[i] = s[0], st->vel[i] = s[1];
+    }
+    for (int i = 0; i < ntr; i++) {
+        residual1_commit(&st->res[i], tau[i], res[i]);
+        st->residual[i] = res[i][2];
+        for (int e = 0; e < 2 * n; e++) st->pw[i][e] = pw[i][e];
+    }
+    st->started = 1;
+    double F[EST_MAX_PARAMS];
+    if (c->serial) {
+        for (int i = 0; i < c->m; i++) {
+            st->lc[i] = lc[i];
+            for (int j = 0; j < n; j++) F[i * n + j] = lc[i] * pw[0][2 * j + 1]; /* (9.23) */
+        }
+        rls_step(&st->rls[0], F, tau_e_sensor ? tau_e_sensor[0] : st->residual[0]);
+    } else {
+        for (int i = 0; i < ntr; i++) {
+            for (int j = 0; j < n; j++) F[j] = pw[i][2 * j + 1]; /* (9.14) */
+            rls_step(&st->rls[i], F, tau_e_sensor ? tau_e_sensor[i] : st->residual[i]);
+        }
+    }
+    return EST_OK;
+}
+
+int est_n_channels(const est_state *st) { return st->cfg.n_channels; }
+int est_n_transmissions(const est_state *st) { return st->cfg.n_transmissions; }
+int est_n_params(const est_state *st) { return st->size; }
+
+int est_transmission(const est_state *st, int i, double out[4]) {
+    const est_config *c = &st->cfg;
+    if (i < 0 || i >= c->n_transmissions) return EST_ERR_TRANSMISSIONS;
+    if (c->serial)
+        separable_derivatives_pw(c->n, c->m, st->rls[0].alpha, st->lc, st->pw[0], out);
+    else
+        odd_derivatives_pw(c->n, st->rls[i].alpha, st->pw[i], out);
+    return EST_OK;
+}
+
+double est_stiffness(const est_state *st) {
+    double s = 0.0, t[4];
+    for (int i = 0; i < st->cfg.n_transmissions; i++) {
+        est_transmission(st, i, t);
+        s += t[1];
+    }
+    return s;
+}
+
+double est_position(const est_state *st, int channel) {
+    return channel >= 0 && channel < st->cfg.n_channels ? st->pos[channel] : NAN;
+}
+double est_velocity(const est_state *st, int channel) {
+    return channel >= 0 && channel < st->cfg.n_channels ? st->vel[channel] : NAN;
+}
+double est_residual(const est_state *st, int transmission) {
+    return transmission >= 0 && transmission < st->cfg.n_transmissions ? st->residual[transmission] : NAN;
+}
+const double *est_parameters(const est_state *st, int rls) {
+    return rls >= 0 && rls < st->n_rls ? st->rls[rls].alpha : NULL;
+}
+
+int est_output_size(const est_state *st) { return 1 + 5 * st->cfg.n_transmissions + 2 * st->cfg.n_channels; }
+
+void est_outputs(const est_state *st, double *out) {
+    int ntr = st->cfg.n_transmissions, nch = st->cfg.n_channels;
+    double s = 0.0;
+    for (int i = 0; i < ntr; i++) {
+        est_transmission(st, i, out + 1 + 4 * i);
+        s += out[2 + 4 * i];
+    }
+    out[0] = s;
+    double *o = out + 1 + 4 * ntr;
+    for (int i = 0; i < nch; i++) o[i] = st->pos[i], o[nch + i] = st->vel[i];
+    for (int i = 0; i < ntr; i++) o[2 * nch + i] = st->residual[i];
+}
+
+int est_update_outputs(est_state *st, const double *z, const double *tau, const double *tau_e_sensor,
+                       double *out) {
+    int status = est_update(st, z, tau, tau_e_sensor);
+    if (status == EST_OK && out) est_outputs(st, out);
+    return status;
+}
+
+/* every tau slot is checked (a binding copies all the model's torques there, unused slots stay 0) */
+int est_update_packed(est_state *st, double *io) {
+    if (!io) return EST_ERR_NULL;
+    if (!all_finite(io + EST_IO_TAU, EST_MAX_CHANNELS)) return EST_ERR_TAU;
+    return est_update_outputs(st, io + EST_IO_Z, io + EST_IO_TAU, NULL, io + EST_IO_OUT);
+}
+
+int est_update_packed_sensor(est_state *st, double *io) {
+    if (!io) return EST_ERR_NULL;
+    if (!all_finite(io + EST_IO_TAU, EST_MAX_CHANNELS)) return EST_ERR_TAU;
+    return est_update_outputs(st, io + EST_IO_Z, io + EST_IO_TAU, io + EST_IO_SENSOR, io + EST_IO_OUT);
+}
+
+int est_run(est_state *st, long N, const double *Z, const double *TAU, const double *TAU_E, double *stiffness,
+            double *trans, double *states, double *residuals, long *done) {
+    if (done) *done = 0;
+    if (!st || (N > 0 && (!Z || !TAU || !stiffness))) return EST_ERR_NULL;
+    int nch = st->cfg.n_channels, ntr = st->cfg.n_transmissions;
+    for (long k = 0; k < N; k++) {
+        int status = est_update(st, Z + k * nch, TAU + k * ntr, TAU_E ? TAU_E + k * ntr : NULL);
+        if (status) return status;
+        double t[4 * EST_MAX_TRANSMISSIONS], s = 0.0;
+        for (int i = 0; i < ntr; i++) {
+            est_transmission(st, i, t + 4 * i);
+            s += t[4 * i + 1];
+        }
+        stiffness[k] = s;
+        if (trans)
+            for (int i = 0; i < 4 * ntr; i++) trans[k * 4 * ntr + i] = t[i];
+        if (states)
+            for (int i = 0; i < nch; i++) states[k * 2 * nch + i] = st->pos[i], states[k * 2 * nch + nch + i] = st->vel[i];
+        if (residuals)
+            for (int i = 0; i < ntr; i++) residuals[k * ntr + i] = st->residual[i];
+        if (done) *done = k + 1;
+    }
+    return EST_OK;
+}
+
+long est_sizeof(int which) {
+    switch (which) {
+    case 0: return (long)sizeof(est_state);
+    case 1: return (long)sizeof(est_config);
+    case 2: return (long)sizeof(est_mkkf);
+    case 3: return (long)sizeof(est_residual1);
+    case 4: return (long)sizeof(est_residual2);
+    case 5: return (long)sizeof(est_rls);
+    case 6: return EST_IO_OUT;
+    case 7: return EST_IO_SIZE;
+    default: return -1;
+    }
+}

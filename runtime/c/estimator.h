@@ -1,0 +1,239 @@
+/* Real-time stiffness estimator of chapter 9 (the two-stage scheme of runtime/stiffness_estimation.py):
+ * a modified kinematic Kalman filter per encoder (9.6)-(9.8), a first-order flexibility-torque residual
+ * per transmission (9.3), and an enhanced RLS (9.11), (9.26)-(9.28) fitting an odd polynomial in the
+ * deflection phi_i = q - theta_i (9.14) or, for a serial VSA, the separable basis in (theta_c, phi)
+ * (9.21)-(9.23). The second-order residual (9.4) is provided as a building block.
+ *
+ * Standalone C99, libm only, no dynamic memory: every size is bounded at compile time (below), so an
+ * est_state can live in static storage or on the stack of a control task. Not thread safe per state
+ * object; any number of states may be used concurrently. Do not compile with -ffast-math: the input
+ * checks rely on isfinite().
+ *
+ * Typical use:
+ *     est_config cfg;  est_state st;
+ *     est_config_default(&cfg);            // the VSA-II values of Sect. 9.6
+ *     cfg.n_channels = 3; cfg.counts[0] = cfg.counts[1] = cfg.counts[2] = 4096;
+ *     cfg.n_transmissions = 2;
+ *     cfg.motor[0] = 1; cfg.B[0] = 0.0073; cfg.D[0] = 0.0;
+ *     cfg.motor[1] = 2; cfg.B[1] = 0.0073; cfg.D[1] = 0.0;
+ *     int code = est_init(&st, &cfg);
+ *     if (code) fprintf(stderr, "estimator: %s\n", est_strerror(code));
+ *     every period: if (est_update(&st, z, tau, NULL) == EST_OK) sigma = est_stiffness(&st);
+ *
+ * Conventions: channel 0 is the link position q; z holds one encoder position per channel [rad];
+ * tau holds one motor torque per transmission, in transmission order [N m]; tau_e_sensor (or NULL)
+ * one torque-sensor reading per transmission. With tau_e_sensor == NULL the RLS is fed the residual
+ * (RESIDUAL mode), otherwise the sensor readings (SENSOR mode).
+ */
+#ifndef COMPLIANT_ESTIMATOR_H
+#define COMPLIANT_ESTIMATOR_H
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+#define EST_MAX_CHANNELS 4      /* encoder channels (link + motors) */
+#define EST_MAX_TRANSMISSIONS 2 /* transmissions, each with a residual and (non-serial) an RLS */
+#define EST_MAX_PARAMS 32       /* parameters of one RLS: n (odd polynomial) or n m (separable) */
+
+/* status codes: 0 is success; est_strerror() gives the message with the valid range */
+enum {
+    EST_OK = 0,
+    /* update / run: nothing of the state is modified */
+    EST_ERR_Z = 1,         /* non-finite encoder reading */
+    EST_ERR_TAU = 2,       /* non-finite motor torque */
+    EST_ERR_SENSOR = 3,    /* non-finite torque-sensor reading */
+    EST_ERR_NONFINITE = 4, /* finite inputs gave a non-finite filter, residual or regressor value */
+    /* configuration (init) */
+    EST_ERR_PERIOD = 10,
+    EST_ERR_K_I,
+    EST_ERR_N,
+    EST_ERR_M,
+    EST_ERR_PARAMS, /* n (or n m) > EST_MAX_PARAMS */
+    EST_ERR_P0,
+    EST_ERR_C,
+    EST_ERR_FACTOR,
+    EST_ERR_V_A,
+    EST_ERR_V_MAX,
+    EST_ERR_V_MIN,
+    EST_ERR_V_ORDER, /* V_min > V_max */
+    EST_ERR_ALPHA,
+    EST_ERR_CHANNELS,
+    EST_ERR_COUNTS,
+    EST_ERR_TRANSMISSIONS,
+    EST_ERR_MOTOR,
+    EST_ERR_B,
+    EST_ERR_D,
+    EST_ERR_LINK,
+    EST_ERR_THETA_C,
+    EST_ERR_K_1,
+    EST_ERR_K_2,
+    EST_ERR_NULL /* a NULL pointer where an object or array is required */
+};
+
+const char *est_strerror(int status);
+
+/* ------------------------------------------------------------------------------ building blocks */
+
+/* One encoder channel of the modified kinematic Kalman filter (9.6)-(9.8): xi = (x, dx),
+ * xi(k) = [[1, T], [0, 1]] xi(k-1) + mu, Q = V_a G G^T with G = (T^2/2, T), and the measurement variance
+ * R = (V_max - V_min) / (1 + exp((|dx|/w_s - 1) alpha)) + V_min at the predicted speed, w_s = (2 pi/N)/T. */
+typedef struct {
+    double T, w_s, V_max, V_min, alpha, q11, q12, q22; /* parameters */
+    double x, v, p11, p12, p22;                        /* estimate and covariance */
+} est_mkkf;
+
+int est_mkkf_init(est_mkkf *f, double period, double counts_per_rev, double V_a, double V_max, double V_min,
+                  double alpha);
+void est_mkkf_reset(est_mkkf *f, double position, double velocity); /* P = diag(V_max, V_max/T^2) */
+double est_mkkf_variance(const est_mkkf *f, double speed);          /* R of (9.8) */
+/* one reading z; writes the filtered position and velocity (either pointer may be NULL) */
+int est_mkkf_update(est_mkkf *f, double z, double *position, double *velocity);
+
+/* First-order residual (9.3) on one motor, B theta'' + D theta' - tau_e = tau, r_e' = K_I (tau_e - r_e):
+ * Tustin on K_I s / (s + K_I) of B dtheta + D theta - int tau; the integral by the trapezoid of the
+ * previous and the current tau, or with hold != 0 of the tau passed now taken as held since the last
+ * sample (exact under a zero-order hold). Starts at r_e = 0. */
+typedef struct {
+    double B, D, K_I, T, a, b;
+    int hold, started;
+    double integral, tau_prev, r_prev, value;
+} est_residual1;
+
+int est_residual1_init(est_residual1 *r, double B, double D, double K_I, double period, int hold);
+void est_residual1_reset(est_residual1 *r);
+int est_residual1_update(est_residual1 *r, double tau, double theta, double dtheta, double *value);
+
+/* Second-order residual (9.4)-(9.5) from motor positions only: r = K_1/(s^2 + K_2 s + K_1)
+ * [(B s^2 + D s) theta - tau], Tustin; starts at 0 with the motor at rest at its first position. */
+typedef struct {
+    double den[2], num_theta[3], num_tau[3];
+    int started;
+    double theta_h[2], tau_h[2], r_h[2], value;
+} est_residual2;
+
+int est_residual2_init(est_residual2 *r, double B, double D, double K_1, double K_2, double period);
+void est_residual2_reset(est_residual2 *r);
+int est_residual2_update(est_residual2 *r, double tau, double theta, double *value);
+
+/* RLS (9.11) with the stability factor (9.26)-(9.28): a(k) = (c + c rho)/(1 + c rho), rho = F' P F;
+ * c = 1 is plain RLS; use_factor != 0 fixes a(k) = factor (Fig. 9.10). P(0) = P0 I or a matrix. */
+typedef struct {
+    int n, use_factor;
+    double c, factor, a;
+    double alpha[EST_MAX_PARAMS];
+    double P[EST_MAX_PARAMS * EST_MAX_PARAMS];  /* row-major n x n in the first n*n entries */
+    double P0[EST_MAX_PARAMS * EST_MAX_PARAMS]; /* the initial P, for reset */
+} est_rls;
+
+int est_rls_init(est_rls *r, int n, double P0, double c, int use_factor, double factor);
+/* P0: row-major n x n, symmetric (to 1e-9 relative) and positive definite (Cholesky) */
+int est_rls_init_matrix(est_rls *r, int n, const double *P0, double c, int use_factor, double factor);
+void est_rls_reset(est_rls *r);
+int est_rls_update(est_rls *r, const double *F, double y); /* F: n regressor entries; y: measurement */
+
+/* Bases. Odd polynomial (9.14): F = (phi, phi^3, ..., phi^(2n-1)); separable (9.23): F[i n + j] =
+ * theta_c^i phi^(2j+1), i < m, j < n. derivatives -> out = (tau_e, sigma, dsigma/dphi, d2sigma/dphi2)
+ * (9.15)-(9.16), (9.22), (9.24), (9.35)-(9.38). Powers are pow(phi, k) (no repeated products).
+ * 0, or EST_ERR_N / EST_ERR_M / EST_ERR_PARAMS (n, n m <= EST_MAX_PARAMS) / EST_ERR_NULL. */
+int est_odd_regressor(int n, double phi, double *F);
+int est_odd_derivatives(int n, const double *alpha, double phi, double out[4]);
+int est_separable_regressor(int n, int m, double theta_c, double phi, double *F);
+int est_separable_derivatives(int n, int m, const double *eta, double theta_c, double phi, double out[4]);
+
+/* ------------------------------------------------------------------------------ the estimator */
+
+typedef struct {
+    double period;      /* T > 0 [s] */
+    double K_I;         /* residual gain > 0 [1/s] */
+    int n;              /* odd powers phi, ..., phi^(2n-1); n >= 1 */
+    int m;              /* serial: powers 1, theta_c, ..., theta_c^(m-1); m >= 1 */
+    double P0;          /* P(0) = P0 I, P0 > 0 */
+    double c;           /* stability constant in (0, 1] (9.28) */
+    int use_factor;     /* nonzero: constant stability factor `factor` in (0, 1] instead of (9.28) */
+    double factor;
+    double V_a, V_max, V_min, alpha; /* MKKF (9.6)-(9.8): > 0, V_min <= V_max */
+    int hold;                        /* residual integral: 0 trapezoid (9.3), 1 zero-order hold */
+    int n_channels;                  /* 2 .. EST_MAX_CHANNELS encoders; channel `link` is q */
+    double counts[EST_MAX_CHANNELS]; /* counts per revolution of each encoder, >= 1 */
+    int n_transmissions;             /* 1 .. EST_MAX_TRANSMISSIONS (serial: exactly 1) */
+    int motor[EST_MAX_TRANSMISSIONS]; /* channel of the motor of transmission i: phi_i = q - theta_i */
+    double B[EST_MAX_TRANSMISSIONS];  /* motor inertia > 0 [kg m^2] */
+    double D[EST_MAX_TRANSMISSIONS];  /* motor damping >= 0 [N m s] */
+    int link;                         /* channel of q: must be 0 */
+    int serial;                       /* nonzero: serial VSA, separable basis in (theta_c, phi) */
+    int theta_c;                      /* serial: channel of theta_c */
+} est_config;
+
+typedef struct {
+    est_config cfg;
+    int n_rls, size, started; /* size: parameters per RLS */
+    est_mkkf kf[EST_MAX_CHANNELS];
+    est_residual1 res[EST_MAX_TRANSMISSIONS];
+    est_rls rls[EST_MAX_TRANSMISSIONS];
+    double pos[EST_MAX_CHANNELS], vel[EST_MAX_CHANNELS], residual[EST_MAX_TRANSMISSIONS];
+    /* pow(phi_i, e), e < 2n, and pow(theta_c, i), i < m, at the current positions (shared by the
+     * regressor of the update and the derivatives of the getters) */
+    double pw[EST_MAX_TRANSMISSIONS][2 * EST_MAX_PARAMS];
+    double lc[EST_MAX_PARAMS];
+} est_state;
+
+/* the VSA-II values of Sect. 9.6 (T = 1 ms, K_I = 300, n = 4, m = 3, P0 = 1e6, c = 1e-5, V_a = 10,
+ * V_max = 1e-5, V_min = 1e-7, alpha = 6), no channels or transmissions yet */
+void est_config_default(est_config *cfg);
+int est_config_check(const est_config *cfg);
+int est_init(est_state *st, const est_config *cfg); /* checks cfg, then reset */
+/* the residuals and RLS restart; the filters restart at the next reading (x = z, dx = 0) */
+void est_reset(est_state *st);
+/* one sample; 0 or EST_ERR_* with the state left exactly as it was (every input is checked first) */
+int est_update(est_state *st, const double *z, const double *tau, const double *tau_e_sensor);
+
+/* getters, from the current estimate */
+int est_n_channels(const est_state *st);
+int est_n_transmissions(const est_state *st); /* rows of est_transmission: serial 1 */
+int est_n_params(const est_state *st);        /* parameters of one RLS */
+double est_stiffness(const est_state *st);    /* sum over transmissions of sigma */
+/* (tau_e, sigma, dsigma/dphi, d2sigma/dphi2) of transmission i at its current deflection */
+int est_transmission(const est_state *st, int i, double out[4]);
+double est_position(const est_state *st, int channel);
+double est_velocity(const est_state *st, int channel);
+double est_residual(const est_state *st, int transmission);
+const double *est_parameters(const est_state *st, int rls); /* NULL for an invalid index */
+
+/* Everything at once: out[0] stiffness, out[1 + 4 i + k] transmission i quantity k, then the n_channels
+ * positions, the n_channels velocities, the n_transmissions residuals (est_output_size() doubles). */
+int est_output_size(const est_state *st);
+void est_outputs(const est_state *st, double *out);
+/* est_update then est_outputs (out may be NULL); on failure out is left untouched */
+int est_update_outputs(est_state *st, const double *z, const double *tau, const double *tau_e_sensor,
+                       double *out);
+
+/* The same with every array in one buffer, for bindings (one pointer per call, see runtime/c_estimator.py):
+ * io[EST_IO_Z + j] the reading of channel j, io[EST_IO_TAU + i] the torque of transmission i,
+ * io[EST_IO_SENSOR + i] its torque-sensor reading (est_update_packed_sensor only); after a successful
+ * update io[EST_IO_OUT ...] holds est_outputs(). io: EST_IO_SIZE doubles. All EST_MAX_CHANNELS tau slots
+ * must be finite (a binding copies every model torque there, as the Python estimator checks them all). */
+#define EST_IO_Z 0
+#define EST_IO_TAU EST_MAX_CHANNELS
+#define EST_IO_SENSOR (2 * EST_MAX_CHANNELS)
+#define EST_IO_OUT (2 * EST_MAX_CHANNELS + EST_MAX_TRANSMISSIONS)
+#define EST_IO_SIZE (EST_IO_OUT + 1 + 5 * EST_MAX_TRANSMISSIONS + 2 * EST_MAX_CHANNELS)
+int est_update_packed(est_state *st, double *io);
+int est_update_packed_sensor(est_state *st, double *io);
+
+/* N samples in one call. Z: N x n_channels, TAU: N x n_transmissions, TAU_E: N x n_transmissions or NULL
+ * (row-major). Per sample k: stiffness[k]; where not NULL, trans[k][n_tr][4], states[k][2 n_channels]
+ * (positions then velocities) and residuals[k][n_tr]. Stops at the first failing sample: returns its
+ * status, *done = number of samples processed (the state is as after sample *done - 1). */
+int est_run(est_state *st, long N, const double *Z, const double *TAU, const double *TAU_E, double *stiffness,
+            double *trans, double *states, double *residuals, long *done);
+
+/* sizeof of the structs, for bindings that allocate them as opaque buffers */
+long est_sizeof(int which); /* 0 est_state, 1 est_config, 2 est_mkkf, 3 est_residual1, 4 est_residual2,
+                               5 est_rls, 6 EST_IO_OUT, 7 EST_IO_SIZE (doubles) */
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif

@@ -1,0 +1,436 @@
+"""The C stiffness estimator (runtime/c/estimator.c via runtime/c_estimator.py) against the Python reference
+(runtime/estimation.py, runtime/stiffness_estimation.py): every building block at seeded random inputs, the
+composite estimator on recorded vsa2 and awas streams, run() == repeated update(), non-finite inputs leave
+the state as it was, bad settings are refused, the library cache and its build errors."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from functools import lru_cache
+
+import numpy as np
+import pytest
+
+import generated
+from generated._support import BuildError
+from runtime import c_estimator as ce
+from runtime.estimation import (
+    RLS, EstimatorError, FlexibilityResidual, KinematicKalmanFilter, OddPolynomial, SecondOrderResidual, Separable,
+)
+from runtime.stiffness_estimation import EstimatorSettings, StiffnessEstimator
+
+RTOL = 1e-12
+
+
+def close(a, b, scale=None, rtol=RTOL) -> float:
+    """max |a - b| / scale (default: max |b|, at least 1e-300), asserted <= rtol; returned for messages."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    s = float(np.max(np.abs(b))) if scale is None else scale
+    err = float(np.max(np.abs(a - b))) / max(s, 1e-300)
+    assert err <= rtol, f"relative difference {err:.3e} > {rtol:.0e}"
+    return err
+
+
+# ------------------------------------------------------------------------------------- building blocks
+
+
+def test_kalman_filter_matches_python():
+    rng = np.random.default_rng(1)
+    counts = [4096, 1024, 2**16, 500]
+    kw = dict(V_a=10.0, V_max=1e-5, V_min=1e-7, alpha=6.0)
+    py, c = KinematicKalmanFilter(1e-3, counts, **kw), ce.CKalmanFilter(1e-3, counts, **kw)
+    start = rng.normal(size=4)
+    py.reset(start)
+    c.reset(start)
+    speeds = np.array([0.0, 0.5, 3.0, -20.0])
+    for k in range(400):  # slow and fast channels: R sweeps from V_max to V_min
+        z = start + speeds * k * 1e-3 + 1e-3 * rng.normal(size=4)
+        x_py, v_py = py.update(z)
+        x_c, v_c = c.update(z)
+        close(x_c, x_py)
+        close(v_c, v_py, scale=max(1.0, np.abs(v_py).max()))
+    close(c.covariance, np.stack([py.p11, py.p12, py.p22], axis=1), scale=None)
+    s = np.array([0.0, 1e-3, 1.0, -1e3])
+    close(c.variance(s), py.variance(s))
+
+
+@pytest.mark.parametrize("hold", [False, True])
+def test_flexibility_residual_matches_python(hold):
+    rng = np.random.default_rng(2)
+    py, c = FlexibilityResidual(0.0073, 0.02, 300.0, 1e-3, hold=hold), ce.CFlexibilityResidual(
+        0.0073, 0.02, 300.0, 1e-3, hold=hold)
+    out_py, out_c = [], []
+    for _ in range(500):
+        tau, theta, dtheta = rng.normal(size=3) * (0.1, 1.0, 5.0)
+        out_py.append(py.update(tau, theta, dtheta))
+        out_c.append(c.update(tau, theta, dtheta))
+    close(out_c, out_py)
+    c.reset()
+    py.reset()
+    assert c.update(0.1, 0.2, 0.3) == py.update(0.1, 0.2, 0.3) == 0.0  # restarts at r_e = 0
+
+
+def test_second_order_residual_matches_python():
+    rng = np.random.default_rng(3)
+    args = (0.0085, 0.001, 400.0, 40.0, 1e-3)
+    py, c = SecondOrderResidual(*args), ce.CSecondOrderResidual(*args)
+    theta = np.cumsum(1e-3 * rng.normal(size=600))
+    tau = 0.05 * rng.normal(size=600)
+    close([c.update(a, b) for a, b in zip(tau, theta)], [py.update(a, b) for a, b in zip(tau, theta)])
+
+
+@pytest.mark.parametrize("n, P0, c, factor", [
+    (1, 1e6, 1.0, None), (4, 1e6, 1e-5, None), (4, 1e3, 0.3, None), (12, 10.0, 1e-5, None), (6, 1e4, 1.0, 0.98),
+    (5, "matrix", 1e-3, None),
+])
+def test_rls_matches_python(n, P0, c, factor):
+    rng = np.random.default_rng(4 + n)
+    if P0 == "matrix":
+        A = rng.normal(size=(n, n))
+        P0 = A @ A.T + n * np.eye(n)
+    py, cr = RLS(n, P0, c=c, factor=factor), ce.CRLS(n, P0, c=c, factor=factor)
+    truth = rng.normal(size=n)
+    for _ in range(300):
+        F = rng.normal(size=n)
+        y = float(F @ truth) + 1e-3 * rng.normal()
+        a_py, a_c = py.update(F, y), cr.update(F, y)
+        close(a_c, a_py, scale=max(1.0, np.abs(a_py).max()))
+    close(cr.P, py.P)
+    assert cr.a == pytest.approx(py.a, rel=1e-13)
+    if np.ndim(P0) == 0 and P0 >= 1e3:  # rho >> 1: a(k) ~ 1, and it did identify the parameters
+        assert np.abs(cr.alpha - truth).max() < 1e-2
+    cr.reset()
+    assert np.all(cr.alpha == 0) and np.array_equal(cr.P, py.P0)
+
+
+@pytest.mark.parametrize("n", [1, 2, 4, 6, 9])
+def test_odd_polynomial_matches_python(n):
+    rng = np.random.default_rng(10 + n)
+    b = OddPolynomial(n)
+    for phi in [0.0, -0.0, 1e-3, -0.4, 0.05, *rng.uniform(-1.5, 1.5, size=20)]:
+        alpha = rng.normal(size=n) * 10.0 ** rng.uniform(-3, 3, size=n)
+        close(ce.odd_regressor(n, phi), b.regressor(phi))
+        scale = float(np.abs(b.derivatives(np.abs(alpha), abs(phi))).max())  # the sum of |terms|
+        close(ce.odd_derivatives(n, alpha, phi), b.derivatives(alpha, phi), scale=scale)
+
+
+@pytest.mark.parametrize("n, m", [(1, 1), (4, 3), (6, 3), (3, 5)])
+def test_separable_matches_python(n, m):
+    rng = np.random.default_rng(20 + n * m)
+    b = Separable(n, m)
+    for theta_c, phi in [(0.0, 0.0), (94.2, 0.01), (-3.0, -0.2), *rng.uniform(-2, 2, size=(15, 2))]:
+        eta = rng.normal(size=n * m)
+        close(ce.separable_regressor(n, m, theta_c, phi), b.regressor(theta_c, phi))
+        scale = float(np.abs(b.derivatives(np.abs(eta), abs(theta_c), abs(phi))).max())
+        close(ce.separable_derivatives(n, m, eta, theta_c, phi), b.derivatives(eta, theta_c, phi), scale=scale)
+
+
+# ------------------------------------------------------------------------------- recorded streams
+
+
+@lru_cache(maxsize=None)
+def recording(name: str):
+    """(fns, counts, settings, p, Z, TAU, TAU_E, X): quantized encoders, noisy torques, noisy sensor readings."""
+    fns = generated.load(name)
+    rng = np.random.default_rng(7)
+    if name == "vsa2":
+        counts, settings, p = {"q": 4096, "theta1": 4096, "theta2": 4096}, EstimatorSettings(), None
+        x, N = np.zeros(6), 3000
+
+        def u_of(t):
+            return np.array([0.01 * math.sin(0.1 * math.pi * t), 0.01 * math.sin(0.2 * math.pi * t)])
+        noise = (1e-4, 1e-4)
+    else:  # awas: serial VSA, theta_c = 0.03 / b (r = 3 cm), no gravity
+        b = fns.module.PARAMS["b"]
+        counts, settings, p = {"q": 4096, "theta": 4096, "theta_c": 1024}, EstimatorSettings(n=6, m=3), {"g0": 0.0}
+        x, N = np.array([0.0, 0.0, 0.03 / b, 0.0, 0.0, 0.0]), 3000
+
+        def u_of(t):
+            return np.array([0.3 * math.sin(0.2 * math.pi * t), 8e-3 * math.sin(0.2 * math.pi * t)])
+        noise = (3e-3, 8e-5)
+    pv = fns.param_vector(p)
+    step = np.array([1e-4, 10.0])
+    X, U = np.empty((N, 6)), np.empty((N, 2))
+    for k in range(N):
+        X[k], U[k] = x, u_of(k * 1e-3)
+        x = fns.rk4(x, U[k], step, p=pv)
+    res = 2 * np.pi / np.array([counts[s] for s in fns.module.STATE[:3]])
+    Z = np.floor(X[:, :3] / res) * res
+    TAU = U + rng.normal(size=U.shape) * noise
+    ntr = len(fns.module.DEFLECTIONS)
+    TAU_E = fns.batch("flexibility_torque", X, p=pv)[:, :ntr]
+    TAU_E = TAU_E + 1e-2 * np.abs(TAU_E).max() * rng.normal(size=TAU_E.shape)
+    return fns, counts, settings, p, Z, TAU, TAU_E, X
+
+
+def python_reference(name: str, mode: str):
+    fns, counts, settings, p, Z, TAU, TAU_E, _ = recording(name)
+    est = StiffnessEstimator(fns, counts, settings, mode=mode, p=p)
+    sigma, trans, states, resid = [], [], [], []
+    for k in range(len(Z)):
+        sigma.append(est.update(Z[k], TAU[k], TAU_E[k] if mode == "sensor" else None))
+        trans.append(est.transmissions())
+        states.append(est.state.copy())
+        resid.append(est.residual)
+    alpha = [r.alpha.copy() for r in est.rls]
+    return np.array(sigma), np.array(trans), np.array(states), np.array(resid), alpha
+
+
+_PY: dict = {}
+
+
+def reference(name: str, mode: str):
+    if (name, mode) not in _PY:
+        _PY[name, mode] = python_reference(name, mode)
+    return _PY[name, mode]
+
+
+@pytest.mark.parametrize("name", ["vsa2", "awas"])
+@pytest.mark.parametrize("mode", ["residual", "sensor"])
+def test_estimator_matches_python_on_a_recording(name, mode):
+    fns, counts, settings, p, Z, TAU, TAU_E, X = recording(name)
+    sigma, trans, states, resid, alpha = reference(name, mode)
+    est = ce.CStiffnessEstimator(fns, counts, settings, mode=mode, p=p)
+    got = {"stiffness": [], "transmissions": [], "state": [], "residual": []}
+    for k in range(len(Z)):
+        s = est.update(Z[k], TAU[k], TAU_E[k] if mode == "sensor" else None)
+        assert isinstance(s, float) and s == est.stiffness
+        got["stiffness"].append(s)
+        got["transmissions"].append(est.transmissions())
+        got["state"].append(est.state)
+        got["residual"].append(est.residual)
+    scale = float(np.abs(sigma).max())
+    close(got["stiffness"], sigma, scale)
+    for j in range(4):  # tau_e, sigma, dsigma, d2sigma: each relative to its own range
+        close(np.array(got["transmissions"])[..., j], trans[..., j])
+    close(got["state"], states, scale=float(np.abs(states).max()))
+    close(got["residual"], resid)
+    for a_c, a_py in zip(est.alpha, alpha):
+        close(a_c, a_py)
+    # and the estimate means something: the true stiffness over the last second, median relative error
+    # (here 4 % for vsa2; 11 % for awas, whose theta_c barely moves in 3 s, so l(theta_c) is ill-excited)
+    true = fns.batch("stiffness", X[-1000:], p=fns.param_vector(p))
+    assert float(np.median(np.abs(sigma[-1000:] - true) / true)) < {"vsa2": 0.06, "awas": 0.15}[name]
+
+
+@pytest.mark.parametrize("name, mode", [("vsa2", "residual"), ("awas", "sensor")])
+def test_run_equals_repeated_update(name, mode):
+    fns, counts, settings, p, Z, TAU, TAU_E, _ = recording(name)
+    a = ce.CStiffnessEstimator(fns, counts, settings, mode=mode, p=p)
+    b = ce.CStiffnessEstimator(fns, counts, settings, mode=mode, p=p)
+    sens = mode == "sensor"
+    res = a.run(Z[:1200], TAU[:1200], TAU_E[:1200] if sens else None)
+    rest = a.run(Z[1200:], TAU[1200:], TAU_E[1200:] if sens else None)  # continues from the state
+    one = {k: np.concatenate([res[k], rest[k]]) for k in res}
+    rows = {"stiffness": [], "transmissions": [], "state": [], "residual": []}
+    for k in range(len(Z)):
+        rows["stiffness"].append(b.update(Z[k], TAU[k], TAU_E[k] if sens else None))
+        rows["transmissions"].append(b.transmissions())
+        rows["state"].append(b.state)
+        rows["residual"].append(b.residual)
+    for key, v in rows.items():
+        assert np.array_equal(one[key], np.array(v)), key  # the same C code: bit for bit
+    assert a.stiffness == b.stiffness and np.array_equal(a.transmissions(), b.transmissions())
+    assert all(np.array_equal(x, y) for x, y in zip(a.alpha, b.alpha))
+    close(one["stiffness"], reference(name, mode)[0])
+
+
+@pytest.mark.parametrize("where", ["z0", "z2", "tau0", "tau1", "sensor0"])
+def test_non_finite_input_leaves_the_state_as_it_was(where):
+    fns, counts, settings, p, Z, TAU, TAU_E, _ = recording("vsa2")
+    mode = "sensor" if where.startswith("sensor") else "residual"
+    sens = mode == "sensor"
+    clean = ce.CStiffnessEstimator(fns, counts, settings, mode=mode)
+    est = ce.CStiffnessEstimator(fns, counts, settings, mode=mode)
+    expected = clean.run(Z[:400], TAU[:400], TAU_E[:400] if sens else None)
+    bad_k = 150
+    for k in range(400):
+        z, tau, te = Z[k].copy(), TAU[k].copy(), TAU_E[k].copy()
+        if k == bad_k:
+            {"z": z, "tau": tau, "sensor": te}[where[:-1]][int(where[-1])] = np.nan
+            before = (est.state, est.transmissions(), [a.copy() for a in est.alpha])
+            with pytest.raises(EstimatorError, match=r"vsa2: non-finite .*left as it was") as exc:
+                est.update(z, tau, te if sens else None)
+            word = {"z": "encoder reading", "tau": "motor torque", "sensor": "torque-sensor reading"}[where[:-1]]
+            assert word in str(exc.value) and "nan" in str(exc.value)
+            assert np.array_equal(est.state, before[0]) and np.array_equal(est.transmissions(), before[1])
+            assert all(np.array_equal(x, y) for x, y in zip(est.alpha, before[2]))
+        s = est.update(Z[k], TAU[k], TAU_E[k] if sens else None)  # then the valid sample itself
+        assert s == expected["stiffness"][k]
+    # run() stops at the bad sample with its index and the rows before it; the state is as before it
+    Zb, Tb, Eb = Z[:400].copy(), TAU[:400].copy(), TAU_E[:400].copy()
+    {"z": Zb, "tau": Tb, "sensor": Eb}[where[:-1]][bad_k, int(where[-1])] = np.inf
+    r = ce.CStiffnessEstimator(fns, counts, settings, mode=mode)
+    with pytest.raises(EstimatorError, match=f"sample {bad_k}") as exc:
+        r.run(Zb, Tb, Eb if sens else None)
+    assert exc.value.step == bad_k and np.array_equal(exc.value.result["stiffness"], expected["stiffness"][:bad_k])
+    rest = r.run(Z[bad_k:400], TAU[bad_k:400], TAU_E[bad_k:400] if sens else None)
+    assert np.array_equal(rest["stiffness"], expected["stiffness"][bad_k:])
+
+
+def test_non_finite_first_sample_and_reset():
+    fns, counts, settings, p, Z, TAU, *_ = recording("vsa2")
+    est, ref = ce.CStiffnessEstimator(fns, counts), ce.CStiffnessEstimator(fns, counts)
+    with pytest.raises(EstimatorError, match="encoder reading"):
+        est.update([np.nan, 0.0, 0.0], TAU[0])  # the filter does not start from a NaN
+    a = est.run(Z[:300], TAU[:300])["stiffness"]
+    assert np.array_equal(a, ref.run(Z[:300], TAU[:300])["stiffness"])
+    est.reset()  # residual and RLS restart, the filter at the next reading: as a fresh estimator from there
+    fresh = ce.CStiffnessEstimator(fns, counts)
+    assert est.stiffness == 0.0 and np.all(est.transmissions() == 0)
+    after = est.run(Z[300:600], TAU[300:600])["stiffness"]
+    assert np.array_equal(after, fresh.run(Z[300:600], TAU[300:600])["stiffness"])
+    py = StiffnessEstimator(fns, counts)
+    for k in range(300):
+        py.update(Z[k], TAU[k])
+    py.reset()
+    close(after, [py.update(Z[k], TAU[k]) for k in range(300, 600)])
+
+
+def test_unused_torque_is_checked_too():
+    """awas: tau_c drives no transmission, but a NaN there is refused, as by the Python estimator."""
+    fns, counts, settings, p, Z, TAU, *_ = recording("awas")
+    est, py = ce.CStiffnessEstimator(fns, counts, settings, p=p), StiffnessEstimator(fns, counts, settings, p=p)
+    for k in range(50):
+        est.update(Z[k], TAU[k])
+        py.update(Z[k], TAU[k])
+    before = est.state
+    for e in (est, py):
+        with pytest.raises(EstimatorError, match="non-finite motor torque"):
+            e.update(Z[50], [TAU[50, 0], np.nan])
+    assert np.array_equal(est.state, before)
+    close(est.update(Z[50], TAU[50]), py.update(Z[50], TAU[50]))
+    assert est.update(Z[51], TAU[51, :1]) == pytest.approx(py.update(Z[51], TAU[51, :1]), rel=RTOL)  # one torque
+
+
+@pytest.mark.parametrize("change", [{"hold": True}, {"factor": 0.995}, {"c": 1.0}, {"n": 2, "K_I": 50.0}])
+def test_settings_variants_match_python(change):
+    fns, counts, settings, p, Z, TAU, *_ = recording("vsa2")
+    s = dataclasses.replace(settings, **change)
+    est, py = ce.CStiffnessEstimator(fns, counts, s), StiffnessEstimator(fns, counts, s)
+    close(est.run(Z[:1000], TAU[:1000])["stiffness"], [py.update(Z[k], TAU[k]) for k in range(1000)])
+    for a_c, rls in zip(est.alpha, py.rls):
+        close(a_c, rls.alpha)
+
+
+def test_input_shapes_and_modes():
+    fns, counts, settings, p, Z, TAU, TAU_E, _ = recording("vsa2")
+    est = ce.CStiffnessEstimator(fns, counts, mode="sensor")
+    with pytest.raises(EstimatorError, match="SENSOR mode needs tau_e_sensor"):
+        est.update(Z[0], TAU[0])
+    with pytest.raises(EstimatorError, match="SENSOR mode needs TAU_E"):
+        est.run(Z[:5], TAU[:5])
+    with pytest.raises(EstimatorError, match=r"z must hold one encoder position per channel \(q, theta1, theta2\)"):
+        est.update(Z[0][:2], TAU[0], TAU_E[0])
+    with pytest.raises(EstimatorError, match=r"Z must have shape \(N, 3\)"):
+        est.run(Z[:5, :2], TAU[:5], TAU_E[:5])
+    with pytest.raises(EstimatorError, match=r"TAU must have shape"):
+        est.run(Z[:5], TAU[:4], TAU_E[:5])
+    with pytest.raises(EstimatorError, match="tau must hold the motor torques"):
+        est.update(Z[0], [0.1], TAU_E[0])
+    assert est.run(Z[:0], TAU[:0], TAU_E[:0])["stiffness"].shape == (0,)
+    r, ref = ce.CStiffnessEstimator(fns, counts), ce.CStiffnessEstimator(fns, counts)
+    with pytest.raises(EstimatorError, match="non-finite motor torque"):  # 3 torques: the third is checked too
+        r.update(Z[0], [TAU[0, 0], TAU[0, 1], np.nan])
+    assert r.update(Z[0], [*TAU[0], 0.0]) == ref.update(Z[0], TAU[0])  # and nothing stale is left behind
+    assert r.update(Z[1], TAU[1]) == ref.update(Z[1], TAU[1])
+    for call, message in [(lambda: ce.odd_regressor(0, 0.1), "order n must be >= 1"),
+                          (lambda: ce.separable_derivatives(4, 0, [], 1.0, 0.1), "order m must be >= 1"),
+                          (lambda: ce.separable_regressor(11, 3, 1.0, 0.1), "too many RLS parameters"),
+                          (lambda: ce.odd_derivatives(3, [1.0, 2.0], 0.1), "must have 3 entries")]:
+        with pytest.raises(EstimatorError, match=message):
+            call()
+
+
+# ------------------------------------------------------------------------------------- configuration
+
+
+@pytest.mark.parametrize("name, change, message", [
+    ("vsa2", {"K_I": 0.0}, "K_I must be > 0"),
+    ("vsa2", {"c": 0.0}, r"c must be in \(0, 1\]"),
+    ("vsa2", {"c": 1.5}, r"c must be in \(0, 1\]"),
+    ("vsa2", {"P0": -1.0}, "P\\(0\\) must be positive definite"),
+    ("vsa2", {"n": 0}, "order n must be >= 1"),
+    ("vsa2", {"n": 2.0}, "order n must be an integer"),
+    ("awas", {"m": 0}, "order m must be >= 1"),
+    ("vsa2", {"factor": 1.5}, r"stability factor must be in \(0, 1\]"),
+    ("vsa2", {"V_min": 1e-4}, "V_min must not exceed V_max"),
+    ("vsa2", {"period": 0.0}, "period must be a finite number > 0"),
+    ("vsa2", {"V_a": math.nan}, "V_a must be a finite number > 0"),
+    ("vsa2", {"alpha": -1.0}, "alpha must be a finite number > 0"),
+    ("vsa2", {"n": 33}, "too many RLS parameters"),
+    ("awas", {"n": 11}, "too many RLS parameters"),  # 11 * 3 > 32
+])
+def test_bad_settings_are_refused(name, change, message):
+    fns, counts, settings, p, *_ = recording(name)
+    bad = dataclasses.replace(settings, **change)
+    with pytest.raises(EstimatorError, match=message) as exc:
+        ce.CStiffnessEstimator(fns, counts, bad, p=p)
+    assert str(exc.value).startswith(name)
+    if "too many" not in message:  # the Python reference refuses it too (it has no size limit)
+        with pytest.raises(EstimatorError):
+            StiffnessEstimator(fns, counts, bad, p=p)
+
+
+def test_bad_model_setup_is_refused():
+    fns, counts, *_ = recording("vsa2")
+    with pytest.raises(EstimatorError, match="missing theta2"):
+        ce.CStiffnessEstimator(fns, {"q": 4096, "theta1": 4096})
+    with pytest.raises(EstimatorError, match="counts per revolution must be finite and >= 1"):
+        ce.CStiffnessEstimator(fns, {**counts, "theta1": 0})
+    with pytest.raises(EstimatorError, match="motor inertia B must be a finite number > 0"):
+        ce.CStiffnessEstimator(fns, counts, p={"B": -1.0})
+    with pytest.raises(EstimatorError, match="unknown parameter"):
+        ce.CStiffnessEstimator(fns, counts, p={"nope": 1.0})
+    with pytest.raises(EstimatorError, match="use the Python runtime.stiffness_estimation.StiffnessEstimator"):
+        ce.CStiffnessEstimator(fns, counts, mode="model")
+    with pytest.raises(EstimatorError, match="estimation mode must be one of"):
+        ce.CStiffnessEstimator(fns, counts, mode="kalman")
+
+
+def test_bad_building_block_settings_are_refused():
+    with pytest.raises(EstimatorError, match="counts per revolution"):
+        ce.CKalmanFilter(1e-3, [4096, 0.5])
+    with pytest.raises(EstimatorError, match="K_I must be > 0"):
+        ce.CFlexibilityResidual(0.01, 0.0, -1.0, 1e-3)
+    with pytest.raises(EstimatorError, match="motor damping D must be finite and >= 0"):
+        ce.CFlexibilityResidual(0.01, -0.1, 300.0, 1e-3)
+    with pytest.raises(EstimatorError, match="K_2 must be a finite number > 0"):
+        ce.CSecondOrderResidual(0.01, 0.0, 100.0, 0.0, 1e-3)
+    with pytest.raises(EstimatorError, match="P\\(0\\) must be positive definite"):
+        ce.CRLS(2, [[1.0, 2.0], [2.0, 1.0]])  # symmetric, indefinite
+    with pytest.raises(EstimatorError, match="P\\(0\\) must be positive definite"):
+        ce.CRLS(2, [[1.0, 0.5], [0.0, 1.0]])  # not symmetric
+    with pytest.raises(EstimatorError, match="order n must be >= 1"):
+        ce.CRLS(0, 1.0)
+    r = ce.CRLS(2, 1.0)
+    with pytest.raises(EstimatorError, match="non-finite"):
+        r.update([1.0, np.nan], 0.0)
+    assert np.all(r.alpha == 0) and np.array_equal(r.P, np.eye(2))
+
+
+# ------------------------------------------------------------------------------------- library cache
+
+
+def test_library_cache_and_build_errors(tmp_path, monkeypatch):
+    monkeypatch.setenv("COMPLIANT_BUILD_DIR", str(tmp_path))
+    monkeypatch.setattr(ce, "_LOADED", {})
+    lib = ce.library_path()
+    assert lib.parent == tmp_path and lib.name.startswith("estimator-") and len(lib.stem) == len("estimator-") + 20
+    ce.load_library()
+    sidecar = lib.with_name(lib.name + ".sha256")
+    assert sidecar.read_text().strip() == ce._sha256(lib)
+    data = lib.read_bytes()
+    lib.unlink()  # a new file, not the one mapped by this process
+    lib.write_bytes(data + b"corrupt")  # fails the checksum: rebuilt on the next load
+    monkeypatch.setattr(ce, "_LOADED", {})
+    ce.load_library()
+    assert sidecar.read_text().strip() == ce._sha256(lib)
+    monkeypatch.setattr(ce, "_LOADED", {})
+    monkeypatch.setenv("CC", "false")  # a "compiler" that fails
+    with pytest.raises(BuildError, match="compiling .*estimator.c failed"):
+        ce.load_library()
+    monkeypatch.setenv("CC", "no-such-compiler-xyz")
+    with pytest.raises(BuildError, match="not found on PATH.*StiffnessEstimator"):
+        ce.load_library()
