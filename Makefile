@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 venv: $(STAMP)
 
 # The main job: regenerate (cached by input hash), build the C libraries, print a table per model,
-# then run the VSA-II feedback-linearization scenarios (CSV, plots and metrics under out/).
+# then run the VSA-II feedback-linearization, gravity, collision and estimation scenarios (out/).
 demo: $(STAMP)
 	$(BIN)/python codegen.py generate
 	$(BIN)/python codegen.py build

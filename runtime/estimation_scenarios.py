@@ -13,6 +13,7 @@ import numpy as np
 import generated
 
 from .estimation import mse_msrep
+from .c_estimator import CStiffnessEstimator
 from .stiffness_estimation import MODES, EstimatorSettings, StiffnessEstimator
 
 
@@ -113,7 +114,6 @@ class EstimationRun:
     fits: dict  # mode -> (N, transmissions) fitted flexibility torque f(phi, alpha)
     residual: np.ndarray  # (N, transmissions) residual r_e (RESIDUAL mode)
     velocity: np.ndarray  # (N, positions) filtered velocities (RESIDUAL mode)
-    factor: np.ndarray  # (N,) stability factor a(k) of the first RLS (RESIDUAL mode)
     info: dict = field(default_factory=dict)
 
     def scores(self) -> dict:
@@ -139,7 +139,6 @@ class EstimationRun:
             cols[f"tau_e{i + 1}"], cols[f"r_e{i + 1}"] = rec.flexibility[:, i], self.residual[:, i]
             cols[f"tau_e{i + 1}_sensor"] = rec.sensed[:, i]
             cols.update({f"tau_e{i + 1}_fit_{m}": fit[:, i] for m, fit in self.fits.items()})
-        cols["stability_factor"] = self.factor
         with open(folder / "estimation.csv", "w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow(cols)
@@ -153,22 +152,26 @@ class EstimationRun:
 
 
 def estimate(case: Case, rec: Record | None = None, modes=MODES) -> EstimationRun:
-    """Run the estimator in each mode on the same record, sample by sample."""
+    """Run the estimator in each mode on the same record: RESIDUAL and SENSOR in C (one call for the
+    stream), MODEL with the Python estimator, which evaluates the generated flexibility torque."""
     f = generated.load(case.model)
     rec = rec if rec is not None else record(case)
-    ests = {m: StiffnessEstimator(f, case.measurement.counts_per_rev, case.settings, mode=m, p=case.p or None)
-            for m in modes}
-    n, ntr = len(rec.time), rec.flexibility.shape[1]
-    sig = {m: np.empty(n) for m in modes}
-    fits = {m: np.empty((n, ntr)) for m in modes}
-    main = ests.get("residual", next(iter(ests.values())))
-    resid, vel, factor = np.empty((n, ntr)), np.empty((n, rec.encoders.shape[1])), np.empty(n)
-    for k in range(n):
-        for m, e in ests.items():
-            sig[m][k] = e.update(rec.encoders[k], rec.torques[k], rec.sensed[k])
-            fits[m][k] = e.transmissions()[:, 0]
-        resid[k], vel[k], factor[k] = main.residual, main.state[rec.encoders.shape[1]:], main.rls[0].a
-    return EstimationRun(case, rec, sig, fits, resid, vel, factor)
+    counts, nq = case.measurement.counts_per_rev, rec.encoders.shape[1]
+    sig, fits, out = {}, {}, {}
+    for m in modes:
+        if m == "model":
+            e = StiffnessEstimator(f, counts, case.settings, mode=m, p=case.p or None)
+            res = {"stiffness": np.empty(len(rec.time)), "transmissions": np.empty((len(rec.time), len(e.motors), 4)),
+                   "state": np.empty((len(rec.time), 2 * nq)), "residual": np.empty((len(rec.time), len(e.motors)))}
+            for k in range(len(rec.time)):
+                res["stiffness"][k] = e.update(rec.encoders[k], rec.torques[k])
+                res["transmissions"][k], res["state"][k], res["residual"][k] = e.transmissions(), e.state, e.residual
+        else:
+            e = CStiffnessEstimator(f, counts, case.settings, mode=m, p=case.p or None)
+            res = e.run(rec.encoders, rec.torques, rec.sensed if m == "sensor" else None)
+        sig[m], fits[m], out[m] = res["stiffness"], res["transmissions"][:, :, 0], res
+    main = out.get("residual", next(iter(out.values())))
+    return EstimationRun(case, rec, sig, fits, main["residual"], main["state"][:, nq:])
 
 
 def vsa2_estimation() -> EstimationRun:

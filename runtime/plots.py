@@ -91,7 +91,7 @@ def plot_runs(runs: dict, folder: Path, title: str = "") -> list[Path]:
 
 def plot_estimation(run, folder: Path, title: str = "") -> list[Path]:
     """Chapter 9: deflections, stiffness per mode against the actual one, flexibility torque (actual,
-    residual, sensor, RLS fit) and the stability factor a(k) (Figs. 9.2-9.9)."""
+    residual, sensor, RLS fit) and the motor velocity (Figs. 9.2-9.8)."""
     rec, t, paths = run.record, run.record.time, []
     nq = rec.states.shape[1] // 2
     fig, ax = plt.subplots(figsize=(7, 3.5))
@@ -123,10 +123,6 @@ def plot_estimation(run, folder: Path, title: str = "") -> list[Path]:
     ax.set(xlabel="time [s]", ylabel="motor velocity [rad/s]")
     ax.legend()
     paths.append(_save(fig, folder / "velocity.png"))
-    fig, ax = plt.subplots(figsize=(7, 3.5))
-    ax.semilogy(t, run.factor)
-    ax.set(xlabel="time [s]", ylabel="stability factor a(k)")
-    paths.append(_save(fig, folder / "stability_factor.png"))
     return paths
 
 

@@ -94,7 +94,8 @@ SCENARIOS: dict[str, Scenario] = {
         es.vsa2_encoder_sweep, es.awas_encoder_sweep, es.awas_stability_factor,
     )
 }
-DEMO = ("vsa2_fbl_matched", "vsa2_fbl_unmatched", "vsa2_fbl_sampled", "gravity_vsa2", "vsa2_collision_reaction")
+DEMO = ("vsa2_fbl_matched", "vsa2_fbl_unmatched", "vsa2_fbl_sampled", "gravity_vsa2", "vsa2_collision_reaction",
+        "vsa2_estimation")
 
 
 def metrics(result: SimulationResult) -> dict:

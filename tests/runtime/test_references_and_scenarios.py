@@ -65,6 +65,12 @@ def test_every_scenario_runs(tmp_path):
             assert (folder / "gravity_free.csv").exists() and (folder / "cancellation.csv").exists()
         elif "contact_torque_peak_Nm" in m:  # chapter 8: contact happened and was detected
             assert m["contact_torque_peak_Nm"] > 0 and 0 <= m["detection_delay_s"] <= 0.02, (name, m)
+        elif "residual_msrep_percent" in m:  # chapter 9: estimation in the three modes
+            assert m["residual_msrep_percent"] < 1.0 and (folder / "estimation.csv").exists(), (name, m)
+        elif "msrep_percent" in m:  # chapter 9 sweeps: one MSREP per setting and mode
+            assert len(m["msrep_percent"]) >= 4 and (folder / "msrep.csv").exists(), (name, m)
+        elif "estimate_rel_error_final" in m:  # Sect. 9.9: closed on the estimates
+            assert m["q_error_final_rad"] < 0.02 and m["estimate_rel_error_final"] < 0.05, (name, m)
         else:
             assert m["q_error_final_rad"] < 0.01, (name, m)
     assert (tmp_path / "gravity_vsa2" / "stiffness.png").exists()
