@@ -59,6 +59,7 @@ def cmd_list(args) -> int:
 
 def cmd_generate(args) -> int:
     from symbolic import pipeline
+    from symbolic.backends.lowering import UnsupportedExpression
     from symbolic.derive.lie import DerivationError
     from symbolic.models import ModelDefinitionError
 
@@ -73,7 +74,7 @@ def cmd_generate(args) -> int:
     out = Path(args.out) if args.out else pipeline.DEFAULT_OUT
     try:
         results = pipeline.generate(chosen, out_dir=out, force=args.force)
-    except (DerivationError, ModelDefinitionError, KeyError) as exc:
+    except (DerivationError, ModelDefinitionError, UnsupportedExpression, KeyError) as exc:
         print(f"codegen.py generate: {exc}", file=sys.stderr)
         return 1
     done = sum(r.action == "generated" for r in results)
