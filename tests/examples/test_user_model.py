@@ -52,7 +52,7 @@ def test_readme_usage_line_runs(package):
 def test_generated_functions_without_sympy(package):
     """Both backends, sympy blocked: the stiffness is K cosh(a phi), fbl gives q'''' = v through b + A u,
     the closed-form gravity-free state satisfies (7.21), C and casadi agree, PARAM_INFO carries the file's
-    units and tags."""
+    units and tags, and runtime.simulate tracks with it."""
     code = textwrap.dedent("""
         import sys
         import numpy as np
@@ -80,6 +80,11 @@ def test_generated_functions_without_sympy(package):
             g = P["m"] * P["g0"] * P["d"] * np.sin(x[0])
             assert abs(tau_e(x0[0] - x0[1]) - (tau_e(phi) + g)) <= 1e-10 * max(1.0, abs(g))  # (7.21)
             assert info["iterations"] == 0  # closed form: no Newton
+        # the runtime takes the user model like a built-in one: continuous-time tracking is exact
+        from runtime import FeedbackLinearization, Logistic, matched_state, simulate
+        ctrl = FeedbackLinearization(c, Logistic(0.0, 0.5, 10.0, 4.0), position_poles=(-1, -1, -10, -10))
+        r = simulate(c, 5.0, matched_state(ctrl), ctrl)
+        assert np.abs(r["y_q"] - r["q_d"]).max() < 1e-9
         print("ok")
     """)
     proc = subprocess.run([sys.executable, "-c", code], cwd=package, capture_output=True, text=True,
