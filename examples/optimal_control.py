@@ -9,8 +9,9 @@ Problem (direct multiple shooting, N intervals of length h = T / N, torques held
          at the end of every chained call: range_margin >= margin (the four-bar stops, 4.1),
          phi1 > 0 > phi2 (the pre-load side), sigma <= sigma_max;  |u_k| <= u_max
 
-The path constraints hold inside the intervals too (at the C checkpoints): with nodes only, the optimizer
-finds motor swings between nodes that hit the four-bar stops, where sigma and the RK4 error blow up.
+The path constraints hold inside the intervals too, after each of the C chained calls: with constraints at
+the nodes only, the optimizer finds motor swings between nodes that reach the four-bar stops, where sigma
+and the RK4 error blow up.
 
 sigma_d(t) = sigma_0 - (sigma_0 - sigma_mid) sin^2(pi t / T): stiff at rest, soft while moving, the
 "stiff when slow, soft when fast" idea of (6.16) written as a function of time. Everything model-specific
@@ -118,8 +119,7 @@ def initial_guess(prob: Problem, f) -> tuple[np.ndarray, np.ndarray]:
     X[:, :3] += shift[:, None]
     X[:, 3:] = prob.q_final / prob.T
     X[0, 3:] = X[-1, 3:] = 0.0
-    tau_e = f.batch("flexibility_torque", X[:-1])
-    U = -2.0 * tau_e  # motor i holds 2 tau_e(phi_i) at rest (parameters.md)
+    U = -f.batch("flexibility_torque", X[:-1])  # the torques that hold the motors: B theta_i'' = tau_i + tau_e,i
     return X, U
 
 
