@@ -17,10 +17,13 @@ sigma_d(t) = sigma_0 - (sigma_0 - sigma_mid) sin^2(pi t / T): stiff at rest, sof
 "stiff when slow, soft when fast" idea of (6.16) written as a function of time. Everything model-specific
 comes from generated/vsa2 (rk4, stiffness, range_margin, PARAMS); ipopt ships with the casadi wheel.
 
+Most of the torque holds the pre-load, so the torque-only optimum (the baseline) drops the stiffness to
+its minimum k (R/L - 1)^2; the link moves through its elastic oscillation rather than on a smooth path.
+
 The optimal torques are then replayed in the simulator (runtime.simulate, continuous mode: an adaptive
 DOP853 integrator, independent of the RK4 used by the optimizer) with a zero-order hold.
 
-    .venv/bin/python examples/optimal_control.py [N]
+    .venv/bin/python examples/optimal_control.py [N] [--plot FILE.png]
 """
 
 from __future__ import annotations
@@ -67,7 +70,7 @@ class Problem:
             raise ValueError(f"checkpoints must be an integer >= 1, got {self.checkpoints!r}")
         if not (1 <= self.substeps <= 16):
             raise ValueError(f"substeps must be in 1..16 (the generated rk4 unrolls 16), got {self.substeps!r}")
-        if not (self.T > 0 and self.u_max > 0 and self.w_tau >= 0 and self.w_sigma >= 0):
+        if not (self.T > 0 and self.u_max > 0 and min(self.w_tau, self.w_sigma) >= 0):
             raise ValueError("T and u_max must be > 0, the weights >= 0")
 
     @property
@@ -229,8 +232,50 @@ def run(N: int = 40, print_level: int = 0) -> dict:
     }
 
 
+def plot(r: dict, path: str | Path) -> Path:
+    """q, sigma against sigma_d and the torques of the optimum, the torque-only baseline and the replay."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    sol, base, rep = r["solution"], r["baseline"], r["replay"]
+    fig, ax = plt.subplots(1, 3, figsize=(13, 3.2))
+    ax[0].plot(sol.time, sol.states[:, 0], "o-", label="optimal")
+    ax[0].plot(rep.time, rep.states[:, 0], "--", label="replay (DOP853)")
+    ax[0].plot(base.time, base.states[:, 0], ":", label="torque-only")
+    ax[0].set(xlabel="t [s]", ylabel="q [rad]")
+    ax[1].plot(sol.time, sol.stiffness, "o-", label="optimal")
+    ax[1].plot(base.time, base.stiffness, ":", label="torque-only")
+    ax[1].plot(sol.time, sol.problem.sigma_d(sol.time), "k--", label="sigma_d")
+    ax[1].set(xlabel="t [s]", ylabel="sigma [N m/rad]")
+    for j, name in enumerate(("tau1", "tau2")):
+        ax[2].step(sol.time[:-1], sol.inputs[:, j], where="post", label=name)
+    ax[2].set(xlabel="t [s]", ylabel="[N m]")
+    for a in ax:
+        a.grid(True)
+        a.legend()
+    fig.suptitle(f"vsa2 rest-to-rest, N = {r['N']}")
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
 def main(argv: list[str]) -> int:
-    N = int(argv[1]) if len(argv) > 1 else 40
+    args = argv[1:]
+    out = None
+    if "--plot" in args:
+        i = args.index("--plot")
+        if i + 1 >= len(args):
+            raise SystemExit("optimal_control.py: --plot needs a file name")
+        out = args[i + 1]
+        del args[i:i + 2]
+    try:
+        N = int(args[0]) if args else 40
+    except ValueError:
+        raise SystemExit(f"optimal_control.py: N must be an integer, got {args[0]!r}") from None
     r = run(N)
     sol = r["solution"]
     print(f"vsa2 rest-to-rest 0 -> {sol.problem.q_final:.4f} rad in {sol.problem.T} s, N = {N}: "
@@ -241,6 +286,8 @@ def main(argv: list[str]) -> int:
     print(f"  max |u| {np.abs(sol.inputs).max():.4f} N m (torque-only: {np.abs(r['baseline'].inputs).max():.4f})")
     print(f"  replay (DOP853, ZOH): max state error vs optimizer {r['replay_max_state_error']:.2e}, "
           f"final error vs target {r['replay_final_error']:.2e}; RK4 step doubling {r['rk4_step_doubling']:.2e}")
+    if out:
+        print(f"  plot: {plot(r, out)}")
     return 0 if r["success"] else 1
 
 

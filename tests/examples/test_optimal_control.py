@@ -39,7 +39,7 @@ def test_nodes_obey_the_c_rk4(result):
     """The optimizer used the casadi rk4; the C rk4 in a loop, same steps, gives the same nodes: the NLP is
     feasible to ipopt's tolerance (1e-10), and the two backends agree (the error grows mildly along N)."""
     X = oc.rk4_replay(result["solution"], refine=1)
-    assert np.abs(X - result["solution"].states).max() < 1e-7
+    assert np.abs(X - result["solution"].states).max() < 1e-9
 
 
 def test_replay_in_the_simulator_matches_the_optimizer(result):
@@ -60,6 +60,11 @@ def test_stiffness_term_beats_the_naive_moves(result):
     # and the torque-only optimum really uses less torque (the trade-off is real)
     sol, base = result["solution"], result["baseline"]
     assert np.sum(base.inputs**2) < np.sum(sol.inputs**2)
+
+
+def test_plot_is_written(result, tmp_path):
+    path = oc.plot(result, tmp_path / "ocp.png")
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_bad_problem_sizes_are_rejected():
