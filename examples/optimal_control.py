@@ -17,8 +17,9 @@ sigma_d(t) = sigma_0 - (sigma_0 - sigma_mid) sin^2(pi t / T): stiff at rest, sof
 "stiff when slow, soft when fast" idea of (6.16) written as a function of time. Everything model-specific
 comes from generated/vsa2 (rk4, stiffness, range_margin, PARAMS); ipopt ships with the casadi wheel.
 
-Most of the torque holds the pre-load, so the torque-only optimum (the baseline) drops the stiffness to
-its minimum k (R/L - 1)^2; the link moves through its elastic oscillation rather than on a smooth path.
+Most of the torque holds the pre-load: the torque-only optimum (the baseline) drops the stiffness to near
+its minimum k (R/L - 1)^2. Neither optimum moves the link on a smooth path: nothing in the cost asks for
+one, and both use the elastic oscillation of the link.
 
 The optimal torques are then replayed in the simulator (runtime.simulate, continuous mode: an adaptive
 DOP853 integrator, independent of the RK4 used by the optimizer) with a zero-order hold.
