@@ -74,3 +74,12 @@ def test_bad_problem_sizes_are_rejected():
         oc.Problem(substeps=17)
     with pytest.raises(ValueError, match="outside the reachable range"):
         oc.rest_state(oc.generated.load("vsa2"), 0.0, 0.1)  # below k (R/L - 1)^2
+
+
+def test_example_needs_no_sympy():
+    """Like generated/ and runtime/, the example runs on numpy, scipy and casadi alone."""
+    import subprocess
+
+    code = "import sys; sys.modules['sympy'] = None; sys.path.insert(0, 'examples'); import optimal_control"
+    proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
