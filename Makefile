@@ -33,6 +33,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_core.py
 	$(BIN)/python bench/bench_runtime.py
 	$(BIN)/python bench/bench_gravity.py
+	$(BIN)/python bench/bench_arms.py
 
 generate: $(STAMP)
 	$(BIN)/python codegen.py generate

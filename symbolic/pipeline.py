@@ -27,8 +27,8 @@ from .backends.c import emit_header, emit_source
 from .backends.casadi_py import emit_casadi_module
 from .backends.lowering import UnsupportedExpression, lower
 from .backends.python_module import emit_wrapper
-from .derive.functions import model_functions
-from .derive.lie import derive
+from .derive.functions import derivation_and_functions
+from .models.arms import Arm
 from .models.base import Model
 
 GENERATOR_VERSION = "0.1.0"
@@ -84,6 +84,14 @@ def model_fingerprint(model: Model) -> str:
         "limits": [[k, s(v)] for k, v in model.limits],
         "gravity": s(model.gravity), "inverse_deflection": s(model.inverse_deflection),
     }
+    if isinstance(model, Arm):  # the implicit link equation M(q) ddq = rhs and the joint structure
+        data["arm"] = {
+            "mass_matrix": s(model.mass_matrix), "link_rhs": s(model.link_rhs()), "coriolis": s(model.coriolis),
+            "motor_accel": s(model.motor_accel), "joint_kinds": list(model.joint_kinds),
+            "joint_outputs": [[[k, s(v)] for k, v in jo] for jo in model.joint_outputs],
+            "joint_inverse": [s(e) for e in model.joint_inverse], "coupled": [list(c) for c in model.coupled_motors],
+            "motor_inertia": [[s(b) for b in bs] for bs in model.motor_inertia],
+        }
     return json.dumps(data, sort_keys=True)
 
 
@@ -120,8 +128,7 @@ def _emit_files(model: Model, d, lowered, mark: str, h: str) -> dict[str, str]:
 def emit_model(model: Model, gen_hash: str, progress: Progress = lambda s: None) -> dict[str, str]:
     """All files of one model directory, name -> text (manifest.json included)."""
     t0 = time.perf_counter()
-    d = derive(model)
-    specs = model_functions(model, d)
+    d, specs = derivation_and_functions(model)
     progress(f"  {model.name}: derived relative degrees {d.relative_degrees} ({time.perf_counter() - t0:.2f} s)")
     lowered = []
     for spec in specs:
@@ -145,7 +152,7 @@ def emit_model(model: Model, gen_hash: str, progress: Progress = lambda s: None)
             low.spec.name: {
                 "args": [[a.name, len(a.symbols)] for a in low.spec.args] + [["p", len(model.params)]],
                 "output": [low.spec.out_name, list(low.spec.shape)],
-                "checks": [c.message for c in low.spec.checks],
+                "checks": list(low.spec.messages),
                 "ops": low.ops,
             }
             for low in lowered

@@ -17,6 +17,8 @@ from symbolic import models  # noqa: E402
 from symbolic.derive.functions import model_functions  # noqa: E402
 
 MODELS = tuple(models.BUILTIN)
+ARMS = tuple(n for n in MODELS if models.get(n).typology == "arm")
+ONE_DOF = tuple(n for n in MODELS if n not in ARMS)
 
 
 @lru_cache(maxsize=None)
@@ -37,6 +39,16 @@ def reference(model, spec, arrays, p):
     syms += list(model.param_symbols)
     cols += [np.full(arrays[0].shape[0], v) for v in p]
     n = arrays[0].shape[0]
+    for sv in spec.solves:  # nested evaluation: the unknowns by numpy's LU, row by row, then as columns
+        def ev(e, syms=tuple(syms), cols=tuple(cols)):
+            return np.broadcast_to(sp.lambdify(syms, e, modules="numpy")(*cols), (n,)).astype(float)
+
+        k = sv.matrix.shape[0]
+        A = np.stack([np.stack([ev(sv.matrix[i, j]) for j in range(k)], -1) for i in range(k)], -2)
+        R = np.stack([np.stack([ev(e) for e in sv.rhs.row(i)], -1) for i in range(k)], -2)
+        X = np.linalg.solve(A, R).reshape(n, -1)
+        syms += list(sv.unknowns)
+        cols += [X[:, j] for j in range(X.shape[1])]
     out = np.empty((n, len(spec.out)))
     for k, e in enumerate(spec.out):
         out[:, k] = np.broadcast_to(sp.lambdify(syms, e, modules="numpy")(*cols), (n,))
@@ -48,15 +60,15 @@ def random_args(mod, spec, n: int, seed: int):
     states (x0) near those of x; set-points and gains (pd) positive; other inputs uniform in [-1, 1]."""
     rng = np.random.default_rng(seed)
     X = mod.sample_states(n, seed)
-    npos = X.shape[1] // 2
+    npos, links = X.shape[1] // 2, mod.LINKS
     arrays = [X]
     for a in spec.args[1:]:
         size = len(a.symbols)
         if a.name in ("w", "guess"):
-            arrays.append(X[:, 1:npos] + rng.uniform(-0.02, 0.02, size=(n, size)))
+            arrays.append(X[:, links:npos] + rng.uniform(-0.02, 0.02, size=(n, size)))
         elif a.name == "x0":
-            arrays.append(X + np.hstack([np.zeros((n, 1)), rng.uniform(-0.02, 0.02, (n, npos - 1)),
-                                         np.zeros((n, 1)), rng.uniform(-0.1, 0.1, (n, npos - 1))]))
+            arrays.append(X + np.hstack([np.zeros((n, links)), rng.uniform(-0.02, 0.02, (n, npos - links)),
+                                         np.zeros((n, links)), rng.uniform(-0.1, 0.1, (n, npos - links))]))
         elif a.name == "pd":
             arrays.append(rng.uniform(0.1, 1.0, size=(n, size)))
         elif a.name == "step":

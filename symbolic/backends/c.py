@@ -59,12 +59,14 @@ def emit_header(model: Model, lowered: list[Lowered], banner: str, input_hash: s
             lines.append(f" *   {array_name(a)}[{len(a.symbols)}]: {a.doc}")
         lines.append(f" *   p[{len(model.params)}]: parameters, order above")
         lines.append(f" *   out[{size}]: {s.out_name} {list(s.shape) if s.shape else '(scalar)'}, {s.out_doc}")
-        for k, c in enumerate(s.checks, 1):
-            lines.append(f" *   returns {k} if: {c.message}")
+        for k, message in enumerate(s.messages, 1):
+            lines.append(f" *   returns {k} if: {message}")
         lines.append(f" *   {low.ops} operations after CSE. */")
         lines.append(_signature(name, low) + ";")
         lines.append(_batch_signature(name, low) + ";")
         lines.append("")
+    if not has_tracking(lowered):
+        return "\n".join(lines + [f"#endif /* {guard} */", ""])
     tracking = by_name(lowered, "fbl_tracking")
     nref, ngain = (len(a.symbols) for a in tracking.spec.args[1:])
     n, m = len(model.state), len(model.inputs)
@@ -95,8 +97,19 @@ def _body(model: Model, low: Lowered, pr: CPrinter) -> list[str]:
     for i, p in enumerate(model.params):
         if any(s.name == p.name for s in used):
             lines.append(f"    const double {p.name} = p[{i}];")
-    for sym, e in low.assignments:
-        lines.append(f"    const double {sym.name} = {pr(e)};")
+    nchecks = len(low.checks)
+    for kind, item in low.steps():
+        if kind == "let":
+            lines.append(f"    const double {item[0].name} = {pr(item[1])};")
+            continue
+        k = low.solves.index(item) + 1
+        n, m = item.n, item.k
+        full = [pr(item.matrix[i * (i + 1) // 2 + j]) if j <= i else "0.0" for i in range(n) for j in range(n)]
+        lines.append(f"    double S{k}[{n * n}] = {{{', '.join(full)}}};")
+        lines.append(f"    double R{k}[{n * m}] = {{{', '.join(pr(e) for e in item.rhs)}}};")
+        lines.append(f"    if (spd_solve({n}, {m}, S{k}, R{k})) return {nchecks + k};")
+        for i, u in enumerate(item.unknowns):
+            lines.append(f"    const double {u.name} = R{k}[{i}];")
     for k, c in enumerate(low.checks, 1):
         lines.append(f"    if (!({pr(c)} > 0.0)) return {k};")
     for i, e in enumerate(low.outputs):
@@ -106,10 +119,10 @@ def _body(model: Model, low: Lowered, pr: CPrinter) -> list[str]:
     return lines
 
 
-def _rk4_body(model: Model, max_substeps: int) -> list[str]:
+def _rk4_body(model: Model, max_substeps: int, ext: str = "tau_ext_in") -> list[str]:
     """Classic RK4 over `substeps` steps of size h with u and tau_ext held, on dynamics_impl."""
     n = len(model.state)
-    return [
+    lines = [
         "    const double h = step[0], ns = step[1];",
         f"    if (!(h > 0.0 && ns >= 1.0 && ns <= {max_substeps}.0 && ns == floor(ns))) return 1;",
         f"    double xc[{n}], xs[{n}], k1[{n}], k2[{n}], k3[{n}], k4[{n}];",
@@ -128,6 +141,40 @@ def _rk4_body(model: Model, max_substeps: int) -> list[str]:
         f"    for (int i = 0; i < {n}; ++i) out[i] = xc[i];",
         "    return (" + " && ".join(f"isfinite(out[{i}])" for i in range(n)) + ") ? 0 : -1;",
     ]
+    return [line.replace("tau_ext_in", ext) for line in lines]
+
+
+SPD_SOLVE = """/* X = A^-1 B in place, A (n x n row-major, lower triangle read) symmetric positive definite, B (n x k):
+ * Cholesky A = L L^T, then forward and back substitution per column. Returns 1 if a pivot is not > 0. */
+static int spd_solve(int n, int k, double *A, double *B)
+{
+    for (int j = 0; j < n; ++j) {
+        double s = A[j * n + j];
+        for (int c = 0; c < j; ++c) s -= A[j * n + c] * A[j * n + c];
+        if (!(s > 0.0)) return 1;
+        const double d = sqrt(s);
+        A[j * n + j] = d;
+        for (int i = j + 1; i < n; ++i) {
+            double t = A[i * n + j];
+            for (int c = 0; c < j; ++c) t -= A[i * n + c] * A[j * n + c];
+            A[i * n + j] = t / d;
+        }
+    }
+    for (int r = 0; r < k; ++r) {
+        for (int i = 0; i < n; ++i) {
+            double t = B[i * k + r];
+            for (int c = 0; c < i; ++c) t -= A[i * n + c] * B[c * k + r];
+            B[i * k + r] = t / A[i * n + i];
+        }
+        for (int i = n - 1; i >= 0; --i) {
+            double t = B[i * k + r];
+            for (int c = i + 1; c < n; ++c) t -= A[c * n + i] * B[c * k + r];
+            B[i * k + r] = t / A[i * n + i];
+        }
+    }
+    return 0;
+}
+"""
 
 
 def _newton_body(model: Model, lowered: list[Lowered]) -> list[str]:
@@ -146,7 +193,7 @@ def _newton_body(model: Model, lowered: list[Lowered]) -> list[str]:
         f"            for (int i = 0; i < {n}; ++i) out[i] = NAN;",
         f"            out[{n}] = it;",
         f"            out[{n + 1}] = NAN;",
-        "            return st;",
+        "            return st > 0 ? st : 2;  /* a non-finite iterate left the valid range: no convergence */",
         "        }",
         "        double scale = 1.0;",
         f"        for (int i = 0; i < {m}; ++i) {{ w[i] = nw[i]; scale = fmax(scale, fabs(w[i])); }}",
@@ -225,6 +272,8 @@ def emit_source(model: Model, lowered: list[Lowered], banner: str, input_hash: s
         f"int {name}_abi_version(void) {{ return {ABI_VERSION}; }}",
         "",
     ]
+    if any(low.solves for low in lowered):
+        lines.append(SPD_SOLVE)
     for low in lowered:
         s = low.spec
         impl_args = [f"const double *restrict {array_name(a)}" for a in s.args]
@@ -233,7 +282,7 @@ def emit_source(model: Model, lowered: list[Lowered], banner: str, input_hash: s
         lines.append(f"static int {s.name}_impl({', '.join(impl_args)})")
         lines.append("{")
         if s.template == "rk4":
-            lines += _rk4_body(model, MAX_SUBSTEPS)
+            lines += _rk4_body(model, MAX_SUBSTEPS, array_name(s.args[3]))
         elif s.template == "newton":
             lines += _newton_body(model, lowered)
         elif s.template == "cancellation":
@@ -259,6 +308,11 @@ def emit_source(model: Model, lowered: list[Lowered], banner: str, input_hash: s
         lines.append("    return failed;")
         lines.append("}")
         lines.append("")
-    tracking = by_name(lowered, "fbl_tracking")
-    lines += _rollout(model, len(tracking.spec.args[1].symbols))
+    if has_tracking(lowered):
+        tracking = by_name(lowered, "fbl_tracking")
+        lines += _rollout(model, len(tracking.spec.args[1].symbols))
     return "\n".join(lines)
+
+
+def has_tracking(lowered: list[Lowered]) -> bool:
+    return any(low.spec.name == "fbl_tracking" for low in lowered)

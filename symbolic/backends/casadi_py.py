@@ -53,6 +53,39 @@ def _cancellation(argnames: list[str], n: int) -> list[str]:
     ]
 
 
+SPD_SOLVE = '''def _spd_solve(A, B):
+    """X = A^-1 B for A symmetric positive definite (lower triangle given as rows), the same Cholesky and
+    substitution order as spd_solve in the C source; also the smallest pivot (> 0 where A is regular)."""
+    n, k = len(A), len(B[0])
+    L = [[None] * n for _ in range(n)]
+    pivot = None
+    for j in range(n):
+        s = A[j][j]
+        for c in range(j):
+            s = s - L[j][c] * L[j][c]
+        pivot = s if pivot is None else ca.fmin(pivot, s)
+        d = ca.sqrt(s)
+        L[j][j] = d
+        for i in range(j + 1, n):
+            t = A[i][j]
+            for c in range(j):
+                t = t - L[i][c] * L[j][c]
+            L[i][j] = t / d
+    X = [list(row) for row in B]
+    for r in range(k):
+        for i in range(n):
+            t = X[i][r]
+            for c in range(i):
+                t = t - L[i][c] * X[c][r]
+            X[i][r] = t / L[i][i]
+        for i in range(n - 1, -1, -1):
+            t = X[i][r]
+            for c in range(i + 1, n):
+                t = t - L[c][i] * X[c][r]
+            X[i][r] = t / L[i][i]
+    return X, pivot'''
+
+
 def emit_casadi_module(model: Model, lowered: list[Lowered], banner: str) -> str:
     pr = CasadiPrinter()
     name = model.name
@@ -67,6 +100,8 @@ def emit_casadi_module(model: Model, lowered: list[Lowered], banner: str) -> str
         f"NP = {len(model.params)}",
         "",
     ]
+    if any(low.solves for low in lowered):
+        lines += SPD_SOLVE.splitlines() + ["", ""]
     for low in lowered:
         s = low.spec
         used = low.used_symbols()
@@ -92,8 +127,20 @@ def emit_casadi_module(model: Model, lowered: list[Lowered], banner: str) -> str
         for i, p in enumerate(model.params):
             if any(sym.name == p.name for sym in used):
                 lines.append(f"    {p.name} = p[{i}]")
-        for sym, e in low.assignments:
-            lines.append(f"    {sym.name} = {pr(e)}")
+        pivots = []
+        for kind, item in low.steps():
+            if kind == "let":
+                lines.append(f"    {item[0].name} = {pr(item[1])}")
+                continue
+            k = low.solves.index(item) + 1
+            n, m = item.n, item.k
+            rows = ", ".join("[" + ", ".join(pr(item.matrix[i * (i + 1) // 2 + j]) for j in range(i + 1)) + "]"
+                             for i in range(n))
+            rhs = ", ".join("[" + ", ".join(pr(item.rhs[i * m + j]) for j in range(m)) + "]" for i in range(n))
+            lines.append(f"    X{k}, pivot{k} = _spd_solve([{rows}], [{rhs}])")
+            pivots.append(f"pivot{k}")
+            for i, u in enumerate(item.unknowns):
+                lines.append(f"    {u.name} = X{k}[{i // m}][{i % m}]")
         outs = [pr(e) for e in low.outputs]
         if len(s.shape) == 2:
             r, c = s.shape
@@ -101,8 +148,8 @@ def emit_casadi_module(model: Model, lowered: list[Lowered], banner: str) -> str
             out = f"ca.vertcat({rows})"
         else:
             out = f"ca.vertcat({', '.join(outs)})"
-        if low.checks:
-            lines.append(f"    return {out}, ca.vertcat({', '.join(pr(c) for c in low.checks)})")
+        if low.checks or pivots:
+            lines.append(f"    return {out}, ca.vertcat({', '.join([pr(c) for c in low.checks] + pivots)})")
         else:
             lines.append(f"    return ({out},)")
         lines.append("")
@@ -115,7 +162,7 @@ def emit_casadi_module(model: Model, lowered: list[Lowered], banner: str) -> str
         s = low.spec
         syms = ", ".join(f'ca.SX.sym("{a.name}", {len(a.symbols)})' for a in s.args)
         ins = [a.name for a in s.args] + ["p"]
-        outs = [s.out_name] + (["checks"] if s.checks else [])
+        outs = [s.out_name] + (["checks"] if s.messages else [])
         lines.append(f"    args = [{syms}, p]")
         lines.append(
             f'    fns["{s.name}"] = ca.Function("{name}_{s.name}", args, list(_{s.name}(*args)), '

@@ -35,18 +35,48 @@ def array_name(arg) -> str:
 
 
 @dataclass(frozen=True)
+class LoweredSolve:
+    """A Solve after CSE: emitted once the first `after` assignments are; matrix = lower triangle, row-major."""
+
+    after: int
+    unknowns: tuple[sp.Symbol, ...]
+    n: int
+    k: int
+    matrix: tuple[sp.Expr, ...]  # A[i, j] for j <= i
+    rhs: tuple[sp.Expr, ...]  # R row-major
+
+
+@dataclass(frozen=True)
 class Lowered:
     spec: FunctionSpec
     assignments: tuple[tuple[sp.Symbol, sp.Expr], ...]
     outputs: tuple[sp.Expr, ...]  # row-major flattening of spec.out
     checks: tuple[sp.Expr, ...]
-    ops: int  # sympy count_ops after CSE
+    ops: int  # sympy count_ops after CSE (plus the flops of the solves)
+    solves: tuple[LoweredSolve, ...] = ()
 
     def used_symbols(self) -> set[sp.Symbol]:
         used: set[sp.Symbol] = set()
-        for e in (*[a[1] for a in self.assignments], *self.outputs, *self.checks):
+        for e in (*[a[1] for a in self.assignments], *self.outputs, *self.checks,
+                  *[x for s in self.solves for x in (*s.matrix, *s.rhs)]):
             used |= e.free_symbols
         return used
+
+    def steps(self):
+        """The assignments in order, with ("solve", LoweredSolve) where each solve goes."""
+        pending = list(self.solves)
+        for i, a in enumerate(self.assignments):
+            while pending and pending[0].after == i:
+                yield "solve", pending.pop(0)
+            yield "let", a
+        for s in pending:
+            yield "solve", s
+
+
+def solve_ops(n: int, k: int) -> int:
+    """Flops of the emitted Cholesky solve (spd_solve): factor, then forward and back substitution per column."""
+    factor = sum(2 * j + 1 + (n - 1 - j) * (2 * j + 1) for j in range(n))
+    return factor + k * 2 * n * n
 
 
 def by_name(lowered: list[Lowered], name: str) -> Lowered:
@@ -64,9 +94,42 @@ def lower(spec: FunctionSpec) -> Lowered:
         return Lowered(spec, (), (), (), 0)
     outs = list(spec.out)  # Matrix iteration is row-major
     exprs = outs + [c.expr for c in spec.checks]
+    nout = len(exprs)
+    for sv in spec.solves:
+        n = sv.matrix.shape[0]
+        exprs += [sv.matrix[i, j] for i in range(n) for j in range(i + 1)] + list(sv.rhs)
     repl, red = sp.cse(exprs, symbols=sp.numbered_symbols(TEMP_PREFIX), optimizations=None, order="canonical")
     ops = sum(sp.count_ops(e) for _, e in repl) + sum(sp.count_ops(e) for e in red)
-    return Lowered(spec, tuple(repl), tuple(red[: len(outs)]), tuple(red[len(outs):]), int(ops))
+    if not spec.solves:
+        return Lowered(spec, tuple(repl), tuple(red[: len(outs)]), tuple(red[len(outs):]), int(ops))
+    repl, solves = _schedule(spec, repl, red[nout:])
+    ops += sum(solve_ops(s.n, s.k) for s in solves)
+    return Lowered(spec, repl, tuple(red[: len(outs)]), tuple(red[len(outs):nout]), int(ops), solves)
+
+
+def _schedule(spec: FunctionSpec, repl, solve_exprs):
+    """Order the CSE assignments by the last solve they need: level k = needs the unknowns of solve k."""
+    level: dict[sp.Symbol, int] = {}
+    for k, sv in enumerate(spec.solves, 1):
+        level.update({u: k for u in sv.unknowns})
+
+    def lev(e):
+        return max([level.get(s, 0) for s in e.free_symbols], default=0)
+
+    for sym, e in repl:
+        level[sym] = lev(e)
+    ordered = sorted(repl, key=lambda a: level[a[0]])  # stable: dependencies keep their order
+    solves, pos = [], 0
+    for k, sv in enumerate(spec.solves, 1):
+        n, m = sv.matrix.shape[0], sv.rhs.shape[1]
+        size = n * (n + 1) // 2
+        mat, rhs = tuple(solve_exprs[pos: pos + size]), tuple(solve_exprs[pos + size: pos + size + n * m])
+        pos += size + n * m
+        if any(lev(e) >= k for e in (*mat, *rhs)):
+            raise UnsupportedExpression(f"function {spec.name}: solve {k} depends on its own or later unknowns")
+        after = sum(1 for a in ordered if level[a[0]] < k)
+        solves.append(LoweredSolve(after, tuple(sv.unknowns), n, m, mat, rhs))
+    return tuple(ordered), tuple(solves)
 
 
 class Printer:
@@ -110,6 +173,11 @@ class Printer:
         if isinstance(e, sp.Pow):
             return self.pow(e)
         fn = self.functions.get(type(e))
+        if fn is not None and isinstance(e, (sp.Max, sp.Min)) and len(e.args) > 2:  # binary fmax / fmin, nested
+            text = self.print(e.args[0])
+            for a in e.args[1:]:
+                text = f"{fn}({text}, {self.print(a)})"
+            return text
         if fn is not None:
             return f"{fn}({', '.join(self.print(a) for a in e.args)})"
         raise UnsupportedExpression(

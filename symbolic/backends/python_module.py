@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from ..derive.lie import Derivation
 from ..models.base import Model
-from .lowering import Lowered, by_name
+from .lowering import Lowered
 
 
 def _parts_method(low: Lowered, model: Model) -> list[str]:
@@ -34,6 +34,7 @@ def _parts_method(low: Lowered, model: Model) -> list[str]:
     ]
     call = ", ".join(plain)
     npos = n // 2
+    links = getattr(model, "links", 1)
     return [
         f"    def {s.name}(self, {call}, p=None, guess=None):",
         *doc,
@@ -47,7 +48,7 @@ def _parts_method(low: Lowered, model: Model) -> list[str]:
         f"                out = raw({call}, self._warm, p=p)",
         "            except CheckError:  # the previous solution was a poor start: retry from x",
         f"                out = raw({call}, self._cold_start(x), p=p)",
-        f"        self._warm = out[{x0_start + 1}:{x0_start + npos}]",
+        f"        self._warm = out[{x0_start + links}:{x0_start + npos}]",
         f"        info = {{'iterations': int(out[{offsets['iterations'][0]}]), "
         f"'step': float(out[{offsets['step'][0]}])}}",
         f"        return {values}, info",
@@ -69,8 +70,8 @@ def _method(low: Lowered, model: Model) -> list[str]:
         doc.append(f"        {a.name}: ({len(a.symbols)},) {a.doc}")
     doc.append("        p: None for the nominal PARAMS, a dict overriding some, or param_vector(...)")
     doc.append(f"        Returns {s.out_name}: {shape}, {s.out_doc}.")
-    for c in s.checks:
-        doc.append(f"        Raises CheckError where the {c.message}.")
+    for message in s.messages:
+        doc.append(f"        Raises CheckError where the {message}.")
     doc.append('        """')
     return [f"    def {s.name}({params}):", *doc, f"        return self._{s.name}({call})", ""]
 
@@ -90,8 +91,10 @@ def _fast(low: Lowered) -> list[str]:
         f"    def {s.name}({params}):",
     ]
     for i, n in enumerate(names):
-        if n == "tau_ext":
+        if n == "tau_ext" and len(s.args[i].symbols) == 1:
             lines += [f"        if type({n}) is float:", f"            b_{n}[0] = {n}"]
+        elif n == "tau_ext":  # arms: a vector per joint; the default 0.0 means none on any joint
+            lines += [f"        if type({n}) is float and {n} == 0.0:", f"            b_{n}[:] = 0.0"]
         else:
             lines += [f"        if type({n}) is nd and {n}.shape == s_{n}:", f"            b_{n}[:] = {n}"]
         lines += ["        else:", f"            b_{n}[:] = coerce({i}, {n})"]
@@ -113,10 +116,13 @@ def emit_wrapper(model: Model, d: Derivation, lowered: list[Lowered], banner: st
     for low in lowered:
         s = low.spec
         args = tuple((a.name, len(a.symbols)) for a in s.args)
-        checks = tuple(c.message for c in s.checks)
+        checks = s.messages
         sigs.append(f"    {s.name!r}: _support.Signature({s.name!r}, {args!r}, {s.out_name!r}, {tuple(s.shape)!r}, "
                     f"{checks!r}, {s.doc!r}, {tuple(s.parts)!r}),")
     params = "\n".join(f"    {p.name!r}: {p.value!r}," for p in model.params)
+    tracking = [low for low in lowered if low.spec.name == "fbl_tracking"]
+    reference = tuple(s.name for s in tracking[0].spec.args[1].symbols) if tracking else ()
+    gains = tuple(s.name for s in tracking[0].spec.args[2].symbols) if tracking else ()
     info = "\n".join(f"    {p.name!r}: ({p.unit!r}, {p.tag!r}, {p.note!r})," for p in model.params)
     lines = [
         banner,
@@ -145,12 +151,14 @@ def emit_wrapper(model: Model, d: Derivation, lowered: list[Lowered], banner: st
         f"DESCRIPTION = {model.description!r}",
         f"INPUT_HASH = {input_hash!r}",
         f"STATE = {state!r}",
+        "# Number of links: the state is (q, motor positions, dq, motor rates), q and dq of this length.",
+        f"LINKS = {getattr(model, 'links', 1)!r}",
         f"INPUT = {tuple(s.name for s in model.inputs)!r}",
         f"OUTPUT = {tuple(o for o, _ in model.outputs)!r}",
         f"RELATIVE_DEGREES = {d.relative_degrees!r}",
         f"COORDINATES = {d.coordinate_names!r}",
-        f"REFERENCE = {tuple(s.name for s in by_name(lowered, 'fbl_tracking').spec.args[1].symbols)!r}",
-        f"GAINS = {tuple(s.name for s in by_name(lowered, 'fbl_tracking').spec.args[2].symbols)!r}",
+        f"REFERENCE = {reference!r}",
+        f"GAINS = {gains!r}",
         f"FLEXIBILITY = {tuple(k for k, _ in model.flexibility)!r}",
         f"NOMINAL_STATE = {tuple(model.nominal_state)!r}",
         "# Sampling box: q, deflections phi (motor angle theta = q - phi), theta_c, velocities.",

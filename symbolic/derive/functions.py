@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import sympy as sp
 
+from ..models.arms import Arm
 from ..models.base import TAU_EXT, Model
+from .arms import arm_functions
 from .control import fbl_law
 from .gravity import gravity_functions
 from .lie import Derivation, derive
@@ -14,7 +16,17 @@ from .spec import Arg, Check, FunctionSpec
 MAX_SUBSTEPS = 16  # RK4 substeps per rk4() call; casadi unrolls this many
 
 
+def derivation_and_functions(model: Model) -> tuple[Derivation, list[FunctionSpec]]:
+    """The derivation (relative degrees, coordinates) and the function specs of any model, arms included."""
+    if isinstance(model, Arm):
+        return arm_functions(model)
+    d = derive(model)
+    return d, model_functions(model, d)
+
+
 def model_functions(model: Model, d: Derivation | None = None) -> list[FunctionSpec]:
+    if isinstance(model, Arm):
+        return arm_functions(model)[1]
     d = derive(model) if d is None else d
     n, m = len(model.state), len(model.inputs)
     npos = n // 2

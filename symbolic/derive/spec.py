@@ -23,6 +23,21 @@ class Check:
 
 
 @dataclass(frozen=True)
+class Solve:
+    """Intermediate unknowns X = A^-1 R, A symmetric positive definite, R (n, k); `unknowns` name X row-major.
+
+    The emitted code factors A (Cholesky) numerically instead of inverting it symbolically, so nested
+    evaluations (q'' from one solve with M(q), q''' from the next) stay polynomial in n. Later solves, the
+    outputs and the checks may use the unknowns of earlier solves. A pivot <= 0 fails with `message`.
+    """
+
+    unknowns: tuple[sp.Symbol, ...]
+    matrix: sp.Matrix
+    rhs: sp.Matrix
+    message: str
+
+
+@dataclass(frozen=True)
 class FunctionSpec:
     name: str
     doc: str
@@ -37,3 +52,9 @@ class FunctionSpec:
     template: str | None = None
     # Named parts of the output vector; the generated method returns them split, e.g. (u, x0, info).
     parts: tuple[tuple[str, int], ...] = ()
+    solves: tuple[Solve, ...] = ()  # evaluated in order before the outputs; status len(checks) + k on failure
+
+    @property
+    def messages(self) -> tuple[str, ...]:
+        """Failure messages by status code 1, 2, ...: the checks, then the solves."""
+        return tuple(c.message for c in self.checks) + tuple(s.message for s in self.solves)

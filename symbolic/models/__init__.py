@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Callable
 
 from .antagonistic import antagonistic, avsa_cubic, vsa2
+from .arms import Arm, arm, arm2_elastic, arm2_vsa2, arm3_elastic, elastic_arm
 from .base import PHI, TAU, TAU_EXT, THETA_C, Model, ModelDefinitionError, Parameter
 from .saft import saft, saft_cubic, saft_elastic
 from .serial import awas, serial
@@ -16,6 +17,9 @@ BUILTIN: dict[str, Callable[[], Model]] = {
     "avsa_cubic": avsa_cubic,
     "vsa2": vsa2,
     "awas": awas,
+    "arm2_elastic": arm2_elastic,
+    "arm3_elastic": arm3_elastic,
+    "arm2_vsa2": arm2_vsa2,
 }
 
 
@@ -27,6 +31,7 @@ def get(name: str) -> Model:
 
 
 __all__ = [
-    "BUILTIN", "PHI", "TAU", "TAU_EXT", "THETA_C", "Model", "ModelDefinitionError", "Parameter",
+    "Arm", "BUILTIN", "PHI", "arm", "arm2_elastic", "arm2_vsa2", "arm3_elastic", "elastic_arm",
+    "TAU", "TAU_EXT", "THETA_C", "Model", "ModelDefinitionError", "Parameter",
     "antagonistic", "awas", "avsa_cubic", "get", "saft", "saft_cubic", "saft_elastic", "serial", "vsa2",
 ]

@@ -169,6 +169,7 @@ def sample_states(model: Model, rng, n: int) -> list[tuple[float, ...]]:
     for _ in range(n):
         draw = {k: rng.uniform(lo, hi) for k, (lo, hi) in model.domain.items()}
         for phi_name, motor in motor_of.items():
-            draw[motor] = draw["q"] - draw.pop(phi_name)
+            motor, link = (motor, "q") if isinstance(motor, str) else motor  # arms: (motor, link) per joint
+            draw[motor] = draw[link] - draw.pop(phi_name)
         out.append(tuple(float(draw[s.name]) for s in model.state))
     return out

@@ -70,7 +70,8 @@ def test_rk4_equals_numpy_rk4_on_dynamics(model_name, backend):
     f = mod.load(backend)
     rng = np.random.default_rng(1)
     for x in mod.sample_states(10, seed=3):
-        u, ext, h = rng.uniform(-1, 1, len(mod.INPUT)), float(rng.uniform(-1, 1)), 2e-4
+        u, h = rng.uniform(-1, 1, len(mod.INPUT)), 2e-4
+        ext = float(rng.uniform(-1, 1)) if mod.LINKS == 1 else rng.uniform(-1, 1, mod.LINKS)
         y = x.copy()
         for _ in range(3):
             k1 = f.dynamics(y, u, tau_ext=ext)

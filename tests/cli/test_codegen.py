@@ -46,7 +46,7 @@ def test_no_change_generate_skips_everything(tmp_path):
     shutil.copytree(ROOT / "generated", out, ignore=shutil.ignore_patterns("__pycache__", "_build"))
     proc = codegen("generate", "--out", str(out))
     assert proc.returncode == 0, proc.stderr
-    assert "0 generated, 5 up to date" in proc.stdout
+    assert f"0 generated, {len(MODELS)} up to date" in proc.stdout
     for name in MODELS:
         assert f"{name}: up to date, skipped" in proc.stdout
 

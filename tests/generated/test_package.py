@@ -10,7 +10,7 @@ import textwrap
 import numpy as np
 import pytest
 
-from conftest import MODELS, ROOT, gen_module
+from conftest import MODELS, ONE_DOF, ROOT, gen_module
 
 import generated
 from generated import _support, vsa2
@@ -49,7 +49,7 @@ def test_metadata_follows_public_conventions():
         "serial": ("q", "theta", "theta_c", "dq", "dtheta", "dtheta_c"),
     }
     inputs = {"saft": ("tau",), "antagonistic": ("tau1", "tau2"), "serial": ("tau", "tau_c")}
-    for name in MODELS:
+    for name in ONE_DOF:  # arms: tests/symbolic/test_arm_model.py
         mod = gen_module(name)
         assert mod.STATE == states[mod.TYPOLOGY]
         assert mod.INPUT == inputs[mod.TYPOLOGY]
@@ -193,7 +193,7 @@ def test_library_name_follows_the_source(tmp_path, monkeypatch):
 
 
 def _rk4(f, x, dt, steps, p):
-    u = np.zeros(2 if len(x) == 6 else 1)
+    u = np.zeros(len(f.module.INPUT))
     for _ in range(steps):
         k1 = f.dynamics(x, u, p=p)
         k2 = f.dynamics(x + dt / 2 * k1, u, p=p)

@@ -121,6 +121,8 @@ def test_awas_stiffness_and_coupled_torque():
 def test_linearizing_coordinates_are_output_derivatives():
     """z = (q, dq, ddq, dddq, sigma, dsigma): each is the Lie derivative of the previous along f."""
     for name in models.BUILTIN:
+        if models.get(name).typology == "arm":  # nested evaluation: tests/symbolic/test_arm_model.py
+            continue
         m = models.get(name)
         d = derive(m)
         assert d.coordinates[0] == q and d.coordinates[1] == dq

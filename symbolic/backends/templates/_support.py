@@ -87,7 +87,8 @@ def _state_text(module, x) -> str:
 
 
 def _names_for(module, sig: Signature, argname: str) -> tuple[str, ...]:
-    return {"x": module.STATE, "u": module.INPUT, "tau_ext": ("tau_ext",)}.get(
+    ext = ("tau_ext",) if module.LINKS == 1 else tuple(f"tau_ext_{i}" for i in range(1, module.LINKS + 1))
+    return {"x": module.STATE, "u": module.INPUT, "tau_ext": ext}.get(
         argname, tuple(f"{argname}{i + 1}" for i in range(dict(sig.args)[argname]))
     )
 
@@ -150,6 +151,8 @@ class _Function:
             return arr
         if size == 1 and arr.shape == ():
             return arr.reshape(1)
+        if argname == "tau_ext" and arr.shape == () and arr == 0.0:  # arms: no external torque on any joint
+            return np.zeros(size)
         names = _names_for(self.module, self.sig, argname)
         raise ModelInputError(
             f"{self.label}: argument {argname} must be a 1-D array of shape ({size},) in the order "
@@ -392,9 +395,10 @@ class ModelFunctions:
         if backend == "c":
             lib = load_library(module)
             fns = {n: _CFunction(self, s, lib) for n, s in module.FUNCTIONS.items()}
-            self._rollout_fn = getattr(lib, f"{module.MODEL}_rollout")
-            self._rollout_fn.restype = ctypes.c_int
-            self._rollout_fn.argtypes = [ctypes.c_long] + [ctypes.c_void_p] * 10
+            if module.REFERENCE:  # models with a tracking controller have the C rollout
+                self._rollout_fn = getattr(lib, f"{module.MODEL}_rollout")
+                self._rollout_fn.restype = ctypes.c_int
+                self._rollout_fn.argtypes = [ctypes.c_long] + [ctypes.c_void_p] * 10
         else:
             import importlib
 
@@ -417,6 +421,8 @@ class ModelFunctions:
         """
         if self.backend != "c":
             raise ModelInputError(f"model {self.model}: rollout() runs in C; load the model with backend 'c'")
+        if not self.module.REFERENCE:
+            raise ModelInputError(f"model {self.model}: has no tracking controller (fbl_tracking), so no rollout")
         mod = self.module
         nx, nu = len(mod.STATE), len(mod.INPUT)
         x0 = self._fbl_tracking.coerce(0, x0).copy()
@@ -448,7 +454,7 @@ class ModelFunctions:
 
     def _cold_start(self, x) -> np.ndarray:
         """Newton start without a previous solution: the motor positions of x itself."""
-        return np.array(x, dtype=float).reshape(-1)[1: len(self.module.STATE) // 2]
+        return np.array(x, dtype=float).reshape(-1)[self.module.LINKS: len(self.module.STATE) // 2]
 
     def param_vector(self, p: dict | None = None) -> np.ndarray:
         """The parameter vector (PARAMS order) for p; pass it as p to skip the dict lookup per call."""
@@ -489,7 +495,8 @@ def sample_states(module, n: int, seed: int = 0) -> np.ndarray:
     for i in range(n):
         draw = {k: rng.uniform(lo, hi) for k, (lo, hi) in module.DOMAIN.items()}
         for phi_name, motor in module.DEFLECTIONS.items():
-            draw[motor] = draw["q"] - draw.pop(phi_name)
+            motor, link = (motor, "q") if isinstance(motor, str) else motor  # arms: (motor, link) per joint
+            draw[motor] = draw[link] - draw.pop(phi_name)
         out[i] = [draw[s] for s in module.STATE]
     return out
 
@@ -500,6 +507,6 @@ def example_arguments(module, name: str) -> list[np.ndarray]:
     a PD set-point 0.1 rad away. tau_ext and guess are keywords with defaults, so they are left out."""
     x = np.array(module.NOMINAL_STATE, dtype=float)
     npos = len(x) // 2
-    special = {"x": x, "x0": x, "w": x[1:npos], "step": np.array([1e-3, 1.0]),
+    special = {"x": x, "x0": x, "w": x[module.LINKS:npos], "step": np.array([1e-3, 1.0]),
                "pd": np.array([x[0] + 0.1, 0.1, 0.08])}
     return [special.get(a, np.zeros(size)) for a, size in module.FUNCTIONS[name].args if a not in ("tau_ext", "guess")]

@@ -1,0 +1,332 @@
+"""Multi-dof arm scenarios (ch. 6-8 on N-link arms), continuous mode: DOP853 with the controller at every stage.
+
+- arm2_elastic_tracking: feedback linearization of the 2-link elastic arm (q^[4] = v) tracking a smooth joint
+  trajectory from a matched initial state;
+- arm3_gravity_twin: the 3-link elastic arm under dynamic gravity cancellation against its gravity-free twin
+  driven by the same open-loop u0;
+- arm2_pd_regulation: PD regulator with exact gravity cancellation (7.65-7.67) with joint stiffness K = 0.1 N m/rad
+  below the gravity gradient, no damping (D = 0), from several initial states (Theorem 1 of 7.7);
+- arm2_collision: the PD-regulated 2-link arm hits a compliant obstacle with link 2; the momentum residual
+  (8.9-8.10) detects it and the reaction retracts that joint's set-point.
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+import generated
+
+RTOL = ATOL = 1e-12
+
+
+@dataclass
+class ArmRun:
+    """A continuous run: .time (N,), .states (N, nx), .inputs (N, nu), plus named signals (N, k)."""
+
+    time: np.ndarray
+    states: np.ndarray
+    inputs: np.ndarray
+    signals: dict[str, np.ndarray] = field(default_factory=dict)
+    info: dict = field(default_factory=dict)
+
+
+def integrate(rhs, t_final: float, y0, n_out: int = 501, rtol: float = RTOL, atol: float = ATOL, max_step=np.inf,
+              events=None):
+    """solve_ivp(DOP853) on a uniform output grid; raises RuntimeError naming the time where it failed."""
+    t = np.linspace(0.0, t_final, n_out)
+    sol = solve_ivp(rhs, (0.0, t_final), np.asarray(y0, dtype=float), method="DOP853", t_eval=t, rtol=rtol,
+                    atol=atol, max_step=max_step, events=events)
+    if sol.status < 0:
+        raise RuntimeError(f"integration failed at t = {sol.t[-1] if sol.t.size else 0.0:.6g} s: {sol.message}")
+    return sol
+
+
+def _run(f, t_final, x0, control, p=None, tau_ext=None, n_out=501, rtol=RTOL, atol=ATOL, max_step=np.inf) -> ArmRun:
+    """x' = dynamics(x, control(t, x), tau_ext(t, x)); inputs recomputed on the output grid."""
+    links = f.module.LINKS
+    ext = (lambda t, x: np.zeros(links)) if tau_ext is None else tau_ext
+    pv = f.param_vector(p)
+
+    def rhs(t, x):
+        return f.dynamics(x, control(t, x), p=pv, tau_ext=np.asarray(ext(t, x), dtype=float))
+
+    t0 = _time.perf_counter()
+    sol = integrate(rhs, t_final, x0, n_out, rtol, atol, max_step)
+    X = sol.y.T
+    U = np.array([control(t, x) for t, x in zip(sol.t, X)])
+    return ArmRun(sol.t, X, U, info={"wall_s": _time.perf_counter() - t0, "nfev": int(sol.nfev)})
+
+
+# ------------------------------------------------------------------------------- references and states
+
+
+@dataclass(frozen=True)
+class SineReference:
+    """q_d,i(t) = c_i + a_i (1 - cos(w_i t)): smooth, with every derivative in closed form; at rest at t = 0."""
+
+    c: tuple[float, ...]
+    a: tuple[float, ...]
+    w: tuple[float, ...]
+
+    def derivatives(self, t: float, order: int = 4) -> np.ndarray:
+        """(len(c), order + 1): q_d and its derivatives up to `order`, per joint."""
+        out = np.empty((len(self.c), order + 1))
+        for i, (c, a, w) in enumerate(zip(self.c, self.a, self.w)):
+            out[i, 0] = c + a * (1.0 - math.cos(w * t))
+            for k in range(1, order + 1):
+                # d^k/dt^k of -a cos(w t) = -a w^k cos(w t + k pi / 2)
+                out[i, k] = -a * w**k * math.cos(w * t + k * math.pi / 2)
+        return out
+
+
+def poles_to_gains(poles) -> tuple[float, ...]:
+    """Gains (k_0, ..., k_{r-1}) of s^r + k_{r-1} s^{r-1} + ... + k_0 with the given real poles."""
+    coeffs = np.poly(poles)  # leading 1, then k_{r-1}, ..., k_0
+    return tuple(float(c) for c in coeffs[:0:-1])
+
+
+def matched_state(f, z_target: np.ndarray, guess=None, iterations: int = 8) -> np.ndarray:
+    """A state whose linearizing coordinates equal z_target (q, dq fixed, motor variables by Newton on the
+    generated linearizing_coordinates with a finite-difference Jacobian; z is affine in them for elastic joints)."""
+    mod = f.module
+    n, npos = mod.LINKS, len(mod.STATE) // 2
+    z_target = np.asarray(z_target, dtype=float)
+    names = mod.COORDINATES
+    x = np.zeros(len(mod.STATE)) if guess is None else np.array(guess, dtype=float)
+    for i in range(n):
+        x[i] = z_target[names.index(f"q_{i + 1}")]
+        x[npos + i] = z_target[names.index(f"dq_{i + 1}")]
+    free = [k for k in range(len(x)) if not (k < n or npos <= k < npos + n)]
+    rows = [k for k, nm in enumerate(names) if not (nm.startswith("q_") or nm.startswith("dq_"))]
+    for _ in range(iterations):
+        r = f.linearizing_coordinates(x)[rows] - z_target[rows]
+        if np.abs(r).max() <= 1e-14 * max(1.0, np.abs(z_target).max()):
+            break
+        J = np.empty((len(rows), len(free)))
+        for j, k in enumerate(free):
+            h = 1e-6 * max(1.0, abs(x[k]))
+            xp = x.copy()
+            xp[k] += h
+            J[:, j] = (f.linearizing_coordinates(xp)[rows] - z_target[rows] - r) / h
+        x[free] -= np.linalg.solve(J, r)
+    return x
+
+
+def static_equilibrium(f, q, p=None) -> np.ndarray:
+    """Elastic arm at rest at q: the transmissions carry gravity, theta = q + K^-1 g(q)."""
+    mod = f.module
+    n = mod.LINKS
+    x = np.zeros(len(mod.STATE))
+    x[:n] = q
+    pv = f.parameters.vector(p)
+    K = np.array([pv[list(mod.PARAMS).index(f"K_{i}")] for i in range(1, n + 1)])
+    x[n: 2 * n] = np.asarray(q) + f.gravity_torque(x, p=p) / K
+    return x
+
+
+# ------------------------------------------------------------------------------------------- scenarios
+
+
+def fbl_tracking(f, reference: SineReference, poles=(-5.0, -5.0, -5.0, -5.0), t_final: float = 4.0,
+                 x0=None, n_out: int = 401) -> ArmRun:
+    """fbl_tracking per joint (q^[4] = v, 6.15) against reference; x0 default: matched to the reference at 0."""
+    mod = f.module
+    n = mod.LINKS
+    k = poles_to_gains(poles)
+    gains = np.tile(k, n)
+
+    def ref_row(t):
+        return reference.derivatives(t, 4).reshape(-1)  # (q_d_1, dq_d_1, ..., ddddq_d_1, q_d_2, ...)
+
+    if x0 is None:
+        x0 = matched_state(f, reference.derivatives(0.0, 3).reshape(-1))
+    run = _run(f, t_final, x0, lambda t, x: f.fbl_tracking(x, ref_row(t), gains), n_out=n_out)
+    qd = np.array([reference.derivatives(t, 0)[:, 0] for t in run.time])
+    run.signals["q_d"] = qd
+    run.signals["error"] = run.states[:, :n] - qd
+    run.info["max_error"] = float(np.abs(run.signals["error"]).max())
+    return run
+
+
+def arm2_elastic_tracking() -> ArmRun:
+    """2-link elastic arm, matched initial state, q_d,i = c_i + a_i (1 - cos w_i t), poles (-5, -5, -5, -5)."""
+    f = generated.load("arm2_elastic")
+    return fbl_tracking(f, SineReference((0.3, -0.2), (0.4, 0.3), (1.5, 2.0)))
+
+
+def gravity_twin(f, x0, u0, t_final: float = 5.0, n_out: int = 501) -> dict[str, ArmRun]:
+    """The loaded arm under gravity_cancellation(x, u0(t)) and its twin (g0 = 0) from x0's gravity-free state
+    driven by u0(t): q(t) must equal q0(t)."""
+    x0 = np.asarray(x0, dtype=float)
+    twin0, _ = f.gravity_free_state(x0)
+    loaded = _run(f, t_final, x0, lambda t, x: f.gravity_cancellation(x, u0(t))[0], n_out=n_out)
+    twin = _run(f, t_final, twin0, lambda t, x: u0(t), p={"g0": 0.0}, n_out=n_out)
+    n = f.module.LINKS
+    loaded.info["max_joint_error"] = float(np.abs(loaded.states[:, :n] - twin.states[:, :n]).max())
+    return {"cancellation": loaded, "gravity_free": twin}
+
+
+def arm3_gravity_twin() -> dict[str, ArmRun]:
+    """3-link elastic arm from rest at a static equilibrium q = (0.3, -0.2, 0.1) under gravity cancellation with
+    u0_i = 5e-3 sin(pi i t / 2) N m [A], against the gravity-free twin."""
+    f = generated.load("arm3_elastic")
+    x0 = static_equilibrium(f, [0.3, -0.2, 0.1])
+    return gravity_twin(f, x0, lambda t: 5e-3 * np.sin(np.pi * np.arange(1, 4) * t / 2))
+
+
+def pd_regulation(f, x0, q_d, K_P, K_D, t_final: float, p=None, n_out: int = 1001) -> ArmRun:
+    """pd_regulator (7.65-7.67) per joint; records V (Sect. 7.7) along the run."""
+    n = f.module.LINKS
+    pd = np.concatenate([np.broadcast_to(q_d, (n,)), np.broadcast_to(K_P, (n,)), np.broadcast_to(K_D, (n,))])
+    pv = f.param_vector(p)
+    run = _run(f, t_final, x0, lambda t, x: f.pd_regulator(x, pd, p=pv), p=pv, n_out=n_out, rtol=1e-11, atol=1e-11)
+    run.signals["V"] = np.array([f.lyapunov(x, pd, p=pv) for x in run.states])
+    run.info["final_error"] = float(np.abs(run.states[-1, :n] - pd[:n]).max())
+    return run
+
+
+NO_DAMPING = {"D_q_1": 0.0, "D_q_2": 0.0, "D_theta_1": 0.0, "D_theta_2": 0.0}
+
+
+def arm2_pd_regulation() -> dict[str, ArmRun]:
+    """2-link elastic arm, K = 0.1 N m/rad per joint, below the largest gravity gradient (about 0.98 N m/rad at
+    rest), D = 0, q_d = (pi/2, -pi/4), K_P = 0.5, K_D = 0.5 [A], from three initial states, 120 s."""
+    f = generated.load("arm2_elastic")
+    runs = {}
+    for k, q in enumerate(([0.0, 0.0], [1.0, 0.5], [-0.5, 1.0])):
+        x0 = static_equilibrium(f, q, p=NO_DAMPING)
+        runs[f"start{k}"] = pd_regulation(f, x0, [math.pi / 2, -math.pi / 4], 0.5, 0.5, 120.0, p=NO_DAMPING)
+    return runs
+
+
+def residual_run(f, x0, control, tau_ext, K_I: float, t_final: float, n_out: int = 1001) -> ArmRun:
+    """Continuous momentum residual (8.9-8.10) alongside the arm: rho' = beta(x, u) + r, r = K_I (p(x) - rho),
+    r(0) = 0; also the first-order filter y' = K_I (tau_ext - y) that r must reproduce."""
+    n = f.module.LINKS
+    nx = len(f.module.STATE)
+
+    def rhs(t, y):
+        x, rho, filt = y[:nx], y[nx: nx + n], y[nx + n:]
+        u = control(t, x)
+        te = np.asarray(tau_ext(t, x), dtype=float)
+        r = K_I * (f.momentum(x) - rho)
+        return np.concatenate([f.dynamics(x, u, tau_ext=te), f.momentum_rate(x, u) + r, K_I * (te - filt)])
+
+    y0 = np.concatenate([x0, f.momentum(x0), np.zeros(n)])
+    sol = integrate(rhs, t_final, y0, n_out, rtol=1e-11, atol=1e-11, max_step=0.01)
+    X = sol.y[:nx].T
+    r = K_I * (np.array([f.momentum(x) for x in X]) - sol.y[nx: nx + n].T)
+    run = ArmRun(sol.t, X, np.array([control(t, x) for t, x in zip(sol.t, X)]))
+    run.signals.update(residual=r, filtered=sol.y[nx + n:].T,
+                       tau_ext=np.array([tau_ext(t, x) for t, x in zip(sol.t, X)]))
+    return run
+
+
+STIFF_JOINTS = {"K_1": 2.0, "K_2": 2.0}
+
+
+def arm2_collision(react: bool = True, K_I: float = 50.0, threshold: float = 0.02, t_final: float = 8.0) -> ArmRun:
+    """PD-regulated 2-link arm with stiffer joints (K = 2 N m/rad [A]) moving to q_d = (0.6, 0.9) hits a compliant
+    obstacle at q_2 = 0.5 rad with link 2: contact torque -k (q_2 - 0.5) - c dq_2 on joint 2 while q_2 > 0.5
+    [A: k = 2 N m/rad, c = 0.2 N m s/rad]. The residual (K_I = 50 /s) detects |r_2| > 0.02 N m; the reaction
+    retracts joint 2's set-point to 0.2 rad, away from the obstacle."""
+    f = generated.load("arm2_elastic")
+    pv = f.param_vector(STIFF_JOINTS)
+    wall, k_c, c_c = 0.5, 2.0, 0.2
+    q_d = np.array([0.6, 0.9])
+    state = {"q_d": q_d.copy(), "t_detect": None}
+    K_P, K_D = 2.0, 1.0
+    nx = len(f.module.STATE)
+
+    def contact(t, x):
+        pen = x[1] - wall
+        return np.array([0.0, -(k_c * pen + c_c * x[nx // 2 + 1]) if pen > 0 else 0.0])
+
+    def control(t, x):
+        return f.pd_regulator(x, np.concatenate([state["q_d"], [K_P] * 2, [K_D] * 2]), p=pv)
+
+    def rhs(t, yy):
+        x, rho = yy[:nx], yy[nx:]
+        u = control(t, x)
+        return np.concatenate([f.dynamics(x, u, p=pv, tau_ext=contact(t, x)),
+                               f.momentum_rate(x, u, p=pv) + K_I * (f.momentum(x, p=pv) - rho)])
+
+    x0 = static_equilibrium(f, [0.0, 0.0], p=STIFF_JOINTS)
+    dt = 1e-3  # the reaction is checked once per millisecond; the residual runs in continuous time
+    y, t = np.concatenate([x0, f.momentum(x0, p=pv)]), 0.0
+    T, X, R, E = [0.0], [x0], [np.zeros(2)], [np.zeros(2)]
+    while t < t_final - 1e-12:
+        sol = solve_ivp(rhs, (t, t + dt), y, method="DOP853", rtol=1e-10, atol=1e-10)
+        y, t = sol.y[:, -1], t + dt
+        x = y[:nx]
+        r = K_I * (f.momentum(x, p=pv) - y[nx:])
+        T.append(t)
+        X.append(x)
+        R.append(r)
+        E.append(contact(t, x))
+        if react and state["t_detect"] is None and abs(r[1]) > threshold:
+            state["t_detect"] = t
+            state["q_d"] = np.array([q_d[0], 0.2])
+    X = np.array(X)
+    run = ArmRun(np.array(T), X, np.array([control(0, x) for x in X]),
+                 {"residual": np.array(R), "tau_ext": np.array(E)})
+    touching = run.time[np.abs(run.signals["tau_ext"][:, 1]) > 0]
+    run.info.update(t_contact=float(touching[0]) if touching.size else None, t_detect=state["t_detect"],
+                    t_last_contact=float(touching[-1]) if touching.size else None, final_q=X[-1, :2].tolist(),
+                    max_penetration=float(max(0.0, (X[:, 1] - wall).max())))
+    return run
+
+
+SCENARIOS = {fn.__name__: fn for fn in (arm2_elastic_tracking, arm3_gravity_twin, arm2_pd_regulation, arm2_collision)}
+
+
+def _save(name: str, result, out_dir) -> list[str]:
+    """One CSV per run: time, states, inputs, then the named signals."""
+    from pathlib import Path
+
+    out = Path(out_dir) / name
+    out.mkdir(parents=True, exist_ok=True)
+    runs = result if isinstance(result, dict) else {"run": result}
+    written = []
+    for key, r in runs.items():
+        cols = [r.time[:, None], r.states, r.inputs] + [np.reshape(v, (len(r.time), -1)) for v in r.signals.values()]
+        path = out / f"{key}.csv"
+        np.savetxt(path, np.hstack(cols), delimiter=",", header="time,states...,inputs...," + ",".join(r.signals),
+                   comments="")
+        written.append(str(path))
+    return written
+
+
+def main(argv=None) -> int:
+    """python -m runtime.arm_scenarios [list | run NAME ... [--out DIR]]: runs print their info and write CSVs."""
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m runtime.arm_scenarios")
+    ap.add_argument("command", choices=("list", "run"))
+    ap.add_argument("names", nargs="*")
+    ap.add_argument("--out", default="out")
+    args = ap.parse_args(argv)
+    if args.command == "list":
+        for name, fn in SCENARIOS.items():
+            print(f"{name:24} {' '.join(fn.__doc__.split())}")
+        return 0
+    unknown = [n for n in args.names if n not in SCENARIOS]
+    if unknown:
+        print(f"unknown arm scenario(s) {', '.join(unknown)}; scenarios: {', '.join(SCENARIOS)}")
+        return 2
+    for name in args.names or SCENARIOS:
+        result = SCENARIOS[name]()
+        runs = result if isinstance(result, dict) else {"run": result}
+        for key, r in runs.items():
+            print(f"{name}/{key}: {r.info}")
+        print("  wrote", ", ".join(_save(name, result, args.out)))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,361 @@
+"""Planar N-link revolute arms in a vertical plane, each joint driven by a compliant actuator (3.5, 3.12, 3.15).
+
+Link i has mass m_i, length l_i, centre-of-mass distance d_i from its joint and inertia I_i about its centre
+of mass. q_i is the relative joint angle; q = 0 hangs straight down, as for the 1-dof models. Reduced model
+(Spong's assumption): the rotors' kinetic energy is only their own spinning, so the motors add B_j to their
+own equations and nothing to M(q):
+
+    M(q) q'' + C(q, dq) dq + g(q) + D_q dq + tau_e = tau_ext               (3.5, 3.12, 3.15)
+    motor equations of each joint's actuator, unchanged (3.6, 3.8, 3.13)
+
+Each joint is a 1-dof model (saft, antagonistic or serial; symbolic.models): its transmission, motors,
+motor parameters and link friction D_q are used, renamed with the joint index (theta -> theta_1, K -> K_1);
+its own link parameters (M, m, d, g0) are not. M(q) comes from the kinetic energy (Lagrange) in closed
+form, C from the Christoffel symbols of M, so that dM/dt - 2C is skew-symmetric, and g = dU_g/dq.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Mapping, Sequence
+
+import sympy as sp
+
+from .base import Model, ModelDefinitionError, Parameter
+
+LINK_FIELDS = {
+    "m": ("kg", "link mass"),
+    "l": ("m", "link length (joint to joint)"),
+    "d": ("m", "distance of the centre of mass from the joint"),
+    "I": ("kg m^2", "inertia about the centre of mass"),
+}
+JOINT_LINK_PARAMS = ("M", "m", "d", "g0")  # the 1-dof model's own link: replaced by the arm's
+
+
+@dataclass
+class Arm(Model):
+    """A Model whose link accelerations are implicit: M(q) ddq = link_rhs (never inverted symbolically).
+
+    `f` holds the symbols ddq_i in the link-acceleration rows; the generated code obtains them from a linear
+    solve with M. The Model fields outputs, stiffness (Matrix of the joint stiffnesses), flexibility (link
+    torque per joint) follow the 1-dof conventions per joint.
+    """
+
+    links: int = 1
+    joint_kinds: tuple[str, ...] = ()  # typology of each joint's actuator
+    q: tuple[sp.Symbol, ...] = ()
+    dq: tuple[sp.Symbol, ...] = ()
+    ddq: tuple[sp.Symbol, ...] = ()
+    motor_positions: tuple[tuple[sp.Symbol, ...], ...] = ()  # per joint
+    motor_rates: tuple[tuple[sp.Symbol, ...], ...] = ()
+    joint_inputs: tuple[tuple[sp.Symbol, ...], ...] = ()
+    mass_matrix: sp.Matrix = field(default_factory=lambda: sp.zeros(1, 1))
+    coriolis: sp.Matrix = field(default_factory=lambda: sp.zeros(1, 1))
+    gravity_vector: sp.Matrix = field(default_factory=lambda: sp.zeros(1, 1))
+    link_friction: sp.Matrix = field(default_factory=lambda: sp.zeros(1, 1))  # diagonal D_q
+    link_torque: sp.Matrix = field(default_factory=lambda: sp.zeros(1, 1))  # tau_e per joint, on the link
+    motor_accel: sp.Matrix = field(default_factory=lambda: sp.zeros(1, 1))  # motor rows of x', with u
+    motor_inertia: tuple[tuple[sp.Expr, ...], ...] = ()  # B of each motor, per joint
+    coupled_motors: tuple[tuple[bool, ...], ...] = ()  # motors the transmission couples to the link (8.9)
+    joint_stiffness: tuple[sp.Expr, ...] = ()
+    joint_outputs: tuple[tuple[tuple[str, sp.Expr], ...], ...] = ()
+    joint_inverse: tuple[sp.Expr | None, ...] = ()  # SAFT: phi = tau_e^-1(TAU), renamed per joint
+    tau_ext_vector: tuple[sp.Symbol, ...] = ()
+    motor_kinetic: sp.Expr = sp.S.Zero
+    elastic_potential: sp.Expr | None = None
+    gravity_potential: sp.Expr = sp.S.Zero
+
+    def link_rhs(self, with_gravity: bool = True) -> sp.Matrix:
+        """tau_ext - C dq - g - D_q dq - tau_e: the right-hand side of M(q) ddq = ... (3.5, 3.12)."""
+        dq = sp.Matrix(self.dq)
+        g = self.gravity_vector if with_gravity else sp.zeros(self.links, 1)
+        return sp.Matrix(self.tau_ext_vector) - self.coriolis * dq - g - self.link_friction * dq - self.link_torque
+
+
+def _link_value(arm: str, i: int, fields: Mapping, key: str) -> Parameter:
+    unit, what = LINK_FIELDS[key]
+    name = f"{key}_{i}"
+    if key not in fields:
+        raise ModelDefinitionError(
+            f"arm {arm!r}: link {i} is missing {key!r} ({what} [{unit}]); give every link the fields "
+            f"{', '.join(LINK_FIELDS)}, e.g. {{'m': 1.0, 'l': 0.5, 'd': 0.25, 'I': 0.02}}"
+        )
+    v = fields[key]
+    p = v if isinstance(v, Parameter) else Parameter(name, float(v), unit, "U", what)
+    p = Parameter(name, float(p.value), p.unit or unit, p.tag, p.note or what)
+    if not math.isfinite(p.value):
+        raise ModelDefinitionError(f"arm {arm!r}: link {i} field {key!r} = {p.value} is not finite")
+    return p
+
+
+def _check_link(arm: str, i: int, n: int, P: dict[str, Parameter]) -> None:
+    m, l_, d, inertia = (P[k].value for k in ("m", "l", "d", "I"))
+    if not m > 0:
+        raise ModelDefinitionError(f"arm {arm!r}: link {i} field 'm' (mass) must be > 0 kg, got {m}")
+    if inertia < 0:
+        raise ModelDefinitionError(f"arm {arm!r}: link {i} field 'I' (inertia about the centre of mass) must be "
+                                   f">= 0 kg m^2, got {inertia}")
+    if d < 0:
+        raise ModelDefinitionError(f"arm {arm!r}: link {i} field 'd' (centre-of-mass distance) must be >= 0 m, "
+                                   f"got {d}")
+    if i < n and not l_ > 0:
+        raise ModelDefinitionError(f"arm {arm!r}: link {i} field 'l' (length) must be > 0 m: it carries joint "
+                                   f"{i + 1}; got {l_}")
+    if l_ < 0:
+        raise ModelDefinitionError(f"arm {arm!r}: link {i} field 'l' (length) must be >= 0 m, got {l_}")
+    if not inertia + m * d**2 > 0:
+        raise ModelDefinitionError(f"arm {arm!r}: link {i} has no inertia about its joint (I + m d^2 = 0): M(q) "
+                                   f"would be singular; give 'I' > 0 or 'd' > 0")
+
+
+def kinematic_terms(n: int, q, m, l_, d, inertia, g0) -> tuple[sp.Matrix, sp.Matrix, sp.Expr]:
+    """M(q), g(q), U_g(q) of the planar chain, in closed form.
+
+    With absolute angles a_k = q_1 + ... + q_k, the centre of mass of link k is
+    sum_{j<k} l_j e(a_j) + d_k e(a_k), e(a) = (sin a, -cos a). Its velocity has the lever L_kj = l_j (j < k),
+    d_k (j = k) on da_j, so in absolute rates M_a[j, r] = sum_k m_k L_kj L_kr cos(a_j - a_r) + I_j delta_jr,
+    and M = S^T M_a S with S the lower-triangular ones (da = S dq). U_g = -g0 sum_k m_k sum_j L_kj cos a_j.
+    """
+    def lever(k, j):
+        return l_[j] if j < k else (d[k] if j == k else sp.S.Zero)
+
+    def rel(j, r):  # a_j - a_r as a sum of joint angles
+        lo, hi = min(j, r), max(j, r)
+        return sp.Add(*q[lo + 1: hi + 1]) * (1 if j >= r else -1)
+
+    Ma = sp.zeros(n, n)
+    for j in range(n):
+        for r in range(n):
+            coeff = sp.Add(*[m[k] * lever(k, j) * lever(k, r) for k in range(max(j, r), n)])
+            Ma[j, r] = coeff * (sp.cos(rel(j, r)) if j != r else 1) + (inertia[j] if j == r else 0)
+    M = sp.zeros(n, n)
+    for i in range(n):
+        for k in range(n):
+            M[i, k] = sp.Add(*[Ma[j, r] for j in range(i, n) for r in range(k, n)])
+    a = [sp.Add(*q[: k + 1]) for k in range(n)]
+    Ug = -g0 * sp.Add(*[m[k] * lever(k, j) * sp.cos(a[j]) for k in range(n) for j in range(k + 1)])
+    ga = [g0 * sp.Add(*[m[k] * lever(k, j) for k in range(j, n)]) * sp.sin(a[j]) for j in range(n)]
+    g = sp.Matrix([sp.Add(*ga[i:]) for i in range(n)])  # g = S^T dU/da
+    return M, g, Ug
+
+
+def christoffel(M: sp.Matrix, q, dq) -> sp.Matrix:
+    """C[i, j] = sum_k 1/2 (dM_ij/dq_k + dM_ik/dq_j - dM_jk/dq_i) dq_k: dM/dt - 2C is skew-symmetric."""
+    n = M.shape[0]
+    dM = [M.diff(qk) for qk in q]
+    C = sp.zeros(n, n)
+    for i in range(n):
+        for j in range(n):
+            C[i, j] = sp.Add(*[(dM[k][i, j] + dM[j][i, k] - dM[i][j, k]) * dq[k] for k in range(n)]) / 2
+    return C
+
+
+def _rename(joint: Model, i: int) -> dict[sp.Symbol, sp.Symbol]:
+    sub = {}
+    q, dq = joint.state[0], joint.state[len(joint.state) // 2]
+    sub[q], sub[dq] = sp.Symbol(f"q_{i}"), sp.Symbol(f"dq_{i}")
+    for s in (*joint.state, *joint.inputs):
+        if s not in sub:
+            sub[s] = sp.Symbol(f"{s.name}_{i}")
+    for p in joint.params:
+        if p.name not in JOINT_LINK_PARAMS:
+            sub[sp.Symbol(p.name)] = sp.Symbol(f"{p.name}_{i}")
+    return sub
+
+
+def arm(
+    name: str,
+    *,
+    links: Sequence[Mapping[str, Parameter | float]],
+    joints: Sequence[Model],
+    g0: Parameter | float = 9.81,
+    description: str = "",
+    q_range: tuple[float, float] = (-1.5, 1.5),
+) -> Arm:
+    """An N-link planar arm; links[i] = {'m', 'l', 'd', 'I'} (Parameter or float, SI); joints[i]: the 1-dof
+    actuator model driving joint i (saft, antagonistic or serial)."""
+    n = len(links)
+    if n < 1:
+        raise ModelDefinitionError(f"arm {name!r}: needs at least one link, got none")
+    if len(joints) != n:
+        raise ModelDefinitionError(f"arm {name!r}: {n} links but {len(joints)} joints; give one actuator model "
+                                   f"per joint (e.g. joints=[saft_elastic()] * {n})")
+    params: list[Parameter] = []
+    link_syms = {k: [] for k in LINK_FIELDS}
+    for i, fields in enumerate(links, 1):
+        if not isinstance(fields, Mapping):
+            raise ModelDefinitionError(f"arm {name!r}: link {i} must be a mapping with fields "
+                                       f"{', '.join(LINK_FIELDS)}, got {fields!r}")
+        unknown = sorted(set(fields) - set(LINK_FIELDS))
+        if unknown:
+            raise ModelDefinitionError(f"arm {name!r}: link {i} has unknown fields {unknown}; the fields are "
+                                       f"{', '.join(LINK_FIELDS)}")
+        P = {k: _link_value(name, i, fields, k) for k in LINK_FIELDS}
+        _check_link(name, i, n, P)
+        params += P.values()
+        for k in LINK_FIELDS:
+            link_syms[k].append(sp.Symbol(f"{k}_{i}"))
+    g0p = g0 if isinstance(g0, Parameter) else Parameter("g0", float(g0), "m/s^2", "T", "gravity acceleration")
+    params.append(Parameter("g0", g0p.value, "m/s^2", g0p.tag, g0p.note or "gravity acceleration; 0: gravity-free"))
+
+    q = tuple(sp.Symbol(f"q_{i}") for i in range(1, n + 1))
+    dq = tuple(sp.Symbol(f"dq_{i}") for i in range(1, n + 1))
+    ddq = tuple(sp.Symbol(f"ddq_{i}") for i in range(1, n + 1))
+    M, g, Ug = kinematic_terms(n, q, link_syms["m"], link_syms["l"], link_syms["d"], link_syms["I"],
+                                  sp.Symbol("g0"))
+    C = christoffel(M, q, dq)
+
+    pos, vel, ins, kinds, B, coupled, sig, outs, inv, accel, flex = [], [], [], [], [], [], [], [], [], [], []
+    D_q = sp.zeros(n, n)
+    tau_e = sp.zeros(n, 1)
+    motor_T, U_e, domain, deflections, limits = sp.S.Zero, sp.S.Zero, {}, {}, []
+    for i, joint in enumerate(joints, 1):
+        if not isinstance(joint, Model) or isinstance(joint, Arm):
+            raise ModelDefinitionError(f"arm {name!r}: joint {i} must be a 1-dof model (saft(...), "
+                                       f"antagonistic(...), serial(...)), got {joint!r}")
+        sub = _rename(joint, i)
+        k = len(joint.state) // 2
+        jpos = tuple(sub[s] for s in joint.state[1:k])
+        jvel = tuple(sub[s] for s in joint.state[k + 1:])
+        pos.append(jpos)
+        vel.append(jvel)
+        ins.append(tuple(sub[s] for s in joint.inputs))
+        kinds.append(joint.typology)
+        for p in joint.params:
+            if p.name not in JOINT_LINK_PARAMS:
+                params.append(Parameter(f"{p.name}_{i}", p.value, p.unit, p.tag, f"joint {i}: {p.note}"))
+        D_q[i - 1, i - 1] = sub[sp.Symbol("D_q")]
+        link_tau = sp.Add(*[e for nm, e in joint.flexibility if nm.startswith("tau_e")])
+        tau_e[i - 1] = link_tau.xreplace(sub)
+        flex.append((f"tau_e_{i}", tau_e[i - 1]))
+        rows = joint.f + joint.G * sp.Matrix(joint.inputs)
+        accel += [rows[j].xreplace(sub) for j in range(k + 1, 2 * k)]
+        B.append(tuple(1 / joint.G[j, c].xreplace(sub) for j in range(k + 1, 2 * k)
+                       for c in range(joint.G.shape[1]) if joint.G[j, c] != 0))
+        coupled.append(tuple(s.name in joint.deflections.values() for s in joint.state[1:k]))
+        sig.append(joint.stiffness.xreplace(sub))
+        outs.append(tuple((f"{o}_{i}", h.xreplace(sub)) for o, h in joint.outputs))
+        inv.append(None if joint.inverse_deflection is None else joint.inverse_deflection.xreplace(sub))
+        Mlink = sp.Symbol("M")
+        motor_T += (joint.kinetic - Mlink * joint.state[k] ** 2 / 2).expand().xreplace(sub)
+        if U_e is not None and joint.potential is not None:
+            U_e += joint.potential.xreplace({sp.Symbol("m"): 0}).xreplace(sub)
+        else:
+            U_e = None
+        for key, rng in joint.domain.items():
+            if key in ("q", "dq"):
+                continue
+            domain[f"{key}_{i}"] = rng
+        for phi, motor in joint.deflections.items():
+            deflections[f"{phi}_{i}"] = (f"{motor}_{i}", f"q_{i}")
+        limits += [(f"joint {i}: {text}", e.xreplace(sub)) for text, e in joint.limits]
+    for i in range(1, n + 1):
+        domain[f"q_{i}"] = q_range
+        domain[f"dq_{i}"] = (-1.0, 1.0)
+    flat_pos = tuple(s for p in pos for s in p)
+    flat_vel = tuple(s for v in vel for s in v)
+    state = (*q, *flat_pos, *dq, *flat_vel)
+    inputs = tuple(s for u in ins for s in u)
+    G = sp.Matrix([[sp.diff(a, u) for u in inputs] for a in accel])
+    drift_motor = sp.Matrix(accel).xreplace({u: 0 for u in inputs})
+    f = sp.Matrix([*dq, *flat_vel, *ddq, *drift_motor])
+    G_full = sp.zeros(len(state), len(inputs))
+    G_full[len(state) - len(flat_vel):, :] = G
+    tau_ext = tuple(sp.Symbol(f"tau_ext_{i}") for i in range(1, n + 1))
+    kinetic = (sp.Matrix([dq]) * M * sp.Matrix(dq))[0, 0] / 2 + motor_T
+    potential = None if U_e is None else U_e + Ug
+    outputs = tuple(o for jo in outs for o in jo if o[0].startswith("q_")) + \
+        tuple(o for jo in outs for o in jo if not o[0].startswith("q_"))
+    nominal = tuple(float(v) for v in _nominal_state(joints, n))
+    return Arm(
+        name=name,
+        typology="arm",
+        description=description or f"{n}-link planar arm {name}",
+        state=state,
+        inputs=inputs,
+        params=tuple(params),
+        f=f,
+        G=G_full,
+        e_ext=sp.zeros(len(state), 1),
+        outputs=outputs,
+        stiffness=sp.Matrix(sig),
+        flexibility=tuple(flex),
+        kinetic=kinetic,
+        potential=potential,
+        nominal_state=nominal,
+        domain=domain,
+        deflections=deflections,
+        limits=tuple(limits),
+        gravity=sp.S.Zero,
+        links=n,
+        joint_kinds=tuple(kinds),
+        q=q, dq=dq, ddq=ddq,
+        motor_positions=tuple(pos), motor_rates=tuple(vel), joint_inputs=tuple(ins),
+        mass_matrix=M, coriolis=C, gravity_vector=g, link_friction=D_q, link_torque=tau_e,
+        motor_accel=sp.Matrix(accel), motor_inertia=tuple(B), coupled_motors=tuple(coupled),
+        joint_stiffness=tuple(sig), joint_outputs=tuple(outs), joint_inverse=tuple(inv),
+        tau_ext_vector=tau_ext, motor_kinetic=motor_T, elastic_potential=U_e, gravity_potential=Ug,
+    )
+
+
+def _nominal_state(joints: Sequence[Model], n: int) -> list[float]:
+    """Each joint's own nominal motor positions (pre-loads), links at rest hanging down."""
+    pos, vel = [], []
+    for j in joints:
+        k = len(j.state) // 2
+        pos += list(j.nominal_state[1:k])
+        vel += list(j.nominal_state[k + 1:])
+    return [0.0] * n + pos + [0.0] * n + vel
+
+
+def _link(m: float, l_: float, d: float, inertia: float, what: str) -> dict[str, Parameter]:
+    """Assumed link data [A]: the thesis simulates arms without printing their links."""
+    return {
+        "m": Parameter("m", m, "kg", "A", f"{what}: assumed, the thesis gives no multi-dof link data"),
+        "l": Parameter("l", l_, "m", "A", f"{what}: assumed"),
+        "d": Parameter("d", d, "m", "A", f"{what}: assumed, centre of mass at mid-length"),
+        "I": Parameter("I", inertia, "kg m^2", "A", f"{what}: assumed, uniform rod m l^2 / 12"),
+    }
+
+
+def _rods(n: int, m: float = 0.1, l_: float = 0.5) -> list[dict[str, Parameter]]:
+    """n uniform rods like the 1-dof SAFT link (0.1 kg, 0.5 m, M = m l^2 / 3 = 8.333e-3 kg m^2 about the joint)."""
+    return [_link(m, l_, l_ / 2, m * l_**2 / 12, f"link {i}") for i in range(1, n + 1)]
+
+
+def arm2_elastic() -> Arm:
+    """2-link arm, elastic joints (tau_e = K phi) with the SAFT motor data of thesis 7.5."""
+    from .saft import saft_elastic
+
+    return arm("arm2_elastic", links=_rods(2), joints=[saft_elastic()] * 2,
+               g0=Parameter("g0", 9.81, "m/s^2", "T", "gravity acceleration; 0: gravity-free twin"),
+               description="2-link planar arm with elastic joints (SAFT, tau_e = K phi), thesis 3.5-3.6")
+
+
+def arm3_elastic() -> Arm:
+    """3-link arm, elastic joints (tau_e = K phi) with the SAFT motor data of thesis 7.5."""
+    from .saft import saft_elastic
+
+    return arm("arm3_elastic", links=_rods(3), joints=[saft_elastic()] * 3,
+               g0=Parameter("g0", 9.81, "m/s^2", "T", "gravity acceleration; 0: gravity-free twin"),
+               description="3-link planar arm with elastic joints (SAFT, tau_e = K phi), thesis 3.5-3.6")
+
+
+def arm2_vsa2() -> Arm:
+    """2-link arm, each joint a VSA-II (thesis 4.1) with its link data replaced by the arm's."""
+    from .antagonistic import vsa2
+
+    # light links: the twin needs tau_e + g within what the four-bars carry at the nominal pre-load
+    links = [_link(m, 0.2, 0.1, m * 0.2**2 / 12, f"link {i}") for i, m in ((1, 0.1), (2, 0.05))]
+    return arm("arm2_vsa2", links=links, joints=[vsa2()] * 2,
+               g0=Parameter("g0", 9.81, "m/s^2", "T", "gravity acceleration; 0: gravity-free twin"),
+               description="2-link planar arm with VSA-II joints (antagonistic), thesis 3.12 and 4.6")
+
+
+def elastic_arm(n: int, name: str | None = None) -> Arm:
+    """n-link elastic arm of uniform rods (benchmarks: N = 1..6)."""
+    from .saft import saft_elastic
+
+    return arm(name or f"arm{n}_elastic", links=_rods(n), joints=[saft_elastic()] * n,
+               description=f"{n}-link planar arm with elastic joints (SAFT, tau_e = K phi)")

@@ -1,0 +1,157 @@
+"""Multi-dof arms: gravity cancellation vs the twin, Theorem 1 of 7.7, the residual (8.9-8.10), FBL tracking."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import sympy as sp
+
+import generated
+from runtime import arm_scenarios as sc
+from symbolic import models
+
+
+@pytest.fixture(scope="module")
+def arm2():
+    return generated.load("arm2_elastic")
+
+
+def test_gravity_cancelled_3link_arm_tracks_its_gravity_free_twin():
+    runs = sc.arm3_gravity_twin()
+    loaded, twin = runs["cancellation"], runs["gravity_free"]
+    err = np.abs(loaded.states[:, :3] - twin.states[:, :3]).max(axis=0)
+    assert np.all(err < 1e-6), err
+    assert np.abs(twin.states[:, :3] - twin.states[0, :3]).max() > 1e-2  # the twin did move
+    # without the law (u = u0 + g(q) only) the loaded arm leaves the twin: the test can fail
+    f = generated.load("arm3_elastic")
+    x0 = loaded.states[0]
+    static = sc._run(f, 5.0, x0, lambda t, x: 5e-3 * np.sin(np.pi * np.arange(1, 4) * t / 2) + f.gravity_torque(x),
+                     n_out=51)
+    assert np.abs(static.states[:, :3] - twin.states[::10, :3]).max() > 1e-2
+
+
+def _tau_g_760(a, x, p):
+    """(7.60) for elastic joints, independently of the generated law: tau_g = g + D_theta K^-1 g' + B K^-1 g''
+    with g'' = dg/dq M^-1 (K (theta - q) - c - g - D_q dq) + sum_i d/dq_i (dg/dq) dq dq_i."""
+    n = a.links
+    subs = {sp.Symbol(k): v for k, v in p.items()}
+    sym = [*a.q]
+    Jg = sp.lambdify(sym, a.gravity_vector.jacobian(a.q).xreplace(subs))
+    H = [sp.lambdify(sym, a.gravity_vector.jacobian(a.q).diff(qi).xreplace(subs)) for qi in a.q]
+    Mf = sp.lambdify(sym, a.mass_matrix.xreplace(subs))
+    cf = sp.lambdify([*a.q, *a.dq], (a.coriolis * sp.Matrix(a.dq)).xreplace(subs))
+    gf = sp.lambdify(sym, a.gravity_vector.xreplace(subs))
+    q, th, dq = x[:n], x[n:2 * n], x[2 * n:3 * n]
+    K = np.array([p[f"K_{i}"] for i in range(1, n + 1)])
+    B = np.array([p[f"B_{i}"] for i in range(1, n + 1)])
+    Dth = np.array([p[f"D_theta_{i}"] for i in range(1, n + 1)])
+    Dq = np.array([p[f"D_q_{i}"] for i in range(1, n + 1)])
+    g = np.ravel(gf(*q))
+    ddq = np.linalg.solve(np.array(Mf(*q), float), K * (th - q) - np.ravel(cf(*q, *dq)) - g - Dq * dq)
+    J = np.array(Jg(*q), float)
+    gdd = J @ ddq + sum(np.array(H[i](*q), float) @ dq * dq[i] for i in range(n))
+    return g + Dth / K * (J @ dq) + B / K * gdd
+
+
+@pytest.mark.parametrize("name", ["arm2_elastic", "arm3_elastic"])
+def test_cancellation_law_equals_760_for_elastic_arms(name):
+    f = generated.load(name)
+    a = models.get(name)
+    rng = np.random.default_rng(2)
+    for x in f.module.sample_states(5, seed=8):
+        u0 = rng.uniform(-0.1, 0.1, a.links)
+        u, _, info = f.gravity_cancellation(x, u0)
+        assert info["iterations"] == 0  # closed form theta0 = theta - K^-1 g(q)
+        ref = u0 + _tau_g_760(a, x, f.module.PARAMS)
+        assert np.allclose(u, ref, rtol=1e-10, atol=1e-12), (u, ref)
+
+
+def test_theorem_1_pd_converges_with_stiffness_below_gravity_gradient(arm2):
+    """K = 0.1 N m/rad per joint, D = 0: from three initial states, V never increases and q -> q_d."""
+    q_d = np.array([math.pi / 2, -math.pi / 4])
+    K = arm2.module.PARAMS["K_1"]
+    # the largest gravity gradient at the set-point and at rest exceeds K (central differences of g(q))
+    for q, factor in ((q_d, 3), (np.zeros(2), 5)):
+        x = np.zeros(8)
+        x[:2] = q
+        grad = np.empty((2, 2))
+        for j in range(2):
+            h = np.zeros(8)
+            h[j] = 1e-6
+            grad[:, j] = (arm2.gravity_torque(x + h) - arm2.gravity_torque(x - h)) / 2e-6
+        assert np.linalg.eigvalsh((grad + grad.T) / 2).max() > factor * K
+    runs = sc.arm2_pd_regulation()
+    assert len(runs) == 3
+    for name, r in runs.items():
+        V = r.signals["V"]
+        assert np.diff(V).max() <= 1e-12 * V[0], name  # V non-increasing (D = 0)
+        assert V[-1] < 1e-6 * V[0], name
+        assert np.abs(r.states[-1, :2] - q_d).max() < 1e-3, name
+        assert np.abs(r.states[0, :2] - q_d).max() > 0.5, name  # it had somewhere to go
+
+
+def test_residual_recovers_tau_ext_on_the_hit_joint(arm2):
+    """tau_ext on joint 2 only (a smooth pulse); r_2 equals the first-order filter of it, r_1 stays ~0."""
+    pd = np.array([0.5, 0.3, 0.5, 0.5, 0.5, 0.5])
+    x0 = sc.static_equilibrium(arm2, [0.0, 0.0])
+
+    def pulse(t, x):
+        return np.array([0.0, 0.2 * math.sin(math.pi * (t - 1.0)) ** 2 if 1.0 <= t <= 2.0 else 0.0])
+
+    run = sc.residual_run(arm2, x0, lambda t, x: arm2.pd_regulator(x, pd), pulse, K_I=50.0, t_final=3.0)
+    r, y = run.signals["residual"], run.signals["filtered"]
+    assert np.abs(run.signals["tau_ext"][:, 1]).max() == pytest.approx(0.2, rel=1e-3)
+    assert np.abs(r[:, 1] - y[:, 1]).max() < 1e-6
+    assert np.abs(r[:, 0]).max() < 1e-6
+    assert np.abs(r[:, 1]).max() > 0.15  # the filter reached most of the pulse
+
+
+def test_momentum_rate_is_dp_dt_minus_tau_ext(arm2):
+    rng = np.random.default_rng(5)
+    for x in arm2.module.sample_states(5, seed=4):
+        u, ext = rng.uniform(-1, 1, 2), rng.uniform(-1, 1, 2)
+        dx = arm2.dynamics(x, u, tau_ext=ext)
+        h = 1e-5
+        dp = (arm2.momentum(x + h * dx) - arm2.momentum(x - h * dx)) / (2 * h)
+        assert np.allclose(dp, arm2.momentum_rate(x, u) + ext, rtol=1e-6, atol=1e-8)
+
+
+def test_fbl_2link_matched_tracks_to_1e8(arm2):
+    run = sc.arm2_elastic_tracking()
+    assert run.info["max_error"] < 1e-8
+    assert np.ptp(run.signals["q_d"], axis=0).min() > 0.5  # a real motion on both joints
+    # unmatched start: the error decays with the poles of (s + 5)^4
+    x0 = run.states[0].copy()
+    x0[0] += 0.05
+    off = sc.fbl_tracking(arm2, sc.SineReference((0.3, -0.2), (0.4, 0.3), (1.5, 2.0)), x0=x0)
+    e = np.abs(off.signals["error"][:, 0])
+    assert e[0] == pytest.approx(0.05) and e[-1] < 1e-4
+
+
+def test_vsa_arm_fbl_decouples_position_and_stiffness():
+    """arm2_vsa2: fbl(x, v) gives y^[r] = v, checked against the generated decoupling matrix and drift."""
+    f = generated.load("arm2_vsa2")
+    rng = np.random.default_rng(3)
+    for x in f.module.sample_states(10, seed=6):
+        v = rng.uniform(-1, 1, 4)
+        u = f.fbl(x, v)
+        b, A = f.drift(x), f.decoupling_matrix(x)
+        scale = np.abs(b) + np.abs(A) @ np.abs(u)  # the terms cancel down to v: compare at their size
+        assert np.all(np.abs(b + A @ u - v) <= 1e-12 * scale + 1e-12)
+        # stiffness rows: own joint's motors only (inputs tau1_1, tau2_1, tau1_2, tau2_2)
+        assert np.all(A[2, 2:] == 0) and np.all(A[3, :2] == 0) and np.all(A[2, :2] != 0)
+
+
+def test_collision_on_link_2_detected_and_reacted():
+    react = sc.arm2_collision(react=True, t_final=2.0)
+    passive = sc.arm2_collision(react=False, t_final=2.0)
+    assert react.info["t_contact"] is not None
+    assert react.info["t_detect"] - react.info["t_contact"] < 0.01
+    assert react.info["t_last_contact"] < 1.0  # contact lost after the reaction
+    assert passive.info["t_last_contact"] >= 2.0 - 1e-9  # without reaction the link stays pressed
+    assert react.info["max_penetration"] < 0.25 * passive.info["max_penetration"]
+    r, e = passive.signals["residual"], passive.signals["tau_ext"]
+    assert np.abs(r[:, 0]).max() < 1e-6  # the unhit joint
+    assert abs(r[-1, 1] - e[-1, 1]) < 1e-3  # steady contact: r = tau_ext

@@ -1,0 +1,132 @@
+"""N-link arm builder: M(q), C, g against an independent Lagrange derivation, their invariants, bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import sympy as sp
+
+from symbolic import models
+from symbolic.models import ModelDefinitionError
+from symbolic.models.arms import arm, elastic_arm
+
+ARMS = [models.arm2_elastic, models.arm3_elastic, models.arm2_vsa2, lambda: elastic_arm(5)]
+
+
+def _numeric(a, expr_matrix, rng, n=20):
+    """expr_matrix at n random (q, dq) with nominal parameters."""
+    syms = [*a.q, *a.dq]
+    subs = a.nominal
+    f = sp.lambdify(syms, sp.Matrix(expr_matrix).xreplace(subs), modules="numpy")
+    pts = [np.concatenate([rng.uniform(-3, 3, a.links), rng.uniform(-2, 2, a.links)]) for _ in range(n)]
+    return [np.array(f(*pt), dtype=float) for pt in pts]
+
+
+def _lagrange(a):
+    """Independent derivation: centre-of-mass positions -> T, U -> M = d2T/d dq2, c = dM/dt dq - dT/dq, g."""
+    n = a.links
+    q, dq = sp.Matrix(a.q), sp.Matrix(a.dq)
+    m, l_, d, inertia = ([sp.Symbol(f"{k}_{i}") for i in range(1, n + 1)] for k in "mldI")
+    g0 = sp.Symbol("g0")
+    T, U = sp.S.Zero, sp.S.Zero
+    angle, base = sp.S.Zero, sp.Matrix([0, 0])
+    for i in range(n):
+        angle = angle + q[i]
+        com = base + d[i] * sp.Matrix([sp.sin(angle), -sp.cos(angle)])
+        v = com.jacobian(q) * dq
+        w = sp.Matrix([[1] * (i + 1) + [0] * (n - i - 1)]) * dq
+        T += (m[i] * (v.T * v)[0] + inertia[i] * w[0] ** 2) / 2
+        U += m[i] * g0 * com[1]
+        base = base + l_[i] * sp.Matrix([sp.sin(angle), -sp.cos(angle)])
+    M = sp.hessian(T, list(dq))
+    Mdot = M.applyfunc(lambda e: sum(sp.diff(e, qi) * dqi for qi, dqi in zip(q, dq)))
+    c = Mdot * dq - sp.Matrix([sp.diff(T, qi) for qi in q])
+    return M, c, sp.Matrix([sp.diff(U, qi) for qi in q])
+
+
+@pytest.mark.parametrize("build", ARMS[:3], ids=["arm2_elastic", "arm3_elastic", "arm2_vsa2"])
+def test_mass_coriolis_gravity_match_an_independent_lagrange_derivation(build):
+    a = build()
+    M, c, g = _lagrange(a)
+    rng = np.random.default_rng(4)
+    for got, ref in [(a.mass_matrix, M), (a.coriolis * sp.Matrix(a.dq), c), (a.gravity_vector, g)]:
+        for x, y in zip(_numeric(a, got, rng), _numeric(a, ref, np.random.default_rng(4))):
+            assert np.allclose(x, y, rtol=1e-12, atol=1e-13)
+        rng = np.random.default_rng(4)
+
+
+@pytest.mark.parametrize("build", ARMS, ids=["arm2_elastic", "arm3_elastic", "arm2_vsa2", "arm5_elastic"])
+def test_mass_matrix_spd_and_mdot_minus_2c_skew(build):
+    a = build()
+    Mdot = a.mass_matrix.applyfunc(lambda e: sum(sp.diff(e, qi) * dqi for qi, dqi in zip(a.q, a.dq)))
+    rng = np.random.default_rng(9)
+    for M in _numeric(a, a.mass_matrix, rng):
+        assert np.allclose(M, M.T, rtol=0, atol=1e-15)
+        assert np.linalg.eigvalsh(M).min() > 1e-6
+    S = Mdot - 2 * a.coriolis
+    for s in _numeric(a, S, np.random.default_rng(10)):
+        assert np.abs(s).max() > 1e-6  # not trivially zero
+        assert np.allclose(s, -s.T, rtol=0, atol=1e-12)
+
+
+def test_one_link_arm_is_the_one_dof_saft():
+    """N = 1 with M = I + m d^2 gives the saft_elastic link equation and g(q) = m g0 d sin q."""
+    a = arm("one", links=[{"m": 0.1, "l": 0.5, "d": 0.25, "I": 0.0}], joints=[models.saft_elastic()])
+    q = a.q[0]
+    m, d, g0, inertia = sp.symbols("m_1 d_1 g0 I_1")
+    assert sp.simplify(a.mass_matrix[0, 0] - (inertia + m * d**2)) == 0
+    assert sp.simplify(a.gravity_vector[0] - m * g0 * d * sp.sin(q)) == 0
+    assert a.coriolis[0, 0] == 0
+
+
+GOOD = {"m": 1.0, "l": 0.5, "d": 0.25, "I": 0.02}
+
+
+@pytest.mark.parametrize("link, pattern", [
+    ({**GOOD, "m": -1.0}, r"link 2 field 'm' \(mass\) must be > 0"),
+    ({**GOOD, "m": 0.0}, r"link 2 field 'm' \(mass\) must be > 0"),
+    ({**GOOD, "I": -0.01}, r"link 2 field 'I' \(inertia about the centre of mass\) must be >= 0"),
+    ({**GOOD, "d": -0.1}, r"link 2 field 'd'"),
+    ({k: v for k, v in GOOD.items() if k != "l"}, r"link 2 is missing 'l' \(link length"),
+    ({**GOOD, "mass": 1.0}, r"link 2 has unknown fields \['mass'\]"),
+    ({**GOOD, "I": 0.0, "d": 0.0}, r"link 2 has no inertia about its joint"),
+    ({**GOOD, "m": float("nan")}, r"link 2 field 'm' = nan is not finite"),
+])
+def test_bad_links_are_rejected_naming_link_and_field(link, pattern):
+    with pytest.raises(ModelDefinitionError, match=r"arm 'bad': " + pattern):
+        arm("bad", links=[GOOD, link, GOOD], joints=[models.saft_elastic()] * 3)
+
+
+def test_zero_length_rejected_where_a_joint_follows():
+    with pytest.raises(ModelDefinitionError, match=r"arm 'bad': link 1 field 'l' \(length\) must be > 0 m: it carries "
+                                                   r"joint 2"):
+        arm("bad", links=[{**GOOD, "l": 0.0}, GOOD], joints=[models.saft_elastic()] * 2)
+    arm("ok", links=[GOOD, {**GOOD, "l": 0.0}], joints=[models.saft_elastic()] * 2)  # the last link may be a point
+
+
+def test_joint_count_and_kind_checked():
+    with pytest.raises(ModelDefinitionError, match=r"arm 'bad': 2 links but 1 joints"):
+        arm("bad", links=[GOOD, GOOD], joints=[models.saft_elastic()])
+    with pytest.raises(ModelDefinitionError, match=r"arm 'bad': needs at least one link"):
+        arm("bad", links=[], joints=[])
+    with pytest.raises(ModelDefinitionError, match=r"joint 1 must be a 1-dof model"):
+        arm("bad", links=[GOOD], joints=["saft"])
+
+
+def test_generated_arm_metadata():
+    """State (q, motor positions, dq, motor rates) per joint, link data tagged A, joint data from the 1-dof model."""
+    from conftest import gen_module
+
+    mod = gen_module("arm2_vsa2")
+    assert mod.LINKS == 2 and mod.TYPOLOGY == "arm"
+    assert mod.STATE == ("q_1", "q_2", "theta1_1", "theta2_1", "theta1_2", "theta2_2",
+                         "dq_1", "dq_2", "dtheta1_1", "dtheta2_1", "dtheta1_2", "dtheta2_2")
+    assert mod.OUTPUT == ("q_1", "q_2", "sigma_1", "sigma_2")
+    assert mod.RELATIVE_DEGREES == (4, 4, 2, 2)
+    for i in (1, 2):
+        for k in "mldI":
+            assert mod.PARAM_INFO[f"{k}_{i}"][1] == "A"
+        assert mod.PARAM_INFO[f"k_{i}"][1] == "T" and mod.PARAMS[f"k_{i}"] == 0.5  # the VSA-II spring
+    e = gen_module("arm3_elastic")
+    assert e.INPUT == ("tau_1", "tau_2", "tau_3") and e.PARAMS["K_2"] == 0.1
+    assert e.COORDINATES[:4] == ("q_1", "dq_1", "ddq_1", "dddq_1")
