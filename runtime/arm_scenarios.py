@@ -159,6 +159,58 @@ def arm2_elastic_tracking() -> ArmRun:
     return fbl_tracking(f, SineReference((0.3, -0.2), (0.4, 0.3), (1.5, 2.0)))
 
 
+def vsa_tracking(f, reference: SineReference, sigma_d, position_poles=(-5.0,) * 4, stiffness_poles=(-10.0,) * 2,
+                 t_final: float = 3.0, n_out: int = 301) -> ArmRun:
+    """fbl_tracking of a VSA arm: joint positions follow reference, joint stiffnesses sigma_d (constant), from the
+    matched initial state (Newton on the linearizing coordinates from the nominal pre-load)."""
+    mod = f.module
+    n = mod.LINKS
+    sigma_d = np.broadcast_to(np.asarray(sigma_d, dtype=float), (n,))
+    gains = np.concatenate([np.tile(poles_to_gains(position_poles), n), np.tile(poles_to_gains(stiffness_poles), n)])
+    sig_ref = np.concatenate([[s, 0.0, 0.0] for s in sigma_d])
+
+    def ref_row(t):
+        return np.concatenate([reference.derivatives(t, 4).reshape(-1), sig_ref])
+
+    z0 = np.concatenate([reference.derivatives(0.0, 3).reshape(-1), np.ravel([[s, 0.0] for s in sigma_d])])
+    x0 = matched_state(f, z0, guess=np.array(mod.NOMINAL_STATE))
+    run = _run(f, t_final, x0, lambda t, x: f.fbl_tracking(x, ref_row(t), gains), n_out=n_out)
+    qd = np.array([reference.derivatives(t, 0)[:, 0] for t in run.time])
+    run.signals.update(q_d=qd, error=run.states[:, :n] - qd,
+                       stiffness=np.array([f.stiffness(x) for x in run.states]))
+    run.info["max_error"] = float(np.abs(run.signals["error"]).max())
+    run.info["max_stiffness_error"] = float(np.abs(run.signals["stiffness"] - sigma_d).max())
+    return run
+
+
+def arm2_vsa2_tracking() -> ArmRun:
+    """2-link VSA-II arm: joint positions q_d,i = a_i (1 - cos w_i t) and constant joint stiffness 1.35 N m/rad
+    (the nominal pre-load), decoupled (6.9 per joint), matched start, poles (-5)^4 and (-10)^2."""
+    f = generated.load("arm2_vsa2")
+    sigma = f.stiffness(np.array(f.module.NOMINAL_STATE))
+    return vsa_tracking(f, SineReference((0.0, 0.0), (0.2, 0.1), (1.0, 1.5)), sigma)
+
+
+def holding_torques(f, x, p=None) -> np.ndarray:
+    """Motor torques that keep the motors of x at rest: -B theta'' at u = 0 (the pre-load, parameters.md)."""
+    mod = f.module
+    n, npos = mod.LINKS, len(mod.STATE) // 2
+    pv = f.parameters.vector(p)
+    names = [s for s in mod.STATE[npos + n:]]
+    B = np.array([pv[list(mod.PARAMS).index("B_" + nm.rsplit("_", 1)[1])] for nm in names])
+    return -B * f.dynamics(x, np.zeros(len(mod.INPUT)), p=p)[npos + n:]
+
+
+def arm2_vsa2_gravity_twin() -> dict[str, ArmRun]:
+    """2-link VSA-II arm at q = (0.3, -0.2), motors pre-loaded: gravity cancellation with Newton per joint vs the
+    twin driven by its holding torques plus 1e-3 sin(k t) N m on motor k [A], 2 s."""
+    f = generated.load("arm2_vsa2")
+    x = np.array(f.module.NOMINAL_STATE)
+    x[:2] = (0.3, -0.2)
+    hold = holding_torques(f, f.gravity_free_state(x)[0], p={"g0": 0.0})
+    return gravity_twin(f, x, lambda t: hold + 1e-3 * np.sin(np.arange(1, 5) * t), t_final=2.0, n_out=201)
+
+
 def gravity_twin(f, x0, u0, t_final: float = 5.0, n_out: int = 501) -> dict[str, ArmRun]:
     """The loaded arm under gravity_cancellation(x, u0(t)) and its twin (g0 = 0) from x0's gravity-free state
     driven by u0(t): q(t) must equal q0(t)."""
@@ -282,7 +334,8 @@ def arm2_collision(react: bool = True, K_I: float = 50.0, threshold: float = 0.0
     return run
 
 
-SCENARIOS = {fn.__name__: fn for fn in (arm2_elastic_tracking, arm3_gravity_twin, arm2_pd_regulation, arm2_collision)}
+SCENARIOS = {fn.__name__: fn for fn in (arm2_elastic_tracking, arm2_vsa2_tracking, arm3_gravity_twin,
+                                         arm2_vsa2_gravity_twin, arm2_pd_regulation, arm2_collision)}
 
 
 def _save(name: str, result, out_dir) -> list[str]:

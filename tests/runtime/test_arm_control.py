@@ -155,3 +155,44 @@ def test_collision_on_link_2_detected_and_reacted():
     r, e = passive.signals["residual"], passive.signals["tau_ext"]
     assert np.abs(r[:, 0]).max() < 1e-6  # the unhit joint
     assert abs(r[-1, 1] - e[-1, 1]) < 1e-3  # steady contact: r = tau_ext
+
+
+def test_vsa_arm_gravity_cancellation_newton_per_joint_tracks_twin():
+    runs = sc.arm2_vsa2_gravity_twin()
+    loaded, twin = runs["cancellation"], runs["gravity_free"]
+    assert np.abs(loaded.states[:, :2] - twin.states[:, :2]).max() < 1e-6
+    assert np.abs(twin.states[:, :2] - twin.states[0, :2]).max() > 1e-3  # the twin moved
+    f = generated.load("arm2_vsa2")
+    s_loaded = np.array([f.stiffness(x) for x in loaded.states])
+    s_twin = np.array([f.stiffness(x) for x in twin.states])
+    assert np.abs(s_loaded - s_twin).max() < 1e-6  # and has the twin's joint stiffness
+
+
+def test_vsa_arm_tracks_position_and_stiffness_decoupled():
+    run = sc.arm2_vsa2_tracking()
+    assert run.info["max_error"] < 1e-8
+    assert run.info["max_stiffness_error"] < 1e-8
+    assert np.ptp(run.signals["q_d"], axis=0).min() > 0.15
+
+
+@pytest.mark.parametrize("backend", ["c", "casadi"])
+def test_singular_mass_matrix_raises_instead_of_nan(backend):
+    """A link without inertia (p override I_2 = d_2 = 0) makes M(q) singular: the Cholesky solve fails with a
+    CheckError naming the mass matrix, in both backends, instead of returning NaN."""
+    from generated._support import CheckError
+
+    f = generated.load("arm2_elastic", backend)
+    x = f.module.sample_states(1, seed=1)[0]
+    p = {"I_2": 0.0, "d_2": 0.0}
+    for call in (lambda: f.dynamics(x, np.zeros(2), p=p), lambda: f.fbl(x, np.zeros(2), p=p),
+                 lambda: f.gravity_cancellation(x, np.zeros(2), p=p)):
+        with pytest.raises(CheckError, match="mass matrix M\\(q\\) is not positive definite"):
+            call()
+
+
+def test_arm_scenarios_cli_lists_and_runs(tmp_path, capsys):
+    assert sc.main(["list"]) == 0
+    assert "arm3_gravity_twin" in capsys.readouterr().out
+    assert sc.main(["run", "arm2_elastic_tracking", "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "arm2_elastic_tracking" / "run.csv").exists()
+    assert sc.main(["run", "nope"]) == 2
