@@ -508,5 +508,5 @@ def example_arguments(module, name: str) -> list[np.ndarray]:
     x = np.array(module.NOMINAL_STATE, dtype=float)
     npos = len(x) // 2
     special = {"x": x, "x0": x, "w": x[module.LINKS:npos], "step": np.array([1e-3, 1.0]),
-               "pd": np.array([x[0] + 0.1, 0.1, 0.08])}
+               "pd": np.concatenate([x[:module.LINKS] + 0.1, [0.1] * module.LINKS, [0.08] * module.LINKS])}
     return [special.get(a, np.zeros(size)) for a, size in module.FUNCTIONS[name].args if a not in ("tau_ext", "guess")]
