@@ -94,7 +94,8 @@ def rel_err(a: np.ndarray, b: np.ndarray) -> float:
     return float((np.abs(a - b) / scale).max())
 
 
-@pytest.fixture(params=MODELS)
+# arm2_vsa2's references (lambdify of the VSA-II arm's fourth derivatives) take over 20 s per backend
+@pytest.fixture(params=[pytest.param(n, marks=pytest.mark.slow) if n == "arm2_vsa2" else n for n in MODELS])
 def model_name(request):
     return request.param
 

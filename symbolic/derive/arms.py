@@ -274,7 +274,7 @@ def _gravity_specs(d: ArmDerivation, X: Arg, spec, blocks) -> list[FunctionSpec]
     to0 = dict(zip(arm.state, x0))
     rates0 = {**dict(zip(arm.q, arm.dq)), **dict(zip(w, vv))}
     rates = {**dict(zip(arm.q, arm.dq)), **{s: d.rates[s] for p in arm.motor_positions for s in p}}
-    F, E, rate_sol, rate_margins, newton, jac_margins = [], [], [], [], [], []
+    rate_sol, rate_margins, newton, jac_margins = [], [], [], []
     for i in range(n):
         eqs = [arm.link_torque[i].xreplace(to0) - arm.link_torque[i] - g[i]]  # tau_e(x0) = tau_e(x) + g (7.21)
         if i in d.vsa_joints:
@@ -290,8 +290,6 @@ def _gravity_specs(d: ArmDerivation, X: Arg, spec, blocks) -> list[FunctionSpec]
         delta, jm = explicit_solve(J, Fi)
         newton.append((sp.Matrix(w_joint[i]) - delta, delta))
         jac_margins.append(jm)
-        F.append(Fi)
-        E.append(Ei)
     W = Arg("w", w, f"motor positions of the gravity-free state ({', '.join(s.name for s in w)})")
     guess = Arg("guess", tuple(sp.Symbol(f"guess_{s.name}") for s in w), "Newton start for those positions")
     X0 = Arg("x0", x0, "gravity-free state")

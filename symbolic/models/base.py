@@ -63,7 +63,8 @@ class Model:
     potential: sp.Expr | None  # elastic + gravity; None if the elastic potential is unknown
     nominal_state: tuple[float, ...]  # a regular state: A(x) must be invertible there
     domain: Mapping[str, tuple[float, float]]  # sampling box over q, deflections, theta_c, velocities
-    deflections: Mapping[str, str] = field(default_factory=dict)  # deflection name -> motor state
+    # deflection name -> motor state (1-dof, link q) or (motor state, link state) (arms)
+    deflections: Mapping[str, str | tuple[str, str]] = field(default_factory=dict)
     # Mechanical range: (description, margin(x)) with margin > 0 inside, e.g. a VSA-II four-bar stop.
     limits: tuple[tuple[str, sp.Expr], ...] = ()
     gravity: sp.Expr = sp.S.Zero  # g(q); the gravity-free twin has f0 = f + e_ext g(q) (ch. 7)

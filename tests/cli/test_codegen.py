@@ -28,6 +28,7 @@ def test_check_passes_on_the_committed_tree():
     assert "up to date" in proc.stdout
 
 
+@pytest.mark.slow  # two full generations, the arms included: about 30 s
 def test_regeneration_is_byte_identical_across_hash_seeds(tmp_path):
     """Generate from scratch in two processes with different PYTHONHASHSEED; both equal the commit."""
     for seed in ("0", "4242"):
