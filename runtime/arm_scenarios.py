@@ -282,36 +282,26 @@ def residual_run(f, x0, control, tau_ext, K_I: float, t_final: float, n_out: int
 STIFF_JOINTS = {"K_1": 2.0, "K_2": 2.0}
 
 
-def arm2_collision(react: bool = True, K_I: float = 50.0, threshold: float = 0.02, t_final: float = 8.0) -> ArmRun:
-    """PD-regulated 2-link arm with stiffer joints (K = 2 N m/rad [A]) moving to q_d = (0.6, 0.9) hits a compliant
-    obstacle at q_2 = 0.5 rad with link 2: contact torque -k (q_2 - 0.5) - c dq_2 on joint 2 while q_2 > 0.5
-    [A: k = 2 N m/rad, c = 0.2 N m s/rad]. The residual (K_I = 50 /s) detects |r_2| > 0.02 N m; the reaction
-    retracts joint 2's set-point to 0.2 rad, away from the obstacle."""
-    f = generated.load("arm2_elastic")
-    pv = f.param_vector(STIFF_JOINTS)
-    wall, k_c, c_c = 0.5, 2.0, 0.2
-    q_d = np.array([0.6, 0.9])
-    state = {"q_d": q_d.copy(), "t_detect": None}
+def _collision_run(f, pv, contact, q_d, reaction, K_I: float, threshold: float, t_final: float) -> ArmRun:
+    """The PD-regulated arm with tau_ext = contact(x) and the continuous residual (8.9-8.10) beside it; once
+    max |r| > threshold (checked every millisecond), q_d <- reaction(q, r)."""
+    state = {"q_d": np.array(q_d, dtype=float), "t_detect": None}
     K_P, K_D = 2.0, 1.0
-    nx = len(f.module.STATE)
-
-    def contact(t, x):
-        pen = x[1] - wall
-        return np.array([0.0, -(k_c * pen + c_c * x[nx // 2 + 1]) if pen > 0 else 0.0])
+    nx, n = len(f.module.STATE), f.module.LINKS
 
     def control(t, x):
-        return f.pd_regulator(x, np.concatenate([state["q_d"], [K_P] * 2, [K_D] * 2]), p=pv)
+        return f.pd_regulator(x, np.concatenate([state["q_d"], [K_P] * n, [K_D] * n]), p=pv)
 
     def rhs(t, yy):
         x, rho = yy[:nx], yy[nx:]
         u = control(t, x)
-        return np.concatenate([f.dynamics(x, u, p=pv, tau_ext=contact(t, x)),
+        return np.concatenate([f.dynamics(x, u, p=pv, tau_ext=contact(x)),
                                f.momentum_rate(x, u, p=pv) + K_I * (f.momentum(x, p=pv) - rho)])
 
-    x0 = static_equilibrium(f, [0.0, 0.0], p=STIFF_JOINTS)
+    x0 = static_equilibrium(f, np.zeros(n), p=pv)
     dt = 1e-3  # the reaction is checked once per millisecond; the residual runs in continuous time
     y, t = np.concatenate([x0, f.momentum(x0, p=pv)]), 0.0
-    T, X, R, E = [0.0], [x0], [np.zeros(2)], [np.zeros(2)]
+    T, X, R, E, U = [0.0], [x0], [np.zeros(n)], [np.zeros(n)], [control(0.0, x0)]
     while t < t_final - 1e-12:
         sol = solve_ivp(rhs, (t, t + dt), y, method="DOP853", rtol=1e-10, atol=1e-10)
         y, t = sol.y[:, -1], t + dt
@@ -320,22 +310,82 @@ def arm2_collision(react: bool = True, K_I: float = 50.0, threshold: float = 0.0
         T.append(t)
         X.append(x)
         R.append(r)
-        E.append(contact(t, x))
-        if react and state["t_detect"] is None and abs(r[1]) > threshold:
+        E.append(contact(x))
+        U.append(control(t, x))
+        if reaction is not None and state["t_detect"] is None and np.abs(r).max() > threshold:
             state["t_detect"] = t
-            state["q_d"] = np.array([q_d[0], 0.2])
-    X = np.array(X)
-    run = ArmRun(np.array(T), X, np.array([control(0, x) for x in X]),
-                 {"residual": np.array(R), "tau_ext": np.array(E)})
-    touching = run.time[np.abs(run.signals["tau_ext"][:, 1]) > 0]
+            state["q_d"] = reaction(x[:n], r)
+    run = ArmRun(np.array(T), np.array(X), np.array(U), {"residual": np.array(R), "tau_ext": np.array(E)})
+    touching = run.time[np.abs(run.signals["tau_ext"]).max(axis=1) > 0]
     run.info.update(t_contact=float(touching[0]) if touching.size else None, t_detect=state["t_detect"],
-                    t_last_contact=float(touching[-1]) if touching.size else None, final_q=X[-1, :2].tolist(),
-                    max_penetration=float(max(0.0, (X[:, 1] - wall).max())))
+                    t_last_contact=float(touching[-1]) if touching.size else None, final_q=X[-1][:n].tolist())
+    return run
+
+
+def arm2_collision(react: bool = True, K_I: float = 50.0, threshold: float = 0.02, t_final: float = 8.0) -> ArmRun:
+    """PD-regulated 2-link arm with stiffer joints (K = 2 N m/rad [A]) moving to q_d = (0.6, 0.9) hits a compliant
+    obstacle at q_2 = 0.5 rad with link 2: contact torque -max(0, k (q_2 - 0.5) + c dq_2) on joint 2 while
+    q_2 > 0.5 [A: k = 2 N m/rad, c = 0.2 N m s/rad]. The residual (K_I = 50 /s) detects |r_2| > 0.02 N m; the reaction
+    retracts joint 2's set-point to 0.2 rad, away from the obstacle."""
+    f = generated.load("arm2_elastic")
+    pv = f.param_vector(STIFF_JOINTS)
+    wall, k_c, c_c = 0.5, 2.0, 0.2
+    nx = len(f.module.STATE)
+
+    def contact(x):
+        pen = x[1] - wall
+        return np.array([0.0, -max(0.0, k_c * pen + c_c * x[nx // 2 + 1]) if pen > 0 else 0.0])  # pushes only
+
+    run = _collision_run(f, pv, contact, [0.6, 0.9], (lambda q, r: np.array([0.6, 0.2])) if react else None,
+                         K_I, threshold, t_final)
+    run.info["max_penetration"] = float(max(0.0, (run.states[:, 1] - wall).max()))
+    return run
+
+
+def link2_point(f, x, s: float, p=None):
+    """Position of the point at distance s along link 2 and its Jacobian in q (planar chain, q = 0 hanging down)."""
+    pv = f.parameters.vector(p)
+    l1 = pv[list(f.module.PARAMS).index("l_1")]
+    a1, a2 = x[0], x[0] + x[1]
+    pos = np.array([l1 * math.sin(a1) + s * math.sin(a2), -l1 * math.cos(a1) - s * math.cos(a2)])
+    J = np.array([[l1 * math.cos(a1) + s * math.cos(a2), s * math.cos(a2)],
+                  [l1 * math.sin(a1) + s * math.sin(a2), s * math.sin(a2)]])
+    return pos, J
+
+
+def arm2_collision_cartesian(react: bool = True, K_I: float = 50.0, threshold: float = 0.02,
+                             t_final: float = 4.0) -> ArmRun:
+    """The same arm (K = 2 N m/rad [A]) moving to q_d = (0.6, 0.9); the tip of link 2 meets a compliant vertical
+    wall at x = 0.6 m: F = (-max(0, k pen (1 + c v_x)), 0) (Hunt-Crossley) [A: k = 20 N/m, c = 2 s/m],
+    tau_ext = J^T F on both joints.
+    Detection at max |r| > 0.02 N m; the reaction moves the set-point 0.3 rad along r (the direction the
+    contact pushes the joints), away from the wall."""
+    f = generated.load("arm2_elastic")
+    pv = f.param_vector(STIFF_JOINTS)
+    wall, k_c, c_c = 0.6, 20.0, 2.0
+    l2 = pv[list(f.module.PARAMS).index("l_2")]
+
+    def contact(x):
+        pos, J = link2_point(f, x, l2, p=pv)
+        pen = pos[0] - wall
+        if pen <= 0:
+            return np.zeros(2)
+        v = J @ x[4:6]
+        return J.T @ np.array([-max(0.0, k_c * pen * (1.0 + c_c * v[0])), 0.0])  # Hunt-Crossley, pushes only
+
+    def reaction(q, r):
+        return q + 0.3 * r / np.linalg.norm(r)
+
+    run = _collision_run(f, pv, contact, [0.6, 0.9], reaction if react else None, K_I, threshold, t_final)
+    tips = np.array([link2_point(f, x, l2, p=pv)[0][0] for x in run.states])
+    run.signals["tip_x"] = tips
+    run.info["max_penetration"] = float(max(0.0, (tips - wall).max()))
     return run
 
 
 SCENARIOS = {fn.__name__: fn for fn in (arm2_elastic_tracking, arm2_vsa2_tracking, arm3_gravity_twin,
-                                         arm2_vsa2_gravity_twin, arm2_pd_regulation, arm2_collision)}
+                                         arm2_vsa2_gravity_twin, arm2_pd_regulation, arm2_collision,
+                                         arm2_collision_cartesian)}
 
 
 def _save(name: str, result, out_dir) -> list[str]:

@@ -196,3 +196,16 @@ def test_arm_scenarios_cli_lists_and_runs(tmp_path, capsys):
     assert sc.main(["run", "arm2_elastic_tracking", "--out", str(tmp_path)]) == 0
     assert (tmp_path / "arm2_elastic_tracking" / "run.csv").exists()
     assert sc.main(["run", "nope"]) == 2
+
+
+def test_cartesian_contact_on_link_2_residual_sees_both_joints():
+    """The tip of link 2 meets a wall: tau_ext = J^T F loads both joints; r recovers it on both, and the reaction
+    along r ends the contact."""
+    passive = sc.arm2_collision_cartesian(react=False, t_final=2.0)
+    r, e = passive.signals["residual"], passive.signals["tau_ext"]
+    assert np.abs(e[-1]).min() > 0.05  # still pressed, both joints loaded
+    assert np.abs(r[-1] - e[-1]).max() < 0.02 * np.abs(e[-1]).max()
+    react = sc.arm2_collision_cartesian(react=True, t_final=2.0)
+    assert react.info["t_detect"] - react.info["t_contact"] < 0.01
+    assert react.info["t_last_contact"] < 1.0
+    assert react.signals["tip_x"][-1] < 0.6 - 0.1  # retreated from the wall at x = 0.6 m
