@@ -66,6 +66,10 @@ class Arm(Model):
     elastic_potential: sp.Expr | None = None
     gravity_potential: sp.Expr = sp.S.Zero
 
+    def dynamics(self) -> sp.Matrix:
+        """x' with the link accelerations left as the symbols ddq_i: they solve M(q) ddq = link_rhs()."""
+        return self.f + self.G * sp.Matrix(self.inputs)
+
     def link_rhs(self, with_gravity: bool = True) -> sp.Matrix:
         """tau_ext - C dq - g - D_q dq - tau_e: the right-hand side of M(q) ddq = ... (3.5, 3.12)."""
         dq = sp.Matrix(self.dq)

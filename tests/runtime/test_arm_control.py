@@ -209,3 +209,29 @@ def test_cartesian_contact_on_link_2_residual_sees_both_joints():
     assert react.info["t_detect"] - react.info["t_contact"] < 0.01
     assert react.info["t_last_contact"] < 1.0
     assert react.signals["tip_x"][-1] < 0.6 - 0.1  # retreated from the wall at x = 0.6 m
+
+
+def test_discrete_residual_update_converges_to_the_continuous_residual(arm2):
+    """residual_update at period T along a run (8.9, Euler on rho) follows the continuous residual with an error
+    proportional to T (first order): halving T halves the error."""
+    pd = np.array([0.5, 0.3, 0.5, 0.5, 0.5, 0.5])
+    x0 = sc.static_equilibrium(arm2, [0.0, 0.0])
+
+    def pulse(t, x):
+        return np.array([0.0, 0.2 * math.sin(math.pi * (t - 0.5)) ** 2 if 0.5 <= t <= 1.5 else 0.0])
+
+    K_I = 50.0
+    run = sc.residual_run(arm2, x0, lambda t, x: arm2.pd_regulator(x, pd), pulse, K_I=K_I, t_final=2.0,
+                          n_out=20001)
+
+    def worst(step):
+        T, rho, err = 1e-4 * step, arm2.momentum(x0), 0.0
+        for k in range(0, len(run.time), step):
+            out = arm2.residual_update(run.states[k], run.inputs[k], np.concatenate([rho, [K_I, T]]))
+            r, rho = out[:2], out[2:]
+            err = max(err, np.abs(r - run.signals["residual"][k]).max())
+        return err
+
+    e1, e2 = worst(1), worst(2)
+    assert e1 < 0.03  # at T = 0.1 ms, against a pulse of 0.2 N m and torques of up to 15 N m
+    assert 0.45 < e1 / e2 < 0.55, (e1, e2)
