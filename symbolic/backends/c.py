@@ -230,14 +230,14 @@ def rollout_signature(model: Model) -> str:
             "long *fail)")
 
 
-def _rollout(model: Model, nref: int) -> list[str]:
+def _rollout(model: Model, nref: int, next_: int = 1) -> list[str]:
     """n control periods: u = fbl_tracking(x_k, ref_k) held (clipped to +-umax), then rk4 over step."""
     n, m = len(model.state), len(model.inputs)
     return [
         "/* rollout: see the header. */",
         rollout_signature(model),
         "{",
-        "    const double no_ext = 0.0;",
+        f"    const double no_ext[{next_}] = {{{', '.join(['0.0'] * next_)}}};  /* tau_ext = 0 on every joint */",
         f"    for (int i = 0; i < {n}; ++i) X[i] = x0[i];",
         "    for (long k = 0; k < n; ++k) {",
         f"        double *u = U + {m} * k;",
@@ -248,7 +248,7 @@ def _rollout(model: Model, nref: int) -> list[str]:
         "            if (umax[j] > 0.0 && fabs(u[j]) > umax[j]) { u[j] = copysign(umax[j], u[j]); flags |= 1 << j; }",
         "        }",
         "        saturated[k] = flags;",
-        f"        st = rk4_impl(X + {n} * k, u, step, &no_ext, p, X + {n} * (k + 1));",
+        f"        st = rk4_impl(X + {n} * k, u, step, no_ext, p, X + {n} * (k + 1));",
         "        if (st) { fail[0] = k; fail[1] = 1; return st; }",
         "    }",
         "    return 0;",
@@ -310,7 +310,8 @@ def emit_source(model: Model, lowered: list[Lowered], banner: str, input_hash: s
         lines.append("")
     if has_tracking(lowered):
         tracking = by_name(lowered, "fbl_tracking")
-        lines += _rollout(model, len(tracking.spec.args[1].symbols))
+        rk4 = by_name(lowered, "rk4")
+        lines += _rollout(model, len(tracking.spec.args[1].symbols), len(rk4.spec.args[3].symbols))
     return "\n".join(lines)
 
 

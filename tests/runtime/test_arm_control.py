@@ -235,3 +235,23 @@ def test_discrete_residual_update_converges_to_the_continuous_residual(arm2):
     e1, e2 = worst(1), worst(2)
     assert e1 < 0.03  # at T = 0.1 ms, against a pulse of 0.2 N m and torques of up to 15 N m
     assert 0.45 < e1 / e2 < 0.55, (e1, e2)
+
+
+def test_compiled_rollout_of_an_arm_equals_the_python_loop(arm2):
+    """The C rollout (fbl_tracking held per period, rk4 substeps, tau_ext = 0 on every joint) equals the same loop
+    of single calls; and it tracks the reference at 1 kHz."""
+    ref = sc.SineReference((0.3, -0.2), (0.4, 0.3), (1.5, 2.0))
+    k = sc.poles_to_gains([-5.0] * 4)
+    gains = np.tile(k, 2)
+    x0 = sc.matched_state(arm2, ref.derivatives(0.0, 3).reshape(-1))
+    n, step = 2000, np.array([2.5e-4, 4.0])  # 1 kHz control period, 4 RK4 substeps
+    R = np.array([ref.derivatives(i * 1e-3, 4).reshape(-1) for i in range(n)])
+    out = arm2.rollout(x0, R, gains, step)
+    x = x0.copy()
+    for i in range(50):
+        u = arm2.fbl_tracking(x, R[i], gains)
+        assert np.allclose(out.inputs[i], u, rtol=1e-13, atol=1e-13)
+        x = arm2.rk4(x, u, step)
+        assert np.allclose(out.states[i + 1], x, rtol=1e-13, atol=1e-13)
+    err = np.abs(out.states[:-1, :2] - R[:, [0, 5]]).max()
+    assert err < 1e-3, err

@@ -446,7 +446,7 @@ class ModelFunctions:
         if status:
             k, stage = int(fail[0]), int(fail[1])
             func = self._rk4 if stage else self._fbl_tracking
-            args = [X[k], U[k], step, np.zeros(1)] if stage else [X[k], ref[k], gains]
+            args = [X[k], U[k], step, np.zeros(mod.LINKS)] if stage else [X[k], ref[k], gains]
             err = func.failure(status, args, p, None)
             raise RolloutError(f"{self.model}.rollout: period {k} ({'plant' if stage else 'controller'}): {err}",
                                k, result)
