@@ -173,12 +173,13 @@ def arm(
     *,
     links: Sequence[Mapping[str, Parameter | float]],
     joints: Sequence[Model],
-    g0: Parameter | float = 9.81,
+    g0: Parameter | float | None = None,
     description: str = "",
     q_range: tuple[float, float] = (-1.5, 1.5),
 ) -> Arm:
-    """An N-link planar arm; links[i] = {'m', 'l', 'd', 'I'} (Parameter or float, SI); joints[i]: the 1-dof
-    actuator model driving joint i (saft, antagonistic or serial)."""
+    """An N-link planar arm; links[i] = {'m', 'l', 'd', 'I'} (Parameter or float, SI; floats are tagged U);
+    joints[i]: the 1-dof actuator model driving joint i (saft, antagonistic or serial); g0: None for 9.81 m/s^2.
+    q_range: the sampling box of each joint angle (tests, benchmarks)."""
     n = len(links)
     if n < 1:
         raise ModelDefinitionError(f"arm {name!r}: needs at least one link, got none")
@@ -200,7 +201,10 @@ def arm(
         params += P.values()
         for k in LINK_FIELDS:
             link_syms[k].append(sp.Symbol(f"{k}_{i}"))
-    g0p = g0 if isinstance(g0, Parameter) else Parameter("g0", float(g0), "m/s^2", "T", "gravity acceleration")
+    if g0 is None:
+        g0p = Parameter("g0", 9.81, "m/s^2", "T", "gravity acceleration; 0: gravity-free twin")
+    else:
+        g0p = g0 if isinstance(g0, Parameter) else Parameter("g0", float(g0), "m/s^2", "U", "gravity acceleration")
     params.append(Parameter("g0", g0p.value, "m/s^2", g0p.tag, g0p.note or "gravity acceleration; 0: gravity-free"))
 
     q = tuple(sp.Symbol(f"q_{i}") for i in range(1, n + 1))
