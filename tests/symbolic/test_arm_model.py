@@ -48,11 +48,11 @@ def _lagrange(a):
 def test_mass_coriolis_gravity_match_an_independent_lagrange_derivation(build):
     a = build()
     M, c, g = _lagrange(a)
-    rng = np.random.default_rng(4)
     for got, ref in [(a.mass_matrix, M), (a.coriolis * sp.Matrix(a.dq), c), (a.gravity_vector, g)]:
-        for x, y in zip(_numeric(a, got, rng), _numeric(a, ref, np.random.default_rng(4))):
+        # the same 20 seeded (q, dq) for both
+        for x, y in zip(_numeric(a, got, np.random.default_rng(4)), _numeric(a, ref, np.random.default_rng(4))):
             assert np.allclose(x, y, rtol=1e-12, atol=1e-13)
-        rng = np.random.default_rng(4)
+            assert np.abs(y).max() > 1e-6  # a non-trivial value
 
 
 @pytest.mark.parametrize("build", ARMS, ids=["arm2_elastic", "arm3_elastic", "arm2_vsa2", "arm5_elastic"])
