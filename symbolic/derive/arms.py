@@ -18,7 +18,7 @@ import sympy as sp
 from ..models.arms import Arm
 from .control import explicit_solve
 from .gravity import NEWTON_ITERATIONS
-from .lie import Derivation
+from .lie import Derivation, DerivationError, singularity_margin
 from .spec import Arg, Check, FunctionSpec, Solve
 
 SOLVE_MESSAGE = "the mass matrix M(q) is not positive definite (numerically): a link has no inertia"
@@ -136,6 +136,23 @@ def joint_blocks(d: ArmDerivation, r2=None, ddsigma=None, inputs=None):
     return blocks
 
 
+def _check_regular_at_nominal(arm: Arm, blocks) -> None:
+    """Each joint's decoupling block must be regular at the nominal state (6.3, 6.9, 6.12 per joint)."""
+    subs = {s: sp.Float(v) for s, v in zip(arm.state, arm.nominal_state)}
+    subs.update({s: sp.Float(v) for s, v in arm.nominal.items()})
+    for i, (A, _) in enumerate(blocks, 1):
+        A_nom = A.xreplace(subs).evalf()
+        if A_nom.free_symbols:
+            continue
+        if not float(singularity_margin(A_nom)) > 0:
+            raise DerivationError(
+                f"arm {arm.name!r}: the decoupling block of joint {i} ({arm.joint_kinds[i - 1]}) is singular at the "
+                f"nominal state with nominal parameters: {A_nom.tolist()}. Feedback linearization and gravity "
+                f"cancellation need it invertible; an antagonistic joint needs nonlinear transmissions and a "
+                f"pre-load, a serial joint a stiffness that depends on theta_c."
+            )
+
+
 def _law(d: ArmDerivation, targets: list[sp.Matrix], blocks) -> tuple[sp.Matrix, sp.Expr]:
     """u_i = A_i^-1 (target_i - c_i) per joint; the smallest regularity margin."""
     u, margins = [], []
@@ -184,6 +201,7 @@ def arm_functions(arm: Arm) -> tuple[Derivation, list[FunctionSpec]]:
     coords = d.coordinates
     Mv = M * sp.Matrix(v[:n])
     blocks = joint_blocks(d)
+    _check_regular_at_nominal(arm, blocks)
     u_fbl, margin = _law(d, _targets(d, Mv, v[n:]), blocks)
     lin = Check(margin, "a joint's decoupling block is singular (or numerically so) at this state")
 

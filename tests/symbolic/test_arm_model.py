@@ -130,3 +130,18 @@ def test_generated_arm_metadata():
     e = gen_module("arm3_elastic")
     assert e.INPUT == ("tau_1", "tau_2", "tau_3") and e.PARAMS["K_2"] == 0.1
     assert e.COORDINATES[:4] == ("q_1", "dq_1", "ddq_1", "dddq_1")
+
+
+def test_arm_with_a_joint_that_cannot_be_linearized_fails_at_derivation():
+    """An antagonistic joint with linear springs has constant stiffness: its block is singular, named."""
+    from symbolic.derive.arms import arm_functions
+    from symbolic.derive.lie import DerivationError
+
+    K = sp.Symbol("K")
+    linear = models.antagonistic("linear_pair", params={"M": 0.01, "B": 0.05, "D_q": 1e-4, "D_theta": 1e-3,
+                                                        "m": 0.1, "d": 0.25, "g0": 9.81, "K": 0.1},
+                                 tau_e=K * models.PHI)
+    a = arm("bad", links=[GOOD, GOOD], joints=[models.saft_elastic(), linear])
+    with pytest.raises(DerivationError, match=r"arm 'bad': the decoupling block of joint 2 \(antagonistic\) is "
+                                              r"singular at the nominal state"):
+        arm_functions(a)
