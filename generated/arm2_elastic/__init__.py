@@ -22,7 +22,7 @@ from .._support import CheckError, EvaluationError, ModelInputError  # noqa: F40
 MODEL = 'arm2_elastic'
 TYPOLOGY = 'arm'
 DESCRIPTION = '2-link planar arm with elastic joints (SAFT, tau_e = K phi), thesis 3.5-3.6'
-INPUT_HASH = 'a26bafa7ef2d90620adc735ad8697a3f'
+INPUT_HASH = '893a3be2938518fc88bcfc6efa3607d7'
 STATE = ('q_1', 'q_2', 'theta_1', 'theta_2', 'dq_1', 'dq_2', 'dtheta_1', 'dtheta_2')
 # Number of links: the state is (q, motor positions, dq, motor rates), q and dq of this length.
 LINKS = 2
@@ -77,7 +77,7 @@ PARAM_INFO = {
     'D_theta_2': ('N m s/rad', 'T', 'joint 2: 1 N mm s/rad'),
     'K_2': ('N m/rad', 'T', 'joint 2: 100 N mm/rad (0.5 for the stiffer PD case)'),
 }
-OP_COUNTS = {'dynamics': 82, 'mass_matrix': 17, 'coriolis_matrix': 9, 'outputs': 0, 'linearizing_coordinates': 142, 'decoupling_matrix': 40, 'drift': 254, 'fbl': 256, 'fbl_tracking': 280, 'stiffness': 0, 'flexibility_torque': 4, 'gravity_torque': 12, 'rk4': 0, 'gravity_free_newton': 38, 'gravity_free_rates': 33, 'gravity_free_state': 50, 'gravity_free_state_newton': 0, 'gravity_cancellation_law': 209, 'gravity_cancellation': 0, 'pd_regulator': 235, 'lyapunov': 100, 'momentum': 27, 'momentum_rate': 31, 'residual_update': 68, 'energy': 57}
+OP_COUNTS = {'dynamics': 82, 'mass_matrix': 17, 'coriolis_matrix': 9, 'outputs': 0, 'linearizing_coordinates': 142, 'decoupling_matrix': 40, 'drift': 254, 'fbl': 256, 'fbl_tracking': 280, 'stiffness': 0, 'flexibility_torque': 4, 'gravity_torque': 12, 'rk4': 0, 'gravity_free_newton': 38, 'gravity_free_rates': 33, 'gravity_free_state': 50, 'gravity_free_state_newton': 0, 'gravity_cancellation_law': 209, 'gravity_cancellation': 0, 'pd_regulator': 235, 'lyapunov': 100, 'momentum': 27, 'momentum_rate': 31, 'residual_update': 68, 'energy': 59}
 FUNCTIONS = {
     'dynamics': _support.Signature('dynamics', (('x', 8), ('u', 2), ('tau_ext', 2)), 'dx', (8,), ('the mass matrix M(q) is not positive definite (numerically): a link has no inertia',), "x' of the arm: M(q) ddq = tau_ext - C dq - g - D_q dq - tau_e, motor equations (3.5-3.6, 3.12, 3.15)", ()),
     'mass_matrix': _support.Signature('mass_matrix', (('x', 8),), 'M', (2, 2), (), 'link inertia matrix M(q) (Lagrange)', ()),

@@ -13,7 +13,7 @@ static inline double p7(double x) { return x*x*x*x*x*x*x; }
 static inline double p8(double x) { return x*x*x*x*x*x*x*x; }
 static inline double sgn(double x) { return (double)((x > 0.0) - (x < 0.0)); }
 
-const char *arm2_elastic_input_hash(void) { return "a26bafa7ef2d90620adc735ad8697a3f"; }
+const char *arm2_elastic_input_hash(void) { return "893a3be2938518fc88bcfc6efa3607d7"; }
 int arm2_elastic_abi_version(void) { return 1; }
 
 /* X = A^-1 B in place, A (n x n row-major, lower triangle read) symmetric positive definite, B (n x k):
@@ -1460,9 +1460,9 @@ static int energy_impl(const double *restrict x, const double *restrict p, doubl
     const double w_1 = d_2*m_2;
     const double w_2 = l_1*w_1*cos(q_2);
     const double w_3 = w_0 + w_2;
-    const double w_4 = cos(q_1);
+    const double w_4 = 1.0 - cos(q_1);
     out[0] = (1.0/2.0)*B_1*((dtheta_1*dtheta_1)) + (1.0/2.0)*B_2*((dtheta_2*dtheta_2)) + (1.0/2.0)*dq_1*(dq_1*(I_1 + w_0 + 2.0*w_2 + m_1*((d_1*d_1)) + m_2*((l_1*l_1))) + dq_2*w_3) + (1.0/2.0)*dq_2*(dq_1*w_3 + dq_2*w_0);
-    out[1] = (1.0/2.0)*K_1*(p2(q_1 - theta_1)) + (1.0/2.0)*K_2*(p2(q_2 - theta_2)) - g0*(w_1*cos(q_1 + q_2) + d_1*m_1*w_4 + l_1*m_2*w_4);
+    out[1] = g0*(w_1*(1.0 - cos(q_1 + q_2)) + d_1*m_1*w_4 + l_1*m_2*w_4) + (1.0/2.0)*K_1*(p2(q_1 - theta_1)) + (1.0/2.0)*K_2*(p2(q_2 - theta_2));
     return (isfinite(out[0]) && isfinite(out[1])) ? 0 : -1;
 }
 

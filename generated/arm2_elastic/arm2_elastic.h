@@ -265,7 +265,7 @@ int arm2_elastic_residual_update_batch(long n, const double *x, const double *u,
  *   x[8]: state (q_1, q_2, theta_1, theta_2, dq_1, dq_2, dtheta_1, dtheta_2)
  *   p[17]: parameters, order above
  *   out[2]: energy [2], (kinetic, potential) [J]
- *   57 operations after CSE. */
+ *   59 operations after CSE. */
 int arm2_elastic_energy(const double *x, const double *p, double *out);
 int arm2_elastic_energy_batch(long n, const double *x, const double *p, double *out, int *status);
 

@@ -915,8 +915,8 @@ def _energy(x, p):
     w_1 = d_2*m_2
     w_2 = l_1*w_1*ca.cos(q_2)
     w_3 = w_0 + w_2
-    w_4 = ca.cos(q_1)
-    return (ca.vertcat((1.0/2.0)*B_1*(dtheta_1*dtheta_1) + (1.0/2.0)*B_2*(dtheta_2*dtheta_2) + (1.0/2.0)*dq_1*(dq_1*(I_1 + w_0 + 2.0*w_2 + m_1*(d_1*d_1) + m_2*(l_1*l_1)) + dq_2*w_3) + (1.0/2.0)*dq_2*(dq_1*w_3 + dq_2*w_0), (1.0/2.0)*K_1*(q_1 - theta_1)**(2.0) + (1.0/2.0)*K_2*(q_2 - theta_2)**(2.0) - g0*(w_1*ca.cos(q_1 + q_2) + d_1*m_1*w_4 + l_1*m_2*w_4)),)
+    w_4 = 1.0 - ca.cos(q_1)
+    return (ca.vertcat((1.0/2.0)*B_1*(dtheta_1*dtheta_1) + (1.0/2.0)*B_2*(dtheta_2*dtheta_2) + (1.0/2.0)*dq_1*(dq_1*(I_1 + w_0 + 2.0*w_2 + m_1*(d_1*d_1) + m_2*(l_1*l_1)) + dq_2*w_3) + (1.0/2.0)*dq_2*(dq_1*w_3 + dq_2*w_0), g0*(w_1*(1.0 - ca.cos(q_1 + q_2)) + d_1*m_1*w_4 + l_1*m_2*w_4) + (1.0/2.0)*K_1*(q_1 - theta_1)**(2.0) + (1.0/2.0)*K_2*(q_2 - theta_2)**(2.0)),)
 
 
 def build():

@@ -22,7 +22,7 @@ from .._support import CheckError, EvaluationError, ModelInputError  # noqa: F40
 MODEL = 'arm2_vsa2'
 TYPOLOGY = 'arm'
 DESCRIPTION = '2-link planar arm with VSA-II joints (antagonistic), thesis 3.12 and 4.6'
-INPUT_HASH = '3626bb126a5d84e84a4e897c07561660'
+INPUT_HASH = '1527fe6c0c3e6ab69efe6f8739084bb3'
 STATE = ('q_1', 'q_2', 'theta1_1', 'theta2_1', 'theta1_2', 'theta2_2', 'dq_1', 'dq_2', 'dtheta1_1', 'dtheta2_1', 'dtheta1_2', 'dtheta2_2')
 # Number of links: the state is (q, motor positions, dq, motor rates), q and dq of this length.
 LINKS = 2
@@ -81,7 +81,7 @@ PARAM_INFO = {
     'D_theta_2': ('N m s/rad', 'T', 'joint 2: motor damping'),
     'D_q_2': ('N m s/rad', 'T', 'joint 2: 100 N mm s/rad'),
 }
-OP_COUNTS = {'dynamics': 168, 'mass_matrix': 17, 'coriolis_matrix': 9, 'outputs': 148, 'linearizing_coordinates': 476, 'decoupling_matrix': 372, 'drift': 974, 'fbl': 1058, 'fbl_tracking': 1104, 'stiffness': 148, 'flexibility_torque': 80, 'gravity_torque': 12, 'range_margin': 24, 'rk4': 0, 'gravity_free_newton': 598, 'gravity_free_rates': 827, 'gravity_free_state': 0, 'gravity_cancellation_law': 1698, 'gravity_cancellation': 0, 'momentum': 31, 'momentum_rate': 37, 'residual_update': 78, 'energy': 97}
+OP_COUNTS = {'dynamics': 168, 'mass_matrix': 17, 'coriolis_matrix': 9, 'outputs': 148, 'linearizing_coordinates': 476, 'decoupling_matrix': 372, 'drift': 974, 'fbl': 1058, 'fbl_tracking': 1104, 'stiffness': 148, 'flexibility_torque': 80, 'gravity_torque': 12, 'range_margin': 24, 'rk4': 0, 'gravity_free_newton': 598, 'gravity_free_rates': 827, 'gravity_free_state': 0, 'gravity_cancellation_law': 1698, 'gravity_cancellation': 0, 'momentum': 31, 'momentum_rate': 37, 'residual_update': 78, 'energy': 99}
 FUNCTIONS = {
     'dynamics': _support.Signature('dynamics', (('x', 12), ('u', 4), ('tau_ext', 2)), 'dx', (12,), ('the mass matrix M(q) is not positive definite (numerically): a link has no inertia',), "x' of the arm: M(q) ddq = tau_ext - C dq - g - D_q dq - tau_e, motor equations (3.5-3.6, 3.12, 3.15)", ()),
     'mass_matrix': _support.Signature('mass_matrix', (('x', 12),), 'M', (2, 2), (), 'link inertia matrix M(q) (Lagrange)', ()),

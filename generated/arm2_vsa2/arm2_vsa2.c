@@ -13,7 +13,7 @@ static inline double p7(double x) { return x*x*x*x*x*x*x; }
 static inline double p8(double x) { return x*x*x*x*x*x*x*x; }
 static inline double sgn(double x) { return (double)((x > 0.0) - (x < 0.0)); }
 
-const char *arm2_vsa2_input_hash(void) { return "3626bb126a5d84e84a4e897c07561660"; }
+const char *arm2_vsa2_input_hash(void) { return "1527fe6c0c3e6ab69efe6f8739084bb3"; }
 int arm2_vsa2_abi_version(void) { return 1; }
 
 /* X = A^-1 B in place, A (n x n row-major, lower triangle read) symmetric positive definite, B (n x k):
@@ -3311,17 +3311,17 @@ static int energy_impl(const double *restrict x, const double *restrict p, doubl
     const double w_3 = d_2*m_2;
     const double w_4 = l_1*w_3*cos(q_2);
     const double w_5 = w_2 + w_4;
-    const double w_6 = cos(q_1);
-    const double w_7 = (1.0/2.0)*q_1;
-    const double w_8 = -w_7;
-    const double w_9 = (1.0/2.0)*theta1_1;
-    const double w_10 = (1.0/2.0)*theta2_1;
-    const double w_11 = (1.0/2.0)*q_2;
-    const double w_12 = -w_11;
-    const double w_13 = (1.0/2.0)*theta1_2;
-    const double w_14 = (1.0/2.0)*theta2_2;
+    const double w_6 = (1.0/2.0)*q_1;
+    const double w_7 = -w_6;
+    const double w_8 = (1.0/2.0)*theta1_1;
+    const double w_9 = (1.0/2.0)*theta2_1;
+    const double w_10 = (1.0/2.0)*q_2;
+    const double w_11 = -w_10;
+    const double w_12 = (1.0/2.0)*theta1_2;
+    const double w_13 = (1.0/2.0)*theta2_2;
+    const double w_14 = 1.0 - cos(q_1);
     out[0] = w_0*((dtheta1_1*dtheta1_1)) + w_0*((dtheta2_1*dtheta2_1)) + w_1*((dtheta1_2*dtheta1_2)) + w_1*((dtheta2_2*dtheta2_2)) + (1.0/2.0)*dq_1*(dq_1*(I_1 + w_2 + 2.0*w_4 + m_1*((d_1*d_1)) + m_2*((l_1*l_1))) + dq_2*w_5) + (1.0/2.0)*dq_2*(dq_1*w_5 + dq_2*w_2);
-    out[1] = k_1*(p2(w_10 + w_8 - asin(R_over_L_1*sin(w_10 - w_7)))) + k_1*(p2(w_8 + w_9 + asin(R_over_L_1*sin(w_7 - w_9)))) + k_2*(p2(w_12 + w_13 + asin(R_over_L_2*sin(w_11 - w_13)))) + k_2*(p2(w_12 + w_14 + asin(R_over_L_2*sin(w_11 - w_14)))) - g0*(w_3*cos(q_1 + q_2) + d_1*m_1*w_6 + l_1*m_2*w_6);
+    out[1] = g0*(w_3*(1.0 - cos(q_1 + q_2)) + d_1*m_1*w_14 + l_1*m_2*w_14) + k_1*(p2(w_7 + w_8 + asin(R_over_L_1*sin(w_6 - w_8)))) + k_1*(p2(w_7 + w_9 + asin(R_over_L_1*sin(w_6 - w_9)))) + k_2*(p2(w_11 + w_12 + asin(R_over_L_2*sin(w_10 - w_12)))) + k_2*(p2(w_11 + w_13 + asin(R_over_L_2*sin(w_10 - w_13))));
     return (isfinite(out[0]) && isfinite(out[1])) ? 0 : -1;
 }
 

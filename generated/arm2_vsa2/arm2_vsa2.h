@@ -257,7 +257,7 @@ int arm2_vsa2_residual_update_batch(long n, const double *x, const double *u, co
  *   x[12]: state (q_1, q_2, theta1_1, theta2_1, theta1_2, theta2_2, dq_1, dq_2, dtheta1_1, dtheta2_1, dtheta1_2, dtheta2_2)
  *   p[19]: parameters, order above
  *   out[2]: energy [2], (kinetic, potential) [J]
- *   97 operations after CSE. */
+ *   99 operations after CSE. */
 int arm2_vsa2_energy(const double *x, const double *p, double *out);
 int arm2_vsa2_energy_batch(long n, const double *x, const double *p, double *out, int *status);
 

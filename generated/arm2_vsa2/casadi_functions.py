@@ -2773,16 +2773,16 @@ def _energy(x, p):
     w_3 = d_2*m_2
     w_4 = l_1*w_3*ca.cos(q_2)
     w_5 = w_2 + w_4
-    w_6 = ca.cos(q_1)
-    w_7 = (1.0/2.0)*q_1
-    w_8 = -w_7
-    w_9 = (1.0/2.0)*theta1_1
-    w_10 = (1.0/2.0)*theta2_1
-    w_11 = (1.0/2.0)*q_2
-    w_12 = -w_11
-    w_13 = (1.0/2.0)*theta1_2
-    w_14 = (1.0/2.0)*theta2_2
-    return (ca.vertcat(w_0*(dtheta1_1*dtheta1_1) + w_0*(dtheta2_1*dtheta2_1) + w_1*(dtheta1_2*dtheta1_2) + w_1*(dtheta2_2*dtheta2_2) + (1.0/2.0)*dq_1*(dq_1*(I_1 + w_2 + 2.0*w_4 + m_1*(d_1*d_1) + m_2*(l_1*l_1)) + dq_2*w_5) + (1.0/2.0)*dq_2*(dq_1*w_5 + dq_2*w_2), k_1*(w_10 + w_8 - ca.asin(R_over_L_1*ca.sin(w_10 - w_7)))**(2.0) + k_1*(w_8 + w_9 + ca.asin(R_over_L_1*ca.sin(w_7 - w_9)))**(2.0) + k_2*(w_12 + w_13 + ca.asin(R_over_L_2*ca.sin(w_11 - w_13)))**(2.0) + k_2*(w_12 + w_14 + ca.asin(R_over_L_2*ca.sin(w_11 - w_14)))**(2.0) - g0*(w_3*ca.cos(q_1 + q_2) + d_1*m_1*w_6 + l_1*m_2*w_6)),)
+    w_6 = (1.0/2.0)*q_1
+    w_7 = -w_6
+    w_8 = (1.0/2.0)*theta1_1
+    w_9 = (1.0/2.0)*theta2_1
+    w_10 = (1.0/2.0)*q_2
+    w_11 = -w_10
+    w_12 = (1.0/2.0)*theta1_2
+    w_13 = (1.0/2.0)*theta2_2
+    w_14 = 1.0 - ca.cos(q_1)
+    return (ca.vertcat(w_0*(dtheta1_1*dtheta1_1) + w_0*(dtheta2_1*dtheta2_1) + w_1*(dtheta1_2*dtheta1_2) + w_1*(dtheta2_2*dtheta2_2) + (1.0/2.0)*dq_1*(dq_1*(I_1 + w_2 + 2.0*w_4 + m_1*(d_1*d_1) + m_2*(l_1*l_1)) + dq_2*w_5) + (1.0/2.0)*dq_2*(dq_1*w_5 + dq_2*w_2), g0*(w_3*(1.0 - ca.cos(q_1 + q_2)) + d_1*m_1*w_14 + l_1*m_2*w_14) + k_1*(w_7 + w_8 + ca.asin(R_over_L_1*ca.sin(w_6 - w_8)))**(2.0) + k_1*(w_7 + w_9 + ca.asin(R_over_L_1*ca.sin(w_6 - w_9)))**(2.0) + k_2*(w_11 + w_12 + ca.asin(R_over_L_2*ca.sin(w_10 - w_12)))**(2.0) + k_2*(w_11 + w_13 + ca.asin(R_over_L_2*ca.sin(w_10 - w_13)))**(2.0)),)
 
 
 def build():

@@ -22,7 +22,7 @@ from .._support import CheckError, EvaluationError, ModelInputError  # noqa: F40
 MODEL = 'arm3_elastic'
 TYPOLOGY = 'arm'
 DESCRIPTION = '3-link planar arm with elastic joints (SAFT, tau_e = K phi), thesis 3.5-3.6'
-INPUT_HASH = '3be36cc1f6061ccf972c3c22fafe56d9'
+INPUT_HASH = 'c12d3e3f2a973bcc640aefe6275baefc'
 STATE = ('q_1', 'q_2', 'q_3', 'theta_1', 'theta_2', 'theta_3', 'dq_1', 'dq_2', 'dq_3', 'dtheta_1', 'dtheta_2', 'dtheta_3')
 # Number of links: the state is (q, motor positions, dq, motor rates), q and dq of this length.
 LINKS = 3
@@ -93,7 +93,7 @@ PARAM_INFO = {
     'D_theta_3': ('N m s/rad', 'T', 'joint 3: 1 N mm s/rad'),
     'K_3': ('N m/rad', 'T', 'joint 3: 100 N mm/rad (0.5 for the stiffer PD case)'),
 }
-OP_COUNTS = {'dynamics': 187, 'mass_matrix': 44, 'coriolis_matrix': 46, 'outputs': 0, 'linearizing_coordinates': 387, 'decoupling_matrix': 115, 'drift': 815, 'fbl': 812, 'fbl_tracking': 848, 'stiffness': 0, 'flexibility_torque': 6, 'gravity_torque': 22, 'rk4': 0, 'gravity_free_newton': 62, 'gravity_free_rates': 58, 'gravity_free_state': 84, 'gravity_free_state_newton': 0, 'gravity_cancellation_law': 714, 'gravity_cancellation': 0, 'pd_regulator': 756, 'lyapunov': 182, 'momentum': 65, 'momentum_rate': 95, 'residual_update': 168, 'energy': 114}
+OP_COUNTS = {'dynamics': 187, 'mass_matrix': 44, 'coriolis_matrix': 46, 'outputs': 0, 'linearizing_coordinates': 387, 'decoupling_matrix': 115, 'drift': 815, 'fbl': 812, 'fbl_tracking': 848, 'stiffness': 0, 'flexibility_torque': 6, 'gravity_torque': 22, 'rk4': 0, 'gravity_free_newton': 62, 'gravity_free_rates': 58, 'gravity_free_state': 84, 'gravity_free_state_newton': 0, 'gravity_cancellation_law': 714, 'gravity_cancellation': 0, 'pd_regulator': 756, 'lyapunov': 182, 'momentum': 65, 'momentum_rate': 95, 'residual_update': 168, 'energy': 117}
 FUNCTIONS = {
     'dynamics': _support.Signature('dynamics', (('x', 12), ('u', 3), ('tau_ext', 3)), 'dx', (12,), ('the mass matrix M(q) is not positive definite (numerically): a link has no inertia',), "x' of the arm: M(q) ddq = tau_ext - C dq - g - D_q dq - tau_e, motor equations (3.5-3.6, 3.12, 3.15)", ()),
     'mass_matrix': _support.Signature('mass_matrix', (('x', 12),), 'M', (3, 3), (), 'link inertia matrix M(q) (Lagrange)', ()),

@@ -13,7 +13,7 @@ static inline double p7(double x) { return x*x*x*x*x*x*x; }
 static inline double p8(double x) { return x*x*x*x*x*x*x*x; }
 static inline double sgn(double x) { return (double)((x > 0.0) - (x < 0.0)); }
 
-const char *arm3_elastic_input_hash(void) { return "3be36cc1f6061ccf972c3c22fafe56d9"; }
+const char *arm3_elastic_input_hash(void) { return "c12d3e3f2a973bcc640aefe6275baefc"; }
 int arm3_elastic_abi_version(void) { return 1; }
 
 /* X = A^-1 B in place, A (n x n row-major, lower triangle read) symmetric positive definite, B (n x k):
@@ -2562,10 +2562,10 @@ static int energy_impl(const double *restrict x, const double *restrict p, doubl
     const double w_10 = (l_1*w_9 + l_2*w_5)*cos(q_2);
     const double w_11 = w_10 + w_6 + w_8;
     const double w_12 = ((l_1*l_1));
-    const double w_13 = cos(q_1);
-    const double w_14 = cos(q_1 + q_2);
+    const double w_13 = 1.0 - cos(q_1);
+    const double w_14 = 1.0 - cos(q_1 + q_2);
     out[0] = (1.0/2.0)*B_1*((dtheta_1*dtheta_1)) + (1.0/2.0)*B_2*((dtheta_2*dtheta_2)) + (1.0/2.0)*B_3*((dtheta_3*dtheta_3)) + (1.0/2.0)*dq_1*(dq_1*(I_1 + w_8 + 2.0*w_10 + 2.0*w_6 + m_1*((d_1*d_1)) + m_2*w_12 + m_3*w_12) + dq_2*w_11 + dq_3*w_7) + (1.0/2.0)*dq_2*(dq_1*w_11 + dq_2*w_8 + dq_3*w_3) + (1.0/2.0)*dq_3*(dq_1*w_7 + dq_2*w_3 + dq_3*w_0);
-    out[1] = (1.0/2.0)*K_1*(p2(q_1 - theta_1)) + (1.0/2.0)*K_2*(p2(q_2 - theta_2)) + (1.0/2.0)*K_3*(p2(q_3 - theta_3)) - g0*(w_1*cos(q_1 + w_4) + w_13*w_5 + w_14*w_9 + d_1*m_1*w_13 + l_1*m_2*w_13 + l_2*m_3*w_14);
+    out[1] = g0*(w_1*(1.0 - cos(q_1 + w_4)) + w_13*w_5 + w_14*w_9 + d_1*m_1*w_13 + l_1*m_2*w_13 + l_2*m_3*w_14) + (1.0/2.0)*K_1*(p2(q_1 - theta_1)) + (1.0/2.0)*K_2*(p2(q_2 - theta_2)) + (1.0/2.0)*K_3*(p2(q_3 - theta_3));
     return (isfinite(out[0]) && isfinite(out[1])) ? 0 : -1;
 }
 

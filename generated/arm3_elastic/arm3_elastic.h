@@ -265,7 +265,7 @@ int arm3_elastic_residual_update_batch(long n, const double *x, const double *u,
  *   x[12]: state (q_1, q_2, q_3, theta_1, theta_2, theta_3, dq_1, dq_2, dq_3, dtheta_1, dtheta_2, dtheta_3)
  *   p[25]: parameters, order above
  *   out[2]: energy [2], (kinetic, potential) [J]
- *   114 operations after CSE. */
+ *   117 operations after CSE. */
 int arm3_elastic_energy(const double *x, const double *p, double *out);
 int arm3_elastic_energy_batch(long n, const double *x, const double *p, double *out, int *status);
 

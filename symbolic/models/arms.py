@@ -119,7 +119,8 @@ def kinematic_terms(n: int, q, m, l_, d, inertia, g0) -> tuple[sp.Matrix, sp.Mat
     With absolute angles a_k = q_1 + ... + q_k, the centre of mass of link k is
     sum_{j<k} l_j e(a_j) + d_k e(a_k), e(a) = (sin a, -cos a). Its velocity has the lever L_kj = l_j (j < k),
     d_k (j = k) on da_j, so in absolute rates M_a[j, r] = sum_k m_k L_kj L_kr cos(a_j - a_r) + I_j delta_jr,
-    and M = S^T M_a S with S the lower-triangular ones (da = S dq). U_g = -g0 sum_k m_k sum_j L_kj cos a_j.
+    and M = S^T M_a S with S the lower-triangular ones (da = S dq).
+    U_g = g0 sum_k m_k sum_j L_kj (1 - cos a_j), zero hanging down.
     """
     def lever(k, j):
         return l_[j] if j < k else (d[k] if j == k else sp.S.Zero)
@@ -138,7 +139,8 @@ def kinematic_terms(n: int, q, m, l_, d, inertia, g0) -> tuple[sp.Matrix, sp.Mat
         for k in range(n):
             M[i, k] = sp.Add(*[Ma[j, r] for j in range(i, n) for r in range(k, n)])
     a = [sp.Add(*q[: k + 1]) for k in range(n)]
-    Ug = -g0 * sp.Add(*[m[k] * lever(k, j) * sp.cos(a[j]) for k in range(n) for j in range(k + 1)])
+    # zero hanging down (q = 0), like U_g = int_0^q g of the 1-dof models
+    Ug = g0 * sp.Add(*[m[k] * lever(k, j) * (1 - sp.cos(a[j])) for k in range(n) for j in range(k + 1)])
     ga = [g0 * sp.Add(*[m[k] * lever(k, j) for k in range(j, n)]) * sp.sin(a[j]) for j in range(n)]
     g = sp.Matrix([sp.Add(*ga[i:]) for i in range(n)])  # g = S^T dU/da
     return M, g, Ug
