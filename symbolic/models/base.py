@@ -63,7 +63,8 @@ class Model:
     potential: sp.Expr | None  # elastic + gravity; None if the elastic potential is unknown
     nominal_state: tuple[float, ...]  # a regular state: A(x) must be invertible there
     domain: Mapping[str, tuple[float, float]]  # sampling box over q, deflections, theta_c, velocities
-    deflections: Mapping[str, str] = field(default_factory=dict)  # deflection name -> motor state
+    # deflection name -> motor state (1-dof, link q) or (motor state, link state) (arms)
+    deflections: Mapping[str, str | tuple[str, str]] = field(default_factory=dict)
     # motor state -> (inertia, damping) parameter names: what the motor-side residuals need (8.2, 9.1)
     motors: Mapping[str, tuple[str, str]] = field(default_factory=dict)
     # Mechanical range: (description, margin(x)) with margin > 0 inside, e.g. a VSA-II four-bar stop.
@@ -171,6 +172,7 @@ def sample_states(model: Model, rng, n: int) -> list[tuple[float, ...]]:
     for _ in range(n):
         draw = {k: rng.uniform(lo, hi) for k, (lo, hi) in model.domain.items()}
         for phi_name, motor in motor_of.items():
-            draw[motor] = draw["q"] - draw.pop(phi_name)
+            motor, link = (motor, "q") if isinstance(motor, str) else motor  # arms: (motor, link) per joint
+            draw[motor] = draw[link] - draw.pop(phi_name)
         out.append(tuple(float(draw[s.name]) for s in model.state))
     return out

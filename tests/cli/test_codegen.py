@@ -28,6 +28,7 @@ def test_check_passes_on_the_committed_tree():
     assert "up to date" in proc.stdout
 
 
+@pytest.mark.slow  # two full generations, the arms included: about 30 s
 def test_regeneration_is_byte_identical_across_hash_seeds(tmp_path):
     """Generate from scratch in two processes with different PYTHONHASHSEED; both equal the commit."""
     for seed in ("0", "4242"):
@@ -46,7 +47,7 @@ def test_no_change_generate_skips_everything(tmp_path):
     shutil.copytree(ROOT / "generated", out, ignore=shutil.ignore_patterns("__pycache__", "_build"))
     proc = codegen("generate", "--out", str(out))
     assert proc.returncode == 0, proc.stderr
-    assert "0 generated, 5 up to date" in proc.stdout
+    assert f"0 generated, {len(MODELS)} up to date" in proc.stdout
     for name in MODELS:
         assert f"{name}: up to date, skipped" in proc.stdout
 
