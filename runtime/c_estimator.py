@@ -25,7 +25,7 @@ import numpy as np
 from generated._support import CFLAGS, BuildError, CompilerNotFound, _sha256, _write_atomic, build_dir, find_compiler
 
 from .estimation import EstimatorError
-from .stiffness_estimation import MODES, EstimatorSettings
+from .stiffness_estimation import EstimatorSettings, check_model
 
 SOURCE_DIR = Path(__file__).resolve().parent / "c"
 SOURCES = ("estimator.c", "estimator.h")
@@ -385,8 +385,7 @@ class CStiffnessEstimator:
         mod = fns.module
         self.fns, self.mode, self.settings, self.p = fns, mode, settings, p
         self.name = name = mod.MODEL
-        if mode not in MODES:
-            raise EstimatorError(f"{name}: estimation mode must be one of {MODES}, got {mode!r}")
+        check_model(mod, mode)
         if mode == "model":
             raise EstimatorError(f"{name}: mode 'model' feeds the RLS the model's flexibility torque at the filtered "
                                  "state, which the C estimator does not evaluate; use the Python "

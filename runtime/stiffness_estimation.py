@@ -40,6 +40,15 @@ class EstimatorSettings:
     hold: bool = False  # residual integral: trapezoid (9.3) or zero-order hold
 
 
+def check_model(mod, mode: str) -> None:
+    """The estimator takes a 1-dof model (one joint) and one of MODES."""
+    if mode not in MODES:
+        raise EstimatorError(f"{mod.MODEL}: estimation mode must be one of {MODES}, got {mode!r}")
+    if mod.TYPOLOGY not in ("saft", "antagonistic", "serial"):
+        raise EstimatorError(f"{mod.MODEL}: the estimator is per joint (a {mod.TYPOLOGY} model was given); "
+                             "for an arm, run one per joint on its 1-dof model, as Sect. 9.1 decentralizes it")
+
+
 class StiffnessEstimator:
     """update(z, tau, tau_e_sensor=None) once per sample; then .stiffness, .transmissions, .state."""
 
@@ -48,8 +57,7 @@ class StiffnessEstimator:
         mod = fns.module
         self.fns, self.mode, self.settings, self.p = fns, mode, settings, p
         self.name = mod.MODEL
-        if mode not in MODES:
-            raise EstimatorError(f"{self.name}: estimation mode must be one of {MODES}, got {mode!r}")
+        check_model(mod, mode)
         nq = len(mod.STATE) // 2
         self.positions = mod.STATE[:nq]
         missing = [s for s in self.positions if s not in counts_per_rev]

@@ -282,3 +282,12 @@ def test_coarser_encoders_degrade_the_residual_estimate_and_constant_small_facto
     assert msrep[256] > 5 * msrep[4096], msrep
     slow = es.estimate(replace(base, settings=replace(base.settings, factor=1e-5)), modes=("residual",))
     assert slow.scores()["residual"][1] > 10 * msrep[4096]
+
+
+def test_an_arm_is_refused_with_the_decentralized_recipe():
+    from runtime.c_estimator import CStiffnessEstimator
+
+    f = generated.load("arm2_elastic")
+    for cls in (StiffnessEstimator, CStiffnessEstimator):
+        with pytest.raises(EstimatorError, match="per joint"):
+            cls(f, {})
