@@ -1,65 +1,59 @@
-"""Multi-dof arm scenarios (ch. 6-8 on N-link arms), continuous mode: DOP853 with the controller at every stage.
+"""Multi-dof arm scenarios (ch. 6-8 on N-link arms), run by runtime.simulate (continuous mode: DOP853 with the
+controller at every stage) and registered in runtime.scenarios (`python -m runtime list | run NAME`).
 
-- arm2_elastic_tracking: feedback linearization of the 2-link elastic arm (q^[4] = v) tracking a smooth joint
-  trajectory from a matched initial state;
-- arm3_gravity_twin: the 3-link elastic arm under dynamic gravity cancellation against its gravity-free twin
-  driven by the same open-loop u0;
+- arm2_elastic_tracking, arm2_vsa2_tracking: feedback linearization per joint (q^[4] = v, 6.9 per joint)
+  tracking smooth joint trajectories (and joint stiffnesses) from matched initial states;
+- arm3_gravity_twin, arm2_vsa2_gravity_twin: dynamic gravity cancellation against the gravity-free twin driven
+  by the same open-loop u0;
 - arm2_pd_regulation: PD regulator with exact gravity cancellation (7.65-7.67) with joint stiffness K = 0.1 N m/rad
   below the gravity gradient, no damping (D = 0), from several initial states (Theorem 1 of 7.7);
-- arm2_collision: the PD-regulated 2-link arm hits a compliant obstacle with link 2; the momentum residual
-  (8.9-8.10) detects it and the reaction retracts that joint's set-point.
+- arm2_collision, arm2_collision_cartesian: the PD-regulated 2-link arm meets a compliant obstacle; the momentum
+  residual (8.9-8.10) detects it and the reaction moves the set-point away.
+
+Each builder returns a SimulationResult (or named ones); ArmReport writes them like the other scenarios.
 """
 
 from __future__ import annotations
 
 import math
 import time as _time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from scipy.integrate import solve_ivp
 
 import generated
 
-RTOL = ATOL = 1e-12
+from .controllers import poles_to_gains, state_from_coordinates
+from .simulate import SimulationResult, simulate
+
+__all__ = ["poles_to_gains"]  # the gains of (6.15), shared with the 1-dof controllers
 
 
-@dataclass
-class ArmRun:
-    """A continuous run: .time (N,), .states (N, nx), .inputs (N, nu), plus named signals (N, k)."""
-
-    time: np.ndarray
-    states: np.ndarray
-    inputs: np.ndarray
-    signals: dict[str, np.ndarray] = field(default_factory=dict)
-    info: dict = field(default_factory=dict)
+def _times(t_final: float, n_out: int) -> np.ndarray:
+    return np.linspace(0.0, t_final, n_out)
 
 
-def integrate(rhs, t_final: float, y0, n_out: int = 501, rtol: float = RTOL, atol: float = ATOL, max_step=np.inf,
-              events=None):
-    """solve_ivp(DOP853) on a uniform output grid; raises RuntimeError naming the time where it failed."""
-    t = np.linspace(0.0, t_final, n_out)
-    sol = solve_ivp(rhs, (0.0, t_final), np.asarray(y0, dtype=float), method="DOP853", t_eval=t, rtol=rtol,
-                    atol=atol, max_step=max_step, events=events)
-    if sol.status < 0:
-        raise RuntimeError(f"integration failed at t = {sol.t[-1] if sol.t.size else 0.0:.6g} s: {sol.message}")
-    return sol
+def _record(f, T, X, U, p=None, signals=None, info=None) -> SimulationResult:
+    """A SimulationResult of a run integrated here (the residual scenarios below), outputs from the model."""
+    mod = f.module
+    X = np.asarray(X, dtype=float)
+    return SimulationResult(mod.MODEL, np.asarray(T, dtype=float), X, np.asarray(U, dtype=float),
+                            f.batch("outputs", X, p=p), None, mod.STATE, mod.INPUT, mod.OUTPUT,
+                            info={"mode": "continuous", "backend": f.backend, "model": mod.MODEL, **(info or {})},
+                            signals=dict(signals or {}))
 
 
-def _run(f, t_final, x0, control, p=None, tau_ext=None, n_out=501, rtol=RTOL, atol=ATOL, max_step=np.inf) -> ArmRun:
-    """x' = dynamics(x, control(t, x), tau_ext(t, x)); inputs recomputed on the output grid."""
-    links = f.module.LINKS
-    ext = (lambda t, x: np.zeros(links)) if tau_ext is None else tau_ext
-    pv = f.param_vector(p)
+def joint_references(run: SimulationResult) -> np.ndarray:
+    """(N, links): q_d_1, ..., q_d_n of a tracking run."""
+    return np.column_stack([run[name] for name in run.reference_names if name.startswith("q_d_")])
 
-    def rhs(t, x):
-        return f.dynamics(x, control(t, x), p=pv, tau_ext=np.asarray(ext(t, x), dtype=float))
 
-    t0 = _time.perf_counter()
-    sol = integrate(rhs, t_final, x0, n_out, rtol, atol, max_step)
-    X = sol.y.T
-    U = np.array([control(t, x) for t, x in zip(sol.t, X)])
-    return ArmRun(sol.t, X, U, info={"wall_s": _time.perf_counter() - t0, "nfev": int(sol.nfev)})
+def _with_references(run: SimulationResult, table: np.ndarray, names) -> SimulationResult:
+    """The tracking controllers below are plain callables; attach the reference rows they used."""
+    run.references, run.reference_names = table, tuple(names)
+    return run
 
 
 # ------------------------------------------------------------------------------- references and states
@@ -84,37 +78,23 @@ class SineReference:
         return out
 
 
-def poles_to_gains(poles) -> tuple[float, ...]:
-    """Gains (k_0, ..., k_{r-1}) of s^r + k_{r-1} s^{r-1} + ... + k_0 with the given real poles."""
-    coeffs = np.poly(poles)  # leading 1, then k_{r-1}, ..., k_0
-    return tuple(float(c) for c in coeffs[:0:-1])
-
-
-def matched_state(f, z_target: np.ndarray, guess=None, iterations: int = 8) -> np.ndarray:
-    """A state whose linearizing coordinates equal z_target (q, dq fixed, motor variables by Newton on the
-    generated linearizing_coordinates with a finite-difference Jacobian; z is affine in them for elastic joints)."""
+def matched_joint_state(f, z_target, guess=None) -> np.ndarray:
+    """The state whose linearizing coordinates equal z_target (COORDINATES order), by
+    runtime.controllers.state_from_coordinates from a guess with q and dq taken from z_target (motors at the
+    links' positions plus the nominal deflections unless `guess` gives them)."""
     mod = f.module
     n, npos = mod.LINKS, len(mod.STATE) // 2
     z_target = np.asarray(z_target, dtype=float)
     names = mod.COORDINATES
-    x = np.zeros(len(mod.STATE)) if guess is None else np.array(guess, dtype=float)
+    x = np.array(mod.NOMINAL_STATE if guess is None else guess, dtype=float)
     for i in range(n):
-        x[i] = z_target[names.index(f"q_{i + 1}")]
-        x[npos + i] = z_target[names.index(f"dq_{i + 1}")]
-    free = [k for k in range(len(x)) if not (k < n or npos <= k < npos + n)]
-    rows = [k for k, nm in enumerate(names) if not (nm.startswith("q_") or nm.startswith("dq_"))]
-    for _ in range(iterations):
-        r = f.linearizing_coordinates(x)[rows] - z_target[rows]
-        if np.abs(r).max() <= 1e-14 * max(1.0, np.abs(z_target).max()):
-            break
-        J = np.empty((len(rows), len(free)))
-        for j, k in enumerate(free):
-            h = 1e-6 * max(1.0, abs(x[k]))
-            xp = x.copy()
-            xp[k] += h
-            J[:, j] = (f.linearizing_coordinates(xp)[rows] - z_target[rows] - r) / h
-        x[free] -= np.linalg.solve(J, r)
-    return x
+        q, dq = z_target[names.index(f"q_{i + 1}")], z_target[names.index(f"dq_{i + 1}")]
+        x[i], x[npos + i] = q, dq
+        if guess is None:
+            for motor, link in mod.DEFLECTIONS.values():
+                if link == f"q_{i + 1}":
+                    x[mod.STATE.index(motor)] += q
+    return state_from_coordinates(f, z_target, guess=x)
 
 
 def static_equilibrium(f, q, p=None) -> np.ndarray:
@@ -133,34 +113,33 @@ def static_equilibrium(f, q, p=None) -> np.ndarray:
 
 
 def fbl_tracking(f, reference: SineReference, poles=(-5.0, -5.0, -5.0, -5.0), t_final: float = 4.0,
-                 x0=None, n_out: int = 401) -> ArmRun:
+                 x0=None, n_out: int = 401) -> SimulationResult:
     """fbl_tracking per joint (q^[4] = v, 6.15) against reference; x0 default: matched to the reference at 0."""
     mod = f.module
     n = mod.LINKS
-    k = poles_to_gains(poles)
-    gains = np.tile(k, n)
+    gains = np.tile(poles_to_gains(poles), n)
 
     def ref_row(t):
         return reference.derivatives(t, 4).reshape(-1)  # (q_d_1, dq_d_1, ..., ddddq_d_1, q_d_2, ...)
 
     if x0 is None:
-        x0 = matched_state(f, reference.derivatives(0.0, 3).reshape(-1))
-    run = _run(f, t_final, x0, lambda t, x: f.fbl_tracking(x, ref_row(t), gains), n_out=n_out)
-    qd = np.array([reference.derivatives(t, 0)[:, 0] for t in run.time])
-    run.signals["q_d"] = qd
-    run.signals["error"] = run.states[:, :n] - qd
+        x0 = matched_joint_state(f, reference.derivatives(0.0, 3).reshape(-1))
+    times = _times(t_final, n_out)
+    run = simulate(f, x0=x0, controller=lambda t, x: f.fbl_tracking(x, ref_row(t), gains), timepts=times)
+    _with_references(run, np.array([ref_row(t) for t in run.time]), mod.REFERENCE)
+    run.signals["error"] = run.states[:, :n] - joint_references(run)
     run.info["max_error"] = float(np.abs(run.signals["error"]).max())
     return run
 
 
-def arm2_elastic_tracking() -> ArmRun:
+def arm2_elastic_tracking() -> SimulationResult:
     """2-link elastic arm, matched initial state, q_d,i = c_i + a_i (1 - cos w_i t), poles (-5, -5, -5, -5)."""
     f = generated.load("arm2_elastic")
     return fbl_tracking(f, SineReference((0.3, -0.2), (0.4, 0.3), (1.5, 2.0)))
 
 
 def vsa_tracking(f, reference: SineReference, sigma_d, position_poles=(-5.0,) * 4, stiffness_poles=(-10.0,) * 2,
-                 t_final: float = 3.0, n_out: int = 301) -> ArmRun:
+                 t_final: float = 3.0, n_out: int = 301) -> SimulationResult:
     """fbl_tracking of a VSA arm: joint positions follow reference, joint stiffnesses sigma_d (constant), from the
     matched initial state (Newton on the linearizing coordinates from the nominal pre-load)."""
     mod = f.module
@@ -173,17 +152,17 @@ def vsa_tracking(f, reference: SineReference, sigma_d, position_poles=(-5.0,) * 
         return np.concatenate([reference.derivatives(t, 4).reshape(-1), sig_ref])
 
     z0 = np.concatenate([reference.derivatives(0.0, 3).reshape(-1), np.ravel([[s, 0.0] for s in sigma_d])])
-    x0 = matched_state(f, z0, guess=np.array(mod.NOMINAL_STATE))
-    run = _run(f, t_final, x0, lambda t, x: f.fbl_tracking(x, ref_row(t), gains), n_out=n_out)
-    qd = np.array([reference.derivatives(t, 0)[:, 0] for t in run.time])
-    run.signals.update(q_d=qd, error=run.states[:, :n] - qd,
-                       stiffness=np.array([f.stiffness(x) for x in run.states]))
+    x0 = matched_joint_state(f, z0, guess=np.array(mod.NOMINAL_STATE))
+    run = simulate(f, x0=x0, controller=lambda t, x: f.fbl_tracking(x, ref_row(t), gains),
+                   timepts=_times(t_final, n_out))
+    _with_references(run, np.array([ref_row(t) for t in run.time]), mod.REFERENCE)
+    run.signals.update(error=run.states[:, :n] - joint_references(run), stiffness=f.batch("stiffness", run.states))
     run.info["max_error"] = float(np.abs(run.signals["error"]).max())
     run.info["max_stiffness_error"] = float(np.abs(run.signals["stiffness"] - sigma_d).max())
     return run
 
 
-def arm2_vsa2_tracking() -> ArmRun:
+def arm2_vsa2_tracking() -> SimulationResult:
     """2-link VSA-II arm: joint positions q_d,i = a_i (1 - cos w_i t) and constant joint stiffness 1.35 N m/rad
     (the nominal pre-load), decoupled (6.9 per joint), matched start, poles (-5)^4 and (-10)^2."""
     f = generated.load("arm2_vsa2")
@@ -201,7 +180,7 @@ def holding_torques(f, x, p=None) -> np.ndarray:
     return -B * f.dynamics(x, np.zeros(len(mod.INPUT)), p=p)[npos + n:]
 
 
-def arm2_vsa2_gravity_twin() -> dict[str, ArmRun]:
+def arm2_vsa2_gravity_twin() -> dict[str, SimulationResult]:
     """2-link VSA-II arm at q = (0.3, -0.2), motors pre-loaded: gravity cancellation with Newton per joint vs the
     twin driven by its holding torques plus 1e-3 sin(k t) N m on motor k [A], 2 s."""
     f = generated.load("arm2_vsa2")
@@ -211,19 +190,20 @@ def arm2_vsa2_gravity_twin() -> dict[str, ArmRun]:
     return gravity_twin(f, x, lambda t: hold + 1e-3 * np.sin(np.arange(1, 5) * t), t_final=2.0, n_out=201)
 
 
-def gravity_twin(f, x0, u0, t_final: float = 5.0, n_out: int = 501) -> dict[str, ArmRun]:
+def gravity_twin(f, x0, u0, t_final: float = 5.0, n_out: int = 501) -> dict[str, SimulationResult]:
     """The loaded arm under gravity_cancellation(x, u0(t)) and its twin (g0 = 0) from x0's gravity-free state
     driven by u0(t): q(t) must equal q0(t)."""
     x0 = np.asarray(x0, dtype=float)
     twin0, _ = f.gravity_free_state(x0)
-    loaded = _run(f, t_final, x0, lambda t, x: f.gravity_cancellation(x, u0(t))[0], n_out=n_out)
-    twin = _run(f, t_final, twin0, lambda t, x: u0(t), p={"g0": 0.0}, n_out=n_out)
+    times = _times(t_final, n_out)
+    loaded = simulate(f, x0=x0, controller=lambda t, x: f.gravity_cancellation(x, u0(t))[0], timepts=times)
+    twin = simulate(f, x0=twin0, controller=lambda t, x: u0(t), p={"g0": 0.0}, timepts=times)
     n = f.module.LINKS
     loaded.info["max_joint_error"] = float(np.abs(loaded.states[:, :n] - twin.states[:, :n]).max())
     return {"cancellation": loaded, "gravity_free": twin}
 
 
-def arm3_gravity_twin() -> dict[str, ArmRun]:
+def arm3_gravity_twin() -> dict[str, SimulationResult]:
     """3-link elastic arm from rest at a static equilibrium q = (0.3, -0.2, 0.1) under gravity cancellation with
     u0_i = 5e-3 sin(pi i t / 2) N m [A], against the gravity-free twin."""
     f = generated.load("arm3_elastic")
@@ -231,13 +211,15 @@ def arm3_gravity_twin() -> dict[str, ArmRun]:
     return gravity_twin(f, x0, lambda t: 5e-3 * np.sin(np.pi * np.arange(1, 4) * t / 2))
 
 
-def pd_regulation(f, x0, q_d, K_P, K_D, t_final: float, p=None, n_out: int = 1001) -> ArmRun:
+def pd_regulation(f, x0, q_d, K_P, K_D, t_final: float, p=None, n_out: int = 1001) -> SimulationResult:
     """pd_regulator (7.65-7.67) per joint; records V (Sect. 7.7) along the run."""
     n = f.module.LINKS
     pd = np.concatenate([np.broadcast_to(q_d, (n,)), np.broadcast_to(K_P, (n,)), np.broadcast_to(K_D, (n,))])
     pv = f.param_vector(p)
-    run = _run(f, t_final, x0, lambda t, x: f.pd_regulator(x, pd, p=pv), p=pv, n_out=n_out, rtol=1e-11, atol=1e-11)
-    run.signals["V"] = np.array([f.lyapunov(x, pd, p=pv) for x in run.states])
+    run = simulate(f, x0=x0, controller=lambda t, x: f.pd_regulator(x, pd, p=pv), p=pv,
+                   timepts=_times(t_final, n_out), rtol=1e-11, atol=1e-11)
+    run.signals["V"] = f.batch("lyapunov", run.states, np.tile(pd, (len(run.time), 1)), p=pv)
+    run.info["q_d"] = pd[:n].tolist()
     run.info["final_error"] = float(np.abs(run.states[-1, :n] - pd[:n]).max())
     return run
 
@@ -245,7 +227,7 @@ def pd_regulation(f, x0, q_d, K_P, K_D, t_final: float, p=None, n_out: int = 100
 NO_DAMPING = {"D_q_1": 0.0, "D_q_2": 0.0, "D_theta_1": 0.0, "D_theta_2": 0.0}
 
 
-def arm2_pd_regulation() -> dict[str, ArmRun]:
+def arm2_pd_regulation() -> dict[str, SimulationResult]:
     """2-link elastic arm, K = 0.1 N m/rad per joint, below the largest gravity gradient (about 0.98 N m/rad at
     rest), D = 0, q_d = (pi/2, -pi/4), K_P = 0.5, K_D = 0.5 [A], from three initial states, 120 s."""
     f = generated.load("arm2_elastic")
@@ -256,7 +238,12 @@ def arm2_pd_regulation() -> dict[str, ArmRun]:
     return runs
 
 
-def residual_run(f, x0, control, tau_ext, K_I: float, t_final: float, n_out: int = 1001) -> ArmRun:
+# The residual runs below integrate rho (8.9) as an augmented state next to x: r = K_I (p(x) - rho) is a
+# state of the observer, not a function of (t, x), so it cannot be a controller of simulate(), which integrates
+# the model's own state only. They return SimulationResults all the same.
+
+
+def residual_run(f, x0, control, tau_ext, K_I: float, t_final: float, n_out: int = 1001) -> SimulationResult:
     """Continuous momentum residual (8.9-8.10) alongside the arm: rho' = beta(x, u) + r, r = K_I (p(x) - rho),
     r(0) = 0; also the first-order filter y' = K_I (tau_ext - y) that r must reproduce."""
     n = f.module.LINKS
@@ -269,20 +256,24 @@ def residual_run(f, x0, control, tau_ext, K_I: float, t_final: float, n_out: int
         r = K_I * (f.momentum(x) - rho)
         return np.concatenate([f.dynamics(x, u, tau_ext=te), f.momentum_rate(x, u) + r, K_I * (te - filt)])
 
+    t0 = _time.perf_counter()
     y0 = np.concatenate([x0, f.momentum(x0), np.zeros(n)])
-    sol = integrate(rhs, t_final, y0, n_out, rtol=1e-11, atol=1e-11, max_step=0.01)
+    times = _times(t_final, n_out)
+    sol = solve_ivp(rhs, (0.0, t_final), y0, method="DOP853", t_eval=times, rtol=1e-11, atol=1e-11, max_step=0.01)
+    if sol.status < 0:
+        raise RuntimeError(f"{f.module.MODEL}: residual run failed at t = {sol.t[-1]:.6g} s: {sol.message}")
     X = sol.y[:nx].T
-    r = K_I * (np.array([f.momentum(x) for x in X]) - sol.y[nx: nx + n].T)
-    run = ArmRun(sol.t, X, np.array([control(t, x) for t, x in zip(sol.t, X)]))
-    run.signals.update(residual=r, filtered=sol.y[nx + n:].T,
-                       tau_ext=np.array([tau_ext(t, x) for t, x in zip(sol.t, X)]))
-    return run
+    r = K_I * (f.batch("momentum", X) - sol.y[nx: nx + n].T)
+    U = np.array([control(t, x) for t, x in zip(sol.t, X)])
+    return _record(f, sol.t, X, U, signals={"residual": r, "filtered": sol.y[nx + n:].T,
+                                            "tau_ext": np.array([tau_ext(t, x) for t, x in zip(sol.t, X)])},
+                   info={"wall_time_s": _time.perf_counter() - t0})
 
 
 STIFF_JOINTS = {"K_1": 2.0, "K_2": 2.0}
 
 
-def _collision_run(f, pv, contact, q_d, reaction, K_I: float, threshold: float, t_final: float) -> ArmRun:
+def _collision_run(f, pv, contact, q_d, reaction, K_I: float, threshold: float, t_final: float) -> SimulationResult:
     """The PD-regulated arm with tau_ext = contact(x) and the continuous residual (8.9-8.10) beside it; once
     max |r| > threshold (checked every millisecond), q_d <- reaction(q, r)."""
     state = {"q_d": np.array(q_d, dtype=float), "t_detect": None}
@@ -298,12 +289,15 @@ def _collision_run(f, pv, contact, q_d, reaction, K_I: float, threshold: float, 
         return np.concatenate([f.dynamics(x, u, p=pv, tau_ext=contact(x)),
                                f.momentum_rate(x, u, p=pv) + K_I * (f.momentum(x, p=pv) - rho)])
 
+    t0 = _time.perf_counter()
     x0 = static_equilibrium(f, np.zeros(n), p=pv)
     dt = 1e-3  # the reaction is checked once per millisecond; the residual runs in continuous time
     y, t = np.concatenate([x0, f.momentum(x0, p=pv)]), 0.0
     T, X, R, E, U = [0.0], [x0], [np.zeros(n)], [np.zeros(n)], [control(0.0, x0)]
     while t < t_final - 1e-12:
         sol = solve_ivp(rhs, (t, t + dt), y, method="DOP853", rtol=1e-10, atol=1e-10)
+        if sol.status < 0:
+            raise RuntimeError(f"{f.module.MODEL}: collision run failed at t = {t:.6g} s: {sol.message}")
         y, t = sol.y[:, -1], t + dt
         x = y[:nx]
         r = K_I * (f.momentum(x, p=pv) - y[nx:])
@@ -315,14 +309,17 @@ def _collision_run(f, pv, contact, q_d, reaction, K_I: float, threshold: float, 
         if reaction is not None and state["t_detect"] is None and np.abs(r).max() > threshold:
             state["t_detect"] = t
             state["q_d"] = reaction(x[:n], r)
-    run = ArmRun(np.array(T), np.array(X), np.array(U), {"residual": np.array(R), "tau_ext": np.array(E)})
+    run = _record(f, T, X, U, p=pv, signals={"residual": np.array(R), "tau_ext": np.array(E)},
+                  info={"wall_time_s": _time.perf_counter() - t0})
     touching = run.time[np.abs(run.signals["tau_ext"]).max(axis=1) > 0]
     run.info.update(t_contact=float(touching[0]) if touching.size else None, t_detect=state["t_detect"],
-                    t_last_contact=float(touching[-1]) if touching.size else None, final_q=X[-1][:n].tolist())
+                    t_last_contact=float(touching[-1]) if touching.size else None, final_q=X[-1][:n].tolist(),
+                    threshold=threshold, K_I=K_I)
     return run
 
 
-def arm2_collision(react: bool = True, K_I: float = 50.0, threshold: float = 0.02, t_final: float = 8.0) -> ArmRun:
+def arm2_collision(react: bool = True, K_I: float = 50.0, threshold: float = 0.02,
+                   t_final: float = 8.0) -> SimulationResult:
     """PD-regulated 2-link arm with stiffer joints (K = 2 N m/rad [A]) moving to q_d = (0.6, 0.9) hits a compliant
     obstacle at q_2 = 0.5 rad with link 2: contact torque -max(0, k (q_2 - 0.5) + c dq_2) on joint 2 while
     q_2 > 0.5 [A: k = 2 N m/rad, c = 0.2 N m s/rad]. The residual (K_I = 50 /s) detects |r_2| > 0.02 N m; the reaction
@@ -354,7 +351,7 @@ def link2_point(f, x, s: float, p=None):
 
 
 def arm2_collision_cartesian(react: bool = True, K_I: float = 50.0, threshold: float = 0.02,
-                             t_final: float = 4.0) -> ArmRun:
+                             t_final: float = 4.0) -> SimulationResult:
     """The same arm (K = 2 N m/rad [A]) moving to q_d = (0.6, 0.9); the tip of link 2 meets a compliant vertical
     wall at x = 0.6 m: F = (-max(0, k pen (1 + c v_x)), 0) (Hunt-Crossley) [A: k = 20 N/m, c = 2 s/m],
     tau_ext = J^T F on both joints.
@@ -383,53 +380,81 @@ def arm2_collision_cartesian(react: bool = True, K_I: float = 50.0, threshold: f
     return run
 
 
-SCENARIOS = {fn.__name__: fn for fn in (arm2_elastic_tracking, arm2_vsa2_tracking, arm3_gravity_twin,
-                                         arm2_vsa2_gravity_twin, arm2_pd_regulation, arm2_collision,
-                                         arm2_collision_cartesian)}
 
 
-def _save(name: str, result, out_dir) -> list[str]:
-    """One CSV per run: time, states, inputs, then the named signals."""
-    from pathlib import Path
-
-    out = Path(out_dir) / name
-    out.mkdir(parents=True, exist_ok=True)
-    runs = result if isinstance(result, dict) else {"run": result}
-    written = []
-    for key, r in runs.items():
-        cols = [r.time[:, None], r.states, r.inputs] + [np.reshape(v, (len(r.time), -1)) for v in r.signals.values()]
-        path = out / f"{key}.csv"
-        np.savetxt(path, np.hstack(cols), delimiter=",", header="time,states...,inputs...," + ",".join(r.signals),
-                   comments="")
-        written.append(str(path))
-    return written
+# -------------------------------------------------------------------------- reports for runtime.scenarios
 
 
-def main(argv=None) -> int:
-    """python -m runtime.arm_scenarios [list | run NAME ... [--out DIR]]: runs print their info and write CSVs."""
-    import argparse
+@dataclass
+class ArmReport:
+    """An arm scenario's runs for runtime.scenarios.run: write() puts <run>.csv (states, inputs, outputs,
+    references, signals, flexibility torques), the plots and returns the metrics of its kind (tracking, twin,
+    pd, collision)."""
 
-    ap = argparse.ArgumentParser(prog="python -m runtime.arm_scenarios")
-    ap.add_argument("command", choices=("list", "run"))
-    ap.add_argument("names", nargs="*")
-    ap.add_argument("--out", default="out")
-    args = ap.parse_args(argv)
-    if args.command == "list":
-        for name, fn in SCENARIOS.items():
-            print(f"{name:24} {' '.join(fn.__doc__.split())}")
-        return 0
-    unknown = [n for n in args.names if n not in SCENARIOS]
-    if unknown:
-        print(f"unknown arm scenario(s) {', '.join(unknown)}; scenarios: {', '.join(SCENARIOS)}")
-        return 2
-    for name in args.names or SCENARIOS:
-        result = SCENARIOS[name]()
-        runs = result if isinstance(result, dict) else {"run": result}
-        for key, r in runs.items():
-            print(f"{name}/{key}: {r.info}")
-        print("  wrote", ", ".join(_save(name, result, args.out)))
-    return 0
+    kind: str
+    runs: dict[str, SimulationResult]
+
+    def metrics(self) -> dict:
+        first = next(iter(self.runs.values()))
+        n = generated.load(first.model).module.LINKS
+        out: dict = {"model": first.model, "mode": first.info["mode"], "duration_s": float(first.time[-1])}
+        if self.kind == "tracking":
+            e = np.abs(first.signals["error"])
+            out.update(joint_error_max_rad=float(e.max()), joint_error_final_rad=float(e[-1].max()),
+                       q_d_range_rad=float(np.ptp(joint_references(first), axis=0).min()))
+            if "max_stiffness_error" in first.info:
+                out["stiffness_error_max"] = first.info["max_stiffness_error"]
+        elif self.kind == "twin":
+            loaded, free = self.runs["cancellation"], self.runs["gravity_free"]
+            out.update(twin_joint_error_max_rad=float(np.abs(loaded.states[:, :n] - free.states[:, :n]).max()),
+                       gravity_free_q_range_rad=float(np.ptp(free.states[:, :n], axis=0).max()))
+            if len(loaded.output_names) > n:  # VSA joints: the twin's stiffness too
+                out["twin_stiffness_error_max"] = float(np.abs(loaded.outputs[:, n:] - free.outputs[:, n:]).max())
+        elif self.kind == "pd":
+            V = {k: r.signals["V"] for k, r in self.runs.items()}
+            out.update(q_error_final_rad=max(r.info["final_error"] for r in self.runs.values()),
+                       lyapunov_max_increase_rel=max(float(np.diff(v).max() / v[0]) for v in V.values()),
+                       lyapunov_final_rel=max(float(v[-1] / v[0]) for v in V.values()),
+                       starts=len(self.runs))
+        elif self.kind == "collision":
+            i = first.info
+            ext = first.signals["tau_ext"]
+            out.update(contact_torque_peak_Nm=float(np.abs(ext).max()), t_contact_s=i["t_contact"],
+                       t_detect_s=i["t_detect"],
+                       detection_delay_s=None if i["t_detect"] is None else i["t_detect"] - i["t_contact"],
+                       contact_duration_s=None if i["t_contact"] is None else i["t_last_contact"] - i["t_contact"],
+                       max_penetration=i["max_penetration"], final_q_rad=i["final_q"])
+        else:
+            raise ValueError(f"unknown arm report kind {self.kind!r}")
+        out["torque_max_Nm"] = {u: float(max(np.nanmax(np.abs(r[u])) for r in self.runs.values()))
+                                for u in first.input_names}
+        out["wall_time_s"] = float(sum(r.info.get("wall_time_s", 0.0) for r in self.runs.values()))
+        return out
+
+    def write(self, folder: Path, plots: bool = True, title: str = "") -> tuple[dict, list[Path]]:
+        folder = Path(folder)
+        for name, r in self.runs.items():
+            f = generated.load(r.model)
+            flex = f.batch("flexibility_torque", r.states)
+            r.to_csv(folder / f"{name}.csv", {nm: flex[:, j] for j, nm in enumerate(f.module.FLEXIBILITY)})
+        paths = []
+        if plots:
+            from .plots import plot_arm
+
+            paths = plot_arm(self.runs, folder, title)
+        return self.metrics(), paths
 
 
-if __name__ == "__main__":
-    raise SystemExit(main())
+def _report(kind: str, build):
+    def report() -> ArmReport:
+        built = build()
+        return ArmReport(kind, built if isinstance(built, dict) else {"trajectory": built})
+
+    report.__name__, report.__doc__ = build.__name__, build.__doc__
+    return report
+
+
+REPORTS = tuple(_report(kind, fn) for kind, fn in (
+    ("tracking", arm2_elastic_tracking), ("tracking", arm2_vsa2_tracking), ("twin", arm3_gravity_twin),
+    ("twin", arm2_vsa2_gravity_twin), ("pd", arm2_pd_regulation), ("collision", arm2_collision),
+    ("collision", arm2_collision_cartesian)))

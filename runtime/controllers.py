@@ -134,14 +134,21 @@ def state_from_coordinates(fns, z, guess=None, p=None) -> np.ndarray:
     """The state x with linearizing_coordinates(x) = z (q, dq, ddq, dddq[, sigma, dsigma]).
 
     Newton-type solve (scipy hybr) from `guess` or from the nominal deflections (antagonistic devices
-    keep their pre-load sign, theta1 != theta2), then from the sampling-box centre.
+    keep their pre-load sign, theta1 != theta2), then from the sampling-box centre. For an arm (z in its
+    COORDINATES order) the guess is required.
     """
     mod = fns.module
     z = np.asarray(z, dtype=float)
     pv = fns.param_vector(p)
     guesses = [np.asarray(guess, float)] if guess is not None else []
-    for theta_c in (mod.NOMINAL_STATE[mod.STATE.index("theta_c")],
-                    sum(mod.DOMAIN["theta_c"]) / 2) if "theta_c" in mod.STATE else (None,):
+    if hasattr(mod, "LINKS"):  # an arm: the 1-dof guesses below do not apply
+        if guess is None:
+            raise ValueError(f"{mod.MODEL}: give a guess (e.g. runtime.arm_scenarios.matched_joint_state)")
+        thetas = ()
+    else:
+        thetas = (mod.NOMINAL_STATE[mod.STATE.index("theta_c")],
+                  sum(mod.DOMAIN["theta_c"]) / 2) if "theta_c" in mod.STATE else (None,)
+    for theta_c in thetas:
         g = np.array(mod.NOMINAL_STATE, dtype=float)
         npos = len(g) // 2
         g[npos:] = z[1]

@@ -1,4 +1,5 @@
-"""PNG plots of a tracking run: position and stiffness (reference vs actual), motor and flexibility torques."""
+"""PNG plots of a tracking run: position and stiffness (reference vs actual), motor and flexibility torques;
+of the arm scenarios: joint positions against references or twin, errors, torques, residuals per joint."""
 
 from __future__ import annotations
 
@@ -177,4 +178,71 @@ def plot_sweep(run, folder: Path, title: str = "") -> list[Path]:
     ax.set(xlabel="time [s]", ylabel="stiffness, RESIDUAL [N m/rad]", ylim=(lo - pad, hi + pad))
     ax.legend(fontsize=7)
     paths.append(_save(fig, folder / "stiffness.png"))
+    return paths
+
+
+def plot_arm(runs: dict, folder: Path, title: str = "") -> list[Path]:
+    """Arm runs (runtime.arm_scenarios): joint positions (against q_d, or the gravity-free twin), their errors,
+    motor torques, joint stiffness for VSA joints, V of the PD regulator, and residual vs tau_ext per joint."""
+    first = next(iter(runs.values()))
+    n = sum(1 for s in first.state_names if s.startswith("q_"))
+    paths = []
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    for name, r in runs.items():
+        style = "k--" if name == "gravity_free" else "-"
+        for i in range(n):
+            ax.plot(r.time, r.states[:, i], style, lw=1, label=f"q_{i + 1} ({name})")
+        for i in range(n):
+            if f"q_d_{i + 1}" in r.reference_names:
+                ax.plot(r.time, r[f"q_d_{i + 1}"], "k:", lw=1, label=f"q_d_{i + 1}")
+    ax.set(xlabel="time [s]", ylabel="joint position [rad]", title=title[:90])
+    ax.legend(fontsize=7)
+    paths.append(_save(fig, folder / "position.png"))
+    twin = runs.get("gravity_free")
+    errors = {k: r.signals["error"] for k, r in runs.items() if "error" in r.signals}
+    if twin is not None:
+        errors = {k: r.states[:, :n] - twin.states[:, :n] for k, r in runs.items() if k != "gravity_free"}
+    if errors:
+        fig, ax = plt.subplots(figsize=(7, 3.5))
+        for name, e in errors.items():
+            for i in range(n):
+                ax.plot(next(iter(runs.values())).time, e[:, i], lw=1, label=f"joint {i + 1} ({name})")
+        ax.set(xlabel="time [s]", ylabel="q - q_d [rad]" if twin is None else "q - q (gravity-free twin) [rad]")
+        ax.legend(fontsize=7)
+        paths.append(_save(fig, folder / "error.png"))
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    for name, r in runs.items():
+        for j, u in enumerate(r.input_names):
+            ax.plot(r.time, r.inputs[:, j], "--" if name == "gravity_free" else "-", lw=1, label=f"{u} ({name})")
+    ax.set(xlabel="time [s]", ylabel="motor torque [N m]")
+    ax.legend(fontsize=7, ncol=2)
+    paths.append(_save(fig, folder / "torques.png"))
+    if len(first.output_names) > n:
+        fig, ax = plt.subplots(figsize=(7, 3.5))
+        for name, r in runs.items():
+            for j in range(n, len(r.output_names)):
+                ax.plot(r.time, r.outputs[:, j], "--" if name == "gravity_free" else "-", label=f"{r.output_names[j]} "
+                        f"({name})")
+        ax.set(xlabel="time [s]", ylabel="joint stiffness [N m/rad]")
+        ax.legend(fontsize=7)
+        paths.append(_save(fig, folder / "stiffness.png"))
+    if "V" in first.signals:
+        fig, ax = plt.subplots(figsize=(7, 3.5))
+        for name, r in runs.items():
+            ax.semilogy(r.time, r.signals["V"], label=name)
+        ax.set(xlabel="time [s]", ylabel="Lyapunov function V [J]")
+        ax.legend(fontsize=8)
+        paths.append(_save(fig, folder / "lyapunov.png"))
+    if "residual" in first.signals:
+        fig, axes = plt.subplots(n, 1, figsize=(7, 2.2 * n + 1), sharex=True)
+        for i, ax in enumerate(np.atleast_1d(axes)):
+            ax.plot(first.time, first.signals["tau_ext"][:, i], "k--", label="tau_ext")
+            ax.plot(first.time, first.signals["residual"][:, i], label="residual r")
+            if "threshold" in first.info:
+                for s in (1, -1):
+                    ax.axhline(s * first.info["threshold"], color="grey", lw=0.6)
+            ax.set(ylabel=f"joint {i + 1} [N m]")
+            ax.legend(fontsize=7)
+        ax.set(xlabel="time [s]")
+        paths.append(_save(fig, folder / "residual.png"))
     return paths

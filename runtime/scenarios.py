@@ -1,7 +1,8 @@
 """The thesis' feedback-linearization scenarios (Sect. 6.6) and their outputs: CSV, PNG plots, JSON metrics.
 
 Each scenario builds its model, references, controller and initial state from parameters.md and
-returns a SimulationResult; run() writes <out>/<name>/{trajectory.csv, *.png, metrics.json}.
+returns a SimulationResult, named runs, or a report with .write() (chapter 9, the multi-dof arms of
+arm_scenarios); run() writes <out>/<name>/{trajectory.csv or <run>.csv, *.png, metrics.json}.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import numpy as np
 
 import generated
 
+from . import arm_scenarios as arms
 from . import collision_scenarios as col
 from . import estimation_scenarios as es
 from . import gravity_scenarios as gs
@@ -92,6 +94,7 @@ SCENARIOS: dict[str, Scenario] = {
         col.saft_elastic_collision_reaction, col.awas_collision, col.awas_collision_reaction,
         es.vsa2_estimation, es.awas_estimation, es.vsa2_estimated_fbl,
         es.vsa2_encoder_sweep, es.awas_encoder_sweep, es.awas_stability_factor,
+        *arms.REPORTS,
     )
 }
 DEMO = ("vsa2_fbl_matched", "vsa2_fbl_unmatched", "vsa2_fbl_sampled", "gravity_vsa2", "vsa2_collision_reaction",
@@ -164,7 +167,7 @@ def run(name: str, out_dir: str | Path = "out", plots: bool = True) -> tuple[Sim
     built = scenario.build()
     folder = Path(out_dir) / name
     folder.mkdir(parents=True, exist_ok=True)
-    if hasattr(built, "write"):  # a report that writes its own CSV and plots (chapter 9)
+    if hasattr(built, "write"):  # a report that writes its own CSV and plots (chapter 9, arms)
         m, paths = built.write(folder, plots, scenario.description)
         m.update(scenario=name, description=scenario.description, total_time_s=time.perf_counter() - t0,
                  plots=[str(p) for p in paths])

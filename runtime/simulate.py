@@ -36,7 +36,9 @@ class SimulationError(RuntimeError):
 @dataclass
 class SimulationResult:
     """Trajectories on the output times: .time (N,), .states (N, nx), .inputs (N, nu), .outputs (N, ny)
-    (sigma included for VSAs), .references (N, nref) for the tracking controller, and .info."""
+    (sigma included for VSAs), .references (N, nref) for the tracking controller (or set by a scenario whose
+    controller is a plain callable), .signals: further named arrays (N,) or (N, k) that a scenario computed on
+    the same times (e.g. a residual per joint), written to the CSV as name or name_1..name_k; and .info."""
 
     model: str
     time: np.ndarray
@@ -49,6 +51,7 @@ class SimulationResult:
     output_names: tuple[str, ...]
     reference_names: tuple[str, ...] = ()
     info: dict = field(default_factory=dict)
+    signals: dict = field(default_factory=dict)
 
     def __getitem__(self, name: str) -> np.ndarray:
         """A column by name: a state, an input, an output (y_q, y_sigma) or a reference."""
@@ -70,9 +73,13 @@ class SimulationResult:
         if self.references is not None:
             blocks.append(self.references)
         header = self.columns()
-        for k, v in (extra or {}).items():
-            header.append(k)
-            blocks.append(np.asarray(v).reshape(len(self.time), -1))
+        for k, v in {**self.signals, **(extra or {})}.items():
+            v = np.asarray(v, dtype=float).reshape(len(self.time), -1)
+            header += [k] if v.shape[1] == 1 else [f"{k}_{i}" for i in range(1, v.shape[1] + 1)]
+            blocks.append(v)
+        dup = sorted({h for h in header if header.count(h) > 1})
+        if dup:
+            raise ValueError(f"{self.model}: CSV columns {', '.join(dup)} appear twice; rename the signals")
         data = np.hstack(blocks)
         with open(path, "w", newline="") as fh:
             w = csv.writer(fh)
@@ -83,7 +90,8 @@ class SimulationResult:
     def head(self, n: int) -> "SimulationResult":
         refs = None if self.references is None else self.references[:n]
         return replace(self, time=self.time[:n], states=self.states[:n], inputs=self.inputs[:n],
-                       outputs=self.outputs[:n], references=refs)
+                       outputs=self.outputs[:n], references=refs,
+                       signals={k: np.asarray(v)[:n] for k, v in self.signals.items()})
 
 
 def _resolve(model, backend: str):
@@ -123,7 +131,8 @@ def simulate(
     """Simulate `model` (a name, a generated module or loaded functions) from x0.
 
     controller: None (zero torque), a callable u = controller(t, x), or a FeedbackLinearization;
-    tau_ext: None, a constant or a callable tau_ext(t, x) [N m] on the link; timepts: output times of a
+    tau_ext: None, a constant or a callable tau_ext(t, x) [N m] on the link (one per joint for an arm: a
+    sequence, or a callable returning one); timepts: output times of a
     continuous run (default every `period` up to t_final); rtol, atol, max_step: of the continuous
     integrator (max_step keeps it from stepping over short input pulses). In sampled and compiled modes the output times
     are the control instants k * period, and inputs[k] is the torque held over [t_k, t_k+1).
@@ -165,7 +174,7 @@ def simulate(
                          "control period): run it with mode='sampled'")
     if hasattr(controller, "reset"):
         controller.reset(times[0], x0)
-    ext = (lambda t, x: float(tau_ext)) if isinstance(tau_ext, (int, float)) else tau_ext
+    ext = _external(mod, tau_ext)
     t0 = _time.perf_counter()
     run = {"continuous": _continuous, "sampled": _sampled, "compiled": _compiled}[mode]
     info = {"mode": mode, "backend": fns.backend, "model": mod.MODEL}
@@ -181,6 +190,31 @@ def simulate(
     result = _result(fns, times, X, U, controller, info, sat, table)
     _check_range(fns, result, pv)
     return result
+
+
+def _external(mod, tau_ext):
+    """tau_ext as a callable (t, x) -> a float (1-dof) or one torque per joint (an arm, mod.LINKS joints)."""
+    links = getattr(mod, "LINKS", None)
+    if tau_ext is None:
+        return None
+    if links is None:
+        if callable(tau_ext):
+            return lambda t, x: float(tau_ext(t, x))
+        if np.ndim(tau_ext) != 0:
+            raise ValueError(f"{mod.MODEL}: tau_ext must be a number or a callable tau_ext(t, x), got {tau_ext!r}")
+        value = float(tau_ext)
+        return lambda t, x: value
+
+    def checked(v):
+        v = np.asarray(v, dtype=float)
+        if v.shape != (links,):
+            raise ValueError(f"{mod.MODEL}: tau_ext must give one torque per joint, shape ({links},), got {v.shape}")
+        return v
+
+    if callable(tau_ext):
+        return lambda t, x: checked(tau_ext(t, x))
+    const = checked(tau_ext)
+    return lambda t, x: const
 
 
 def _grid(t_final, period: float) -> np.ndarray:
@@ -284,7 +318,7 @@ def _continuous(fns, times, x0, controller, pv, ext, period, substeps, sensors, 
         evals[0] += 1
         try:
             u = zero if controller is None else _saturate(np.asarray(controller(t, x), dtype=float), limits)[0]
-            return dyn(x, u, p=pv, tau_ext=0.0 if ext is None else float(ext(t, x)))
+            return dyn(x, u, p=pv, tau_ext=0.0 if ext is None else ext(t, x))
         except EvaluationError as exc:
             last_error[0] = exc
             return nan
@@ -367,7 +401,7 @@ def _sampled(fns, times, x0, controller, pv, ext, period, substeps, sensors, lim
                     x = rk4(x, u, st, p=pv)
             else:
                 for s in range(substeps):
-                    x = rk4(x, u, one, p=pv, tau_ext=float(ext(times[k] + s * h, x)))
+                    x = rk4(x, u, one, p=pv, tau_ext=ext(times[k] + s * h, x))
             X[k + 1] = x
     except (EvaluationError, ValueError) as exc:
         raise _fail(fns, times, X[:k + 1], U[:k + 1], controller, info, sat, k, times[k], X[k], str(exc)) from exc

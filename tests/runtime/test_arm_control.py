@@ -10,6 +10,8 @@ import sympy as sp
 
 import generated
 from runtime import arm_scenarios as sc
+from runtime.controllers import poles_to_gains
+from runtime.simulate import simulate
 from symbolic import models
 
 
@@ -27,8 +29,8 @@ def test_gravity_cancelled_3link_arm_tracks_its_gravity_free_twin():
     # without the law (u = u0 + g(q) only) the loaded arm leaves the twin: the test can fail
     f = generated.load("arm3_elastic")
     x0 = loaded.states[0]
-    static = sc._run(f, 5.0, x0, lambda t, x: 5e-3 * np.sin(np.pi * np.arange(1, 4) * t / 2) + f.gravity_torque(x),
-                     n_out=51)
+    static = simulate(f, x0=x0, controller=lambda t, x: 5e-3 * np.sin(np.pi * np.arange(1, 4) * t / 2)
+                      + f.gravity_torque(x), timepts=np.linspace(0.0, 5.0, 51))
     assert np.abs(static.states[:, :3] - twin.states[::10, :3]).max() > 1e-2
 
 
@@ -121,7 +123,7 @@ def test_momentum_rate_is_dp_dt_minus_tau_ext(arm2):
 def test_fbl_2link_matched_tracks_to_1e8(arm2):
     run = sc.arm2_elastic_tracking()
     assert run.info["max_error"] < 1e-8
-    assert np.ptp(run.signals["q_d"], axis=0).min() > 0.5  # a real motion on both joints
+    assert np.ptp(sc.joint_references(run), axis=0).min() > 0.5  # a real motion on both joints
     # unmatched start: the error decays with the poles of (s + 5)^4
     x0 = run.states[0].copy()
     x0[0] += 0.05
@@ -172,7 +174,7 @@ def test_vsa_arm_tracks_position_and_stiffness_decoupled():
     run = sc.arm2_vsa2_tracking()
     assert run.info["max_error"] < 1e-8
     assert run.info["max_stiffness_error"] < 1e-8
-    assert np.ptp(run.signals["q_d"], axis=0).min() > 0.15
+    assert np.ptp(sc.joint_references(run), axis=0).min() > 0.15
 
 
 @pytest.mark.parametrize("backend", ["c", "casadi"])
@@ -190,12 +192,24 @@ def test_singular_mass_matrix_raises_instead_of_nan(backend):
             call()
 
 
-def test_arm_scenarios_cli_lists_and_runs(tmp_path, capsys):
-    assert sc.main(["list"]) == 0
-    assert "arm3_gravity_twin" in capsys.readouterr().out
-    assert sc.main(["run", "arm2_elastic_tracking", "--out", str(tmp_path)]) == 0
-    assert (tmp_path / "arm2_elastic_tracking" / "run.csv").exists()
-    assert sc.main(["run", "nope"]) == 2
+def test_arm_scenarios_run_through_python_m_runtime(tmp_path, capsys):
+    """The arm scenarios are in runtime.scenarios: listed and run by `python -m runtime`, with CSV, metrics, plots."""
+    import json
+
+    from runtime.__main__ import main
+
+    assert main(["list"]) == 0
+    listed = capsys.readouterr().out
+    for fn in sc.REPORTS:
+        assert fn.__name__ in listed
+    assert main(["run", "arm2_elastic_tracking", "--out", str(tmp_path)]) == 0
+    folder = tmp_path / "arm2_elastic_tracking"
+    header = (folder / "trajectory.csv").read_text().splitlines()[0].split(",")
+    assert {"q_1", "q_2", "tau_1", "q_d_1", "q_d_2", "error_1", "error_2", "tau_e_2"} <= set(header)
+    m = json.loads((folder / "metrics.json").read_text())
+    assert m["joint_error_max_rad"] < 1e-8
+    assert {"position.png", "error.png", "torques.png"} <= {p.name for p in folder.iterdir()}
+    assert main(["run", "nope"]) == 2
 
 
 def test_cartesian_contact_on_link_2_residual_sees_both_joints():
@@ -241,9 +255,9 @@ def test_compiled_rollout_of_an_arm_equals_the_python_loop(arm2):
     """The C rollout (fbl_tracking held per period, rk4 substeps, tau_ext = 0 on every joint) equals the same loop
     of single calls; and it tracks the reference at 1 kHz."""
     ref = sc.SineReference((0.3, -0.2), (0.4, 0.3), (1.5, 2.0))
-    k = sc.poles_to_gains([-5.0] * 4)
+    k = poles_to_gains([-5.0] * 4)
     gains = np.tile(k, 2)
-    x0 = sc.matched_state(arm2, ref.derivatives(0.0, 3).reshape(-1))
+    x0 = sc.matched_joint_state(arm2, ref.derivatives(0.0, 3).reshape(-1))
     n, step = 2000, np.array([2.5e-4, 4.0])  # 1 kHz control period, 4 RK4 substeps
     R = np.array([ref.derivatives(i * 1e-3, 4).reshape(-1) for i in range(n)])
     out = arm2.rollout(x0, R, gains, step)
@@ -255,3 +269,45 @@ def test_compiled_rollout_of_an_arm_equals_the_python_loop(arm2):
         assert np.allclose(out.states[i + 1], x, rtol=1e-13, atol=1e-13)
     err = np.abs(out.states[:-1, :2] - R[:, [0, 5]]).max()
     assert err < 1e-3, err
+
+
+def test_sampled_simulate_of_an_arm_equals_the_compiled_rollout(arm2):
+    """simulate(mode='sampled') with a plain callable controller on an arm: the same held inputs and RK4 substeps
+    as the C rollout, to rounding."""
+    ref = sc.SineReference((0.3, -0.2), (0.4, 0.3), (1.5, 2.0))
+    gains = np.tile(poles_to_gains([-5.0] * 4), 2)
+    x0 = sc.matched_joint_state(arm2, ref.derivatives(0.0, 3).reshape(-1))
+    n = 500
+    R = np.array([ref.derivatives(i * 1e-3, 4).reshape(-1) for i in range(n + 1)])
+    run = simulate(arm2, n * 1e-3, x0, lambda t, x: arm2.fbl_tracking(x, R[int(round(t / 1e-3))], gains),
+                   mode="sampled", period=1e-3, substeps=4)
+    out = arm2.rollout(x0, R[:-1], gains, np.array([2.5e-4, 4.0]))
+    assert run.states.shape == out.states.shape == (n + 1, 8)
+    assert np.allclose(run.states, out.states, rtol=1e-12, atol=1e-12)
+    assert np.allclose(run.inputs[:-1], out.inputs, rtol=1e-12, atol=1e-12)
+
+
+def test_simulate_takes_tau_ext_per_joint_for_arms(arm2):
+    """tau_ext of an arm: a constant per joint, or a callable returning one; the sampled run holds it over each
+    RK4 substep like the generated rk4; a wrong shape is refused naming the joints."""
+    x0 = sc.static_equilibrium(arm2, [0.0, 0.0])
+    times = np.linspace(0.0, 1.0, 11)
+    const = simulate(arm2, x0=x0, tau_ext=[0.0, 0.1], timepts=times)
+    call = simulate(arm2, x0=x0, tau_ext=lambda t, x: np.array([0.0, 0.1]), timepts=times)
+    free = simulate(arm2, x0=x0, timepts=times)
+    assert np.array_equal(const.states, call.states)
+    assert np.abs(free.states[:, :2]).max() < 1e-9  # at rest without it
+    assert const.states[-1, 1] > 1e-2  # pushed joint 2 forward
+    assert abs(const.states[-1, 0]) > 1e-4  # and, through the coupling in M(q), joint 1
+    sampled = simulate(arm2, 0.01, x0, tau_ext=lambda t, x: np.array([0.0, 0.1 * t]), mode="sampled",
+                       period=1e-3, substeps=2)
+    x = x0.copy()
+    for k in range(10):
+        for s in range(2):
+            t = k * 1e-3 + s * 5e-4
+            x = arm2.rk4(x, np.zeros(2), np.array([5e-4, 1.0]), tau_ext=np.array([0.0, 0.1 * t]))
+        assert np.allclose(sampled.states[k + 1], x, rtol=1e-13, atol=1e-15)
+    with pytest.raises(ValueError, match=r"arm2_elastic: tau_ext must give one torque per joint, shape \(2,\)"):
+        simulate(arm2, x0=x0, tau_ext=0.1, timepts=times)
+    with pytest.raises(ValueError, match="one torque per joint"):
+        simulate(arm2, x0=x0, tau_ext=lambda t, x: np.zeros(3), timepts=times)

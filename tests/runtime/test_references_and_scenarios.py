@@ -59,12 +59,23 @@ def test_scenarios_write_csv_plots_and_metrics(tmp_path):
 @pytest.mark.slow
 def test_every_scenario_runs(tmp_path):
     for name in scenarios.SCENARIOS:
-        _, m, folder = scenarios.run(name, tmp_path, plots=name.startswith("gravity_vsa2"))
+        _, m, folder = scenarios.run(name, tmp_path, plots=name.startswith(("gravity_vsa2", "arm2_collision_c")))
         if "cancellation_q_error_max_rad" in m:  # chapter 7: the loaded joint reproduces its twin
             assert m["cancellation_q_error_max_rad"] < 1e-6, (name, m)
             assert (folder / "gravity_free.csv").exists() and (folder / "cancellation.csv").exists()
         elif "contact_torque_peak_Nm" in m:  # chapter 8: contact happened and was detected
             assert m["contact_torque_peak_Nm"] > 0 and 0 <= m["detection_delay_s"] <= 0.02, (name, m)
+            if "contact_duration_s" in m:  # an arm: the reaction ended the contact
+                assert m["contact_duration_s"] < 0.5 and (folder / "trajectory.csv").exists(), (name, m)
+        elif "joint_error_max_rad" in m:  # arms, FBL per joint from a matched start
+            assert m["joint_error_max_rad"] < 1e-8 and m["q_d_range_rad"] > 0.1, (name, m)
+            assert m.get("stiffness_error_max", 0.0) < 1e-8, (name, m)
+        elif "twin_joint_error_max_rad" in m:  # arms: gravity cancellation reproduces the gravity-free twin
+            assert m["twin_joint_error_max_rad"] < 1e-6 and m["gravity_free_q_range_rad"] > 1e-3, (name, m)
+            assert m.get("twin_stiffness_error_max", 0.0) < 1e-6, (name, m)
+        elif "lyapunov_max_increase_rel" in m:  # arms, Theorem 1: V non-increasing, q -> q_d from every start
+            assert m["lyapunov_max_increase_rel"] <= 1e-12 and m["lyapunov_final_rel"] < 1e-6, (name, m)
+            assert m["q_error_final_rad"] < 1e-3 and m["starts"] == 3, (name, m)
         elif "residual_msrep_percent" in m:  # chapter 9: estimation in the three modes
             assert m["residual_msrep_percent"] < 1.0 and (folder / "estimation.csv").exists(), (name, m)
         elif "msrep_percent" in m:  # chapter 9 sweeps: one MSREP per setting and mode
@@ -74,6 +85,7 @@ def test_every_scenario_runs(tmp_path):
         else:
             assert m["q_error_final_rad"] < 0.01, (name, m)
     assert (tmp_path / "gravity_vsa2" / "stiffness.png").exists()
+    assert (tmp_path / "arm2_collision_cartesian" / "residual.png").exists()  # the residual per joint
 
 
 def test_cli_lists_and_runs(tmp_path):
