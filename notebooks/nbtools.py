@@ -65,3 +65,29 @@ def plot_tracking(r, title: str) -> None:
     fig.suptitle(title)
     fig.tight_layout()
     plt.show()
+
+
+def plot_arm(r, title: str) -> None:
+    """An arm run: joint positions (and references), torques, and for a collision the residual per joint."""
+    n = sum(1 for s in r.state_names if s.startswith("q_"))
+    panels = 3 if "residual" in r.signals else 2
+    fig, axes = plt.subplots(1, panels, figsize=(4.5 * panels, 3.2))
+    for i in range(n):
+        axes[0].plot(r.time, r.states[:, i], label=f"q_{i + 1}")
+        if f"q_d_{i + 1}" in r.reference_names:
+            axes[0].plot(r.time, r[f"q_d_{i + 1}"], "--", label=f"q_d_{i + 1}")
+    axes[0].set(xlabel="t [s]", ylabel="[rad]")
+    for j, name in enumerate(r.input_names):
+        axes[1].plot(r.time, r.inputs[:, j], label=name)
+    axes[1].set(xlabel="t [s]", ylabel="[N m]")
+    if panels == 3:
+        for i in range(n):
+            axes[2].plot(r.time, r.signals["tau_ext"][:, i], "--", label=f"tau_ext_{i + 1}")
+            axes[2].plot(r.time, r.signals["residual"][:, i], label=f"r_{i + 1}")
+        axes[2].set(xlabel="t [s]", ylabel="[N m]")
+    for ax in axes:
+        ax.legend(fontsize=8)
+        ax.grid(True)
+    fig.suptitle(title)
+    fig.tight_layout()
+    plt.show()

@@ -141,7 +141,7 @@ def state_from_coordinates(fns, z, guess=None, p=None) -> np.ndarray:
     z = np.asarray(z, dtype=float)
     pv = fns.param_vector(p)
     guesses = [np.asarray(guess, float)] if guess is not None else []
-    if hasattr(mod, "LINKS"):  # an arm: the 1-dof guesses below do not apply
+    if mod.TYPOLOGY == "arm":  # an arm: the 1-dof guesses below do not apply
         if guess is None:
             raise ValueError(f"{mod.MODEL}: give a guess (e.g. runtime.arm_scenarios.matched_joint_state)")
         thetas = ()

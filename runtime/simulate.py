@@ -193,11 +193,11 @@ def simulate(
 
 
 def _external(mod, tau_ext):
-    """tau_ext as a callable (t, x) -> a float (1-dof) or one torque per joint (an arm, mod.LINKS joints)."""
-    links = getattr(mod, "LINKS", None)
+    """tau_ext as a callable (t, x) -> a float (1-dof) or one torque per joint (an arm's dynamics take LINKS)."""
+    links = dict(mod.FUNCTIONS["dynamics"].args)["tau_ext"]
     if tau_ext is None:
         return None
-    if links is None:
+    if links == 1:
         if callable(tau_ext):
             return lambda t, x: float(tau_ext(t, x))
         if np.ndim(tau_ext) != 0:

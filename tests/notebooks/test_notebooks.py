@@ -11,8 +11,8 @@ from nbclient import NotebookClient
 from conftest import ROOT
 
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
-# one per typology (the multi-dof arm notebook waits for the arm models)
-EXPECTED = {"saft.ipynb", "antagonistic_vsa.ipynb", "serial_vsa.ipynb"}
+# one per typology, and the multi-dof arm (issue 8)
+EXPECTED = {"saft.ipynb", "antagonistic_vsa.ipynb", "serial_vsa.ipynb", "arm.ipynb"}
 
 
 def test_one_notebook_per_typology():
