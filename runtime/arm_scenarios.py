@@ -28,8 +28,6 @@ import generated
 from .controllers import poles_to_gains, state_from_coordinates
 from .simulate import SimulationResult, simulate
 
-__all__ = ["poles_to_gains"]  # the gains of (6.15), shared with the 1-dof controllers
-
 
 def _times(t_final: float, n_out: int) -> np.ndarray:
     return np.linspace(0.0, t_final, n_out)

@@ -311,3 +311,36 @@ def test_simulate_takes_tau_ext_per_joint_for_arms(arm2):
         simulate(arm2, x0=x0, tau_ext=0.1, timepts=times)
     with pytest.raises(ValueError, match="one torque per joint"):
         simulate(arm2, x0=x0, tau_ext=lambda t, x: np.zeros(3), timepts=times)
+
+
+def test_result_signals_go_to_the_csv_and_clashing_names_are_refused(arm2, tmp_path):
+    run = sc.arm2_collision(react=True, t_final=0.05)
+    path = run.to_csv(tmp_path / "run.csv")
+    header = path.read_text().splitlines()[0].split(",")
+    assert header[-4:] == ["residual_1", "residual_2", "tau_ext_1", "tau_ext_2"]
+    data = np.loadtxt(path, delimiter=",", skiprows=1)
+    assert np.array_equal(data[:, -2:], run.signals["tau_ext"])
+    assert np.array_equal(run.head(3).signals["residual"], run.signals["residual"][:3])
+    run.signals["q_1"] = run.states[:, 0]
+    with pytest.raises(ValueError, match="CSV columns q_1 appear twice"):
+        run.to_csv(tmp_path / "bad.csv")
+
+
+def test_state_from_coordinates_needs_a_guess_for_an_arm(arm2):
+    from runtime.controllers import state_from_coordinates
+
+    z = arm2.linearizing_coordinates(arm2.module.sample_states(1, seed=2)[0])
+    with pytest.raises(ValueError, match="arm2_elastic: give a guess"):
+        state_from_coordinates(arm2, z)
+    x = sc.matched_joint_state(arm2, z)
+    assert np.allclose(arm2.linearizing_coordinates(x), z, rtol=1e-10, atol=1e-12)
+
+
+def test_one_dof_tau_ext_must_be_a_number_or_a_callable():
+    f = generated.load("saft_elastic")
+    x0 = np.zeros(4)
+    with pytest.raises(ValueError, match="saft_elastic: tau_ext must be a number or a callable"):
+        simulate(f, 0.01, x0, tau_ext=[0.1, 0.2])
+    a = simulate(f, 0.01, x0, tau_ext=np.float64(0.1))
+    b = simulate(f, 0.01, x0, tau_ext=lambda t, x: 0.1)
+    assert np.array_equal(a.states, b.states) and a.states[-1, 0] > 0
