@@ -13,16 +13,12 @@ library is checked before every load. One object per thread (it keeps preallocat
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import os
-import subprocess
-import tempfile
 from ctypes import c_double, c_int, c_long, c_void_p
 from pathlib import Path
 
 import numpy as np
 
-from generated._support import CFLAGS, BuildError, CompilerNotFound, _sha256, _write_atomic, build_dir, find_compiler
+from generated._support import BuildError, CompilerNotFound, cached_library, cached_library_path
 
 from .estimation import EstimatorError
 from .stiffness_estimation import EstimatorSettings, check_model
@@ -117,25 +113,7 @@ IO_SIZE = IO_OUT + 1 + 5 * MAX_TRANSMISSIONS + 2 * MAX_CHANNELS
 
 def library_path() -> Path:
     """Where the estimator library of the current C source lives (built or not)."""
-    h = hashlib.sha256()
-    for f in SOURCES:
-        h.update((SOURCE_DIR / f).read_bytes())
-    h.update(" ".join((os.path.basename(find_compiler()), *CFLAGS)).encode())
-    return build_dir() / f"estimator-{h.hexdigest()[:20]}.so"
-
-
-def _compile(lib: Path) -> None:
-    lib.parent.mkdir(parents=True, exist_ok=True)
-    cmd = [find_compiler(), *CFLAGS, "-I", str(SOURCE_DIR), str(SOURCE_DIR / "estimator.c"), "-o"]
-    with tempfile.TemporaryDirectory(dir=lib.parent, prefix=".tmp-") as tmp:
-        out = Path(tmp) / lib.name
-        proc = subprocess.run([*cmd, str(out), "-lm"], capture_output=True, text=True)
-        if proc.returncode != 0:
-            raise BuildError(f"C stiffness estimator: compiling {SOURCE_DIR / 'estimator.c'} failed:\n  "
-                             f"{' '.join(cmd)} ...\n{proc.stderr.strip()}")
-        digest = _sha256(out)
-        os.replace(out, lib)
-    _write_atomic(lib.with_name(lib.name + ".sha256"), digest + "\n")
+    return cached_library_path("estimator", SOURCE_DIR, SOURCES)
 
 
 _LOADED: dict[Path, ctypes.CDLL] = {}
@@ -150,10 +128,7 @@ def load_library(rebuild: bool = False) -> ctypes.CDLL:
                          "runtime.stiffness_estimation.StiffnessEstimator") from None
     if lib in _LOADED and not rebuild:
         return _LOADED[lib]
-    sig = lib.with_name(lib.name + ".sha256")
-    intact = lib.exists() and sig.exists() and sig.read_text().strip() == _sha256(lib)
-    if rebuild or not intact:
-        _compile(lib)
+    cached_library("estimator", SOURCE_DIR, SOURCES, "C stiffness estimator", rebuild)
     handle = ctypes.CDLL(str(lib))
     for name, (restype, argtypes) in _SIGNATURES.items():
         fn = getattr(handle, name)

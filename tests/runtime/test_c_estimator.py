@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import generated
-from generated._support import BuildError
+from generated._support import BuildError, _sha256
 from runtime import c_estimator as ce
 from runtime.estimation import (
     RLS, EstimatorError, FlexibilityResidual, KinematicKalmanFilter, OddPolynomial, SecondOrderResidual, Separable,
@@ -420,13 +420,13 @@ def test_library_cache_and_build_errors(tmp_path, monkeypatch):
     assert lib.parent == tmp_path and lib.name.startswith("estimator-") and len(lib.stem) == len("estimator-") + 20
     ce.load_library()
     sidecar = lib.with_name(lib.name + ".sha256")
-    assert sidecar.read_text().strip() == ce._sha256(lib)
+    assert sidecar.read_text().strip() == _sha256(lib)
     data = lib.read_bytes()
     lib.unlink()  # a new file, not the one mapped by this process
     lib.write_bytes(data + b"corrupt")  # fails the checksum: rebuilt on the next load
     monkeypatch.setattr(ce, "_LOADED", {})
     ce.load_library()
-    assert sidecar.read_text().strip() == ce._sha256(lib)
+    assert sidecar.read_text().strip() == _sha256(lib)
     monkeypatch.setattr(ce, "_LOADED", {})
     monkeypatch.setenv("CC", "false")  # a "compiler" that fails
     with pytest.raises(BuildError, match="compiling .*estimator.c failed"):

@@ -280,32 +280,44 @@ def _write_atomic(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
-def library_path(module) -> Path:
-    """Where the compiled library of this model's current C source lives (built or not)."""
-    src_dir = Path(module.__file__).parent
-    cc = find_compiler()
+def cached_library_path(stem: str, src_dir: Path, sources: tuple[str, ...]) -> Path:
+    """Where the library compiled from src_dir/sources lives: its name hashes the sources, the compiler
+    and the flags."""
     h = hashlib.sha256()
-    for f in (f"{module.MODEL}.c", f"{module.MODEL}.h"):
+    for f in sources:
         h.update((src_dir / f).read_bytes())
-    h.update(" ".join((os.path.basename(cc), *CFLAGS)).encode())
-    return build_dir() / f"{module.MODEL}-{h.hexdigest()[:20]}.so"
+    h.update(" ".join((os.path.basename(find_compiler()), *CFLAGS)).encode())
+    return build_dir() / f"{stem}-{h.hexdigest()[:20]}.so"
 
 
-def _compile(module, lib: Path) -> None:
-    src_dir = Path(module.__file__).parent
+def cached_library(stem: str, src_dir: Path, sources: tuple[str, ...], what: str, rebuild: bool = False) -> Path:
+    """The library of sources[0] (compiled with -I src_dir), from the cache if its .sha256 sidecar
+    matches, else (re)built into a temp file and renamed in. `what` names it in errors."""
+    lib = cached_library_path(stem, src_dir, sources)
+    sig = lib.with_name(lib.name + ".sha256")
+    if not rebuild and lib.exists() and sig.exists() and sig.read_text().strip() == _sha256(lib):
+        return lib
     lib.parent.mkdir(parents=True, exist_ok=True)
-    cmd = [find_compiler(), *CFLAGS, "-I", str(src_dir), str(src_dir / f"{module.MODEL}.c"), "-o"]
+    cmd = [find_compiler(), *CFLAGS, "-I", str(src_dir), str(src_dir / sources[0]), "-o"]
     with tempfile.TemporaryDirectory(dir=lib.parent, prefix=".tmp-") as tmp:
         out = Path(tmp) / lib.name
         proc = subprocess.run([*cmd, str(out), "-lm"], capture_output=True, text=True)
         if proc.returncode != 0:
-            raise BuildError(
-                f"model {module.MODEL}: compiling the generated C source failed:\n  {' '.join(cmd)} ...\n"
-                f"{proc.stderr.strip()}"
-            )
+            raise BuildError(f"{what}: compiling {src_dir / sources[0]} failed:\n  {' '.join(cmd)} ...\n"
+                             f"{proc.stderr.strip()}")
         digest = _sha256(out)
         os.replace(out, lib)
-    _write_atomic(lib.with_name(lib.name + ".sha256"), digest + "\n")
+    _write_atomic(sig, digest + "\n")
+    return lib
+
+
+def _model_sources(module) -> tuple[Path, tuple[str, str]]:
+    return Path(module.__file__).parent, (f"{module.MODEL}.c", f"{module.MODEL}.h")
+
+
+def library_path(module) -> Path:
+    """Where the compiled library of this model's current C source lives (built or not)."""
+    return cached_library_path(module.MODEL, *_model_sources(module))
 
 
 _LOADED: dict[Path, ctypes.CDLL] = {}
@@ -316,10 +328,7 @@ def load_library(module, rebuild: bool = False) -> ctypes.CDLL:
     lib = library_path(module)
     if lib in _LOADED and not rebuild:
         return _LOADED[lib]
-    sig = lib.with_name(lib.name + ".sha256")
-    intact = lib.exists() and sig.exists() and sig.read_text().strip() == _sha256(lib)
-    if rebuild or not intact:
-        _compile(module, lib)
+    cached_library(module.MODEL, *_model_sources(module), f"model {module.MODEL}", rebuild)
     handle = ctypes.CDLL(str(lib))
     getter = getattr(handle, f"{module.MODEL}_input_hash")
     getter.restype = ctypes.c_char_p
