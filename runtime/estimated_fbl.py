@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from .controllers import poles_to_gains
+from .controllers import FeedbackLinearization
 from .estimation import EstimatorError
 from .stiffness_estimation import EstimatorSettings, StiffnessEstimator
 
@@ -36,28 +36,26 @@ def antagonistic_terms(x, trans, params) -> tuple[np.ndarray, np.ndarray, np.nda
 
 
 class EstimatedFBL:
-    """Sampled controller of Sect. 9.9. First a pre-charge: opposite motor torques swept up, down and up
-    again over `precharge` seconds, with motor velocity damping `damping` (N m s/rad; the VSA-II motors
-    have none), so that the device ends near rest, loaded away from the singular theta1 = theta2, and the
-    estimator has seen the deflection range. Then (6.9) with the linear law (6.15) on the estimates, the
-    references starting at the end of the pre-charge. Encoders quantized to counts_per_rev; the estimator
-    runs in RESIDUAL mode on the torque held over the last period."""
+    """Sampled controller of Sect. 9.9 around a FeedbackLinearization (its references and gains). First a
+    pre-charge: opposite motor torques swept up, down and up again over `precharge` seconds, with motor
+    velocity damping `damping` (N m s/rad; the VSA-II motors have none), so that the device ends near
+    rest, loaded away from the singular theta1 = theta2, and the estimator has seen the deflection range.
+    Then (6.9) with the linear law (6.15) on the estimates, the references starting at the end of the
+    pre-charge. Run it with Sensors quantizing the encoders to counts_per_rev: the estimator reads the
+    measured positions and runs in RESIDUAL mode on the torque held over the last period."""
 
-    def __init__(self, fns, q_d, sigma_d, counts_per_rev: dict, *, position_poles=(-1, -1, -10, -10),
-                 stiffness_poles=(-10, -10), precharge: float = 3.0, precharge_torque: float = 0.36,
-                 damping: float = 0.1, settings: EstimatorSettings | None = None, det_min: float = 1e-6) -> None:
+    def __init__(self, tracking: FeedbackLinearization, counts_per_rev: dict, *, precharge: float = 3.0,
+                 precharge_torque: float = 0.36, damping: float = 0.1, settings: EstimatorSettings | None = None,
+                 det_min: float = 1e-6) -> None:
+        fns = tracking.fns
         mod = fns.module
         if mod.TYPOLOGY != "antagonistic":
             raise EstimatorError(f"{mod.MODEL}: EstimatedFBL is the antagonistic law (6.9); got a {mod.TYPOLOGY}")
-        self.fns, self.q_d, self.sigma_d = fns, q_d, sigma_d
-        settings = settings or EstimatorSettings(n=6, hold=True)
-        self.kq, self.ks = poles_to_gains(position_poles), poles_to_gains(stiffness_poles)
-        self.params = dict(mod.PARAMS)
+        self.fns, self.tracking, self.params = fns, tracking, dict(mod.PARAMS)
         self.precharge, self.torque, self.damping = float(precharge), float(precharge_torque), float(damping)
         self.det_min = det_min
-        self.settings, self.counts = settings, counts_per_rev
-        self.estimator = StiffnessEstimator(fns, counts_per_rev, settings, mode="residual")
-        self.res = np.array([2 * math.pi / counts_per_rev[s] for s in self.estimator.positions])
+        self.estimator = StiffnessEstimator(fns, counts_per_rev, settings or EstimatorSettings(n=6, hold=True),
+                                            mode="residual")
         self.log: dict[str, list] = {}
 
     def reset(self, t0: float, x0) -> None:
@@ -66,9 +64,8 @@ class EstimatedFBL:
         self.log = {k: [] for k in ("sigma_hat", "q_hat", "det_A", "fbl_on")}
 
     def __call__(self, t: float, x) -> np.ndarray:
-        nq = len(self.res)
-        z = np.floor(np.asarray(x[:nq]) / self.res) * self.res
-        sigma_hat = self.estimator.update(z, self.u)  # the torque held since the last sample
+        nq = len(self.estimator.positions)
+        sigma_hat = self.estimator.update(x[:nq], self.u)  # the torque held since the last sample
         xh = self.estimator.state.copy()
         on = t >= self.precharge
         det = float("nan")
@@ -81,11 +78,10 @@ class EstimatedFBL:
             if not abs(det) > self.det_min:
                 raise EstimatorError(f"{self.fns.module.MODEL}: estimated decoupling matrix singular at t = {t:.3f} s"
                                      f" (det A = {det:.3g}); lengthen the pre-charge or raise its torque")
-            tr = t - self.precharge
-            qd, sd = self.q_d.derivatives(tr, 4), self.sigma_d.derivatives(tr, 2)
-            v1 = qd[4] + self.kq[::-1] @ (qd[3::-1] - zc[3::-1])
-            v2 = sd[2] + self.ks[::-1] @ (sd[1::-1] - zc[5:3:-1])
+            ref, k = self.tracking.reference(t - self.precharge), self.tracking.gains  # REFERENCE, GAINS order
+            v1 = ref[4] + k[:4] @ (ref[:4] - zc[:4])
+            v2 = ref[7] + k[4:] @ (ref[5:7] - zc[4:])
             self.u = np.linalg.solve(A, np.array([v1, v2]) - b)
-        for k, v in (("sigma_hat", sigma_hat), ("q_hat", xh[0]), ("det_A", det), ("fbl_on", on)):
-            self.log[k].append(v)
+        for name, v in (("sigma_hat", sigma_hat), ("q_hat", xh[0]), ("det_A", det), ("fbl_on", on)):
+            self.log[name].append(v)
         return self.u.copy()

@@ -14,6 +14,11 @@ import generated
 
 from .estimation import mse_msrep
 from .c_estimator import CStiffnessEstimator
+from .controllers import FeedbackLinearization
+from .estimated_fbl import EstimatedFBL
+from .references import Logistic, StiffWhenSlow
+from .sensors import Sensors
+from .simulate import simulate
 from .stiffness_estimation import MODES, EstimatorSettings, StiffnessEstimator
 
 
@@ -291,18 +296,15 @@ class ClosedLoopRun:
 def vsa2_estimated_fbl() -> ClosedLoopRun:
     """VSA-II feedback linearization on the estimated flexibility torques and stiffnesses only (Sect. 9.9):
     pre-charge 3 s, then 90 deg rest-to-rest in 10 s with sigma_init = 3.5 N m/rad."""
-    from .estimated_fbl import EstimatedFBL
-    from .references import Logistic, StiffWhenSlow
-    from .simulate import simulate
-
     f = generated.load("vsa2")
     # [A] The thesis' 5 s motion (Logistic b = 4) swings transmission 1 from 0 to 1.04 rad, next to the
     # four-bar stop, where the n = 6 fit is a few percent off and the loop goes unstable; over 10 s (b = 2)
     # it stays in the learned range. Pre-charge: +-0.36 N m swept over 3 s with 0.1 N m s/rad motor damping.
     q_d = Logistic(0.0, math.pi / 2, 10.0, 2.0)
     sigma_d = StiffWhenSlow(q_d, sigma_init=3.5, c_sigma=0.5)
-    c = EstimatedFBL(f, q_d, sigma_d, dict.fromkeys(("q", "theta1", "theta2"), 4096), precharge=3.0)
-    r = simulate(f, 13.0, np.zeros(6), c, mode="sampled", substeps=10)
+    counts = dict.fromkeys(("q", "theta1", "theta2"), 4096)
+    c = EstimatedFBL(FeedbackLinearization(f, q_d, sigma_d), counts, precharge=3.0)
+    r = simulate(f, 13.0, np.zeros(6), c, mode="sampled", substeps=10, sensors=Sensors(counts_per_rev=counts))
     log = r.info["controller_log"]
     n = len(r.time)
     on = log["fbl_on"][:n].astype(bool)
