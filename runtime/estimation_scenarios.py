@@ -87,24 +87,16 @@ class Record:
 def record(case: Case) -> Record:
     """Open-loop sinusoids at 1 kHz (zero-order hold, RK4 substeps) and the measurements of each sample."""
     f = generated.load(case.model)
-    T = case.settings.period
-    n = int(round(case.duration / T)) + 1
-    t = np.arange(n) * T
-    U = np.stack([a * np.sin(w * t) for a, w in zip(case.amplitudes, case.frequencies)], axis=1)
-    X = np.empty((n, len(case.x0)))
-    x = np.array(case.x0, dtype=float)
-    step = np.array([T / case.substeps, float(case.substeps)])
-    p = case.p or None
-    for k in range(n):
-        X[k] = x
-        x = f.rk4(x, U[k], step, p=p)
+    amp, freq, p = np.array(case.amplitudes), np.array(case.frequencies), case.p or None
+    run = simulate(f, case.duration, case.x0, lambda t, x: amp * np.sin(freq * t), mode="sampled",
+                   period=case.settings.period, substeps=case.substeps, p=p)
+    X, U = run.states, run.inputs
     meas = case.measurement
     nq = X.shape[1] // 2
-    res = np.array([2 * math.pi / meas.counts_per_rev[s] for s in f.module.STATE[:nq]])
+    encoder = Sensors(counts_per_rev=meas.counts_per_rev).bind(f.module.MODEL, f.module.STATE)
     rng = np.random.default_rng(meas.seed)
-    ntr = len(f.module.DEFLECTIONS)
-    flex = f.batch("flexibility_torque", X, p=p)[:, :ntr]
-    return Record(t, X, U, f.batch("stiffness", X, p=p), flex, np.floor(X[:, :nq] / res) * res,
+    flex = f.batch("flexibility_torque", X, p=p)[:, :len(f.module.DEFLECTIONS)]
+    return Record(run.time, X, U, f.batch("stiffness", X, p=p), flex, np.array([encoder(x)[:nq] for x in X]),
                   U + rng.normal(0.0, meas.torque_noise, U.shape),
                   flex + rng.normal(0.0, meas.sensor_noise, flex.shape))
 
@@ -164,16 +156,9 @@ def estimate(case: Case, rec: Record | None = None, modes=MODES) -> EstimationRu
     counts, nq = case.measurement.counts_per_rev, rec.encoders.shape[1]
     sig, fits, out = {}, {}, {}
     for m in modes:
-        if m == "model":
-            e = StiffnessEstimator(f, counts, case.settings, mode=m, p=case.p or None)
-            res = {"stiffness": np.empty(len(rec.time)), "transmissions": np.empty((len(rec.time), len(e.motors), 4)),
-                   "state": np.empty((len(rec.time), 2 * nq)), "residual": np.empty((len(rec.time), len(e.motors)))}
-            for k in range(len(rec.time)):
-                res["stiffness"][k] = e.update(rec.encoders[k], rec.torques[k])
-                res["transmissions"][k], res["state"][k], res["residual"][k] = e.transmissions(), e.state, e.residual
-        else:
-            e = CStiffnessEstimator(f, counts, case.settings, mode=m, p=case.p or None)
-            res = e.run(rec.encoders, rec.torques, rec.sensed if m == "sensor" else None)
+        estimator = StiffnessEstimator if m == "model" else CStiffnessEstimator
+        res = estimator(f, counts, case.settings, mode=m, p=case.p or None).run(
+            rec.encoders, rec.torques, rec.sensed if m == "sensor" else None)
         sig[m], fits[m], out[m] = res["stiffness"], res["transmissions"][:, :, 0], res
     main = out.get("residual", next(iter(out.values())))
     return EstimationRun(case, rec, sig, fits, main["residual"], main["state"][:, nq:])

@@ -124,6 +124,18 @@ class StiffnessEstimator:
             rls.update(F, float(y[i]))
         return self.stiffness
 
+    def run(self, Z, TAU, TAU_E=None) -> dict[str, np.ndarray]:
+        """N samples (as N update() calls): the arrays of CStiffnessEstimator.run, stiffness (N,),
+        transmissions (N, transmissions, 4), state (N, states) and residual (N, transmissions)."""
+        n, ntr = len(Z), len(self.motors)
+        out = {"stiffness": np.empty(n), "transmissions": np.empty((n, ntr, 4)),
+               "state": np.empty((n, len(self.state))), "residual": np.empty((n, ntr))}
+        for k in range(n):
+            out["stiffness"][k] = self.update(Z[k], TAU[k], None if TAU_E is None else TAU_E[k])
+            out["transmissions"][k] = self.transmissions()
+            out["state"][k], out["residual"][k] = self.state, self.residual
+        return out
+
     def transmissions(self) -> np.ndarray:
         """Per transmission (tau_e, sigma, d sigma/d phi, d^2 sigma/d phi^2) from the current estimate."""
         phi = self.deflections()
