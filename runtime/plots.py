@@ -19,6 +19,15 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
+def _plot_torques(result, folder: Path) -> Path:
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    for u in result.input_names:
+        ax.plot(result.time, result[u], label=u)
+    ax.set(xlabel="time [s]", ylabel="motor torque [N m]")
+    ax.legend()
+    return _save(fig, folder / "torques.png")
+
+
 def plot_tracking(result, flex: np.ndarray, flex_names, folder: Path, title: str = "") -> list[Path]:
     t, paths = result.time, []
     fig, ax = plt.subplots(figsize=(7, 3.5))
@@ -36,12 +45,7 @@ def plot_tracking(result, flex: np.ndarray, flex_names, folder: Path, title: str
         ax.set(xlabel="time [s]", ylabel="stiffness [N m/rad]")
         ax.legend()
         paths.append(_save(fig, folder / "stiffness.png"))
-    fig, ax = plt.subplots(figsize=(7, 3.5))
-    for u in result.input_names:
-        ax.plot(t, result[u], label=u)
-    ax.set(xlabel="time [s]", ylabel="motor torque [N m]")
-    ax.legend()
-    paths.append(_save(fig, folder / "torques.png"))
+    paths.append(_plot_torques(result, folder))
     fig, ax = plt.subplots(figsize=(7, 3.5))
     for i, n in enumerate(flex_names):
         ax.plot(t, flex[:, i], label=n)
@@ -149,12 +153,7 @@ def plot_closed_loop(run, folder: Path, title: str = "") -> list[Path]:
     b.set(xlabel="time [s]", ylabel="stiffness error [N m/rad]")
     b.legend()
     paths.append(_save(fig, folder / "stiffness.png"))
-    fig, ax = plt.subplots(figsize=(7, 3.5))
-    for u in r.input_names:
-        ax.plot(t, r[u], label=u)
-    ax.set(xlabel="time [s]", ylabel="motor torque [N m]")
-    ax.legend()
-    paths.append(_save(fig, folder / "torques.png"))
+    paths.append(_plot_torques(r, folder))
     return paths
 
 
