@@ -2,13 +2,10 @@
 
 from __future__ import annotations
 
-import math
-
 import generated
 
 from .collision import CollisionReaction, CompliantObstacle, contact_metrics
-from .controllers import FeedbackLinearization, matched_state
-from .references import Logistic, StiffWhenSlow
+from .controllers import matched_state, thesis_tracking
 from .simulate import simulate
 
 REFLEX_POLES = (-22.0, -17.4, -4.6)  # the thesis' (-110, -87, -23) / 5: see _collision below
@@ -27,19 +24,16 @@ def _collision(name: str, react: bool) -> dict:
     1000 N m/rad surface, and the motors saturate at (5, 0.5) N m [A]; the post-impact stiffness is 50 N m/rad.
     """
     f = generated.load(name)
-    q_d = Logistic(0.0, math.pi / 2, 10.0, 4.0)
+    tracking = thesis_tracking(f)
+    contact_at = float(tracking.references[0](2.6))
     period, substeps, limit = 1e-3, 10, None
     if name == "vsa2":
-        tracking = FeedbackLinearization(f, q_d, StiffWhenSlow(q_d, 3.5, 0.5))
-        obstacle, threshold, low = CompliantObstacle(float(q_d(2.6)), 10.0, 1.0), 0.05, 2.0
+        obstacle, threshold, low = CompliantObstacle(contact_at, 10.0, 1.0), 0.05, 2.0
     elif name == "awas":
-        tracking = FeedbackLinearization(f, q_d, StiffWhenSlow(q_d, 150.0, 0.5), position_gains=(100, 140, 69, 14),
-                                         stiffness_gains=(9, 6))
-        obstacle, threshold, low = CompliantObstacle(float(q_d(2.6)), 1000.0, 100.0), 0.05, 50.0
+        obstacle, threshold, low = CompliantObstacle(contact_at, 1000.0, 100.0), 0.05, 50.0
         period, substeps, limit = 1e-4, 4, (5.0, 0.5)
     else:
-        tracking = FeedbackLinearization(f, q_d)
-        obstacle, threshold, low = CompliantObstacle(float(q_d(2.6)), 1.0, 0.1), 0.01, None
+        obstacle, threshold, low = CompliantObstacle(contact_at, 1.0, 0.1), 0.01, None
     ctl = CollisionReaction(tracking, K_I=1e3, threshold=threshold, period=period, react=react, k_R=50.0,
                             reflex_poles=REFLEX_POLES, stiffness_low=low)
     r = simulate(f, 5.0, matched_state(tracking), ctl, mode="sampled", period=period, substeps=substeps,

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import inspect
+import math
 from typing import Callable, Sequence
 
 import numpy as np
 from scipy import optimize
 
-from .references import Reference, ReferenceError
+from .references import Logistic, Reference, ReferenceError, StiffWhenSlow
 
 
 def poles_to_gains(poles: Sequence[complex]) -> np.ndarray:
@@ -128,6 +129,20 @@ class FeedbackLinearization:
         table = self.reference(np.asarray(times, dtype=float))
         track, gains, p = self.fns.fbl_tracking, self.gains, self.p
         return (lambda k, x: track(x, table[k], gains, p)), table
+
+
+def thesis_tracking(fns) -> FeedbackLinearization:
+    """The rest-to-rest tracking of Sect. 6.6 (6.16, parameters.md): q_d 90 deg in 5 s; for the VSA-II
+    sigma_init = 3.5 N m/rad with poles (-1, -1, -10, -10), (-10, -10); for the AwAS sigma_init = 150 N m/rad
+    [A] with the thesis gains; other models the position poles only."""
+    q_d = Logistic(0.0, math.pi / 2, 10.0, 4.0)
+    name = fns.module.MODEL
+    if name == "vsa2":
+        return FeedbackLinearization(fns, q_d, StiffWhenSlow(q_d, 3.5, 0.5))
+    if name == "awas":
+        return FeedbackLinearization(fns, q_d, StiffWhenSlow(q_d, 150.0, 0.5), position_gains=(100, 140, 69, 14),
+                                     stiffness_gains=(9, 6))
+    return FeedbackLinearization(fns, q_d)
 
 
 def state_from_coordinates(fns, z, guess=None, p=None) -> np.ndarray:

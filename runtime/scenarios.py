@@ -22,8 +22,7 @@ from . import arm_scenarios as arms
 from . import collision_scenarios as col
 from . import estimation_scenarios as es
 from . import gravity_scenarios as gs
-from .controllers import FeedbackLinearization, matched_state
-from .references import Logistic, StiffWhenSlow
+from .controllers import matched_state, thesis_tracking
 from .simulate import SimulationResult, simulate
 
 DEG = math.pi / 180.0
@@ -36,24 +35,17 @@ class Scenario:
     build: Callable[[], SimulationResult | dict[str, SimulationResult]]  # one run, or named runs to compare
 
 
-def _vsa2_controller(f, sampled: bool = False):
-    # (6.16) as reconstructed in parameters.md: 90 deg rest-to-rest in 5 s, sigma_init = 3.5 N m/rad
-    q_d = Logistic(0.0, math.pi / 2, 10.0, 4.0)
-    sigma_d = StiffWhenSlow(q_d, sigma_init=3.5, c_sigma=0.5)
-    return FeedbackLinearization(f, q_d, sigma_d, position_poles=(-1, -1, -10, -10), stiffness_poles=(-10, -10))
-
-
 def vsa2_fbl_matched() -> SimulationResult:
     """VSA-II, feedback linearization, initial state matched to the reference (thesis Fig. 6.2)."""
     f = generated.load("vsa2")
-    c = _vsa2_controller(f)
+    c = thesis_tracking(f)
     return simulate(f, 5.0, matched_state(c), c, mode="continuous")
 
 
 def vsa2_fbl_unmatched() -> SimulationResult:
     """VSA-II, +10 deg and +0.05 N m/rad initial errors, poles (-1,-1,-10,-10) and (-10,-10) (Fig. 6.3)."""
     f = generated.load("vsa2")
-    c = _vsa2_controller(f)
+    c = thesis_tracking(f)
     x0 = matched_state(c, offset=[10 * DEG, 0, 0, 0, 0.05, 0])
     return simulate(f, 5.0, x0, c, mode="continuous")
 
@@ -61,16 +53,14 @@ def vsa2_fbl_unmatched() -> SimulationResult:
 def vsa2_fbl_sampled() -> SimulationResult:
     """VSA-II, matched start, controller sampled at 1 kHz (zero-order hold, RK4 plant)."""
     f = generated.load("vsa2")
-    c = _vsa2_controller(f)
+    c = thesis_tracking(f)
     return simulate(f, 5.0, matched_state(c), c, mode="sampled", period=1e-3, substeps=4)
 
 
 def awas_fbl_unmatched() -> SimulationResult:
     """AwAS, gains of Sect. 6.6, +10 deg and +3.2 N m/rad initial errors (Fig. 6.4)."""
     f = generated.load("awas")
-    q_d = Logistic(0.0, math.pi / 2, 10.0, 4.0)
-    sigma_d = StiffWhenSlow(q_d, sigma_init=150.0, c_sigma=0.5)  # sigma_init [A]
-    c = FeedbackLinearization(f, q_d, sigma_d, position_gains=(100, 140, 69, 14), stiffness_gains=(9, 6))
+    c = thesis_tracking(f)
     x0 = matched_state(c, offset=[10 * DEG, 0, 0, 0, 3.2, 0])
     return simulate(f, 5.0, x0, c, mode="continuous")
 
@@ -78,8 +68,7 @@ def awas_fbl_unmatched() -> SimulationResult:
 def saft_cubic_tracking() -> SimulationResult:
     """Cubic SAFT, 90 deg rest-to-rest with poles (-1,-1,-10,-10), +5 deg initial error (6.3)."""
     f = generated.load("saft_cubic")
-    q_d = Logistic(0.0, math.pi / 2, 10.0, 4.0)
-    c = FeedbackLinearization(f, q_d, position_poles=(-1, -1, -10, -10))
+    c = thesis_tracking(f)
     x0 = matched_state(c, offset=[5 * DEG, 0, 0, 0])
     return simulate(f, 5.0, x0, c, mode="continuous")
 

@@ -3,13 +3,13 @@ every typology and control law, detects with quantized encoders, and the reactio
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 import pytest
 
 import generated
-from runtime import FeedbackLinearization, Logistic, Sensors, StiffWhenSlow, matched_state, simulate
+from runtime import Sensors, matched_state, simulate
+from runtime.controllers import thesis_tracking
 from runtime.collision import (
     CollisionReaction, CompliantObstacle, MomentumResidual, calibrate_threshold, continuous_residual,
     first_order_filter,
@@ -25,13 +25,7 @@ K_I = 1e3
 
 def _tracking(name):
     f = generated.load(name)
-    q_d = Logistic(0.0, math.pi / 2, 10.0, 4.0)
-    if name == "vsa2":
-        return f, FeedbackLinearization(f, q_d, StiffWhenSlow(q_d, 3.5, 0.5))
-    if name == "awas":
-        return f, FeedbackLinearization(f, q_d, StiffWhenSlow(q_d, 150.0, 0.5), position_gains=(100, 140, 69, 14),
-                                        stiffness_gains=(9, 6))
-    return f, FeedbackLinearization(f, q_d)
+    return f, thesis_tracking(f)
 
 
 CASES = {  # obstacle stiffness [N m/rad], open-loop push [N m] for the second control law

@@ -10,20 +10,15 @@ import pytest
 from scipy.linalg import expm
 
 import generated
-from runtime import FeedbackLinearization, Logistic, StiffWhenSlow, matched_state, poles_to_gains, simulate
+from runtime import matched_state, poles_to_gains, simulate
+from runtime.controllers import thesis_tracking
 
 DEG = math.pi / 180
 
 
 def controller(name, backend="c"):
     f = generated.load(name, backend)
-    q_d = Logistic(0.0, math.pi / 2, 10.0, 4.0)
-    if name == "vsa2":
-        return f, FeedbackLinearization(f, q_d, StiffWhenSlow(q_d, 3.5, 0.5))
-    if name == "awas":
-        return f, FeedbackLinearization(f, q_d, StiffWhenSlow(q_d, 150.0, 0.5), position_gains=(100, 140, 69, 14),
-                                        stiffness_gains=(9, 6))
-    return f, FeedbackLinearization(f, q_d)
+    return f, thesis_tracking(f)
 
 
 def test_poles_to_gains():
