@@ -94,6 +94,10 @@ class StiffnessEstimator:
     def update(self, z, tau, tau_e_sensor=None) -> float:
         """z: encoder positions (state order); tau: motor torques as commanded (noisy); tau_e_sensor: one
         torque-sensor reading per transmission (SENSOR mode). Returns the device-stiffness estimate."""
+        self._step(z, tau, tau_e_sensor)
+        return self.stiffness
+
+    def _step(self, z, tau, tau_e_sensor) -> None:
         z = np.asarray(z, dtype=float)
         tau = np.asarray(tau, dtype=float).reshape(-1)
         sensed = None if tau_e_sensor is None else np.asarray(tau_e_sensor, dtype=float).reshape(-1)
@@ -122,7 +126,6 @@ class StiffnessEstimator:
         for i, (b, rls) in enumerate(zip(self.bases, self.rls)):
             F = b.regressor(pos[self.theta_c], phi[i]) if self.serial else b.regressor(phi[i])
             rls.update(F, float(y[i]))
-        return self.stiffness
 
     def run(self, Z, TAU, TAU_E=None) -> dict[str, np.ndarray]:
         """N samples (as N update() calls): the arrays of CStiffnessEstimator.run, stiffness (N,),
@@ -131,8 +134,9 @@ class StiffnessEstimator:
         out = {"stiffness": np.empty(n), "transmissions": np.empty((n, ntr, 4)),
                "state": np.empty((n, len(self.state))), "residual": np.empty((n, ntr))}
         for k in range(n):
-            out["stiffness"][k] = self.update(Z[k], TAU[k], None if TAU_E is None else TAU_E[k])
-            out["transmissions"][k] = self.transmissions()
+            self._step(Z[k], TAU[k], None if TAU_E is None else TAU_E[k])
+            trans = out["transmissions"][k] = self.transmissions()
+            out["stiffness"][k] = trans[:, 1].sum()
             out["state"][k], out["residual"][k] = self.state, self.residual
         return out
 
