@@ -172,9 +172,8 @@ def holding_torques(f, x, p=None) -> np.ndarray:
     """Motor torques that keep the motors of x at rest: -B theta'' at u = 0 (the pre-load, parameters.md)."""
     mod = f.module
     n, npos = mod.LINKS, len(mod.STATE) // 2
-    pv = f.parameters.vector(p)
-    names = [s for s in mod.STATE[npos + n:]]
-    B = np.array([pv[list(mod.PARAMS).index("B_" + nm.rsplit("_", 1)[1])] for nm in names])
+    pv, names = f.parameters.vector(p), list(mod.PARAMS)
+    B = np.array([pv[names.index(mod.MOTORS[m][0])] for m in mod.STATE[n:npos]])
     return -B * f.dynamics(x, np.zeros(len(mod.INPUT)), p=p)[npos + n:]
 
 

@@ -22,7 +22,7 @@ from .._support import CheckError, EvaluationError, ModelInputError  # noqa: F40
 MODEL = 'arm2_elastic'
 TYPOLOGY = 'arm'
 DESCRIPTION = '2-link planar arm with elastic joints (SAFT, tau_e = K phi), thesis 3.5-3.6'
-INPUT_HASH = '38ddbc5dd1e883435f256194abedf3c0'
+INPUT_HASH = '4f09204b401271b81c58743e8cc9fcef'
 STATE = ('q_1', 'q_2', 'theta_1', 'theta_2', 'dq_1', 'dq_2', 'dtheta_1', 'dtheta_2')
 # Number of links: the state is (q, motor positions, dq, motor rates), q and dq of this length.
 LINKS = 2
@@ -38,7 +38,7 @@ NOMINAL_STATE = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 DOMAIN = {'phi_1': (-0.5, 0.5), 'dtheta_1': (-2.0, 2.0), 'phi_2': (-0.5, 0.5), 'dtheta_2': (-2.0, 2.0), 'q_1': (-1.5, 1.5), 'dq_1': (-1.0, 1.0), 'q_2': (-1.5, 1.5), 'dq_2': (-1.0, 1.0)}
 DEFLECTIONS = {'phi_1': ('theta_1', 'q_1'), 'phi_2': ('theta_2', 'q_2')}
 # Motor state -> (inertia, damping) parameter names.
-MOTORS = {}
+MOTORS = {'theta_1': ('B_1', 'D_theta_1'), 'theta_2': ('B_2', 'D_theta_2')}
 # Mechanical range: range_margin(x)[i] > 0 inside, for each description here.
 RANGE = ()
 PARAMS = {

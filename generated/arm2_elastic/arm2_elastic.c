@@ -13,7 +13,7 @@ static inline double p7(double x) { return x*x*x*x*x*x*x; }
 static inline double p8(double x) { return x*x*x*x*x*x*x*x; }
 static inline double sgn(double x) { return (double)((x > 0.0) - (x < 0.0)); }
 
-const char *arm2_elastic_input_hash(void) { return "38ddbc5dd1e883435f256194abedf3c0"; }
+const char *arm2_elastic_input_hash(void) { return "4f09204b401271b81c58743e8cc9fcef"; }
 int arm2_elastic_abi_version(void) { return 1; }
 
 /* X = A^-1 B in place, A (n x n row-major, lower triangle read) symmetric positive definite, B (n x k):

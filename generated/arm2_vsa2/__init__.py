@@ -22,7 +22,7 @@ from .._support import CheckError, EvaluationError, ModelInputError  # noqa: F40
 MODEL = 'arm2_vsa2'
 TYPOLOGY = 'arm'
 DESCRIPTION = '2-link planar arm with VSA-II joints (antagonistic), thesis 3.12 and 4.6'
-INPUT_HASH = '947a0df40b9e0275f4906458aa46d1b3'
+INPUT_HASH = '5cdd029950d7305c718970eaac2516de'
 STATE = ('q_1', 'q_2', 'theta1_1', 'theta2_1', 'theta1_2', 'theta2_2', 'dq_1', 'dq_2', 'dtheta1_1', 'dtheta2_1', 'dtheta1_2', 'dtheta2_2')
 # Number of links: the state is (q, motor positions, dq, motor rates), q and dq of this length.
 LINKS = 2
@@ -38,7 +38,7 @@ NOMINAL_STATE = (0.0, 0.0, -0.8, 0.8, -0.8, 0.8, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 DOMAIN = {'phi1_1': (0.3, 1.1), 'phi2_1': (-1.1, -0.3), 'dtheta1_1': (-2.0, 2.0), 'dtheta2_1': (-2.0, 2.0), 'phi1_2': (0.3, 1.1), 'phi2_2': (-1.1, -0.3), 'dtheta1_2': (-2.0, 2.0), 'dtheta2_2': (-2.0, 2.0), 'q_1': (-1.5, 1.5), 'dq_1': (-1.0, 1.0), 'q_2': (-1.5, 1.5), 'dq_2': (-1.0, 1.0)}
 DEFLECTIONS = {'phi1_1': ('theta1_1', 'q_1'), 'phi2_1': ('theta2_1', 'q_1'), 'phi1_2': ('theta1_2', 'q_2'), 'phi2_2': ('theta2_2', 'q_2')}
 # Motor state -> (inertia, damping) parameter names.
-MOTORS = {}
+MOTORS = {'theta1_1': ('B_1', 'D_theta_1'), 'theta2_1': ('B_1', 'D_theta_1'), 'theta1_2': ('B_2', 'D_theta_2'), 'theta2_2': ('B_2', 'D_theta_2')}
 # Mechanical range: range_margin(x)[i] > 0 inside, for each description here.
 RANGE = ('joint 1: |phi| < phi_max = 2 asin(L/R), the four-bar stop (4.1) (phi1)', 'joint 1: |phi| < phi_max = 2 asin(L/R), the four-bar stop (4.1) (phi2)', 'joint 2: |phi| < phi_max = 2 asin(L/R), the four-bar stop (4.1) (phi1)', 'joint 2: |phi| < phi_max = 2 asin(L/R), the four-bar stop (4.1) (phi2)')
 PARAMS = {

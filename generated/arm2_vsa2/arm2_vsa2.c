@@ -13,7 +13,7 @@ static inline double p7(double x) { return x*x*x*x*x*x*x; }
 static inline double p8(double x) { return x*x*x*x*x*x*x*x; }
 static inline double sgn(double x) { return (double)((x > 0.0) - (x < 0.0)); }
 
-const char *arm2_vsa2_input_hash(void) { return "947a0df40b9e0275f4906458aa46d1b3"; }
+const char *arm2_vsa2_input_hash(void) { return "5cdd029950d7305c718970eaac2516de"; }
 int arm2_vsa2_abi_version(void) { return 1; }
 
 /* X = A^-1 B in place, A (n x n row-major, lower triangle read) symmetric positive definite, B (n x k):

@@ -22,7 +22,7 @@ from .._support import CheckError, EvaluationError, ModelInputError  # noqa: F40
 MODEL = 'arm3_elastic'
 TYPOLOGY = 'arm'
 DESCRIPTION = '3-link planar arm with elastic joints (SAFT, tau_e = K phi), thesis 3.5-3.6'
-INPUT_HASH = '210db540e96d64ac6281d3a2f5f52619'
+INPUT_HASH = '3ba3d70a793e52db5aa2d7f517d19d40'
 STATE = ('q_1', 'q_2', 'q_3', 'theta_1', 'theta_2', 'theta_3', 'dq_1', 'dq_2', 'dq_3', 'dtheta_1', 'dtheta_2', 'dtheta_3')
 # Number of links: the state is (q, motor positions, dq, motor rates), q and dq of this length.
 LINKS = 3
@@ -38,7 +38,7 @@ NOMINAL_STATE = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 DOMAIN = {'phi_1': (-0.5, 0.5), 'dtheta_1': (-2.0, 2.0), 'phi_2': (-0.5, 0.5), 'dtheta_2': (-2.0, 2.0), 'phi_3': (-0.5, 0.5), 'dtheta_3': (-2.0, 2.0), 'q_1': (-1.5, 1.5), 'dq_1': (-1.0, 1.0), 'q_2': (-1.5, 1.5), 'dq_2': (-1.0, 1.0), 'q_3': (-1.5, 1.5), 'dq_3': (-1.0, 1.0)}
 DEFLECTIONS = {'phi_1': ('theta_1', 'q_1'), 'phi_2': ('theta_2', 'q_2'), 'phi_3': ('theta_3', 'q_3')}
 # Motor state -> (inertia, damping) parameter names.
-MOTORS = {}
+MOTORS = {'theta_1': ('B_1', 'D_theta_1'), 'theta_2': ('B_2', 'D_theta_2'), 'theta_3': ('B_3', 'D_theta_3')}
 # Mechanical range: range_margin(x)[i] > 0 inside, for each description here.
 RANGE = ()
 PARAMS = {

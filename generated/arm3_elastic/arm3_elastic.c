@@ -13,7 +13,7 @@ static inline double p7(double x) { return x*x*x*x*x*x*x; }
 static inline double p8(double x) { return x*x*x*x*x*x*x*x; }
 static inline double sgn(double x) { return (double)((x > 0.0) - (x < 0.0)); }
 
-const char *arm3_elastic_input_hash(void) { return "210db540e96d64ac6281d3a2f5f52619"; }
+const char *arm3_elastic_input_hash(void) { return "3ba3d70a793e52db5aa2d7f517d19d40"; }
 int arm3_elastic_abi_version(void) { return 1; }
 
 /* X = A^-1 B in place, A (n x n row-major, lower triangle read) symmetric positive definite, B (n x k):

@@ -219,7 +219,7 @@ def arm(
     pos, vel, ins, kinds, B, coupled, sig, outs, inv, accel, flex = [], [], [], [], [], [], [], [], [], [], []
     D_q = sp.zeros(n, n)
     tau_e = sp.zeros(n, 1)
-    motor_T, U_e, domain, deflections, limits = sp.S.Zero, sp.S.Zero, {}, {}, []
+    motor_T, U_e, domain, deflections, motors, limits = sp.S.Zero, sp.S.Zero, {}, {}, {}, []
     for i, joint in enumerate(joints, 1):
         if not isinstance(joint, Model) or isinstance(joint, Arm):
             raise ModelDefinitionError(f"arm {name!r}: joint {i} must be a 1-dof model (saft(...), "
@@ -259,6 +259,8 @@ def arm(
             domain[f"{key}_{i}"] = rng
         for phi, motor in joint.deflections.items():
             deflections[f"{phi}_{i}"] = (f"{motor}_{i}", f"q_{i}")
+        for motor, names in joint.motors.items():
+            motors[f"{motor}_{i}"] = tuple(f"{nm}_{i}" for nm in names)
         limits += [(f"joint {i}: {text}", e.xreplace(sub)) for text, e in joint.limits]
     for i in range(1, n + 1):
         domain[f"q_{i}"] = q_range
@@ -296,6 +298,7 @@ def arm(
         nominal_state=nominal,
         domain=domain,
         deflections=deflections,
+        motors=motors,
         limits=tuple(limits),
         gravity=sp.S.Zero,
         links=n,
