@@ -6,8 +6,9 @@ from ..derive.functions import MAX_SUBSTEPS
 from ..derive.gravity import NEWTON_ITERATIONS, NEWTON_TOL
 from ..models.base import Model
 from .lowering import C_HELPERS, CPrinter, Lowered, array_name, by_name
+from .params import bounds
 
-ABI_VERSION = 1
+ABI_VERSION = 2  # 2: status -2 (non-finite input) and -3 (parameter out of range)
 
 
 def _signature(model: str, low: Lowered) -> str:
@@ -33,11 +34,13 @@ def emit_header(model: Model, lowered: list[Lowered], banner: str, input_hash: s
         f"/* Model {name} ({model.typology}): {model.description}.",
         f" * State x[{len(model.state)}]: {', '.join(model.state_names())}.",
         f" * Parameters p[{len(model.params)}] (SI): {params}.",
-        " * Every function returns 0 on success, -1 if an output is not finite (NaN or inf), and k > 0 if",
-        " * its k-th validity check failed (listed per function); `out` is then not meaningful.",
+        f" * Parameter ranges (else status -3): {_bounds_text(model)}.",
+        " * Every function returns 0 on success, -1 if an output is not finite (NaN or inf), -2 if an input",
+        " * or a parameter is not finite, -3 if a parameter is outside its range, and k > 0 if its k-th",
+        " * validity check failed (listed per function); `out` is then not meaningful.",
         " * The *_batch variants evaluate n states in one loop: inputs are n contiguous rows, p is shared,",
         " * status[i] receives the code of row i, and the return value counts the failed rows.",
-        " * No function allocates memory or keeps state; all are reentrant. */",
+        " * No function allocates memory or keeps state; all are reentrant and thread-safe. */",
         "",
         f"#define {name.upper()}_NX {len(model.state)}",
         f"#define {name.upper()}_NU {len(model.inputs)}",
@@ -76,7 +79,8 @@ def emit_header(model: Model, lowered: list[Lowered], banner: str, input_hash: s
         " * saturated[k] set), and integrates rk4(X[k], u_k, step) with tau_ext = 0 into X[k + 1].",
         f" *   x0[{n}], ref[n * {nref}], gains[{ngain}], step[2] = (h, substeps), umax[{m}], p[{len(model.params)}]",
         f" *   X[(n + 1) * {n}], U[n * {m}], saturated[n]; fail[2] = (period, 0 controller | 1 plant) on error.",
-        " *   returns 0, or the status of the failing fbl_tracking (fail[1] = 0) or rk4 (fail[1] = 1). */",
+        " *   returns 0, -2 / -3 for a non-finite input / parameter out of range (fail[0] = the period of a",
+        " *   non-finite ref row), or the status of the failing fbl_tracking (fail[1] = 0) or rk4 (fail[1] = 1). */",
         rollout_signature(model) + ";",
         "",
         f"#endif /* {guard} */",
@@ -85,17 +89,43 @@ def emit_header(model: Model, lowered: list[Lowered], banner: str, input_hash: s
     return "\n".join(lines)
 
 
+def _bounds_text(model: Model) -> str:
+    b = bounds(model.name, model.params)
+    return ", ".join(f"{n} {op} 0" for n, op in b.items()) or "none"
+
+
+def _param_check(model: Model) -> list[str]:
+    """check_params(p): -2 if a parameter is not finite, -3 if one is outside its physical range."""
+    index = {p.name: i for i, p in enumerate(model.params)}
+    conds = [f"p[{index[n]}] {op} 0.0" for n, op in bounds(model.name, model.params).items()]
+    return [
+        "/* 0 if the parameters are finite and in range, else -2 (not finite) or -3 (out of range). */",
+        "static int check_params(const double *p)",
+        "{",
+        f"    if (!all_finite({len(model.params)}, p)) return -2;",
+        f"    return ({' && '.join(conds)}) ? 0 : -3;" if conds else "    return 0;",
+        "}",
+        "",
+    ]
+
+
 def _body(model: Model, low: Lowered, pr: CPrinter) -> list[str]:
     used = low.used_symbols()
+    used_names = {s.name for s in used}
     lines = []
     seen = set()
+    for a in low.spec.args:
+        if not any(s in used for s in a.symbols):
+            lines.append(f"    (void){array_name(a)};")
+    if not any(p.name in used_names for p in model.params):
+        lines.append("    (void)p;")
     for a in low.spec.args:
         for i, s in enumerate(a.symbols):
             if s in used and s not in seen:  # x0 shares q and dq with x: the first binding wins
                 seen.add(s)
                 lines.append(f"    const double {s.name} = {array_name(a)}[{i}];")
     for i, p in enumerate(model.params):
-        if any(s.name == p.name for s in used):
+        if p.name in used_names:
             lines.append(f"    const double {p.name} = p[{i}];")
     nchecks = len(low.checks)
     for kind, item in low.steps():
@@ -143,6 +173,15 @@ def _rk4_body(model: Model, max_substeps: int, ext: str = "tau_ext_in") -> list[
     ]
     return [line.replace("tau_ext_in", ext) for line in lines]
 
+
+ALL_FINITE = """/* 1 if the n values are all finite. */
+static int all_finite(int n, const double *v)
+{
+    for (int i = 0; i < n; ++i)
+        if (!isfinite(v[i])) return 0;
+    return 1;
+}
+"""
 
 SPD_SOLVE = """/* X = A^-1 B in place, A (n x n row-major, lower triangle read) symmetric positive definite, B (n x k):
  * Cholesky A = L L^T, then forward and back substitution per column. Returns 1 if a pivot is not > 0. */
@@ -230,7 +269,7 @@ def rollout_signature(model: Model) -> str:
             "long *fail)")
 
 
-def _rollout(model: Model, nref: int, next_: int = 1) -> list[str]:
+def _rollout(model: Model, nref: int, ngain: int, next_: int = 1) -> list[str]:
     """n control periods: u = fbl_tracking(x_k, ref_k) held (clipped to +-umax), then rk4 over step."""
     n, m = len(model.state), len(model.inputs)
     return [
@@ -238,9 +277,16 @@ def _rollout(model: Model, nref: int, next_: int = 1) -> list[str]:
         rollout_signature(model),
         "{",
         f"    const double no_ext[{next_}] = {{{', '.join(['0.0'] * next_)}}};  /* tau_ext = 0 on every joint */",
+        "    fail[0] = 0;",
+        "    fail[1] = 0;",
+        f"    if (!(all_finite({n}, x0) && all_finite({ngain}, gains) && all_finite(2, step)",
+        f"          && all_finite({m}, umax))) return -2;",
+        "    const int pst = check_params(p);",
+        "    if (pst) return pst;",
         f"    for (int i = 0; i < {n}; ++i) X[i] = x0[i];",
         "    for (long k = 0; k < n; ++k) {",
         f"        double *u = U + {m} * k;",
+        f"        if (!all_finite({nref}, ref + {nref} * k)) {{ fail[0] = k; return -2; }}",
         f"        int st = fbl_tracking_impl(X + {n} * k, ref + {nref} * k, gains, p, u);",
         "        if (st) { fail[0] = k; fail[1] = 0; return st; }",
         "        int flags = 0;",
@@ -272,6 +318,7 @@ def emit_source(model: Model, lowered: list[Lowered], banner: str, input_hash: s
         f"int {name}_abi_version(void) {{ return {ABI_VERSION}; }}",
         "",
     ]
+    lines += [ALL_FINITE, *_param_check(model)]
     if any(low.solves for low in lowered):
         lines.append(SPD_SOLVE)
     for low in lowered:
@@ -292,26 +339,39 @@ def emit_source(model: Model, lowered: list[Lowered], banner: str, input_hash: s
         lines.append("}")
         lines.append("")
         call = ", ".join([array_name(a) for a in s.args] + ["p", "out"])
-        lines.append(_signature(name, low))
-        lines.append(f"{{\n    return {s.name}_impl({call});\n}}")
-        lines.append("")
+        finite = " && ".join(f"all_finite({len(a.symbols)}, {array_name(a)})" for a in s.args)
+        lines += [
+            _signature(name, low),
+            "{",
+            f"    if (!({finite})) return -2;",
+            "    const int st = check_params(p);",
+            f"    return st ? st : {s.name}_impl({call});",
+            "}",
+            "",
+        ]
         size = len(s.out)
         rows = ", ".join([f"{array_name(a)} + {len(a.symbols)} * i" for a in s.args] + ["p", f"out + {size} * i"])
-        lines.append(_batch_signature(name, low))
-        lines.append("{")
-        lines.append("    int failed = 0;")
-        lines.append("    for (long i = 0; i < n; ++i) {")
-        lines.append(f"        const int s = {s.name}_impl({rows});")
-        lines.append("        status[i] = s;")
-        lines.append("        failed += (s != 0);")
-        lines.append("    }")
-        lines.append("    return failed;")
-        lines.append("}")
-        lines.append("")
+        row_finite = " && ".join(f"all_finite({len(a.symbols)}, {array_name(a)} + {len(a.symbols)} * i)"
+                                 for a in s.args)
+        lines += [
+            _batch_signature(name, low),
+            "{",
+            "    const int pst = check_params(p);",
+            "    int failed = 0;",
+            "    for (long i = 0; i < n; ++i) {",
+            f"        const int s = pst ? pst : !({row_finite}) ? -2 : {s.name}_impl({rows});",
+            "        status[i] = s;",
+            "        failed += (s != 0);",
+            "    }",
+            "    return failed;",
+            "}",
+            "",
+        ]
     if has_tracking(lowered):
         tracking = by_name(lowered, "fbl_tracking")
         rk4 = by_name(lowered, "rk4")
-        lines += _rollout(model, len(tracking.spec.args[1].symbols), len(rk4.spec.args[3].symbols))
+        lines += _rollout(model, len(tracking.spec.args[1].symbols), len(tracking.spec.args[2].symbols),
+                          len(rk4.spec.args[3].symbols))
     return "\n".join(lines)
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 from ..derive.lie import Derivation
 from ..models.base import Model
 from .lowering import Lowered
+from .params import bounds
 
 
 def _parts_method(low: Lowered, model: Model) -> list[str]:
@@ -41,14 +42,14 @@ def _parts_method(low: Lowered, model: Model) -> list[str]:
         f"        raw = self._{s.name}",
         "        if guess is not None:",
         f"            out = raw({call}, guess, p=p)",
-        "        elif self._warm is None:",
+        "        elif (warm := self._warm.get()) is None:",
         f"            out = raw({call}, self._cold_start(x), p=p)",
         "        else:",
         "            try:",
-        f"                out = raw({call}, self._warm, p=p)",
+        f"                out = raw({call}, warm, p=p)",
         "            except CheckError:  # the previous solution was a poor start: retry from x",
         f"                out = raw({call}, self._cold_start(x), p=p)",
-        f"        self._warm = out[{x0_start + links}:{x0_start + npos}]",
+        f"        self._warm.set(out[{x0_start + links}:{x0_start + npos}])",
         f"        info = {{'iterations': int(out[{offsets['iterations'][0]}]), "
         f"'step': float(out[{offsets['step'][0]}])}}",
         f"        return {values}, info",
@@ -74,40 +75,6 @@ def _method(low: Lowered, model: Model) -> list[str]:
         doc.append(f"        Raises CheckError where the {message}.")
     doc.append('        """')
     return [f"    def {s.name}({params}):", *doc, f"        return self._{s.name}({call})", ""]
-
-
-def _fast(low: Lowered) -> list[str]:
-    """A loop-free closure with the public signature over the C function's preallocated buffers."""
-    s = low.spec
-    names = [a.name for a in s.args]
-    plain = [n for n in names if n != "tau_ext"]
-    params = ", ".join(plain + ["p=None"] + (["tau_ext=0.0"] if "tau_ext" in names else []))
-    lines = [
-        f"def _c_{s.name}(f):",
-        "    fn, nominal, run, coerce, finish, nd = f.fn, f.nominal_args, f.run, f.coerce, f.finish, _ndarray",
-        f"    {', '.join(f'b_{n}' for n in names)}, = f.bufs",
-        f"    {', '.join(f's_{n}' for n in names)}, = ({', '.join(f'b_{n}.shape' for n in names)},)",
-        "",
-        f"    def {s.name}({params}):",
-    ]
-    for i, n in enumerate(names):
-        if n == "tau_ext" and len(s.args[i].symbols) == 1:
-            lines += [f"        if type({n}) is float:", f"            b_{n}[0] = {n}"]
-        elif n == "tau_ext":  # arms: a vector per joint; the default 0.0 means none on any joint
-            lines += [f"        if type({n}) is float and {n} == 0.0:", f"            b_{n}[:] = 0.0"]
-        else:
-            lines += [f"        if type({n}) is nd and {n}.shape == s_{n}:", f"            b_{n}[:] = {n}"]
-        lines += ["        else:", f"            b_{n}[:] = coerce({i}, {n})"]
-    lines += [
-        "        if p is None and not fn(*nominal):",
-        "            return finish()",
-        "        return run(p)",
-        "",
-        f"    return {s.name}",
-        "",
-        "",
-    ]
-    return lines
 
 
 def emit_wrapper(model: Model, d: Derivation, lowered: list[Lowered], banner: str, input_hash: str) -> str:
@@ -141,8 +108,6 @@ def emit_wrapper(model: Model, d: Derivation, lowered: list[Lowered], banner: st
         "",
         "import sys as _sys",
         "",
-        "from numpy import ndarray as _ndarray",
-        "",
         "from .. import _support",
         "from .._support import CheckError, EvaluationError, ModelInputError  # noqa: F401",
         "",
@@ -174,6 +139,8 @@ def emit_wrapper(model: Model, d: Derivation, lowered: list[Lowered], banner: st
         "PARAM_INFO = {",
         info,
         "}",
+        "# Physical ranges, from the units: '>' must be > 0, '>=' must be >= 0 (else the functions refuse p).",
+        f"PARAM_BOUNDS = {bounds(model.name, model.params)!r}",
         "OP_COUNTS = {" + ", ".join(f"{low.spec.name!r}: {low.ops}" for low in lowered) + "}",
         "FUNCTIONS = {",
         *sigs,
@@ -186,13 +153,7 @@ def emit_wrapper(model: Model, d: Derivation, lowered: list[Lowered], banner: st
     ]
     for low in lowered:
         lines += _method(low, model)
-    lines += ["", ""]
-    for low in lowered:
-        lines += _fast(low)
     lines += [
-        "# Fast paths bound on the C backend: same arguments, checks and errors as the methods above.",
-        "FAST = {" + ", ".join(f"{low.spec.name!r}: _c_{low.spec.name}" for low in lowered) + "}",
-        "",
         "",
         'def load(backend: str = "c") -> Functions:',
         '    """Compiled C functions (default; falls back to casadi without a C compiler) or casadi ones."""',

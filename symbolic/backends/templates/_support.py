@@ -1,10 +1,13 @@
 """Runtime support of the generated model modules: parameters, input checks, the C and casadi backends.
 
 Needs numpy, and a C compiler (backend "c") or casadi (backend "casadi"); never sympy. The C library of a
-model is compiled on first use into a cache whose file names carry the hash of the C source, header,
-compiler and flags, next to a .sha256 of the library itself: a stale library is never found under the
-new name, and a corrupt one fails the checksum and is rebuilt. Loaded objects keep preallocated
-buffers: use one per thread.
+model is compiled on first use into a cache whose file names carry the hash of the C source, header and
+flags, next to a .sha256 of the library itself: a stale library is never found under the new name, and a
+corrupt one fails the checksum (or the loader) and is rebuilt.
+
+Loaded objects are safe to share between threads: each thread calls C through its own workspace (input,
+parameter and output buffers), every argument is checked for shape and type and copied into it (any strides,
+any real dtype), and the C functions check finiteness and parameter ranges themselves.
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+import threading
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,7 +31,7 @@ BUILD_DIR_ENV = "COMPLIANT_BUILD_DIR"
 
 
 class ModelInputError(ValueError):
-    """Bad input: wrong shape, unknown parameter, non-numeric value."""
+    """Bad input: wrong shape, unknown parameter, non-numeric or complex value, parameter out of range."""
 
 
 class EvaluationError(FloatingPointError):
@@ -93,6 +97,17 @@ def _names_for(module, sig: Signature, argname: str) -> tuple[str, ...]:
     )
 
 
+def _real_array(label: str, what: str, value, dtype=float) -> np.ndarray:
+    """value as a float64 array, refusing complex and non-numeric values (numpy would drop the imaginary part
+    with a warning, or fail with its own message)."""
+    if np.iscomplexobj(value):
+        raise ModelInputError(f"{label}: {what} must be real, got a complex value {value!r}")
+    try:
+        return np.asarray(value, dtype=dtype)
+    except (TypeError, ValueError):
+        raise ModelInputError(f"{label}: {what} must be numeric, got {value!r}") from None
+
+
 class Parameters:
     """p = None (nominal), a dict overriding some parameters, or a vector from vector()."""
 
@@ -100,10 +115,13 @@ class Parameters:
         self.model = module.MODEL
         self.names = tuple(module.PARAMS)
         self.index = {n: i for i, n in enumerate(self.names)}
+        self.info = module.PARAM_INFO
+        self.bounds = module.PARAM_BOUNDS
         self.nominal = np.array([module.PARAMS[n] for n in self.names], dtype=float)
         self.nominal.flags.writeable = False
 
     def vector(self, p=None) -> np.ndarray:
+        """The parameter vector of p (not checked for range: see problem()); may be p itself."""
         if p is None:
             return self.nominal
         if isinstance(p, dict):
@@ -115,23 +133,53 @@ class Parameters:
                 )
             vec = self.nominal.copy()
             for k, val in p.items():
-                try:
-                    vec[self.index[k]] = float(val)
-                except (TypeError, ValueError):
-                    raise ModelInputError(
-                        f"model {self.model}: parameter {k!r} must be a number, got {val!r}"
-                    ) from None
-                if not np.isfinite(vec[self.index[k]]):
-                    raise ModelInputError(f"model {self.model}: parameter {k!r} must be finite, got {val!r}")
+                arr = _real_array(f"model {self.model}", f"parameter {k!r}", val)
+                if arr.shape != ():
+                    raise ModelInputError(f"model {self.model}: parameter {k!r} must be a number, got {val!r}")
+                vec[self.index[k]] = arr
             return vec
-        arr = np.asarray(p)
-        if arr.shape == (len(self.names),) and arr.dtype == np.float64:
-            return arr
+        if isinstance(p, (np.ndarray, list, tuple)):
+            arr = _real_array(f"model {self.model}", "p", p)
+            if arr.shape == (len(self.names),):
+                return arr
         raise ModelInputError(
-            f"model {self.model}: p must be None (nominal), a dict name -> value, or a float vector of "
+            f"model {self.model}: p must be None (nominal), a dict name -> value, or a real vector of "
             f"length {len(self.names)} in the order ({', '.join(self.names)}); got {type(p).__name__} "
-            f"with shape {getattr(arr, 'shape', None)}"
+            f"with shape {np.shape(p) if isinstance(p, (np.ndarray, list, tuple)) else None}"
         )
+
+    def problem(self, vec: np.ndarray) -> str | None:
+        """Why the vector is not a valid parameter set (a non-finite value, a value out of its physical
+        range), or None."""
+        for name, v in zip(self.names, vec):
+            unit = self.info[name][0]
+            if not np.isfinite(v):
+                return f"parameter {name!r} [{unit}] = {v} must be finite"
+            op = self.bounds.get(name)
+            if op and not (v > 0.0 if op == ">" else v >= 0.0):
+                kind = "a mass, inertia or stiffness" if op == ">" else "a length or damping"
+                return f"parameter {name!r} [{unit}] = {v!r} must be {op} 0 ({kind})"
+        return None
+
+    def checked(self, p=None) -> np.ndarray:
+        """vector(p), refused with ModelInputError unless finite and in range."""
+        vec = self.vector(p)
+        if p is not None and (why := self.problem(vec)):
+            raise ModelInputError(f"model {self.model}: {why}; pass a valid value in p")
+        return vec
+
+
+class ThreadValue:
+    """One value per thread (the Newton warm start): threads never see each other's."""
+
+    def __init__(self) -> None:
+        self._local = threading.local()
+
+    def get(self):
+        return getattr(self._local, "value", None)
+
+    def set(self, value) -> None:
+        self._local.value = value
 
 
 class _Function:
@@ -143,10 +191,7 @@ class _Function:
 
     def coerce(self, i: int, a) -> np.ndarray:
         argname, size = self.sig.args[i]
-        try:
-            arr = np.asarray(a, dtype=float)
-        except (TypeError, ValueError):
-            raise ModelInputError(f"{self.label}: argument {argname} must be numeric, got {a!r}") from None
+        arr = _real_array(self.label, f"argument {argname}", a)
         if arr.shape == (size,):
             return arr
         if size == 1 and arr.shape == ():
@@ -161,10 +206,7 @@ class _Function:
 
     def coerce_rows(self, i: int, a) -> np.ndarray:
         argname, size = self.sig.args[i]
-        try:
-            arr = np.ascontiguousarray(a, dtype=float)
-        except (TypeError, ValueError):
-            raise ModelInputError(f"{self.label}: batch argument {argname} must be numeric") from None
+        arr = np.ascontiguousarray(_real_array(self.label, f"batch argument {argname}", a))
         if size == 1 and arr.ndim == 1:
             arr = arr.reshape(-1, 1)
         if arr.ndim != 2 or arr.shape[1] != size:
@@ -176,6 +218,9 @@ class _Function:
         return arr
 
     def failure(self, code: int, inputs: list[np.ndarray], p, out) -> EvaluationError:
+        why = self.owner.parameters.problem(self.owner.parameters.vector(p))
+        if why:  # status -2 or -3 from a parameter
+            return ModelInputError(f"{self.label}: {why}; pass a valid value in p")
         bad = [
             f"{name}[{j}] ({_names_for(self.module, self.sig, name)[j]}) = {v}"
             for (name, _), arr in zip(self.sig.args, inputs)
@@ -198,7 +243,28 @@ class _Function:
 # ------------------------------------------------------------------------------------------------ C
 
 
+_F64 = np.dtype(np.float64)
+
+
+class _Workspace:
+    """One thread's buffers for one C function: inputs, parameters, output, and the pointer tuples."""
+
+    __slots__ = ("bufs", "pbuf", "out", "nominal_args", "p_args")
+
+    def __init__(self, sig: Signature, nominal: np.ndarray) -> None:
+        self.bufs = tuple(np.zeros(size) for _, size in sig.args)
+        self.pbuf = np.zeros(nominal.size)
+        self.out = np.zeros(sig.size)
+        ptrs = tuple(b.ctypes.data for b in self.bufs)
+        self.nominal_args = (*ptrs, nominal.ctypes.data, self.out.ctypes.data)  # nominal: read-only, shared
+        self.p_args = (*ptrs, self.pbuf.ctypes.data, self.out.ctypes.data)
+
+
 class _CFunction(_Function):
+    """Calls into C through a per-thread workspace: every argument is checked (shape, real dtype) and copied
+    into the workspace, so C only ever sees contiguous float64 buffers of the right size, and no two threads
+    share a buffer. C checks finiteness and parameter ranges (status -2, -3)."""
+
     def __init__(self, owner: "ModelFunctions", sig: Signature, lib: ctypes.CDLL) -> None:
         super().__init__(owner, sig)
         k = len(sig.args)
@@ -207,33 +273,42 @@ class _CFunction(_Function):
         self.bfn = getattr(lib, f"{self.module.MODEL}_{sig.name}_batch")
         self.bfn.restype = ctypes.c_int
         self.bfn.argtypes = [ctypes.c_long] + [ctypes.c_void_p] * (k + 3)
-        self.bufs = [np.zeros(size) for _, size in sig.args]
-        self.out = np.zeros(sig.size)
-        self.ptrs = [b.ctypes.data for b in self.bufs]
-        self.out_ptr = self.out.ctypes.data
-        self.nominal_args = (*self.ptrs, owner.parameters.nominal.ctypes.data, self.out_ptr)
-        self.finish = self.out.reshape(sig.shape).copy if sig.shape else self.out.item
-        self.last_p, self.last_args = None, ()
+        self.shapes = tuple((size,) for _, size in sig.args)
+        self.scalar = sig.shape == ()
+        self._local = threading.local()
 
-    def run(self, p):
+    def workspace(self) -> _Workspace:
+        try:
+            return self._local.ws
+        except AttributeError:
+            ws = self._local.ws = _Workspace(self.sig, self.owner.parameters.nominal)
+            return ws
+
+    def __call__(self, *args, p=None):
+        try:
+            ws = self._local.ws
+        except AttributeError:
+            ws = self.workspace()
+        for i, (a, b) in enumerate(zip(args, ws.bufs)):
+            if type(a) is np.ndarray and a.dtype is _F64 and a.shape == b.shape:
+                b[:] = a  # any strides: the copy makes it contiguous
+            elif type(a) is float and b.size == 1:
+                b[0] = a
+            else:
+                b[:] = self.coerce(i, a)
         if p is None:
-            status = self.fn(*self.nominal_args)
-        elif p is self.last_p:  # same parameter array as last call: reuse its pointer (it is read live)
-            status = self.fn(*self.last_args)
+            status = self.fn(*ws.nominal_args)
         else:
-            pv = self.owner.parameters.vector(p)
-            args = (*self.ptrs, pv.ctypes.data, self.out_ptr)
-            if type(p) is np.ndarray:
-                self.last_p, self.last_args = p, args
-            status = self.fn(*args)
+            ws.pbuf[:] = self.owner.parameters.vector(p)
+            status = self.fn(*ws.p_args)
         if status:
-            raise self.failure(status, [b.copy() for b in self.bufs], p, self.out)
-        return self.finish()
+            raise self.failure(status, [b.copy() for b in ws.bufs], p, ws.out)
+        return ws.out.item() if self.scalar else ws.out.reshape(self.sig.shape).copy()
 
     def batch(self, *arrays, p=None) -> np.ndarray:
         rows = [self.coerce_rows(i, a) for i, a in enumerate(arrays)]
         n = _common_rows(self.label, rows)
-        pv = self.owner.parameters.vector(p)
+        pv = np.ascontiguousarray(self.owner.parameters.vector(p), dtype=float)
         out = np.empty((n, self.sig.size))
         status = np.zeros(n, dtype=np.int32)
         failed = self.bfn(n, *[r.ctypes.data for r in rows], pv.ctypes.data, out.ctypes.data, status.ctypes.data)
@@ -357,7 +432,7 @@ class _CasadiFunction(_Function):
 
     def __call__(self, *args, p=None):
         inputs = [self.coerce(i, a) for i, a in enumerate(args)]
-        out, checks = self._evaluate(self.fn, inputs, self.owner.parameters.vector(p))
+        out, checks = self._evaluate(self.fn, inputs, self.owner.parameters.checked(p))
         if checks is not None:
             failed = np.flatnonzero(~(checks.reshape(-1) > 0))
             if failed.size:
@@ -369,7 +444,7 @@ class _CasadiFunction(_Function):
     def batch(self, *arrays, p=None) -> np.ndarray:
         rows = [self.coerce_rows(i, a) for i, a in enumerate(arrays)]
         n = _common_rows(self.label, rows)
-        pv = self.owner.parameters.vector(p)
+        pv = self.owner.parameters.checked(p)
         out, checks = self._evaluate(self.fn.map(n), [r.T for r in rows], np.tile(pv[:, None], (1, n)))
         # casadi returns (rows, cols * n) blocks for matrices; reorder to (n, *shape)
         shape = self.sig.shape
@@ -416,9 +491,7 @@ class ModelFunctions:
         self._functions = fns
         for n, f in fns.items():
             setattr(self, "_" + n, f)
-            if backend == "c":  # the class method documents the call; FAST holds its fast path
-                setattr(self, ("_" if f.sig.parts else "") + n, module.FAST[n](f))
-        self._warm = None
+        self._warm = ThreadValue()  # Newton warm start (gravity_free_state, gravity_cancellation), per thread
 
     def rollout(self, x0, ref, gains, step, umax=None, p=None) -> "Rollout":
         """The tracking controller (fbl_tracking, held over each period) on the model, looped in C.
@@ -435,7 +508,7 @@ class ModelFunctions:
         mod = self.module
         nx, nu = len(mod.STATE), len(mod.INPUT)
         x0 = self._fbl_tracking.coerce(0, x0).copy()
-        ref = np.ascontiguousarray(ref, dtype=float)
+        ref = np.ascontiguousarray(_real_array(f"{self.model}.rollout", "ref", ref))
         if ref.ndim != 2 or ref.shape[1] != len(mod.REFERENCE):
             raise ModelInputError(
                 f"{self.model}.rollout: ref must have shape (n, {len(mod.REFERENCE)}), columns "
@@ -443,8 +516,9 @@ class ModelFunctions:
             )
         gains = self._fbl_tracking.coerce(2, gains).copy()
         step = self._rk4.coerce(2, step).copy()
-        umax = np.zeros(nu) if umax is None else np.ascontiguousarray(np.broadcast_to(umax, (nu,)), dtype=float)
-        pv = self.parameters.vector(p)
+        umax = np.zeros(nu) if umax is None else \
+            np.ascontiguousarray(np.broadcast_to(_real_array(f"{self.model}.rollout", "umax", umax), (nu,)))
+        pv = np.ascontiguousarray(self.parameters.vector(p), dtype=float)
         n = ref.shape[0]
         X, U = np.full((n + 1, nx), np.nan), np.full((n, nu), np.nan)
         sat, fail = np.zeros(n, dtype=np.int32), np.zeros(2, dtype=np.int_)
