@@ -154,11 +154,11 @@ class Parameters:
         for name, v in zip(self.names, vec):
             unit = self.info[name][0]
             if not np.isfinite(v):
-                return f"parameter {name!r} [{unit}] = {v} must be finite"
+                return f"parameter {name!r} [{unit}] = {float(v)} must be finite"
             op = self.bounds.get(name)
             if op and not (v > 0.0 if op == ">" else v >= 0.0):
                 kind = "a mass, inertia or stiffness" if op == ">" else "a length or damping"
-                return f"parameter {name!r} [{unit}] = {v!r} must be {op} 0 ({kind})"
+                return f"parameter {name!r} [{unit}] = {float(v)!r} must be {op} 0 ({kind})"
         return None
 
     def checked(self, p=None) -> np.ndarray:
@@ -326,14 +326,19 @@ def _common_rows(label: str, rows: list[np.ndarray]) -> int:
     return counts.pop()
 
 
-def build_dir() -> Path:
+def cache_dirs() -> list[Path]:
+    """Where compiled libraries are looked for, in order, and built (the first writable one): $COMPLIANT_BUILD_DIR
+    alone when set, else the package's _build/ and then the per-user cache."""
     env = os.environ.get(BUILD_DIR_ENV)
     if env:
-        return Path(env)
-    here = Path(__file__).resolve().parent / "_build"
-    if os.access(here.parent, os.W_OK):
-        return here
-    return Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "compliant-codegen"
+        return [Path(env)]
+    return [Path(__file__).resolve().parent / "_build",
+            Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "compliant-codegen"]
+
+
+def build_dir() -> Path:
+    """The first cache directory (the one `clean` empties)."""
+    return cache_dirs()[0]
 
 
 def find_compiler() -> str:
@@ -348,42 +353,116 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def _write_atomic(path: Path, text: str) -> None:
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-")
     with os.fdopen(fd, "w") as fh:
         fh.write(text)
+    os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600
     os.replace(tmp, path)
 
 
-def cached_library_path(stem: str, src_dir: Path, sources: tuple[str, ...]) -> Path:
-    """Where the library compiled from src_dir/sources lives: its name hashes the sources, the compiler
-    and the flags."""
+def _library_name(stem: str, src_dir: Path, sources: tuple[str, ...]) -> str:
+    """The file name hashes the sources and the flags (not the compiler: a valid library stays valid when
+    $CC changes, and loading never needs a compiler)."""
     h = hashlib.sha256()
     for f in sources:
         h.update((src_dir / f).read_bytes())
-    h.update(" ".join((os.path.basename(find_compiler()), *CFLAGS)).encode())
-    return build_dir() / f"{stem}-{h.hexdigest()[:20]}.so"
+    h.update(" ".join(CFLAGS).encode())
+    return f"{stem}-{h.hexdigest()[:20]}.so"
+
+
+def _intact(lib: Path) -> bool:
+    sig = lib.with_name(lib.name + ".sha256")
+    try:
+        return sig.read_text().strip() == _sha256(lib)
+    except OSError:
+        return False
+
+
+def cached_library_path(stem: str, src_dir: Path, sources: tuple[str, ...]) -> Path:
+    """Where the library compiled from src_dir/sources lives: the first cache directory holding an intact
+    copy, else the first one (where it would be built)."""
+    name = _library_name(stem, src_dir, sources)
+    dirs = cache_dirs()
+    return next((d / name for d in dirs if _intact(d / name)), dirs[0] / name)
+
+
+def _open_lock(lib: Path):
+    """The lock file beside lib, creating its directory; OSError where the directory cannot be written."""
+    lib.parent.mkdir(parents=True, exist_ok=True)
+    return open(lib.with_name(lib.name + ".lock"), "a")
+
+
+def _compile(lib: Path, lock, src_dir: Path, sources: tuple[str, ...], what: str) -> None:
+    """Build lib under an exclusive lock: concurrent processes build once, the others wait and reuse it."""
+    import fcntl
+
+    with lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if _intact(lib):  # built by another process while this one waited
+            return
+        cmd = [find_compiler(), *CFLAGS, "-I", str(src_dir), str(src_dir / sources[0]), "-o"]
+        with tempfile.TemporaryDirectory(dir=lib.parent, prefix=".tmp-") as tmp:
+            out = Path(tmp) / lib.name
+            proc = subprocess.run([*cmd, str(out), "-lm"], capture_output=True, text=True)
+            if proc.returncode != 0:
+                raise BuildError(f"{what}: compiling {src_dir / sources[0]} failed:\n  {' '.join(cmd)} ...\n"
+                                 f"{proc.stderr.strip()}")
+            digest = _sha256(out)
+            os.replace(out, lib)
+        _write_atomic(lib.with_name(lib.name + ".sha256"), digest + "\n")
 
 
 def cached_library(stem: str, src_dir: Path, sources: tuple[str, ...], what: str, rebuild: bool = False) -> Path:
-    """The library of sources[0] (compiled with -I src_dir), from the cache if its .sha256 sidecar
-    matches, else (re)built into a temp file and renamed in. `what` names it in errors."""
-    lib = cached_library_path(stem, src_dir, sources)
-    sig = lib.with_name(lib.name + ".sha256")
-    if not rebuild and lib.exists() and sig.exists() and sig.read_text().strip() == _sha256(lib):
-        return lib
-    lib.parent.mkdir(parents=True, exist_ok=True)
-    cmd = [find_compiler(), *CFLAGS, "-I", str(src_dir), str(src_dir / sources[0]), "-o"]
-    with tempfile.TemporaryDirectory(dir=lib.parent, prefix=".tmp-") as tmp:
-        out = Path(tmp) / lib.name
-        proc = subprocess.run([*cmd, str(out), "-lm"], capture_output=True, text=True)
-        if proc.returncode != 0:
-            raise BuildError(f"{what}: compiling {src_dir / sources[0]} failed:\n  {' '.join(cmd)} ...\n"
-                             f"{proc.stderr.strip()}")
-        digest = _sha256(out)
-        os.replace(out, lib)
-    _write_atomic(sig, digest + "\n")
-    return lib
+    """The library of sources[0] (compiled with -I src_dir): an intact cached copy (its .sha256 sidecar
+    matches), else built into the first cache directory that can be written. `what` names it in errors."""
+    name = _library_name(stem, src_dir, sources)
+    dirs = cache_dirs()
+    if not rebuild:
+        for d in dirs:
+            if _intact(d / name):
+                return d / name
+    refused = []
+    for d in dirs:
+        try:
+            lock = _open_lock(d / name)
+        except OSError as exc:  # read-only, or not a directory: try the next one
+            refused.append(f"{d} ({exc.strerror})")
+            continue
+        if rebuild:
+            (d / (name + ".sha256")).unlink(missing_ok=True)
+        _compile(d / name, lock, src_dir, sources, what)
+        return d / name
+    raise BuildError(f"{what}: no writable cache directory for the compiled library: {', '.join(refused)}; "
+                     f"set ${BUILD_DIR_ENV} to a writable directory")
+
+
+_LOADED: dict[str, ctypes.CDLL] = {}
+
+
+def load_cached(stem: str, src_dir: Path, sources: tuple[str, ...], what: str, rebuild: bool = False) -> ctypes.CDLL:
+    """Load the cached library (built if needed); one that the loader rejects although its checksum matches
+    (a corrupt file with a matching sidecar) is rebuilt once, then refused with a BuildError."""
+    name = _library_name(stem, src_dir, sources)
+    if name in _LOADED and not rebuild:
+        return _LOADED[name]
+    lib = cached_library(stem, src_dir, sources, what, rebuild)
+    try:
+        handle = ctypes.CDLL(str(lib))
+    except OSError:
+        lib = cached_library(stem, src_dir, sources, what, rebuild=True)
+        try:
+            handle = ctypes.CDLL(str(lib))
+        except OSError as exc:
+            raise BuildError(f"{what}: the compiled library {lib} cannot be loaded: {exc}") from None
+    _LOADED[name] = handle
+    return handle
 
 
 def _model_sources(module) -> tuple[Path, tuple[str, str]]:
@@ -395,24 +474,16 @@ def library_path(module) -> Path:
     return cached_library_path(module.MODEL, *_model_sources(module))
 
 
-_LOADED: dict[Path, ctypes.CDLL] = {}
-
-
 def load_library(module, rebuild: bool = False) -> ctypes.CDLL:
     """The model's compiled library: found in the cache if intact, else (re)built, then verified."""
-    lib = library_path(module)
-    if lib in _LOADED and not rebuild:
-        return _LOADED[lib]
-    cached_library(module.MODEL, *_model_sources(module), f"model {module.MODEL}", rebuild)
-    handle = ctypes.CDLL(str(lib))
+    handle = load_cached(module.MODEL, *_model_sources(module), f"model {module.MODEL}", rebuild)
     getter = getattr(handle, f"{module.MODEL}_input_hash")
     getter.restype = ctypes.c_char_p
     if getter().decode() != module.INPUT_HASH:
         raise BuildError(
-            f"model {module.MODEL}: library {lib} was built from other inputs than the generated module "
-            f"(input hash {getter().decode()} != {module.INPUT_HASH}); run `python codegen.py clean`"
+            f"model {module.MODEL}: library {library_path(module)} was built from other inputs than the generated "
+            f"module (input hash {getter().decode()} != {module.INPUT_HASH}); run `python codegen.py clean`"
         )
-    _LOADED[lib] = handle
     return handle
 
 
@@ -518,7 +589,10 @@ class ModelFunctions:
         step = self._rk4.coerce(2, step).copy()
         umax = np.zeros(nu) if umax is None else \
             np.ascontiguousarray(np.broadcast_to(_real_array(f"{self.model}.rollout", "umax", umax), (nu,)))
-        pv = np.ascontiguousarray(self.parameters.vector(p), dtype=float)
+        pv = np.ascontiguousarray(self.parameters.checked(p), dtype=float)
+        for what, arr in (("x0", x0), ("gains", gains), ("step", step), ("umax", umax)):
+            if not np.all(np.isfinite(arr)):
+                raise EvaluationError(f"{self.model}.rollout: {what} is not finite: {arr}")
         n = ref.shape[0]
         X, U = np.full((n + 1, nx), np.nan), np.full((n, nu), np.nan)
         sat, fail = np.zeros(n, dtype=np.int32), np.zeros(2, dtype=np.int_)

@@ -1,0 +1,257 @@
+"""Issue 12, defects 1 and 2 and the minor input findings: every array that reaches C is contiguous float64 of
+the right size whatever the caller passes, loaded objects are safe to share between threads, bad parameters
+are refused by name, and C callers get distinct statuses for non-finite inputs and out-of-range parameters.
+
+The cases that once crashed the interpreter run in a subprocess, so that a regression fails the test instead
+of killing the test run."""
+
+from __future__ import annotations
+
+import ctypes
+import subprocess
+import sys
+import textwrap
+import threading
+
+import numpy as np
+import pytest
+
+from generated import _support, arm2_elastic, vsa2
+from generated._support import EvaluationError, ModelInputError
+
+from conftest import ROOT
+
+
+def run_isolated(code: str, timeout: float = 120.0) -> str:
+    """Run code in a fresh interpreter (cwd = repo root); fail with its output unless it exits 0."""
+    proc = subprocess.run([sys.executable, "-c", textwrap.dedent(code)], cwd=ROOT, capture_output=True, text=True,
+                          timeout=timeout)
+    assert proc.returncode == 0, f"exit {proc.returncode} (negative: killed by that signal)\n{proc.stdout}{proc.stderr}"
+    return proc.stdout
+
+
+@pytest.fixture(scope="module")
+def f():
+    return vsa2.load("c")
+
+
+X = np.array(vsa2.NOMINAL_STATE)
+
+
+def test_strided_and_reversed_parameter_views_give_the_contiguous_result():
+    """Defect 1: a view p = big[::2] read as a raw pointer gave stiffness 0.0; a reversed view crashed."""
+    out = run_isolated("""
+        import numpy as np
+        from generated import vsa2
+        f = vsa2.load("c")
+        x = np.array(vsa2.NOMINAL_STATE)
+        pv = f.param_vector({"k": 0.7})
+        big = np.zeros(2 * pv.size); big[::2] = pv
+        rev = pv[::-1].copy()[::-1]
+        ref = f.stiffness(x, p=pv.copy())
+        for view in (big[::2], rev):
+            assert f.stiffness(x, p=view) == ref, (f.stiffness(x, p=view), ref)
+            assert np.array_equal(f.fbl(x, [0.1, 0.2], p=view), f.fbl(x, [0.1, 0.2], p=pv))
+            X = np.tile(x, (3, 1)); V = np.zeros((3, 2))
+            assert np.array_equal(f.batch("fbl", X, V, p=view), f.batch("fbl", X, V, p=pv))
+            ref_rows = np.tile([0.0] * 5 + [1.4, 0.0, 0.0], (4, 1))
+            gains = [1.0, 4.0, 6.0, 4.0, 100.0, 20.0]
+            a = f.rollout(x, ref_rows, gains, [1e-3, 2], p=view).states
+            b = f.rollout(x, ref_rows, gains, [1e-3, 2], p=pv).states
+            assert np.array_equal(a, b)
+        print("ok", ref)
+    """)
+    assert out.startswith("ok")
+
+
+def test_strided_state_and_input_views(f):
+    big = np.zeros(12)
+    big[::2] = X
+    assert np.array_equal(f.fbl(big[::2], np.array([0.3, 0.0, 0.1])[::2]), f.fbl(X.copy(), [0.3, 0.1]))
+    assert np.array_equal(f.fbl(X[::-1][::-1], [0.3, 0.1]), f.fbl(X, [0.3, 0.1]))
+    assert f.stiffness(X.astype(np.float32)) == pytest.approx(f.stiffness(X.astype(np.float32).astype(float)))
+    assert f.stiffness(X.astype(">f8")) == f.stiffness(X)  # byte-swapped input
+
+
+def test_parameter_array_is_read_at_every_call_not_cached_by_identity(f):
+    """Defect 1: the p pointer was cached by object identity; after ndarray.resize freed its memory, the next
+    call read freed memory. A p changed in place must be seen too."""
+    out = run_isolated("""
+        import numpy as np
+        from generated import vsa2
+        f = vsa2.load("c")
+        x = np.array(vsa2.NOMINAL_STATE)
+        p = f.param_vector()
+        base = f.stiffness(x, p=p)
+        p.resize(100000, refcheck=False); p.resize(9, refcheck=False)  # reallocated twice
+        p[1] = 1.0  # k doubled: sigma is linear in k
+        assert abs(f.stiffness(x, p=p) - 2 * base) < 1e-12, f.stiffness(x, p=p)
+        p[1] = 0.25
+        assert abs(f.stiffness(x, p=p) - 0.5 * base) < 1e-12
+        print("ok")
+    """)
+    assert out.startswith("ok")
+
+
+def test_complex_values_are_refused_not_truncated(f):
+    with pytest.raises(ModelInputError, match="v must be real"):
+        f.fbl(X, np.array([1j, 0.0]))
+    with pytest.raises(ModelInputError, match="p must be real"):
+        f.stiffness(X, p=f.param_vector() + 0j)
+    with pytest.raises(ModelInputError, match="parameter 'k' must be real"):
+        f.stiffness(X, p={"k": 1 + 1j})
+    with pytest.raises(ModelInputError, match="batch argument x must be real"):
+        f.batch("stiffness", np.tile(X, (2, 1)) + 0j)
+
+
+@pytest.mark.parametrize("backend", ["c", "casadi"])
+def test_bad_parameters_are_named(backend):
+    g = vsa2.load(backend)
+    with pytest.raises(ModelInputError, match=r"parameter 'm' \[kg\] = nan must be finite"):
+        g.fbl(X, [0.0, 0.0], p={"m": np.nan})  # once reported as "A singular"
+    for name, value, rule in (("m", -0.2, "> 0"), ("M", 0.0, "> 0"), ("k", -1.0, "> 0"), ("D_q", -0.1, ">= 0"),
+                              ("B", 0.0, "> 0")):
+        with pytest.raises(ModelInputError, match=rf"parameter '{name}' .* must be {rule}"):
+            g.fbl(X, [0.0, 0.0], p={name: value})
+    vec = g.param_vector()
+    vec[list(vsa2.PARAMS).index("g0")] = 0.0  # unbounded: the gravity-free twin
+    g.stiffness(X, p=vec)
+    with pytest.raises(ModelInputError, match="must be > 0"):
+        g.batch("stiffness", np.tile(X, (3, 1)), p={"m": -1.0})
+
+
+def test_nonfinite_inputs_are_named(f):
+    with pytest.raises(EvaluationError, match=r"x\[1\] \(theta1\) = nan"):
+        f.fbl([0.0, np.nan, 0.8, 0, 0, 0], [0.0, 0.0])
+    with pytest.raises(EvaluationError, match=r"tau_ext\[0\] \(tau_ext\) = inf"):
+        f.dynamics(X, [0.0, 0.0], tau_ext=np.inf)
+
+
+def test_c_callers_get_distinct_statuses():
+    """The C entry points: -2 for a non-finite input or parameter, -3 for a parameter out of range, -1 for a
+    non-finite result, k > 0 for a failed validity check; the batch and the rollout likewise."""
+    lib = _support.load_library(vsa2)
+    fbl = lib.vsa2_fbl
+    fbl.restype, fbl.argtypes = ctypes.c_int, [ctypes.c_void_p] * 4
+    x, v, out = X.copy(), np.zeros(2), np.zeros(2)
+    p = np.array(list(vsa2.PARAMS.values()))
+
+    def call(x, v, p):
+        return fbl(x.ctypes.data, v.ctypes.data, p.ctypes.data, out.ctypes.data)
+
+    assert call(x, v, p) == 0
+    assert call(np.array([0, np.nan, 0.8, 0, 0, 0.0]), v, p) == -2
+    assert call(x, np.array([np.inf, 0.0]), p) == -2
+    bad = p.copy()
+    bad[6] = np.nan
+    assert call(x, v, bad) == -2
+    bad[6] = -0.2  # m < 0
+    assert call(x, v, bad) == -3
+    assert call(np.array([0.0, 0.3, 0.3, 0, 0, 0]), v, p) == 1  # theta1 = theta2: A singular
+    stiffness = lib.vsa2_stiffness
+    stiffness.restype, stiffness.argtypes = ctypes.c_int, [ctypes.c_void_p] * 3
+    beyond = np.array([0.0, -1.6, 1.6, 0, 0, 0])  # past the four-bar stop: finite input, no finite result
+    assert stiffness(beyond.ctypes.data, p.ctypes.data, out.ctypes.data) == -1
+    batch = lib.vsa2_fbl_batch
+    batch.restype, batch.argtypes = ctypes.c_int, [ctypes.c_long] + [ctypes.c_void_p] * 5
+    xs = np.tile(x, (3, 1))
+    xs[1, 0] = np.nan
+    outs, status = np.zeros((3, 2)), np.zeros(3, dtype=np.int32)
+    assert batch(3, xs.ctypes.data, np.zeros((3, 2)).ctypes.data, p.ctypes.data, outs.ctypes.data,
+                 status.ctypes.data) == 1
+    assert status.tolist() == [0, -2, 0]
+    assert batch(3, xs.ctypes.data, np.zeros((3, 2)).ctypes.data, bad.ctypes.data, outs.ctypes.data,
+                 status.ctypes.data) == 3
+    assert status.tolist() == [-3, -3, -3]
+
+
+def test_rollout_refuses_nonfinite_reference_rows(f):
+    ref = np.tile([0.0] * 5 + [1.4, 0.0, 0.0], (5, 1))
+    ref[3, 0] = np.nan
+    with pytest.raises(_support.RolloutError, match="period 3") as err:
+        f.rollout(X, ref, [1.0, 4.0, 6.0, 4.0, 100.0, 20.0], [1e-3, 2])
+    assert np.all(np.isfinite(err.value.result.states[:4]))
+    with pytest.raises(ModelInputError, match="must be > 0"):
+        f.rollout(X, ref[:2], [1.0, 4.0, 6.0, 4.0, 100.0, 20.0], [1e-3, 2], p={"M": -1.0})
+
+
+# ------------------------------------------------------------------------------------------- threads
+
+THREADS, CALLS = 4, 20_000
+
+
+def _in_threads(work):
+    """Run work(i) in THREADS threads started together; the results in thread order, errors re-raised."""
+    results, errors = [None] * THREADS, []
+    barrier = threading.Barrier(THREADS)
+
+    def run(i):
+        try:
+            barrier.wait()
+            results[i] = work(i)
+        except BaseException as exc:  # noqa: B036 - reported below
+            errors.append(exc)
+
+    threads = [threading.Thread(target=run, args=(i,)) for i in range(THREADS)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    if errors:
+        raise errors[0]
+    return results
+
+
+def test_one_loaded_object_shared_by_four_threads_is_bit_identical(f):
+    """Defect 2: with shared buffers, about 1.2 % of fbl calls from 4 threads returned another thread's result."""
+    rng = np.random.default_rng(12)
+    states = vsa2.sample_states(CALLS, seed=12)
+    inputs = rng.uniform(-1, 1, (THREADS, CALLS, 2))
+    single = [[f.fbl(states[k], inputs[i, k]) for k in range(CALLS)] for i in range(THREADS)]
+    shared = _in_threads(lambda i: [f.fbl(states[k], inputs[i, k]) for k in range(CALLS)])
+    for i in range(THREADS):
+        assert np.array_equal(np.array(shared[i]), np.array(single[i])), f"thread {i} got other results"
+
+
+def test_threads_do_not_share_the_newton_warm_start():
+    """gravity_free_state warm-starts from the previous solution of the same thread only: each thread's
+    sequence of results (values and iteration counts) is the one it gets alone."""
+    g = vsa2.load("c")
+    n = 2000
+    states = [vsa2.sample_states(n, seed=100 + i) for i in range(THREADS)]
+
+    def sequence(i, h):
+        h._warm.set(None)
+        out = []
+        for x in states[i]:
+            try:
+                x0, info = h.gravity_free_state(x)
+                out.append(np.concatenate([x0, [info["iterations"], info["step"]]]))
+            except EvaluationError:
+                out.append(np.full(8, np.nan))
+        return np.array(out)
+
+    single = [sequence(i, g) for i in range(THREADS)]
+    g2 = vsa2.load("c")
+    shared = _in_threads(lambda i: sequence(i, g2))
+    for i in range(THREADS):
+        assert np.array_equal(shared[i], single[i], equal_nan=True)
+
+
+def test_batch_from_four_threads(f):
+    states = vsa2.sample_states(5000, seed=3)
+    v = np.random.default_rng(3).uniform(-1, 1, (THREADS, 5000, 2))
+    single = [f.batch("fbl", states, v[i]) for i in range(THREADS)]
+    shared = _in_threads(lambda i: [f.batch("fbl", states, v[i]) for _ in range(4)])
+    for i in range(THREADS):
+        for out in shared[i]:
+            assert np.array_equal(out, single[i])
+
+
+def test_arm_functions_from_four_threads():
+    g = arm2_elastic.load("c")
+    states = arm2_elastic.sample_states(CALLS // 4, seed=4)
+    single = [g.mass_matrix(x) for x in states]
+    shared = _in_threads(lambda i: [g.mass_matrix(x) for x in states])
+    for out in shared:
+        assert np.array_equal(np.array(out), np.array(single))
