@@ -611,7 +611,8 @@ class ModelFunctions:
 
     def _cold_start(self, x) -> np.ndarray:
         """Newton start without a previous solution: the motor positions of x itself."""
-        return np.array(x, dtype=float).reshape(-1)[self.module.LINKS: len(self.module.STATE) // 2]
+        x = self._functions["gravity_free_state"].coerce(0, x)  # the checks and errors of any argument x
+        return x[self.module.LINKS: len(self.module.STATE) // 2].copy()
 
     def param_vector(self, p: dict | None = None) -> np.ndarray:
         """The parameter vector (PARAMS order) for p; pass it as p to skip the dict lookup per call."""
