@@ -18,7 +18,7 @@ from generated._support import example_arguments, find_compiler
 
 from conftest import MODELS, ROOT
 
-SANITIZE = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-omit-frame-pointer", "-g", "-O1"]
+SANITIZE = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-omit-frame-pointer", "-g", "-O0"]
 SPECIAL = {"nan": "NAN", "inf": "INFINITY", "-inf": "-INFINITY", "huge": "1e300", "-huge": "-1e300", "zero": "0.0"}
 
 
