@@ -100,7 +100,7 @@ int main(void) {
     printf("\n");
 
     for (long k = 0; k <= n; ++k) {
-        const double t = k * PERIOD;
+        const double t = (double)k * PERIOD;
         reference(t, ref);
         /* z = (q, dq, ddq, dddq, sigma, dsigma) (6.1) */
         if ((st = vsa2_linearizing_coordinates(x, P, z))) {

@@ -26,7 +26,10 @@ from .stiffness_estimation import EstimatorSettings, check_model
 SOURCE_DIR = Path(__file__).resolve().parent / "c"
 SOURCES = ("estimator.c", "estimator.h")
 MAX_CHANNELS, MAX_TRANSMISSIONS, MAX_PARAMS = 4, 2, 32  # EST_MAX_* of estimator.h (sizes checked at load)
-ERR_Z, ERR_TAU, ERR_SENSOR, ERR_NONFINITE = 1, 2, 3, 4
+ERR_Z, ERR_TAU, ERR_SENSOR = 1, 2, 3  # a non-finite input (EST_ERR_* of estimator.h)
+# a non-finite result from finite inputs (EST_ERR_NONFINITE_*): the block that refused the update
+NONFINITE_BLOCKS = {4: "Kalman filter", 5: "residual", 6: "regressor", 7: "RLS", 8: "stiffness output"}
+ERR_NONFINITE = 4
 
 # ------------------------------------------------------------------------- struct mirrors (estimator.h)
 
@@ -152,6 +155,29 @@ def _check(owner: str, status: int, detail: str = "") -> None:
         raise EstimatorError(f"{owner}: {strerror(status)}{detail}")
 
 
+def check_orders(owner: str, n, m=1, serial: bool = True) -> int:
+    """The orders n, m as the C estimator takes them (Python ints: n m cannot overflow), checked before any C
+    call or allocation; returns the RLS size (n m, or n when not serial)."""
+    for name, v in (("n", n), ("m", m)):
+        if not (isinstance(v, int) and not isinstance(v, bool)):
+            raise EstimatorError(f"{owner}: order {name} must be an integer >= 1, got {v!r}")
+        if v < 1:
+            raise EstimatorError(f"{owner}: order {name} must be >= 1, got {v!r}; the default is {name} = "
+                                 f"{getattr(DEFAULT_SETTINGS, name)}")
+    size = n * m if serial else n
+    if size > MAX_PARAMS or m > MAX_PARAMS:
+        what = f"n m = {n} * {m} = {n * m}" if serial else f"n = {n}, m = {m}"
+        raise EstimatorError(f"{owner}: too many RLS parameters: {what}, the C estimator takes 1 .. {MAX_PARAMS} "
+                             "(EST_MAX_PARAMS in estimator.h, n m for a serial VSA); lower n (or m), or use the "
+                             "Python runtime.stiffness_estimation.StiffnessEstimator, which has no size limit")
+    return size
+
+
+def _check_range(owner: str, what: str, value: int, lo: int, hi: int, fix: str) -> None:
+    if not (isinstance(value, int) and lo <= value <= hi):
+        raise EstimatorError(f"{owner}: {what} must be in {lo} .. {hi}, got {value!r}; {fix}")
+
+
 def _doubles(a, size: int, owner: str, what: str) -> np.ndarray:
     arr = np.ascontiguousarray(a, dtype=float).reshape(-1)
     if arr.size != size:
@@ -259,8 +285,7 @@ class CRLS:
     """RLS (9.11) with the stability factor (9.26)-(9.28) in C; the API of estimation.RLS (alpha0 = 0)."""
 
     def __init__(self, n: int, P0, *, c: float = 1.0, factor: float | None = None) -> None:
-        if not (isinstance(n, int) and n >= 1):
-            raise EstimatorError(f"CRLS: order n must be >= 1 (an integer), got {n!r}")
+        check_orders("CRLS", n)
         self.lib, self.s, self.n = load_library(), _Rls(), n
         P = np.asarray(P0, dtype=float)
         use, f = (0, 1.0) if factor is None else (1, float(factor))
@@ -279,9 +304,14 @@ class CRLS:
         self.lib.est_rls_reset(ctypes.addressof(self.s))
 
     def update(self, F, y: float) -> np.ndarray:
+        """One sample; a non-finite F, y or result (a new alpha, P or a(k), e.g. for F = 1e200) raises
+        EstimatorError and leaves alpha, P and a exactly as they were."""
         self._F[:] = _doubles(F, self.n, "CRLS", "the regressor F")
-        _check("CRLS", self.lib.est_rls_update(ctypes.addressof(self.s), self._F.ctypes.data, float(y)),
-               f": F = {self._F.tolist()!r}, y = {y!r}")
+        status = self.lib.est_rls_update(ctypes.addressof(self.s), self._F.ctypes.data, float(y))
+        if status == ERR_Z:
+            raise EstimatorError(f"CRLS: non-finite regressor F = {self._F.tolist()!r}; alpha and P are left as they "
+                                 "were")
+        _check("CRLS", status, f": F = {self._F.tolist()!r}, y = {y!r}")
         return self.alpha
 
     @property
@@ -298,14 +328,13 @@ class CRLS:
 
 
 def _basis(owner: str, n: int, m: int, size: int, coef=None):
-    if not all(isinstance(v, int) and not isinstance(v, bool) for v in (n, m)):
-        raise EstimatorError(f"{owner}: the orders n, m must be integers >= 1, got n={n!r}, m={m!r}")
-    c = None if coef is None else _doubles(coef, max(size, 0), owner, "the parameter vector")
-    return c, np.zeros(max(size, 1))
+    check_orders(owner, n, m)  # before anything of size n m is allocated
+    c = None if coef is None else _doubles(coef, size, owner, "the parameter vector")
+    return c, np.zeros(size)
 
 
 def odd_regressor(n: int, phi: float) -> np.ndarray:
-    """(phi, phi^3, ..., phi^(2n-1)) (9.14), in C."""
+    """(phi, phi^3, ..., phi^(2n-1)) (9.14), in C; EstimatorError for a non-finite phi or result."""
     _, F = _basis("odd_regressor", n, 1, n)
     _check("odd_regressor", load_library().est_odd_regressor(n, phi, F.ctypes.data), f" (n={n!r})")
     return F
@@ -352,7 +381,10 @@ class CStiffnessEstimator:
     sample, or run(Z, TAU, TAU_E) over a recording; then .stiffness, .transmissions(), .state, .residual.
 
     Modes "residual" and "sensor". tau: the model's motor torques (INPUT order); transmission i uses tau[i],
-    as in the Python estimator. A non-finite input raises EstimatorError and leaves the state as it was.
+    as in the Python estimator. A non-finite input, or finite inputs whose filter, residual, regressor, RLS or
+    stiffness result is not finite (an absurd reading such as theta1 = -1e40), raises EstimatorError naming the
+    block and the inputs and leaves the state exactly as it was. Settings outside the C sizes (n, m,
+    EST_MAX_PARAMS) are refused in Python before any C call.
     """
 
     def __init__(self, fns, counts_per_rev: dict[str, int], settings: EstimatorSettings = DEFAULT_SETTINGS,
@@ -372,22 +404,26 @@ class CStiffnessEstimator:
         if missing:
             raise EstimatorError(f"{name}: counts_per_rev needs every position encoder "
                                  f"({', '.join(self.positions)}); missing {', '.join(missing)}")
-        if nq > MAX_CHANNELS or len(mod.DEFLECTIONS) > MAX_TRANSMISSIONS:
-            raise EstimatorError(f"{name}: the C estimator takes at most {MAX_CHANNELS} encoders and "
-                                 f"{MAX_TRANSMISSIONS} transmissions (EST_MAX_* in estimator.h); this model has "
-                                 f"{nq} and {len(mod.DEFLECTIONS)}")
         s = settings
-        for field in ("n", "m"):
-            v = getattr(s, field)
-            if not (isinstance(v, int) and not isinstance(v, bool)):
-                raise EstimatorError(f"{name}: order {field} must be an integer >= 1, got {v!r}")
+        self.serial = mod.TYPOLOGY == "serial"
+        check_orders(f"{name}: EstimatorSettings", s.n, s.m, self.serial)
         unknown = [k for k in (p or {}) if k not in mod.PARAMS]
         if unknown:
             raise EstimatorError(f"{name}: unknown parameter(s) {', '.join(map(repr, unknown))}; known parameters: "
                                  f"{', '.join(mod.PARAMS)}")
         params = {**mod.PARAMS, **(p or {})}
         self.motors = [self.positions.index(m) for m in mod.DEFLECTIONS.values()]
-        self.serial = mod.TYPOLOGY == "serial"
+        # every size and index of est_config in range before C sees it (C checks them again, without overflow)
+        _check_range(name, "the number of encoder channels", nq, 2, MAX_CHANNELS, "the C estimator takes the link "
+                     "and up to three motor encoders (EST_MAX_CHANNELS)")
+        _check_range(name, "the number of transmissions", len(self.motors), 1, 1 if self.serial else MAX_TRANSMISSIONS,
+                     "the C estimator takes one or two (EST_MAX_TRANSMISSIONS), one for a serial VSA")
+        for i, motor in enumerate(self.motors):
+            _check_range(name, f"the motor channel of transmission {i}", motor, 1, nq - 1,
+                         "channel 0 is the link q: check the model's DEFLECTIONS")
+        if self.serial:
+            _check_range(name, "the theta_c channel", self.positions.index("theta_c"), 1, nq - 1,
+                         "channel 0 is the link q: check the model's STATE")
         cfg = _Config(period=s.period, K_I=s.K_I, n=s.n, m=s.m, P0=s.P0, c=s.c, use_factor=s.factor is not None,
                       factor=1.0 if s.factor is None else s.factor, V_a=s.V_a, V_max=s.V_max, V_min=s.V_min,
                       alpha=s.alpha, hold=int(bool(s.hold)), n_channels=nq, n_transmissions=len(self.motors),
@@ -481,6 +517,13 @@ class CStiffnessEstimator:
 
     def _input_error(self, status: int, z, tau, te, where: str = "") -> str:
         mod = self.fns.module
+        if status in NONFINITE_BLOCKS:  # finite inputs, non-finite result: the block, then the inputs
+            inputs = (f"z = ({', '.join(f'{n}={v!r}' for n, v in zip(self.positions, z.tolist()))}), tau = "
+                      f"({', '.join(f'{n}={v!r}' for n, v in zip(mod.INPUT, tau.tolist()))})")
+            if self.mode == "sensor":
+                inputs += f", tau_e_sensor = {te.tolist()!r}"
+            return (f"{self.name}{where}: the {NONFINITE_BLOCKS[status]} refused the sample {inputs}: "
+                    f"{strerror(status)}; check the encoder and torque signals, or reset()")
         if status == ERR_Z:
             what = f"encoder reading z = ({', '.join(f'{n}={v!r}' for n, v in zip(self.positions, z.tolist()))})"
         elif status == ERR_TAU:
@@ -528,8 +571,9 @@ class CStiffnessEstimator:
     def run(self, Z, TAU, TAU_E=None) -> dict[str, np.ndarray]:
         """N samples in one C call, continuing from the current state (as N update() calls). Z: (N, channels);
         TAU: (N, >= transmissions) motor torques; TAU_E: (N, transmissions) in SENSOR mode. Returns stiffness
-        (N,), transmissions (N, transmissions, 4), state (N, 2 channels), residual (N, transmissions). A
-        non-finite sample raises EstimatorError with .step (its index) and .result (the rows before it)."""
+        (N,), transmissions (N, transmissions, 4), state (N, 2 channels), residual (N, transmissions). A sample
+        with a non-finite input or result raises EstimatorError with .step (its index) and .result (the rows
+        before it); the state is then as after the sample before it, and no NaN row is returned."""
         Z = np.ascontiguousarray(Z, dtype=float)
         if Z.ndim != 2 or Z.shape[1] != self.n_channels:
             raise EstimatorError(f"{self.name}: Z must have shape (N, {self.n_channels}), columns "

@@ -26,13 +26,27 @@ const char *est_strerror(int status) {
     case EST_ERR_Z: return "non-finite encoder reading (the estimator state is left as it was)";
     case EST_ERR_TAU: return "non-finite motor torque (the estimator state is left as it was)";
     case EST_ERR_SENSOR: return "non-finite torque-sensor reading (the estimator state is left as it was)";
-    case EST_ERR_NONFINITE:
-        return "finite inputs gave a non-finite filter, residual or regressor value (the estimator state is "
-               "left as it was): the readings are far outside the range the settings are made for";
+    case EST_ERR_NONFINITE_FILTER:
+        return "finite inputs gave a non-finite Kalman-filter position, velocity or covariance (9.6)-(9.8) (the "
+               "estimator state is left as it was): a reading is far outside the range the settings are made for";
+    case EST_ERR_NONFINITE_RESIDUAL:
+        return "finite inputs gave a non-finite residual (9.3)/(9.4) (the estimator state is left as it was): a "
+               "reading or torque is far outside the range the settings are made for";
+    case EST_ERR_NONFINITE_REGRESSOR:
+        return "finite inputs gave a non-finite regressor, a power of the deflection or theta_c (9.14)/(9.23) (the "
+               "estimator state is left as it was): a reading is far outside the range the settings are made for";
+    case EST_ERR_NONFINITE_RLS:
+        return "finite inputs gave a non-finite RLS parameter, covariance or stability factor (9.11), (9.26)-(9.28) "
+               "(the estimator state is left as it was): the regressor or measurement is far too large";
+    case EST_ERR_NONFINITE_OUTPUT:
+        return "finite inputs gave a non-finite tau_e, stiffness or stiffness derivative (9.15)-(9.16), (9.22) (the "
+               "estimator state is left as it was): a reading is far outside the range the settings are made for";
     case EST_ERR_PERIOD: return "period must be a finite number > 0 [s]";
     case EST_ERR_K_I: return "K_I must be > 0 and finite (the residual is the filter K_I/(s + K_I) of tau_e)";
-    case EST_ERR_N: return "order n must be >= 1";
-    case EST_ERR_M: return "order m must be >= 1 (serial VSA: powers 1, theta_c, ..., theta_c^(m-1))";
+    case EST_ERR_N: return "order n must be >= 1 (and n <= 32, EST_MAX_PARAMS)";
+    case EST_ERR_M:
+        return "order m must be >= 1 (and n m <= 32, EST_MAX_PARAMS; serial VSA: powers 1, theta_c, ..., "
+               "theta_c^(m-1))";
     case EST_ERR_PARAMS: return "too many RLS parameters: n (n m for a serial VSA) must be <= 32 (EST_MAX_PARAMS)";
     case EST_ERR_P0: return "P(0) must be positive definite: P0 must be a finite number > 0 (e.g. 1e6 for 1e6 I)";
     case EST_ERR_C: return "c must be in (0, 1] (1 = plain RLS)";
@@ -55,6 +69,7 @@ const char *est_strerror(int status) {
     case EST_ERR_K_1: return "K_1 must be a finite number > 0";
     case EST_ERR_K_2: return "K_2 must be a finite number > 0";
     case EST_ERR_NULL: return "a required pointer is NULL";
+    case EST_ERR_SAMPLES: return "the number of samples N must be >= 0";
     default: return "unknown estimator status";
     }
 }
@@ -120,7 +135,7 @@ int est_mkkf_update(est_mkkf *f, double z, double *position, double *velocity) {
     if (!isfinite(z)) return EST_ERR_Z;
     double s[5] = {f->x, f->v, f->p11, f->p12, f->p22};
     mkkf_step(f, s, z);
-    if (!all_finite(s, 5)) return EST_ERR_NONFINITE;
+    if (!all_finite(s, 5)) return EST_ERR_NONFINITE_FILTER;
     f->x = s[0], f->v = s[1], f->p11 = s[2], f->p12 = s[3], f->p22 = s[4];
     if (position) *position = f->x;
     if (velocity) *velocity = f->v;
@@ -167,7 +182,7 @@ int est_residual1_update(est_residual1 *r, double tau, double theta, double dthe
     if (!isfinite(tau)) return EST_ERR_TAU;
     double s[3];
     residual1_step(r, tau, theta, dtheta, s);
-    if (!all_finite(s, 3)) return EST_ERR_NONFINITE;
+    if (!all_finite(s, 3)) return EST_ERR_NONFINITE_RESIDUAL;
     residual1_commit(r, tau, s);
     if (value) *value = r->value;
     return EST_OK;
@@ -212,7 +227,7 @@ int est_residual2_update(est_residual2 *r, double tau, double theta, double *val
     if (!r->started) th0 = th1 = theta, ta0 = ta1 = tau, r0 = r1 = 0.0; /* at rest at the first position */
     double rk = nt[0] * theta + nt[1] * th0 + nt[2] * th1 + nu[0] * tau + nu[1] * ta0 + nu[2] * ta1 - d[0] * r0
                 - d[1] * r1;
-    if (!isfinite(rk)) return EST_ERR_NONFINITE;
+    if (!isfinite(rk)) return EST_ERR_NONFINITE_RESIDUAL;
     r->theta_h[0] = theta, r->theta_h[1] = th0;
     r->tau_h[0] = tau, r->tau_h[1] = ta0;
     r->r_h[0] = rk, r->r_h[1] = r0;
@@ -282,39 +297,61 @@ void est_rls_reset(est_rls *r) {
     r->a = 1.0;
 }
 
-/* the update itself, F and y finite */
-static void rls_step(est_rls *r, const double *F, double y) {
+/* One RLS update, computed before it is committed: the new alpha, a and the vectors of the new P. */
+typedef struct {
+    double PF[EST_MAX_PARAMS], K[EST_MAX_PARAMS], alpha[EST_MAX_PARAMS], a;
+} rls_next;
+
+/* entry (i, j) of the new P = P - a K PF', symmetrized; the same value in rls_prepare and rls_commit */
+static double rls_p(const est_rls *r, const rls_next *x, int i, int j) {
     int n = r->n;
-    double *P = r->P, *al = r->alpha;
-    double PF[EST_MAX_PARAMS];
+    double pij = r->P[i * n + j] - x->a * (x->K[i] * x->PF[j]);
+    double pji = r->P[j * n + i] - x->a * (x->K[j] * x->PF[i]);
+    return (pij + pji) / 2;
+}
+
+/* the update into x, r untouched: 1 if the new alpha, a and every entry of the new P are finite */
+static int rls_prepare(const est_rls *r, const double *F, double y, rls_next *x) {
+    int n = r->n;
+    const double *P = r->P, *al = r->alpha;
     for (int i = 0; i < n; i++) {
         double s = 0.0;
         for (int j = 0; j < n; j++) s += P[i * n + j] * F[j];
-        PF[i] = s;
+        x->PF[i] = s;
     }
     double rho = 0.0, Fa = 0.0;
-    for (int i = 0; i < n; i++) rho += F[i] * PF[i];
+    for (int i = 0; i < n; i++) rho += F[i] * x->PF[i];
     for (int i = 0; i < n; i++) Fa += F[i] * al[i];
     double eps = y - Fa;
-    double g = 1.0 + rho, K[EST_MAX_PARAMS];
-    for (int i = 0; i < n; i++) K[i] = PF[i] / g;
-    double a = r->use_factor ? r->factor : (r->c + r->c * rho) / (1.0 + r->c * rho); /* (9.28) */
-    for (int i = 0; i < n; i++) al[i] = al[i] + a * K[i] * eps;
-    for (int i = 0; i < n; i++) { /* P - a K PF', symmetrized */
+    double g = 1.0 + rho;
+    for (int i = 0; i < n; i++) x->K[i] = x->PF[i] / g;
+    x->a = r->use_factor ? r->factor : (r->c + r->c * rho) / (1.0 + r->c * rho); /* (9.28) */
+    for (int i = 0; i < n; i++) x->alpha[i] = al[i] + x->a * x->K[i] * eps;
+    if (!isfinite(x->a) || !all_finite(x->alpha, n)) return 0;
+    for (int i = 0; i < n; i++)
+        for (int j = i; j < n; j++)
+            if (!isfinite(rls_p(r, x, i, j))) return 0;
+    return 1;
+}
+
+static void rls_commit(est_rls *r, const rls_next *x) {
+    int n = r->n;
+    for (int i = 0; i < n; i++) /* in place: entry (i, j), j >= i, reads only entries not yet written */
         for (int j = i; j < n; j++) {
-            double pij = P[i * n + j] - a * (K[i] * PF[j]);
-            double pji = P[j * n + i] - a * (K[j] * PF[i]);
-            P[i * n + j] = P[j * n + i] = (pij + pji) / 2;
+            double p = rls_p(r, x, i, j);
+            r->P[i * n + j] = r->P[j * n + i] = p;
         }
-    }
-    r->a = a;
+    for (int i = 0; i < n; i++) r->alpha[i] = x->alpha[i];
+    r->a = x->a;
 }
 
 int est_rls_update(est_rls *r, const double *F, double y) {
     if (!r || !F) return EST_ERR_NULL;
     if (!all_finite(F, r->n)) return EST_ERR_Z;
     if (!isfinite(y)) return EST_ERR_SENSOR;
-    rls_step(r, F, y);
+    rls_next x;
+    if (!rls_prepare(r, F, y, &x)) return EST_ERR_NONFINITE_RLS;
+    rls_commit(r, &x);
     return EST_OK;
 }
 
@@ -342,37 +379,57 @@ static void odd_derivatives_pw(int n, const double *alpha, const double *pw, dou
     }
 }
 
-static int basis_check(int n, int m, const void *in, const void *out) {
-    if (!in || !out) return EST_ERR_NULL;
+/* the sizes n, m of a basis: n m is never formed before n <= EST_MAX_PARAMS / m (no int overflow) */
+static int sizes_check(int n, int m) {
     if (n < 1) return EST_ERR_N;
     if (m < 1) return EST_ERR_M;
-    if (n * m > EST_MAX_PARAMS) return EST_ERR_PARAMS;
+    if (n > EST_MAX_PARAMS / m) return EST_ERR_PARAMS;
     return EST_OK;
 }
 
-int est_odd_regressor(int n, double phi, double *F) {
-    int status = basis_check(n, 1, F, F);
+static int basis_check(int n, int m, const void *in, const void *out, double theta_c, double phi) {
+    if (!in || !out) return EST_ERR_NULL;
+    int status = sizes_check(n, m);
     if (status) return status;
-    for (int h = 0; h < n; h++) F[h] = pow(phi, (double)(2 * h + 1));
+    if (!(isfinite(theta_c) && isfinite(phi))) return EST_ERR_Z;
+    return EST_OK;
+}
+
+static void copy(const double *from, int count, double *to) {
+    for (int i = 0; i < count; i++) to[i] = from[i];
+}
+
+int est_odd_regressor(int n, double phi, double *F) {
+    int status = basis_check(n, 1, F, F, 0.0, phi);
+    if (status) return status;
+    double f[EST_MAX_PARAMS];
+    for (int h = 0; h < n; h++) f[h] = pow(phi, (double)(2 * h + 1));
+    if (!all_finite(f, n)) return EST_ERR_NONFINITE_REGRESSOR;
+    copy(f, n, F);
     return EST_OK;
 }
 
 int est_odd_derivatives(int n, const double *alpha, double phi, double out[4]) {
-    int status = basis_check(n, 1, alpha, out);
+    int status = basis_check(n, 1, alpha, out, 0.0, phi);
     if (status) return status;
-    double pw[2 * EST_MAX_PARAMS];
+    double pw[2 * EST_MAX_PARAMS], o[4];
     powers(phi, 2 * n, pw);
-    odd_derivatives_pw(n, alpha, pw, out);
+    odd_derivatives_pw(n, alpha, pw, o);
+    if (!all_finite(o, 4)) return EST_ERR_NONFINITE_OUTPUT;
+    copy(o, 4, out);
     return EST_OK;
 }
 
 int est_separable_regressor(int n, int m, double theta_c, double phi, double *F) {
-    int status = basis_check(n, m, F, F);
+    int status = basis_check(n, m, F, F, theta_c, phi);
     if (status) return status;
+    double f[EST_MAX_PARAMS];
     for (int i = 0; i < m; i++) {
         double l = pow(theta_c, (double)i);
-        for (int j = 0; j < n; j++) F[i * n + j] = l * pow(phi, (double)(2 * j + 1));
+        for (int j = 0; j < n; j++) f[i * n + j] = l * pow(phi, (double)(2 * j + 1));
     }
+    if (!all_finite(f, n * m)) return EST_ERR_NONFINITE_REGRESSOR;
+    copy(f, n * m, F);
     return EST_OK;
 }
 
@@ -389,12 +446,14 @@ static void separable_derivatives_pw(int n, int m, const double *eta, const doub
 }
 
 int est_separable_derivatives(int n, int m, const double *eta, double theta_c, double phi, double out[4]) {
-    int status = basis_check(n, m, eta, out);
+    int status = basis_check(n, m, eta, out, theta_c, phi);
     if (status) return status;
-    double pw[2 * EST_MAX_PARAMS], lc[EST_MAX_PARAMS];
+    double pw[2 * EST_MAX_PARAMS], lc[EST_MAX_PARAMS], o[4];
     powers(phi, 2 * n, pw);
     powers(theta_c, m, lc);
-    separable_derivatives_pw(n, m, eta, lc, pw, out);
+    separable_derivatives_pw(n, m, eta, lc, pw, o);
+    if (!all_finite(o, 4)) return EST_ERR_NONFINITE_OUTPUT;
+    copy(o, 4, out);
     return EST_OK;
 }
 
@@ -420,9 +479,12 @@ int est_config_check(const est_config *cfg) {
     if (!cfg) return EST_ERR_NULL;
     if (!pos_finite(cfg->period)) return EST_ERR_PERIOD;
     if (!pos_finite(cfg->K_I)) return EST_ERR_K_I;
-    if (cfg->n < 1) return EST_ERR_N;
-    if (cfg->serial && cfg->m < 1) return EST_ERR_M;
-    if (cfg->n > EST_MAX_PARAMS || (cfg->serial && cfg->n * cfg->m > EST_MAX_PARAMS)) return EST_ERR_PARAMS;
+    /* every size and index is range-checked before it is used, and n m only as n <= MAX / m (no overflow);
+     * m also when it is unused (not serial): a value outside 1 .. EST_MAX_PARAMS is a setup error there too */
+    int status = sizes_check(cfg->n, cfg->serial ? cfg->m : 1);
+    if (status) return status;
+    if (cfg->m < 1) return EST_ERR_M;
+    if (cfg->m > EST_MAX_PARAMS) return EST_ERR_PARAMS;
     if (!pos_finite(cfg->P0)) return EST_ERR_P0;
     if (!(isfinite(cfg->c) && cfg->c > 0 && cfg->c <= 1)) return EST_ERR_C;
     if (cfg->use_factor && !(isfinite(cfg->factor) && cfg->factor > 0 && cfg->factor <= 1)) return EST_ERR_FACTOR;
@@ -487,15 +549,25 @@ void est_reset(est_state *st) {
     for (int i = 0; i < st->n_rls; i++) est_rls_reset(&st->rls[i]);
 }
 
+/* (tau_e, sigma, dsigma, d2sigma) of transmission i from the parameters and power tables given */
+static void transmission_pw(const est_config *c, const double *alpha, const double *lc, const double *pw,
+                            double out[4]) {
+    if (c->serial)
+        separable_derivatives_pw(c->n, c->m, alpha, lc, pw, out);
+    else
+        odd_derivatives_pw(c->n, alpha, pw, out);
+}
+
 int est_update(est_state *st, const double *z, const double *tau, const double *tau_e_sensor) {
     if (!st || !z || !tau) return EST_ERR_NULL;
     const est_config *c = &st->cfg;
-    int nch = c->n_channels, ntr = c->n_transmissions, n = c->n;
+    int nch = c->n_channels, ntr = c->n_transmissions, n = c->n, size = st->size;
     /* 1. every input, before anything changes */
     if (!all_finite(z, nch)) return EST_ERR_Z;
     if (!all_finite(tau, ntr)) return EST_ERR_TAU;
     if (tau_e_sensor && !all_finite(tau_e_sensor, ntr)) return EST_ERR_SENSOR;
-    /* 2. the new filter (9.6)-(9.8), residual (9.3) and power tables, in locals */
+    /* 2. the new filter (9.6)-(9.8), residual (9.3), power tables, RLS (9.11), (9.26)-(9.28) and outputs, in
+     * locals, each checked finite: a finite but absurd reading (say 1e40 rad) is refused here */
     double kf[EST_MAX_CHANNELS][5];
     for (int i = 0; i < nch; i++) {
         const est_mkkf *f = &st->kf[i];
@@ -506,23 +578,42 @@ int est_update(est_state *st, const double *z, const double *tau, const double *
             s[0] = z[i], s[1] = 0.0, s[2] = f->V_max, s[3] = 0.0, s[4] = f->V_max / pow(f->T, 2);
         }
         mkkf_step(f, s, z[i]);
-        if (!all_finite(s, 5)) return EST_ERR_NONFINITE;
+        if (!all_finite(s, 5)) return EST_ERR_NONFINITE_FILTER;
     }
     double res[EST_MAX_TRANSMISSIONS][3];
     for (int i = 0; i < ntr; i++) {
         residual1_step(&st->res[i], tau[i], kf[c->motor[i]][0], kf[c->motor[i]][1], res[i]);
-        if (!all_finite(res[i], 3)) return EST_ERR_NONFINITE;
+        if (!all_finite(res[i], 3)) return EST_ERR_NONFINITE_RESIDUAL;
     }
-    double pw[EST_MAX_TRANSMISSIONS][2 * EST_MAX_PARAMS], lc[EST_MAX_PARAMS];
+    double pw[EST_MAX_TRANSMISSIONS][2 * EST_MAX_PARAMS], lc[EST_MAX_PARAMS], F[EST_MAX_TRANSMISSIONS][EST_MAX_PARAMS];
     for (int i = 0; i < ntr; i++) {
         powers(kf[0][0] - kf[c->motor[i]][0], 2 * n, pw[i]);
-        if (!all_finite(pw[i], 2 * n)) return EST_ERR_NONFINITE;
+        if (!all_finite(pw[i], 2 * n)) return EST_ERR_NONFINITE_REGRESSOR;
     }
     if (c->serial) {
         powers(kf[c->theta_c][0], c->m, lc);
-        if (!all_finite(lc, c->m)) return EST_ERR_NONFINITE;
+        if (!all_finite(lc, c->m)) return EST_ERR_NONFINITE_REGRESSOR;
+        for (int i = 0; i < c->m; i++)
+            for (int j = 0; j < n; j++) F[0][i * n + j] = lc[i] * pw[0][2 * j + 1]; /* (9.23) */
+    } else {
+        for (int i = 0; i < ntr; i++)
+            for (int j = 0; j < n; j++) F[i][j] = pw[i][2 * j + 1]; /* (9.14) */
     }
-    /* 3. commit, then the RLS on the regressor and the residual or the sensor (9.31) */
+    for (int i = 0; i < st->n_rls; i++)
+        if (!all_finite(F[i], size)) return EST_ERR_NONFINITE_REGRESSOR;
+    rls_next next[EST_MAX_TRANSMISSIONS]; /* the RLS on the residual or the sensor (9.31) */
+    for (int i = 0; i < st->n_rls; i++)
+        if (!rls_prepare(&st->rls[i], F[i], tau_e_sensor ? tau_e_sensor[i] : res[i][2], &next[i]))
+            return EST_ERR_NONFINITE_RLS;
+    double sigma = 0.0;
+    for (int i = 0; i < ntr; i++) {
+        double t[4];
+        transmission_pw(c, next[c->serial ? 0 : i].alpha, lc, pw[i], t);
+        if (!all_finite(t, 4)) return EST_ERR_NONFINITE_OUTPUT;
+        sigma += t[1];
+    }
+    if (!isfinite(sigma)) return EST_ERR_NONFINITE_OUTPUT;
+    /* 3. commit */
     for (int i = 0; i < nch; i++) {
         est_mkkf *f = &st->kf[i];
         const double *s = kf[i];
@@ -532,22 +623,11 @@ int est_update(est_state *st, const double *z, const double *tau, const double *
     for (int i = 0; i < ntr; i++) {
         residual1_commit(&st->res[i], tau[i], res[i]);
         st->residual[i] = res[i][2];
-        for (int e = 0; e < 2 * n; e++) st->pw[i][e] = pw[i][e];
+        copy(pw[i], 2 * n, st->pw[i]);
     }
+    if (c->serial) copy(lc, c->m, st->lc);
+    for (int i = 0; i < st->n_rls; i++) rls_commit(&st->rls[i], &next[i]);
     st->started = 1;
-    double F[EST_MAX_PARAMS];
-    if (c->serial) {
-        for (int i = 0; i < c->m; i++) {
-            st->lc[i] = lc[i];
-            for (int j = 0; j < n; j++) F[i * n + j] = lc[i] * pw[0][2 * j + 1]; /* (9.23) */
-        }
-        rls_step(&st->rls[0], F, tau_e_sensor ? tau_e_sensor[0] : st->residual[0]);
-    } else {
-        for (int i = 0; i < ntr; i++) {
-            for (int j = 0; j < n; j++) F[j] = pw[i][2 * j + 1]; /* (9.14) */
-            rls_step(&st->rls[i], F, tau_e_sensor ? tau_e_sensor[i] : st->residual[i]);
-        }
-    }
     return EST_OK;
 }
 
@@ -558,10 +638,7 @@ int est_n_params(const est_state *st) { return st->size; }
 int est_transmission(const est_state *st, int i, double out[4]) {
     const est_config *c = &st->cfg;
     if (i < 0 || i >= c->n_transmissions) return EST_ERR_TRANSMISSIONS;
-    if (c->serial)
-        separable_derivatives_pw(c->n, c->m, st->rls[0].alpha, st->lc, st->pw[0], out);
-    else
-        odd_derivatives_pw(c->n, st->rls[i].alpha, st->pw[i], out);
+    transmission_pw(c, st->rls[c->serial ? 0 : i].alpha, st->lc, st->pw[i], out);
     return EST_OK;
 }
 
@@ -626,6 +703,7 @@ int est_run(est_state *st, long N, const double *Z, const double *TAU, const dou
             double *trans, double *states, double *residuals, long *done) {
     if (done) *done = 0;
     if (!st || (N > 0 && (!Z || !TAU || !stiffness))) return EST_ERR_NULL;
+    if (N < 0) return EST_ERR_SAMPLES;
     int nch = st->cfg.n_channels, ntr = st->cfg.n_transmissions;
     for (long k = 0; k < N; k++) {
         int status = est_update(st, Z + k * nch, TAU + k * ntr, TAU_E ? TAU_E + k * ntr : NULL);

@@ -39,11 +39,17 @@ extern "C" {
 /* status codes: 0 is success; est_strerror() gives the message with the valid range */
 enum {
     EST_OK = 0,
-    /* update / run: nothing of the state is modified */
-    EST_ERR_Z = 1,         /* non-finite encoder reading */
-    EST_ERR_TAU = 2,       /* non-finite motor torque */
-    EST_ERR_SENSOR = 3,    /* non-finite torque-sensor reading */
-    EST_ERR_NONFINITE = 4, /* finite inputs gave a non-finite filter, residual or regressor value */
+    /* update / run, 1 .. 3 a non-finite input, 4 .. 8 finite inputs whose result is not finite (an absurd
+     * reading such as 1e40 rad): the update is refused and nothing of the state is modified */
+    EST_ERR_Z = 1,                  /* non-finite encoder reading (or deflection, regressor of est_rls_update) */
+    EST_ERR_TAU = 2,                /* non-finite motor torque */
+    EST_ERR_SENSOR = 3,             /* non-finite torque-sensor reading (or RLS measurement y) */
+    EST_ERR_NONFINITE_FILTER = 4,   /* kinematic Kalman filter (9.6)-(9.8): position, velocity or covariance */
+    EST_ERR_NONFINITE_RESIDUAL = 5, /* residual (9.3) or (9.4) */
+    EST_ERR_NONFINITE_REGRESSOR = 6, /* regressor: a power of phi or theta_c (9.14), (9.23) */
+    EST_ERR_NONFINITE_RLS = 7,      /* RLS (9.11), (9.26)-(9.28): a parameter, the covariance or the factor */
+    EST_ERR_NONFINITE_OUTPUT = 8,   /* tau_e, the stiffness or a derivative (9.15)-(9.16), (9.22), (9.24) */
+    EST_ERR_NONFINITE = EST_ERR_NONFINITE_FILTER, /* the former name of 4 */
     /* configuration (init) */
     EST_ERR_PERIOD = 10,
     EST_ERR_K_I,
@@ -68,7 +74,8 @@ enum {
     EST_ERR_THETA_C,
     EST_ERR_K_1,
     EST_ERR_K_2,
-    EST_ERR_NULL /* a NULL pointer where an object or array is required */
+    EST_ERR_NULL,   /* a NULL pointer where an object or array is required */
+    EST_ERR_SAMPLES /* est_run: N < 0 */
 };
 
 const char *est_strerror(int status);
@@ -87,7 +94,8 @@ int est_mkkf_init(est_mkkf *f, double period, double counts_per_rev, double V_a,
                   double alpha);
 void est_mkkf_reset(est_mkkf *f, double position, double velocity); /* P = diag(V_max, V_max/T^2) */
 double est_mkkf_variance(const est_mkkf *f, double speed);          /* R of (9.8) */
-/* one reading z; writes the filtered position and velocity (either pointer may be NULL) */
+/* one reading z; writes the filtered position and velocity (either pointer may be NULL). On EST_ERR_Z or
+ * EST_ERR_NONFINITE_FILTER the filter and the outputs are left as they were (so for every update below). */
 int est_mkkf_update(est_mkkf *f, double z, double *position, double *velocity);
 
 /* First-order residual (9.3) on one motor, B theta'' + D theta' - tau_e = tau, r_e' = K_I (tau_e - r_e):
@@ -130,12 +138,16 @@ int est_rls_init(est_rls *r, int n, double P0, double c, int use_factor, double 
 /* P0: row-major n x n, symmetric (to 1e-9 relative) and positive definite (Cholesky) */
 int est_rls_init_matrix(est_rls *r, int n, const double *P0, double c, int use_factor, double factor);
 void est_rls_reset(est_rls *r);
-int est_rls_update(est_rls *r, const double *F, double y); /* F: n regressor entries; y: measurement */
+/* F: n regressor entries; y: measurement. EST_ERR_Z (F), EST_ERR_SENSOR (y) or EST_ERR_NONFINITE_RLS (a
+ * non-finite new alpha, P or a(k), e.g. F = 1e200) with alpha, P and a left exactly as they were. */
+int est_rls_update(est_rls *r, const double *F, double y);
 
 /* Bases. Odd polynomial (9.14): F = (phi, phi^3, ..., phi^(2n-1)); separable (9.23): F[i n + j] =
  * theta_c^i phi^(2j+1), i < m, j < n. derivatives -> out = (tau_e, sigma, dsigma/dphi, d2sigma/dphi2)
  * (9.15)-(9.16), (9.22), (9.24), (9.35)-(9.38). Powers are pow(phi, k) (no repeated products).
- * 0, or EST_ERR_N / EST_ERR_M / EST_ERR_PARAMS (n, n m <= EST_MAX_PARAMS) / EST_ERR_NULL. */
+ * 0, or EST_ERR_N / EST_ERR_M / EST_ERR_PARAMS (n, n m <= EST_MAX_PARAMS) / EST_ERR_NULL, EST_ERR_Z (phi or
+ * theta_c not finite), EST_ERR_NONFINITE_REGRESSOR / EST_ERR_NONFINITE_OUTPUT (a result overflows); on any
+ * failure F / out is left untouched. */
 int est_odd_regressor(int n, double phi, double *F);
 int est_odd_derivatives(int n, const double *alpha, double phi, double out[4]);
 int est_separable_regressor(int n, int m, double theta_c, double phi, double *F);
@@ -146,8 +158,9 @@ int est_separable_derivatives(int n, int m, const double *eta, double theta_c, d
 typedef struct {
     double period;      /* T > 0 [s] */
     double K_I;         /* residual gain > 0 [1/s] */
-    int n;              /* odd powers phi, ..., phi^(2n-1); n >= 1 */
-    int m;              /* serial: powers 1, theta_c, ..., theta_c^(m-1); m >= 1 */
+    int n;              /* odd powers phi, ..., phi^(2n-1); 1 <= n <= EST_MAX_PARAMS */
+    int m;              /* serial: powers 1, theta_c, ..., theta_c^(m-1); 1 <= m, n m <= EST_MAX_PARAMS (checked
+                           without overflow; also 1 .. EST_MAX_PARAMS when not serial, where it is unused) */
     double P0;          /* P(0) = P0 I, P0 > 0 */
     double c;           /* stability constant in (0, 1] (9.28) */
     int use_factor;     /* nonzero: constant stability factor `factor` in (0, 1] instead of (9.28) */
@@ -185,7 +198,9 @@ int est_config_check(const est_config *cfg);
 int est_init(est_state *st, const est_config *cfg); /* checks cfg, then reset */
 /* the residuals and RLS restart; the filters restart at the next reading (x = z, dx = 0) */
 void est_reset(est_state *st);
-/* one sample; 0 or EST_ERR_* with the state left exactly as it was (every input is checked first) */
+/* one sample; 0 or EST_ERR_* with the state left exactly as it was: every input is checked first, then the
+ * new filter, residual, regressor, RLS and outputs are computed into temporaries and committed only if every
+ * one is finite (EST_ERR_NONFINITE_*), so after EST_OK every getter below is finite. Uses about 3 kB of stack. */
 int est_update(est_state *st, const double *z, const double *tau, const double *tau_e_sensor);
 
 /* getters, from the current estimate */
@@ -223,8 +238,10 @@ int est_update_packed_sensor(est_state *st, double *io);
 
 /* N samples in one call. Z: N x n_channels, TAU: N x n_transmissions, TAU_E: N x n_transmissions or NULL
  * (row-major). Per sample k: stiffness[k]; where not NULL, trans[k][n_tr][4], states[k][2 n_channels]
- * (positions then velocities) and residuals[k][n_tr]. Stops at the first failing sample: returns its
- * status, *done = number of samples processed (the state is as after sample *done - 1). */
+ * (positions then velocities) and residuals[k][n_tr]. Stops at the first failing sample (a non-finite input
+ * or result, as est_update): returns its status, *done = its index = the number of samples processed, the
+ * rows before it written, its row and later ones untouched, the state as after sample *done - 1. N < 0:
+ * EST_ERR_SAMPLES. */
 int est_run(est_state *st, long N, const double *Z, const double *TAU, const double *TAU_E, double *stiffness,
             double *trans, double *states, double *residuals, long *done);
 
