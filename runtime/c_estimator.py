@@ -219,8 +219,12 @@ class CKalmanFilter:
         z = np.broadcast_to(np.asarray(z, dtype=float), (len(self.ch),))
         if not np.all(np.isfinite(z)):  # all channels or none
             raise EstimatorError(f"CKalmanFilter: {strerror(ERR_Z)}: z = {z.tolist()!r}")
+        saved = bytes(self.ch)
         for i in range(len(self.ch)):
-            _check("CKalmanFilter", self.lib.est_mkkf_update(self._ptr(i), z[i], None, None))
+            status = self.lib.est_mkkf_update(self._ptr(i), z[i], None, None)
+            if status:  # all channels or none: the channels before it back as they were
+                ctypes.memmove(self.ch, saved, len(saved))
+                _check("CKalmanFilter", status, f": z = {z.tolist()!r}")
         return self.position, self.velocity
 
     @property

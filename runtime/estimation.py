@@ -2,6 +2,11 @@
 flexibility-torque residuals (9.3) and (9.4), RLS (9.11) with the stability factor (9.26)-(9.28), and
 the two linear-in-the-parameters bases with the stiffness and its derivatives (9.14)-(9.16),
 (9.19)-(9.24), (9.35)-(9.38). runtime/c/estimator.c implements the same updates in C.
+
+Every update() is all or nothing, as in C: the inputs are checked, the new state is computed into
+temporaries (_next), and committed only if every value of it is finite. A non-finite input, or a finite but
+absurd one whose result is not finite (an encoder reading of 1e40 rad, a regressor of 1e200), raises
+EstimatorError naming the block, the quantity and the value, and leaves the state exactly as it was.
 """
 
 from __future__ import annotations
@@ -27,6 +32,21 @@ def _finite(owner: str, what: str, *values) -> None:
         if not np.all(np.isfinite(v)):
             raise EstimatorError(f"{owner}: non-finite {what} {np.asarray(v).tolist()!r}; the estimator state is "
                                  "left as it was: check the sensor or the signal feeding it, then reset()")
+
+
+def check_result(owner: str, block: str, inputs: str, **quantities) -> None:
+    """Refuse an update whose finite inputs gave a non-finite result: raised before anything is committed."""
+    for name, v in quantities.items():
+        if not np.all(np.isfinite(v)):
+            raise EstimatorError(f"{owner}: the {block} gave non-finite {name} {np.asarray(v).tolist()!r} from "
+                                 f"the finite {inputs}; the update is refused and the estimator state is left as it "
+                                 "was: a reading is far outside the range the settings are made for (check the "
+                                 "encoder and torque signals, or reset())")
+
+
+def quiet():
+    """numpy without overflow warnings: the results are checked by check_result instead."""
+    return np.errstate(over="ignore", invalid="ignore", divide="ignore")
 
 
 class KinematicKalmanFilter:
@@ -67,20 +87,41 @@ class KinematicKalmanFilter:
         e = np.exp(np.minimum((np.abs(speed) / self.w_s - 1.0) * self.alpha, 700.0))
         return (self.V_max - self.V_min) / (1.0 + e) + self.V_min
 
+    def _next(self, z, start: bool = False) -> tuple[np.ndarray, ...]:
+        """The new (x, v, p11, p12, p22) after reading z, the filter untouched; start: from reset(z) instead."""
+        T = self.T
+        if start:
+            x0, v0 = np.array(np.broadcast_to(z, self.w_s.shape)), np.zeros(self.w_s.shape)
+            P0 = np.full(self.w_s.shape, self.V_max), np.zeros(self.w_s.shape), np.full(self.w_s.shape,
+                                                                                          self.V_max / self.T**2)
+        else:
+            x0, v0, P0 = self.x, self.v, (self.p11, self.p12, self.p22)
+        with quiet():
+            x, v = x0 + T * v0, v0
+            p11 = P0[0] + 2 * T * P0[1] + T * T * P0[2] + self.q11
+            p12 = P0[1] + T * P0[2] + self.q12
+            p22 = P0[2] + self.q22
+            s = p11 + self.variance(v)
+            k1, k2 = p11 / s, p12 / s
+            e = z - x
+            return x + k1 * e, v + k2 * e, (1 - k1) * p11, (1 - k1) * p12, p22 - k2 * p12
+
+    @staticmethod
+    def check(owner: str, nxt, inputs: str) -> None:
+        check_result(owner, "Kalman filter (9.6)-(9.8)", inputs, position=nxt[0], velocity=nxt[1],
+                     covariance=np.array(nxt[2:]))
+
+    def commit(self, nxt) -> None:
+        self.x, self.v, self.p11, self.p12, self.p22 = nxt
+
     def update(self, z) -> tuple[np.ndarray, np.ndarray]:
-        """One sample of encoder readings z -> (positions, velocities)."""
+        """One sample of encoder readings z -> (positions, velocities); refused (EstimatorError, the filter
+        unchanged) if z or the new estimate is not finite."""
         z = np.asarray(z, dtype=float)
         _finite("KinematicKalmanFilter", "encoder reading", z)
-        T = self.T
-        x, v = self.x + T * self.v, self.v
-        p11 = self.p11 + 2 * T * self.p12 + T * T * self.p22 + self.q11
-        p12 = self.p12 + T * self.p22 + self.q12
-        p22 = self.p22 + self.q22
-        s = p11 + self.variance(v)
-        k1, k2 = p11 / s, p12 / s
-        e = z - x
-        self.x, self.v = x + k1 * e, v + k2 * e
-        self.p11, self.p12, self.p22 = (1 - k1) * p11, (1 - k1) * p12, p22 - k2 * p12
+        nxt = self._next(z)
+        self.check("KinematicKalmanFilter", nxt, f"encoder reading z = {z.tolist()!r}")
+        self.commit(nxt)
         return self.x.copy(), self.v.copy()
 
 
@@ -108,15 +149,33 @@ class FlexibilityResidual:
     def reset(self) -> None:
         self.started, self.integral, self.tau_prev, self.r_prev, self.value = False, 0.0, 0.0, 0.0, 0.0
 
+    def _next(self, tau: float, theta: float, dtheta: float) -> tuple[float, float, float, float]:
+        """The new (integral, r, value, tau), the residual untouched."""
+        integral, value = self.integral, self.value
+        with quiet():
+            if self.started:
+                w = (tau if self.hold else (tau + self.tau_prev) / 2) * self.T
+                integral += w
+            r = self.K_I * (self.B * dtheta + self.D * theta - integral)
+            if self.started:
+                value = self.a * value + self.b * (r - self.r_prev)
+        return integral, r, value, float(tau)
+
+    @staticmethod
+    def check(owner: str, nxt, inputs: str, which: str = "") -> None:
+        check_result(owner, f"residual (9.3){which}", inputs,
+                     **dict(zip(("momentum integral", "filter input", "residual"), nxt[:3])))
+
+    def commit(self, nxt) -> None:
+        self.integral, self.r_prev, self.value, self.tau_prev = nxt
+        self.started = True
+
     def update(self, tau: float, theta: float, dtheta: float) -> float:
+        """One sample; refused (EstimatorError, the residual unchanged) if an input or the result is not finite."""
         _finite("FlexibilityResidual", "input (tau, theta, dtheta)", (tau, theta, dtheta))
-        if self.started:
-            w = (tau if self.hold else (tau + self.tau_prev) / 2) * self.T
-            self.integral += w
-        r = self.K_I * (self.B * dtheta + self.D * theta - self.integral)
-        if self.started:
-            self.value = self.a * self.value + self.b * (r - self.r_prev)
-        self.started, self.tau_prev, self.r_prev = True, float(tau), r
+        nxt = self._next(tau, theta, dtheta)
+        self.check("FlexibilityResidual", nxt, f"(tau, theta, dtheta) = ({tau!r}, {theta!r}, {dtheta!r})")
+        self.commit(nxt)
         return self.value
 
 
@@ -142,16 +201,19 @@ class SecondOrderResidual:
         self.started, self.value = False, 0.0
 
     def update(self, tau: float, theta: float) -> float:
+        """One sample; refused (EstimatorError, the residual unchanged) if an input or the result is not finite."""
         _finite("SecondOrderResidual", "input (tau, theta)", (tau, theta))
-        if not self.started:  # past samples: at rest at the first position, r = 0
-            self.theta_h, self.tau_h, self.r_h = [theta, theta], [tau, tau], [0.0, 0.0]
-            self.started = True
+        if self.started:
+            th, ta, rh = self.theta_h, self.tau_h, self.r_h
+        else:  # past samples: at rest at the first position, r = 0
+            th, ta, rh = [theta, theta], [tau, tau], [0.0, 0.0]
         nt, nu, d = self.num_theta, self.num_tau, self.den
-        r = (nt[0] * theta + nt[1] * self.theta_h[0] + nt[2] * self.theta_h[1]
-             + nu[0] * tau + nu[1] * self.tau_h[0] + nu[2] * self.tau_h[1]
-             - d[0] * self.r_h[0] - d[1] * self.r_h[1])
-        self.theta_h, self.tau_h, self.r_h = [theta, self.theta_h[0]], [tau, self.tau_h[0]], [r, self.r_h[0]]
-        self.value = r
+        with quiet():
+            r = (nt[0] * theta + nt[1] * th[0] + nt[2] * th[1] + nu[0] * tau + nu[1] * ta[0] + nu[2] * ta[1]
+                 - d[0] * rh[0] - d[1] * rh[1])
+        check_result("SecondOrderResidual", "residual (9.4)", f"(tau, theta) = ({tau!r}, {theta!r})", residual=r)
+        self.theta_h, self.tau_h, self.r_h = [theta, th[0]], [tau, ta[0]], [r, rh[0]]
+        self.value, self.started = r, True
         return r
 
 
@@ -184,17 +246,32 @@ class RLS:
     def reset(self) -> None:
         self.alpha, self.P, self.a = self.alpha0.copy(), self.P0.copy(), 1.0
 
+    def _next(self, F, y: float) -> tuple[np.ndarray, np.ndarray, float]:
+        """The new (alpha, P, a), the RLS untouched."""
+        with quiet():
+            PF = self.P @ F
+            rho = float(F @ PF)
+            eps = y - float(F @ self.alpha)
+            K = PF / (1.0 + rho)
+            a = self.factor if self.factor is not None else (self.c + self.c * rho) / (1.0 + self.c * rho)
+            P = self.P - a * np.outer(K, PF)
+            return self.alpha + a * K * eps, (P + P.T) / 2, a
+
+    @staticmethod
+    def check(owner: str, nxt, inputs: str, which: str = "") -> None:
+        check_result(owner, f"RLS (9.11), (9.26)-(9.28){which}", inputs, parameters=nxt[0], covariance=nxt[1],
+                     **{"stability factor": nxt[2]})
+
+    def commit(self, nxt) -> None:
+        self.alpha, self.P, self.a = nxt
+
     def update(self, F, y: float) -> np.ndarray:
+        """One sample; refused (EstimatorError, alpha, P and a unchanged) if F, y or the result is not finite."""
         F = np.asarray(F, dtype=float)
         _finite("RLS", "regressor or measurement", F, y)
-        PF = self.P @ F
-        rho = float(F @ PF)
-        eps = y - float(F @ self.alpha)
-        K = PF / (1.0 + rho)
-        a = self.factor if self.factor is not None else (self.c + self.c * rho) / (1.0 + self.c * rho)
-        self.alpha = self.alpha + a * K * eps
-        P = self.P - a * np.outer(K, PF)
-        self.P, self.a = (P + P.T) / 2, a
+        nxt = self._next(F, y)
+        self.check("RLS", nxt, f"regressor F = {F.tolist()!r} and measurement y = {y!r}")
+        self.commit(nxt)
         return self.alpha
 
 
@@ -211,7 +288,8 @@ class OddPolynomial:
         self.size = n
 
     def regressor(self, phi: float) -> np.ndarray:
-        return phi ** self.p.astype(float)
+        with quiet():  # an overflow gives inf, which the estimator refuses
+            return phi ** self.p.astype(float)
 
     def derivatives(self, alpha, phi: float) -> np.ndarray:
         """(tau_e, sigma, d sigma/d phi, d^2 sigma/d phi^2) at phi."""
@@ -222,8 +300,9 @@ class OddPolynomial:
             for j in range(k):
                 coef = coef * (p - j)
             powers = p - k
-            terms = np.where(coef != 0, coef * np.power(phi, np.maximum(powers, 0).astype(float)), 0.0)
-            out[k] = float(a @ terms)
+            with quiet():
+                terms = np.where(coef != 0, coef * np.power(phi, np.maximum(powers, 0).astype(float)), 0.0)
+                out[k] = float(a @ terms)
         return out
 
 
@@ -240,14 +319,17 @@ class Separable:
         self.size = n * m
 
     def _l(self, theta_c: float) -> np.ndarray:
-        return theta_c ** np.arange(self.m, dtype=float)
+        with quiet():
+            return theta_c ** np.arange(self.m, dtype=float)
 
     def regressor(self, theta_c: float, phi: float) -> np.ndarray:
-        return np.kron(self._l(theta_c), self.odd.regressor(phi))
+        with quiet():
+            return np.kron(self._l(theta_c), self.odd.regressor(phi))
 
     def derivatives(self, eta, theta_c: float, phi: float) -> np.ndarray:
         """(tau_e, sigma, d sigma/d phi, d^2 sigma/d phi^2) at (theta_c, phi) (9.22), (9.24)."""
-        alpha = self._l(theta_c) @ np.asarray(eta, dtype=float).reshape(self.m, self.n)
+        with quiet():
+            alpha = self._l(theta_c) @ np.asarray(eta, dtype=float).reshape(self.m, self.n)
         return self.odd.derivatives(alpha, phi)
 
 

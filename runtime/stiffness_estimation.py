@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .estimation import (
-    EstimatorError, FlexibilityResidual, KinematicKalmanFilter, OddPolynomial, RLS, Separable,
+    EstimatorError, FlexibilityResidual, KinematicKalmanFilter, OddPolynomial, RLS, Separable, check_result, quiet,
 )
 
 MODES = ("model", "sensor", "residual")
@@ -50,7 +50,13 @@ def check_model(mod, mode: str) -> None:
 
 
 class StiffnessEstimator:
-    """update(z, tau, tau_e_sensor=None) once per sample; then .stiffness, .transmissions, .state."""
+    """update(z, tau, tau_e_sensor=None) once per sample; then .stiffness, .transmissions, .state.
+
+    Each sample is all or nothing (as est_update in C): the inputs are checked, then the new filter, residual,
+    regressor, RLS and stiffness are computed into temporaries and committed only if all are finite. A
+    non-finite input, or a finite but absurd one whose result is not finite (theta1 = -1e40), raises
+    EstimatorError naming the block, the quantity and the value, and the state is left exactly as it was.
+    """
 
     def __init__(self, fns, counts_per_rev: dict[str, int], settings: EstimatorSettings = EstimatorSettings(),
                  mode: str = "residual", p: dict | None = None) -> None:
@@ -65,6 +71,11 @@ class StiffnessEstimator:
             raise EstimatorError(f"{self.name}: counts_per_rev needs every position encoder "
                                  f"({', '.join(self.positions)}); missing {', '.join(missing)}")
         s = settings
+        for field in ("n", "m"):  # m too where it is unused, as the C estimator checks it
+            v = getattr(s, field)
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
+                raise EstimatorError(f"{self.name}: EstimatorSettings: order {field} must be an integer >= 1, got "
+                                     f"{v!r}; the default is {field} = {getattr(EstimatorSettings(), field)}")
         self.kalman = KinematicKalmanFilter(s.period, [counts_per_rev[n] for n in self.positions], V_a=s.V_a,
                                             V_max=s.V_max, V_min=s.V_min, alpha=s.alpha)
         params = {**mod.PARAMS, **(p or {})}
@@ -97,55 +108,92 @@ class StiffnessEstimator:
         self._step(z, tau, tau_e_sensor)
         return self.stiffness
 
-    def _step(self, z, tau, tau_e_sensor) -> None:
+    def _step(self, z, tau, tau_e_sensor, where: str = "") -> None:
+        owner = f"{self.name}{where}"
         z = np.asarray(z, dtype=float)
         tau = np.asarray(tau, dtype=float).reshape(-1)
         sensed = None if tau_e_sensor is None else np.asarray(tau_e_sensor, dtype=float).reshape(-1)
-        if self.mode == "sensor" and (sensed is None or sensed.size != len(self.motors)):
-            raise EstimatorError(f"{self.name}: SENSOR mode needs tau_e_sensor, one reading per transmission "
-                                 f"({len(self.motors)}), got {None if sensed is None else sensed.tolist()}")
+        ntr, nq = len(self.motors), len(self.positions)
+        if self.mode == "sensor" and (sensed is None or sensed.size != ntr):
+            raise EstimatorError(f"{owner}: SENSOR mode needs tau_e_sensor, one reading per transmission "
+                                 f"({ntr}), got {None if sensed is None else sensed.tolist()}")
+        if z.shape != (nq,):
+            raise EstimatorError(f"{owner}: z must hold one encoder position per channel ({', '.join(self.positions)})"
+                                 f"; got {z.tolist()!r}")
+        if tau.size < ntr:
+            raise EstimatorError(f"{owner}: tau must hold the motor torques ({', '.join(self.fns.module.INPUT)}), "
+                                 f"at least one per transmission; got {tau.tolist()!r}")
         for what, v in (("encoder reading z", z), ("motor torque tau", tau), ("torque-sensor reading", sensed)):
             if v is not None and not np.all(np.isfinite(v)):  # checked before any state changes
-                raise EstimatorError(f"{self.name}: non-finite {what} {v.tolist()}; the estimator state is left "
+                raise EstimatorError(f"{owner}: non-finite {what} {v.tolist()}; the estimator state is left "
                                      "as it was: check the sensor or the signal feeding it")
-        if not self.started:
-            self.kalman.reset(z)
-            self.started = True
-        pos, vel = self.kalman.update(z)
-        nq = len(self.positions)
-        self.state[:nq], self.state[nq:] = pos, vel
-        r = [res.update(tau[i], pos[m], vel[m]) for i, (res, m) in enumerate(zip(self.residuals, self.motors))]
+        # the new state of every block into temporaries, each checked finite, then committed together
+        inputs = f"readings z = {z.tolist()!r}, tau = {tau.tolist()!r}"
+        if sensed is not None:
+            inputs += f", tau_e_sensor = {sensed.tolist()!r}"
+        kf = self.kalman._next(z, start=not self.started)  # the first reading starts the filter at z
+        self.kalman.check(owner, kf, inputs)
+        pos, vel = kf[0], kf[1]
+        res = []
+        for i, (block, m) in enumerate(zip(self.residuals, self.motors)):
+            res.append(block._next(tau[i], pos[m], vel[m]))
+            block.check(owner, res[-1], inputs, f" of transmission {i}")
+        r = np.array([x[2] for x in res])
+        state = np.concatenate([pos, vel])
         if self.mode == "residual":
             y = r
         elif self.mode == "sensor":
             y = sensed
         else:
-            y = np.asarray(self.fns.flexibility_torque(self.state, p=self.p)).reshape(-1)[:len(self.motors)]
-        self.residual = np.array(r)
-        phi = self.deflections()
-        for i, (b, rls) in enumerate(zip(self.bases, self.rls)):
+            with quiet():
+                y = np.asarray(self.fns.flexibility_torque(state, p=self.p), dtype=float).reshape(-1)[:ntr]
+            check_result(owner, "model (MODEL mode)", inputs, **{"flexibility torque": y})
+        phi = np.array([pos[0] - pos[m] for m in self.motors])
+        rls = []
+        for i, (b, block) in enumerate(zip(self.bases, self.rls)):
             F = b.regressor(pos[self.theta_c], phi[i]) if self.serial else b.regressor(phi[i])
-            rls.update(F, float(y[i]))
+            check_result(owner, f"regressor (9.14)/(9.23) of transmission {i}", inputs, regressor=F)
+            rls.append(block._next(F, float(y[i])))
+            block.check(owner, rls[-1], inputs, f" of transmission {i}")
+        trans = self._transmissions(pos, phi, [x[0] for x in rls])
+        with quiet():
+            sigma = trans[:, 1].sum()
+        check_result(owner, "stiffness output (9.15)-(9.16), (9.22)", inputs,
+                     **{"(tau_e, sigma, dsigma, d2sigma)": trans, "device stiffness": sigma})
+        self.kalman.commit(kf)
+        for block, x in zip(self.residuals, res):
+            block.commit(x)
+        for block, x in zip(self.rls, rls):
+            block.commit(x)
+        self.started, self.state, self.residual = True, state, r
 
     def run(self, Z, TAU, TAU_E=None) -> dict[str, np.ndarray]:
         """N samples (as N update() calls): the arrays of CStiffnessEstimator.run, stiffness (N,),
-        transmissions (N, transmissions, 4), state (N, states) and residual (N, transmissions)."""
+        transmissions (N, transmissions, 4), state (N, states) and residual (N, transmissions). A sample with
+        a non-finite input or result raises EstimatorError with .step (its index) and .result (the rows before
+        it); the state is then as after the sample before it, and no NaN row is returned."""
         n, ntr = len(Z), len(self.motors)
         out = {"stiffness": np.empty(n), "transmissions": np.empty((n, ntr, 4)),
                "state": np.empty((n, len(self.state))), "residual": np.empty((n, ntr))}
         for k in range(n):
-            self._step(Z[k], TAU[k], None if TAU_E is None else TAU_E[k])
+            try:
+                self._step(Z[k], TAU[k], None if TAU_E is None else TAU_E[k], where=f".run sample {k}")
+            except EstimatorError as err:
+                err.step, err.result = k, {key: v[:k] for key, v in out.items()}
+                raise
             trans = out["transmissions"][k] = self.transmissions()
             out["stiffness"][k] = trans[:, 1].sum()
             out["state"][k], out["residual"][k] = self.state, self.residual
         return out
 
+    def _transmissions(self, pos, phi, alphas) -> np.ndarray:
+        if self.serial:
+            return self.bases[0].derivatives(alphas[0], pos[self.theta_c], phi[0])[None, :]
+        return np.array([b.derivatives(a, ph) for b, a, ph in zip(self.bases, alphas, phi)])
+
     def transmissions(self) -> np.ndarray:
         """Per transmission (tau_e, sigma, d sigma/d phi, d^2 sigma/d phi^2) from the current estimate."""
-        phi = self.deflections()
-        if self.serial:
-            return self.bases[0].derivatives(self.rls[0].alpha, self.state[self.theta_c], phi[0])[None, :]
-        return np.array([b.derivatives(r.alpha, ph) for b, r, ph in zip(self.bases, self.rls, phi)])
+        return self._transmissions(self.state, self.deflections(), [r.alpha for r in self.rls])
 
     @property
     def stiffness(self) -> float:
