@@ -5,6 +5,11 @@ runtime/stiffness_estimation.py, one sample or a whole recording per C call.
     sigma = est.update(z, tau)                 # as StiffnessEstimator.update, modes "residual" and "sensor"
     out = est.run(Z, TAU)                      # N samples in one C call: dict of arrays
 
+Reliability, as the Python estimator: sizes (n, m, channels, transmissions, motor indices) are checked here
+before any C call, and again in C without integer overflow; an update with a non-finite input, or finite inputs
+whose filter, residual, regressor, RLS or stiffness result is not finite, raises EstimatorError and leaves the
+state exactly as it was (run() reports the failing sample with the rows before it).
+
 The library is compiled on first use into the cache of the generated models (generated._support.build_dir()):
 its name carries the hash of estimator.c, estimator.h, the compiler and the flags, and a .sha256 of the
 library is checked before every load. One object per thread (it keeps preallocated buffers).

@@ -20,6 +20,11 @@
  *     if (code) fprintf(stderr, "estimator: %s\n", est_strerror(code));
  *     every period: if (est_update(&st, z, tau, NULL) == EST_OK) sigma = est_stiffness(&st);
  *
+ * Reliability: every size and index of a config is range-checked (without int overflow) before anything is
+ * written; every update is all or nothing: its inputs are checked, its results are computed into temporaries,
+ * and the state is committed only if all of them are finite (EST_ERR_NONFINITE_* names the block otherwise),
+ * so one absurd reading (theta1 = -1e40) is refused instead of turning every later estimate into NaN.
+ *
  * Conventions: channel 0 is the link position q; z holds one encoder position per channel [rad];
  * tau holds one motor torque per transmission, in transmission order [N m]; tau_e_sensor (or NULL)
  * one torque-sensor reading per transmission. With tau_e_sensor == NULL the RLS is fed the residual
