@@ -74,7 +74,8 @@ class _State(ctypes.Structure):
                 ("kf", _Mkkf * MAX_CHANNELS), ("res", _Residual1 * MAX_TRANSMISSIONS),
                 ("rls", _Rls * MAX_TRANSMISSIONS), ("pos", c_double * MAX_CHANNELS),
                 ("vel", c_double * MAX_CHANNELS), ("residual", c_double * MAX_TRANSMISSIONS),
-                ("pw", (c_double * (2 * MAX_PARAMS)) * MAX_TRANSMISSIONS), ("lc", c_double * MAX_PARAMS)]
+                ("pw", (c_double * (2 * MAX_PARAMS)) * MAX_TRANSMISSIONS), ("lc", c_double * MAX_PARAMS),
+                ("trans", (c_double * 4) * MAX_TRANSMISSIONS), ("sigma", c_double)]
 
 
 _STRUCTS = (_State, _Config, _Mkkf, _Residual1, _Residual2, _Rls)  # est_sizeof(0 .. 5)

@@ -34,18 +34,20 @@ def _finite(owner: str, what: str, *values) -> None:
                                  "left as it was: check the sensor or the signal feeding it, then reset()")
 
 
-def check_result(owner: str, block: str, inputs: str, **quantities) -> None:
-    """Refuse an update whose finite inputs gave a non-finite result: raised before anything is committed."""
+def check_result(owner: str, block: str, inputs, **quantities) -> None:
+    """Refuse an update whose finite inputs gave a non-finite result: raised before anything is committed.
+    inputs: a description of them, or a callable giving it (formatted only for the message)."""
     for name, v in quantities.items():
-        if not np.all(np.isfinite(v)):
+        if not np.isfinite(v).all():
+            given = inputs() if callable(inputs) else inputs
             raise EstimatorError(f"{owner}: the {block} gave non-finite {name} {np.asarray(v).tolist()!r} from "
-                                 f"the finite {inputs}; the update is refused and the estimator state is left as it "
+                                 f"the finite {given}; the update is refused and the estimator state is left as it "
                                  "was: a reading is far outside the range the settings are made for (check the "
                                  "encoder and torque signals, or reset())")
 
 
 def quiet():
-    """numpy without overflow warnings: the results are checked by check_result instead."""
+    """numpy without overflow warnings around an update: its results are checked by check_result instead."""
     return np.errstate(over="ignore", invalid="ignore", divide="ignore")
 
 
@@ -96,18 +98,17 @@ class KinematicKalmanFilter:
                                                                                           self.V_max / self.T**2)
         else:
             x0, v0, P0 = self.x, self.v, (self.p11, self.p12, self.p22)
-        with quiet():
-            x, v = x0 + T * v0, v0
-            p11 = P0[0] + 2 * T * P0[1] + T * T * P0[2] + self.q11
-            p12 = P0[1] + T * P0[2] + self.q12
-            p22 = P0[2] + self.q22
-            s = p11 + self.variance(v)
-            k1, k2 = p11 / s, p12 / s
-            e = z - x
-            return x + k1 * e, v + k2 * e, (1 - k1) * p11, (1 - k1) * p12, p22 - k2 * p12
+        x, v = x0 + T * v0, v0
+        p11 = P0[0] + 2 * T * P0[1] + T * T * P0[2] + self.q11
+        p12 = P0[1] + T * P0[2] + self.q12
+        p22 = P0[2] + self.q22
+        s = p11 + self.variance(v)
+        k1, k2 = p11 / s, p12 / s
+        e = z - x
+        return x + k1 * e, v + k2 * e, (1 - k1) * p11, (1 - k1) * p12, p22 - k2 * p12
 
     @staticmethod
-    def check(owner: str, nxt, inputs: str) -> None:
+    def check(owner: str, nxt, inputs) -> None:
         check_result(owner, "Kalman filter (9.6)-(9.8)", inputs, position=nxt[0], velocity=nxt[1],
                      covariance=np.array(nxt[2:]))
 
@@ -119,7 +120,8 @@ class KinematicKalmanFilter:
         unchanged) if z or the new estimate is not finite."""
         z = np.asarray(z, dtype=float)
         _finite("KinematicKalmanFilter", "encoder reading", z)
-        nxt = self._next(z)
+        with quiet():
+            nxt = self._next(z)
         self.check("KinematicKalmanFilter", nxt, f"encoder reading z = {z.tolist()!r}")
         self.commit(nxt)
         return self.x.copy(), self.v.copy()
@@ -152,17 +154,16 @@ class FlexibilityResidual:
     def _next(self, tau: float, theta: float, dtheta: float) -> tuple[float, float, float, float]:
         """The new (integral, r, value, tau), the residual untouched."""
         integral, value = self.integral, self.value
-        with quiet():
-            if self.started:
-                w = (tau if self.hold else (tau + self.tau_prev) / 2) * self.T
-                integral += w
-            r = self.K_I * (self.B * dtheta + self.D * theta - integral)
-            if self.started:
-                value = self.a * value + self.b * (r - self.r_prev)
+        if self.started:
+            w = (tau if self.hold else (tau + self.tau_prev) / 2) * self.T
+            integral += w
+        r = self.K_I * (self.B * dtheta + self.D * theta - integral)
+        if self.started:
+            value = self.a * value + self.b * (r - self.r_prev)
         return integral, r, value, float(tau)
 
     @staticmethod
-    def check(owner: str, nxt, inputs: str, which: str = "") -> None:
+    def check(owner: str, nxt, inputs, which: str = "") -> None:
         check_result(owner, f"residual (9.3){which}", inputs,
                      **dict(zip(("momentum integral", "filter input", "residual"), nxt[:3])))
 
@@ -173,7 +174,8 @@ class FlexibilityResidual:
     def update(self, tau: float, theta: float, dtheta: float) -> float:
         """One sample; refused (EstimatorError, the residual unchanged) if an input or the result is not finite."""
         _finite("FlexibilityResidual", "input (tau, theta, dtheta)", (tau, theta, dtheta))
-        nxt = self._next(tau, theta, dtheta)
+        with quiet():
+            nxt = self._next(tau, theta, dtheta)
         self.check("FlexibilityResidual", nxt, f"(tau, theta, dtheta) = ({tau!r}, {theta!r}, {dtheta!r})")
         self.commit(nxt)
         return self.value
@@ -248,17 +250,16 @@ class RLS:
 
     def _next(self, F, y: float) -> tuple[np.ndarray, np.ndarray, float]:
         """The new (alpha, P, a), the RLS untouched."""
-        with quiet():
-            PF = self.P @ F
-            rho = float(F @ PF)
-            eps = y - float(F @ self.alpha)
-            K = PF / (1.0 + rho)
-            a = self.factor if self.factor is not None else (self.c + self.c * rho) / (1.0 + self.c * rho)
-            P = self.P - a * np.outer(K, PF)
-            return self.alpha + a * K * eps, (P + P.T) / 2, a
+        PF = self.P @ F
+        rho = float(F @ PF)
+        eps = y - float(F @ self.alpha)
+        K = PF / (1.0 + rho)
+        a = self.factor if self.factor is not None else (self.c + self.c * rho) / (1.0 + self.c * rho)
+        P = self.P - a * np.outer(K, PF)
+        return self.alpha + a * K * eps, (P + P.T) / 2, a
 
     @staticmethod
-    def check(owner: str, nxt, inputs: str, which: str = "") -> None:
+    def check(owner: str, nxt, inputs, which: str = "") -> None:
         check_result(owner, f"RLS (9.11), (9.26)-(9.28){which}", inputs, parameters=nxt[0], covariance=nxt[1],
                      **{"stability factor": nxt[2]})
 
@@ -269,7 +270,8 @@ class RLS:
         """One sample; refused (EstimatorError, alpha, P and a unchanged) if F, y or the result is not finite."""
         F = np.asarray(F, dtype=float)
         _finite("RLS", "regressor or measurement", F, y)
-        nxt = self._next(F, y)
+        with quiet():
+            nxt = self._next(F, y)
         self.check("RLS", nxt, f"regressor F = {F.tolist()!r} and measurement y = {y!r}")
         self.commit(nxt)
         return self.alpha
@@ -288,8 +290,7 @@ class OddPolynomial:
         self.size = n
 
     def regressor(self, phi: float) -> np.ndarray:
-        with quiet():  # an overflow gives inf, which the estimator refuses
-            return phi ** self.p.astype(float)
+        return phi ** self.p.astype(float)
 
     def derivatives(self, alpha, phi: float) -> np.ndarray:
         """(tau_e, sigma, d sigma/d phi, d^2 sigma/d phi^2) at phi."""
@@ -300,9 +301,8 @@ class OddPolynomial:
             for j in range(k):
                 coef = coef * (p - j)
             powers = p - k
-            with quiet():
-                terms = np.where(coef != 0, coef * np.power(phi, np.maximum(powers, 0).astype(float)), 0.0)
-                out[k] = float(a @ terms)
+            terms = np.where(coef != 0, coef * np.power(phi, np.maximum(powers, 0).astype(float)), 0.0)
+            out[k] = float(a @ terms)
         return out
 
 
@@ -319,17 +319,14 @@ class Separable:
         self.size = n * m
 
     def _l(self, theta_c: float) -> np.ndarray:
-        with quiet():
-            return theta_c ** np.arange(self.m, dtype=float)
+        return theta_c ** np.arange(self.m, dtype=float)
 
     def regressor(self, theta_c: float, phi: float) -> np.ndarray:
-        with quiet():
-            return np.kron(self._l(theta_c), self.odd.regressor(phi))
+        return np.kron(self._l(theta_c), self.odd.regressor(phi))
 
     def derivatives(self, eta, theta_c: float, phi: float) -> np.ndarray:
         """(tau_e, sigma, d sigma/d phi, d^2 sigma/d phi^2) at (theta_c, phi) (9.22), (9.24)."""
-        with quiet():
-            alpha = self._l(theta_c) @ np.asarray(eta, dtype=float).reshape(self.m, self.n)
+        alpha = self._l(theta_c) @ np.asarray(eta, dtype=float).reshape(self.m, self.n)
         return self.odd.derivatives(alpha, phi)
 
 

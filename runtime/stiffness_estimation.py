@@ -105,10 +105,10 @@ class StiffnessEstimator:
     def update(self, z, tau, tau_e_sensor=None) -> float:
         """z: encoder positions (state order); tau: motor torques as commanded (noisy); tau_e_sensor: one
         torque-sensor reading per transmission (SENSOR mode). Returns the device-stiffness estimate."""
-        self._step(z, tau, tau_e_sensor)
-        return self.stiffness
+        return float(self._step(z, tau, tau_e_sensor)[:, 1].sum())
 
-    def _step(self, z, tau, tau_e_sensor, where: str = "") -> None:
+    def _step(self, z, tau, tau_e_sensor, where: str = "") -> np.ndarray:
+        """One sample, all or nothing; returns the new transmissions() (computed for the check anyway)."""
         owner = f"{self.name}{where}"
         z = np.asarray(z, dtype=float)
         tau = np.asarray(tau, dtype=float).reshape(-1)
@@ -128,44 +128,45 @@ class StiffnessEstimator:
                 raise EstimatorError(f"{owner}: non-finite {what} {v.tolist()}; the estimator state is left "
                                      "as it was: check the sensor or the signal feeding it")
         # the new state of every block into temporaries, each checked finite, then committed together
-        inputs = f"readings z = {z.tolist()!r}, tau = {tau.tolist()!r}"
-        if sensed is not None:
-            inputs += f", tau_e_sensor = {sensed.tolist()!r}"
-        kf = self.kalman._next(z, start=not self.started)  # the first reading starts the filter at z
-        self.kalman.check(owner, kf, inputs)
-        pos, vel = kf[0], kf[1]
-        res = []
-        for i, (block, m) in enumerate(zip(self.residuals, self.motors)):
-            res.append(block._next(tau[i], pos[m], vel[m]))
-            block.check(owner, res[-1], inputs, f" of transmission {i}")
-        r = np.array([x[2] for x in res])
-        state = np.concatenate([pos, vel])
-        if self.mode == "residual":
-            y = r
-        elif self.mode == "sensor":
-            y = sensed
-        else:
-            with quiet():
-                y = np.asarray(self.fns.flexibility_torque(state, p=self.p), dtype=float).reshape(-1)[:ntr]
-            check_result(owner, "model (MODEL mode)", inputs, **{"flexibility torque": y})
-        phi = np.array([pos[0] - pos[m] for m in self.motors])
-        rls = []
-        for i, (b, block) in enumerate(zip(self.bases, self.rls)):
-            F = b.regressor(pos[self.theta_c], phi[i]) if self.serial else b.regressor(phi[i])
-            check_result(owner, f"regressor (9.14)/(9.23) of transmission {i}", inputs, regressor=F)
-            rls.append(block._next(F, float(y[i])))
-            block.check(owner, rls[-1], inputs, f" of transmission {i}")
-        trans = self._transmissions(pos, phi, [x[0] for x in rls])
+        def inputs() -> str:  # for the messages only
+            te = "" if sensed is None else f", tau_e_sensor = {sensed.tolist()!r}"
+            return f"readings z = {z.tolist()!r}, tau = {tau.tolist()!r}{te}"
+
         with quiet():
+            kf = self.kalman._next(z, start=not self.started)  # the first reading starts the filter at z
+            self.kalman.check(owner, kf, inputs)
+            pos, vel = kf[0], kf[1]
+            res = []
+            for i, (block, m) in enumerate(zip(self.residuals, self.motors)):
+                res.append(block._next(tau[i], pos[m], vel[m]))
+                block.check(owner, res[-1], inputs, f" of transmission {i}")
+            r = np.array([x[2] for x in res])
+            state = np.concatenate([pos, vel])
+            if self.mode == "residual":
+                y = r
+            elif self.mode == "sensor":
+                y = sensed
+            else:
+                y = np.asarray(self.fns.flexibility_torque(state, p=self.p), dtype=float).reshape(-1)[:ntr]
+                check_result(owner, "model (MODEL mode)", inputs, **{"flexibility torque": y})
+            phi = np.array([pos[0] - pos[m] for m in self.motors])
+            rls = []
+            for i, (b, block) in enumerate(zip(self.bases, self.rls)):
+                F = b.regressor(pos[self.theta_c], phi[i]) if self.serial else b.regressor(phi[i])
+                check_result(owner, f"regressor (9.14)/(9.23) of transmission {i}", inputs, regressor=F)
+                rls.append(block._next(F, float(y[i])))
+                block.check(owner, rls[-1], inputs, f" of transmission {i}")
+            trans = self._transmissions(pos, phi, [x[0] for x in rls])
             sigma = trans[:, 1].sum()
-        check_result(owner, "stiffness output (9.15)-(9.16), (9.22)", inputs,
-                     **{"(tau_e, sigma, dsigma, d2sigma)": trans, "device stiffness": sigma})
+            check_result(owner, "stiffness output (9.15)-(9.16), (9.22)", inputs,
+                         **{"(tau_e, sigma, dsigma, d2sigma)": trans, "device stiffness": sigma})
         self.kalman.commit(kf)
         for block, x in zip(self.residuals, res):
             block.commit(x)
         for block, x in zip(self.rls, rls):
             block.commit(x)
         self.started, self.state, self.residual = True, state, r
+        return trans
 
     def run(self, Z, TAU, TAU_E=None) -> dict[str, np.ndarray]:
         """N samples (as N update() calls): the arrays of CStiffnessEstimator.run, stiffness (N,),
@@ -177,11 +178,11 @@ class StiffnessEstimator:
                "state": np.empty((n, len(self.state))), "residual": np.empty((n, ntr))}
         for k in range(n):
             try:
-                self._step(Z[k], TAU[k], None if TAU_E is None else TAU_E[k], where=f".run sample {k}")
+                trans = self._step(Z[k], TAU[k], None if TAU_E is None else TAU_E[k], where=f".run sample {k}")
             except EstimatorError as err:
                 err.step, err.result = k, {key: v[:k] for key, v in out.items()}
                 raise
-            trans = out["transmissions"][k] = self.transmissions()
+            out["transmissions"][k] = trans
             out["stiffness"][k] = trans[:, 1].sum()
             out["state"][k], out["residual"][k] = self.state, self.residual
         return out

@@ -516,6 +516,28 @@ static void refresh_powers(est_state *st) {
     if (c->serial) powers(st->pos[c->theta_c], c->m, st->lc);
 }
 
+static void transmission_pw(const est_config *c, const double *alpha, const double *lc, const double *pw,
+                            double out[4]);
+
+/* st->trans and st->sigma from the parameters and power tables given; 1 if all finite */
+static int outputs_from(const est_state *st, const double *const alpha[EST_MAX_TRANSMISSIONS], const double *lc,
+                        double (*pw)[2 * EST_MAX_PARAMS], double (*trans)[4], double *sigma) {
+    const est_config *c = &st->cfg;
+    double s = 0.0;
+    for (int i = 0; i < c->n_transmissions; i++) {
+        transmission_pw(c, alpha[c->serial ? 0 : i], lc, pw[i], trans[i]);
+        if (!all_finite(trans[i], 4)) return 0;
+        s += trans[i][1];
+    }
+    *sigma = s;
+    return isfinite(s);
+}
+
+static void refresh_outputs(est_state *st) {
+    const double *alpha[EST_MAX_TRANSMISSIONS] = {st->rls[0].alpha, st->rls[1].alpha};
+    outputs_from(st, alpha, st->lc, st->pw, st->trans, &st->sigma);
+}
+
 int est_init(est_state *st, const est_config *cfg) {
     if (!st) return EST_ERR_NULL;
     int status = est_config_check(cfg);
@@ -538,8 +560,8 @@ int est_init(est_state *st, const est_config *cfg) {
         status = est_rls_init(&st->rls[i], st->size, c->P0, c->c, c->use_factor, c->factor);
         if (status) return status;
     }
-    est_reset(st);
     refresh_powers(st);
+    est_reset(st);
     return EST_OK;
 }
 
@@ -547,6 +569,7 @@ void est_reset(est_state *st) {
     st->started = 0;
     for (int i = 0; i < st->cfg.n_transmissions; i++) est_residual1_reset(&st->res[i]);
     for (int i = 0; i < st->n_rls; i++) est_rls_reset(&st->rls[i]);
+    refresh_outputs(st);
 }
 
 /* (tau_e, sigma, dsigma, d2sigma) of transmission i from the parameters and power tables given */
@@ -605,14 +628,9 @@ int est_update(est_state *st, const double *z, const double *tau, const double *
     for (int i = 0; i < st->n_rls; i++)
         if (!rls_prepare(&st->rls[i], F[i], tau_e_sensor ? tau_e_sensor[i] : res[i][2], &next[i]))
             return EST_ERR_NONFINITE_RLS;
-    double sigma = 0.0;
-    for (int i = 0; i < ntr; i++) {
-        double t[4];
-        transmission_pw(c, next[c->serial ? 0 : i].alpha, lc, pw[i], t);
-        if (!all_finite(t, 4)) return EST_ERR_NONFINITE_OUTPUT;
-        sigma += t[1];
-    }
-    if (!isfinite(sigma)) return EST_ERR_NONFINITE_OUTPUT;
+    const double *alpha[EST_MAX_TRANSMISSIONS] = {next[0].alpha, next[1].alpha};
+    double trans[EST_MAX_TRANSMISSIONS][4], sigma;
+    if (!outputs_from(st, alpha, lc, pw, trans, &sigma)) return EST_ERR_NONFINITE_OUTPUT;
     /* 3. commit */
     for (int i = 0; i < nch; i++) {
         est_mkkf *f = &st->kf[i];
@@ -627,6 +645,8 @@ int est_update(est_state *st, const double *z, const double *tau, const double *
     }
     if (c->serial) copy(lc, c->m, st->lc);
     for (int i = 0; i < st->n_rls; i++) rls_commit(&st->rls[i], &next[i]);
+    for (int i = 0; i < ntr; i++) copy(trans[i], 4, st->trans[i]);
+    st->sigma = sigma;
     st->started = 1;
     return EST_OK;
 }
@@ -638,18 +658,11 @@ int est_n_params(const est_state *st) { return st->size; }
 int est_transmission(const est_state *st, int i, double out[4]) {
     const est_config *c = &st->cfg;
     if (i < 0 || i >= c->n_transmissions) return EST_ERR_TRANSMISSIONS;
-    transmission_pw(c, st->rls[c->serial ? 0 : i].alpha, st->lc, st->pw[i], out);
+    copy(st->trans[i], 4, out);
     return EST_OK;
 }
 
-double est_stiffness(const est_state *st) {
-    double s = 0.0, t[4];
-    for (int i = 0; i < st->cfg.n_transmissions; i++) {
-        est_transmission(st, i, t);
-        s += t[1];
-    }
-    return s;
-}
+double est_stiffness(const est_state *st) { return st->sigma; }
 
 double est_position(const est_state *st, int channel) {
     return channel >= 0 && channel < st->cfg.n_channels ? st->pos[channel] : NAN;
@@ -668,12 +681,8 @@ int est_output_size(const est_state *st) { return 1 + 5 * st->cfg.n_transmission
 
 void est_outputs(const est_state *st, double *out) {
     int ntr = st->cfg.n_transmissions, nch = st->cfg.n_channels;
-    double s = 0.0;
-    for (int i = 0; i < ntr; i++) {
-        est_transmission(st, i, out + 1 + 4 * i);
-        s += out[2 + 4 * i];
-    }
-    out[0] = s;
+    for (int i = 0; i < ntr; i++) copy(st->trans[i], 4, out + 1 + 4 * i);
+    out[0] = st->sigma;
     double *o = out + 1 + 4 * ntr;
     for (int i = 0; i < nch; i++) o[i] = st->pos[i], o[nch + i] = st->vel[i];
     for (int i = 0; i < ntr; i++) o[2 * nch + i] = st->residual[i];
@@ -708,14 +717,9 @@ int est_run(est_state *st, long N, const double *Z, const double *TAU, const dou
     for (long k = 0; k < N; k++) {
         int status = est_update(st, Z + k * nch, TAU + k * ntr, TAU_E ? TAU_E + k * ntr : NULL);
         if (status) return status;
-        double t[4 * EST_MAX_TRANSMISSIONS], s = 0.0;
-        for (int i = 0; i < ntr; i++) {
-            est_transmission(st, i, t + 4 * i);
-            s += t[4 * i + 1];
-        }
-        stiffness[k] = s;
+        stiffness[k] = st->sigma;
         if (trans)
-            for (int i = 0; i < 4 * ntr; i++) trans[k * 4 * ntr + i] = t[i];
+            for (int i = 0; i < ntr; i++) copy(st->trans[i], 4, trans + (k * ntr + i) * 4);
         if (states)
             for (int i = 0; i < nch; i++) states[k * 2 * nch + i] = st->pos[i], states[k * 2 * nch + nch + i] = st->vel[i];
         if (residuals)

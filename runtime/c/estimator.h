@@ -194,6 +194,10 @@ typedef struct {
      * regressor of the update and the derivatives of the getters) */
     double pw[EST_MAX_TRANSMISSIONS][2 * EST_MAX_PARAMS];
     double lc[EST_MAX_PARAMS];
+    /* (tau_e, sigma, dsigma, d2sigma) per transmission and their sigma sum at the current estimate: computed
+     * (and checked finite) by est_update, read by the getters */
+    double trans[EST_MAX_TRANSMISSIONS][4];
+    double sigma;
 } est_state;
 
 /* the VSA-II values of Sect. 9.6 (T = 1 ms, K_I = 300, n = 4, m = 3, P0 = 1e6, c = 1e-5, V_a = 10,
