@@ -11,7 +11,7 @@ whose filter, residual, regressor, RLS or stiffness result is not finite, raises
 state exactly as it was (run() reports the failing sample with the rows before it).
 
 The library is compiled on first use into the cache of the generated models (generated._support.build_dir()):
-its name carries the hash of estimator.c, estimator.h, the compiler and the flags, and a .sha256 of the
+its name carries the hash of estimator.c, estimator.h and the flags, and a .sha256 of the
 library is checked before every load. One object per thread (it keeps preallocated buffers).
 """
 
@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from generated._support import BuildError, CompilerNotFound, cached_library, cached_library_path
+from generated._support import BuildError, CompilerNotFound, cached_library_path, load_cached
 
 from .estimation import EstimatorError
 from .stiffness_estimation import EstimatorSettings, check_model
@@ -125,20 +125,15 @@ def library_path() -> Path:
     return cached_library_path("estimator", SOURCE_DIR, SOURCES)
 
 
-_LOADED: dict[Path, ctypes.CDLL] = {}
-
-
 def load_library(rebuild: bool = False) -> ctypes.CDLL:
     """The compiled estimator: from the cache if intact, else (re)built; argtypes set once here."""
     try:
-        lib = library_path()
+        handle = load_cached("estimator", SOURCE_DIR, SOURCES, "C stiffness estimator", rebuild)
     except CompilerNotFound as exc:
         raise BuildError(f"C stiffness estimator: {exc}; set $CC, or use the Python "
                          "runtime.stiffness_estimation.StiffnessEstimator") from None
-    if lib in _LOADED and not rebuild:
-        return _LOADED[lib]
-    cached_library("estimator", SOURCE_DIR, SOURCES, "C stiffness estimator", rebuild)
-    handle = ctypes.CDLL(str(lib))
+    if getattr(handle, "_configured", False):
+        return handle
     for name, (restype, argtypes) in _SIGNATURES.items():
         fn = getattr(handle, name)
         fn.restype, fn.argtypes = restype, argtypes
@@ -148,7 +143,7 @@ def load_library(rebuild: bool = False) -> ctypes.CDLL:
             raise BuildError(f"C stiffness estimator: {what} is {size} in runtime/c_estimator.py but "
                              f"{handle.est_sizeof(i)} in estimator.h: update the struct mirrors (or the EST_MAX_* "
                              "sizes) to match the header")
-    _LOADED[lib] = handle
+    handle._configured = True
     return handle
 
 

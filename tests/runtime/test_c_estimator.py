@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import generated
+from generated import _support as support
 from generated._support import BuildError, _sha256
 from runtime import c_estimator as ce
 from runtime.estimation import (
@@ -415,7 +416,7 @@ def test_bad_building_block_settings_are_refused():
 
 def test_library_cache_and_build_errors(tmp_path, monkeypatch):
     monkeypatch.setenv("COMPLIANT_BUILD_DIR", str(tmp_path))
-    monkeypatch.setattr(ce, "_LOADED", {})
+    monkeypatch.setattr(support, "_LOADED", {})
     lib = ce.library_path()
     assert lib.parent == tmp_path and lib.name.startswith("estimator-") and len(lib.stem) == len("estimator-") + 20
     ce.load_library()
@@ -424,13 +425,15 @@ def test_library_cache_and_build_errors(tmp_path, monkeypatch):
     data = lib.read_bytes()
     lib.unlink()  # a new file, not the one mapped by this process
     lib.write_bytes(data + b"corrupt")  # fails the checksum: rebuilt on the next load
-    monkeypatch.setattr(ce, "_LOADED", {})
+    monkeypatch.setattr(support, "_LOADED", {})
     ce.load_library()
     assert sidecar.read_text().strip() == _sha256(lib)
-    monkeypatch.setattr(ce, "_LOADED", {})
-    monkeypatch.setenv("CC", "false")  # a "compiler" that fails
-    with pytest.raises(BuildError, match="compiling .*estimator.c failed"):
-        ce.load_library()
+    monkeypatch.setattr(support, "_LOADED", {})
+    monkeypatch.setenv("CC", "false")  # an intact library needs no compiler ...
+    ce.load_library()
+    monkeypatch.setattr(support, "_LOADED", {})
+    with pytest.raises(BuildError, match="compiling .*estimator.c failed"):  # ... a rebuild does
+        ce.load_library(rebuild=True)
     monkeypatch.setenv("CC", "no-such-compiler-xyz")
     with pytest.raises(BuildError, match="not found on PATH.*StiffnessEstimator"):
-        ce.load_library()
+        ce.load_library(rebuild=True)

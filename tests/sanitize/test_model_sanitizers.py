@@ -72,7 +72,8 @@ def driver(mod) -> str:
                 exact = -2 if label in ("nan", "inf", "-inf") else 99
                 lines += [f"        {reset} for (int j = 0; j < {size}; ++j) a{i}[j] = {value};",
                           f"        st = {call};", f'        expect("{name} {argname}={label}", st, -1, {k}, {exact});']
-        lines += [f"        {reset} p[0] = NAN;", f"        st = {call};", f'        expect("{name} p nan", st, 0, 0, -2);']
+        lines += [f"        {reset} p[0] = NAN;", f"        st = {call};",
+                  f'        expect("{name} p nan", st, 0, 0, -2);']
         if bounded:
             lines += [f"        {reset} p[{bounded[0]}] = -1.0;", f"        st = {call};",
                       f'        expect("{name} p out of range", st, 0, 0, -3);']
