@@ -36,6 +36,7 @@ ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_OUT = ROOT / "generated"
 SYMBOLIC = Path(__file__).resolve().parent
 SUPPORT_TEMPLATE = SYMBOLIC / "backends" / "templates" / "_support.py"
+CALLPATH_TEMPLATE = SYMBOLIC / "backends" / "templates" / "_callpath.c"
 FIX = "python codegen.py generate"
 
 Progress = Callable[[str], None]
@@ -55,6 +56,7 @@ def generator_files() -> list[Path]:
     files = [SYMBOLIC / "pipeline.py", SYMBOLIC / "models" / "base.py"]
     for sub in ("derive", "backends"):
         files += sorted((SYMBOLIC / sub).rglob("*.py"))
+    files.append(CALLPATH_TEMPLATE)
     return files
 
 
@@ -165,7 +167,7 @@ def emit_model(model: Model, gen_hash: str, progress: Progress = lambda s: None)
 
 
 def package_files(model_names: Iterable[str], gen_hash: str) -> dict[str, str]:
-    """generated/__init__.py and generated/_support.py."""
+    """generated/__init__.py, _support.py and _callpath.c."""
     names = tuple(model_names)
     init = "\n".join([
         banner("as the package index", gen_hash),
@@ -188,7 +190,9 @@ def package_files(model_names: Iterable[str], gen_hash: str) -> dict[str, str]:
         "",
     ])
     support = banner("from symbolic/backends/templates/_support.py", gen_hash) + "\n" + SUPPORT_TEMPLATE.read_text()
-    return {"__init__.py": init, "_support.py": support}
+    callpath = banner("from symbolic/backends/templates/_callpath.c", gen_hash).replace("#", "//") + "\n" + \
+        CALLPATH_TEMPLATE.read_text()
+    return {"__init__.py": init, "_support.py": support, "_callpath.c": callpath}
 
 
 def _write_atomic(path: Path, text: str) -> None:

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 from ..models.base import ModelDefinitionError, Parameter
 
-POSITIVE_UNITS = ("kg", "kg m^2", "N/m")  # masses, inertias, linear springs; also every "N m/rad..." stiffness
-NONNEGATIVE_UNITS = ("m", "N m s/rad")  # lengths and distances, damping
+POSITIVE_UNITS = ("kg", "N/m")  # masses, linear springs; also every "N m/rad..." stiffness
+NONNEGATIVE_UNITS = ("m", "kg m^2", "N m s/rad")  # lengths, inertias (a point mass has none about its COM), damping
 
 
 def bound(unit: str) -> str | None:
@@ -25,6 +25,6 @@ def bounds(model: str, params: tuple[Parameter, ...]) -> dict[str, str]:
         if p.name in out and not (p.value > 0.0 if out[p.name] == ">" else p.value >= 0.0):
             raise ModelDefinitionError(
                 f"model {model!r}: parameter {p.name!r} [{p.unit}] = {p.value!r} must be {out[p.name]} 0 "
-                "(a mass, inertia or stiffness is > 0; a length or damping >= 0); fix its nominal value"
+                "(a mass or stiffness is > 0; a length, inertia or damping >= 0); fix its nominal value"
             )
     return out

@@ -8,6 +8,15 @@ from .lowering import Lowered
 from .params import bounds
 
 
+def sentence(doc: str) -> str:
+    """doc as the first line of a docstring: an ordinary first word capitalized, a symbol ("b(x)", "x'",
+    "u =", "sigma") left as it is."""
+    word = doc.split(" ", 1)[0]
+    symbols = ("sigma", "tau", "theta", "phi", "rho")
+    return doc[0].upper() + doc[1:] if len(word) > 1 and word.isalpha() and word.islower() and word not in symbols \
+        else doc
+
+
 def _parts_method(low: Lowered, model: Model) -> list[str]:
     """Functions with named output parts (gravity_free_state, gravity_cancellation): split the result, keep
     the solver information in a dict, and warm-start Newton from the previous solution."""
@@ -21,7 +30,7 @@ def _parts_method(low: Lowered, model: Model) -> list[str]:
     x0_start = offsets["x0"][0]
     arrays = [name for name, size in s.parts if name not in ("iterations", "step")]
     values = ", ".join(f"out[{offsets[a][0]}:{offsets[a][1]}]" for a in arrays)
-    doc = [f'        """{s.doc[0].upper() + s.doc[1:]}.', ""]
+    doc = [f'        """{sentence(s.doc)}.', ""]
     for a in s.args:
         if a.name != "guess":
             doc.append(f"        {a.name}: ({len(a.symbols)},) {a.doc}")
@@ -41,14 +50,14 @@ def _parts_method(low: Lowered, model: Model) -> list[str]:
         *doc,
         f"        raw = self._{s.name}",
         "        if guess is not None:",
-        f"            out = raw({call}, guess, p=p)",
+        f"            out = raw({call}, guess, p)",
         "        elif (warm := self._warm.get()) is None:",
-        f"            out = raw({call}, self._cold_start(x), p=p)",
+        f"            out = raw({call}, self._cold_start(x), p)",
         "        else:",
         "            try:",
-        f"                out = raw({call}, warm, p=p)",
+        f"                out = raw({call}, warm, p)",
         "            except CheckError:  # the previous solution was a poor start: retry from x",
-        f"                out = raw({call}, self._cold_start(x), p=p)",
+        f"                out = raw({call}, self._cold_start(x), p)",
         f"        self._warm.set(out[{x0_start + links}:{x0_start + npos}])",
         f"        info = {{'iterations': int(out[{offsets['iterations'][0]}]), "
         f"'step': float(out[{offsets['step'][0]}])}}",
@@ -62,17 +71,20 @@ def _method(low: Lowered, model: Model) -> list[str]:
     if s.parts:
         return _parts_method(low, model)
     plain = [a.name for a in s.args if a.name != "tau_ext"]
-    has_ext = any(a.name == "tau_ext" for a in s.args)
-    params = ", ".join(["self", *plain, "p=None"] + (["tau_ext=0.0"] if has_ext else []))
-    call = ", ".join([a.name for a in s.args] + ["p=p"])
+    ext = [a for a in s.args if a.name == "tau_ext"]
+    per_joint = bool(ext) and len(ext[0].symbols) > 1  # arms: a torque per joint, None for none
+    params = ", ".join(["self", *plain, "p=None"] + ([f"tau_ext={'None' if per_joint else '0.0'}"] if ext else []))
+    names = [("_NO_EXT if tau_ext is None else tau_ext" if per_joint else a.name) if a.name == "tau_ext" else a.name
+             for a in s.args]
+    call = ", ".join(names + ["p"])
     shape = "float" if not s.shape else f"ndarray {tuple(s.shape)}"
-    doc = [f'        """{s.doc[0].upper() + s.doc[1:]}.', ""]
+    doc = [f'        """{sentence(s.doc)}.', ""]
     for a in s.args:
         doc.append(f"        {a.name}: ({len(a.symbols)},) {a.doc}")
     doc.append("        p: None for the nominal PARAMS, a dict overriding some, or param_vector(...)")
     doc.append(f"        Returns {s.out_name}: {shape}, {s.out_doc}.")
     for message in s.messages:
-        doc.append(f"        Raises CheckError where the {message}.")
+        doc.append(f"        Raises CheckError where {message if message.startswith('the ') else 'the ' + message}.")
     doc.append('        """')
     return [f"    def {s.name}({params}):", *doc, f"        return self._{s.name}({call})", ""]
 
@@ -141,6 +153,7 @@ def emit_wrapper(model: Model, d: Derivation, lowered: list[Lowered], banner: st
         "}",
         "# Physical ranges, from the units: '>' must be > 0, '>=' must be >= 0 (else the functions refuse p).",
         f"PARAM_BOUNDS = {bounds(model.name, model.params)!r}",
+        f"_NO_EXT = _support.zeros({getattr(model, 'links', 1)})  # tau_ext = 0 on every joint",
         "OP_COUNTS = {" + ", ".join(f"{low.spec.name!r}: {low.ops}" for low in lowered) + "}",
         "FUNCTIONS = {",
         *sigs,

@@ -106,9 +106,9 @@ def test_four_processes_loading_a_cold_cache(tmp_path):
     outs = [p.communicate(timeout=120) for p in procs]
     assert [p.returncode for p in procs] == [0] * 4, outs
     assert len({o for o, _ in outs}) == 1
-    assert len(list(cache.glob("*.so"))) == 1
+    assert len(list(cache.glob("saft_elastic-*.so"))) == 1 and len(list(cache.glob("*.so"))) == 2  # + extension
     assert not [p for p in cache.iterdir() if p.name.startswith(".tmp-")]
-    lib = next(cache.glob("*.so"))
+    lib = next(cache.glob("saft_elastic-*.so"))
     assert _support._intact(lib)
 
 

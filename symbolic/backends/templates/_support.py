@@ -157,7 +157,7 @@ class Parameters:
                 return f"parameter {name!r} [{unit}] = {float(v)} must be finite"
             op = self.bounds.get(name)
             if op and not (v > 0.0 if op == ">" else v >= 0.0):
-                kind = "a mass, inertia or stiffness" if op == ">" else "a length or damping"
+                kind = "a mass or stiffness" if op == ">" else "a length, inertia or damping"
                 return f"parameter {name!r} [{unit}] = {float(v)!r} must be {op} 0 ({kind})"
         return None
 
@@ -167,6 +167,13 @@ class Parameters:
         if p is not None and (why := self.problem(vec)):
             raise ModelInputError(f"model {self.model}: {why}; pass a valid value in p")
         return vec
+
+
+def zeros(n: int) -> np.ndarray:
+    """A read-only vector of n zeros (a default argument nobody can change)."""
+    z = np.zeros(n)
+    z.flags.writeable = False
+    return z
 
 
 class ThreadValue:
@@ -188,6 +195,16 @@ class _Function:
     def __init__(self, owner: "ModelFunctions", sig: Signature) -> None:
         self.owner, self.sig, self.module = owner, sig, owner.module
         self.label = f"{self.module.MODEL}.{sig.name}"
+
+    def split(self, args: tuple, p) -> tuple[tuple, object]:
+        """(arguments, p): p may come as one positional argument after the function's own."""
+        k = len(self.sig.args)
+        if len(args) == k + 1 and p is None:
+            return args[:k], args[k]
+        if len(args) != k:
+            raise ModelInputError(f"{self.label}: takes {k} arguments ({', '.join(a for a, _ in self.sig.args)}) "
+                                  f"and p, got {len(args)}")
+        return args, p
 
     def coerce(self, i: int, a) -> np.ndarray:
         argname, size = self.sig.args[i]
@@ -276,6 +293,10 @@ class _CFunction(_Function):
         self.shapes = tuple((size,) for _, size in sig.args)
         self.scalar = sig.shape == ()
         self._local = threading.local()
+        ext = extension()
+        self.kernel = None if ext is None else ext.Kernel(
+            ctypes.cast(self.fn, ctypes.c_void_p).value, ctypes.cast(self.bfn, ctypes.c_void_p).value,
+            tuple(size for _, size in sig.args), tuple(sig.shape), owner.parameters.nominal, self.slow)
 
     def workspace(self) -> _Workspace:
         try:
@@ -284,7 +305,22 @@ class _CFunction(_Function):
             ws = self._local.ws = _Workspace(self.sig, self.owner.parameters.nominal)
             return ws
 
+    def slow(self, *args, p=None):
+        """The kernel's fallback: convert and check every argument, call, and report a failed status."""
+        args, p = self.split(args, p)
+        canon = [np.ascontiguousarray(self.coerce(i, a)) for i, a in enumerate(args)]
+        pv = np.ascontiguousarray(self.owner.parameters.vector(p), dtype=float)
+        status, out = self.kernel.status(*canon, pv)
+        if status:
+            raise self.failure(status, canon, p, out)
+        return out.item() if self.scalar else out.reshape(self.sig.shape)
+
     def __call__(self, *args, p=None):
+        """The function at args (p may be the last positional argument): through the kernel where the
+        extension is built, else through this thread's ctypes workspace."""
+        if self.kernel is not None:
+            return self.kernel(*args) if p is None else self.kernel(*args, p)
+        args, p = self.split(args, p)
         try:
             ws = self._local.ws
         except AttributeError:
@@ -305,18 +341,27 @@ class _CFunction(_Function):
             raise self.failure(status, [b.copy() for b in ws.bufs], p, ws.out)
         return ws.out.item() if self.scalar else ws.out.reshape(self.sig.shape).copy()
 
-    def batch(self, *arrays, p=None) -> np.ndarray:
+    def batch(self, *arrays, p=None, threads: int | None = None) -> np.ndarray:
         rows = [self.coerce_rows(i, a) for i, a in enumerate(arrays)]
         n = _common_rows(self.label, rows)
         pv = np.ascontiguousarray(self.owner.parameters.vector(p), dtype=float)
-        out = np.empty((n, self.sig.size))
-        status = np.zeros(n, dtype=np.int32)
-        failed = self.bfn(n, *[r.ctypes.data for r in rows], pv.ctypes.data, out.ctypes.data, status.ctypes.data)
+        if self.kernel is not None:
+            out, status, failed = self.kernel.batch(default_threads(n) if threads is None else int(threads), *rows, pv)
+        else:
+            out = np.empty((n, self.sig.size))
+            status = np.zeros(n, dtype=np.int32)
+            failed = self.bfn(n, *[r.ctypes.data for r in rows], pv.ctypes.data, out.ctypes.data,
+                              status.ctypes.data)
         if failed:
             i = int(np.flatnonzero(status)[0])
             err = self.failure(int(status[i]), [r[i] for r in rows], p, out[i])
             raise type(err)(f"{failed} of {n} rows failed; first is row {i}: {err}")
         return out.reshape((n, *self.sig.shape))
+
+
+def default_threads(n: int) -> int:
+    """Threads for a batch of n rows: one per 2048 rows, at most one per core."""
+    return max(1, min(os.cpu_count() or 1, n // 2048))
 
 
 def _common_rows(label: str, rows: list[np.ndarray]) -> int:
@@ -367,13 +412,13 @@ def _write_atomic(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
-def _library_name(stem: str, src_dir: Path, sources: tuple[str, ...]) -> str:
+def _library_name(stem: str, src_dir: Path, sources: tuple[str, ...], flags: tuple[str, ...] = CFLAGS) -> str:
     """The file name hashes the sources and the flags (not the compiler: a valid library stays valid when
     $CC changes, and loading never needs a compiler)."""
     h = hashlib.sha256()
     for f in sources:
         h.update((src_dir / f).read_bytes())
-    h.update(" ".join(CFLAGS).encode())
+    h.update(" ".join(flags).encode())
     return f"{stem}-{h.hexdigest()[:20]}.so"
 
 
@@ -385,10 +430,10 @@ def _intact(lib: Path) -> bool:
         return False
 
 
-def cached_library_path(stem: str, src_dir: Path, sources: tuple[str, ...]) -> Path:
+def cached_library_path(stem: str, src_dir: Path, sources: tuple[str, ...], flags: tuple[str, ...] = CFLAGS) -> Path:
     """Where the library compiled from src_dir/sources lives: the first cache directory holding an intact
     copy, else the first one (where it would be built)."""
-    name = _library_name(stem, src_dir, sources)
+    name = _library_name(stem, src_dir, sources, flags)
     dirs = cache_dirs()
     return next((d / name for d in dirs if _intact(d / name)), dirs[0] / name)
 
@@ -399,7 +444,7 @@ def _open_lock(lib: Path):
     return open(lib.with_name(lib.name + ".lock"), "a")
 
 
-def _compile(lib: Path, lock, src_dir: Path, sources: tuple[str, ...], what: str) -> None:
+def _compile(lib: Path, lock, src_dir: Path, sources: tuple[str, ...], what: str, flags: tuple[str, ...]) -> None:
     """Build lib under an exclusive lock: concurrent processes build once, the others wait and reuse it."""
     import fcntl
 
@@ -407,7 +452,7 @@ def _compile(lib: Path, lock, src_dir: Path, sources: tuple[str, ...], what: str
         fcntl.flock(lock, fcntl.LOCK_EX)
         if _intact(lib):  # built by another process while this one waited
             return
-        cmd = [find_compiler(), *CFLAGS, "-I", str(src_dir), str(src_dir / sources[0]), "-o"]
+        cmd = [find_compiler(), *flags, "-I", str(src_dir), str(src_dir / sources[0]), "-o"]
         with tempfile.TemporaryDirectory(dir=lib.parent, prefix=".tmp-") as tmp:
             out = Path(tmp) / lib.name
             proc = subprocess.run([*cmd, str(out), "-lm"], capture_output=True, text=True)
@@ -419,15 +464,18 @@ def _compile(lib: Path, lock, src_dir: Path, sources: tuple[str, ...], what: str
         _write_atomic(lib.with_name(lib.name + ".sha256"), digest + "\n")
 
 
-def cached_library(stem: str, src_dir: Path, sources: tuple[str, ...], what: str, rebuild: bool = False) -> Path:
-    """The library of sources[0] (compiled with -I src_dir): an intact cached copy (its .sha256 sidecar
-    matches), else built into the first cache directory that can be written. `what` names it in errors."""
-    name = _library_name(stem, src_dir, sources)
+def cached_library(stem: str, src_dir: Path, sources: tuple[str, ...], what: str, rebuild: bool = False,
+                   flags: tuple[str, ...] = CFLAGS) -> Path:
+    """The library of sources[0] (compiled with -I src_dir and flags): an intact cached copy (its .sha256
+    sidecar matches), else built into the first cache directory that can be written. `what` names it in
+    errors."""
+    name = _library_name(stem, src_dir, sources, flags)
     dirs = cache_dirs()
     if not rebuild:
         for d in dirs:
             if _intact(d / name):
                 return d / name
+    find_compiler()  # no compiler: nothing written
     refused = []
     for d in dirs:
         try:
@@ -437,7 +485,7 @@ def cached_library(stem: str, src_dir: Path, sources: tuple[str, ...], what: str
             continue
         if rebuild:
             (d / (name + ".sha256")).unlink(missing_ok=True)
-        _compile(d / name, lock, src_dir, sources, what)
+        _compile(d / name, lock, src_dir, sources, what, flags)
         return d / name
     raise BuildError(f"{what}: no writable cache directory for the compiled library: {', '.join(refused)}; "
                      f"set ${BUILD_DIR_ENV} to a writable directory")
@@ -474,6 +522,47 @@ def library_path(module) -> Path:
     return cached_library_path(module.MODEL, *_model_sources(module))
 
 
+EXTENSION_ENV = "COMPLIANT_NO_EXTENSION"  # set to 1: call C through ctypes only
+_EXTENSION: list = []  # [module or None], resolved once per process
+
+
+def _extension_flags() -> tuple[str, ...]:
+    """Flags of the call-path extension: the interpreter's and numpy's headers; the ABI tag makes the cached
+    file name differ per interpreter and numpy version."""
+    import sysconfig
+
+    abi = f"{sysconfig.get_config_var('EXT_SUFFIX')}+numpy{np.__version__}"
+    return ("-O2", "-fPIC", "-shared", "-pthread", f"-I{sysconfig.get_paths()['include']}", f"-I{np.get_include()}",
+            f'-DCOMPLIANT_ABI="{abi}"')
+
+
+def extension():
+    """The compiled call-path extension (_callpath.c), or None where it cannot be had (no Python or numpy
+    headers, no compiler, $COMPLIANT_NO_EXTENSION set): then calls go through ctypes, with one warning."""
+    if _EXTENSION:
+        return _EXTENSION[0]
+    module = None
+    if os.environ.get(EXTENSION_ENV, "") not in ("", "0"):
+        _EXTENSION.append(None)
+        return None
+    try:
+        import importlib.util
+
+        lib = cached_library("_compliant_callpath", Path(__file__).resolve().parent, ("_callpath.c",),
+                             "the call-path extension", flags=_extension_flags())
+        spec = importlib.util.spec_from_file_location("_compliant_callpath", lib)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+    except (BuildError, CompilerNotFound, ImportError, OSError) as exc:
+        lines = str(exc).strip().splitlines() or [type(exc).__name__]
+        first = " ".join([lines[0], *[ln.strip() for ln in lines if "error" in ln][:1]])
+        warnings.warn(f"the fast call path is not available ({first}); calling C through ctypes "
+                      "(about 5x slower per call, same results)", RuntimeWarning, stacklevel=3)
+        module = None
+    _EXTENSION.append(module)
+    return module
+
+
 def load_library(module, rebuild: bool = False) -> ctypes.CDLL:
     """The model's compiled library: found in the cache if intact, else (re)built, then verified."""
     handle = load_cached(module.MODEL, *_model_sources(module), f"model {module.MODEL}", rebuild)
@@ -502,6 +591,7 @@ class _CasadiFunction(_Function):
         return out, checks
 
     def __call__(self, *args, p=None):
+        args, p = self.split(args, p)
         inputs = [self.coerce(i, a) for i, a in enumerate(args)]
         out, checks = self._evaluate(self.fn, inputs, self.owner.parameters.checked(p))
         if checks is not None:
@@ -512,7 +602,7 @@ class _CasadiFunction(_Function):
             raise self.failure(-1, inputs, p, out)
         return float(out.reshape(-1)[0]) if not self.sig.shape else out.reshape(self.sig.shape).copy()
 
-    def batch(self, *arrays, p=None) -> np.ndarray:
+    def batch(self, *arrays, p=None, threads: int | None = None) -> np.ndarray:  # threads: C only
         rows = [self.coerce_rows(i, a) for i, a in enumerate(arrays)]
         n = _common_rows(self.label, rows)
         pv = self.owner.parameters.checked(p)
@@ -560,8 +650,8 @@ class ModelFunctions:
             built = importlib.import_module(f"{module.__name__}.casadi_functions").build()
             fns = {n: _CasadiFunction(self, s, built[n]) for n, s in module.FUNCTIONS.items()}
         self._functions = fns
-        for n, f in fns.items():
-            setattr(self, "_" + n, f)
+        for n, f in fns.items():  # the public methods call self._<name>: the kernel itself where there is one
+            setattr(self, "_" + n, getattr(f, "kernel", None) or f)
         self._warm = ThreadValue()  # Newton warm start (gravity_free_state, gravity_cancellation), per thread
 
     def rollout(self, x0, ref, gains, step, umax=None, p=None) -> "Rollout":
@@ -578,15 +668,15 @@ class ModelFunctions:
             raise ModelInputError(f"model {self.model}: has no tracking controller (fbl_tracking), so no rollout")
         mod = self.module
         nx, nu = len(mod.STATE), len(mod.INPUT)
-        x0 = self._fbl_tracking.coerce(0, x0).copy()
+        x0 = self._functions["fbl_tracking"].coerce(0, x0).copy()
         ref = np.ascontiguousarray(_real_array(f"{self.model}.rollout", "ref", ref))
         if ref.ndim != 2 or ref.shape[1] != len(mod.REFERENCE):
             raise ModelInputError(
                 f"{self.model}.rollout: ref must have shape (n, {len(mod.REFERENCE)}), columns "
                 f"({', '.join(mod.REFERENCE)}); got {ref.shape}"
             )
-        gains = self._fbl_tracking.coerce(2, gains).copy()
-        step = self._rk4.coerce(2, step).copy()
+        gains = self._functions["fbl_tracking"].coerce(2, gains).copy()
+        step = self._functions["rk4"].coerce(2, step).copy()
         umax = np.zeros(nu) if umax is None else \
             np.ascontiguousarray(np.broadcast_to(_real_array(f"{self.model}.rollout", "umax", umax), (nu,)))
         pv = np.ascontiguousarray(self.parameters.checked(p), dtype=float)
@@ -602,7 +692,7 @@ class ModelFunctions:
         result = Rollout(X, U, sat)
         if status:
             k, stage = int(fail[0]), int(fail[1])
-            func = self._rk4 if stage else self._fbl_tracking
+            func = self._functions["rk4" if stage else "fbl_tracking"]
             args = [X[k], U[k], step, np.zeros(mod.LINKS)] if stage else [X[k], ref[k], gains]
             err = func.failure(status, args, p, None)
             raise RolloutError(f"{self.model}.rollout: period {k} ({'plant' if stage else 'controller'}): {err}",
@@ -618,15 +708,16 @@ class ModelFunctions:
         """The parameter vector (PARAMS order) for p; pass it as p to skip the dict lookup per call."""
         return self.parameters.vector(p).copy() if p is not None else self.parameters.nominal.copy()
 
-    def batch(self, function: str, *arrays, p=None) -> np.ndarray:
-        """Evaluate `function` at N rows at once (one C loop): arrays of shape (N, size); p shared."""
+    def batch(self, function: str, *arrays, p=None, threads: int | None = None) -> np.ndarray:
+        """Evaluate `function` at N rows at once (one C loop, the GIL released): arrays of shape (N, size); p
+        shared; rows split over `threads` threads (default: one per 2048 rows, at most one per core)."""
         try:
             f = self._functions[function]
         except KeyError:
             raise ModelInputError(
                 f"model {self.model}: no function {function!r}; functions: {', '.join(self._functions)}"
             ) from None
-        return f.batch(*arrays, p=p)
+        return f.batch(*arrays, p=p, threads=threads)
 
     def __repr__(self) -> str:
         return f"<{self.model} functions, backend={self.backend!r}: {', '.join(self._functions)}>"
