@@ -7,11 +7,14 @@ Commands:
   check [--full]            exit 1, with what is stale and the command that fixes it
   build [MODEL ...]         compile the generated C into the build cache (done on first use anyway)
   summary [MODEL ...]       per model: functions, op counts, backends, C and casadi call latency
-  clean                     remove compiled libraries and leftovers of interrupted runs
+  clean [--out DIR]         remove compiled libraries and leftovers of interrupted runs
 
 User models: `generate --models-file my_models.py --out my_package` emits the models listed in
 MODELS = [...] of that file (built with symbolic.models.saft / antagonistic / serial) into their own
 package `my_package`, importable as `import my_package.<model>`.
+
+Errors (a model that cannot be derived, a models file that fails, an output directory that is not the
+generator's, a compiler that fails) print one line on stderr and exit 1; --debug shows the traceback.
 """
 
 from __future__ import annotations
@@ -25,21 +28,32 @@ ROOT = Path(__file__).resolve().parent
 sys.path.insert(0, str(ROOT))
 
 
+class ModelsFileError(Exception):
+    """A --models-file that cannot be imported or does not define MODELS."""
+
+
 def _user_models(path: str) -> list:
-    from symbolic.models import Model
+    from symbolic.models import Model, ModelDefinitionError
 
     spec = importlib.util.spec_from_file_location("user_models", path)
     if spec is None or spec.loader is None:
-        raise SystemExit(f"codegen.py: cannot import models file {path!r}")
+        raise ModelsFileError(f"cannot import models file {path!r} (a .py file is expected)")
     module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    items = getattr(module, "MODELS", None)
-    if not items:
-        raise SystemExit(f"codegen.py: {path} must define MODELS = [model, ...] (symbolic.models.Model objects)")
-    models = [m() if callable(m) and not isinstance(m, Model) else m for m in items]
+    try:
+        spec.loader.exec_module(module)
+        items = getattr(module, "MODELS", None)
+        if not items:
+            raise ModelsFileError(f"{path} must define MODELS = [model, ...] (symbolic.models.Model objects)")
+        models = [m() if callable(m) and not isinstance(m, Model) else m for m in items]
+    except ModelsFileError:
+        raise
+    except ModelDefinitionError as exc:  # names the model and the fix already
+        raise ModelsFileError(f"{path}: {exc}") from exc
+    except Exception as exc:  # the user's code: say where, without our traceback
+        raise ModelsFileError(f"{path}: {type(exc).__name__}: {exc}") from exc
     bad = [m for m in models if not isinstance(m, Model)]
     if bad:
-        raise SystemExit(f"codegen.py: {path}: MODELS holds non-models {bad!r}")
+        raise ModelsFileError(f"{path}: MODELS holds non-models {bad!r}")
     return models
 
 
@@ -59,24 +73,17 @@ def cmd_list(args) -> int:
 
 def cmd_generate(args) -> int:
     from symbolic import pipeline
-    from symbolic.backends.lowering import UnsupportedExpression
-    from symbolic.derive.lie import DerivationError
-    from symbolic.models import ModelDefinitionError
 
     if args.models_file:
         if not args.out:
-            raise SystemExit("codegen.py: user models go into their own package: pass --out DIR")
+            raise ModelsFileError("user models go into their own package: pass --out DIR")
         chosen = _user_models(args.models_file)
         if args.model:
             chosen = [m for m in chosen if m.name in args.model]
     else:
         chosen = args.model or None
     out = Path(args.out) if args.out else pipeline.DEFAULT_OUT
-    try:
-        results = pipeline.generate(chosen, out_dir=out, force=args.force)
-    except (DerivationError, ModelDefinitionError, UnsupportedExpression, KeyError) as exc:
-        print(f"codegen.py generate: {exc}", file=sys.stderr)
-        return 1
+    results = pipeline.generate(chosen, out_dir=out, force=args.force)
     done = sum(r.action == "generated" for r in results)
     print(f"{done} generated, {len(results) - done} up to date, in {out}")
     return 0
@@ -119,14 +126,32 @@ def cmd_summary(args) -> int:
 def cmd_clean(args) -> int:
     from symbolic import pipeline
 
-    pipeline.clean()
+    pipeline.clean(Path(args.out) if args.out else pipeline.DEFAULT_OUT)
     return 0
+
+
+def _expected_errors() -> tuple[type[BaseException], ...]:
+    """The documented errors of the pipeline and of the generated package: a message, not a bug."""
+    from symbolic import pipeline
+    from symbolic.backends.lowering import UnsupportedExpression
+    from symbolic.derive.lie import DerivationError
+    from symbolic.models import ModelDefinitionError
+
+    errors = [ModelsFileError, DerivationError, ModelDefinitionError, UnsupportedExpression, pipeline.OutputError,
+              OSError]
+    try:
+        from generated import _support
+    except Exception:  # a missing or broken generated/ is reported by the command itself
+        return tuple(errors)
+    return (*errors, _support.BuildError, _support.CompilerNotFound, _support.EvaluationError,
+            _support.ModelInputError)
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="codegen.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
+    parser.add_argument("--debug", action="store_true", help="show the traceback of an error")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     sub.add_parser("list", help="list built-in models and their status").set_defaults(fn=cmd_list)
     g = sub.add_parser("generate", help="derive and emit models (default: all built-ins)")
@@ -146,9 +171,24 @@ def main(argv: list[str] | None = None) -> int:
     s = sub.add_parser("summary", help="table per model: functions, op counts, backends, call latency")
     s.add_argument("model", nargs="*")
     s.set_defaults(fn=cmd_summary)
-    sub.add_parser("clean", help="remove compiled libraries and temporaries").set_defaults(fn=cmd_clean)
+    k = sub.add_parser("clean", help="remove compiled libraries and temporaries")
+    k.add_argument("--out", help="generated package directory (default: generated/)")
+    k.set_defaults(fn=cmd_clean)
+    for command in sub.choices.values():  # --debug after the command too
+        command.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
-    return args.fn(args)
+    try:
+        return args.fn(args)
+    except KeyboardInterrupt:
+        if args.debug:
+            raise
+        print(f"codegen.py {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:
+        if args.debug or not isinstance(exc, _expected_errors()):
+            raise
+        print(f"codegen.py {args.command}: {exc}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -138,6 +138,8 @@ class Printer:
     functions: dict[type, str] = {}
     power: str = "pow({b}, {e})"
     sqrt: str = "sqrt({b})"
+    # the unit step, 1/2 at 0: d Max(x, y)/dx = Heaviside(x - y) (symbolic.models.base.derivative)
+    heaviside: str = "hvs({x})"
 
     def number(self, value: sp.Number) -> str:
         if isinstance(value, sp.Integer):
@@ -172,6 +174,10 @@ class Printer:
             return self.mul(e)
         if isinstance(e, sp.Pow):
             return self.pow(e)
+        if isinstance(e, sp.Heaviside):
+            if len(e.args) > 1 and e.args[1] != sp.S.Half:
+                raise UnsupportedExpression(f"{e}: only Heaviside(x) with the value 1/2 at 0 has a translation")
+            return self.heaviside.format(x=self.print(e.args[0]))
         fn = self.functions.get(type(e))
         if fn is not None and isinstance(e, (sp.Max, sp.Min)) and len(e.args) > 2:  # binary fmax / fmin, nested
             text = self.print(e.args[0])
@@ -182,7 +188,7 @@ class Printer:
             return f"{fn}({', '.join(self.print(a) for a in e.args)})"
         raise UnsupportedExpression(
             f"expression node {type(e).__name__} ({e}) has no translation for this backend; supported: "
-            f"+, *, powers, {', '.join(sorted(f.__name__ for f in self.functions))}"
+            f"+, *, powers, Heaviside, {', '.join(sorted(f.__name__ for f in self.functions))}"
         )
 
     def factor(self, e: sp.Expr) -> str:
@@ -253,7 +259,9 @@ class CPrinter(Printer):
 C_HELPERS = "\n".join(
     [f"static inline double p{n}(double x) {{ return {'*'.join(['x'] * n)}; }}"
      for n in range(2, CPrinter.MAX_INT_POWER + 1)]
-    + ["static inline double sgn(double x) { return (double)((x > 0.0) - (x < 0.0)); }"]
+    # sign and unit step; both return a NaN argument unchanged, so that it reaches the finiteness check
+    + ["static inline double sgn(double x) { return x > 0.0 ? 1.0 : (x < 0.0 ? -1.0 : x); }",
+       "static inline double hvs(double x) { return x > 0.0 ? 1.0 : (x < 0.0 ? 0.0 : (x == 0.0 ? 0.5 : x)); }"]
 )
 
 
@@ -266,3 +274,4 @@ class CasadiPrinter(Printer):
     }
     power = "({b})**({e})"
     sqrt = "ca.sqrt({b})"
+    heaviside = "ca.heaviside({x})"

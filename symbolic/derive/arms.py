@@ -16,6 +16,7 @@ from dataclasses import dataclass, replace
 import sympy as sp
 
 from ..models.arms import Arm
+from ..models.base import derivative, jacobian
 from .control import explicit_solve
 from .gravity import NEWTON_ITERATIONS
 from .lie import Derivation, DerivationError, singularity_margin
@@ -26,7 +27,7 @@ SOLVE_MESSAGE = "the mass matrix M(q) is not positive definite (numerically): a 
 
 def time_derivative(e: sp.Expr, rates: dict[sp.Symbol, sp.Expr]) -> sp.Expr:
     """d/dt e by the chain rule, rates[s] = ds/dt."""
-    return sp.Add(*[sp.diff(e, s) * r for s, r in rates.items() if r != 0 and e.has(s)])
+    return sp.Add(*[derivative(e, s) * r for s, r in rates.items() if r != 0 and e.has(s)])
 
 
 def _matrix_derivative(M: sp.Matrix, rates) -> sp.Matrix:
@@ -126,12 +127,12 @@ def joint_blocks(d: ArmDerivation, r2=None, ddsigma=None, inputs=None):
     for i in range(arm.links):
         rows = _joint_rows(d, i, r2, ddsigma)
         others = [u for u in flat if u not in inputs[i]]
-        if any(sp.diff(r, u) != 0 for r in rows for u in others):
-            raise ValueError(f"arm {arm.name!r}: joint {i + 1}'s rows depend on other joints' inputs")
-        A = sp.Matrix([[sp.diff(r, u) for u in inputs[i]] for r in rows])
+        if any(derivative(r, u) != 0 for r in rows for u in others):
+            raise DerivationError(f"arm {arm.name!r}: joint {i + 1}'s rows depend on other joints' inputs")
+        A = sp.Matrix([[derivative(r, u) for u in inputs[i]] for r in rows])
         c = sp.Matrix([r.xreplace(zero) for r in rows])
         if A.shape[0] != A.shape[1]:
-            raise ValueError(f"arm {arm.name!r}: joint {i + 1} has {A.shape[0]} outputs for {A.shape[1]} inputs")
+            raise DerivationError(f"arm {arm.name!r}: joint {i + 1} has {A.shape[0]} outputs for {A.shape[1]} inputs")
         blocks.append((A, c))
     return blocks
 
@@ -207,13 +208,13 @@ def arm_functions(arm: Arm) -> tuple[Derivation, list[FunctionSpec]]:
 
     # decoupling matrix and drift in y^[r] = b + A u, rows in output order: q^[4] = M^-1 (r2_0 + Gamma u)
     zero_u = {u: 0 for u in arm.inputs}
-    Gamma = d.r2.jacobian(arm.inputs)
+    Gamma = jacobian(d.r2, arm.inputs)
     Aq = tuple(sp.Symbol(f"Aq_{i}_{j}") for i in range(n) for j in range(m))
     bq = tuple(sp.Symbol(f"bq_{i}") for i in range(n))
     A_solve = Solve(Aq, M, Gamma, SOLVE_MESSAGE)
     b_solve = Solve(bq, M, d.r2.xreplace(zero_u), SOLVE_MESSAGE)
     A_rows = [list(Aq[i * m:(i + 1) * m]) for i in range(n)]
-    A_rows += [[sp.diff(s, u) for u in arm.inputs] for s in d.ddsigma]
+    A_rows += [[derivative(s, u) for u in arm.inputs] for s in d.ddsigma]
     b_rows = list(bq) + [s.xreplace(zero_u) for s in d.ddsigma]
 
     # tracking (6.15) per output: v = y_d^[r] + sum_k k_k (y_d^[k] - y^[k])
@@ -300,11 +301,11 @@ def _gravity_specs(d: ArmDerivation, X: Arg, spec, blocks) -> list[FunctionSpec]
             eqs.append(s.xreplace(to0) - s)  # same stiffness (7.33)
         Fi = sp.Matrix(eqs)
         Ei = Fi.applyfunc(lambda e: time_derivative(e, {**rates0, **rates}))  # velocity level (7.23)
-        Jv = Ei.jacobian(v_joint[i])
+        Jv = jacobian(Ei, v_joint[i])
         sol, mg = explicit_solve(Jv, -Ei.xreplace({s: 0 for s in v_joint[i]}))
         rate_sol += list(sol)
         rate_margins.append(mg)
-        J = Fi.jacobian(w_joint[i])
+        J = jacobian(Fi, w_joint[i])
         delta, jm = explicit_solve(J, Fi)
         newton.append((sp.Matrix(w_joint[i]) - delta, delta))
         jac_margins.append(jm)
@@ -426,9 +427,10 @@ def _observer_specs(arm: Arm, X: Arg, U: Arg, spec) -> list[FunctionSpec]:
     positions = {s for ps in arm.motor_positions for s in ps}
     for i, b in enumerate(beta):
         if b.free_symbols & positions:
-            raise ValueError(f"arm {arm.name!r}: the momentum rate of joint {i + 1} depends on the motor positions "
-                             f"{sorted(s.name for s in b.free_symbols & positions)}: (8.9) needs the link driven "
-                             f"only through the flexibility torques")
+            raise DerivationError(
+                f"arm {arm.name!r}: the momentum rate of joint {i + 1} depends on the motor positions "
+                f"{sorted(s.name for s in b.free_symbols & positions)}: (8.9) needs the link driven "
+                f"only through the flexibility torques")
     rho = [sp.Symbol(f"rho_{i}") for i in range(1, n + 1)]
     K_I, T = sp.symbols("K_I T_s")
     obs = Arg("obs", (*rho, K_I, T), "residual states rho [N m s] per joint, gain K_I [1/s], control period T [s]")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import sympy as sp
 
 from ..models.arms import Arm
-from ..models.base import TAU_EXT, Model
+from ..models.base import TAU_EXT, Model, derivative
 from .arms import arm_functions
 from .control import fbl_law
 from .gravity import gravity_functions
@@ -40,8 +40,8 @@ def model_functions(model: Model, d: Derivation | None = None) -> list[FunctionS
     u_fbl, margin = fbl_law(d, v)
     pos = model.state[:npos]
     sigma = model.stiffness
-    grad = sp.Matrix([[sp.diff(sigma, s) for s in pos]])
-    hess = sp.Matrix([[sp.diff(sigma, a, b) for b in pos] for a in pos])
+    grad = sp.Matrix([[derivative(sigma, s) for s in pos]])
+    hess = sp.Matrix([[derivative(sigma, a, b) for b in pos] for a in pos])
     flex_names = ", ".join(k for k, _ in model.flexibility)
 
     # Tracking (6.15): ref = (q_d, ..., q_d^[4][, sigma_d, dsigma_d, ddsigma_d]), gains k_i on (ref_i - z_i)

@@ -14,14 +14,14 @@ from dataclasses import dataclass, replace
 
 import sympy as sp
 
-from ..models.base import TAU, Model
+from ..models.base import TAU, Model, antiderivative, derivative, jacobian
 from .control import explicit_solve
-from .lie import Derivation, derive
+from .lie import Derivation, DerivationError, derive
 from .spec import Arg, Check, FunctionSpec
 
 
-class GravityDerivationError(ValueError):
-    pass
+class GravityDerivationError(DerivationError):
+    """The gravity-free twin or the cancellation law cannot be derived (ch. 7)."""
 
 
 def gravity_free(model: Model) -> Model:
@@ -75,8 +75,8 @@ def build(model: Model, d: Derivation | None = None) -> GravityFree:
             f"gravity-free state, found {len(position_eqs)} and {len(velocity_eqs)}"
         )
     E = sp.Matrix(velocity_eqs)
-    Jv = E.jacobian(v)
-    if any(sp.diff(Jv[i, j], s) != 0 for i in range(m) for j in range(m) for s in v):
+    Jv = jacobian(E, v)
+    if any(derivative(Jv[i, j], s) != 0 for i in range(m) for j in range(m) for s in v):
         raise GravityDerivationError(f"model {model.name!r}: the velocity-level equations are not linear in the rates")
     c = -E.xreplace({s: 0 for s in v})
     rates, margin = explicit_solve(Jv, c)
@@ -85,7 +85,7 @@ def build(model: Model, d: Derivation | None = None) -> GravityFree:
 
 def newton_step(g: GravityFree) -> tuple[sp.Matrix, sp.Expr, sp.Expr]:
     """w - J^-1 F(w), the step size max |J^-1 F|, and the regularity margin of J."""
-    J = g.F.jacobian(g.w)
+    J = jacobian(g.F, g.w)
     delta, margin = explicit_solve(J, g.F)
     step = sp.Abs(delta[0]) if len(g.w) == 1 else sp.Max(*[sp.Abs(e) for e in delta])
     return sp.Matrix(g.w) - delta, step, margin
@@ -196,11 +196,10 @@ def _pd_regulator(g: GravityFree, X: Arg, x0: sp.Matrix, law_check: Check) -> li
     q, theta0, dq, dtheta0 = x0
     tau0 = K_P * (q_d - theta0) - K_D * dtheta0
     tau, _ = cancellation_law(g, x0, sp.Matrix([tau0]))
-    s = sp.Dummy("s")
-    U_g = sp.integrate(model.gravity.subs(model.state[0], s), (s, 0, model.state[0]))
+    U_g = antiderivative(model.gravity, model.state[0])
     specs = [FunctionSpec("pd_regulator", "PD regulator with exact gravity cancellation (7.65-7.67)", (X, PD),
                           "tau", tau, (1,), "motor torque [N m]", (law_check,))]
-    if model.potential is not None and not U_g.has(sp.Integral):
+    if model.potential is not None and U_g is not None:
         twin_energy = (model.kinetic + model.potential - U_g).xreplace(dict(zip(model.state, x0)))
         V = twin_energy + K_P * (q_d - theta0) ** 2 / 2
         specs.append(FunctionSpec("lyapunov", "Lyapunov function of the PD regulator (Sect. 7.7)", (X, PD), "V",

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 import sympy as sp
 
-from ..models.base import Model, sample_states
+from ..models.base import Model, derivative, sample_states
 
 #: A(x) counts as singular where |det A| <= SINGULAR_RTOL * sum of |products| in the determinant.
 SINGULAR_RTOL = 1e-10
@@ -33,7 +33,7 @@ class Derivation:
 
 def lie_derivative(h: sp.Expr, vec: sp.Matrix, x: tuple[sp.Symbol, ...]) -> sp.Expr:
     """L_vec h = dh/dx . vec."""
-    return sp.Add(*[sp.diff(h, xi) * vi for xi, vi in zip(x, vec) if vi != 0])
+    return sp.Add(*[derivative(h, xi) * vi for xi, vi in zip(x, vec) if vi != 0])
 
 
 def _numeric_points(model: Model, n: int = 3) -> list[dict[sp.Symbol, sp.Float]]:

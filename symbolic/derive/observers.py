@@ -12,12 +12,13 @@ from __future__ import annotations
 
 import sympy as sp
 
-from ..models.base import Model
+from ..models.base import Model, derivative
+from .lie import DerivationError
 from .spec import Arg, FunctionSpec
 
 
-class ObserverDerivationError(ValueError):
-    pass
+class ObserverDerivationError(DerivationError):
+    """The momentum observer of the model cannot be derived (ch. 8-9)."""
 
 
 def momentum(model: Model) -> tuple[sp.Expr, sp.Expr]:
@@ -25,12 +26,12 @@ def momentum(model: Model) -> tuple[sp.Expr, sp.Expr]:
     n = len(model.state)
     vel = dict(zip(model.state[: n // 2], model.state[n // 2:]))
     coupled = [model.state[0]] + [s for s in model.state[1: n // 2] if s.name in model.deflections.values()]
-    p = sp.Add(*[sp.diff(model.kinetic, vel[s]) for s in coupled])
+    p = sp.Add(*[derivative(model.kinetic, vel[s]) for s in coupled])
     rate = model.f + model.G * sp.Matrix(model.inputs)
     # distribute the inertia one level (B (tau + tau_e - D dtheta) / B -> tau + tau_e - D dtheta) so that the
     # flexibility torques of link and motors cancel term by term, structurally
-    beta = sp.Add(*[sp.expand(sp.diff(p, s) * rate[i], deep=False)
-                    for i, s in enumerate(model.state) if sp.diff(p, s) != 0])
+    beta = sp.Add(*[sp.expand(derivative(p, s) * rate[i], deep=False)
+                    for i, s in enumerate(model.state) if derivative(p, s) != 0])
     positions = set(model.state[1: n // 2])
     if beta.free_symbols & positions:
         raise ObserverDerivationError(

@@ -23,15 +23,21 @@ BUILTIN: dict[str, Callable[[], Model]] = {
 }
 
 
+class UnknownModel(ModelDefinitionError, KeyError):
+    """A model name that is not in the catalog (or not in a generated package)."""
+
+    __str__ = Exception.__str__  # the message, not KeyError's repr of it
+
+
 def get(name: str) -> Model:
     try:
         return BUILTIN[name]()
     except KeyError:
-        raise KeyError(f"unknown model {name!r}; built-in models: {', '.join(BUILTIN)}") from None
+        raise UnknownModel(f"unknown model {name!r}; built-in models: {', '.join(BUILTIN)}") from None
 
 
 __all__ = [
     "Arm", "BUILTIN", "PHI", "arm", "arm2_elastic", "arm2_vsa2", "arm3_elastic", "elastic_arm",
-    "TAU", "TAU_EXT", "THETA_C", "Model", "ModelDefinitionError", "Parameter",
+    "TAU", "TAU_EXT", "THETA_C", "Model", "ModelDefinitionError", "Parameter", "UnknownModel",
     "antagonistic", "awas", "avsa_cubic", "get", "saft", "saft_cubic", "saft_elastic", "serial", "vsa2",
 ]

@@ -13,6 +13,7 @@ from .base import (
     Model,
     Parameter,
     check_free_symbols,
+    derivative,
     gravity_torque,
     make_params,
     require_params,
@@ -66,7 +67,7 @@ def antagonistic(
     f = sp.Matrix([dq, dt1, dt2, (-D_q * dq - te[0] - te[1] - g) / M, (te[0] - D1 * dt1) / B1, (te[1] - D2 * dt2) / B2])
     G = sp.zeros(6, 2)
     G[4, 0], G[5, 1] = 1 / B1, 1 / B2
-    sigma = sum(sp.diff(law[0], PHI).subs(PHI, ph) for law, ph in zip(laws, phis))
+    sigma = sum(derivative(law[0], PHI).subs(PHI, ph) for law, ph in zip(laws, phis))
     U = None
     if all(law[1] is not None for law in laws) and Ug is not None:
         U = laws[0][1].subs(PHI, phis[0]) + laws[1][1].subs(PHI, phis[1]) + Ug

@@ -22,7 +22,7 @@ from typing import Mapping, Sequence
 
 import sympy as sp
 
-from .base import Model, ModelDefinitionError, Parameter
+from .base import Model, ModelDefinitionError, Parameter, derivative
 
 LINK_FIELDS = {
     "m": ("kg", "link mass"),
@@ -149,7 +149,7 @@ def kinematic_terms(n: int, q, m, l_, d, inertia, g0) -> tuple[sp.Matrix, sp.Mat
 def christoffel(M: sp.Matrix, q, dq) -> sp.Matrix:
     """C[i, j] = sum_k 1/2 (dM_ij/dq_k + dM_ik/dq_j - dM_jk/dq_i) dq_k: dM/dt - 2C is skew-symmetric."""
     n = M.shape[0]
-    dM = [M.diff(qk) for qk in q]
+    dM = [derivative(M, qk) for qk in q]
     C = sp.zeros(n, n)
     for i in range(n):
         for j in range(n):
@@ -269,7 +269,7 @@ def arm(
     flat_vel = tuple(s for v in vel for s in v)
     state = (*q, *flat_pos, *dq, *flat_vel)
     inputs = tuple(s for u in ins for s in u)
-    G = sp.Matrix([[sp.diff(a, u) for u in inputs] for a in accel])
+    G = sp.Matrix([[derivative(a, u) for u in inputs] for a in accel])
     drift_motor = sp.Matrix(accel).xreplace({u: 0 for u in inputs})
     f = sp.Matrix([*dq, *flat_vel, *ddq, *drift_motor])
     G_full = sp.zeros(len(state), len(inputs))

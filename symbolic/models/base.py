@@ -7,6 +7,8 @@ potential energy; everything downstream (symbolic.derive, the backends) only see
 
 from __future__ import annotations
 
+import keyword
+import re
 from dataclasses import dataclass, field
 from typing import Mapping
 
@@ -24,6 +26,29 @@ TAGS = {"T": "thesis value", "D": "derived", "A": "assumed", "U": "user"}
 
 class ModelDefinitionError(ValueError):
     """A model description that cannot be turned into a valid model."""
+
+
+#: Names the generated package defines itself (symbolic.pipeline.package_files: its index binds MODELS and
+#: load; _support.py and the _build cache sit beside the model directories).
+PACKAGE_NAMES = frozenset({"MODELS", "load"})
+
+
+def check_model_name(name) -> None:
+    """A model name becomes a directory, a Python module (`import pkg.<name>`) and a C prefix: it must be an
+    ASCII identifier, not a Python keyword, not private, and not a name the generated package defines."""
+    rule = None
+    if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", name):
+        ascii_only = isinstance(name, str) and name.isidentifier()
+        rule = ("must be ASCII: letters, digits and underscores, for the C backend" if ascii_only else
+                "is not an identifier: use letters, digits and underscores, not starting with a digit")
+    elif keyword.iskeyword(name) or keyword.issoftkeyword(name):
+        rule = "is a Python keyword: the package could not import it"
+    elif name.startswith("_"):
+        rule = "starts with an underscore: names of that form are the generated package's own (_support, _build)"
+    elif name in PACKAGE_NAMES:
+        rule = f"would shadow the generated package's own {name!r} ({', '.join(sorted(PACKAGE_NAMES))})"
+    if rule:
+        raise ModelDefinitionError(f"model {name!r}: the name {rule}; e.g. 'my_saft'")
 
 
 @dataclass(frozen=True)
@@ -73,6 +98,9 @@ class Model:
     # SAFT only: phi = tau_e^-1(TAU) in closed form, for the gravity-free state (7.11, 7.21-7.22)
     inverse_deflection: sp.Expr | None = None
 
+    def __post_init__(self) -> None:
+        check_model_name(self.name)
+
     @property
     def param_symbols(self) -> tuple[sp.Symbol, ...]:
         return tuple(sp.Symbol(p.name) for p in self.params)
@@ -90,7 +118,9 @@ class Model:
 
 
 def make_params(model: str, params: Mapping[str, Parameter | float] | tuple | list) -> tuple[Parameter, ...]:
-    """Accept a sequence of Parameter or a mapping name -> Parameter | float (floats become user params)."""
+    """Accept a sequence of Parameter or a mapping name -> Parameter | float (floats become user params).
+    Every builder calls this first, so the model name is checked before anything else."""
+    check_model_name(model)
     if isinstance(params, Mapping):
         items = [
             v if isinstance(v, Parameter) else Parameter(k, float(v), tag="U") for k, v in params.items()
@@ -129,6 +159,39 @@ def check_free_symbols(model: str, what: str, expr: sp.Expr, allowed: set[sp.Sym
         )
 
 
+#: Functions that are differentiable only almost everywhere (README: allowed in user expressions).
+NONSMOOTH = (sp.Abs, sp.sign, sp.Max, sp.Min, sp.Heaviside)
+
+
+def derivative(expr, *wrt: sp.Symbol):
+    """d expr / d wrt (repeated symbols: higher derivatives) for real expressions of real variables.
+
+    The model symbols carry no assumptions, so sympy differentiates Abs and sign as complex functions
+    (re, im, unevaluated Derivatives). Where they occur, the variables are made real for the
+    differentiation: d|x|/dx = sign(x), d Max(x, y)/dx = Heaviside(x - y), and the DiracDelta of
+    d sign(x)/dx and d Heaviside(x)/dx is dropped (zero almost everywhere).
+    """
+    if not expr.has(*NONSMOOTH):
+        return sp.diff(expr, *wrt)
+    real = {s: sp.Dummy(s.name, real=True) for s in expr.free_symbols | set(wrt)}
+    d = sp.diff(expr.xreplace(real), *(real[w] for w in wrt))
+    d = d.replace(lambda e: isinstance(e, sp.DiracDelta), lambda e: sp.S.Zero)
+    return d.xreplace({v: k for k, v in real.items()})
+
+
+def jacobian(rows, wrt) -> sp.Matrix:
+    """Matrix of derivative(row_i, wrt_j)."""
+    return sp.Matrix([[derivative(e, s) for s in wrt] for e in rows])
+
+
+def antiderivative(expr: sp.Expr, var: sp.Symbol) -> sp.Expr | None:
+    """int_0^var expr in closed form, or None where sympy leaves an Integral or needs a Piecewise (as for
+    Max and Min), which the backends cannot print."""
+    s = sp.Dummy("s")
+    U = sp.integrate(expr.subs(var, s), (s, 0, var))
+    return None if U.has(sp.Integral, sp.Piecewise) else U
+
+
 def transmission_from(
     model: str, *, tau_e: sp.Expr | None, potential: sp.Expr | None, variables: tuple[sp.Symbol, ...]
 ) -> tuple[sp.Expr, sp.Expr | None]:
@@ -145,20 +208,16 @@ def transmission_from(
     phi = variables[-1]
     if potential is not None:
         potential = sp.sympify(potential)
-        return sp.diff(potential, phi), potential
+        return derivative(potential, phi), potential
     tau_e = sp.sympify(tau_e)
-    s = sp.Dummy("s")
-    U = sp.integrate(tau_e.subs(phi, s), (s, 0, phi))
-    return tau_e, (None if U.has(sp.Integral) else U)
+    return tau_e, antiderivative(tau_e, phi)
 
 
 def gravity_torque(gravity: sp.Expr | None, q: sp.Symbol) -> tuple[sp.Expr, sp.Expr]:
     """g(q) and its potential U_g = int_0^q g. Default: g(q) = m g0 d sin q, q = 0 hanging down."""
     m, g0, d = sp.symbols("m g0 d")
     g = m * g0 * d * sp.sin(q) if gravity is None else sp.sympify(gravity)
-    s = sp.Dummy("s")
-    Ug = sp.integrate(g.subs(q, s), (s, 0, q))
-    return g, (None if Ug.has(sp.Integral) else Ug)
+    return g, antiderivative(g, q)
 
 
 LINK_PARAMS = ("M", "D_q")

@@ -15,6 +15,7 @@ from .base import (
     ModelDefinitionError,
     Parameter,
     check_free_symbols,
+    derivative,
     gravity_torque,
     make_params,
     require_params,
@@ -56,7 +57,7 @@ def serial(
     if psi_e is not None:
         psi_phi = sp.sympify(psi_e)
     elif U_phi is not None:
-        psi_phi = sp.diff(U_phi, THETA_C)
+        psi_phi = derivative(U_phi, THETA_C)
     else:
         raise ModelDefinitionError(
             f"model {name!r}: sympy cannot integrate tau_e over phi to find the coupled torque psi_e = "
@@ -82,8 +83,8 @@ def serial(
         f=f,
         G=G,
         e_ext=sp.Matrix([0, 0, 0, 1 / M, 0, 0]),
-        outputs=(("q", q), ("sigma", sp.diff(tau_phi, PHI).subs(sub))),
-        stiffness=sp.diff(tau_phi, PHI).subs(sub),
+        outputs=(("q", q), ("sigma", derivative(tau_phi, PHI).subs(sub))),
+        stiffness=derivative(tau_phi, PHI).subs(sub),
         flexibility=(("tau_e", te), ("psi_e", pe)),
         kinetic=(M * dq**2 + B * dth**2 + B_c * dtc**2) / 2,
         potential=U,

@@ -100,7 +100,7 @@ def test_interrupted_generate_leaves_the_old_directory(tmp_path, monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         pipeline.generate(["awas"], out_dir=out, force=True, progress=lambda s: None)
     assert {p.name: p.read_bytes() for p in (out / "awas").iterdir()} == before
-    assert not [p for p in out.iterdir() if p.name.startswith(".")]
+    assert not [p for p in out.iterdir() if p.name.startswith(".") and p.name != pipeline.LOCK]
 
 
 def test_interruption_between_renames_is_recovered(tmp_path):
@@ -112,7 +112,7 @@ def test_interruption_between_renames_is_recovered(tmp_path):
     results = pipeline.generate(out_dir=out, progress=lambda s: None)
     assert all(r.action == "fresh" for r in results)
     assert (out / "awas" / "awas.c").exists()
-    assert not [p for p in out.iterdir() if p.name.startswith(".")]
+    assert not [p for p in out.iterdir() if p.name.startswith(".") and p.name != pipeline.LOCK]
 
 
 def test_list_and_help():
