@@ -149,7 +149,27 @@ def require_params(model: str, params: tuple[Parameter, ...], names: tuple[str, 
         )
 
 
+#: The functions a model expression may use: those both backends print (symbolic.backends.lowering),
+#: Heaviside included (it appears in the derivatives of Max and Min).
+FUNCTIONS = (sp.sin, sp.cos, sp.tan, sp.asin, sp.acos, sp.atan, sp.atan2, sp.exp, sp.log, sp.sinh, sp.cosh,
+             sp.tanh, sp.Abs, sp.Max, sp.Min, sp.sign, sp.Heaviside)
+
+
+def check_functions(model: str, what: str, expr: sp.Expr) -> None:
+    """Refuse, up front, a function the backends cannot translate (or sympy cannot differentiate)."""
+    bad = sorted({type(f).__name__ for f in expr.atoms(sp.Function) if not isinstance(f, FUNCTIONS)}
+                 | {type(e).__name__ for e in expr.atoms(sp.Derivative, sp.Integral)})
+    if bad:
+        raise ModelDefinitionError(
+            f"model {model!r}: {what} uses {', '.join(bad)}, which the generated code cannot evaluate; use +, *, "
+            f"powers and {', '.join(f.__name__ for f in FUNCTIONS)}. Write asinh(x) as log(x + sqrt(x**2 + 1)) "
+            f"(acosh, atanh likewise with log) and a Piecewise with Max, Min, Abs or sign"
+        )
+
+
 def check_free_symbols(model: str, what: str, expr: sp.Expr, allowed: set[sp.Symbol]) -> None:
+    """The symbols of a user expression are parameters or allowed variables, its functions printable."""
+    check_functions(model, what, expr)
     unknown = sorted((s.name for s in expr.free_symbols if s not in allowed))
     if unknown:
         raise ModelDefinitionError(

@@ -136,3 +136,21 @@ def test_nonsmooth_model_generates_and_both_backends_match_sympy(name, tmp_path,
     finally:
         for key in [k for k in sys.modules if k == pkg or k.startswith(pkg + ".")]:
             del sys.modules[key]
+
+
+def test_the_allowed_functions_are_those_both_printers_translate():
+    from symbolic.backends.lowering import CasadiPrinter, CPrinter
+    from symbolic.models.base import FUNCTIONS
+
+    for printer in (CPrinter, CasadiPrinter):
+        assert set(printer.functions) | {sp.Heaviside} == set(FUNCTIONS), printer.__name__
+
+
+@pytest.mark.parametrize("law, node", [
+    (K * sp.asinh(PHI), "asinh"), (K * sp.floor(PHI), "floor"), (sp.Function("f")(PHI), "f"),
+    (sp.Piecewise((K * PHI, PHI > 0), (2 * K * PHI, True)), "Piecewise"),
+])
+def test_unprintable_functions_are_refused_at_construction(law, node):
+    """Before the derivation, which would otherwise fail inside sympy (`Can't calculate derivative wrt`)."""
+    with pytest.raises(ModelDefinitionError, match=rf"model 'tiny': the flexibility torque uses {node}\b.*log"):
+        tiny(tau_e=law)
