@@ -225,7 +225,7 @@ def _write_atomic(path: Path, text: str) -> None:
 
 
 def _replace_dir(out_dir: Path, name: str, files: dict[str, str]) -> None:
-    # temporaries carry the owner's pid: recovery leaves those of a live run alone
+    # the temporaries name their owner's pid, for whoever looks
     tmp = Path(tempfile.mkdtemp(dir=out_dir, prefix=f".tmp-{os.getpid()}-{name}-"))
     os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700
     old = out_dir / f".old-{name}-{os.getpid()}"
@@ -242,33 +242,17 @@ def _replace_dir(out_dir: Path, name: str, files: dict[str, str]) -> None:
         shutil.rmtree(old, ignore_errors=True)
 
 
-def _live_owner(pid: str) -> bool:
-    """Whether another process with this pid runs (a temporary it owns is in use)."""
-    if not pid.isdigit() or int(pid) == os.getpid():
-        return False
-    try:
-        os.kill(int(pid), 0)
-    except ProcessLookupError:
-        return False
-    except OSError:  # exists, owned by someone else
-        return True
-    return True
-
-
 def _recover(out_dir: Path) -> None:
-    """Undo what interrupted runs left: restore a model dir renamed away, drop temporaries. Runs under the
-    lock, and leaves the temporaries of any live process alone (.tmp-<pid>-..., .old-<name>-<pid>)."""
+    """Undo what interrupted runs left: restore a model dir renamed away, drop temporaries. Only ever called
+    under the lock (generate, clean): every other run that writes here is then finished."""
     for old in sorted(out_dir.glob(".old-*")):
-        name, pid = old.name[len(".old-"):].rsplit("-", 1)
-        if _live_owner(pid):
-            continue
-        if not (out_dir / name).exists():
+        name = old.name[len(".old-"):].rpartition("-")[0]  # .old-<name>-<pid>
+        if name and not (out_dir / name).exists():
             os.replace(old, out_dir / name)
         else:
             shutil.rmtree(old, ignore_errors=True)
     for tmp in out_dir.glob(".tmp-*"):
-        if not _live_owner(tmp.name.split("-")[1]):
-            shutil.rmtree(tmp, ignore_errors=True) if tmp.is_dir() else tmp.unlink()
+        shutil.rmtree(tmp, ignore_errors=True) if tmp.is_dir() else tmp.unlink()
 
 
 def _lock_timeout() -> float:
@@ -375,15 +359,17 @@ def _resolve(models: Iterable[str | Model] | None) -> list[Model]:
     if models is None:
         return [factory() for factory in catalog.BUILTIN.values()]
     chosen = [m if isinstance(m, Model) else catalog.get(m) for m in models]
-    seen = set()
+    seen: dict[str, str] = {}
     for m in chosen:
         check_model_name(m.name)  # again: a name set after construction
-        if m.name in seen:
+        twin = seen.get(m.name.casefold())
+        if twin is not None:
+            same = "is given twice" if twin == m.name else f"and {twin!r} differ only in case"
             raise ModelDefinitionError(
-                f"model {m.name!r} is given twice: the second would overwrite the first in the same directory; "
-                f"give each model its own name"
+                f"model {m.name!r} {same}: the second would overwrite the first in the same directory (on a "
+                f"case-insensitive file system too); give each model its own name"
             )
-        seen.add(m.name)
+        seen[m.name.casefold()] = m.name
     return chosen
 
 

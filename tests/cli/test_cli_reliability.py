@@ -26,18 +26,20 @@ P = {"M": 8.333e-3, "B": 0.05, "D_q": 1e-4, "D_theta": 1e-3, "K": 0.1, "m": 0.1,
 MODELS = [saft("tiny", params=P, potential=K * PHI**2 / 2)]
 '''
 
-# Run codegen.main in a child whose os.replace sleeps before the first rename of the live model directory:
-# the run then sits inside its directory swap (new files written in its temp dir) long enough for a second
-# run to start. It touches argv[1] when it gets there.
+# Run codegen.main in a child whose os.replace stops before the first rename of the live model directory:
+# the run then sits inside its directory swap (new files written in its temp dir). It touches argv[1] when
+# it gets there and goes on once argv[2] exists (or after 60 s).
 SLOW_SWAP = textwrap.dedent('''
     import os, sys, time
-    sys.path.insert(0, sys.argv[2])
-    marker, args = sys.argv[1], sys.argv[3:]
+    sys.path.insert(0, sys.argv[3])
+    marker, release, args = sys.argv[1], sys.argv[2], sys.argv[4:]
     real = os.replace
     def slow_replace(src, dst, *a, **k):
         if os.path.basename(str(src)) == "tiny" and not os.path.exists(marker):
             open(marker, "w").close()
-            time.sleep(2.0)
+            deadline = time.monotonic() + 60
+            while not os.path.exists(release) and time.monotonic() < deadline:
+                time.sleep(0.02)
         return real(src, dst, *a, **k)
     os.replace = slow_replace
     import codegen
@@ -91,18 +93,28 @@ def assert_one_line_error(proc, *fragments, compiler_output=False):
 
 
 def overlapped(tmp_path, first: list[str], second: list[str]):
-    """Start `first` (slowed inside its directory swap), then `second` while the first is in the swap."""
-    marker = tmp_path / "in_swap"
-    a = subprocess.Popen([sys.executable, "-c", SLOW_SWAP, str(marker), str(ROOT), *first], cwd=ROOT,
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    """Start `first` and stop it inside its directory swap; start `second`, and let the first go on once the
+    second waits for it (says "waiting") or has finished. Returns (first's rc, first's output, second's
+    (rc, stdout, stderr))."""
+    marker, release = tmp_path / "in_swap", tmp_path / "release"
+    a = subprocess.Popen([sys.executable, "-c", SLOW_SWAP, str(marker), str(release), str(ROOT), *first],
+                         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     deadline = time.monotonic() + 60
     while not marker.exists():
         assert a.poll() is None, a.communicate()
         assert time.monotonic() < deadline, "the first run never reached its directory swap"
         time.sleep(0.02)
-    b = run(*second)
-    a_out, a_err = a.communicate(timeout=120)
-    return a.returncode, a_out + a_err, b
+    b_out, b_err = tmp_path / "second.out", tmp_path / "second.err"
+    with open(b_out, "w") as fo, open(b_err, "w") as fe:
+        b = subprocess.Popen([sys.executable, *second], cwd=ROOT, stdout=fo, stderr=fe, text=True,
+                             env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        deadline = time.monotonic() + 60
+        while b.poll() is None and "waiting" not in b_out.read_text() and time.monotonic() < deadline:
+            time.sleep(0.02)
+        release.touch()
+        a_text = a.communicate(timeout=120)[0]
+        b.wait(timeout=120)
+    return a.returncode, a_text, (b.returncode, b_out.read_text(), b_err.read_text())
 
 
 def test_two_generates_into_one_directory_keep_the_model(tiny, tmp_path):
@@ -111,25 +123,22 @@ def test_two_generates_into_one_directory_keep_the_model(tiny, tmp_path):
     rc, a_text, b = overlapped(tmp_path, gen_args(models, out, "--force"),
                                [str(ROOT / "codegen.py"), *gen_args(models, out, "--force")])
     assert rc == 0, a_text
-    assert b.returncode == 0, b.stdout + b.stderr
-    assert "waiting" in b.stdout + b.stderr
+    assert b[0] == 0, b
+    assert "waiting" in b[1]
     assert_loads(out)
     assert not [p.name for p in out.iterdir() if p.name.startswith((".tmp-", ".old-"))]
     assert codegen("check", "--models-file", str(models), "--out", str(out)).returncode == 0
 
 
-def test_clean_during_generate_keeps_the_model(tiny, tmp_path):
+def test_clean_during_generate_keeps_the_model(tiny, tmp_path, monkeypatch):
     models, out = tiny
+    monkeypatch.setenv("COMPLIANT_BUILD_DIR", str(tmp_path / "build"))  # the children's clean removes this one
     assert codegen(*gen_args(models, out)).returncode == 0
-    env_build = {"COMPLIANT_BUILD_DIR": str(tmp_path / "build")}
-    os.environ.update(env_build)  # the children inherit it: clean must not touch the repository's cache
-    try:
-        rc, a_text, b = overlapped(tmp_path, gen_args(models, out, "--force"),
-                                   [str(ROOT / "codegen.py"), "clean", "--out", str(out)])
-    finally:
-        os.environ.pop("COMPLIANT_BUILD_DIR")
+    rc, a_text, b = overlapped(tmp_path, gen_args(models, out, "--force"),
+                               [str(ROOT / "codegen.py"), "clean", "--out", str(out)])
     assert rc == 0, a_text
-    assert b.returncode == 0, b.stdout + b.stderr
+    assert b[0] == 0, b
+    assert "waiting" in b[1]
     assert_loads(out)
     assert codegen("check", "--models-file", str(models), "--out", str(out)).returncode == 0
 

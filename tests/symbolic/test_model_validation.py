@@ -77,6 +77,9 @@ def test_duplicate_names_are_refused_before_writing(tmp_path):
     with pytest.raises(ModelDefinitionError, match="'twin'.*twice"):
         pipeline.generate([a, b], out_dir=out, **QUIET)
     assert not out.exists()
+    with pytest.raises(ModelDefinitionError, match="'Twin' and 'twin' differ only in case"):
+        pipeline.generate([a, tiny("Twin")], out_dir=out, **QUIET)
+    assert not out.exists()
     pipeline.generate([a], out_dir=out, **QUIET)
     before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
     with pytest.raises(ModelDefinitionError, match="twice"):
