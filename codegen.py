@@ -79,6 +79,10 @@ def cmd_generate(args) -> int:
             raise ModelsFileError("user models go into their own package: pass --out DIR")
         chosen = _user_models(args.models_file)
         if args.model:
+            unknown = sorted(set(args.model) - {m.name for m in chosen})
+            if unknown:
+                raise ModelsFileError(f"{args.models_file} defines no model {unknown[0]!r}; its models: "
+                                      f"{', '.join(m.name for m in chosen)}")
             chosen = [m for m in chosen if m.name in args.model]
     else:
         chosen = args.model or None

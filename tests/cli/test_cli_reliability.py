@@ -216,6 +216,9 @@ def test_written_files_honour_the_umask(tiny, umask):
 def test_cli_errors_are_one_line(tiny, tmp_path):
     models, out = tiny
     assert_one_line_error(codegen("build", "nosuch"), "nosuch")
+    assert_one_line_error(codegen("summary", "nosuch"), "nosuch")
+    assert_one_line_error(codegen(*gen_args(models, out, "nosuch")), "no model 'nosuch'", "tiny")
+    assert not out.exists()
     broken = tmp_path / "broken.py"
     broken.write_text("MODELS = [\n")
     assert_one_line_error(codegen(*gen_args(broken, out)), str(broken), "SyntaxError")
