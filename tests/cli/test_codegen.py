@@ -35,7 +35,7 @@ def test_regeneration_is_byte_identical_across_hash_seeds(tmp_path):
         out = tmp_path / f"gen{seed}"
         proc = codegen("generate", "--out", str(out), env={"PYTHONHASHSEED": seed})
         assert proc.returncode == 0, proc.stderr
-        cmp = filecmp.dircmp(ROOT / "generated", out, ignore=["__pycache__", "_build"])
+        cmp = filecmp.dircmp(ROOT / "generated", out, ignore=["__pycache__", "_build", pipeline.LOCK])
         for name in MODELS:
             sub = cmp.subdirs[name]
             assert not sub.diff_files and not sub.left_only and not sub.right_only, (seed, name, sub.diff_files)
