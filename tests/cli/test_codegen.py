@@ -35,7 +35,7 @@ def test_regeneration_is_byte_identical_across_hash_seeds(tmp_path):
         out = tmp_path / f"gen{seed}"
         proc = codegen("generate", "--out", str(out), env={"PYTHONHASHSEED": seed})
         assert proc.returncode == 0, proc.stderr
-        cmp = filecmp.dircmp(ROOT / "generated", out, ignore=["__pycache__", "_build"])
+        cmp = filecmp.dircmp(ROOT / "generated", out, ignore=["__pycache__", "_build", pipeline.LOCK])
         for name in MODELS:
             sub = cmp.subdirs[name]
             assert not sub.diff_files and not sub.left_only and not sub.right_only, (seed, name, sub.diff_files)
@@ -100,7 +100,7 @@ def test_interrupted_generate_leaves_the_old_directory(tmp_path, monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         pipeline.generate(["awas"], out_dir=out, force=True, progress=lambda s: None)
     assert {p.name: p.read_bytes() for p in (out / "awas").iterdir()} == before
-    assert not [p for p in out.iterdir() if p.name.startswith(".")]
+    assert not [p for p in out.iterdir() if p.name.startswith(".") and p.name != pipeline.LOCK]
 
 
 def test_interruption_between_renames_is_recovered(tmp_path):
@@ -112,7 +112,7 @@ def test_interruption_between_renames_is_recovered(tmp_path):
     results = pipeline.generate(out_dir=out, progress=lambda s: None)
     assert all(r.action == "fresh" for r in results)
     assert (out / "awas" / "awas.c").exists()
-    assert not [p for p in out.iterdir() if p.name.startswith(".")]
+    assert not [p for p in out.iterdir() if p.name.startswith(".") and p.name != pipeline.LOCK]
 
 
 def test_list_and_help():
