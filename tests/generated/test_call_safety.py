@@ -255,3 +255,72 @@ def test_arm_functions_from_four_threads():
     shared = _in_threads(lambda i: [g.mass_matrix(x) for x in states])
     for out in shared:
         assert np.array_equal(np.array(out), np.array(single))
+
+
+# ------------------------------------------------------------------------------------ fast path and fallback
+
+
+def test_fast_path_is_the_extension_kernel(f):
+    assert type(f._fbl).__name__ == "Kernel"  # the extension was built here (headers and compiler present)
+
+
+FALLBACK = """
+    import json, warnings, numpy as np
+    from generated import _support, vsa2
+    {patch}
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        f = vsa2.load("c")
+    x = np.array(vsa2.NOMINAL_STATE)
+    out = {{"kind": type(f._fbl).__name__, "warnings": [str(m.message) for m in w],
+            "fbl": f.fbl(x, [0.1, 0.2]).tolist(), "batch": f.batch("fbl", vsa2.sample_states(50, 1),
+            np.zeros((50, 2))).tolist(), "p": f.stiffness(x, p={{"k": 0.7}})}}
+    try:
+        f.fbl([0, 0.3, 0.3, 0, 0, 0], [0, 0])
+    except _support.CheckError as exc:
+        out["error"] = str(exc)
+    print(json.dumps(out))
+"""
+
+
+@pytest.mark.parametrize("patch, warned", [
+    # no Python headers: the extension cannot compile
+    ("_support._extension_flags = lambda: ('-O2', '-fPIC', '-shared', '-I/nonexistent')", True),
+    ("import os; os.environ['COMPLIANT_NO_EXTENSION'] = '1'", False),  # the user's choice: no warning
+])
+def test_ctypes_fallback_gives_the_same_results(f, patch, warned, tmp_path):
+    import json
+
+    proc = subprocess.run([sys.executable, "-c", textwrap.dedent(FALLBACK.format(patch=patch))], cwd=ROOT,
+                          capture_output=True, text=True, timeout=120,
+                          env={**__import__("os").environ, "COMPLIANT_BUILD_DIR": str(tmp_path)})
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    assert out["kind"] == "_CFunction"
+    assert any("fast call path is not available" in m for m in out["warnings"]) == warned, out["warnings"]
+    assert out["fbl"] == f.fbl(X, [0.1, 0.2]).tolist()
+    assert out["batch"] == f.batch("fbl", vsa2.sample_states(50, 1), np.zeros((50, 2))).tolist()
+    assert out["p"] == f.stiffness(X, p={"k": 0.7})
+    assert "singular" in out["error"]
+
+
+def test_ctypes_fallback_is_thread_safe_too(tmp_path):
+    out = run_isolated("""
+        import os, threading
+        os.environ["COMPLIANT_NO_EXTENSION"] = "1"
+        import numpy as np
+        from generated import vsa2
+        f = vsa2.load("c")
+        assert type(f._fbl).__name__ == "_CFunction"
+        states = vsa2.sample_states(20000, seed=5)
+        v = np.random.default_rng(5).uniform(-1, 1, (4, 20000, 2))
+        single = [np.array([f.fbl(states[k], v[i, k]) for k in range(20000)]) for i in range(4)]
+        shared = [None] * 4
+        def work(i):
+            shared[i] = np.array([f.fbl(states[k], v[i, k]) for k in range(20000)])
+        threads = [threading.Thread(target=work, args=(i,)) for i in range(4)]
+        [t.start() for t in threads]; [t.join() for t in threads]
+        assert all(np.array_equal(a, b) for a, b in zip(shared, single))
+        print("ok")
+    """)
+    assert out.startswith("ok")
