@@ -242,8 +242,9 @@ def test_build_without_a_compiler_is_one_line(tmp_path):
     assert_one_line_error(codegen("build", "saft_elastic", env={**env, "CC": "no-such-cc"}), "no-such-cc")
 
 
-def test_corrupt_library_is_one_line(tmp_path):
-    """A library whose bytes and sidecar hash were both replaced passes the cache check and fails to load."""
+def test_corrupt_library_is_rebuilt_or_one_line(tmp_path):
+    """A library whose bytes and sidecar hash were both replaced passes the checksum but not the loader: it is
+    rebuilt. A compiler that only ever produces such files gets a one-line error."""
     env = {"COMPLIANT_BUILD_DIR": str(tmp_path / "build")}
     proc = codegen("build", "saft_elastic", env=env)
     if proc.returncode != 0 and "not found" in proc.stderr:
@@ -254,7 +255,13 @@ def test_corrupt_library_is_one_line(tmp_path):
     import hashlib
 
     lib.with_name(lib.name + ".sha256").write_text(hashlib.sha256(lib.read_bytes()).hexdigest() + "\n")
-    assert_one_line_error(codegen("build", "saft_elastic", env=env), "saft_elastic")
+    assert codegen("build", "saft_elastic", env=env).returncode == 0
+    assert lib.stat().st_size > 1000
+    fake = tmp_path / "fake-cc"  # "compiles" into a file that no loader accepts
+    fake.write_text('#!/bin/sh\nwhile [ $# -gt 1 ]; do [ "$1" = -o ] && echo garbage > "$2"; shift; done\n')
+    fake.chmod(0o755)
+    env = {"COMPLIANT_BUILD_DIR": str(tmp_path / "build2"), "CC": str(fake)}
+    assert_one_line_error(codegen("build", "saft_elastic", env=env), "cannot be loaded")
 
 
 @pytest.mark.parametrize("error", ["GravityDerivationError", "ObserverDerivationError", "DerivationError",
