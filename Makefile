@@ -35,6 +35,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_gravity.py
 	$(BIN)/python bench/bench_estimation.py
 	$(BIN)/python bench/bench_arms.py
+	$(BIN)/python bench/bench_callpath.py
 
 generate: $(STAMP)
 	$(BIN)/python codegen.py generate
