@@ -17,9 +17,11 @@ from __future__ import annotations
 import datetime
 import os
 import platform
+import statistics
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +31,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 import generated._support as support  # noqa: E402
-from bench_core import median_s, per_call_us, slower  # noqa: E402
+from bench_core import median_s, slower  # noqa: E402
 from generated import arm2_elastic, vsa2  # noqa: E402
 from report import emit, goal, lines  # noqa: E402
 
@@ -48,14 +50,14 @@ HARNESS = r"""
 #include "vsa2.h"
 
 /* harness FILE REPEATS: FILE holds doubles n, np, p[np], then n rows x[6] v[2] (row 0: the nominal state).
- * Prints "nominal_ns sampled_ns failed": median ns per call of vsa2_fbl over REPEATS repeats of ~0.1 s,
- * cycling over row 0 alone and over rows 1..n-1. */
+ * Prints "nominal_ns sampled_ns sampled_cpu_ns failed": median ns per call of vsa2_fbl over REPEATS repeats of
+ * ~0.1 s, cycling over row 0 alone and over rows 1..n-1, and the median thread CPU time over rows 1..n-1. */
 static volatile double sink;
 
-static double now(void)
+static double now(clockid_t clock)
 {
     struct timespec t;
-    clock_gettime(CLOCK_MONOTONIC, &t);
+    clock_gettime(clock, &t);
     return t.tv_sec + 1e-9 * t.tv_nsec;
 }
 
@@ -65,26 +67,31 @@ static int cmp(const void *a, const void *b)
     return (x > y) - (x < y);
 }
 
-static double pass(long k, long lo, long hi, const double *rows, const double *p, long *failed)
+static double pass(long k, long lo, long hi, const double *rows, const double *p, long *failed, double *cpu)
 {
-    double out[2], acc = 0.0, t0 = now();
+    double out[2], acc = 0.0, c0 = now(CLOCK_THREAD_CPUTIME_ID), t0 = now(CLOCK_MONOTONIC);
     for (long r = 0; r < k; r++)
         for (long i = lo; i < hi; i++) {
             *failed += vsa2_fbl(rows + 8 * i, rows + 8 * i + 6, p, out) != 0;
             acc += out[0];
         }
     sink = acc;
-    return now() - t0;
+    double t = now(CLOCK_MONOTONIC) - t0;
+    *cpu = now(CLOCK_THREAD_CPUTIME_ID) - c0;
+    return t;
 }
 
-static double median_ns(long lo, long hi, const double *rows, const double *p, int repeats, long *failed)
+static double median_ns(long lo, long hi, const double *rows, const double *p, int repeats, long *failed,
+                        double *cpu_ns)
 {
     long k = 1, dummy = 0;
-    double t, ts[64];
-    while ((t = pass(k, lo, hi, rows, p, &dummy)) < 0.02) k *= 2;
+    double t, ts[64], cs[64];
+    while ((t = pass(k, lo, hi, rows, p, &dummy, cs)) < 0.02) k *= 2;
     k = (long)(k * 0.1 / t) + 1;
-    for (int r = 0; r < repeats; r++) ts[r] = pass(k, lo, hi, rows, p, failed);
+    for (int r = 0; r < repeats; r++) ts[r] = pass(k, lo, hi, rows, p, failed, &cs[r]);
     qsort(ts, repeats, sizeof(double), cmp);
+    qsort(cs, repeats, sizeof(double), cmp);
+    *cpu_ns = cs[repeats / 2] / ((double)k * (hi - lo)) * 1e9;
     return ts[repeats / 2] / ((double)k * (hi - lo)) * 1e9;
 }
 
@@ -99,16 +106,47 @@ int main(int argc, char **argv)
     if (fread(p, sizeof(double), np_, f) != (size_t)np_ || fread(rows, sizeof(double), 8 * n, f) != (size_t)(8 * n))
         return 2;
     long failed = 0;
-    double nominal = median_ns(0, 1, rows, p, repeats, &failed);
-    double sampled = median_ns(1, n, rows, p, repeats, &failed);
-    printf("%.3f %.3f %ld\n", nominal, sampled, failed);
+    double nominal_cpu, sampled_cpu;
+    double nominal = median_ns(0, 1, rows, p, repeats, &failed, &nominal_cpu);
+    double sampled = median_ns(1, n, rows, p, repeats, &failed, &sampled_cpu);
+    printf("%.3f %.3f %.3f %ld\n", nominal, sampled, sampled_cpu, failed);
     return 0;
 }
 """
 
 
-def raw_c_ns(x0, v0, keep, p, repeats=15) -> tuple[float, float]:
-    """(nominal, sampled) median ns per call of vsa2_fbl in a C loop, compiled with the library's flags."""
+def interleaved_us(cases: dict, target: float = 0.1, repeats: int = 15) -> dict[str, tuple[float, float]]:
+    """{name: (wall, CPU) median us per call} of fn(*args, **kw) cycling through arglist, for cases {name: (fn,
+    arglist[, kw])}. Each repeat (~target s) of every case runs in one round, so that all cases see the same
+    load from other jobs, which keeps their ratios meaningful; the thread's CPU time leaves out the time the
+    thread was not scheduled, so it is the steadier figure on a shared machine."""
+    def make(fn, arglist, kw=None):
+        kw = kw or {}
+
+        def loop(k):
+            t0, c0 = time.perf_counter(), time.thread_time()
+            for _ in range(k):
+                for a in arglist:
+                    fn(*a, **kw)
+            return time.perf_counter() - t0, time.thread_time() - c0
+        return loop
+
+    plan = {}
+    for name, (fn, arglist, *kw) in cases.items():
+        loop, k = make(fn, arglist, *kw), 1
+        while (t := loop(k)[0]) < 0.02:
+            k *= 2
+        plan[name] = (loop, max(1, round(k * target / t)), len(arglist))
+    times = {name: [] for name in cases}
+    for _ in range(repeats):
+        for name, (loop, k, m) in plan.items():
+            times[name].append(np.array(loop(k)) / (k * m) * 1e6)
+    return {name: tuple(float(statistics.median(r[i] for r in t)) for i in (0, 1)) for name, t in times.items()}
+
+
+def raw_c_ns(x0, v0, keep, p, repeats=15) -> tuple[float, float, float]:
+    """ns per call of vsa2_fbl in a C loop compiled with the library's flags, medians: (nominal, sampled,
+    sampled CPU time)."""
     src = ROOT / "generated" / "vsa2"
     flags = [f for f in support.CFLAGS if f != "-shared"]
     with tempfile.TemporaryDirectory() as tmp:
@@ -121,10 +159,10 @@ def raw_c_ns(x0, v0, keep, p, repeats=15) -> tuple[float, float]:
         if cc.returncode:
             raise RuntimeError(f"raw C harness did not compile:\n{cc.stderr}")
         out = subprocess.run([str(exe), str(data), str(repeats)], check=True, capture_output=True, text=True)
-    nominal, sampled, failed = out.stdout.split()
+    *ns, failed = out.stdout.split()
     if int(failed):
         raise RuntimeError(f"raw C harness: {failed} vsa2_fbl calls failed at states the C path accepted")
-    return float(nominal), float(sampled)
+    return tuple(float(v) for v in ns)
 
 
 def ctypes_functions(module):
@@ -192,6 +230,13 @@ def pinocchio_arm(module, params: dict):
     return pin, model, model.createData()
 
 
+def unavailable(label: str, detail: str) -> str:
+    """A goal that could not be measured here (an optional package missing): neither met nor NOT met."""
+    text = f"- goal {label}: **unavailable** ({detail})"
+    emit(text)
+    return text
+
+
 def arm_section(goals: list[str]) -> None:
     mod, n = arm2_elastic, arm2_elastic.LINKS
     f = mod.load()
@@ -202,7 +247,8 @@ def arm_section(goals: list[str]) -> None:
     if pin is None:
         emit(f"- Pinocchio: {model}")
         emit()
-        goals.append(goal("arm2_elastic vs Pinocchio", False, f"Pinocchio {model}"))
+        goals.append(unavailable("arm2_elastic vs Pinocchio", f"Pinocchio {model}"))
+        emit()
         return
     D_q = np.array([P[f"D_q_{i}"] for i in range(1, n + 1)])
     u0, ext0 = np.zeros(n), np.zeros(n)
@@ -226,21 +272,25 @@ def arm_section(goals: list[str]) -> None:
     Q = [np.ascontiguousarray(x[:n]) for x in X]
     DQ = [np.ascontiguousarray(x[len(x) // 2: len(x) // 2 + n]) for x in X]
     TAU = [np.ascontiguousarray(pin_tau(x)) for x in X]
+    t = interleaved_us({
+        "ours M": (f.mass_matrix, [(x,) for x in X]),
+        "crba": (pin.crba, [(model, data, q) for q in Q]),
+        "ours dyn": (f.dynamics, [(x, u0) for x in X], {"tau_ext": ext0}),
+        "aba": (pin.aba, [(model, data, q, dq, tau) for q, dq, tau in zip(Q, DQ, TAU)]),
+    })
     rows = {
-        "M(q)": (per_call_us(f.mass_matrix, [(x,) for x in X]), per_call_us(pin.crba, [(model, data, q) for q in Q]),
-                 "`f.mass_matrix(x)`", "`pin.crba(model, data, q)`"),
-        "forward dynamics": (per_call_us(f.dynamics, [(x, u0) for x in X], {"tau_ext": ext0}),
-                             per_call_us(pin.aba, [(model, data, q, dq, t) for q, dq, t in zip(Q, DQ, TAU)]),
-                             "`f.dynamics(x, u, tau_ext=0)` (all 8 rates)",
+        "M(q)": (t["ours M"], t["crba"], "`f.mass_matrix(x)`", "`pin.crba(model, data, q)`"),
+        "forward dynamics": (t["ours dyn"], t["aba"], "`f.dynamics(x, u, tau_ext=0)` (all 8 rates)",
                              "`pin.aba(model, data, q, dq, tau)` (tau precomputed)"),
     }
     emit(f"Pinocchio {pin.__version__}; {N_STATES} sampled states (`arm2_elastic.sample_states`), the same for both; "
-         "median of 15 repeats of ~0.1 s.")
+         "median of 15 interleaved repeats of ~0.1 s.")
     emit()
-    emit("| quantity | ours | ours [us] | Pinocchio | Pinocchio [us] | ours vs Pinocchio |")
-    emit("|---|---|---:|---|---:|---|")
+    emit("| quantity | ours | ours [us] | Pinocchio | Pinocchio [us] | ours vs Pinocchio | same, CPU time |")
+    emit("|---|---|---:|---|---:|---|---|")
     for what, (t_ours, t_pin, name_ours, name_pin) in rows.items():
-        emit(f"| {what} | {name_ours} | {t_ours:.3f} | {name_pin} | {t_pin:.3f} | {slower(t_ours, t_pin)} |")
+        emit(f"| {what} | {name_ours} | {t_ours[0]:.3f} | {name_pin} | {t_pin[0]:.3f} | {slower(t_ours[0], t_pin[0])} "
+             f"| {slower(t_ours[1], t_pin[1])} |")
     emit()
     emit(f"- agreement at 20 sampled states: M(q) vs crba max abs diff {dM:.2e}; link accelerations of `dynamics` vs "
          f"aba(q, dq, -tau_e - D_q dq) max abs diff {abs_a:.2e} (relative {rel_a:.2e})")
@@ -250,7 +300,8 @@ def arm_section(goals: list[str]) -> None:
     goals.append(goal("M(q) agrees with crba to 1e-12", dM <= 1e-12, f"max abs diff {dM:.2e}"))
     goals.append(goal("link accelerations agree with aba to 1e-12", rel_a <= 1e-12, f"max rel diff {rel_a:.2e}"))
     for what, (t_ours, t_pin, *_r) in rows.items():
-        goals.append(goal(f"{what} faster than Pinocchio", t_ours < t_pin, f"{t_ours:.3f} us vs {t_pin:.3f} us"))
+        goals.append(goal(f"{what} faster than Pinocchio", t_ours[0] < t_pin[0],
+                          f"{t_ours[0]:.3f} us vs {t_pin[0]:.3f} us"))
     emit()
 
 
@@ -286,49 +337,58 @@ def main() -> None:
     if nb is not None:
         diffs["numba"] = max(float(np.max(np.abs(nb(x, v, p) - fx.fbl(x, v)))) for x, v in keep)
 
-    res = {"ext": (per_call_us(fx.fbl, [(x0, v0)] * 1000), per_call_us(fx.fbl, keep)),
-           "ctypes": (per_call_us(fc.fbl, [(x0, v0)] * 1000), per_call_us(fc.fbl, keep))}
+    cases = {"ext nom": (fx.fbl, [(x0, v0)] * 1000), "ext smp": (fx.fbl, keep),
+             "ctypes nom": (fc.fbl, [(x0, v0)] * 1000), "ctypes smp": (fc.fbl, keep),
+             "noop": (lambda x, v: None, keep)}
     if nb is not None:
-        res["numba"] = (per_call_us(nb, [(x0, v0, p)] * 1000), per_call_us(nb, [(x, v, p) for x, v in keep]))
-    raw_nom, raw_smp = raw_c_ns(x0, v0, keep, p)
-    res["raw"] = (raw_nom / 1e3, raw_smp / 1e3)
-    noop_us = per_call_us(lambda x, v: None, keep)
+        cases.update({"numba nom": (nb, [(x0, v0, p)] * 1000), "numba smp": (nb, [(x, v, p) for x, v in keep])})
+    t = interleaved_us(cases)
+    res = {k: (t[f"{k} nom"][0], t[f"{k} smp"][0], t[f"{k} smp"][1]) for k in ("ext", "ctypes", "numba")
+           if f"{k} nom" in t}
+    noop_us, noop_cpu = t["noop"]
+    raw_nom, raw_smp, raw_cpu = raw_c_ns(x0, v0, keep, p)
+    res["raw"] = (raw_nom / 1e3, raw_smp / 1e3, raw_cpu / 1e3)
 
-    names = {"ext": "extension kernel `f.fbl(x, v)`",
+    names = {"ext": "extension kernel `f.fbl(x, v)`" if ext is not None else
+             "extension kernel: NOT available, `f.fbl(x, v)` through ctypes",
              "ctypes": "ctypes fallback `f.fbl(x, v)` (extension off)",
              "numba": f"`numba.njit` of the sympy fbl (lambdify, cse) `fbl(x, v, p)` ({nb_note})",
              "raw": "raw C: `vsa2_fbl` in a C loop (no Python)"}
-    ref_nom, ref_smp = res["ext"]
-    emit(f"## 1. vsa2 `fbl` per call (median of 15 repeats, ~0.1 s each; nominal state, and {len(keep)} of "
-         f"{N_STATES} sampled states)")
+    ref_nom, ref_smp, _ = res["ext"]
+    emit(f"## 1. vsa2 `fbl` per call (median of 15 interleaved repeats, ~0.1 s each; nominal state, and {len(keep)} "
+         f"of {N_STATES} sampled states)")
     emit()
-    emit("| implementation | nominal x [us] | sampled x [us] | vs extension (sampled) | max abs diff vs extension |")
-    emit("|---|---:|---:|---|---:|")
+    emit("| implementation | nominal x [us] | sampled x [us] | sampled, CPU time [us] | vs extension (sampled) "
+         "| max abs diff vs extension |")
+    emit("|---|---:|---:|---:|---|---:|")
     for key in ("ext", "ctypes", "numba", "raw"):
         if key not in res:
-            emit(f"| {names[key]} | unavailable | unavailable | - | - |")
+            emit(f"| {names[key]} | unavailable | unavailable | - | - | - |")
             continue
-        t_nom, t_smp = res[key]
+        t_nom, t_smp, t_min = res[key]
         d = f"{diffs[key]:.2e}" if key in diffs else "-" if key == "ext" else "same C"
-        emit(f"| {names[key]} | {t_nom:.3f} | {t_smp:.3f} | {slower(t_smp, ref_smp)} | {d} |")
+        emit(f"| {names[key]} | {t_nom:.3f} | {t_smp:.3f} | {t_min:.3f} | {slower(t_smp, ref_smp)} | {d} |")
     emit(f"| before the fast path: ctypes `f.fbl` (bench/results.md section 2) | {OLD_CTYPES_US[0]:.3f} | "
-         f"{OLD_CTYPES_US[1]:.3f} | {slower(OLD_CTYPES_US[1], ref_smp)} | - |")
+         f"{OLD_CTYPES_US[1]:.3f} | - | {slower(OLD_CTYPES_US[1], ref_smp)} | - |")
     emit()
     emit(f"- harness overhead (loop + call of a no-op Python function of (x, v)): {noop_us:.3f} us per call, "
          "included in every Python figure above")
     emit(f"- contention gauge: that overhead was {OLD_NOOP_US} us in bench/results.md; now "
          f"{noop_us / OLD_NOOP_US:.1f}x that (about 1x on a machine as quiet as that run's; well above 1x: the "
-         "figures here are inflated by other jobs, so compare ratios within this run, not the recorded figures)")
+         "figures here are inflated by other jobs, so compare ratios within this run, not the recorded figures); "
+         f"its CPU time {noop_cpu:.3f} us")
     emit(f"- Python-side overhead of the extension over raw C: nominal {ref_nom - res['raw'][0]:.3f} us, sampled "
-         f"{ref_smp - res['raw'][1]:.3f} us")
+         f"{ref_smp - res['raw'][1]:.3f} us (CPU time {res['ext'][2] - res['raw'][2]:.3f} us)")
     emit()
     worst = max(ref_nom, ref_smp)
-    detail = (f"nominal {ref_nom:.3f} us, sampled {ref_smp:.3f} us vs {GOAL_EXT_US} us; "
-              f"{OLD_CTYPES_US[0] / ref_nom:.1f}x faster than the old ctypes path ({OLD_CTYPES_US[0]} us nominal), "
-              f"{res['ctypes'][0] / ref_nom:.1f}x faster than today's ctypes fallback")
-    if "numba" in res:
-        detail += f", numba {res['numba'][0]:.3f} us nominal ({slower(ref_nom, res['numba'][0])})"
-    goals.append(goal("extension fbl per call", worst <= GOAL_EXT_US, detail))
+    detail = (f"nominal {ref_nom:.3f} us, sampled {ref_smp:.3f} us (CPU time {res['ext'][2]:.3f} us) vs "
+              f"{GOAL_EXT_US} us; "
+              f"{slower(ref_nom, OLD_CTYPES_US[0])} than the old ctypes path ({OLD_CTYPES_US[0]} us nominal), "
+              f"{slower(ref_nom, res['ctypes'][0])} than today's ctypes fallback, ")
+    detail += (f"{slower(ref_nom, res['numba'][0])} than numba ({res['numba'][0]:.3f} us nominal)" if "numba" in res
+               else "numba unavailable")
+    goals.append(goal("extension fbl per call", ext is not None and worst <= GOAL_EXT_US,
+                      detail if ext is not None else f"the extension is NOT available; {detail}"))
     emit()
 
     # ------------------------------------------------------------------------- 2. arm2_elastic vs Pinocchio
@@ -363,13 +423,14 @@ def main() -> None:
     # ------------------------------------------------------------------------------------- 4. raw C
     emit("## 4. Raw C per call of `vsa2_fbl` (C loop, library flags without -shared; median of 15 x ~0.1 s)")
     emit()
-    emit("| state | now [ns] | before the fast path [ns] | ratio |")
-    emit("|---|---:|---:|---:|")
-    emit(f"| nominal | {raw_nom:.1f} | {OLD_RAW_NS:g} | {raw_nom / OLD_RAW_NS:.2f}x |")
-    emit(f"| sampled ({len(keep)}) | {raw_smp:.1f} | - | - |")
+    emit("| state | now, wall [ns] | now, CPU time [ns] | before the fast path [ns] | ratio (wall) |")
+    emit("|---|---:|---:|---:|---:|")
+    emit(f"| nominal | {raw_nom:.1f} | - | {OLD_RAW_NS:g} | {raw_nom / OLD_RAW_NS:.2f}x |")
+    emit(f"| sampled ({len(keep)}) | {raw_smp:.1f} | {raw_cpu:.1f} | - | - |")
     emit()
     goals.append(goal("raw C within 1.1x of before", raw_nom <= GOAL_RAW * OLD_RAW_NS,
-                      f"{raw_nom:.1f} ns vs {OLD_RAW_NS:g} ns, {raw_nom / OLD_RAW_NS:.2f}x"))
+                      f"{raw_nom:.1f} ns vs {OLD_RAW_NS:g} ns, {raw_nom / OLD_RAW_NS:.2f}x; sampled CPU time "
+                      f"{raw_cpu:.1f} ns"))
     emit()
 
     emit(f"- load average at the end: {', '.join(f'{a:.2f}' for a in os.getloadavg())} (cpu_count {os.cpu_count()})")
