@@ -121,13 +121,16 @@ def interleaved_us(cases: dict, target: float = 0.1, repeats: int = 15) -> dict[
     load from other jobs, which keeps their ratios meaningful; the thread's CPU time leaves out the time the
     thread was not scheduled, so it is the steadier figure on a shared machine."""
     def make(fn, arglist, kw=None):
-        kw = kw or {}
-
         def loop(k):
             t0, c0 = time.perf_counter(), time.thread_time()
-            for _ in range(k):
-                for a in arglist:
-                    fn(*a, **kw)
+            if kw:
+                for _ in range(k):
+                    for a in arglist:
+                        fn(*a, **kw)
+            else:  # as bench_core.per_call_us: no empty **kw in the loop
+                for _ in range(k):
+                    for a in arglist:
+                        fn(*a)
             return time.perf_counter() - t0, time.thread_time() - c0
         return loop
 
