@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -146,16 +147,34 @@ def runs_metrics(runs: dict[str, SimulationResult]) -> dict:
     return out
 
 
+def writable_folder(path: str | Path) -> Path:
+    """`path` as a directory that files can be written into, created if missing; an OSError that names it
+    (and the file in the way) otherwise."""
+    path = Path(path)
+    blocker = next((a for a in (path, *path.parents) if a.exists() and not a.is_dir()), None)
+    if blocker == path:
+        raise NotADirectoryError(f"{path} is a file, not a directory; give a directory (it is created if missing)")
+    if blocker is not None:
+        raise NotADirectoryError(f"{blocker} is a file, so no directory {path} can be made under it; give another "
+                                 "directory")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        tempfile.TemporaryFile(dir=path).close()
+    except OSError as exc:
+        raise type(exc)(f"{path} is not writable ({exc.strerror}); give a directory you can write to") from None
+    return path
+
+
 def run(name: str, out_dir: str | Path = "out", plots: bool = True) -> tuple[SimulationResult, dict, Path]:
-    """Run a scenario and write trajectory.csv, metrics.json and the plots into out_dir/name."""
+    """Run a scenario and write trajectory.csv, metrics.json and the plots into out_dir/name (checked to be
+    writable before the scenario runs)."""
     try:
         scenario = SCENARIOS[name]
     except KeyError:
         raise KeyError(f"unknown scenario {name!r}; scenarios: {', '.join(SCENARIOS)}") from None
     t0 = time.perf_counter()
+    folder = writable_folder(Path(out_dir) / name)
     built = scenario.build()
-    folder = Path(out_dir) / name
-    folder.mkdir(parents=True, exist_ok=True)
     if hasattr(built, "write"):  # a report that writes its own CSV and plots (chapter 9, arms)
         m, paths = built.write(folder, plots, scenario.description)
         m.update(scenario=name, description=scenario.description, total_time_s=time.perf_counter() - t0,

@@ -6,8 +6,12 @@
   substeps (the generated rk4), optional sensors and torque saturation, as on a real controller;
 - compiled: the same as sampled for the generated tracking controller, looped in C (rollout).
 
-A run stops at a non-finite state, a singular A(x) or a state leaving the mechanical range with a
-SimulationError that names the time, the state and the cause; its .result holds what was computed.
+Before a run, every argument is checked (ModelInputError, naming the argument, the expected form and
+the fix): x0, p and tau_ext finite, x0 inside the mechanical range, the output times finite and
+increasing in [0, t_final], durations, period, substeps and tolerances in range. During a run, every
+value is checked as well: a non-finite controller output or tau_ext, a non-finite or failed model
+evaluation, a singular A(x) or a state leaving the mechanical range stops it with a SimulationError
+that names the time, the state and the cause; its .result holds what was computed.
 """
 
 from __future__ import annotations
@@ -28,9 +32,20 @@ MODES = ("continuous", "sampled", "compiled")
 
 
 class SimulationError(RuntimeError):
+    """A run stopped: .time and .state where it failed, .result the trajectory up to there."""
+
     def __init__(self, message: str, time: float, state: np.ndarray, result: "SimulationResult") -> None:
         super().__init__(message)
         self.time, self.state, self.result = time, state, result
+
+
+class _Stop(Exception):
+    """A non-finite value or a failed evaluation at (t, x) inside a run; each mode turns it into a
+    SimulationError with its partial result (_fail)."""
+
+    def __init__(self, cause: str, t: float, x) -> None:
+        super().__init__(cause)
+        self.t, self.x = float(t), np.array(x, dtype=float)
 
 
 @dataclass
@@ -139,89 +154,202 @@ def simulate(
     """
     fns = _resolve(model, backend)
     mod = fns.module
+    bad_input = mod.ModelInputError
     if mode not in MODES:
-        raise ValueError(f"{mod.MODEL}: mode must be one of {MODES}, got {mode!r}")
-    if x0 is None:
-        raise ValueError(
-            f"{mod.MODEL}: x0 is required, shape ({len(mod.STATE)},) in the order ({', '.join(mod.STATE)})")
-    x0 = np.array(x0, dtype=float)
-    if x0.shape != (len(mod.STATE),):
-        raise ValueError(f"{mod.MODEL}: x0 must have shape ({len(mod.STATE)},) in the order ({', '.join(mod.STATE)}), "
-                         f"got {x0.shape}")
-    if not np.all(np.isfinite(x0)):
-        raise ValueError(f"{mod.MODEL}: x0 is not finite: ({_state_text(mod, x0)})")
-    if not period > 0 or not float(substeps).is_integer() or substeps < 1:
-        raise ValueError(f"{mod.MODEL}: period must be > 0 and substeps a positive integer")
+        raise bad_input(f"{mod.MODEL}: mode must be one of {MODES}, got {mode!r}")
+    x0 = _initial_state(fns, x0)
+    pv = _parameters(fns, p)
+    _inside_range(fns, x0, pv)
+    period = _positive(mod, "period", period, "the control period in s, e.g. 1e-3")
+    for name, value in (("rtol", rtol), ("atol", atol)):
+        _positive(mod, name, value, "a tolerance of the continuous integrator, e.g. 1e-12")
+    if not max_step > 0:
+        raise bad_input(f"{mod.MODEL}: max_step must be > 0 (np.inf for no limit), got {max_step!r}")
+    if isinstance(substeps, bool) or not (isinstance(substeps, (int, np.integer)) or
+                                          (isinstance(substeps, float) and substeps.is_integer())) or substeps < 1:
+        raise bad_input(f"{mod.MODEL}: substeps must be an integer >= 1, got {substeps!r}: the number of RK4 "
+                        "steps of the plant per control period")
     if mode == "continuous":
         if sensors is not None:
-            raise ValueError(f"{mod.MODEL}: sensors apply to sampled runs (mode='sampled'), not continuous ones")
-        times = np.asarray(timepts, dtype=float) if timepts is not None else _grid(t_final, period)
+            raise bad_input(f"{mod.MODEL}: sensors apply to sampled runs (mode='sampled'), not continuous ones")
+        times = _grid(mod, t_final, period) if timepts is None else _output_times(mod, timepts, t_final)
     else:
         if timepts is not None:
-            raise ValueError(f"{mod.MODEL}: a {mode} run outputs at the control instants; give t_final and period")
-        times = _grid(t_final, period)
-    if times.ndim != 1 or len(times) < 2 or np.any(np.diff(times) <= 0):
-        raise ValueError(f"{mod.MODEL}: output times must be increasing, at least two of them")
-    pv = None if p is None else fns.param_vector(p)
+            raise bad_input(f"{mod.MODEL}: a {mode} run outputs at the control instants; give t_final and period")
+        times = _grid(mod, t_final, period)
+    ext = _external(mod, tau_ext)
     limits = torque_limits(mod.MODEL, mod.INPUT, torque_limit)
     if isinstance(controller, FeedbackLinearization):
         if controller.fns.module is not mod:
-            raise ValueError(f"controller is for {controller.model}, the model is {mod.MODEL}")
+            raise bad_input(f"controller is for {controller.model}, the model is {mod.MODEL}")
         if validate:
             controller.validate(times)
     if getattr(controller, "sampled_only", False) and mode == "continuous":
-        raise ValueError(f"{mod.MODEL}: {type(controller).__name__} keeps discrete-time state (a residual at the "
-                         "control period): run it with mode='sampled'")
+        raise bad_input(f"{mod.MODEL}: {type(controller).__name__} keeps discrete-time state (a residual at the "
+                        "control period): run it with mode='sampled'")
     if hasattr(controller, "reset"):
         controller.reset(times[0], x0)
-    ext = _external(mod, tau_ext)
     t0 = _time.perf_counter()
     run = {"continuous": _continuous, "sampled": _sampled, "compiled": _compiled}[mode]
     info = {"mode": mode, "backend": fns.backend, "model": mod.MODEL}
     try:
         X, U, sat, table = run(fns, times, x0, controller, pv, ext, period, int(substeps), sensors, limits,
-                        (rtol, atol, max_step), info)
+                               (rtol, atol, max_step), info)
     except SimulationError as exc:
         exc.result.info.update(info, wall_time_s=_time.perf_counter() - t0, failed=str(exc))
         raise
     info["wall_time_s"] = _time.perf_counter() - t0
     if hasattr(controller, "log"):
         info["controller_log"] = {k: np.asarray(v) for k, v in controller.log.items()}
-    result = _result(fns, times, X, U, controller, info, sat, table)
+    result = _result(fns, times, X, U, controller, info, sat, pv, table)
     _check_range(fns, result, pv)
     return result
 
 
+def _bad_entries(arg: str, names, values) -> str:
+    """'arg[j] (name) = value' for each non-finite entry, as the generated functions name them."""
+    v = np.ravel(values)
+    return ", ".join(f"{arg}[{j}] ({names[j]}) = {v[j]}" for j in np.flatnonzero(~np.isfinite(v)))
+
+
+def _initial_state(fns, x0) -> np.ndarray:
+    mod = fns.module
+    form = f"shape ({len(mod.STATE)},) in the order ({', '.join(mod.STATE)})"
+    if x0 is None:
+        raise mod.ModelInputError(f"{mod.MODEL}: x0 is required, {form}")
+    try:
+        x0 = np.array(x0, dtype=float)
+    except (TypeError, ValueError):
+        raise mod.ModelInputError(f"{mod.MODEL}: x0 must be numbers, {form}; got {x0!r}") from None
+    if x0.shape != (len(mod.STATE),):
+        raise mod.ModelInputError(f"{mod.MODEL}: x0 must have {form}, got {x0.shape}")
+    if not np.all(np.isfinite(x0)):
+        bad = ", ".join(f"{n} = {v}" for n, v in zip(mod.STATE, x0) if not np.isfinite(v))
+        raise mod.ModelInputError(f"{mod.MODEL}: x0 is not finite: {bad}; give a finite initial state ({form})")
+    return x0
+
+
+def _parameters(fns, p) -> np.ndarray | None:
+    """The parameter vector of p (None: nominal), every entry finite."""
+    if p is None:
+        return None
+    mod = fns.module
+    pv = fns.param_vector(p)
+    bad = np.flatnonzero(~np.isfinite(pv))
+    if bad.size:
+        j = int(bad[0])
+        raise mod.ModelInputError(f"{mod.MODEL}: parameter {fns.parameters.names[j]!r} = {pv[j]} is not finite; "
+                                  f"give finite parameters (nominal values in {mod.MODEL}.PARAMS)")
+    return pv
+
+
+def _inside_range(fns, x0, pv) -> None:
+    """Refuse an x0 outside the mechanical range (range_margin(x0) > 0 for each limit in RANGE)."""
+    mod = fns.module
+    if "range_margin" not in mod.FUNCTIONS:
+        return
+    try:
+        margins = fns.range_margin(x0, p=pv)
+    except mod.EvaluationError as exc:
+        raise mod.ModelInputError(f"{mod.MODEL}: the mechanical range cannot be evaluated at x0: {exc}") from None
+    bad = np.flatnonzero(~(margins > 0))
+    if bad.size:
+        which = "; ".join(f"{mod.RANGE[j]} (margin {margins[j]:.3g})" for j in bad)
+        raise mod.ModelInputError(
+            f"{mod.MODEL}: x0 is outside the mechanical range: {which} at x0 = ({_state_text(mod, x0)}); start "
+            f"inside it (e.g. NOMINAL_STATE = {mod.NOMINAL_STATE})")
+
+
+def _positive(mod, name: str, value, what: str) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        v = np.nan
+    if isinstance(value, (str, bool)) or not (np.isfinite(v) and v > 0):
+        raise mod.ModelInputError(f"{mod.MODEL}: {name} must be a finite number > 0, got {value!r} ({what})")
+    return v
+
+
+def _grid(mod, t_final, period: float) -> np.ndarray:
+    """Every period from 0 to t_final, which must be a whole number of periods."""
+    if t_final is None:
+        raise mod.ModelInputError(f"{mod.MODEL}: give t_final (the duration in s, a finite number > 0) or timepts")
+    t_final = _positive(mod, "t_final", t_final, "the duration in s")
+    n = round(t_final / period)
+    if n < 1:
+        raise mod.ModelInputError(f"{mod.MODEL}: t_final = {t_final:g} s is shorter than one period "
+                                  f"(period = {period:g} s); give t_final >= period")
+    if abs(n * period - t_final) > 1e-9 * t_final:
+        raise mod.ModelInputError(f"{mod.MODEL}: t_final = {t_final:g} s is not a whole number of periods "
+                                  f"(period = {period:g} s); give t_final = n * period, e.g. {n * period:g}")
+    return np.arange(n + 1) * period
+
+
+def _output_times(mod, timepts, t_final) -> np.ndarray:
+    """timepts as finite, strictly increasing times in [0, t_final] (t_final optional)."""
+    bad_input, what = mod.ModelInputError, f"{mod.MODEL}: timepts"
+    try:
+        t = np.array(timepts, dtype=float)
+    except (TypeError, ValueError):
+        t = None
+    if t is None or t.ndim != 1:
+        raise bad_input(f"{what} must be a 1-D sequence of numbers (the output times in s, e.g. "
+                        f"np.linspace(0, T, n)), got {timepts!r}")
+    if len(t) < 2:
+        raise bad_input(f"{what} must hold at least two times (the start and the end), got {len(t)}")
+    bad = np.flatnonzero(~np.isfinite(t))
+    if bad.size:
+        raise bad_input(f"{what}[{bad[0]}] = {t[bad[0]]} is not finite; give finite output times")
+    down = np.flatnonzero(np.diff(t) <= 0)
+    if down.size:
+        i = int(down[0])
+        raise bad_input(f"{what} must be strictly increasing: timepts[{i + 1}] = {t[i + 1]:g} <= timepts[{i}] = "
+                        f"{t[i]:g}; sort them and drop repeated times (np.unique)")
+    if t[0] < 0:
+        raise bad_input(f"{what}[0] = {t[0]:g} is before 0: the run starts at timepts[0] >= 0")
+    if t_final is not None:
+        t_final = _positive(mod, "t_final", t_final, "the duration in s")
+        late = np.flatnonzero(t > t_final * (1 + 1e-12))
+        if late.size:
+            raise bad_input(f"{what}[{late[0]}] = {t[late[0]]:g} is after t_final = {t_final:g} s; give output "
+                            "times in [0, t_final] (or leave t_final out)")
+    return t
+
+
 def _external(mod, tau_ext):
-    """tau_ext as a callable (t, x) -> a float (1-dof) or one torque per joint (an arm's dynamics take LINKS)."""
+    """tau_ext as a callable (t, x) -> a float (1-dof) or one torque per joint (an arm's dynamics take LINKS),
+    refused up front when a constant is not finite; a callable's non-finite value stops the run (_Stop)."""
     links = dict(mod.FUNCTIONS["dynamics"].args)["tau_ext"]
     if tau_ext is None:
         return None
-    if links == 1:
-        if callable(tau_ext):
-            return lambda t, x: float(tau_ext(t, x))
-        if np.ndim(tau_ext) != 0:
-            raise ValueError(f"{mod.MODEL}: tau_ext must be a number or a callable tau_ext(t, x), got {tau_ext!r}")
-        value = float(tau_ext)
-        return lambda t, x: value
+    names = ("tau_ext",) if links == 1 else tuple(f"tau_ext_{i}" for i in range(1, links + 1))
 
-    def checked(v):
-        v = np.asarray(v, dtype=float)
-        if v.shape != (links,):
-            raise ValueError(f"{mod.MODEL}: tau_ext must give one torque per joint, shape ({links},), got {v.shape}")
-        return v
+    def checked(v, t=None, x=None):
+        try:
+            v = np.asarray(v, dtype=float)
+        except (TypeError, ValueError):
+            v = np.full((0,), np.nan)
+        shapes = [(links,)] if links > 1 else [()] if t is None else [(), (1,)]  # as the dynamics take it
+        if v.shape not in shapes:
+            if links > 1:
+                msg = f"tau_ext must give one torque per joint, shape ({links},), got {v.shape}"
+            elif t is None:
+                msg = f"tau_ext must be a number or a callable tau_ext(t, x), got {tau_ext!r}"
+            else:
+                msg = f"tau_ext(t, x) must return a number, got shape {v.shape}"
+            raise mod.ModelInputError(f"{mod.MODEL}: {msg}")
+        if not np.all(np.isfinite(v)):
+            bad = _bad_entries("tau_ext", names, v)
+            if t is None:
+                raise mod.ModelInputError(f"{mod.MODEL}: tau_ext is not finite: {bad}; give a finite torque [N m] "
+                                          "or a callable tau_ext(t, x)")
+            raise _Stop(f"tau_ext(t, x): input is not finite: {bad}", t, x)
+        return float(v.reshape(())) if links == 1 else v
 
     if callable(tau_ext):
-        return lambda t, x: checked(tau_ext(t, x))
+        return lambda t, x: checked(tau_ext(t, x), t, x)
     const = checked(tau_ext)
     return lambda t, x: const
-
-
-def _grid(t_final, period: float) -> np.ndarray:
-    if t_final is None or not t_final > 0:
-        raise ValueError("t_final must be > 0 (or give timepts)")
-    n = int(round(t_final / period))
-    return np.arange(n + 1) * period
 
 
 def _saturate(u: np.ndarray, limits):
@@ -231,7 +359,7 @@ def _saturate(u: np.ndarray, limits):
     return (np.clip(u, -limits, limits), flags) if flags else (u, 0)
 
 
-def _result(fns, times, X, U, controller, info, sat, table=None) -> SimulationResult:
+def _result(fns, times, X, U, controller, info, sat, pv, table=None) -> SimulationResult:
     mod = fns.module
     n = len(X)
     times = times[:n]
@@ -239,7 +367,6 @@ def _result(fns, times, X, U, controller, info, sat, table=None) -> SimulationRe
     if isinstance(controller, FeedbackLinearization):
         refs = table[:n] if table is not None else controller.reference(times)
         ref_names = mod.REFERENCE
-    Y = fns.batch("outputs", X) if n else np.zeros((0, len(mod.OUTPUT)))
     if sat is not None:
         sat = np.asarray(sat[:n])
         hit = np.flatnonzero(sat)
@@ -248,115 +375,159 @@ def _result(fns, times, X, U, controller, info, sat, table=None) -> SimulationRe
             "first_time": float(times[hit[0]]) if hit.size else None,
             "per_input": {u: int(np.count_nonzero(sat & (1 << j))) for j, u in enumerate(mod.INPUT)},
         }
-    return SimulationResult(mod.MODEL, times, X, U[:n], Y, refs, mod.STATE, mod.INPUT, mod.OUTPUT, ref_names, info)
+    return SimulationResult(mod.MODEL, times, X, U[:n], _outputs(fns, X, pv), refs, mod.STATE, mod.INPUT, mod.OUTPUT,
+                            ref_names, info)
 
 
-def _nearest_limit(fns, x) -> str:
+def _outputs(fns, X, pv) -> np.ndarray:
+    """y = h(x) on each row; NaN in a row where h cannot be evaluated (a state beyond the mechanical range,
+    which _check_range reports, or the last state of a failed run)."""
+    mod = fns.module
+    try:
+        return fns.batch("outputs", X, p=pv) if len(X) else np.zeros((0, len(mod.OUTPUT)))
+    except mod.EvaluationError:
+        Y = np.full((len(X), len(mod.OUTPUT)), np.nan)
+        for i, x in enumerate(X):
+            try:
+                Y[i] = fns.outputs(x, p=pv)
+            except mod.EvaluationError:
+                pass
+        return Y
+
+
+def _nearest_limit(fns, x, pv) -> str:
     """The mechanical limit closest to x, for error messages ('' if the model has none)."""
     mod = fns.module
     if "range_margin" not in mod.FUNCTIONS:
         return ""
     try:
-        margins = fns.range_margin(x)
-    except FloatingPointError:
+        margins = fns.range_margin(x, p=pv)
+    except mod.EvaluationError:
         return ""
     j = int(np.argmin(margins))
     return f"; nearest mechanical limit: {mod.RANGE[j]} (margin {margins[j]:.3g})"
 
 
-def _fail(fns, times, X, U, controller, info, sat, k: int, t: float, x, cause: str) -> SimulationError:
+def _fail(fns, times, X, U, controller, info, sat, pv, stop: _Stop) -> SimulationError:
+    """The SimulationError of a run stopped by `stop`; X, U: the samples computed before it."""
     mod = fns.module
-    cause += _nearest_limit(fns, x)
-    partial = _result(fns, times, X[:k + 1], U[:k + 1], controller, dict(info), sat)
-    return SimulationError(f"{mod.MODEL}: simulation stopped at t = {t:.6g} s, state ({_state_text(mod, x)}): {cause}",
-                           t, np.array(x), partial)
+    partial = _result(fns, times, X, U, controller, dict(info), sat, pv)
+    where = f"t = {stop.t:.6g} s, state ({_state_text(mod, stop.x)})"
+    return SimulationError(f"{mod.MODEL}: simulation stopped at {where}: {stop}{_nearest_limit(fns, stop.x, pv)}",
+                           stop.t, stop.x, partial)
 
 
 def _check_range(fns, result: SimulationResult, pv) -> None:
+    """A completed run must stay inside the mechanical range, with finite outputs."""
     mod = fns.module
-    if "range_margin" not in mod.FUNCTIONS or not len(result.time):
+    if not len(result.time):
         return
-    margins = fns.batch("range_margin", result.states, p=pv)
-    bad = np.flatnonzero(~np.all(margins > 0, axis=1))
+    margins = (fns.batch("range_margin", result.states, p=pv) if "range_margin" in mod.FUNCTIONS
+               else np.ones((len(result.time), 1)))
+    bad = np.flatnonzero(~np.all(margins > 0, axis=1) | ~np.all(np.isfinite(result.outputs), axis=1))
     if bad.size:
         k = int(bad[0])
         which = [mod.RANGE[j] for j in np.flatnonzero(~(margins[k] > 0))]
+        cause = f"{'; '.join(which)} violated" if which else \
+            f"outputs not finite: {_bad_entries('y', mod.OUTPUT, result.outputs[k])}"
         raise SimulationError(
-            f"{mod.MODEL}: simulation left the mechanical range at t = {result.time[k]:.6g} s, state "
-            f"({_state_text(mod, result.states[k])}): {'; '.join(which)} violated",
+            f"{mod.MODEL}: simulation {'left the mechanical range' if which else 'stopped'} at t = "
+            f"{result.time[k]:.6g} s, state "
+            f"({_state_text(mod, result.states[k])}): {cause}",
             float(result.time[k]), result.states[k].copy(), result.head(max(k, 1)))
 
 
-def _inputs_at(fns, controller, times, X, limits, sat):
-    """u at each output sample (continuous mode), after saturation."""
-    U = np.zeros((len(X), len(fns.module.INPUT)))
+def _control(mod, u, t, x, limits):
+    """A controller's output at (t, x) as (nu,) floats, saturated, and the saturation flags. A wrong shape is
+    refused; a non-finite entry stops the run (before saturation, which would clip inf to the limit)."""
+    nu = len(mod.INPUT)
+    try:
+        u = np.asarray(u, dtype=float)
+    except (TypeError, ValueError):
+        raise mod.ModelInputError(f"{mod.MODEL}: controller(t, x) must return numbers, got {u!r}") from None
+    if u.size != nu or u.ndim > 1:
+        raise mod.ModelInputError(f"{mod.MODEL}: controller(t, x) must return {nu} torques ({', '.join(mod.INPUT)}), "
+                                  f"got shape {u.shape}")
+    u = u.reshape(nu)
+    if not np.all(np.isfinite(u)):
+        raise _Stop(f"controller(t, x): input is not finite: {_bad_entries('u', mod.INPUT, u)}", t, x)
+    return _saturate(u, limits)
+
+
+def _inputs_at(mod, controller, times, X, limits, sat, safe=False):
+    """u at each output sample (continuous mode), after saturation; safe: NaN where the controller fails."""
+    U = np.zeros((len(X), len(mod.INPUT)))
     if controller is None:
         return U
     for i, x in enumerate(X):
-        u = np.asarray(controller(times[i], x), dtype=float)
-        U[i], sat[i] = _saturate(u, limits)
+        try:
+            U[i], sat[i] = _control(mod, controller(times[i], x), times[i], x, limits)
+        except Exception:  # noqa: BLE001 - the partial result of a failed run survives a failing controller
+            if not safe:
+                raise
+            U[i] = np.nan
     return U
 
 
 def _continuous(fns, times, x0, controller, pv, ext, period, substeps, sensors, limits, tolerances, info):
-    from generated._support import EvaluationError
-
     rtol, atol, max_step = tolerances
     mod = fns.module
-    nu = len(mod.INPUT)
-    zero = np.zeros(nu)
+    zero = np.zeros(len(mod.INPUT))
     dyn = fns.dynamics
-    evals = [0]
-
-    last_error = [None]
+    has_range = "range_margin" in mod.FUNCTIONS
+    evals, rejected = [0], [None]
     nan = np.full(len(x0), np.nan)
 
+    def beyond_range(x) -> bool:
+        if not np.all(np.isfinite(x)):
+            return True
+        try:
+            return has_range and not np.all(fns.range_margin(x, p=pv) > 0)
+        except mod.EvaluationError:
+            return True
+
     def rhs(t, x):
-        # A trial step of the adaptive integrator may probe a stage outside the model's valid range; a
-        # NaN derivative makes it reject the step and shrink it. A run that really leaves the range ends
-        # with the integrator's failure, reported with this last cause.
+        # Every value is checked: a non-finite controller output, tau_ext or derivative stops the run. At the
+        # first evaluation a NaN would give the integrator a NaN step size, and it would never finish. Only a
+        # trial stage that an adaptive step put beyond the mechanical range (never x0, checked to be inside)
+        # is rejected instead, by a NaN derivative: the integrator then shrinks its finite step (by >= 5x).
         evals[0] += 1
         try:
-            u = zero if controller is None else _saturate(np.asarray(controller(t, x), dtype=float), limits)[0]
+            u = zero if controller is None else _control(mod, controller(t, x), t, x, limits)[0]
             return dyn(x, u, p=pv, tau_ext=0.0 if ext is None else ext(t, x))
-        except EvaluationError as exc:
-            last_error[0] = exc
-            return nan
+        except (_Stop, mod.EvaluationError) as exc:
+            if beyond_range(x):
+                rejected[0] = exc
+                return nan
+            if isinstance(exc, _Stop):
+                raise
+            raise _Stop(str(exc), t, x) from exc
 
     X = np.full((len(times), len(x0)), np.nan)
     X[0] = x0
     sat = np.zeros(len(times), dtype=np.int64)
-    solver = DOP853(rhs, times[0], x0, times[-1], rtol=rtol, atol=atol, max_step=max_step)
     idx = 1
-    has_range = "range_margin" in mod.FUNCTIONS
-    while solver.status == "running":
-        try:
-            message = solver.step()
-        except (EvaluationError, ValueError) as exc:
-            k = idx - 1
-            U = _safe_inputs(fns, controller, times, X[:idx], limits, sat)
-            raise _fail(fns, times, X[:idx], U, controller, info, sat, k, solver.t, solver.y, str(exc)) from exc
-        if solver.status == "failed":
-            U = _safe_inputs(fns, controller, times, X[:idx], limits, sat)
-            cause = f"integrator failed: {message}" + (f"; last failure: {last_error[0]}" if last_error[0] else "")
-            raise _fail(fns, times, X[:idx], U, controller, info, sat, idx - 1, solver.t, solver.y, cause)
-        dense = solver.dense_output()
-        while idx < len(times) and times[idx] <= solver.t:
-            X[idx] = dense(times[idx])
-            idx += 1
-        if has_range and not np.all(fns.range_margin(solver.y, p=pv) > 0):
-            break  # reported with the output samples by _check_range
-    info["rhs_evaluations"] = evals[0]
-    X = X[:idx]
-    U = _inputs_at(fns, controller, times, X, limits, sat)
-    return X, U, sat if limits is not None else None, None
-
-
-def _safe_inputs(fns, controller, times, X, limits, sat):
     try:
-        return _inputs_at(fns, controller, times, X, limits, sat)
-    except Exception:  # noqa: BLE001 - the partial result must survive a failing controller
-        return np.full((len(X), len(fns.module.INPUT)), np.nan)
+        solver = DOP853(rhs, times[0], x0, times[-1], rtol=rtol, atol=atol, max_step=max_step)
+        while solver.status == "running":
+            message = solver.step()
+            if solver.status == "failed":
+                last = f"; last failure: {rejected[0]}" if rejected[0] else ""
+                raise _Stop(f"integrator failed: {message}{last}", solver.t, solver.y)
+            dense = solver.dense_output()
+            while idx < len(times) and times[idx] <= solver.t:
+                X[idx] = dense(times[idx])
+                idx += 1
+            if has_range and not np.all(fns.range_margin(solver.y, p=pv) > 0):
+                break  # reported with the output samples by _check_range
+        X = X[:idx]
+        U = _inputs_at(mod, controller, times, X, limits, sat)
+    except _Stop as stop:
+        info["rhs_evaluations"] = evals[0]
+        U = _inputs_at(mod, controller, times, X[:idx], limits, sat, safe=True)
+        raise _fail(fns, times, X[:idx], U, controller, info, sat, pv, stop) from stop
+    info["rhs_evaluations"] = evals[0]
+    return X, U, sat if limits is not None else None, None
 
 
 def _law(controller, times):
@@ -369,8 +540,6 @@ def _law(controller, times):
 
 
 def _sampled(fns, times, x0, controller, pv, ext, period, substeps, sensors, limits, tolerances, info):
-    from generated._support import EvaluationError
-
     mod = fns.module
     n, nx, nu = len(times) - 1, len(x0), len(mod.INPUT)
     X = np.full((n + 1, nx), np.nan)
@@ -392,9 +561,7 @@ def _sampled(fns, times, x0, controller, pv, ext, period, substeps, sensors, lim
             if law is None:
                 u = zero
             else:
-                u = law(k, measure(x) if measure is not None else x)
-                if limits is not None:
-                    u, sat[k] = _saturate(u, limits)
+                u, sat[k] = _control(mod, law(k, measure(x) if measure is not None else x), times[k], x, limits)
             U[k] = u
             if ext is None:
                 for st in steps:
@@ -403,46 +570,47 @@ def _sampled(fns, times, x0, controller, pv, ext, period, substeps, sensors, lim
                 for s in range(substeps):
                     x = rk4(x, u, one, p=pv, tau_ext=ext(times[k] + s * h, x))
             X[k + 1] = x
-    except (EvaluationError, ValueError) as exc:
-        raise _fail(fns, times, X[:k + 1], U[:k + 1], controller, info, sat, k, times[k], X[k], str(exc)) from exc
-    U[n] = _final_input(law, n, X[n], measure, limits, nu)
+    except (_Stop, mod.EvaluationError) as exc:
+        stop = exc if isinstance(exc, _Stop) else _Stop(str(exc), times[k], X[k])
+        raise _fail(fns, times, X[:k + 1], U[:k + 1], controller, info, sat, pv, stop) from exc
+    U[n] = _final_input(mod, law, n, times[n], X[n], measure, limits)
     info["control_period_s"], info["substeps"] = period, substeps
     return X, U, sat if limits is not None else None, table
 
 
-def _final_input(law, n, x, measure, limits, nu):
+def _final_input(mod, law, n, t, x, measure, limits):
+    """The input at the last sample (computed, never applied): NaN where the controller fails there."""
     if law is None:
-        return np.zeros(nu)
+        return np.zeros(len(mod.INPUT))
     try:
-        return _saturate(np.asarray(law(n, measure(x) if measure else x)), limits)[0]
+        return _control(mod, law(n, measure(x) if measure else x), t, x, limits)[0]
     except Exception:  # noqa: BLE001 - the last sample's input is informative only
-        return np.full(nu, np.nan)
+        return np.full(len(mod.INPUT), np.nan)
 
 
 def _compiled(fns, times, x0, controller, pv, ext, period, substeps, sensors, limits, tolerances, info):
-    from generated._support import RolloutError
-
     mod = fns.module
     if not isinstance(controller, FeedbackLinearization) or ext is not None or sensors is not None:
-        raise ValueError(f"{mod.MODEL}: mode='compiled' runs the generated tracking controller "
-                         "(FeedbackLinearization) without sensors or tau_ext; use mode='sampled' otherwise")
+        raise mod.ModelInputError(f"{mod.MODEL}: mode='compiled' runs the generated tracking controller "
+                                  "(FeedbackLinearization) without sensors or tau_ext; use mode='sampled' otherwise")
     if fns.backend != "c" or substeps > 16:
-        raise ValueError(f"{mod.MODEL}: mode='compiled' needs the C backend and at most 16 substeps")
+        raise mod.ModelInputError(f"{mod.MODEL}: mode='compiled' needs the C backend and substeps in 1..16, got "
+                                  f"backend {fns.backend!r}, substeps {substeps}; use mode='sampled' otherwise")
     same = (pv is None and controller.p is None) or (
         pv is not None and controller.p is not None and np.array_equal(pv, controller.p))
     if not same:
-        raise ValueError(f"{mod.MODEL}: mode='compiled' uses one parameter set for plant and controller; "
-                         "give the controller and simulate() the same p, or use mode='sampled'")
+        raise mod.ModelInputError(f"{mod.MODEL}: mode='compiled' uses one parameter set for plant and controller; "
+                                  "give the controller and simulate() the same p, or use mode='sampled'")
     law, table = controller.law(times)
     umax = np.zeros(len(mod.INPUT)) if limits is None else limits
     n = len(times) - 1
     try:
         roll = fns.rollout(x0, table[:-1], controller.gains, [period / substeps, substeps], umax=umax, p=pv)
-    except RolloutError as exc:
+    except mod._support.RolloutError as exc:
         k = exc.step
         X, U = exc.result.states[:k + 1], np.vstack([exc.result.inputs[:k], np.full((1, len(mod.INPUT)), np.nan)])
         sat = np.append(exc.result.saturated[:k], 0)
-        raise _fail(fns, times, X, U, controller, info, sat, k, times[k], X[k], str(exc)) from exc
-    U = np.vstack([roll.inputs, _final_input(law, n, roll.states[n], None, limits, len(mod.INPUT))])
+        raise _fail(fns, times, X, U, controller, info, sat, pv, _Stop(str(exc), times[k], X[k])) from exc
+    U = np.vstack([roll.inputs, _final_input(mod, law, n, times[n], roll.states[n], None, limits)])
     info["control_period_s"], info["substeps"] = period, substeps
     return roll.states, U, np.append(roll.saturated, 0) if limits is not None else None, table
