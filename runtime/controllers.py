@@ -12,6 +12,20 @@ from scipy import optimize
 from .references import Logistic, Reference, ReferenceError, StiffWhenSlow
 
 
+def parameter_vector(fns, p) -> np.ndarray | None:
+    """fns.param_vector(p) with every entry finite; None (the nominal parameters) stays None."""
+    if p is None:
+        return None
+    mod = fns.module
+    pv = fns.param_vector(p)
+    bad = np.flatnonzero(~np.isfinite(pv))
+    if bad.size:
+        j = int(bad[0])
+        raise mod.ModelInputError(f"{mod.MODEL}: parameter {list(mod.PARAMS)[j]!r} = {pv[j]} is not "
+                                  f"finite; give finite parameters (nominal values in {mod.MODEL}.PARAMS)")
+    return pv
+
+
 def poles_to_gains(poles: Sequence[complex]) -> np.ndarray:
     """Gains (k_0, ..., k_{r-1}) with s^r + k_{r-1} s^{r-1} + ... + k_0 = prod (s - pole) (6.15).
 
@@ -69,7 +83,7 @@ class FeedbackLinearization:
     ) -> None:
         mod = fns.module
         self.fns, self.model = fns, mod.MODEL
-        self.p = None if p is None else fns.param_vector(p)
+        self.p = parameter_vector(fns, p)
         degrees = mod.RELATIVE_DEGREES
         position.require(degrees[0], f"{mod.MODEL}: position reference q_d")
         self.references = [position]
@@ -212,7 +226,7 @@ class GravityCancellation:
     then sees the gravity-free state x0."""
 
     def __init__(self, fns, u0: Callable, p=None) -> None:
-        self.fns, self.u0, self.p = fns, u0, None if p is None else fns.param_vector(p)
+        self.fns, self.u0, self.p = fns, u0, parameter_vector(fns, p)
         self.model = fns.module.MODEL
         self.last_info: dict = {}
         try:
@@ -240,7 +254,7 @@ class PDGravityCancellation:
                              "gravity-free state (saft_elastic, saft_cubic)")
         if not (K_P > 0 and K_D >= 0):
             raise ValueError(f"PD gains must satisfy K_P > 0, K_D >= 0 (Theorem 1), got K_P={K_P}, K_D={K_D}")
-        self.fns, self.pd, self.p = fns, np.array([q_d, K_P, K_D], float), None if p is None else fns.param_vector(p)
+        self.fns, self.pd, self.p = fns, np.array([q_d, K_P, K_D], float), parameter_vector(fns, p)
         self.model = fns.module.MODEL
 
     def __call__(self, t: float, x) -> np.ndarray:

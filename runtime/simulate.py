@@ -17,6 +17,7 @@ that names the time, the state and the cause; its .result holds what was compute
 from __future__ import annotations
 
 import csv
+import math
 import time as _time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -25,7 +26,7 @@ from typing import Callable
 import numpy as np
 from scipy.integrate import DOP853
 
-from .controllers import FeedbackLinearization
+from .controllers import FeedbackLinearization, parameter_vector
 from .sensors import Sensors, torque_limits
 
 MODES = ("continuous", "sampled", "compiled")
@@ -158,7 +159,7 @@ def simulate(
     if mode not in MODES:
         raise bad_input(f"{mod.MODEL}: mode must be one of {MODES}, got {mode!r}")
     x0 = _initial_state(fns, x0)
-    pv = _parameters(fns, p)
+    pv = parameter_vector(fns, p)
     _inside_range(fns, x0, pv)
     period = _positive(mod, "period", period, "the control period in s, e.g. 1e-3")
     for name, value in (("rtol", rtol), ("atol", atol)):
@@ -227,20 +228,6 @@ def _initial_state(fns, x0) -> np.ndarray:
         bad = ", ".join(f"{n} = {v}" for n, v in zip(mod.STATE, x0) if not np.isfinite(v))
         raise mod.ModelInputError(f"{mod.MODEL}: x0 is not finite: {bad}; give a finite initial state ({form})")
     return x0
-
-
-def _parameters(fns, p) -> np.ndarray | None:
-    """The parameter vector of p (None: nominal), every entry finite."""
-    if p is None:
-        return None
-    mod = fns.module
-    pv = fns.param_vector(p)
-    bad = np.flatnonzero(~np.isfinite(pv))
-    if bad.size:
-        j = int(bad[0])
-        raise mod.ModelInputError(f"{mod.MODEL}: parameter {fns.parameters.names[j]!r} = {pv[j]} is not finite; "
-                                  f"give finite parameters (nominal values in {mod.MODEL}.PARAMS)")
-    return pv
 
 
 def _inside_range(fns, x0, pv) -> None:
@@ -325,6 +312,8 @@ def _external(mod, tau_ext):
     names = ("tau_ext",) if links == 1 else tuple(f"tau_ext_{i}" for i in range(1, links + 1))
 
     def checked(v, t=None, x=None):
+        if links == 1 and type(v) is float and math.isfinite(v):  # the common case, fast
+            return v
         try:
             v = np.asarray(v, dtype=float)
         except (TypeError, ValueError):
@@ -338,7 +327,7 @@ def _external(mod, tau_ext):
             else:
                 msg = f"tau_ext(t, x) must return a number, got shape {v.shape}"
             raise mod.ModelInputError(f"{mod.MODEL}: {msg}")
-        if not np.all(np.isfinite(v)):
+        if not all(map(math.isfinite, v.ravel().tolist())):
             bad = _bad_entries("tau_ext", names, v)
             if t is None:
                 raise mod.ModelInputError(f"{mod.MODEL}: tau_ext is not finite: {bad}; give a finite torque [N m] "
@@ -445,11 +434,12 @@ def _control(mod, u, t, x, limits):
         u = np.asarray(u, dtype=float)
     except (TypeError, ValueError):
         raise mod.ModelInputError(f"{mod.MODEL}: controller(t, x) must return numbers, got {u!r}") from None
-    if u.size != nu or u.ndim > 1:
-        raise mod.ModelInputError(f"{mod.MODEL}: controller(t, x) must return {nu} torques ({', '.join(mod.INPUT)}), "
-                                  f"got shape {u.shape}")
-    u = u.reshape(nu)
-    if not np.all(np.isfinite(u)):
+    if u.shape != (nu,):
+        if u.size != nu or u.ndim > 1:
+            raise mod.ModelInputError(f"{mod.MODEL}: controller(t, x) must return {nu} torques "
+                                      f"({', '.join(mod.INPUT)}), got shape {u.shape}")
+        u = u.reshape(nu)
+    if not all(map(math.isfinite, u.tolist())):  # the fastest test for a few entries
         raise _Stop(f"controller(t, x): input is not finite: {_bad_entries('u', mod.INPUT, u)}", t, x)
     return _saturate(u, limits)
 

@@ -27,7 +27,9 @@ if str(ROOT) not in sys.path:
 import generated  # noqa: E402
 import generated.vsa2  # noqa: E402
 from generated._support import ModelInputError  # noqa: E402
-from runtime import Constant, FeedbackLinearization, SimulationError, UserReference, matched_state  # noqa: E402
+from runtime import (  # noqa: E402
+    Constant, FeedbackLinearization, Logistic, SimulationError, UserReference, matched_state,
+)
 from runtime import __main__ as cli  # noqa: E402
 from runtime import scenarios, simulate  # noqa: E402
 from runtime.controllers import thesis_tracking  # noqa: E402
@@ -237,6 +239,13 @@ def test_x0_beyond_the_mechanical_range_names_the_limit():
                                                r"theta_c >= 0 \(4\.7\) \(margin -[0-9.e-]+\) at x0 = \(") as info:
         simulate(awas, 0.5, x0, mode="sampled")
     assert "sigma > 0" not in str(info.value) and "r_0 - b theta_c > 0" not in str(info.value)
+
+
+def test_controller_parameters_must_be_finite(vsa2):
+    pv = vsa2.param_vector()
+    pv[0] = np.nan
+    with pytest.raises(ModelInputError, match=r"vsa2: parameter 'R_over_L' = nan is not finite"):
+        FeedbackLinearization(vsa2, Logistic(), Constant(3.5), p=pv)
 
 
 def test_a_valid_run_is_unchanged(vsa2):
