@@ -164,10 +164,10 @@ def simulate(
     period = _positive(mod, "period", period, "the control period in s, e.g. 1e-3")
     for name, value in (("rtol", rtol), ("atol", atol)):
         _positive(mod, name, value, "a tolerance of the continuous integrator, e.g. 1e-12")
-    if not max_step > 0:
+    if not _number(max_step) > 0:
         raise bad_input(f"{mod.MODEL}: max_step must be > 0 (np.inf for no limit), got {max_step!r}")
-    if isinstance(substeps, bool) or not (isinstance(substeps, (int, np.integer)) or
-                                          (isinstance(substeps, float) and substeps.is_integer())) or substeps < 1:
+    if not (isinstance(substeps, (int, np.integer, float)) and float(substeps).is_integer() and substeps >= 1) \
+            or isinstance(substeps, bool):
         raise bad_input(f"{mod.MODEL}: substeps must be an integer >= 1, got {substeps!r}: the number of RK4 "
                         "steps of the plant per control period")
     if mode == "continuous":
@@ -247,12 +247,19 @@ def _inside_range(fns, x0, pv) -> None:
             f"inside it (e.g. NOMINAL_STATE = {mod.NOMINAL_STATE})")
 
 
-def _positive(mod, name: str, value, what: str) -> float:
+def _number(value) -> float:
+    """value as a float; NaN for anything that is not a number (a string, a bool, None, an array)."""
+    if isinstance(value, (str, bool)):
+        return math.nan
     try:
-        v = float(value)
+        return float(value)
     except (TypeError, ValueError):
-        v = np.nan
-    if isinstance(value, (str, bool)) or not (np.isfinite(v) and v > 0):
+        return math.nan
+
+
+def _positive(mod, name: str, value, what: str) -> float:
+    v = _number(value)
+    if not (math.isfinite(v) and v > 0):
         raise mod.ModelInputError(f"{mod.MODEL}: {name} must be a finite number > 0, got {value!r} ({what})")
     return v
 
