@@ -209,7 +209,7 @@ def test_arm_scenarios_run_through_python_m_runtime(tmp_path, capsys):
     m = json.loads((folder / "metrics.json").read_text())
     assert m["joint_error_max_rad"] < 1e-8
     assert {"position.png", "error.png", "torques.png"} <= {p.name for p in folder.iterdir()}
-    assert main(["run", "nope"]) == 2
+    assert main(["run", "nope"]) == 1
 
 
 def test_cartesian_contact_on_link_2_residual_sees_both_joints():

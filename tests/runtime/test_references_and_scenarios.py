@@ -98,4 +98,4 @@ def test_cli_lists_and_runs(tmp_path):
     assert run.returncode == 0, run.stderr
     assert "q_error_final_rad" in run.stdout and (tmp_path / "saft_cubic_tracking" / "metrics.json").exists()
     bad = subprocess.run([sys.executable, "-m", "runtime", "run", "nope"], cwd=ROOT, capture_output=True, text=True)
-    assert bad.returncode == 2 and "unknown scenario" in bad.stderr
+    assert bad.returncode == 1 and "unknown scenario" in bad.stderr
