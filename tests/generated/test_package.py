@@ -149,7 +149,8 @@ def test_falls_back_to_casadi_without_compiler(tmp_path):
             warnings.simplefilter("always")
             f = awas.load("c")
         assert f.backend == "casadi", f.backend
-        assert any("no_such_cc" in str(x.message) and "casadi" in str(x.message) for x in w), [str(x.message) for x in w]
+        messages = [str(x.message) for x in w]
+        assert any("no_such_cc" in m and "casadi" in m for m in messages), messages
         print(f.fbl(np.array(awas.NOMINAL_STATE), np.zeros(2)))
     """, env={"CC": "no_such_cc", "COMPLIANT_BUILD_DIR": str(tmp_path)})
     assert proc.returncode == 0, proc.stderr
