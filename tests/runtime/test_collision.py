@@ -3,8 +3,10 @@ every typology and control law, detects with quantized encoders, and the reactio
 
 from __future__ import annotations
 
+from functools import lru_cache
 
 import numpy as np
+from scipy.integrate import solve_ivp
 import pytest
 
 import generated
@@ -15,8 +17,8 @@ from runtime.collision import (
     first_order_filter,
 )
 from runtime.collision_scenarios import (
-    awas_collision, awas_collision_reaction, saft_elastic_collision, saft_elastic_collision_reaction, vsa2_collision,
-    vsa2_collision_reaction,
+    REFLEX_POLES, awas_collision, awas_collision_reaction, saft_elastic_collision, saft_elastic_collision_reaction,
+    vsa2_collision, vsa2_collision_reaction,
 )
 from runtime.gravity_scenarios import holding_torques
 
@@ -123,10 +125,61 @@ def test_noise_free_detection_is_within_20_ms():
                                             (saft_elastic_collision, saft_elastic_collision_reaction),
                                             (awas_collision, awas_collision_reaction)])
 def test_reaction_shortens_and_softens_the_contact(without, with_):
-    a = without()["collision"].info["contact"]
-    b = with_()["collision"].info["contact"]
+    a = _run(without).info["contact"]
+    b = _run(with_).info["contact"]
     for key in ("contact_torque_peak_Nm", "contact_torque_integral_Nms", "contact_time_s"):
         assert b[key] < a[key], (key, a[key], b[key])
     assert 0 <= b["detection_delay_s"] <= 0.02
     if without is not awas_collision:  # the saturated AwAS without reaction loses the track and swings away
         assert b["retreat_angle_rad"] > a["retreat_angle_rad"]
+
+
+@lru_cache(maxsize=None)
+def _run(scenario):
+    return scenario()["collision"]
+
+
+def _quintic(t, t0, start, end, duration=0.2):
+    """C^2 rest-to-rest quintic and its two derivatives, written out here (not runtime.collision.smooth_drop)."""
+    u = min(max((t - t0) / duration, 0.0), 1.0)
+    d = end - start
+    return [start + d * (10 * u**3 - 15 * u**4 + 6 * u**5), d * (30 * u**2 - 60 * u**3 + 30 * u**4) / duration,
+            d * (60 * u - 180 * u**2 + 120 * u**3) / duration**2]
+
+
+@pytest.mark.parametrize("name, scenario, stiffness_low", [("vsa2", vsa2_collision_reaction, 2.0),
+                                                           ("saft_elastic", saft_elastic_collision_reaction, None)])
+def test_reaction_applies_the_reflex_law_8_7_and_the_link_follows_its_poles(name, scenario, stiffness_low):
+    """After detection, each logged sample's torque is the feedback linearization of the reflex law (8.7),
+    v1 = -k_q3 dddq - k_q2 ddq - k_q1 dq + k_R r with k_R = 50 and the gains of prod (s - p) over the reflex
+    poles (np.poly here), and the VSA stiffness reference is the quintic drop to the low value in 0.2 s. Once
+    the contact is over, q'''' = v1 makes the link velocity w solve w''' + k_q3 w'' + k_q2 w' + k_q1 w = k_R r:
+    integrated here from the linearizing coordinates, it matches the simulated dq to 1e-3 of its range
+    (measured 1.2e-4 rad/s for vsa2 and 2.8e-4 rad/s for saft_elastic: the zero-order hold at 1 kHz)."""
+    f = generated.load(name)
+    r = _run(scenario)
+    log, td = r.info["controller_log"], r.info["contact"]["detected_at_s"]
+    assert np.array_equal(log["t"], r.time)
+    c = np.poly(REFLEX_POLES).real  # s^3 + c1 s^2 + c2 s + c3: k_q3 = c1, k_q2 = c2, k_q1 = c3
+    tracking = thesis_tracking(f)
+    gains = np.concatenate([[0.0, c[3], c[2], c[1]], tracking.gains[4:]])
+    k0 = int(np.searchsorted(r.time, td - 1e-9))
+    span = np.abs(r.inputs[k0:]).max()
+    for k in range(k0, len(r.time), 7):
+        ref = np.zeros(len(f.module.REFERENCE))
+        ref[4] = 50.0 * log["r"][k]
+        if stiffness_low is not None:
+            ref[5:8] = _quintic(r.time[k], td, float(tracking.reference(td)[5]), stiffness_low)
+        np.testing.assert_allclose(r.inputs[k], f.fbl_tracking(r.states[k], ref, gains), rtol=0, atol=1e-9 * span)
+    # the reflex dynamics once the obstacle no longer pushes: 1 s from 5 ms after the contact ends
+    k1 = np.flatnonzero(r.info["tau_ext"])[-1] + 5
+    t, res = r.time[k1:k1 + 1001], log["r"][k1:k1 + 1001]
+
+    def reflex(s, w):  # r held over each control period, like the torque
+        j = min(int(np.floor((s - t[0]) / 1e-3 + 1e-9)), len(t) - 1)
+        return [w[1], w[2], 50.0 * res[j] - c[3] * w[0] - c[2] * w[1] - c[1] * w[2]]
+    z = f.linearizing_coordinates(r.states[k1])
+    w = solve_ivp(reflex, (t[0], t[-1]), z[1:4], t_eval=t, max_step=1e-4, rtol=1e-10, atol=1e-12).y[0]
+    dq = r.states[k1:k1 + 1001, len(r.state_names) // 2]
+    assert np.abs(dq).max() > 0.5  # the link does move in that second
+    assert np.abs(w - dq).max() < 1e-3 * np.abs(dq).max()
