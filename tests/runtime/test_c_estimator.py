@@ -11,6 +11,7 @@ from functools import lru_cache
 
 import numpy as np
 import pytest
+from scipy import signal
 
 import generated
 from generated._support import BuildError, _sha256
@@ -434,3 +435,102 @@ def test_library_cache_and_build_errors(tmp_path, monkeypatch):
     monkeypatch.setenv("CC", "no-such-compiler-xyz")
     with pytest.raises(BuildError, match="not found on PATH.*StiffnessEstimator"):
         ce.load_library()
+
+
+# ----------------------------------------------------------------- closed forms, the C and Python blocks alike
+# The comparisons above would pass a misreading shared by both implementations; these check each against the
+# law itself: (9.8), the Kalman filter on an exact ramp, the Tustin step responses of (9.3) and (9.4)-(9.5)
+# (scipy.signal.bilinear for the second order), and RLS against batch least squares and (9.27).
+
+BLOCKS = {"python": (KinematicKalmanFilter, FlexibilityResidual, SecondOrderResidual, RLS),
+          "c": (ce.CKalmanFilter, ce.CFlexibilityResidual, ce.CSecondOrderResidual, ce.CRLS)}
+
+
+@pytest.mark.parametrize("impl", list(BLOCKS))
+def test_measurement_variance_follows_9_8(impl):
+    """R = (V_max - V_min) / (1 + exp((|v|/w_s - 1) alpha)) + V_min, w_s = (2 pi/N)/T: about V_max at rest,
+    the midpoint at one count per sample, V_min well above it, falling in between, even in |v|."""
+    T, counts, V_max, V_min, alpha = 1e-3, np.array([4096.0, 1000.0]), 1e-5, 1e-7, 6.0
+    kf = BLOCKS[impl][0](T, counts, V_max=V_max, V_min=V_min, alpha=alpha)
+    w_s = 2 * math.pi / counts / T
+    assert np.all(kf.variance(0 * w_s) > V_max - 3e-3 * (V_max - V_min))  # 1/(1 + e^-6) = 0.9975
+    np.testing.assert_allclose(kf.variance(w_s), (V_max + V_min) / 2, rtol=1e-12)
+    np.testing.assert_allclose(kf.variance(-w_s), (V_max + V_min) / 2, rtol=1e-12)
+    assert np.all(kf.variance(3 * w_s) < V_min * (1 + 1e-3)) and np.all(kf.variance(1e6 * w_s) >= V_min)
+    for ratio in (0.5, 1.2, 2.0):  # the formula itself, at a few speeds
+        np.testing.assert_allclose(kf.variance(-ratio * w_s),
+                                   (V_max - V_min) / (1 + math.exp((ratio - 1) * alpha)) + V_min, rtol=1e-12)
+    R = np.array([kf.variance(s * w_s)[0] for s in np.linspace(0, 4, 41)])
+    assert np.all(np.diff(R) < 0)
+
+
+@pytest.mark.parametrize("impl", list(BLOCKS))
+def test_kalman_filter_locks_onto_a_constant_velocity(impl):
+    """Readings of an exact ramp z = x0 + v t: the constant-velocity model of (9.6)-(9.7) has no steady-state
+    error on it, so the filter, started at rest, ends with x = z and dx = v (for speeds below and above w_s)."""
+    T, counts = 1e-3, [4096, 4096, 2**16]
+    v = np.array([0.3, -4.0, 25.0])  # w_s = 1.53 rad/s for 4096 counts, 0.096 rad/s for 2^16
+    x0 = np.array([0.2, -1.0, 3.0])
+    kf = BLOCKS[impl][0](T, counts, V_a=100.0)
+    kf.reset(x0)
+    for k in range(1, 3001):
+        x, dx = kf.update(x0 + v * k * T)
+    np.testing.assert_allclose(dx, v, rtol=1e-9)
+    np.testing.assert_allclose(x, x0 + v * 3000 * T, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("impl", list(BLOCKS))
+@pytest.mark.parametrize("hold", [False, True])
+def test_flexibility_residual_step_response_is_the_tustin_filter(impl, hold):
+    """A motor turning at constant speed w under a constant torque tau: B theta'' + D theta' - tau_e = tau gives
+    tau_e = D w - tau. The residual (9.3) then follows the Tustin step response of K_I/(s + K_I) exactly,
+    r_e(k) = tau_e (1 - a^k), a = (2 - T K_I)/(2 + T K_I), from r_e(0) = 0 at any starting position."""
+    B, D, K_I, T, w, tau, theta0 = 0.0073, 0.02, 300.0, 1e-3, 2.0, 0.05, 0.7
+    res = BLOCKS[impl][1](B, D, K_I, T, hold=hold)
+    k = np.arange(400)
+    r = np.array([res.update(tau, theta0 + w * i * T, w) for i in k])
+    a = (2 - T * K_I) / (2 + T * K_I)
+    np.testing.assert_allclose(r, (D * w - tau) * (1 - a**k), rtol=0, atol=1e-12 * abs(D * w - tau))
+
+
+@pytest.mark.parametrize("impl", list(BLOCKS))
+def test_second_order_residual_is_the_bilinear_discretization_of_9_5(impl):
+    """r = K_1/(s^2 + K_2 s + K_1) [(B s^2 + D s) theta - tau] (9.4)-(9.5) with Tustin: the output equals
+    scipy's bilinear transform of both transfer functions, run from rest at the first position (past
+    theta = theta_0, past tau = the first torque, past r = 0), on a torque step and a speed ramp; it settles
+    at D w - tau."""
+    B, D, K1, K2, T = 0.0085, 0.01, 400.0, 40.0, 1e-3
+    res = BLOCKS[impl][2](B, D, K1, K2, T)
+    n, theta0, tau, w = 2000, 0.4, 0.03, 1.5
+    theta = theta0 + w * np.minimum(np.arange(n), 100) ** 2 * T / 200  # accelerates for 0.1 s, then w
+    theta[100:] = theta[100] + w * (np.arange(n - 100)) * T
+    taus = np.full(n, tau)
+    r = np.array([res.update(taus[k], theta[k]) for k in range(n)])
+    bt, at = signal.bilinear([K1 * B, K1 * D, 0.0], [1.0, K2, K1], fs=1 / T)
+    bu, au = signal.bilinear([-K1], [1.0, K2, K1], fs=1 / T)
+    y = (signal.lfilter(bt, at, theta, zi=signal.lfiltic(bt, at, [0.0, 0.0], [theta0, theta0]))[0]
+         + signal.lfilter(bu, au, taus, zi=signal.lfiltic(bu, au, [0.0, 0.0], [tau, tau]))[0])
+    np.testing.assert_allclose(r, y, rtol=0, atol=1e-9 * np.abs(y).max())
+    assert r[-1] == pytest.approx(D * w - tau, rel=1e-6)
+
+
+@pytest.mark.parametrize("impl", list(BLOCKS))
+def test_rls_is_batch_least_squares_and_its_factor_meets_9_27(impl):
+    """Plain RLS (c = 1) from alpha(0) = 0, P(0) = p0 I is the regularized batch least squares
+    alpha = (I/p0 + sum F F^T)^-1 sum F y, P = (I/p0 + sum F F^T)^-1; with c < 1 each step's factor
+    a = (c + c rho)/(1 + c rho), rho = F^T P F, meets (9.27) a / (1 + rho - a rho) = c with equality."""
+    rng = np.random.default_rng(30)
+    n, p0 = 4, 1e3
+    truth = np.array([1.5, -0.7, 0.2, 3.0])
+    Fs = rng.normal(size=(200, n))
+    ys = Fs @ truth + 0.1 * rng.normal(size=200)
+    plain, enhanced = BLOCKS[impl][3](n, p0), BLOCKS[impl][3](n, p0, c=0.05)
+    for F, y in zip(Fs, ys):
+        rho = float(F @ enhanced.P @ F)
+        plain.update(F, y)
+        enhanced.update(F, y)
+        assert enhanced.a / (1 + rho - enhanced.a * rho) == pytest.approx(0.05, rel=1e-12)
+    info = np.eye(n) / p0 + Fs.T @ Fs
+    np.testing.assert_allclose(plain.alpha, np.linalg.solve(info, Fs.T @ ys), rtol=1e-10)
+    np.testing.assert_allclose(plain.P, np.linalg.inv(info), rtol=1e-9)
+    assert plain.a == 1.0
