@@ -118,6 +118,11 @@ def test_awas_stiffness_and_coupled_torque():
     assert sp.simplify(flex["psi_e"] + 2 * k_s * b * r * sp.sin(phi) ** 2) == 0  # (4.10), sign re-derived
 
 
+def _lie(model, e, field):
+    """L_field e = (d e/d x) field, written out here: one entry per column of field (f: one, G: one per input)."""
+    return list(sp.Matrix([e]).jacobian(sp.Matrix(model.state)) * field)
+
+
 def test_linearizing_coordinates_are_output_derivatives():
     """z = (q, dq, ddq, dddq, sigma, dsigma): each is the Lie derivative of the previous along f."""
     for name in models.BUILTIN:
@@ -128,6 +133,15 @@ def test_linearizing_coordinates_are_output_derivatives():
         assert d.coordinates[0] == q and d.coordinates[1] == dq
         assert d.coordinate_names[:4] == ("q", "dq", "ddq", "dddq")
         _numeric_equal(m, d.coordinates[2], m.f[len(m.state) // 2])  # ddq is the link equation
+        ddq = m.f[len(m.state) // 2]
+        _numeric_equal(m, d.coordinates[3], _lie(m, ddq, m.f)[0])  # dddq = L_f ddq
+        for j, e in enumerate(_lie(m, ddq, m.G)):  # L_G ddq = 0: the input does not reach dddq ...
+            _numeric_equal(m, e, sp.S.Zero, n=20)
+            _numeric_equal(m, d.A[0, j], _lie(m, d.coordinates[3], m.G)[j], n=20)  # ... but q'''': row 1 of A
         if len(d.relative_degrees) == 2:
             assert d.coordinate_names[4:] == ("sigma", "dsigma")
             assert d.coordinates[4] == m.stiffness
+            _numeric_equal(m, d.coordinates[5], _lie(m, m.stiffness, m.f)[0])  # dsigma = L_f sigma
+            for j, e in enumerate(_lie(m, m.stiffness, m.G)):  # and sigma'' only: row 2 of A
+                _numeric_equal(m, e, sp.S.Zero, n=20)
+                _numeric_equal(m, d.A[1, j], _lie(m, d.coordinates[5], m.G)[j], n=20)
