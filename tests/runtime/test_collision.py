@@ -3,8 +3,6 @@ every typology and control law, detects with quantized encoders, and the reactio
 
 from __future__ import annotations
 
-from functools import lru_cache
-
 import numpy as np
 from scipy.integrate import solve_ivp
 import pytest
@@ -125,18 +123,13 @@ def test_noise_free_detection_is_within_20_ms():
                                             (saft_elastic_collision, saft_elastic_collision_reaction),
                                             (awas_collision, awas_collision_reaction)])
 def test_reaction_shortens_and_softens_the_contact(without, with_):
-    a = _run(without).info["contact"]
-    b = _run(with_).info["contact"]
+    a = without()["collision"].info["contact"]
+    b = with_()["collision"].info["contact"]
     for key in ("contact_torque_peak_Nm", "contact_torque_integral_Nms", "contact_time_s"):
         assert b[key] < a[key], (key, a[key], b[key])
     assert 0 <= b["detection_delay_s"] <= 0.02
     if without is not awas_collision:  # the saturated AwAS without reaction loses the track and swings away
         assert b["retreat_angle_rad"] > a["retreat_angle_rad"]
-
-
-@lru_cache(maxsize=None)
-def _run(scenario):
-    return scenario()["collision"]
 
 
 def _quintic(t, t0, start, end, duration=0.2):
@@ -157,7 +150,7 @@ def test_reaction_applies_the_reflex_law_8_7_and_the_link_follows_its_poles(name
     integrated here from the linearizing coordinates, it matches the simulated dq to 1e-3 of its range
     (measured 1.2e-4 rad/s for vsa2 and 2.8e-4 rad/s for saft_elastic: the zero-order hold at 1 kHz)."""
     f = generated.load(name)
-    r = _run(scenario)
+    r = scenario()["collision"]
     log, td = r.info["controller_log"], r.info["contact"]["detected_at_s"]
     assert np.array_equal(log["t"], r.time)
     c = np.poly(REFLEX_POLES).real  # s^3 + c1 s^2 + c2 s + c3: k_q3 = c1, k_q2 = c2, k_q1 = c3
