@@ -58,6 +58,16 @@ def test_lyapunov_is_zero_only_at_the_desired_state():
     pd = np.array([q_d, 0.1, 0.08])
     assert abs(f.lyapunov(np.array([q_d, theta_d, 0.0, 0.0]), pd)) < 1e-15
     assert f.lyapunov(np.array([q_d, theta_d + 0.01, 0.0, 0.0]), pd) > 0
+    # and positive everywhere else: many states around the equilibrium and across the domain, with V
+    # quadratic near it (V(x_d + e d) / e^2 settles at d^T H d / 2 > 0 along every sampled direction d)
+    rng = np.random.default_rng(11)
+    x_d = np.array([q_d, theta_d, 0.0, 0.0])
+    for scale in (1e-3, 0.1, 1.0):
+        for dx in scale * rng.normal(size=(200, 4)):
+            assert f.lyapunov(x_d + dx, pd) > 0, dx
+    for d in rng.normal(size=(20, 4)):
+        ratios = [f.lyapunov(x_d + e * d, pd) / e**2 for e in (1e-3, 1e-4)]
+        assert ratios[1] > 0 and ratios[0] == pytest.approx(ratios[1], rel=0.02)
 
 
 def test_warm_start_from_the_previous_solution():
