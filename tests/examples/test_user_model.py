@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import re
 import shlex
@@ -46,7 +47,15 @@ def test_readme_usage_line_runs(package):
     cmd = _readme_command('.venv/bin/python -c "from my_controllers')
     proc = subprocess.run([sys.executable, *cmd[1:]], cwd=package, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.startswith("[") and "nan" not in proc.stdout
+    assert "fbl([0.1, 0, 0, 0], [0.0])" in cmd[-1]  # the input the closed form below is for
+    printed = float(proc.stdout.strip().strip("[]"))
+    # by hand for the SAFT (3.2)-(3.3) at rest at q = 0.1 = phi with v = 0: u = -b M B / sigma, A = sigma/(M B),
+    # b = (-D_q dddq - (sigma + g') ddq + sigma tau_e / B) / M, ddq = -(tau_e + g)/M, dddq = -D_q ddq / M
+    M, B, D_q, K, a, mgd, phi = 8.333e-3, 0.05, 1e-4, 0.1, 3.0, 0.1 * 9.81 * 0.25, 0.1
+    tau_e, sigma, g, dg = K / a * math.sinh(a * phi), K * math.cosh(a * phi), mgd * math.sin(0.1), mgd * math.cos(0.1)
+    ddq = -(tau_e + g) / M
+    b = (-D_q * (-D_q * ddq / M) - (sigma + dg) * ddq + sigma * tau_e / B) / M
+    assert printed == pytest.approx(-b * M * B / sigma, rel=1e-6)
 
 
 def test_generated_functions_without_sympy(package):
