@@ -209,10 +209,13 @@ def test_estimator_matches_python_on_a_recording(name, mode):
     close(got["residual"], resid)
     for a_c, a_py in zip(est.alpha, alpha):
         close(a_c, a_py)
-    # and the estimate means something: the true stiffness over the last second, median relative error
-    # (here 4 % for vsa2; 11 % for awas, whose theta_c barely moves in 3 s, so l(theta_c) is ill-excited)
+    # and the estimate means something: the true stiffness over the last second, median relative error,
+    # measured 4.39 % (vsa2, residual), 3.73 % (vsa2, sensor), 10.7 % and 10.9 % (awas, whose theta_c barely
+    # moves in 3 s, so l(theta_c) is ill-excited); the bounds are 1.2 x those
     true = fns.batch("stiffness", X[-1000:], p=fns.param_vector(p))
-    assert float(np.median(np.abs(sigma[-1000:] - true) / true)) < {"vsa2": 0.06, "awas": 0.15}[name]
+    limit = {("vsa2", "residual"): 0.053, ("vsa2", "sensor"): 0.045, ("awas", "residual"): 0.13,
+             ("awas", "sensor"): 0.13}[name, mode]
+    assert float(np.median(np.abs(sigma[-1000:] - true) / true)) < limit
 
 
 @pytest.mark.parametrize("name, mode", [("vsa2", "residual"), ("awas", "sensor")])

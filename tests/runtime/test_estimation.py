@@ -204,7 +204,8 @@ def awas_run():
 def test_residual_msrep_below_1_percent_and_model_sensor_below_residual(which, request):
     run = request.getfixturevalue(which)
     s = {m: v[1] for m, v in run.scores().items()}
-    assert s["residual"] < 1.0, s
+    # MSREP (9.33) of the residual mode, measured 0.0066 % (vsa2) and 0.124 % (awas); the thesis asks < 1 %
+    assert s["residual"] < {"vsa2_run": 0.02, "awas_run": 0.3}[which], s
     assert s["model"] < s["residual"] and s["sensor"] < s["residual"], s
     assert run.record.stiffness.min() > 0
 

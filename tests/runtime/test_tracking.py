@@ -80,8 +80,8 @@ def test_sampled_1khz_is_bounded_and_reports_larger_errors():
     r = simulate(f, 5.0, x0, c, mode="sampled", period=1e-3)
     eq = np.abs(r["q"] - r["q_d"])
     assert len(r.time) == 5001 and r.info["control_period_s"] == 1e-3
-    assert 1e-7 < eq.max() < 1e-2  # larger than continuous mode (1e-8), but bounded
-    assert eq[-1] < 1e-3
+    assert 4e-4 < eq.max() < 2.5e-3  # measured 9.65e-4 rad: the zero-order hold, 1e5 x the continuous mode's 1e-8
+    assert eq[-1] < 1.2e-3  # measured 4.6e-4 rad
     dets = np.abs(np.linalg.det(f.batch("decoupling_matrix", r.states)))
     assert dets.min() > 1e3  # never near singular
 
