@@ -4,7 +4,7 @@ VENV    := .venv
 BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 
-.PHONY: demo test test-fast bench generate check build clean venv
+.PHONY: demo test test-fast bench generate check build clean venv mutation
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -48,3 +48,28 @@ build: $(STAMP)
 clean:
 	-$(BIN)/python codegen.py clean
 	rm -rf $(VENV) .pytest_cache out
+
+# Mutation testing of the hand-written laws with mutmut 3 (setup.cfg [mutmut] picks the files and the fast
+# tests); not part of `make test`, about 20 minutes on 2 cores. MUTATE names the mutated functions (fnmatch
+# on mutmut's mutant names); the counts and every mutant not killed go to bench/mutation.md, below its
+# hand-written explanations. mutants/ (mutmut's working copy) is removed afterwards.
+MUTATE := 'runtime.collision.x*CompliantObstacle*torque*' 'runtime.collision.x*MomentumResidual*reset*' \
+	'runtime.collision.x*MomentumResidual*value*' 'runtime.collision.x*MomentumResidual*update*' \
+	'runtime.collision.x_first_order_filter*' 'runtime.collision.x_continuous_residual*' \
+	'runtime.collision.x*CollisionReaction*__call__*' \
+	'runtime.estimation.x*KinematicKalmanFilter*variance*' 'runtime.estimation.x*KinematicKalmanFilter*update*' \
+	'runtime.estimation.x*FlexibilityResidual*__init__*' 'runtime.estimation.x*FlexibilityResidual*update*' \
+	'runtime.estimation.x*SecondOrderResidual*__init__*' 'runtime.estimation.x*SecondOrderResidual*update*' \
+	'runtime.estimation.x*RLS*update*' 'runtime.estimation.x*OddPolynomial*regressor*' \
+	'runtime.estimation.x*OddPolynomial*derivatives*' 'runtime.estimation.x*Separable*' \
+	'symbolic.derive.gravity.x_cancellation_law*' 'symbolic.derive.gravity.x_closed_form_positions*' \
+	'symbolic.derive.gravity.x_state_from_positions*' 'symbolic.derive.control.x_*' \
+	'symbolic.derive.lie.x_lie_derivative*' 'symbolic.derive.lie.x_derive*'
+
+mutation: $(STAMP)
+	$(BIN)/pip install --quiet -e ".[mutation]"
+	rm -rf mutants
+	start=$$(date +%s); $(BIN)/mutmut run --max-children 2 $(MUTATE) > /dev/null; \
+	$(BIN)/python tests/mutation/report.py bench/mutation.md $(BIN)/mutmut $$(( $$(date +%s) - start )) $(MUTATE)
+	rm -rf mutants
+	@grep "^Last run" bench/mutation.md

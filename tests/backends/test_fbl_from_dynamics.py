@@ -3,8 +3,8 @@
 Along x' = dynamics(x, u), each linearizing coordinate's time derivative (central differences with
 Richardson extrapolation, to 1e-6 of the terms' size) is the next coordinate of its chain, each chain
 starts at an output h(x), and under u = fbl(x, v) the chain ends' derivatives are v (6.3, 6.9, 6.12):
-y^[r] = v without using the derived b(x), A(x). With b and A from the same derivation on both sides, test_user_model and the
-arm FBL tests would pass a wrong derivation; this one would not."""
+y^[r] = v without using the derived b(x), A(x). With b and A from the same derivation on both sides,
+test_user_model and the arm FBL tests would pass a wrong derivation; this one would not."""
 
 from __future__ import annotations
 
