@@ -82,3 +82,19 @@ def test_one_link_arm_equals_the_one_dof_model(pkg, name):
             assert np.abs(a - b).max() <= 1e-9 * scale, (name, fname, a, b)
             compared += 1
     assert compared >= 0.8 * 20 * len(PAIRS[name])
+
+
+def test_one_link_elastic_arm_dynamics_are_the_hand_written_saft_equations(pkg):
+    """The comparison above takes the motor rows of both sides from the same joint model; here they are
+    written out: M q'' = -D_q dq - K (q - theta) - m g0 d sin q + tau_ext, B theta'' = K (q - theta) -
+    D_theta dtheta + tau (3.2)-(3.3), with M = I + m d^2 of the rod."""
+    P = {p.name: p.value for p in models.get("saft_elastic").params}
+    f = pkg["saft_elastic"]
+    rng = np.random.default_rng(13)
+    for x in generated.load("saft_elastic").module.sample_states(10, seed=14):
+        q, th, dq, dth = x
+        u, ext = rng.uniform(-0.1, 0.1, 1), float(rng.uniform(-0.1, 0.1))
+        tau_e = P["K"] * (q - th)
+        hand = [dq, dth, (-P["D_q"] * dq - tau_e - P["m"] * P["g0"] * P["d"] * np.sin(q) + ext) / P["M"],
+                (tau_e - P["D_theta"] * dth + u[0]) / P["B"]]
+        np.testing.assert_allclose(f.dynamics(x, u, tau_ext=ext), hand, rtol=1e-12, atol=1e-12)
