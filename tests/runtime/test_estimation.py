@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import replace
 
 import numpy as np
@@ -292,3 +293,22 @@ def test_an_arm_is_refused_with_the_decentralized_recipe():
     for cls in (StiffnessEstimator, CStiffnessEstimator):
         with pytest.raises(EstimatorError, match="per joint"):
             cls(f, {})
+
+
+@pytest.mark.parametrize("block, args, what", [
+    (lambda: FlexibilityResidual(0.01, 0.02, 300.0, 1e-3), (0.1, 0.2, 0.3), "input (tau, theta, dtheta)"),
+    (lambda: SecondOrderResidual(0.01, 0.02, 400.0, 40.0, 1e-3), (0.1, 0.2), "input (tau, theta)"),
+    (lambda: RLS(2, 1e3), (np.array([0.5, -0.4]), 0.3), "regressor or measurement"),
+    (lambda: KinematicKalmanFilter(1e-3, [4096, 1024]), (np.array([0.1, 0.2]),), "encoder reading"),
+])
+def test_each_block_refuses_a_non_finite_value_in_every_input(block, args, what):
+    """Every argument of every block's update() is checked (the message names the block and the input),
+    and the refused sample changes nothing: the next valid sample gives what a fresh twin gives."""
+    for i in range(len(args)):
+        for arg_bad in (np.nan, np.inf):
+            b, twin = block(), block()
+            bad = list(args)
+            bad[i] = np.where(np.arange(np.size(args[i])) == 0, arg_bad, args[i]) if np.ndim(args[i]) else arg_bad
+            with pytest.raises(EstimatorError, match=rf"{type(b).__name__}: non-finite {re.escape(what)}"):
+                b.update(*bad)
+            np.testing.assert_array_equal(b.update(*args), twin.update(*args))
