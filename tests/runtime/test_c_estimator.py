@@ -509,6 +509,7 @@ def test_second_order_residual_is_the_bilinear_discretization_of_9_5(impl):
     theta[100:] = theta[100] + w * (np.arange(n - 100)) * T
     taus = np.full(n, tau)
     r = np.array([res.update(taus[k], theta[k]) for k in range(n)])
+    assert res.value == r[-1]
     bt, at = signal.bilinear([K1 * B, K1 * D, 0.0], [1.0, K2, K1], fs=1 / T)
     bu, au = signal.bilinear([-K1], [1.0, K2, K1], fs=1 / T)
     y = (signal.lfilter(bt, at, theta, zi=signal.lfiltic(bt, at, [0.0, 0.0], [theta0, theta0]))[0]

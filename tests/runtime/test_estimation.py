@@ -146,7 +146,17 @@ def test_mse_msrep_closed_form():
 
 @pytest.mark.parametrize("make, match", [
     (lambda: FlexibilityResidual(1e-2, 0.0, 0.0, 1e-3), "K_I must be"),
-    (lambda: FlexibilityResidual(1e-2, 0.0, -5.0, 1e-3), "K_I must be"),
+    (lambda: FlexibilityResidual(1e-2, 0.0, -5.0, 1e-3),
+     r"FlexibilityResidual: K_I must be a finite number > 0, got -5.0 \(the residual is the filter K_I/\(s \+ K_I\)"),
+    (lambda: FlexibilityResidual(0.0, 0.0, 300.0, 1e-3), r"FlexibilityResidual: B \(motor inertia\) must be"),
+    (lambda: FlexibilityResidual(1e-2, 0.0, 300.0, 0.0), "FlexibilityResidual: period must be"),
+    (lambda: FlexibilityResidual(1e-2, -0.1, 300.0, 1e-3),
+     r"FlexibilityResidual: D \(motor damping\) must be finite and >= 0, got -0.1"),
+    (lambda: SecondOrderResidual(0.0, 0.0, 400.0, 40.0, 1e-3), r"SecondOrderResidual: B \(motor inertia\) must be"),
+    (lambda: SecondOrderResidual(1e-2, 0.0, 400.0, 40.0, -1e-3), "SecondOrderResidual: period must be"),
+    (lambda: SecondOrderResidual(1e-2, 0.0, 0.0, 40.0, 1e-3), "SecondOrderResidual: K_1 must be"),
+    (lambda: SecondOrderResidual(1e-2, -0.1, 400.0, 40.0, 1e-3),
+     r"SecondOrderResidual: D \(motor damping\) must be finite and >= 0, got -0.1"),
     (lambda: RLS(3, 1e6, c=0.0), r"c must be in \(0, 1\]"),
     (lambda: RLS(3, 1e6, c=1.5), r"c must be in \(0, 1\]"),
     (lambda: RLS(2, np.array([[1.0, 2.0], [2.0, 1.0]])), "positive definite"),
@@ -159,6 +169,20 @@ def test_mse_msrep_closed_form():
 def test_bad_parameters_are_rejected(make, match):
     with pytest.raises(EstimatorError, match=match):
         make()
+
+
+def test_zero_damping_is_accepted_and_the_default_is_the_thesis_trapezoid():
+    """D = 0 is a valid motor damping for both residuals; FlexibilityResidual's default integrates the
+    torque with the trapezoid of (9.3), (tau(k) + tau(k-1))/2, not the zero-order hold."""
+    SecondOrderResidual(1e-2, 0.0, 400.0, 40.0, 1e-3)
+    FlexibilityResidual(1e-2, 0.0, 300.0, 1e-3)
+    taus = np.sin(np.arange(50) * 0.3)
+    out = {}
+    for key, kw in (("default", {}), ("trapezoid", {"hold": False}), ("hold", {"hold": True})):
+        r = FlexibilityResidual(1e-2, 0.02, 300.0, 1e-3, **kw)
+        out[key] = [r.update(t, 0.1, 0.0) for t in taus]
+        assert r.value == out[key][-1]
+    assert out["default"] == out["trapezoid"] and np.abs(np.subtract(out["hold"], out["trapezoid"])).max() > 1e-3
 
 
 def test_nan_stops_with_a_clear_error_and_leaves_the_state_untouched():
