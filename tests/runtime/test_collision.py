@@ -176,3 +176,23 @@ def test_reaction_applies_the_reflex_law_8_7_and_the_link_follows_its_poles(name
     dq = r.states[k1:k1 + 1001, len(r.state_names) // 2]
     assert np.abs(dq).max() > 0.5  # the link does move in that second
     assert np.abs(w - dq).max() < 1e-3 * np.abs(dq).max()
+
+
+def test_filters_are_exact_for_signals_linear_between_samples():
+    """y' = K_I (w - y) with w = A + B t from y(0) = y0: y = A + B t - B/K_I + (y0 - A + B/K_I) e^(-K_I t).
+    first_order_filter takes w directly; continuous_residual takes a momentum p and its known rate beta
+    with w = p' - beta (8.2, 8.5), here p linear and beta linear, on a coarse grid (K_I h up to 1.3)."""
+    K, A, B, y0 = 100.0, 0.7, -3.0, 0.25
+    t = np.cumsum(np.r_[0.0, np.full(40, 0.01), np.full(20, 0.013)])
+    exact = A + B * t - B / K + (y0 - A + B / K) * np.exp(-K * t)
+    np.testing.assert_allclose(first_order_filter(t, A + B * t, K, y0=y0), exact, rtol=0, atol=1e-13)
+    p1, beta0 = 1.1, 0.4  # p = 0.2 + p1 t, beta = beta0 - B t: w = p1 - beta0 + B t, with A = p1 - beta0
+
+    class Fns:
+        @staticmethod
+        def batch(name, states, inputs=None):
+            return {"momentum": 0.2 + p1 * t, "momentum_rate": beta0 - B * t}[name]
+    result = type("Result", (), {"time": t, "states": np.zeros((len(t), 4)), "inputs": np.zeros((len(t), 1))})
+    A = p1 - beta0
+    exact = A + B * t - B / K + (0.0 - A + B / K) * np.exp(-K * t)
+    np.testing.assert_allclose(continuous_residual(Fns, result, K), exact, rtol=0, atol=1e-12)
