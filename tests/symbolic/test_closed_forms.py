@@ -6,6 +6,7 @@ import numpy as np
 import sympy as sp
 
 from symbolic import models
+from symbolic.derive.control import fbl_law
 from symbolic.derive.lie import derive
 from symbolic.models.base import sample_states
 
@@ -145,3 +146,14 @@ def test_linearizing_coordinates_are_output_derivatives():
             for j, e in enumerate(_lie(m, m.stiffness, m.G)):  # and sigma'' only: row 2 of A
                 _numeric_equal(m, e, sp.S.Zero, n=20)
                 _numeric_equal(m, d.A[1, j], _lie(m, d.coordinates[5], m.G)[j], n=20)
+
+
+def test_fbl_law_makes_b_plus_A_u_equal_v():
+    """u = A^-1 (v - b) (6.3, 6.9, 6.12) for a one-input and a two-input model."""
+    for name in ("saft_cubic", "avsa_cubic"):
+        m = models.get(name)
+        d = derive(m)
+        v = sp.symbols(f"v0:{len(m.inputs)}")
+        u, _ = fbl_law(d, v)
+        for i, e in enumerate(d.b + d.A * u):
+            _numeric_equal(m, e.subs(dict(zip(v, (0.3, -0.2)))), sp.Float((0.3, -0.2)[i]), n=20, tol=1e-9)
