@@ -196,3 +196,16 @@ def test_filters_are_exact_for_signals_linear_between_samples():
     A = p1 - beta0
     exact = A + B * t - B / K + (0.0 - A + B / K) * np.exp(-K * t)
     np.testing.assert_allclose(continuous_residual(Fns, result, K), exact, rtol=0, atol=1e-12)
+
+
+def test_obstacle_torque_is_the_unilateral_hunt_crossley_law():
+    """tau_ext = -side max(0, delta (K + D side dq)), delta = side (q - position), worked out by hand."""
+    wall = CompliantObstacle(0.3, 10.0, 2.0)  # stops motion towards larger q
+    assert wall.torque(0.35, 0.5) == pytest.approx(-0.05 * (10.0 + 2.0 * 0.5))  # pushing in: -0.55
+    assert wall.torque(0.35, -0.5) == pytest.approx(-0.05 * (10.0 - 2.0 * 0.5))  # leaving: less
+    assert wall.torque(0.35, -10.0) == 0.0  # leaving fast: the damping may not pull
+    assert wall.torque(0.25, 0.5) == 0.0 and wall(0.0, [0.25, 0.0, 0.5, 0.0]) == 0.0  # no contact
+    floor = CompliantObstacle(-0.3, 10.0, 2.0, side=-1)  # stops motion towards smaller q
+    assert floor.torque(-0.35, -0.5) == pytest.approx(0.05 * (10.0 + 2.0 * 0.5))
+    assert floor(0.0, [-0.35, 0.0, -0.5, 0.0]) == pytest.approx(0.55)
+    assert floor.torque(-0.25, -0.5) == 0.0
