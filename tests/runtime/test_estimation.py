@@ -164,7 +164,7 @@ def test_mse_msrep_closed_form():
     (lambda: OddPolynomial(0), "order n must be an integer >= 1"),
     (lambda: Separable(2, 0), "order m must be an integer >= 1"),
     (lambda: KinematicKalmanFilter(1e-3, 4096, V_min=1e-3, V_max=1e-5), "V_min"),
-    (lambda: SecondOrderResidual(1e-2, 0.0, 10.0, 0.0, 1e-3), "K_2 must be"),
+    (lambda: SecondOrderResidual(1e-2, 0.0, 10.0, 0.0, 1e-3), "SecondOrderResidual: K_2 must be"),
 ])
 def test_bad_parameters_are_rejected(make, match):
     with pytest.raises(EstimatorError, match=match):
