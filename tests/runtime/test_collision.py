@@ -3,8 +3,8 @@ every typology and control law, detects with quantized encoders, and the reactio
 
 from __future__ import annotations
 
-
 import numpy as np
+from scipy.integrate import solve_ivp
 import pytest
 
 import generated
@@ -15,8 +15,8 @@ from runtime.collision import (
     first_order_filter,
 )
 from runtime.collision_scenarios import (
-    awas_collision, awas_collision_reaction, saft_elastic_collision, saft_elastic_collision_reaction, vsa2_collision,
-    vsa2_collision_reaction,
+    REFLEX_POLES, awas_collision, awas_collision_reaction, saft_elastic_collision, saft_elastic_collision_reaction,
+    vsa2_collision, vsa2_collision_reaction,
 )
 from runtime.gravity_scenarios import holding_torques
 
@@ -130,3 +130,82 @@ def test_reaction_shortens_and_softens_the_contact(without, with_):
     assert 0 <= b["detection_delay_s"] <= 0.02
     if without is not awas_collision:  # the saturated AwAS without reaction loses the track and swings away
         assert b["retreat_angle_rad"] > a["retreat_angle_rad"]
+
+
+def _quintic(t, t0, start, end, duration=0.2):
+    """C^2 rest-to-rest quintic and its two derivatives, written out here (not runtime.collision.smooth_drop)."""
+    u = min(max((t - t0) / duration, 0.0), 1.0)
+    d = end - start
+    return [start + d * (10 * u**3 - 15 * u**4 + 6 * u**5), d * (30 * u**2 - 60 * u**3 + 30 * u**4) / duration,
+            d * (60 * u - 180 * u**2 + 120 * u**3) / duration**2]
+
+
+@pytest.mark.parametrize("name, scenario, stiffness_low", [("vsa2", vsa2_collision_reaction, 2.0),
+                                                           ("saft_elastic", saft_elastic_collision_reaction, None)])
+def test_reaction_applies_the_reflex_law_8_7_and_the_link_follows_its_poles(name, scenario, stiffness_low):
+    """After detection, each logged sample's torque is the feedback linearization of the reflex law (8.7),
+    v1 = -k_q3 dddq - k_q2 ddq - k_q1 dq + k_R r with k_R = 50 and the gains of prod (s - p) over the reflex
+    poles (np.poly here), and the VSA stiffness reference is the quintic drop to the low value in 0.2 s. Once
+    the contact is over, q'''' = v1 makes the link velocity w solve w''' + k_q3 w'' + k_q2 w' + k_q1 w = k_R r:
+    integrated here from the linearizing coordinates, it matches the simulated dq to 1e-3 of its range
+    (measured 1.2e-4 rad/s for vsa2 and 2.8e-4 rad/s for saft_elastic: the zero-order hold at 1 kHz)."""
+    f = generated.load(name)
+    r = scenario()["collision"]
+    log, td = r.info["controller_log"], r.info["contact"]["detected_at_s"]
+    assert np.array_equal(log["t"], r.time)
+    c = np.poly(REFLEX_POLES).real  # s^3 + c1 s^2 + c2 s + c3: k_q3 = c1, k_q2 = c2, k_q1 = c3
+    tracking = thesis_tracking(f)
+    gains = np.concatenate([[0.0, c[3], c[2], c[1]], tracking.gains[4:]])
+    k0 = int(np.searchsorted(r.time, td - 1e-9))
+    span = np.abs(r.inputs[k0:]).max()
+    for k in range(k0, len(r.time), 7):
+        ref = np.zeros(len(f.module.REFERENCE))
+        ref[4] = 50.0 * log["r"][k]
+        if stiffness_low is not None:
+            ref[5:8] = _quintic(r.time[k], td, float(tracking.reference(td)[5]), stiffness_low)
+        np.testing.assert_allclose(r.inputs[k], f.fbl_tracking(r.states[k], ref, gains), rtol=0, atol=1e-9 * span)
+    # the reflex dynamics once the obstacle no longer pushes: 1 s from 5 ms after the contact ends
+    k1 = np.flatnonzero(r.info["tau_ext"])[-1] + 5
+    t, res = r.time[k1:k1 + 1001], log["r"][k1:k1 + 1001]
+
+    def reflex(s, w):  # r held over each control period, like the torque
+        j = min(int(np.floor((s - t[0]) / 1e-3 + 1e-9)), len(t) - 1)
+        return [w[1], w[2], 50.0 * res[j] - c[3] * w[0] - c[2] * w[1] - c[1] * w[2]]
+    z = f.linearizing_coordinates(r.states[k1])
+    w = solve_ivp(reflex, (t[0], t[-1]), z[1:4], t_eval=t, max_step=1e-4, rtol=1e-10, atol=1e-12).y[0]
+    dq = r.states[k1:k1 + 1001, len(r.state_names) // 2]
+    assert np.abs(dq).max() > 0.5  # the link does move in that second
+    assert np.abs(w - dq).max() < 1e-3 * np.abs(dq).max()
+
+
+def test_filters_are_exact_for_signals_linear_between_samples():
+    """y' = K_I (w - y) with w = A + B t from y(0) = y0: y = A + B t - B/K_I + (y0 - A + B/K_I) e^(-K_I t).
+    first_order_filter takes w directly; continuous_residual takes a momentum p and its known rate beta
+    with w = p' - beta (8.2, 8.5), here p linear and beta linear, on a coarse grid (K_I h up to 1.3)."""
+    K, A, B, y0 = 100.0, 0.7, -3.0, 0.25
+    t = np.cumsum(np.r_[0.0, np.full(40, 0.01), np.full(20, 0.013)])
+    exact = A + B * t - B / K + (y0 - A + B / K) * np.exp(-K * t)
+    np.testing.assert_allclose(first_order_filter(t, A + B * t, K, y0=y0), exact, rtol=0, atol=1e-13)
+    p1, beta0 = 1.1, 0.4  # p = 0.2 + p1 t, beta = beta0 - B t: w = p1 - beta0 + B t, with A = p1 - beta0
+
+    class Fns:
+        @staticmethod
+        def batch(name, states, inputs=None):
+            return {"momentum": 0.2 + p1 * t, "momentum_rate": beta0 - B * t}[name]
+    result = type("Result", (), {"time": t, "states": np.zeros((len(t), 4)), "inputs": np.zeros((len(t), 1))})
+    A = p1 - beta0
+    exact = A + B * t - B / K + (0.0 - A + B / K) * np.exp(-K * t)
+    np.testing.assert_allclose(continuous_residual(Fns, result, K), exact, rtol=0, atol=1e-12)
+
+
+def test_obstacle_torque_is_the_unilateral_hunt_crossley_law():
+    """tau_ext = -side max(0, delta (K + D side dq)), delta = side (q - position), worked out by hand."""
+    wall = CompliantObstacle(0.3, 10.0, 2.0)  # stops motion towards larger q
+    assert wall.torque(0.35, 0.5) == pytest.approx(-0.05 * (10.0 + 2.0 * 0.5))  # pushing in: -0.55
+    assert wall.torque(0.35, -0.5) == pytest.approx(-0.05 * (10.0 - 2.0 * 0.5))  # leaving: less
+    assert wall.torque(0.35, -10.0) == 0.0  # leaving fast: the damping may not pull
+    assert wall.torque(0.25, 0.5) == 0.0 and wall(0.0, [0.25, 0.0, 0.5, 0.0]) == 0.0  # no contact
+    floor = CompliantObstacle(-0.3, 10.0, 2.0, side=-1)  # stops motion towards smaller q
+    assert floor.torque(-0.35, -0.5) == pytest.approx(0.05 * (10.0 + 2.0 * 0.5))
+    assert floor(0.0, [-0.35, 0.0, -0.5, 0.0]) == pytest.approx(0.55)
+    assert floor.torque(-0.25, -0.5) == 0.0

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import replace
 
 import numpy as np
@@ -145,7 +146,17 @@ def test_mse_msrep_closed_form():
 
 @pytest.mark.parametrize("make, match", [
     (lambda: FlexibilityResidual(1e-2, 0.0, 0.0, 1e-3), "K_I must be"),
-    (lambda: FlexibilityResidual(1e-2, 0.0, -5.0, 1e-3), "K_I must be"),
+    (lambda: FlexibilityResidual(1e-2, 0.0, -5.0, 1e-3),
+     r"FlexibilityResidual: K_I must be a finite number > 0, got -5.0 \(the residual is the filter K_I/\(s \+ K_I\)"),
+    (lambda: FlexibilityResidual(0.0, 0.0, 300.0, 1e-3), r"FlexibilityResidual: B \(motor inertia\) must be"),
+    (lambda: FlexibilityResidual(1e-2, 0.0, 300.0, 0.0), "FlexibilityResidual: period must be"),
+    (lambda: FlexibilityResidual(1e-2, -0.1, 300.0, 1e-3),
+     r"FlexibilityResidual: D \(motor damping\) must be finite and >= 0, got -0.1"),
+    (lambda: SecondOrderResidual(0.0, 0.0, 400.0, 40.0, 1e-3), r"SecondOrderResidual: B \(motor inertia\) must be"),
+    (lambda: SecondOrderResidual(1e-2, 0.0, 400.0, 40.0, -1e-3), "SecondOrderResidual: period must be"),
+    (lambda: SecondOrderResidual(1e-2, 0.0, 0.0, 40.0, 1e-3), "SecondOrderResidual: K_1 must be"),
+    (lambda: SecondOrderResidual(1e-2, -0.1, 400.0, 40.0, 1e-3),
+     r"SecondOrderResidual: D \(motor damping\) must be finite and >= 0, got -0.1"),
     (lambda: RLS(3, 1e6, c=0.0), r"c must be in \(0, 1\]"),
     (lambda: RLS(3, 1e6, c=1.5), r"c must be in \(0, 1\]"),
     (lambda: RLS(2, np.array([[1.0, 2.0], [2.0, 1.0]])), "positive definite"),
@@ -153,11 +164,25 @@ def test_mse_msrep_closed_form():
     (lambda: OddPolynomial(0), "order n must be an integer >= 1"),
     (lambda: Separable(2, 0), "order m must be an integer >= 1"),
     (lambda: KinematicKalmanFilter(1e-3, 4096, V_min=1e-3, V_max=1e-5), "V_min"),
-    (lambda: SecondOrderResidual(1e-2, 0.0, 10.0, 0.0, 1e-3), "K_2 must be"),
+    (lambda: SecondOrderResidual(1e-2, 0.0, 10.0, 0.0, 1e-3), "SecondOrderResidual: K_2 must be"),
 ])
 def test_bad_parameters_are_rejected(make, match):
     with pytest.raises(EstimatorError, match=match):
         make()
+
+
+def test_zero_damping_is_accepted_and_the_default_is_the_thesis_trapezoid():
+    """D = 0 is a valid motor damping for both residuals; FlexibilityResidual's default integrates the
+    torque with the trapezoid of (9.3), (tau(k) + tau(k-1))/2, not the zero-order hold."""
+    SecondOrderResidual(1e-2, 0.0, 400.0, 40.0, 1e-3)
+    FlexibilityResidual(1e-2, 0.0, 300.0, 1e-3)
+    taus = np.sin(np.arange(50) * 0.3)
+    out = {}
+    for key, kw in (("default", {}), ("trapezoid", {"hold": False}), ("hold", {"hold": True})):
+        r = FlexibilityResidual(1e-2, 0.02, 300.0, 1e-3, **kw)
+        out[key] = [r.update(t, 0.1, 0.0) for t in taus]
+        assert r.value == out[key][-1]
+    assert out["default"] == out["trapezoid"] and np.abs(np.subtract(out["hold"], out["trapezoid"])).max() > 1e-3
 
 
 def test_nan_stops_with_a_clear_error_and_leaves_the_state_untouched():
@@ -204,7 +229,8 @@ def awas_run():
 def test_residual_msrep_below_1_percent_and_model_sensor_below_residual(which, request):
     run = request.getfixturevalue(which)
     s = {m: v[1] for m, v in run.scores().items()}
-    assert s["residual"] < 1.0, s
+    # MSREP (9.33) of the residual mode, measured 0.0066 % (vsa2) and 0.124 % (awas); the thesis asks < 1 %
+    assert s["residual"] < {"vsa2_run": 0.02, "awas_run": 0.3}[which], s
     assert s["model"] < s["residual"] and s["sensor"] < s["residual"], s
     assert run.record.stiffness.min() > 0
 
@@ -291,3 +317,22 @@ def test_an_arm_is_refused_with_the_decentralized_recipe():
     for cls in (StiffnessEstimator, CStiffnessEstimator):
         with pytest.raises(EstimatorError, match="per joint"):
             cls(f, {})
+
+
+@pytest.mark.parametrize("block, args, what", [
+    (lambda: FlexibilityResidual(0.01, 0.02, 300.0, 1e-3), (0.1, 0.2, 0.3), "input (tau, theta, dtheta)"),
+    (lambda: SecondOrderResidual(0.01, 0.02, 400.0, 40.0, 1e-3), (0.1, 0.2), "input (tau, theta)"),
+    (lambda: RLS(2, 1e3), (np.array([0.5, -0.4]), 0.3), "regressor or measurement"),
+    (lambda: KinematicKalmanFilter(1e-3, [4096, 1024]), (np.array([0.1, 0.2]),), "encoder reading"),
+])
+def test_each_block_refuses_a_non_finite_value_in_every_input(block, args, what):
+    """Every argument of every block's update() is checked (the message names the block and the input),
+    and the refused sample changes nothing: the next valid sample gives what a fresh twin gives."""
+    for i in range(len(args)):
+        for arg_bad in (np.nan, np.inf):
+            b, twin = block(), block()
+            bad = list(args)
+            bad[i] = np.where(np.arange(np.size(args[i])) == 0, arg_bad, args[i]) if np.ndim(args[i]) else arg_bad
+            with pytest.raises(EstimatorError, match=rf"{type(b).__name__}: non-finite {re.escape(what)}"):
+                b.update(*bad)
+            np.testing.assert_array_equal(b.update(*args), twin.update(*args))

@@ -6,6 +6,7 @@ import numpy as np
 import sympy as sp
 
 from symbolic import models
+from symbolic.derive.control import fbl_law
 from symbolic.derive.lie import derive
 from symbolic.models.base import sample_states
 
@@ -118,6 +119,11 @@ def test_awas_stiffness_and_coupled_torque():
     assert sp.simplify(flex["psi_e"] + 2 * k_s * b * r * sp.sin(phi) ** 2) == 0  # (4.10), sign re-derived
 
 
+def _lie(model, e, field):
+    """L_field e = (d e/d x) field, written out here: one entry per column of field (f: one, G: one per input)."""
+    return list(sp.Matrix([e]).jacobian(sp.Matrix(model.state)) * field)
+
+
 def test_linearizing_coordinates_are_output_derivatives():
     """z = (q, dq, ddq, dddq, sigma, dsigma): each is the Lie derivative of the previous along f."""
     for name in models.BUILTIN:
@@ -128,6 +134,26 @@ def test_linearizing_coordinates_are_output_derivatives():
         assert d.coordinates[0] == q and d.coordinates[1] == dq
         assert d.coordinate_names[:4] == ("q", "dq", "ddq", "dddq")
         _numeric_equal(m, d.coordinates[2], m.f[len(m.state) // 2])  # ddq is the link equation
+        ddq = m.f[len(m.state) // 2]
+        _numeric_equal(m, d.coordinates[3], _lie(m, ddq, m.f)[0])  # dddq = L_f ddq
+        for j, e in enumerate(_lie(m, ddq, m.G)):  # L_G ddq = 0: the input does not reach dddq ...
+            _numeric_equal(m, e, sp.S.Zero, n=20)
+            _numeric_equal(m, d.A[0, j], _lie(m, d.coordinates[3], m.G)[j], n=20)  # ... but q'''': row 1 of A
         if len(d.relative_degrees) == 2:
             assert d.coordinate_names[4:] == ("sigma", "dsigma")
             assert d.coordinates[4] == m.stiffness
+            _numeric_equal(m, d.coordinates[5], _lie(m, m.stiffness, m.f)[0])  # dsigma = L_f sigma
+            for j, e in enumerate(_lie(m, m.stiffness, m.G)):  # and sigma'' only: row 2 of A
+                _numeric_equal(m, e, sp.S.Zero, n=20)
+                _numeric_equal(m, d.A[1, j], _lie(m, d.coordinates[5], m.G)[j], n=20)
+
+
+def test_fbl_law_makes_b_plus_A_u_equal_v():
+    """u = A^-1 (v - b) (6.3, 6.9, 6.12) for a one-input and a two-input model."""
+    for name in ("saft_cubic", "avsa_cubic"):
+        m = models.get(name)
+        d = derive(m)
+        v = sp.symbols(f"v0:{len(m.inputs)}")
+        u, _ = fbl_law(d, v)
+        for i, e in enumerate(d.b + d.A * u):
+            _numeric_equal(m, e.subs(dict(zip(v, (0.3, -0.2)))), sp.Float((0.3, -0.2)[i]), n=20, tol=1e-9)
