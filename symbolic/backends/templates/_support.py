@@ -43,11 +43,12 @@ class CheckError(EvaluationError):
 
 
 class RolloutError(EvaluationError):
-    """A compiled rollout stopped: .step is the failing control period, .result the partial arrays."""
+    """A compiled rollout stopped: .step is the failing control period, .result the partial arrays, .status
+    the C status."""
 
-    def __init__(self, message: str, step: int, result: "Rollout") -> None:
+    def __init__(self, message: str, step: int, result: "Rollout", status: int = -1) -> None:
         super().__init__(message)
-        self.step, self.result = step, result
+        self.step, self.result, self.status = step, result, status
 
 
 @dataclass(frozen=True)
@@ -55,6 +56,17 @@ class Rollout:
     states: "np.ndarray"  # (n + 1, nx), NaN after a failure
     inputs: "np.ndarray"  # (n, nu)
     saturated: "np.ndarray"  # (n,) bit j: input j was clipped in that period
+
+
+@dataclass(frozen=True)
+class Rollouts:
+    """N rollouts from rollouts(): row i failed where status[i] != 0 (its arrays NaN from period step[i] on)."""
+
+    states: "np.ndarray"  # (N, n + 1, nx)
+    inputs: "np.ndarray"  # (N, n, nu)
+    saturated: "np.ndarray"  # (N, n)
+    status: "np.ndarray"  # (N,) 0, or the C status of the failing controller or plant call
+    step: "np.ndarray"  # (N,) the failing control period, -1 where the row succeeded
 
 
 class CompilerNotFound(RuntimeError):
@@ -696,8 +708,48 @@ class ModelFunctions:
             args = [X[k], U[k], step, np.zeros(mod.LINKS)] if stage else [X[k], ref[k], gains]
             err = func.failure(status, args, p, None)
             raise RolloutError(f"{self.model}.rollout: period {k} ({'plant' if stage else 'controller'}): {err}",
-                               k, result)
+                               k, result, int(status))
         return result
+
+    def rollouts(self, x0, ref, gains, step, umax=None, p=None, threads: int | None = None) -> Rollouts:
+        """rollout() from N initial states and/or N parameter sets, rows split over `threads` threads (the GIL
+        is released in C; default: one per core, at most one per row). x0: (N, nx) or one state; p: None, one
+        parameter set (dict or vector) for all rows, or (N, len(PARAMS)) rows. ref, gains, step and umax are
+        shared. A failing row does not stop the others: see Rollouts.status."""
+        import concurrent.futures
+
+        mod, label = self.module, f"{self.model}.rollouts"
+        nx, npar = len(mod.STATE), len(self.parameters.names)
+        x0 = np.atleast_2d(_real_array(label, "x0", x0))
+        rows_p = isinstance(p, (np.ndarray, list, tuple)) and np.ndim(p) == 2
+        P = np.ascontiguousarray(_real_array(label, "p", p)) if rows_p else None
+        n_rows = max(x0.shape[0], P.shape[0] if rows_p else 1)
+        if x0.shape[1:] != (nx,) or x0.shape[0] not in (1, n_rows) or (rows_p and P.shape != (n_rows, npar)):
+            raise ModelInputError(f"{label}: x0 must be (N, {nx}) or ({nx},), p None, one parameter set or "
+                                  f"(N, {npar}) rows; got x0 {x0.shape}, p {None if P is None else P.shape}")
+        if rows_p:
+            for i, row in enumerate(P):
+                if why := self.parameters.problem(row):
+                    raise ModelInputError(f"{label}: row {i}: {why}")
+        n = np.shape(ref)[0] if np.ndim(ref) == 2 else 0
+        X = np.full((n_rows, n + 1, nx), np.nan)
+        U = np.full((n_rows, n, len(mod.INPUT)), np.nan)
+        sat = np.zeros((n_rows, n), dtype=np.int32)
+        status, fail_step = np.zeros(n_rows, dtype=np.int32), np.full(n_rows, -1)
+
+        def run(i: int) -> None:
+            try:
+                r = self.rollout(x0[min(i, x0.shape[0] - 1)], ref, gains, step, umax, P[i] if rows_p else p)
+            except RolloutError as err:
+                r, fail_step[i] = err.result, err.step
+                status[i] = err.status
+            X[i], U[i], sat[i] = r.states, r.inputs, r.saturated
+
+        run(0)  # argument errors (shapes, finiteness) raise here, before any thread starts
+        workers = max(1, min(os.cpu_count() or 1, n_rows - 1, 64)) if threads is None else max(1, int(threads))
+        with concurrent.futures.ThreadPoolExecutor(workers) as pool:
+            list(pool.map(run, range(1, n_rows)))
+        return Rollouts(X, U, sat, status, fail_step)
 
     def _cold_start(self, x) -> np.ndarray:
         """Newton start without a previous solution: the motor positions of x itself."""
