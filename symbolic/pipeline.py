@@ -32,6 +32,7 @@ from .backends.c import emit_header, emit_source
 from .backends.casadi_py import emit_casadi_module
 from .backends.lowering import UnsupportedExpression, lower
 from .backends.python_module import emit_wrapper
+from .backends.render import render
 from .derive.functions import derivation_and_functions
 from .models.arms import Arm
 from .models.base import Model, ModelDefinitionError, check_model_name
@@ -69,6 +70,7 @@ def generator_files() -> list[Path]:
     files = [SYMBOLIC / "pipeline.py", SYMBOLIC / "models" / "base.py"]
     for sub in ("derive", "backends"):
         files += sorted((SYMBOLIC / sub).rglob("*.py"))
+    files += sorted((SYMBOLIC / "backends" / "templates").glob("*.jinja"))  # the emitted files' templates
     files.append(CALLPATH_TEMPLATE)
     return files
 
@@ -182,26 +184,7 @@ def emit_model(model: Model, gen_hash: str, progress: Progress = lambda s: None)
 def package_files(model_names: Iterable[str], gen_hash: str) -> dict[str, str]:
     """generated/__init__.py, _support.py and _callpath.c."""
     names = tuple(model_names)
-    init = "\n".join([
-        banner("as the package index", gen_hash),
-        '"""Generated controllers and models of compliant joints. Do not edit: see codegen.py.',
-        "",
-        "    from generated import vsa2",
-        "    f = vsa2.load()            # or generated.load('vsa2', backend='casadi')",
-        '"""',
-        "",
-        "import importlib as _importlib",
-        "",
-        f"MODELS = {names!r}",
-        "",
-        "",
-        'def load(model: str, backend: str = "c"):',
-        '    """The numeric functions of a generated model (see <model>.load)."""',
-        "    if model not in MODELS:",
-        '        raise KeyError(f"unknown generated model {model!r}; generated models: {\', \'.join(MODELS)}")',
-        '    return _importlib.import_module(f"{__name__}.{model}").load(backend)',
-        "",
-    ])
+    init = render("package_init.py.jinja", banner=banner("as the package index", gen_hash), models=names)
     support = banner("from symbolic/backends/templates/_support.py", gen_hash) + "\n" + SUPPORT_TEMPLATE.read_text()
     callpath = banner("from symbolic/backends/templates/_callpath.c", gen_hash).replace("#", "//") + "\n" + \
         CALLPATH_TEMPLATE.read_text()

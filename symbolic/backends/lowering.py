@@ -9,6 +9,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import sympy as sp
+from sympy.printing.c import C99CodePrinter
+from sympy.printing.precedence import PRECEDENCE
 
 from ..derive.spec import FunctionSpec
 
@@ -227,38 +229,88 @@ class Printer:
         return self.power.format(b=self.print(b), e=self.print(x))
 
 
-class CPrinter(Printer):
-    """C99. Integer powers up to MAX_INT_POWER and half-integer powers use multiplications and sqrt
-    (helpers in C_HELPERS) instead of pow(): exact for integers, within an ulp or two for halves."""
+MAX_INT_POWER = 8
 
-    MAX_INT_POWER = 8
 
-    def pow(self, e: sp.Pow) -> str:
-        b, x = e.base, e.exp
-        k = 2 * x
-        if x.is_Rational and k.is_Integer and abs(x) <= self.MAX_INT_POWER and x not in (0, 1, -1, sp.S.Half):
-            neg = x < 0
-            whole, half = divmod(int(abs(k)), 2)
-            parts = []
-            if whole:
-                parts.append("(" + "*".join([b.name] * whole) + ")" if isinstance(b, sp.Symbol) and whole <= 4
-                             else f"p{whole}({self.print(b)})" if whole > 1 else self.factor(b))
-            if half:
-                parts.append(f"sqrt({self.print(b)})")
-            text = "*".join(parts)
-            return f"1.0/({text})" if neg else f"({text})"
-        return super().pow(e)
+def lowered_power(x) -> tuple[int, int, bool] | None:
+    """(whole, half, negative) with |x| = whole + half/2 where x^k is emitted as multiplications and one sqrt
+    instead of pow(): rational x with 2x integer, |x| <= MAX_INT_POWER, other than 0, +-1 and 1/2."""
+    k = 2 * x
+    if not (x.is_Rational and k.is_Integer and abs(x) <= MAX_INT_POWER and x not in (0, 1, -1, sp.S.Half)):
+        return None
+    whole, half = divmod(int(abs(k)), 2)
+    return whole, half, bool(x < 0)
 
-    functions = {
-        sp.sin: "sin", sp.cos: "cos", sp.tan: "tan", sp.asin: "asin", sp.acos: "acos", sp.atan: "atan",
-        sp.atan2: "atan2", sp.exp: "exp", sp.log: "log", sp.sinh: "sinh", sp.cosh: "cosh", sp.tanh: "tanh",
-        sp.Abs: "fabs", sp.Max: "fmax", sp.Min: "fmin", sp.sign: "sgn",
-    }
+
+class CPrinter(C99CodePrinter):
+    """sympy's C99 printer with three differences: integer powers up to MAX_INT_POWER and half-integer
+    powers use multiplications and sqrt (helpers in C_HELPERS) instead of pow() (exact for integers, within
+    an ulp or two for halves); sign and Heaviside call the NaN-preserving helpers sgn and hvs; numbers print
+    as double literals (pi too: M_PI is not C99), and any node without a translation raises."""
+
+    def __init__(self):
+        super().__init__({"strict": True})
+        self.math_macros = {}  # M_PI, M_PI_4, M_SQRT2 ... are POSIX, not C99: print the numbers
+
+    def __call__(self, e: sp.Expr) -> str:
+        return self.doprint(e)
+
+    def _print_Pow(self, e: sp.Pow) -> str:
+        low = lowered_power(e.exp)
+        if low is None:
+            return super()._print_Pow(e)
+        (whole, half, neg), b = low, e.base
+        parts = []
+        if whole:
+            parts.append("*".join([b.name] * whole) if isinstance(b, sp.Symbol) and whole <= 4
+                         else f"p{whole}({self._print(b)})" if whole > 1 else self.parenthesize(b, PRECEDENCE["Mul"]))
+        if half:
+            parts.append(f"sqrt({self._print(b)})")
+        text = parts[0] if len(parts) == 1 and "*" not in parts[0] else "(" + "*".join(parts) + ")"
+        return f"1.0/{text}" if neg else text
+
+    def _print_Integer(self, e) -> str:
+        return f"{int(e)}.0"
+
+    def _print_Rational(self, e) -> str:
+        return f"{int(e.p)}.0/{int(e.q)}.0"
+
+    def _print_Float(self, e) -> str:
+        return repr(float(e))
+
+    def _print_Pi(self, e) -> str:
+        return repr(float(sp.pi))
+
+    def _print_sign(self, e) -> str:
+        return f"sgn({self._print(e.args[0])})"
+
+    def _print_Heaviside(self, e) -> str:
+        # the unit step, 1/2 at 0: d Max(x, y)/dx = Heaviside(x - y) (symbolic.models.base.derivative)
+        if len(e.args) > 1 and e.args[1] != sp.S.Half:
+            raise UnsupportedExpression(f"{e}: only Heaviside(x) with the value 1/2 at 0 has a translation")
+        return f"hvs({self._print(e.args[0])})"
+
+    def _print_not_supported(self, e):
+        raise UnsupportedExpression(
+            f"expression node {type(e).__name__} ({e}) has no translation for the C backend; supported: "
+            f"+, *, powers, {', '.join(sorted(f.__name__ for f in C_FUNCTIONS))}"
+        )
+
+    def _print(self, e, **kwargs) -> str:
+        # a whitelist: sympy's C99 printer knows more functions (floor, gamma, ...) than the other backends
+        if not (isinstance(e, (sp.Symbol, sp.Number, sp.Add, sp.Mul, sp.Pow)) or e is sp.pi or type(e) in C_FUNCTIONS):
+            self._print_not_supported(e)
+        return super()._print(e, **kwargs)
+
+
+# the functions the C backend translates (sympy's C99 names; Abs, Max, Min print as fabs, fmax, fmin)
+C_FUNCTIONS = (sp.sin, sp.cos, sp.tan, sp.asin, sp.acos, sp.atan, sp.atan2, sp.exp, sp.log, sp.sinh, sp.cosh,
+               sp.tanh, sp.Abs, sp.Max, sp.Min, sp.sign, sp.Heaviside)
 
 
 C_HELPERS = "\n".join(
     [f"static inline double p{n}(double x) {{ return {'*'.join(['x'] * n)}; }}"
-     for n in range(2, CPrinter.MAX_INT_POWER + 1)]
+     for n in range(2, MAX_INT_POWER + 1)]
     # sign and unit step; both return a NaN argument unchanged, so that it reaches the finiteness check
     + ["static inline double sgn(double x) { return x > 0.0 ? 1.0 : (x < 0.0 ? -1.0 : x); }",
        "static inline double hvs(double x) { return x > 0.0 ? 1.0 : (x < 0.0 ? 0.0 : (x == 0.0 ? 0.5 : x)); }"]
@@ -275,3 +327,25 @@ class CasadiPrinter(Printer):
     power = "({b})**({e})"
     sqrt = "ca.sqrt({b})"
     heaviside = "ca.heaviside({x})"
+
+    def pow(self, e: sp.Pow) -> str:
+        """The C lowering (lowered_power): multiplications and ca.sqrt, so that CasADi's own code generator
+        emits no pow() for them either (x**k on SX is a CONSTPOW node, printed as pow())."""
+        low = lowered_power(e.exp)
+        if low is None:
+            return super().pow(e)
+        (whole, half, neg), b = low, e.base
+        parts = []
+        if whole:
+            parts.append("*".join([b.name] * whole) if isinstance(b, sp.Symbol) and whole <= 4
+                         else f"_p{whole}({self.print(b)})" if whole > 1 else self.factor(b))
+        if half:
+            parts.append(self.sqrt.format(b=self.print(b)))
+        text = parts[0] if len(parts) == 1 and "*" not in parts[0] else "(" + "*".join(parts) + ")"
+        return f"1.0/{text}" if neg else text
+
+
+# x**n as multiplications of one node, the casadi counterparts of C_HELPERS
+CASADI_HELPERS = "\n\n\n".join(
+    f"def _p{n}(x):\n    return {'*'.join(['x'] * n)}" for n in range(2, MAX_INT_POWER + 1)
+)
