@@ -13,6 +13,7 @@ from sympy.printing.c import C99CodePrinter
 from sympy.printing.precedence import PRECEDENCE
 
 from ..derive.spec import FunctionSpec
+from ..models.base import FUNCTIONS
 
 TEMP_PREFIX = "w_"
 # Names that generated code uses itself or that C/Python would misread.
@@ -303,9 +304,9 @@ class CPrinter(C99CodePrinter):
         return super()._print(e, **kwargs)
 
 
-# the functions the C backend translates (sympy's C99 names; Abs, Max, Min print as fabs, fmax, fmin)
-C_FUNCTIONS = (sp.sin, sp.cos, sp.tan, sp.asin, sp.acos, sp.atan, sp.atan2, sp.exp, sp.log, sp.sinh, sp.cosh,
-               sp.tanh, sp.Abs, sp.Max, sp.Min, sp.sign, sp.Heaviside)
+# the functions the C backend translates: those a model may use (sympy's C99 names; Abs, Max, Min print as
+# fabs, fmax, fmin; sign and Heaviside as the helpers below)
+C_FUNCTIONS = FUNCTIONS
 
 
 C_HELPERS = "\n".join(

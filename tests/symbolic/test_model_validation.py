@@ -145,8 +145,14 @@ def test_the_allowed_functions_are_those_both_printers_translate():
     from symbolic.backends.lowering import CasadiPrinter, CPrinter
     from symbolic.models.base import FUNCTIONS
 
-    for printer in (CPrinter, CasadiPrinter):
-        assert set(printer.functions) | {sp.Heaviside} == set(FUNCTIONS), printer.__name__
+    x, y = sp.symbols("x y")
+    assert set(CasadiPrinter.functions) | {sp.Heaviside} == set(FUNCTIONS)
+    for fn in FUNCTIONS:  # each prints in C, to a call of a C99 function or of the helpers
+        expr = fn(x, y, evaluate=False) if fn in (sp.atan2, sp.Max, sp.Min) else fn(x, evaluate=False)
+        text = CPrinter().doprint(expr)
+        assert "(" in text and "x" in text, (fn, text)
+    with pytest.raises(Exception, match="floor"):
+        CPrinter().doprint(sp.floor(x))
 
 
 @pytest.mark.parametrize("law, node", [
