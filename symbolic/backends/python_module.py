@@ -22,16 +22,14 @@ def sentence(doc: str) -> str:
 
 
 def _parts(low: Lowered, model: Model) -> dict:
-    """Functions with named output parts (gravity_free_state, gravity_cancellation): the method splits the
-    result, keeps the solver information in a dict, and warm-starts Newton from the previous solution."""
+    """Functions with named output parts (gravity_free_state, gravity_cancellation): the method's docs and
+    arguments; ModelFunctions.newton_parts splits the result and keeps the Newton warm start."""
     s = low.spec
     offsets, k = {}, 0
     for name, size in s.parts:
         offsets[name] = (k, k + size)
         k += size
     arrays = [name for name, _ in s.parts if name not in ("iterations", "step")]
-    x0 = offsets["x0"][0]
-    links = getattr(model, "links", 1)
     docs = [f'"""{sentence(s.doc)}.', ""]
     docs += [f"{a.name}: ({len(a.symbols)},) {a.doc}" for a in s.args if a.name != "guess"]
     docs += [
@@ -45,9 +43,7 @@ def _parts(low: Lowered, model: Model) -> dict:
     return {
         "params": ["self", *[f"{a}: ArrayLike" for a in plain], "p: Params = None", "guess: ArrayLike | None = None"],
         "returns": "tuple[" + ", ".join(["ndarray"] * len(arrays) + ["dict"]) + "]",
-        "docs": docs, "call": ", ".join(plain), "warm": (x0 + links, x0 + len(model.state) // 2),
-        "iterations": offsets["iterations"][0], "step": offsets["step"][0],
-        "split": ", ".join(f"out[{offsets[a][0]}:{offsets[a][1]}]" for a in arrays),
+        "docs": docs, "call": ", ".join(plain) + ("," if len(plain) == 1 else ""),
     }
 
 

@@ -751,6 +751,27 @@ class ModelFunctions:
             list(pool.map(run, range(1, n_rows)))
         return Rollouts(X, U, sat, status, fail_step)
 
+    def newton_parts(self, name: str, args: tuple, p, guess) -> tuple:
+        """gravity_free_state / gravity_cancellation: call from guess, else from this thread's previous solution
+        (then, if that fails a check, from the motor positions of x), keep the solution as the next start, and
+        split the result into its arrays and an info dict (iterations, last Newton step)."""
+        raw = getattr(self, "_" + name)
+        if guess is not None:
+            out = raw(*args, guess, p)
+        elif (warm := self._warm.get()) is None:
+            out = raw(*args, self._cold_start(args[0]), p)
+        else:
+            try:
+                out = raw(*args, warm, p)
+            except CheckError:  # the previous solution was a poor start: retry from x
+                out = raw(*args, self._cold_start(args[0]), p)
+        parts, k = {}, 0
+        for part, size in self.module.FUNCTIONS[name].parts:
+            parts[part], k = out[k:k + size], k + size
+        self._warm.set(parts["x0"][self.module.LINKS: len(self.module.STATE) // 2].copy())
+        info = {"iterations": int(parts.pop("iterations")[0]), "step": float(parts.pop("step")[0])}
+        return (*parts.values(), info)
+
     def _cold_start(self, x) -> np.ndarray:
         """Newton start without a previous solution: the motor positions of x itself."""
         x = self._functions["gravity_free_state"].coerce(0, x)  # the checks and errors of any argument x
