@@ -6,9 +6,10 @@ STAMP   := $(VENV)/.installed
 
 .PHONY: demo test test-fast bench generate check build clean venv
 
-$(STAMP): pyproject.toml
+# The exact versions tested are in constraints.txt; pyproject.toml states the supported ranges.
+$(STAMP): pyproject.toml constraints.txt
 	$(PY) -m venv $(VENV)
-	$(BIN)/pip install --quiet -e ".[test]"
+	$(BIN)/pip install --quiet -c constraints.txt -e ".[test]"
 	touch $(STAMP)
 
 venv: $(STAMP)

@@ -1,25 +1,12 @@
 #!/usr/bin/env python3
-"""codegen.py: derive and emit the controllers of compliant-joint models into generated/.
+"""codegen.py: the checkout's entry to the `codegen` command (symbolic/cli.py), on the checkout's sources.
 
-Commands:
-  list                      built-in models and whether their generated code is fresh
-  generate [MODEL ...]      derive and emit (skips models whose input hash did not change)
-  check [--full]            exit 1, with what is stale and the command that fixes it
-  build [MODEL ...]         compile the generated C into the build cache (done on first use anyway)
-  summary [MODEL ...]       per model: functions, op counts, backends, C and casadi call latency
-  clean [--out DIR]         remove compiled libraries and leftovers of interrupted runs
-
-User models: `generate --models-file my_models.py --out my_package` emits the models listed in
-MODELS = [...] of that file (built with symbolic.models.saft / antagonistic / serial) into their own
-package `my_package`, importable as `import my_package.<model>`.
-
-Errors (a model that cannot be derived, a models file that fails, an output directory that is not the
-generator's, a compiler that fails) print one line on stderr and exit 1; --debug shows the traceback.
+`python codegen.py generate` regenerates this checkout's generated/. Installed (pip install .), the same
+command is `codegen` (or `python -m symbolic`) and uses the installed sources instead.
 """
 
 from __future__ import annotations
 
-import argparse
 import importlib.util
 import sys
 from pathlib import Path
@@ -28,172 +15,29 @@ ROOT = Path(__file__).resolve().parent
 sys.path.insert(0, str(ROOT))
 
 
-class ModelsFileError(Exception):
-    """A --models-file that cannot be imported or does not define MODELS."""
+def _installed_elsewhere() -> str | None:
+    """Where another copy of the toolchain is installed (a non-editable pip install), if any: this script
+    does not use it, and says so."""
+    from importlib.metadata import PackageNotFoundError, distribution
 
-
-def _user_models(path: str) -> list:
-    from symbolic.models import Model, ModelDefinitionError
-
-    spec = importlib.util.spec_from_file_location("user_models", path)
-    if spec is None or spec.loader is None:
-        raise ModelsFileError(f"cannot import models file {path!r} (a .py file is expected)")
-    module = importlib.util.module_from_spec(spec)
     try:
-        spec.loader.exec_module(module)
-        items = getattr(module, "MODELS", None)
-        if not items:
-            raise ModelsFileError(f"{path} must define MODELS = [model, ...] (symbolic.models.Model objects)")
-        models = [m() if callable(m) and not isinstance(m, Model) else m for m in items]
-    except ModelsFileError:
-        raise
-    except ModelDefinitionError as exc:  # names the model and the fix already
-        raise ModelsFileError(f"{path}: {exc}") from exc
-    except Exception as exc:  # the user's code: say where, without our traceback
-        raise ModelsFileError(f"{path}: {type(exc).__name__}: {exc}") from exc
-    bad = [m for m in models if not isinstance(m, Model)]
-    if bad:
-        raise ModelsFileError(f"{path}: MODELS holds non-models {bad!r}")
-    return models
-
-
-def cmd_list(args) -> int:
-    from symbolic import models, pipeline
-
-    gen_hash = pipeline.generator_hash()
-    print(f"{'model':14} {'typology':13} {'state':52} {'inputs':14} status")
-    for name, factory in models.BUILTIN.items():
-        m = factory()
-        problems = pipeline.model_problems(pipeline.DEFAULT_OUT, m, gen_hash)
-        status = "fresh" if not problems else "stale: " + "; ".join(p.split(": ", 1)[1] for p in problems)
-        print(f"{name:14} {m.typology:13} {'(' + ', '.join(m.state_names()) + ')':52} "
-              f"{'(' + ', '.join(s.name for s in m.inputs) + ')':14} {status}")
-    return 0
-
-
-def cmd_generate(args) -> int:
-    from symbolic import pipeline
-
-    if args.models_file:
-        if not args.out:
-            raise ModelsFileError("user models go into their own package: pass --out DIR")
-        chosen = _user_models(args.models_file)
-        if args.model:
-            unknown = sorted(set(args.model) - {m.name for m in chosen})
-            if unknown:
-                raise ModelsFileError(f"{args.models_file} defines no model {unknown[0]!r}; its models: "
-                                      f"{', '.join(m.name for m in chosen)}")
-            chosen = [m for m in chosen if m.name in args.model]
-    else:
-        chosen = args.model or None
-    out = Path(args.out) if args.out else pipeline.DEFAULT_OUT
-    results = pipeline.generate(chosen, out_dir=out, force=args.force)
-    done = sum(r.action == "generated" for r in results)
-    print(f"{done} generated, {len(results) - done} up to date, in {out}")
-    return 0
-
-
-def cmd_check(args) -> int:
-    from symbolic import pipeline
-
-    out = Path(args.out) if args.out else pipeline.DEFAULT_OUT
-    chosen = _user_models(args.models_file) if args.models_file else None
-    problems = pipeline.check(out, chosen, full=args.full)
-    where = f"{out.name}/"
-    if not problems:
-        print(f"{where} is up to date" + (" (regenerated bytes identical)" if args.full else ""))
-        return 0
-    print(f"{where} is stale ({len(problems)} problem(s)):")
-    for p in problems:
-        print(f"  - {p}")
-    fix = pipeline.FIX
-    if args.out or args.models_file:
-        fix += (f" --models-file {args.models_file}" if args.models_file else "") + f" --out {args.out or out}"
-    print(f"fix: {fix}")
-    return 1
-
-
-def cmd_build(args) -> int:
-    from symbolic import pipeline
-
-    pipeline.build(args.model or None)
-    return 0
-
-
-def cmd_summary(args) -> int:
-    from symbolic import pipeline
-
-    pipeline.summary(args.model or None)
-    return 0
-
-
-def cmd_clean(args) -> int:
-    from symbolic import pipeline
-
-    pipeline.clean(Path(args.out) if args.out else pipeline.DEFAULT_OUT)
-    return 0
-
-
-def _expected_errors() -> tuple[type[BaseException], ...]:
-    """The documented errors of the pipeline and of the generated package: a message, not a bug."""
-    from symbolic import pipeline
-    from symbolic.backends.lowering import UnsupportedExpression
-    from symbolic.derive.lie import DerivationError
-    from symbolic.models import ModelDefinitionError
-
-    errors = [ModelsFileError, DerivationError, ModelDefinitionError, UnsupportedExpression, pipeline.OutputError,
-              OSError]
-    try:
-        from generated import _support
-    except Exception:  # a missing or broken generated/ is reported by the command itself
-        return tuple(errors)
-    return (*errors, _support.BuildError, _support.CompilerNotFound, _support.EvaluationError,
-            _support.ModelInputError)
+        dist = distribution("compliant-codegen")
+    except PackageNotFoundError:
+        return None
+    spec = importlib.util.find_spec("symbolic")  # the checkout's, through sys.path[0]
+    where = Path(dist.locate_file("symbolic")).resolve()
+    return str(where) if spec is not None and where.exists() and where != ROOT / "symbolic" else None
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="codegen.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    parser.add_argument("--debug", action="store_true", help="show the traceback of an error")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    sub.add_parser("list", help="list built-in models and their status").set_defaults(fn=cmd_list)
-    g = sub.add_parser("generate", help="derive and emit models (default: all built-ins)")
-    g.add_argument("model", nargs="*", help="model names (default: all)")
-    g.add_argument("--force", action="store_true", help="regenerate even if the input hash is unchanged")
-    g.add_argument("--models-file", help="a Python file defining MODELS = [...] (user models)")
-    g.add_argument("--out", help="output package directory (default: generated/; required with --models-file)")
-    g.set_defaults(fn=cmd_generate)
-    c = sub.add_parser("check", help="exit 1 if generated/ is stale")
-    c.add_argument("--full", action="store_true", help="also regenerate in memory and compare bytes")
-    c.add_argument("--models-file", help="check the user models of this file instead of the built-ins")
-    c.add_argument("--out", help="package directory to check (default: generated/)")
-    c.set_defaults(fn=cmd_check)
-    b = sub.add_parser("build", help="compile the generated C libraries into the build cache")
-    b.add_argument("model", nargs="*")
-    b.set_defaults(fn=cmd_build)
-    s = sub.add_parser("summary", help="table per model: functions, op counts, backends, call latency")
-    s.add_argument("model", nargs="*")
-    s.set_defaults(fn=cmd_summary)
-    k = sub.add_parser("clean", help="remove compiled libraries and temporaries")
-    k.add_argument("--out", help="generated package directory (default: generated/)")
-    k.set_defaults(fn=cmd_clean)
-    for command in sub.choices.values():  # --debug after the command too
-        command.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
-    args = parser.parse_args(argv)
-    try:
-        return args.fn(args)
-    except KeyboardInterrupt:
-        if args.debug:
-            raise
-        print(f"codegen.py {args.command}: interrupted", file=sys.stderr)
-        return 130
-    except Exception as exc:
-        if args.debug or not isinstance(exc, _expected_errors()):
-            raise
-        print(f"codegen.py {args.command}: {exc}", file=sys.stderr)
-        return 1
+    from symbolic.cli import main as cli_main
+
+    return cli_main(argv, prog="codegen.py")
 
 
 if __name__ == "__main__":
+    other = _installed_elsewhere()
+    if other:
+        print(f"codegen.py: using the sources of the checkout {ROOT} (an installed copy in {other} is not used; "
+              f"run `codegen` for that one)", file=sys.stderr)
     sys.exit(main())

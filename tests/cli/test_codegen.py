@@ -72,12 +72,12 @@ def test_generator_change_marks_every_model_stale(tmp_path, monkeypatch):
     monkeypatch.setattr(pipeline, "GENERATOR_VERSION", "9.9.9")
     problems = pipeline.check(ROOT / "generated")
     assert {p.split(":")[0] for p in problems} >= set(MODELS)
-    assert all("inputs changed (generator)" in p for p in problems if not p.startswith("package"))
+    assert all("inputs changed (the generator's sources" in p for p in problems if not p.startswith("package"))
 
 
 def test_manifest_records_hash_inputs_ops_and_signatures():
     man = json.loads((ROOT / "generated" / "vsa2" / "manifest.json").read_text())
-    assert set(man["inputs"]) == {"model", "generator", "sympy", "casadi"}
+    assert set(man["inputs"]) == {"model", "generator", "sympy"}  # what changes the bytes, nothing else
     assert man["functions"]["fbl"]["args"] == [["x", 6], ["v", 2], ["p", 9]]
     assert man["functions"]["fbl"]["ops"] > 0
     assert set(man["files"]) == {"__init__.py", "casadi_functions.py", "vsa2.c", "vsa2.h"}

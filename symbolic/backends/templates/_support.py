@@ -371,14 +371,39 @@ def _common_rows(label: str, rows: list[np.ndarray]) -> int:
     return counts.pop()
 
 
-def cache_dirs() -> list[Path]:
-    """Where compiled libraries are looked for, in order, and built (the first writable one): $COMPLIANT_BUILD_DIR
-    alone when set, else the package's _build/ and then the per-user cache."""
+def installed_location(path: Path) -> bool:
+    """Inside an installed location (site-packages, dist-packages, the interpreter's purelib or platlib): pip
+    owns those files, so nothing is written there after installation."""
+    import sysconfig
+
+    path = Path(path).resolve()
+    if {"site-packages", "dist-packages"} & set(path.parts):
+        return True
+    roots = {sysconfig.get_paths().get(k) for k in ("purelib", "platlib")} - {None}
+    return any(path.is_relative_to(Path(r).resolve()) for r in roots)
+
+
+def user_cache_dir() -> Path:
+    """The per-user build cache: $COMPLIANT_BUILD_DIR if set, else platformdirs' user cache directory."""
     env = os.environ.get(BUILD_DIR_ENV)
     if env:
-        return [Path(env)]
-    return [Path(__file__).resolve().parent / "_build",
-            Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "compliant-codegen"]
+        return Path(env)
+    try:
+        import platformdirs
+    except ImportError:  # a dependency, but the generated package must not fail for want of it
+        return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "compliant-codegen"
+    return Path(platformdirs.user_cache_dir("compliant-codegen"))
+
+
+def cache_dirs() -> list[Path]:
+    """Where compiled libraries are looked for, in order, and built (the first writable one): $COMPLIANT_BUILD_DIR
+    alone when set; else _build/ beside the package, but only where the package directory is writable and not
+    installed (a checkout, a user's package), then the per-user cache."""
+    if os.environ.get(BUILD_DIR_ENV):
+        return [user_cache_dir()]
+    here = Path(__file__).resolve().parent
+    beside = [here / "_build"] if os.access(here, os.W_OK) and not installed_location(here) else []
+    return [*beside, user_cache_dir()]
 
 
 def build_dir() -> Path:

@@ -1,0 +1,235 @@
+"""codegen: derive and emit the controllers of compliant-joint models into a Python package.
+
+Commands (each takes --models-file FILE and --out DIR):
+  list                      the models (built-in, or those of FILE) and whether their generated code is fresh
+  generate [MODEL ...]      derive and emit (skips models whose input hash did not change)
+  check [--full]            exit 1, with what is stale and the command that fixes it
+  build [MODEL ...]         compile the generated C into the build cache (done on first use anyway)
+  summary [MODEL ...]       per model: functions, op counts, backends, C and casadi call latency
+  clean [--cache]           remove compiled libraries and leftovers of interrupted runs (--cache: the per-user
+                            build cache too)
+
+User models: `codegen generate --models-file my_models.py --out my_controllers` emits the models listed in
+MODELS = [...] of that file (built with symbolic.models.saft / antagonistic / serial) into their own package,
+importable as `import my_controllers.<model>` from the folder that holds it; without --out, into ./generated.
+The built-in models live in the package `generated` (read-only where it is installed).
+
+Errors (a model that cannot be derived, a models file that fails, an output directory that is not the
+generator's, a compiler that fails) print one line on stderr and exit 1; --debug shows the traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import sys
+from pathlib import Path
+
+PROG = "codegen"
+
+
+class ModelsFileError(Exception):
+    """A --models-file that cannot be imported or does not define MODELS."""
+
+
+def version() -> str:
+    try:
+        from importlib.metadata import PackageNotFoundError, version as dist_version
+
+        return dist_version("compliant-codegen")
+    except (ImportError, PackageNotFoundError):  # a checkout that is not installed
+        return "0.1.0 (not installed)"
+
+
+def _user_models(path: str) -> list:
+    from symbolic.models import Model, ModelDefinitionError
+
+    spec = importlib.util.spec_from_file_location("user_models", path)
+    if spec is None or spec.loader is None:
+        raise ModelsFileError(f"cannot import models file {path!r} (a .py file is expected)")
+    module = importlib.util.module_from_spec(spec)
+    try:
+        spec.loader.exec_module(module)
+        items = getattr(module, "MODELS", None)
+        if not items:
+            raise ModelsFileError(f"{path} must define MODELS = [model, ...] (symbolic.models.Model objects)")
+        models = [m() if callable(m) and not isinstance(m, Model) else m for m in items]
+    except ModelsFileError:
+        raise
+    except ModelDefinitionError as exc:  # names the model and the fix already
+        raise ModelsFileError(f"{path}: {exc}") from exc
+    except Exception as exc:  # the user's code: say where, without our traceback
+        raise ModelsFileError(f"{path}: {type(exc).__name__}: {exc}") from exc
+    bad = [m for m in models if not isinstance(m, Model)]
+    if bad:
+        raise ModelsFileError(f"{path}: MODELS holds non-models {bad!r}")
+    return models
+
+
+def _chosen(args) -> list | None:
+    """The models named on the command line: of --models-file (all, or those named), else built-in names."""
+    names = getattr(args, "model", None) or []
+    if not args.models_file:
+        return names or None
+    models = _user_models(args.models_file)
+    unknown = sorted(set(names) - {m.name for m in models})
+    if unknown:
+        raise ModelsFileError(f"{args.models_file} defines no model {unknown[0]!r}; its models: "
+                              f"{', '.join(m.name for m in models)}")
+    return [m for m in models if m.name in names] if names else models
+
+
+def _out(args, writing: bool = False) -> Path:
+    """--out, else: ./generated for user models; the built-in package to read, or to write in a checkout."""
+    from symbolic import pipeline
+
+    if args.out:
+        return Path(args.out)
+    if writing or args.models_file:
+        return pipeline.default_out(user_models=bool(args.models_file))
+    return pipeline.DEFAULT_OUT
+
+
+def cmd_list(args) -> int:
+    from symbolic import models, pipeline
+
+    gen_hash = pipeline.generator_hash()
+    out = _out(args)
+    chosen = _chosen(args) or [factory() for factory in models.BUILTIN.values()]
+    rows = []
+    for m in chosen:
+        problems = pipeline.model_problems(out, m, gen_hash)
+        status = "fresh" if not problems else "stale: " + "; ".join(p.split(": ", 1)[1] for p in problems)
+        rows.append([m.name, m.typology, "(" + ", ".join(m.state_names()) + ")",
+                     "(" + ", ".join(s.name for s in m.inputs) + ")", status])
+    print(f"in {out}:")
+    for line in pipeline.table(["model", "typology", "state", "inputs", "status"], rows):
+        print(line)
+    return 0
+
+
+def _fix(args, out: Path) -> str:
+    from symbolic import pipeline
+
+    if args.models_file:
+        return pipeline.package_identity(out, args.models_file).command
+    return pipeline.FIX + (f" --out {args.out}" if args.out else "")
+
+
+def cmd_generate(args) -> int:
+    from symbolic import pipeline
+
+    out = _out(args, writing=True)
+    results = pipeline.generate(_chosen(args), out_dir=out, force=args.force, models_file=args.models_file)
+    done = sum(r.action == "generated" for r in results)
+    print(f"{done} generated, {len(results) - done} up to date, in {out}")
+    return 0
+
+
+def cmd_check(args) -> int:
+    from symbolic import pipeline
+
+    out = _out(args)
+    problems = pipeline.check(out, _chosen(args), full=args.full, models_file=args.models_file)
+    where = f"{out.name}/"
+    if not problems:
+        print(f"{where} is up to date" + (" (regenerated bytes identical)" if args.full else ""))
+        return 0
+    print(f"{where} is stale ({len(problems)} problem(s)):")
+    for p in problems:
+        print(f"  - {p}")
+    print(f"fix: {_fix(args, out)}")
+    return 1
+
+
+def _package_names(args) -> list[str] | None:
+    chosen = _chosen(args)
+    return None if chosen is None else [m if isinstance(m, str) else m.name for m in chosen]
+
+
+def cmd_build(args) -> int:
+    from symbolic import pipeline
+
+    pipeline.build(_package_names(args), out_dir=_out(args))
+    return 0
+
+
+def cmd_summary(args) -> int:
+    from symbolic import pipeline
+
+    pipeline.summary(_package_names(args), out_dir=_out(args))
+    return 0
+
+
+def cmd_clean(args) -> int:
+    from symbolic import pipeline
+
+    pipeline.clean(_out(args), cache=args.cache)
+    return 0
+
+
+def _is_expected(exc: BaseException) -> bool:
+    """The documented errors of the pipeline and of a generated package (any package's copy of _support, so
+    by name there): a message, not a bug."""
+    from symbolic import pipeline
+    from symbolic.backends.lowering import UnsupportedExpression
+    from symbolic.derive.lie import DerivationError
+    from symbolic.models import ModelDefinitionError
+
+    if isinstance(exc, (ModelsFileError, DerivationError, ModelDefinitionError, UnsupportedExpression,
+                        pipeline.OutputError, OSError)):
+        return True
+    names = {"BuildError", "CompilerNotFound", "EvaluationError", "ModelInputError"}
+    return any(c.__name__ in names and c.__module__.endswith("_support") for c in type(exc).__mro__)
+
+
+def parser(prog: str = PROG) -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=prog, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--version", action="version", version=f"%(prog)s (compliant-codegen) {version()}")
+    p.add_argument("--debug", action="store_true", help="show the traceback of an error")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    sub.add_parser("list", help="list the models and their status").set_defaults(fn=cmd_list)
+    g = sub.add_parser("generate", help="derive and emit models (default: all built-ins)")
+    g.add_argument("--force", action="store_true", help="regenerate even if the input hash is unchanged")
+    g.set_defaults(fn=cmd_generate)
+    c = sub.add_parser("check", help="exit 1 if the generated package is stale")
+    c.add_argument("--full", action="store_true", help="also regenerate in memory and compare bytes")
+    c.set_defaults(fn=cmd_check)
+    b = sub.add_parser("build", help="compile the generated C libraries into the build cache")
+    b.set_defaults(fn=cmd_build)
+    s = sub.add_parser("summary", help="table per model: functions, op counts, backends, call latency")
+    s.set_defaults(fn=cmd_summary)
+    k = sub.add_parser("clean", help="remove compiled libraries and temporaries")
+    k.add_argument("--cache", action="store_true", help="also remove the per-user build cache "
+                   "($COMPLIANT_BUILD_DIR or the platform's user cache directory)")
+    k.set_defaults(fn=cmd_clean)
+    for command in (g, b, s):
+        command.add_argument("model", nargs="*", help="model names (default: all)")
+    for command in sub.choices.values():
+        command.add_argument("--models-file", help="a Python file defining MODELS = [...] (user models)")
+        command.add_argument("--out", help="the generated package directory (default: the built-in package; "
+                             "./generated with --models-file, or to generate where the built-ins are installed)")
+        # --debug after the command too
+        command.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
+    return p
+
+
+def main(argv: list[str] | None = None, prog: str = PROG) -> int:
+    args = parser(prog).parse_args(argv)
+    try:
+        import sympy  # noqa: F401
+    except ImportError:
+        print(f"{prog}: the code generator needs sympy: pip install 'compliant-codegen[codegen]'", file=sys.stderr)
+        return 1
+    try:
+        return args.fn(args)
+    except KeyboardInterrupt:
+        if args.debug:
+            raise
+        print(f"{prog} {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:
+        if args.debug or not _is_expected(exc):
+            raise
+        print(f"{prog} {args.command}: {exc}", file=sys.stderr)
+        return 1
