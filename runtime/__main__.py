@@ -34,8 +34,9 @@ def main(argv=None) -> int:
         p.add_argument("--no-plots", action="store_true")
     args = parser.parse_args(argv)
     if args.command == "list":
+        width = max(map(len, SCENARIOS))  # the longest name sets the column
         for name, s in SCENARIOS.items():
-            print(f"{name:22} {s.description.strip()}")
+            print(f"{name:{width}}  {s.description.strip()}")
         return 0
     names = DEMO if args.command == "demo" else args.names
     unknown = [n for n in names if n not in SCENARIOS]

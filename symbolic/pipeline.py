@@ -146,8 +146,9 @@ class PackageIdentity:
     """How a generated package is imported and regenerated; both go into its banners and docstrings."""
 
     import_path: str  # e.g. "generated" or "my_project.controllers"
-    command: str  # the exact command that regenerates it
+    command: str  # the exact command that regenerates it, run in the folder that holds `top`
     builtin: bool = False
+    top: str = "generated"  # the top package folder (import_path's first part)
 
 
 BUILTIN_IDENTITY = PackageIdentity("generated", FIX, builtin=True)
@@ -164,9 +165,8 @@ def package_identity(out_dir: Path, models_file: str | Path | None = None) -> Pa
     base = top.parent
     import_path = ".".join(out_dir.relative_to(base).parts)
     mf = os.path.relpath(Path(models_file).resolve(), base) if models_file else "MODELS_FILE.py"
-    where = "" if base == out_dir.parent else f"in {top.name}/.. "
     out = os.path.relpath(out_dir, base)
-    return PackageIdentity(import_path, f"{where}codegen generate --models-file {mf} --out {out}".strip())
+    return PackageIdentity(import_path, f"codegen generate --models-file {mf} --out {out}", top=top.name)
 
 
 def is_builtin_package(out_dir: Path) -> bool:
@@ -231,10 +231,18 @@ def emit_model(model: Model, gen_hash: str, progress: Progress = lambda s: None,
     t0 = time.perf_counter()
     d, specs = derivation_and_functions(model)
     progress(f"  {model.name}: derived relative degrees {d.relative_degrees} ({time.perf_counter() - t0:.2f} s)")
+    if model.potential is None:  # the energy function needs U in closed form (thesis ch. 3: tau_e = dU_e/dphi)
+        progress(f"  {model.name}: no `energy` function: the potential energy has no closed form the backends can "
+                 f"print (sympy integrates tau_e, or g(q), only with a Piecewise case split or not at all, as for "
+                 f"sinh); pass potential=U_e(phi) instead of tau_e= (gravity=: a g with a closed-form integral) "
+                 f"to get it")
     lowered = []
     for spec in specs:
         t = time.perf_counter()
-        lowered.append(lower(spec))
+        try:
+            lowered.append(lower(spec))
+        except UnsupportedExpression as exc:  # names the function; add the model
+            raise UnsupportedExpression(f"model {model.name!r}: {exc}") from None
         progress(f"  {model.name}.{spec.name}: {lowered[-1].ops} ops after CSE ({time.perf_counter() - t:.2f} s)")
     h, inputs = input_hash(model, gen_hash)
     mark = banner(f"from model '{model.name}'", gen_hash, identity.command)
@@ -271,7 +279,8 @@ def package_files(model_names: Iterable[str], gen_hash: str,
     if identity.builtin:
         doc = ['"""Generated controllers and models of compliant joints. Do not edit: see codegen.py.', ""]
     else:
-        doc = ['"""Generated controllers of user models. Do not edit: regenerate with', f"    {identity.command}", ""]
+        doc = ['"""Generated controllers of user models. Do not edit: regenerate them, in the folder that holds',
+               f"{identity.top}/, with", "", f"    {identity.command}", "", "and use them as", ""]
     first = "vsa2" if identity.builtin and "vsa2" in names else (names[0] if names else "MODEL")
     init = "\n".join([
         banner("as the package index", gen_hash, identity.command),

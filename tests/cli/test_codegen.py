@@ -9,6 +9,7 @@ import shutil
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -185,3 +186,219 @@ def test_user_model_from_a_potential(tmp_path):
     K, a, M, B, q, th = sp.symbols("K a M B q theta")
     assert sp.simplify(d.A[0, 0] - K * sp.cosh(a * (q - th)) / (M * B)) == 0
     assert np.isfinite(float(d.b[0].subs({s: 0.1 for s in d.b[0].free_symbols})))
+
+
+# --- issue 14: an installable library -------------------------------------------------------------------
+
+TINY = '''
+import sympy as sp
+from symbolic.models import PHI, saft
+
+K = sp.Symbol("K")
+P = {"M": 8.333e-3, "B": 0.05, "D_q": 1e-4, "D_theta": 1e-3, "K": 0.1, "m": 0.1, "d": 0.25, "g0": 9.81}
+MODELS = [saft("tiny", params=P, potential=K * PHI**2 / 2)]
+'''
+
+
+def _tree(path):
+    """Every file under path with its bytes (what "nothing written" compares)."""
+    return {p.relative_to(path): p.read_bytes() for p in sorted(path.rglob("*")) if p.is_file()
+            and "__pycache__" not in p.parts}
+
+
+def test_every_subcommand_takes_models_file_and_out_and_there_is_a_version():
+    for cmd in ("list", "generate", "check", "build", "summary", "clean"):
+        proc = codegen(cmd, "--help")
+        assert proc.returncode == 0, proc.stderr
+        assert "--models-file" in proc.stdout and "--out" in proc.stdout, (cmd, proc.stdout)
+    assert "--cache" in codegen("clean", "--help").stdout
+    version = codegen("--version")
+    assert version.returncode == 0 and "compliant-codegen" in version.stdout
+    module = subprocess.run([sys.executable, "-m", "symbolic", "--help"], capture_output=True, text=True,
+                            cwd=ROOT, timeout=120)
+    assert module.returncode == 0 and "generate" in module.stdout, module.stderr
+
+
+def test_user_models_without_out_go_to_generated_of_the_current_directory(tmp_path):
+    (tmp_path / "tiny_models.py").write_text(TINY)
+    before = _tree(ROOT / "generated")
+    proc = codegen("generate", "--models-file", "tiny_models.py", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "generated" / "tiny" / "manifest.json").exists()
+    assert _tree(ROOT / "generated") == before  # the built-in package is not touched
+    for cmd in ("list", "check", "build"):  # the same default everywhere
+        proc = codegen(cmd, "--models-file", "tiny_models.py", cwd=tmp_path)
+        assert proc.returncode == 0, (cmd, proc.stdout, proc.stderr)
+        assert "tiny" in proc.stdout + proc.stderr or cmd == "check", (cmd, proc.stdout)
+
+
+def test_user_models_are_never_written_into_the_builtin_package(tmp_path):
+    ns: dict = {}
+    exec(TINY, ns)
+    before = _tree(ROOT / "generated")
+    with pytest.raises(pipeline.OutputError, match="own package: pass out_dir="):
+        pipeline.generate(ns["MODELS"], progress=lambda s: None)
+    with pytest.raises(pipeline.OutputError, match="is the built-in package"):
+        pipeline.generate(ns["MODELS"], out_dir=ROOT / "generated", progress=lambda s: None)
+    (tmp_path / "tiny_models.py").write_text(TINY)
+    proc = codegen("generate", "--models-file", str(tmp_path / "tiny_models.py"), "--out", str(ROOT / "generated"))
+    assert proc.returncode == 1 and "is the built-in package" in proc.stderr, proc.stderr
+    assert _tree(ROOT / "generated") == before
+
+
+def test_an_installed_package_is_never_written(tmp_path, monkeypatch):
+    """Where the built-in package is installed, generate refuses it and clean only says where the cache is."""
+    out = tmp_path / "site-packages" / "generated"
+    shutil.copytree(ROOT / "generated", out, ignore=shutil.ignore_patterns("__pycache__", "_build"))
+    (out / "vsa2" / "__pycache__").mkdir()
+    (out / pipeline.LOCK).unlink(missing_ok=True)
+    before = _tree(out)
+    with pytest.raises(pipeline.OutputError, match="installed location"):
+        pipeline.generate(["vsa2"], out_dir=out, force=True, progress=lambda s: None)
+    said = []
+    pipeline.clean(out, progress=said.append)
+    assert "clean --cache" in said[0]
+    assert _tree(out) == before and (out / "vsa2" / "__pycache__").is_dir()
+    assert not (out / pipeline.LOCK).exists()
+    monkeypatch.setattr(pipeline, "DEFAULT_OUT", out)  # as if installed: the CLI generates into ./generated
+    monkeypatch.chdir(tmp_path)
+    assert pipeline.default_out() == tmp_path / "generated"
+
+
+def test_a_user_package_names_its_import_path_and_regeneration_command(tmp_path):
+    (tmp_path / "models").mkdir()
+    (tmp_path / "models" / "tiny_models.py").write_text(TINY)
+    (tmp_path / "proj").mkdir()
+    (tmp_path / "proj" / "__init__.py").write_text("")
+    out = tmp_path / "proj" / "ctrl"
+    proc = codegen("generate", "--models-file", "models/tiny_models.py", "--out", "proj/ctrl", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    command = "codegen generate --models-file models/tiny_models.py --out proj/ctrl"
+    index = (out / "__init__.py").read_text()
+    assert f"# Regenerate with: {command}" in index and "from proj.ctrl import tiny" in index
+    assert "from generated" not in index
+    assert f"# Regenerate with: {command}" in (out / "tiny" / "__init__.py").read_text()
+    assert f"// Regenerate with: {command}" in (out / "tiny" / "tiny.c").read_text()
+    assert pipeline.package_identity(out, tmp_path / "models" / "tiny_models.py").import_path == "proj.ctrl"
+    # the same package checked from elsewhere, with other spellings of the paths, is fresh, bytes included
+    proc = codegen("check", "--full", "--models-file", str(tmp_path / "models" / "tiny_models.py"), "--out", str(out))
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    run = subprocess.run([sys.executable, "-c", "from proj.ctrl import tiny; print(tiny.load('casadi').stiffness("
+                          "[0.1, 0, 0, 0]))"], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0 and float(run.stdout) == pytest.approx(0.1), run.stderr
+
+
+def test_check_says_which_input_changed(tmp_path):
+    out = tmp_path / "pkg"
+    shutil.copytree(ROOT / "generated", out, ignore=shutil.ignore_patterns("__pycache__", "_build"))
+    path = out / "vsa2" / "manifest.json"
+    man = json.loads(path.read_text())
+    man["inputs"]["sympy"], man["input_hash"] = "1.0", "0" * 32
+    path.write_text(json.dumps(man))
+    proc = codegen("check", "--out", str(out))
+    import sympy as sp
+
+    assert proc.returncode == 1
+    assert f"vsa2: inputs changed (sympy 1.0 -> {sp.__version__})" in proc.stdout, proc.stdout
+    assert "awas: inputs changed" not in proc.stdout
+
+
+def _support_copy(folder):
+    """The runtime support template as the _support.py of a package in folder, imported from there."""
+    import importlib.util
+
+    folder.mkdir(parents=True)
+    shutil.copy(pipeline.SUPPORT_TEMPLATE, folder / "_support.py")
+    name = f"_support_{abs(hash(str(folder)))}"
+    spec = importlib.util.spec_from_file_location(name, folder / "_support.py")
+    sys.modules[name] = module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_compiled_libraries_go_to_the_user_cache_where_the_package_is_installed(tmp_path, monkeypatch):
+    monkeypatch.delenv("COMPLIANT_BUILD_DIR", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    import platformdirs
+
+    user = Path(platformdirs.user_cache_dir("compliant-codegen"))
+    installed = _support_copy(tmp_path / "venv" / "lib" / "site-packages" / "generated")
+    assert installed.cache_dirs() == [user]
+    checkout = _support_copy(tmp_path / "work" / "my_controllers")
+    assert checkout.cache_dirs() == [tmp_path / "work" / "my_controllers" / "_build", user]
+    (tmp_path / "work" / "my_controllers").chmod(0o555)  # a read-only user package: the cache only
+    try:
+        assert checkout.cache_dirs() == [user] or os.geteuid() == 0  # root writes anywhere
+    finally:
+        (tmp_path / "work" / "my_controllers").chmod(0o755)
+    monkeypatch.setenv("COMPLIANT_BUILD_DIR", str(tmp_path / "mine"))
+    assert installed.cache_dirs() == checkout.cache_dirs() == [tmp_path / "mine"]
+    assert installed.cache_dirs(tmp_path / "arg") == [tmp_path / "arg"]  # the argument wins
+    monkeypatch.delenv("COMPLIANT_BUILD_DIR")
+    monkeypatch.setitem(sys.modules, "platformdirs", None)  # missing: $XDG_CACHE_HOME
+    assert installed.cache_dirs() == [tmp_path / "xdg" / "compliant-codegen"]
+
+
+def test_clean_cache_removes_the_user_cache(tmp_path):
+    cache = tmp_path / "cache"
+    cache.mkdir()
+    (cache / "vsa2-0123.so").write_text("x")
+    out = tmp_path / "pkg"
+    shutil.copytree(ROOT / "generated", out, ignore=shutil.ignore_patterns("__pycache__", "_build"))
+    env = {"COMPLIANT_BUILD_DIR": str(cache)}
+    assert codegen("clean", "--out", str(out), env=env).returncode == 0
+    assert cache.exists()  # clean alone keeps the shared cache
+    proc = codegen("clean", "--cache", "--out", str(out), env=env)
+    assert proc.returncode == 0 and f"removed {cache}" in proc.stdout, proc.stdout + proc.stderr
+    assert not cache.exists()
+
+
+def _columns_aligned(lines, header_cells):
+    """Each header cell starts where its column starts in every line, with a space before it."""
+    starts = [lines[0].index(c) for c in header_cells]
+    for line in lines[1:]:
+        for s in starts[1:]:
+            assert line[s - 1] == " " and line[s] != " ", (line, s)
+    return starts
+
+
+def test_list_and_summary_columns_are_aligned(tmp_path):
+    (tmp_path / "m.py").write_text(TINY.replace('"tiny"', '"a_model_with_a_very_long_name"'))
+    assert codegen("generate", "--models-file", "m.py", cwd=tmp_path).returncode == 0
+    proc = codegen("list", "--models-file", "m.py", cwd=tmp_path)
+    lines = proc.stdout.splitlines()[1:]
+    _columns_aligned(lines, ["model", "typology", "state", "inputs", "status"])
+    proc = codegen("list")
+    _columns_aligned(proc.stdout.splitlines()[1:], ["model", "typology", "state", "inputs", "status"])
+    proc = codegen("summary", "--models-file", "m.py", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    rows = [ln for ln in proc.stdout.splitlines() if ln.startswith("  ")]
+    assert rows[0].split() == ["function", "arguments", "output", "ops", "C", "[us]", "casadi", "[us]"]
+    starts = [rows[0].index(c) for c in ("arguments", "output")]
+    for line in rows[1:]:
+        for s in starts:
+            assert line[s - 1] == " " and line[s] != " ", line
+        assert len(line) == len(rows[0]), line  # the right-aligned last column ends with the header
+
+
+def test_runtime_list_columns_are_aligned():
+    proc = subprocess.run([sys.executable, "-m", "runtime", "list"], cwd=ROOT, capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    from runtime.scenarios import SCENARIOS
+
+    col = {line.index(s.description.strip()) for line, s in zip(proc.stdout.splitlines(), SCENARIOS.values())}
+    assert len(col) == 1 and col.pop() > max(map(len, SCENARIOS)), proc.stdout
+
+
+def test_a_torque_without_closed_form_energy_says_to_pass_the_potential(tmp_path):
+    """tau_e = (K/a) sinh(a phi): sympy integrates it only with a Piecewise (a = 0), so there is no energy
+    function; generate says so and how to get it, and writes a complete package otherwise."""
+    (tmp_path / "m.py").write_text(TINY.replace('K = sp.Symbol("K")', 'K, a = sp.symbols("K a")').replace(
+        '"g0": 9.81}', '"g0": 9.81, "a": 3.0}').replace("potential=K * PHI**2 / 2", "tau_e=K / a * sp.sinh(a * PHI)"))
+    proc = codegen("generate", "--models-file", "m.py", "--out", "pkg", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "tiny: no `energy` function" in proc.stdout and "pass potential=U_e(phi) instead of tau_e=" in proc.stdout
+    assert "energy" not in json.loads((tmp_path / "pkg" / "tiny" / "manifest.json").read_text())["functions"]
+    assert not [p.name for p in (tmp_path / "pkg").iterdir() if p.name.startswith((".tmp-", ".old-"))]
+    assert codegen("check", "--models-file", "m.py", "--out", "pkg", cwd=tmp_path).returncode == 0

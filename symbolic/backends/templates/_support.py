@@ -395,10 +395,13 @@ def user_cache_dir() -> Path:
     return Path(platformdirs.user_cache_dir("compliant-codegen"))
 
 
-def cache_dirs() -> list[Path]:
-    """Where compiled libraries are looked for, in order, and built (the first writable one): $COMPLIANT_BUILD_DIR
-    alone when set; else _build/ beside the package, but only where the package directory is writable and not
-    installed (a checkout, a user's package), then the per-user cache."""
+def cache_dirs(override: str | os.PathLike | None = None) -> list[Path]:
+    """Where compiled libraries are looked for, in order, and built (the first writable one): `override` (a
+    load() argument) or $COMPLIANT_BUILD_DIR alone when given; else _build/ beside the package, but only where
+    the package directory is writable and not installed (a checkout, a user's package), then the per-user
+    cache. Nothing is ever written into an installed package."""
+    if override is not None:
+        return [Path(override)]
     if os.environ.get(BUILD_DIR_ENV):
         return [user_cache_dir()]
     here = Path(__file__).resolve().parent
