@@ -143,13 +143,14 @@ def test_a_new_user_generates_imports_and_simulates_without_writing_site_package
 
 
 def test_the_ranges_resolve_with_an_older_numpy_and_scipy(tmp_path):
-    """`pip install --dry-run` of the project with the numpy and scipy of a ROS 2 Jazzy / Pinocchio stack."""
-    older = ["numpy<2.0", "scipy<1.12"]
+    """`pip install --dry-run` of the project with numpy and scipy older than the tested pins (the issue's
+    `pip install . "numpy<2.4"` was unresolvable): the oldest supported ones, numpy 2.0 and scipy 1.13."""
+    older = ["numpy<2.1", "scipy<1.14"]
     proc = subprocess.run([sys.executable, "-m", "pip", "install", "--dry-run", "--ignore-installed", "-q",
                            "--report", str(tmp_path / "report.json"), str(ROOT), *older],
                           cwd=tmp_path, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     chosen = {item["metadata"]["name"].lower(): item["metadata"]["version"]
               for item in json.loads((tmp_path / "report.json").read_text())["install"]}
-    assert chosen["numpy"].startswith("1.") and chosen["scipy"].startswith("1.1"), chosen
+    assert chosen["numpy"].startswith("2.0.") and chosen["scipy"].startswith("1.13."), chosen
     assert "compliant-codegen" in chosen and "casadi" in chosen and "matplotlib" not in chosen, chosen
