@@ -63,8 +63,9 @@ def main(argv=None) -> int:
         p.add_argument("--debug", action="store_true", help="show the traceback of an error")
     args = parser.parse_args(argv)
     if args.command == "list":
+        width = max(map(len, SCENARIOS))  # the longest name sets the column
         for name, s in SCENARIOS.items():
-            print(f"{name:22} {s.description.strip()}")
+            print(f"{name:{width}}  {s.description.strip()}")
         return 0
     names = DEMO if args.command == "demo" else args.names
     unknown = [n for n in names if n not in SCENARIOS]
