@@ -170,6 +170,14 @@ def check_functions(model: str, what: str, expr: sp.Expr) -> None:
 def check_free_symbols(model: str, what: str, expr: sp.Expr, allowed: set[sp.Symbol]) -> None:
     """The symbols of a user expression are parameters or allowed variables, its functions printable."""
     check_functions(model, what, expr)
+    names = {s.name for s in allowed}
+    assumed = sorted(s.name for s in expr.free_symbols if s not in allowed and s.name in names)
+    if assumed:  # sp.Symbol("K", positive=True) is another symbol than the parameter K
+        raise ModelDefinitionError(
+            f"model {model!r}: {what} uses {', '.join(assumed)} declared with assumptions (e.g. positive=True), "
+            f"which makes them other symbols than the parameters of that name; declare them plainly, as "
+            f"sp.Symbol({assumed[0]!r}) (the parameters' ranges come from their units)"
+        )
     unknown = sorted((s.name for s in expr.free_symbols if s not in allowed))
     if unknown:
         raise ModelDefinitionError(

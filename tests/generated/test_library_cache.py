@@ -121,3 +121,13 @@ def test_generated_c_compiles_without_warnings(tmp_path):
         if (d / "manifest.json").exists():
             proc = subprocess.run([cc, *flags, "-I", str(d), str(d / f"{d.name}.c")], capture_output=True, text=True)
             assert proc.returncode == 0, f"{d.name}:\n{proc.stderr}"
+
+
+def test_load_takes_the_cache_directory_as_an_argument(tmp_path, monkeypatch):
+    monkeypatch.setattr(_support, "_LOADED", {})
+    import generated
+
+    expected = _value(saft_elastic.load("c"))
+    monkeypatch.setattr(_support, "_LOADED", {})
+    assert _value(generated.load("saft_elastic", "c", build_dir=tmp_path / "mine")) == expected
+    assert len(list((tmp_path / "mine").glob("saft_elastic-*.so"))) == 1

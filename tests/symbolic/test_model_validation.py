@@ -163,3 +163,10 @@ def test_unprintable_functions_are_refused_at_construction(law, node):
     """Before the derivation, which would otherwise fail inside sympy (`Can't calculate derivative wrt`)."""
     with pytest.raises(ModelDefinitionError, match=rf"model 'tiny': the flexibility torque uses {node}\b.*log"):
         tiny(tau_e=law)
+
+
+def test_symbols_with_assumptions_are_refused_with_the_fix():
+    """sp.Symbol('K', positive=True) is not the parameter K: once reported as an unknown symbol named K."""
+    Kp = sp.Symbol("K", positive=True)
+    with pytest.raises(ModelDefinitionError, match=r"K declared with assumptions .* sp\.Symbol\('K'\)"):
+        tiny(tau_e=Kp * PHI)

@@ -470,11 +470,12 @@ def _intact(lib: Path) -> bool:
         return False
 
 
-def cached_library_path(stem: str, src_dir: Path, sources: tuple[str, ...], flags: tuple[str, ...] = CFLAGS) -> Path:
+def cached_library_path(stem: str, src_dir: Path, sources: tuple[str, ...], flags: tuple[str, ...] = CFLAGS,
+                        build_dir: str | os.PathLike | None = None) -> Path:
     """Where the library compiled from src_dir/sources lives: the first cache directory holding an intact
     copy, else the first one (where it would be built)."""
     name = _library_name(stem, src_dir, sources, flags)
-    dirs = cache_dirs()
+    dirs = cache_dirs(build_dir)
     return next((d / name for d in dirs if _intact(d / name)), dirs[0] / name)
 
 
@@ -505,12 +506,12 @@ def _compile(lib: Path, lock, src_dir: Path, sources: tuple[str, ...], what: str
 
 
 def cached_library(stem: str, src_dir: Path, sources: tuple[str, ...], what: str, rebuild: bool = False,
-                   flags: tuple[str, ...] = CFLAGS) -> Path:
+                   flags: tuple[str, ...] = CFLAGS, build_dir: str | os.PathLike | None = None) -> Path:
     """The library of sources[0] (compiled with -I src_dir and flags): an intact cached copy (its .sha256
     sidecar matches), else built into the first cache directory that can be written. `what` names it in
     errors."""
     name = _library_name(stem, src_dir, sources, flags)
-    dirs = cache_dirs()
+    dirs = cache_dirs(build_dir)
     if not rebuild:
         for d in dirs:
             if _intact(d / name):
@@ -534,17 +535,19 @@ def cached_library(stem: str, src_dir: Path, sources: tuple[str, ...], what: str
 _LOADED: dict[str, ctypes.CDLL] = {}
 
 
-def load_cached(stem: str, src_dir: Path, sources: tuple[str, ...], what: str, rebuild: bool = False) -> ctypes.CDLL:
-    """Load the cached library (built if needed); one that the loader rejects although its checksum matches
-    (a corrupt file with a matching sidecar) is rebuilt once, then refused with a BuildError."""
+def load_cached(stem: str, src_dir: Path, sources: tuple[str, ...], what: str, rebuild: bool = False,
+                build_dir: str | os.PathLike | None = None) -> ctypes.CDLL:
+    """Load the cached library (built if needed; build_dir: the cache directory, see cache_dirs); one that the
+    loader rejects although its checksum matches (a corrupt file with a matching sidecar) is rebuilt once, then
+    refused with a BuildError."""
     name = _library_name(stem, src_dir, sources)
     if name in _LOADED and not rebuild:
         return _LOADED[name]
-    lib = cached_library(stem, src_dir, sources, what, rebuild)
+    lib = cached_library(stem, src_dir, sources, what, rebuild, build_dir=build_dir)
     try:
         handle = ctypes.CDLL(str(lib))
     except OSError:
-        lib = cached_library(stem, src_dir, sources, what, rebuild=True)
+        lib = cached_library(stem, src_dir, sources, what, rebuild=True, build_dir=build_dir)
         try:
             handle = ctypes.CDLL(str(lib))
         except OSError as exc:
@@ -603,9 +606,9 @@ def extension():
     return module
 
 
-def load_library(module, rebuild: bool = False) -> ctypes.CDLL:
+def load_library(module, rebuild: bool = False, build_dir: str | os.PathLike | None = None) -> ctypes.CDLL:
     """The model's compiled library: found in the cache if intact, else (re)built, then verified."""
-    handle = load_cached(module.MODEL, *_model_sources(module), f"model {module.MODEL}", rebuild)
+    handle = load_cached(module.MODEL, *_model_sources(module), f"model {module.MODEL}", rebuild, build_dir)
     getter = getattr(handle, f"{module.MODEL}_input_hash")
     getter.restype = ctypes.c_char_p
     if getter().decode() != module.INPUT_HASH:
@@ -672,13 +675,13 @@ class _CasadiFunction(_Function):
 class ModelFunctions:
     """Numeric callables of one generated model; obtain with `<model>.load(backend)`."""
 
-    def __init__(self, module, backend: str) -> None:
+    def __init__(self, module, backend: str, build_dir: str | os.PathLike | None = None) -> None:
         self.module = module
         self.model = module.MODEL
         self.parameters = Parameters(module)
         self.backend = backend
         if backend == "c":
-            lib = load_library(module)
+            lib = load_library(module, build_dir=build_dir)
             fns = {n: _CFunction(self, s, lib) for n, s in module.FUNCTIONS.items()}
             if module.REFERENCE:  # models with a tracking controller have the C rollout
                 self._rollout_fn = getattr(lib, f"{module.MODEL}_rollout")
@@ -824,12 +827,12 @@ class ModelFunctions:
         return f"<{self.model} functions, backend={self.backend!r}: {', '.join(self._functions)}>"
 
 
-def load(module, cls: type, backend: str = "c") -> ModelFunctions:
+def load(module, cls: type, backend: str = "c", build_dir: str | os.PathLike | None = None) -> ModelFunctions:
     if backend not in ("c", "casadi"):
         raise ModelInputError(f"model {module.MODEL}: backend must be 'c' or 'casadi', got {backend!r}")
     if backend == "c":
         try:
-            return cls(module, "c")
+            return cls(module, "c", build_dir)
         except CompilerNotFound as exc:
             warnings.warn(
                 f"model {module.MODEL}: {exc}; falling back to the casadi backend", RuntimeWarning, stacklevel=3
