@@ -71,7 +71,12 @@ def test_templates_are_packaged_and_hashed():
     files = pipeline.generator_files()
     for t in TEMPLATES:
         assert render.TEMPLATES / t in files, f"{t} is not in the generator hash"
-    assert '"templates/*.jinja"' in (ROOT / "pyproject.toml").read_text()
+    import fnmatch
+    import tomllib
+
+    globs = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]
+    for t in TEMPLATES:  # shipped in the wheel: matched by a package-data glob of symbolic.backends
+        assert any(fnmatch.fnmatch(f"templates/{t}", g) for g in globs["symbolic.backends"]), t
 
 
 def test_emitted_code_does_not_import_jinja():

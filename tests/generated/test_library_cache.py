@@ -55,11 +55,11 @@ def test_unwritable_cache_directory_falls_back_to_the_next(tmp_path, monkeypatch
     create) is skipped; the library is built into the next one."""
     blocker = tmp_path / "file"
     blocker.write_text("not a directory")
-    monkeypatch.setattr(_support, "cache_dirs", lambda: [blocker / "_build", tmp_path / "user-cache"])
+    monkeypatch.setattr(_support, "cache_dirs", lambda override=None: [blocker / "_build", tmp_path / "user-cache"])
     monkeypatch.setattr(_support, "_LOADED", {})
     _value(saft_elastic.load("c"))
     assert len(list((tmp_path / "user-cache").glob("saft_elastic-*.so"))) == 1
-    monkeypatch.setattr(_support, "cache_dirs", lambda: [blocker / "a", blocker / "b"])
+    monkeypatch.setattr(_support, "cache_dirs", lambda override=None: [blocker / "a", blocker / "b"])
     monkeypatch.setattr(_support, "_LOADED", {})
     with pytest.raises(BuildError, match="no writable cache directory.*COMPLIANT_BUILD_DIR"):
         _support.load_library(saft_elastic)
