@@ -33,7 +33,7 @@ def _value(f) -> float:
 
 def test_valid_library_is_found_when_cc_changes(cold, monkeypatch):
     expected = _value(saft_elastic.load("c"))
-    built = sorted(cold.glob("*.so"))
+    built = sorted(cold.glob("saft_elastic-*.so"))
     assert len(built) == 1
     monkeypatch.setattr(_support, "_LOADED", {})
     monkeypatch.setenv("CC", "false")  # a "compiler" that would fail: not needed for an intact library
@@ -41,7 +41,7 @@ def test_valid_library_is_found_when_cc_changes(cold, monkeypatch):
     monkeypatch.setattr(_support, "_LOADED", {})
     monkeypatch.setenv("CC", "no-such-compiler-xyz")
     assert _value(saft_elastic.load("c")) == expected
-    assert sorted(cold.glob("*.so")) == built
+    assert sorted(cold.glob("saft_elastic-*.so")) == built
 
 
 def test_build_errors_name_the_compiler_and_source(cold, monkeypatch):
