@@ -302,7 +302,6 @@ class _CFunction(_Function):
         self.bfn = getattr(lib, f"{self.module.MODEL}_{sig.name}_batch")
         self.bfn.restype = ctypes.c_int
         self.bfn.argtypes = [ctypes.c_long] + [ctypes.c_void_p] * (k + 3)
-        self.shapes = tuple((size,) for _, size in sig.args)
         self.scalar = sig.shape == ()
         self._local = threading.local()
         ext = extension()
