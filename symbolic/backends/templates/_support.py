@@ -309,13 +309,6 @@ class _CFunction(_Function):
             ctypes.cast(self.fn, ctypes.c_void_p).value, ctypes.cast(self.bfn, ctypes.c_void_p).value,
             tuple(size for _, size in sig.args), tuple(sig.shape), owner.parameters.nominal, self.slow)
 
-    def workspace(self) -> _Workspace:
-        try:
-            return self._local.ws
-        except AttributeError:
-            ws = self._local.ws = _Workspace(self.sig, self.owner.parameters.nominal)
-            return ws
-
     def slow(self, *args, p=None):
         """The kernel's fallback: convert and check every argument, call, and report a failed status."""
         args, p = self.split(args, p)
@@ -334,8 +327,8 @@ class _CFunction(_Function):
         args, p = self.split(args, p)
         try:
             ws = self._local.ws
-        except AttributeError:
-            ws = self.workspace()
+        except AttributeError:  # this thread's first call
+            ws = self._local.ws = _Workspace(self.sig, self.owner.parameters.nominal)
         for i, (a, b) in enumerate(zip(args, ws.bufs)):
             if type(a) is np.ndarray and a.dtype is _F64 and a.shape == b.shape:
                 b[:] = a  # any strides: the copy makes it contiguous
