@@ -16,6 +16,7 @@ from .estimation import mse_msrep
 from .c_estimator import CStiffnessEstimator
 from .controllers import FeedbackLinearization
 from .estimated_fbl import EstimatedFBL
+from .arm_scenarios import holding_torques
 from .references import Logistic, StiffWhenSlow
 from .sensors import Sensors
 from .simulate import simulate
@@ -45,24 +46,32 @@ class Case:
     p: dict = field(default_factory=dict)
     window: float = 5.0  # MSE/MSREP over t >= window: after the learning phase
     substeps: int = 10
+    hold: bool = False  # add the torques that hold x0 at rest (the co-contraction of a pre-loaded start)
 
 
 def _vsa2() -> Case:
-    # Sect. 9.6: u1 = 10 sin(0.1 pi t), u2 = 10 sin(0.2 pi t) N mm, from rest at 0, T = 1 ms, 4096 counts
-    # [A: printed 4059], K_I = 300, n = 4, P(0) = 1e6 I, c = 1e-5, alpha = 6, V_max = 1e-5; noise [A].
+    # Sect. 9.6: u_i = 10 sin(0.1 pi t), 10 sin(0.2 pi t) N mm from rest at 0, T = 1 ms, 4096 counts [A: printed
+    # 4059], K_I = 300, n = 4, P(0) = 1e6 I, c = 1e-5, alpha = 6, V_max = 1e-5; noise [A].
+    # [A] Excitation: at 10 N mm from phi = 0 the stiffness moves 1.1 % (0.2813-0.2844 N m/rad) and a constant
+    # beats every estimator, against the thesis' "significant" deformations. Here the motors start pre-loaded at
+    # phi1 = -phi2 = 0.8 rad (the nominal co-contraction, 1.35 N m/rad) with the torques that hold it, plus
+    # 50 N mm sinusoids at the thesis frequencies: sigma moves 0.99-1.78 N m/rad (80 %) over [5, 20] s,
+    # |phi_i| <= 0.87 rad, inside the four-bar stops (1.2165 rad).
     enc = dict.fromkeys(("q", "theta1", "theta2"), 4096)
-    return Case("vsa2", 20.0, (0.0,) * 6, (1e-2, 1e-2), (0.1 * math.pi, 0.2 * math.pi),
-                Measurement(enc, torque_noise=1e-4, sensor_noise=5e-4), EstimatorSettings())
+    return Case("vsa2", 20.0, (0.0, -0.8, 0.8, 0.0, 0.0, 0.0), (5e-2, 5e-2), (0.1 * math.pi, 0.2 * math.pi),
+                Measurement(enc, torque_noise=1e-4, sensor_noise=5e-4), EstimatorSettings(), hold=True)
 
 
 def _awas() -> Case:
     # Sect. 9.6: u = 0.3 sin(0.2 pi t) N m, r(0) = 70 mm, theta_c encoder 1024 counts [T]; q and theta
     # encoders 4096 [A]; K_I = 300, n = 6, m = 3; P(0), c as for the VSA-II [A]; g0 = 0 [A]. The printed
     # u_c = 8 sin(0.2 pi t) N m would drive the lever out of its range within a second with the B_c, D_theta_c
-    # of parameters.md; read in N mm like the VSA-II torques [A], it moves r from 70 to 62 mm.
+    # of parameters.md; read in N mm like the VSA-II torques [A], it moves r from 70 to 62 mm and sigma by
+    # only 26 %. [A] u_c = 12 N mm: r from 70 to 58 mm, sigma 115-165 N m/rad (44 %) over [5, 20] s, the
+    # deflection still of order 1e-3 rad (the poor excitation the section is about).
     b = generated.load("awas").module.PARAMS["b"]
     enc = {"q": 4096, "theta": 4096, "theta_c": 1024}
-    return Case("awas", 20.0, (0.0, 0.0, 0.03 / b, 0.0, 0.0, 0.0), (0.3, 8e-3), (0.2 * math.pi, 0.2 * math.pi),
+    return Case("awas", 20.0, (0.0, 0.0, 0.03 / b, 0.0, 0.0, 0.0), (0.3, 12e-3), (0.2 * math.pi, 0.2 * math.pi),
                 Measurement(enc, torque_noise=3e-3, sensor_noise=3e-3), EstimatorSettings(n=6, m=3),
                 p={"g0": 0.0})
 
@@ -88,7 +97,8 @@ def record(case: Case) -> Record:
     """Open-loop sinusoids at 1 kHz (zero-order hold, RK4 substeps) and the measurements of each sample."""
     f = generated.load(case.model)
     amp, freq, p = np.array(case.amplitudes), np.array(case.frequencies), case.p or None
-    run = simulate(f, case.duration, case.x0, lambda t, x: amp * np.sin(freq * t), mode="sampled",
+    bias = holding_torques(f, np.asarray(case.x0, dtype=float), p=p) if case.hold else 0.0
+    run = simulate(f, case.duration, case.x0, lambda t, x: bias + amp * np.sin(freq * t), mode="sampled",
                    period=case.settings.period, substeps=case.substeps, p=p)
     X, U = run.states, run.inputs
     meas = case.measurement
@@ -113,18 +123,29 @@ class EstimationRun:
     velocity: np.ndarray  # (N, positions) filtered velocities (RESIDUAL mode)
     info: dict = field(default_factory=dict)
 
-    def scores(self) -> dict:
-        w = self.record.time >= self.case.window
-        return {m: mse_msrep(self.record.stiffness[w], e[w]) for m, e in self.estimates.items()}
+    def scores(self, start: float | None = None) -> dict:
+        """(9.32)-(9.33) per mode over t >= start (default: the scoring window, after the learning phase; 0 gives
+        the thesis' sum from k = 0), and for "constant": the best constant estimate, the mean of the true
+        stiffness over the same samples, the baseline an estimator has to beat."""
+        w = self.record.time >= (self.case.window if start is None else start)
+        actual = self.record.stiffness[w]
+        out = {m: mse_msrep(actual, e[w]) for m, e in self.estimates.items()}
+        out["constant"] = mse_msrep(actual, np.full_like(actual, actual.mean()))
+        return out
 
     def metrics(self) -> dict:
         out = {"model": self.case.model, "window_s": [self.case.window, self.case.duration]}
-        for m, (mse, msrep) in self.scores().items():
-            out[f"{m}_mse"], out[f"{m}_msrep_percent"] = mse, msrep
+        for suffix, start in (("", None), ("_from_0", 0.0)):
+            for m, (mse, msrep) in self.scores(start).items():
+                out[f"{m}_mse{suffix}"], out[f"{m}_msrep_percent{suffix}"] = mse, msrep
+        out["constant_over_residual_msrep"] = out["constant_msrep_percent"] / out.get("residual_msrep_percent", np.nan)
         rec = self.record
         nq, ntr = rec.states.shape[1] // 2, rec.flexibility.shape[1]
+        w = rec.time >= self.case.window
         out["deflection_max_rad"] = float(np.abs(rec.states[:, :1] - rec.states[:, 1:1 + ntr]).max())
         out["stiffness_range"] = [float(rec.stiffness.min()), float(rec.stiffness.max())]
+        lo, hi = rec.stiffness[w].min(), rec.stiffness[w].max()
+        out["stiffness_variation_percent"] = float(100 * (hi - lo) / lo)  # over the scoring window
         out["velocity_error_rms"] = float(np.sqrt(np.mean((self.velocity - rec.states[:, nq:]) ** 2)))
         return {**out, **self.info}
 
@@ -165,14 +186,14 @@ def estimate(case: Case, rec: Record | None = None, modes=MODES) -> EstimationRu
 
 
 def vsa2_estimation() -> EstimationRun:
-    """VSA-II stiffness estimation from encoders, open-loop sinusoids, MODEL / SENSOR / RESIDUAL (Figs.
-    9.2-9.4, Table 9.1)."""
+    """VSA-II stiffness estimation from encoders, pre-loaded motors and open-loop sinusoids, MODEL / SENSOR /
+    RESIDUAL against the best constant (Figs. 9.2-9.4, Table 9.1)."""
     return estimate(_vsa2())
 
 
 def awas_estimation() -> EstimationRun:
-    """AwAS stiffness estimation, poor excitation (deflection ~ 1e-3 rad), r(0) = 70 mm (Figs. 9.5-9.8,
-    Table 9.2)."""
+    """AwAS stiffness estimation, poor excitation (deflection ~ 1e-3 rad), r(0) = 70 mm, MODEL / SENSOR /
+    RESIDUAL against the best constant (Figs. 9.5-9.8, Table 9.2)."""
     return estimate(_awas())
 
 
@@ -212,7 +233,7 @@ def encoder_sweep(model: str, counts=(256, 1024, 4096, 16384)) -> SweepRun:
     for c in counts:
         enc = {k: (c if k != "theta_c" else v) for k, v in base.measurement.counts_per_rev.items()}
         run = estimate(replace(base, measurement=replace(base.measurement, counts_per_rev=enc)))
-        rows[c] = {m: s[1] for m, s in run.scores().items()}
+        rows[c] = {m: s[1] for m, s in run.scores().items()}  # with the constant baseline
         traces[c] = run.estimates["residual"]
     return SweepRun(model, rows, traces, run.record.time, run.record.stiffness)
 
@@ -226,7 +247,9 @@ def stability_factors(factors=(1e-6, 1e-5, 1e-4, 1e-3)) -> SweepRun:
     rows, traces = {}, {}
     for label, case in cases.items():
         run = estimate(case, rec, ("residual",))
-        rows[label], traces[label] = {"residual": run.scores()["residual"][1]}, run.estimates["residual"]
+        sc = run.scores()
+        rows[label] = {"residual": sc["residual"][1], "constant": sc["constant"][1]}
+        traces[label] = run.estimates["residual"]
     return SweepRun("awas", rows, traces, rec.time, rec.stiffness)
 
 
