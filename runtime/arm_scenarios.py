@@ -25,7 +25,7 @@ from scipy.integrate import solve_ivp
 
 import generated
 
-from .controllers import poles_to_gains, state_from_coordinates
+from .controllers import holding_torques, poles_to_gains, state_from_coordinates
 from .simulate import SimulationResult, simulate
 
 
@@ -166,15 +166,6 @@ def arm2_vsa2_tracking() -> SimulationResult:
     f = generated.load("arm2_vsa2")
     sigma = f.stiffness(np.array(f.module.NOMINAL_STATE))
     return vsa_tracking(f, SineReference((0.0, 0.0), (0.2, 0.1), (1.0, 1.5)), sigma)
-
-
-def holding_torques(f, x, p=None) -> np.ndarray:
-    """Motor torques that keep the motors of x at rest: -B theta'' at u = 0 (the pre-load, parameters.md)."""
-    mod = f.module
-    n, npos = mod.LINKS, len(mod.STATE) // 2
-    pv, names = f.parameters.vector(p), list(mod.PARAMS)
-    B = np.array([pv[names.index(mod.MOTORS[m][0])] for m in mod.STATE[n:npos]])
-    return -B * f.dynamics(x, np.zeros(len(mod.INPUT)), p=p)[npos + n:]
 
 
 def arm2_vsa2_gravity_twin() -> dict[str, SimulationResult]:

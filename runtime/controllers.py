@@ -62,6 +62,16 @@ def stiffness_range(fns, p=None, n: int = 61) -> tuple[float, float]:
     return float(sig.min()), float(sig.max())
 
 
+def holding_torques(f, x, p=None) -> np.ndarray:
+    """Motor torques that keep the motors of x at rest, -B theta'' at u = 0: -tau_ei of each antagonistic motor,
+    (-tau_e, psi_e) for a serial VSA, the pre-load of parameters.md; every model, 1-dof or arm. Shape (inputs,)."""
+    mod = f.module
+    n, npos = mod.LINKS, len(mod.STATE) // 2
+    pv, names = f.parameters.vector(p), list(mod.PARAMS)
+    B = np.array([pv[names.index(mod.MOTORS[m][0])] for m in mod.STATE[n:npos]])
+    return -B * f.dynamics(x, np.zeros(len(mod.INPUT)), p=p)[npos + n:]
+
+
 class FeedbackLinearization:
     """u = fbl_tracking(x, ref(t), gains): feedback linearization (6.9) with the linear law (6.15).
 

@@ -14,9 +14,8 @@ import generated
 
 from .estimation import mse_msrep
 from .c_estimator import CStiffnessEstimator
-from .controllers import FeedbackLinearization
+from .controllers import FeedbackLinearization, holding_torques
 from .estimated_fbl import EstimatedFBL
-from .arm_scenarios import holding_torques
 from .references import Logistic, StiffWhenSlow
 from .sensors import Sensors
 from .simulate import simulate

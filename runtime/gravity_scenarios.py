@@ -14,14 +14,8 @@ import numpy as np
 
 import generated
 
-from .controllers import GravityCancellation, PDGravityCancellation
+from .controllers import GravityCancellation, PDGravityCancellation, holding_torques
 from .simulate import SimulationResult, simulate
-
-
-def holding_torques(f, x) -> np.ndarray:
-    """Motor torques that keep the motors at rest: tau_i = -tau_ei; for a serial VSA (-tau_e, psi_e)."""
-    flex = f.flexibility_torque(x)
-    return np.array([-flex[0], flex[1]]) if f.module.TYPOLOGY == "serial" else -flex
 
 
 def bang_bang(t: float, common: float, differential: float) -> tuple[float, float]:

@@ -18,7 +18,7 @@ from runtime.collision_scenarios import (
     REFLEX_POLES, awas_collision, awas_collision_reaction, saft_elastic_collision, saft_elastic_collision_reaction,
     vsa2_collision, vsa2_collision_reaction,
 )
-from runtime.gravity_scenarios import holding_torques
+from runtime.controllers import holding_torques
 
 K_I = 1e3
 

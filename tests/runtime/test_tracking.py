@@ -122,3 +122,21 @@ def test_saft_elastic_open_loop_and_tau_ext():
     assert a["q"][-1] < 0.5 and b["q"][-1] > a["q"][-1]
     c = simulate(f, 0.2, x0, None, mode="continuous", tau_ext=lambda t, x: 0.01)
     assert abs(c["q"][-1] - b["q"][-1]) < 1e-8
+
+
+@pytest.mark.parametrize("name", ["saft_cubic", "vsa2", "awas", "arm2_vsa2"])
+def test_holding_torques_keep_every_motor_at_rest(name):
+    """One helper for every model (1-dof or arm): at a state at rest the motors do not accelerate; for a 1-dof
+    device the torques are -tau_e per antagonistic motor and (-tau_e, psi_e) for a serial VSA (3.8), (3.13)."""
+    from runtime.controllers import holding_torques
+
+    f = generated.load(name)
+    x = np.array(f.module.NOMINAL_STATE, dtype=float)
+    u = holding_torques(f, x)
+    n, npos = f.module.LINKS, len(x) // 2
+    assert u.shape == (len(f.module.INPUT),)
+    np.testing.assert_allclose(f.dynamics(x, u)[npos + n:], 0.0, atol=1e-12)
+    if n == 1:
+        flex = f.flexibility_torque(x)
+        expected = [-flex[0], flex[1]] if f.module.TYPOLOGY == "serial" else -flex[:len(u)]
+        np.testing.assert_allclose(u, expected, rtol=1e-12)
