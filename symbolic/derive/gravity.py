@@ -5,7 +5,9 @@ with x0 the twin's state having the same linearizing coordinates, z0(x0) = z(x),
     u = A(x)^-1 (A0(x0) u0 + b0(x0) - b(x))                       (7.12, 7.19, 7.32, 7.45)
 x0 keeps q and dq. Its motor positions w solve the position-level equations (ddq and sigma equal,
 7.21, 7.33, 7.46), by Newton's method or in closed form (7.10-7.11, Cardano for the cubic SAFT); its
-motor rates solve the velocity-level equations (dddq and dsigma equal), which are linear (7.23).
+motor rates solve the velocity-level equations (dddq and dsigma equal), which are linear (7.23). For the
+antagonistic joint with two identical cubic springs the position equations (7.34)-(7.35) reduce to (7.36),
+solved here in closed form and emitted beside Newton (gravity_free_state_closed_form).
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ from dataclasses import dataclass, replace
 
 import sympy as sp
 
-from ..models.base import TAU, Model, antiderivative, derivative, jacobian
+from ..models.base import PHI, TAU, Model, antiderivative, derivative, jacobian
 from .control import explicit_solve
 from .lie import Derivation, DerivationError, derive
 from .spec import Arg, Check, FunctionSpec
@@ -107,6 +109,44 @@ def closed_form_positions(g: GravityFree) -> sp.Matrix | None:
     return sp.Matrix([q - model.inverse_deflection.subs(TAU, tau_e + model.gravity)])
 
 
+def cubic_antagonistic_positions(g: GravityFree) -> tuple[sp.Matrix, tuple[Check, ...]] | None:
+    """Antagonistic joint with two identical cubic springs tau_e = K phi + K_c phi^3 (7.22): the gravity-free
+    motor positions of (7.33) in closed form, with the checks where none exists; None for other models.
+
+    (7.34)-(7.35): tau_e(phi10) + tau_e(phi20) = a1 = tau_e(phi1) + tau_e(phi2) + g(q) and sigma(phi10) +
+    sigma(phi20) = sigma_t put phi10 = R cos(alpha), phi20 = R sin(alpha) on the circle R^2 = (sigma_t - 2K)/(3K_c).
+    With s = cos(alpha) + sin(alpha), cos^3 + sin^3 = s (3 - s^2)/2, so (7.36) is the cubic
+    u^3 - (sigma_t/K_c) u + 2 a1/K_c = 0 in u = R s = phi10 + phi20. Its middle root (trigonometric form) is the
+    branch through a1 = 0, the only one for sigma_t < 4K (the left side of (7.36) is monotone there); then
+    phi10 - phi20 = +-sqrt(2 R^2 - u^2), the sign of phi1 - phi2 picking one of the two mirror solutions."""
+    model = g.model
+    if model.typology != "antagonistic":
+        return None
+    q, t1, t2 = model.state[:3]
+    te = dict(model.flexibility)
+    laws = [sp.expand(te["tau_e1"].xreplace({t1: q - PHI})), sp.expand(te["tau_e2"].xreplace({t2: q - PHI}))]
+    K, K_c = laws[0].coeff(PHI, 1), laws[0].coeff(PHI, 3)
+    cubic = K * PHI + K_c * PHI**3
+    if q in K.free_symbols | K_c.free_symbols or K_c == 0 or any(sp.expand(law - cubic) != 0 for law in laws):
+        return None
+    phi1, phi2 = q - t1, q - t2
+    a1 = te["tau_e1"] + te["tau_e2"] + model.gravity  # the twin's springs carry the loaded ones and g(q) (7.33)
+    sigma_t = model.stiffness
+    arg = -3 * a1 / sigma_t * sp.sqrt(3 * K_c / sigma_t)
+    u = 2 * sp.sqrt(sigma_t / (3 * K_c)) * sp.cos(sp.acos(arg) / 3 - 2 * sp.pi / 3)
+    spread = 2 * (sigma_t - 2 * K) / (3 * K_c) - u**2  # (phi10 - phi20)^2 = 2 R^2 - u^2
+    d = sp.sign(phi1 - phi2) * sp.sqrt(spread)
+    checks = (
+        Check(sigma_t - 2 * K, "the stiffness is at its minimum 2K: the circle (7.35) has radius 0 and (7.36) no "
+              "solution with theta10 != theta20"),
+        Check(1 - arg**2, "(7.36) has no root on the branch through a1 = 0: the springs cannot carry tau_e + g(q) "
+              "at this stiffness"),
+        Check(spread, "the root of (7.36) lies off the circle (7.35): no gravity-free state at this stiffness"),
+        Check(sp.Abs(phi1 - phi2), "theta1 = theta2: the two mirror solutions of (7.36) meet and A(x) is singular"),
+    )
+    return sp.Matrix([q - (u + d) / 2, q - (u - d) / 2]), checks
+
+
 def cancellation_law(g: GravityFree, x0: sp.Matrix, u0: sp.Matrix) -> tuple[sp.Matrix, sp.Expr]:
     """u = A(x)^-1 (A0(x0) u0 + b0(x0) - b(x)) with x0 given as expressions (or symbols)."""
     sub = dict(zip(g.model.state, x0))
@@ -171,6 +211,15 @@ def gravity_functions(model: Model, d: Derivation, X: Arg, U0: Arg) -> list[Func
             (X, guess), "x0", sp.Matrix([*x0_closed, 0, 0]), (n + 2,), x0_doc, free_checks,
             parts=newton.parts))
         specs.append(replace(newton, name="gravity_free_state_newton"))
+    cubic = cubic_antagonistic_positions(g)
+    if cubic is not None:  # (7.36) in closed form, beside Newton
+        w_closed, cubic_checks = cubic
+        sub = dict(zip(g.w, w_closed))
+        specs.append(FunctionSpec(
+            "gravity_free_state_closed_form", "gravity-free state x0 with z0(x0) = z(x), (7.33)-(7.36) in closed form",
+            (X, guess), "x0", sp.Matrix([*x0.xreplace(sub), 0, 0]), (n + 2,), x0_doc,
+            (*cubic_checks, *[Check(c.expr.xreplace(sub), c.message) for c in (rate_check, *range_checks)]),
+            parts=newton.parts))
     u_law, law_margin = cancellation_law(g, sp.Matrix(g.x0), sp.Matrix(U0.symbols))
     law_check = Check(law_margin, "decoupling matrix A(x) is singular (or numerically so) at this state")
     specs.append(FunctionSpec(

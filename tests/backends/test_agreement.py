@@ -32,10 +32,15 @@ def test_every_function_matches_sympy(model_name, backend):
             arrays = random_args(mod, spec, N, seed=100 + k)
             pvec = fns.param_vector(p)
             ref = reference(model, spec, arrays, pvec)
+            finite = np.isfinite(ref).all(axis=1)
+            if spec.parts and not finite.all():  # a closed-form gravity-free state (7.36): only where one exists
+                assert finite.sum() >= N // 3, f"{model_name}.{fname}: only {finite.sum()} of {N} rows have one"
+                arrays, ref = [a[finite] for a in arrays], ref[finite]
             assert np.all(np.isfinite(ref)), f"{model_name}.{fname}: reference not finite in the domain"
-            batch = fns.batch(fname, *arrays, p=p).reshape(N, -1)
+            n_rows = len(ref)
+            batch = fns.batch(fname, *arrays, p=p).reshape(n_rows, -1)
             assert rel_err(batch, ref) <= TOL, f"{model_name}.{fname} ({backend}, batch): {rel_err(batch, ref)}"
-            rows = range(N) if backend == "c" else range(0, N, 12)  # casadi calls are slow; sample them
+            rows = range(n_rows) if backend == "c" else range(0, n_rows, 12)  # casadi calls are slow; sample them
             single = np.array([call_single(fns, spec, [a[i] for a in arrays], p=p) for i in rows])
             err = rel_err(single, ref[list(rows)])
             assert err <= TOL, f"{model_name}.{fname} ({backend}, single): {err}"
@@ -48,7 +53,7 @@ def test_c_and_casadi_agree_bitwise_close(model_name):
     c, k = mod.load("c"), mod.load("casadi")
     for fname, spec in specs(model_name).items():
         arrays = random_args(mod, spec, 50, seed=7)
-        if spec.template in ("newton", "cancellation"):
+        if spec.template in ("newton", "cancellation") or spec.parts:
             ok = []
             for i in range(50):
                 row = [a[i] for a in arrays]

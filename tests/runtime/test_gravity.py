@@ -110,3 +110,37 @@ def test_pd_regulator_rejects_bad_gains_and_models():
         PDGravityCancellation(generated.load("saft_elastic"), 1.0, 0.0, 0.1)
     with pytest.raises(ValueError, match="closed-form gravity-free state"):
         PDGravityCancellation(generated.load("vsa2"), 1.0, 0.1, 0.1)
+
+
+@pytest.mark.parametrize("backend", ["c", "casadi"])
+def test_cubic_antagonistic_closed_form_7_36_agrees_with_newton(backend):
+    """(7.36) in closed form beside Newton: where one finds a gravity-free state so does the other and they agree;
+    the closed-form deflections satisfy (7.34)-(7.35) and the trigonometric equation (7.36) itself."""
+    f = generated.load("avsa_cubic", backend)
+    P = f.module.PARAMS
+    K, K_c = P["K"], P["K_c"]
+    agreed = 0
+    for x in f.module.sample_states(120, seed=11):
+        try:
+            newton = f._gravity_free_state(x, x[1:3])
+        except CheckError:
+            with pytest.raises(CheckError):
+                f._gravity_free_state_closed_form(x, x[1:3])
+            continue
+        closed = f._gravity_free_state_closed_form(x, x[1:3])
+        assert closed[-2] == 0 and np.abs(closed[:6] - newton[:6]).max() <= 1e-10, (x, closed, newton)
+        phi10, phi20 = x[0] - closed[1], x[0] - closed[2]
+        tau_e, sigma_t = f.flexibility_torque(x), f.stiffness(x)
+        a1 = tau_e.sum() + P["m"] * P["g0"] * P["d"] * math.sin(x[0])
+        assert K * (phi10 + phi20) + K_c * (phi10**3 + phi20**3) == pytest.approx(a1, abs=1e-12)  # (7.34)
+        assert 2 * K + 3 * K_c * (phi10**2 + phi20**2) == pytest.approx(sigma_t, rel=1e-12)  # (7.35)
+        R, alpha = math.hypot(phi10, phi20), math.atan2(phi20, phi10)
+        c, s = math.cos(alpha), math.sin(alpha)
+        lhs = c + s + (sigma_t - 2 * K) / (3 * K) * (c**3 + s**3)
+        assert lhs == pytest.approx(a1 / (K * R), rel=1e-9, abs=1e-12)  # (7.36)
+        agreed += 1
+    assert agreed >= 60
+    x = np.array(f.module.NOMINAL_STATE)
+    x[1] = x[2] = 0.3  # theta1 = theta2: the mirror solutions meet
+    with pytest.raises(CheckError, match="theta1 = theta2"):
+        f.gravity_free_state_closed_form(x)

@@ -128,3 +128,23 @@ def test_cancellation_law_matches_the_hand_derived_form_where_A_varies(name, sta
         naive_A = np.array([_output_derivatives(v, laws, x, e) - naive_b for e in np.eye(len(u0))]).T
         assert np.abs(naive_A @ u0 - (twin - _output_derivatives(v, laws, x0, 0 * u0, gravity=False))).max() \
             > 1e-3 * np.abs(naive_A @ u0).max()
+
+
+def test_cubic_antagonistic_closed_form_only_for_identical_cubic_springs_and_it_zeroes_7_33():
+    """(7.36) in closed form is derived for avsa_cubic only, and its positions make the position equations F of
+    (7.33) vanish at seeded states (sympy evaluation, independent of the emitted code)."""
+    assert gravity.cubic_antagonistic_positions(gravity.build(models.get("vsa2"))) is None
+    m = models.get("avsa_cubic")
+    g = gravity.build(m)
+    w, checks = gravity.cubic_antagonistic_positions(g)
+    assert len(checks) == 4
+    values = {sp.Symbol(p.name): p.value for p in m.params}
+    rng = np.random.default_rng(2)
+    for _ in range(5):
+        phi1, phi2 = rng.uniform(0.3, 0.8), -rng.uniform(0.3, 0.8)
+        q = rng.uniform(-0.5, 0.5)
+        x = dict(zip(m.state, (q, q - phi1, q - phi2, 0.0, 0.0, 0.0)))
+        sub = {**values, **x}
+        w_num = [float(e.xreplace(sub)) for e in w]
+        F = g.F.xreplace({**sub, **dict(zip(g.w, w_num))})
+        assert max(abs(float(e)) for e in F) < 1e-12
