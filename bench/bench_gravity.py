@@ -22,7 +22,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 import generated  # noqa: E402
-from runtime import gravity_scenarios  # noqa: E402
+from runtime.scenarios import gravity as gravity_scenarios  # noqa: E402
 
 GOAL_US = 3.0
 

@@ -7,7 +7,7 @@
 - CollisionReaction: feedback linearization that, once |r| exceeds the threshold, switches v1 to the
   reflex law v1 = -k_q3 q''' - k_q2 q'' - k_q1 q' + k_R r (8.7) and drops the stiffness reference
   smoothly (C^2) to a low value; the generated fbl_tracking evaluates both laws.
-The scenarios are in collision_scenarios.py.
+The scenarios are in runtime/scenarios/collision.py.
 """
 
 from __future__ import annotations

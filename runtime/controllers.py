@@ -182,7 +182,7 @@ def state_from_coordinates(fns, z, guess=None, p=None) -> np.ndarray:
     guesses = [np.asarray(guess, float)] if guess is not None else []
     if mod.TYPOLOGY == "arm":  # an arm: the 1-dof guesses below do not apply
         if guess is None:
-            raise ValueError(f"{mod.MODEL}: give a guess (e.g. runtime.arm_scenarios.matched_joint_state)")
+            raise ValueError(f"{mod.MODEL}: give a guess (e.g. runtime.scenarios.arms.matched_joint_state)")
         thetas = ()
     else:
         thetas = (mod.NOMINAL_STATE[mod.STATE.index("theta_c")],

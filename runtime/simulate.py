@@ -49,6 +49,31 @@ class _Stop(Exception):
         self.t, self.x = float(t), np.array(x, dtype=float)
 
 
+def signal_unit(name: str) -> str:
+    """The SI unit of a signal named by the project's conventions (t, q, theta1, dq, tau1, tau_e1, sigma_d, r_e1,
+    y_sigma, ...), "" for a dimensionless or unknown one."""
+    n = name.removeprefix("y_")
+    if n == "t" or n.endswith("_s"):
+        return "s"
+    if n.startswith("sigma") or n.startswith("stiffness"):
+        return "N m/rad"
+    if n.startswith(("tau", "r_e", "residual")) or n == "r" or (n.startswith("r_") and n[2:].isdigit()):
+        return "N m"
+    if n.startswith(("dq", "dtheta", "dphi")):
+        return "rad/s"
+    if n.startswith(("q", "theta", "phi")):
+        return "rad"
+    if n in ("V", "lyapunov"):
+        return "J"
+    return ""
+
+
+def with_unit(name: str) -> str:
+    """A CSV header: the name and, where known, its unit in brackets ("q [rad]")."""
+    unit = signal_unit(name)
+    return f"{name} [{unit}]" if unit else name
+
+
 @dataclass
 class SimulationResult:
     """Trajectories on the output times: .time (N,), .states (N, nx), .inputs (N, nu), .outputs (N, ny)
@@ -99,7 +124,7 @@ class SimulationResult:
         data = np.hstack(blocks)
         with open(path, "w", newline="") as fh:
             w = csv.writer(fh)
-            w.writerow(header)
+            w.writerow([with_unit(h) for h in header])
             w.writerows(data.tolist())
         return path
 

@@ -170,12 +170,14 @@ class StiffnessEstimator:
 
     def run(self, Z, TAU, TAU_E=None) -> dict[str, np.ndarray]:
         """N samples (as N update() calls): the arrays of CStiffnessEstimator.run, stiffness (N,),
-        transmissions (N, transmissions, 4), state (N, states) and residual (N, transmissions). A sample with
+        transmissions (N, transmissions, 4), state (N, states) and residual (N, transmissions), and the stability
+        factor a(k) of each RLS, factor (N, RLS blocks). A sample with
         a non-finite input or result raises EstimatorError with .step (its index) and .result (the rows before
         it); the state is then as after the sample before it, and no NaN row is returned."""
         n, ntr = len(Z), len(self.motors)
         out = {"stiffness": np.empty(n), "transmissions": np.empty((n, ntr, 4)),
-               "state": np.empty((n, len(self.state))), "residual": np.empty((n, ntr))}
+               "state": np.empty((n, len(self.state))), "residual": np.empty((n, ntr)),
+               "factor": np.empty((n, len(self.rls)))}
         for k in range(n):
             try:
                 trans = self._step(Z[k], TAU[k], None if TAU_E is None else TAU_E[k], where=f".run sample {k}")
@@ -185,6 +187,7 @@ class StiffnessEstimator:
             out["transmissions"][k] = trans
             out["stiffness"][k] = trans[:, 1].sum()
             out["state"][k], out["residual"][k] = self.state, self.residual
+            out["factor"][k] = [block.a for block in self.rls]  # the stability factor a(k) of (9.28) (Fig. 9.9)
         return out
 
     def _transmissions(self, pos, phi, alphas) -> np.ndarray:

@@ -9,7 +9,7 @@ import pytest
 import sympy as sp
 
 import generated
-from runtime import arm_scenarios as sc
+from runtime.scenarios import arms as sc
 from runtime.controllers import poles_to_gains
 from runtime.simulate import simulate
 from symbolic import models
@@ -205,10 +205,10 @@ def test_arm_scenarios_run_through_python_m_runtime(tmp_path, capsys):
     assert main(["run", "arm2_elastic_tracking", "--out", str(tmp_path)]) == 0
     folder = tmp_path / "arm2_elastic_tracking"
     header = (folder / "trajectory.csv").read_text().splitlines()[0].split(",")
-    assert {"q_1", "q_2", "tau_1", "q_d_1", "q_d_2", "error_1", "error_2", "tau_e_2"} <= set(header)
+    assert {"q_1 [rad]", "q_2 [rad]", "tau_1 [N m]", "q_d_1 [rad]", "error_1", "tau_e_2 [N m]"} <= set(header)
     m = json.loads((folder / "metrics.json").read_text())
     assert m["joint_error_max_rad"] < 1e-8
-    assert {"position.png", "error.png", "torques.png"} <= {p.name for p in folder.iterdir()}
+    assert {"arm.png"} <= {p.name for p in folder.iterdir()}
     assert main(["run", "nope"]) == 1
 
 
@@ -317,7 +317,7 @@ def test_result_signals_go_to_the_csv_and_clashing_names_are_refused(arm2, tmp_p
     run = sc.arm2_collision(react=True, t_final=0.05)
     path = run.to_csv(tmp_path / "run.csv")
     header = path.read_text().splitlines()[0].split(",")
-    assert header[-4:] == ["residual_1", "residual_2", "tau_ext_1", "tau_ext_2"]
+    assert header[-4:] == ["residual_1 [N m]", "residual_2 [N m]", "tau_ext_1 [N m]", "tau_ext_2 [N m]"]
     data = np.loadtxt(path, delimiter=",", skiprows=1)
     assert np.array_equal(data[:, -2:], run.signals["tau_ext"])
     assert np.array_equal(run.head(3).signals["residual"], run.signals["residual"][:3])

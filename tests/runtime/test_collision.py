@@ -14,7 +14,7 @@ from runtime.collision import (
     CollisionReaction, CompliantObstacle, MomentumResidual, calibrate_threshold, continuous_residual,
     first_order_filter,
 )
-from runtime.collision_scenarios import (
+from runtime.scenarios.collision import (
     REFLEX_POLES, awas_collision, awas_collision_reaction, saft_elastic_collision, saft_elastic_collision_reaction,
     vsa2_collision, vsa2_collision_reaction,
 )

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import generated
-from runtime import estimation_scenarios as es
+from runtime.scenarios import estimation as es
 from runtime.collision import first_order_filter
 from runtime.estimation import (
     EstimatorError, FlexibilityResidual, KinematicKalmanFilter, OddPolynomial, RLS, SecondOrderResidual, Separable,
@@ -255,6 +255,45 @@ def test_estimation_is_excited_and_beats_the_best_constant_tenfold(which, reques
     assert m["residual_msrep_percent_from_0"] == pytest.approx(full) and full > residual  # learning phase included
     for mode in ("model", "sensor", "residual", "constant"):
         assert {f"{mode}_mse", f"{mode}_mse_from_0", f"{mode}_msrep_percent_from_0"} <= set(m), m
+
+
+@pytest.mark.slow
+def test_mkkf_deflections_and_velocity_beat_the_numerical_derivative(vsa2_run, tmp_path):
+    """Figs. 9.2 and 9.6, their data: the MKKF deflections follow the true ones within a few encoder counts, and
+    the MKKF velocity is far closer to the true one than the backward difference of the encoder it replaces."""
+    run, rec = vsa2_run, vsa2_run.record
+    phi, phi_hat = run.deflections()
+    np.testing.assert_array_equal(phi, rec.states[:, :1] - rec.states[:, 1:3])
+    count = 2 * math.pi / 4096
+    assert np.abs(phi_hat - phi)[rec.time >= 0.1].max() < 4 * count
+    T = run.case.settings.period
+    numerical = run.numerical_velocity()
+    np.testing.assert_allclose(numerical[1:], (rec.encoders[1:] - rec.encoders[:-1]) / T, rtol=1e-12)
+    true = rec.states[:, 3:]
+
+    def rms(e):
+        return float(np.sqrt(np.mean(e**2)))
+
+    assert rms(numerical - true) > 20 * rms(run.velocity - true)
+    run.write(tmp_path, False, "")
+    header = (tmp_path / "estimation.csv").read_text().splitlines()[0].split(",")
+    assert {"phi1 [rad]", "phi1_mkkf [rad]", "dtheta1_numerical [rad/s]", "dtheta1_mkkf [rad/s]",
+            "sigma_residual [N m/rad]"} <= set(header)
+
+
+@pytest.mark.slow
+def test_stability_factor_a_k_of_9_28_stays_in_c_1_and_dips_at_small_deflections(awas_run):
+    """Fig. 9.9, its data: a(k) = (c + c rho)/(1 + c rho) lies in [c, 1) (9.27)-(9.28), and its low values come
+    where the AwAS deflection is near zero (a poorly exciting regressor), as Sect. 9.7 says. The Python estimator
+    reports a(k); its stiffness is the C one's."""
+    case, rec = awas_run.case, awas_run.record
+    res = StiffnessEstimator(generated.load("awas"), case.measurement.counts_per_rev, case.settings, mode="residual",
+                             p=case.p).run(rec.encoders, rec.torques)
+    a, c = res["factor"][:, 0], case.settings.c
+    np.testing.assert_allclose(res["stiffness"], awas_run.estimates["residual"], rtol=1e-9, atol=1e-9)
+    assert np.all(a >= c * (1 - 1e-12)) and np.all(a < 1)
+    phi = np.abs(awas_run.deflections()[0][:, 0])
+    assert np.median(a[phi < 0.2 * phi.max()]) < 0.2 * np.median(a[phi > 0.5 * phi.max()])
 
 
 @pytest.mark.slow

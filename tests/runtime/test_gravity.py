@@ -10,7 +10,7 @@ import pytest
 
 import generated
 from generated._support import CheckError
-from runtime import gravity_scenarios as gs
+from runtime.scenarios import gravity as gs
 
 
 @pytest.mark.parametrize("name", ["saft_elastic", "saft_cubic"])

@@ -44,12 +44,14 @@ def test_stiff_when_slow():
 def test_scenarios_write_csv_plots_and_metrics(tmp_path):
     assert set(scenarios.DEMO) <= set(scenarios.SCENARIOS)
     result, m, folder = scenarios.run("vsa2_fbl_unmatched", tmp_path)
-    for name in ("trajectory.csv", "metrics.json", "position.png", "stiffness.png", "torques.png", "flexibility.png"):
+    for name in ("trajectory.csv", "metrics.json", "tracking.png", "flexibility.png"):
         assert (folder / name).stat().st_size > 0, name
     with open(folder / "trajectory.csv") as fh:
         rows = list(csv.reader(fh))
-    assert rows[0][:7] == ["t", "q", "theta1", "theta2", "dq", "dtheta1", "dtheta2"]
-    assert "tau_e1" in rows[0] and "sigma_d" in rows[0] and len(rows) == len(result.time) + 1
+    assert rows[0][:7] == ["t [s]", "q [rad]", "theta1 [rad]", "theta2 [rad]", "dq [rad/s]", "dtheta1 [rad/s]",
+                           "dtheta2 [rad/s]"]  # headers with units
+    assert {"tau1 [N m]", "y_sigma [N m/rad]", "tau_e1 [N m]", "sigma_d [N m/rad]"} <= set(rows[0])
+    assert len(rows) == len(result.time) + 1
     saved = json.loads((folder / "metrics.json").read_text())
     assert saved["q_error_max_rad"] == pytest.approx(10 * math.pi / 180, rel=1e-9)  # the initial error
     assert saved["q_error_final_rad"] < 0.02 and saved["det_A_min_abs"] > 0
@@ -84,7 +86,7 @@ def test_every_scenario_runs(tmp_path):
             assert m["q_error_final_rad"] < 0.02 and m["estimate_rel_error_final"] < 0.05, (name, m)
         else:
             assert m["q_error_final_rad"] < 0.01, (name, m)
-    assert (tmp_path / "gravity_vsa2" / "stiffness.png").exists()
+    assert (tmp_path / "gravity_vsa2" / "runs.png").exists()
     assert (tmp_path / "arm2_collision_cartesian" / "residual.png").exists()  # the residual per joint
 
 

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import generated
 
-from .collision import CollisionReaction, CompliantObstacle, contact_metrics
-from .controllers import matched_state, thesis_tracking
-from .simulate import simulate
+from ..collision import CollisionReaction, CompliantObstacle, contact_metrics
+from ..controllers import matched_state, thesis_tracking
+from ..simulate import simulate
 
 REFLEX_POLES = (-22.0, -17.4, -4.6)  # the thesis' (-110, -87, -23) / 5: see _collision below
 
@@ -40,6 +40,7 @@ def _collision(name: str, react: bool) -> dict:
                  tau_ext=obstacle, torque_limit=limit)
     r.info["tau_ext"] = obstacle.torque(r.states[:, 0], r.states[:, len(r.state_names) // 2])
     r.info["contact"] = contact_metrics(obstacle, r, ctl.detected_at)
+    r.info["threshold"], r.info["obstacle_at"] = threshold, contact_at  # for the figure
     return {"collision": r}
 
 

@@ -14,8 +14,8 @@ import numpy as np
 
 import generated
 
-from .controllers import GravityCancellation, PDGravityCancellation, holding_torques
-from .simulate import SimulationResult, simulate
+from ..controllers import GravityCancellation, PDGravityCancellation, holding_torques
+from ..simulate import SimulationResult, simulate
 
 
 def bang_bang(t: float, common: float, differential: float) -> tuple[float, float]:

@@ -1,8 +1,11 @@
-"""The thesis' feedback-linearization scenarios (Sect. 6.6) and their outputs: CSV, PNG plots, JSON metrics.
+"""The thesis' results as runs (the scenarios), their registry, outputs and CLI, apart from the library.
 
-Each scenario builds its model, references, controller and initial state from parameters.md and
-returns a SimulationResult, named runs, or a report with .write() (chapter 9, the multi-dof arms of
-arm_scenarios); run() writes <out>/<name>/{trajectory.csv or <run>.csv, *.png, metrics.json}.
+Modules: tracking (Sect. 6.6), gravity (ch. 7), collision (ch. 8), estimation (ch. 9), arms (multi-dof),
+figures (the figure layer), cli (`python -m runtime list | run | demo`). Each scenario builds its model,
+references, controller and initial state from parameters.md and returns a SimulationResult, named runs, or a
+report with .write() (chapter 9, arms, thesis figures); run() writes <out>/<name>/{trajectory.csv or <run>.csv,
+figures, metrics.json}. SCENARIOS is a plain dict name -> Scenario; register() adds functions to it (another
+module of scenarios, e.g. runtime/panda_scenarios.py, calls it when imported).
 """
 
 from __future__ import annotations
@@ -19,14 +22,13 @@ import numpy as np
 
 import generated
 
-from . import arm_scenarios as arms
-from . import collision_scenarios as col
-from . import estimation_scenarios as es
-from . import gravity_scenarios as gs
-from .controllers import matched_state, thesis_tracking
-from .simulate import SimulationResult, simulate
-
-DEG = math.pi / 180.0
+from . import arms
+from . import collision as col
+from . import estimation as es
+from . import gravity as gs
+from . import thesis_figures as tf
+from . import tracking as tr
+from ..simulate import SimulationResult
 
 
 @dataclass(frozen=True)
@@ -36,48 +38,17 @@ class Scenario:
     build: Callable[[], SimulationResult | dict[str, SimulationResult]]  # one run, or named runs to compare
 
 
-def vsa2_fbl_matched() -> SimulationResult:
-    """VSA-II, feedback linearization, initial state matched to the reference (thesis Fig. 6.2)."""
-    f = generated.load("vsa2")
-    c = thesis_tracking(f)
-    return simulate(f, 5.0, matched_state(c), c, mode="continuous")
-
-
-def vsa2_fbl_unmatched() -> SimulationResult:
-    """VSA-II, +10 deg and +0.05 N m/rad initial errors, poles (-1,-1,-10,-10) and (-10,-10) (Fig. 6.3)."""
-    f = generated.load("vsa2")
-    c = thesis_tracking(f)
-    x0 = matched_state(c, offset=[10 * DEG, 0, 0, 0, 0.05, 0])
-    return simulate(f, 5.0, x0, c, mode="continuous")
-
-
-def vsa2_fbl_sampled() -> SimulationResult:
-    """VSA-II, matched start, controller sampled at 1 kHz (zero-order hold, RK4 plant)."""
-    f = generated.load("vsa2")
-    c = thesis_tracking(f)
-    return simulate(f, 5.0, matched_state(c), c, mode="sampled", period=1e-3, substeps=4)
-
-
-def awas_fbl_unmatched() -> SimulationResult:
-    """AwAS, gains of Sect. 6.6, +10 deg and +3.2 N m/rad initial errors (Fig. 6.4)."""
-    f = generated.load("awas")
-    c = thesis_tracking(f)
-    x0 = matched_state(c, offset=[10 * DEG, 0, 0, 0, 3.2, 0])
-    return simulate(f, 5.0, x0, c, mode="continuous")
-
-
-def saft_cubic_tracking() -> SimulationResult:
-    """Cubic SAFT, 90 deg rest-to-rest with poles (-1,-1,-10,-10), +5 deg initial error (6.3)."""
-    f = generated.load("saft_cubic")
-    c = thesis_tracking(f)
-    x0 = matched_state(c, offset=[5 * DEG, 0, 0, 0])
-    return simulate(f, 5.0, x0, c, mode="continuous")
+def scenario(fn: Callable) -> Scenario:
+    """A scenario from a function: its name, and its docstring as the description."""
+    return Scenario(fn.__name__, " ".join(fn.__doc__.split()), fn)
 
 
 SCENARIOS: dict[str, Scenario] = {
-    fn.__name__: Scenario(fn.__name__, " ".join(fn.__doc__.split()), fn)
+    fn.__name__: scenario(fn)
     for fn in (
-        vsa2_fbl_matched, vsa2_fbl_unmatched, vsa2_fbl_sampled, awas_fbl_unmatched, saft_cubic_tracking,
+        tf.vsa2_det_A, tr.vsa2_fbl_matched, tr.vsa2_fbl_unmatched, tr.vsa2_fbl_sampled, tr.awas_fbl_unmatched,
+        tr.saft_cubic_tracking,
+        tf.avsa_cubic_trig_equation,
         gs.gravity_saft_elastic, gs.gravity_saft_cubic, gs.gravity_avsa_cubic, gs.gravity_vsa2, gs.gravity_awas,
         gs.pd_regulator_K01, gs.pd_regulator_K05,
         col.vsa2_collision, col.vsa2_collision_reaction, col.saft_elastic_collision,
@@ -87,6 +58,16 @@ SCENARIOS: dict[str, Scenario] = {
         *arms.REPORTS,
     )
 }
+
+
+def register(*functions: Callable) -> None:
+    """Add scenario functions (name and description from the function) to SCENARIOS; a name taken is refused."""
+    for fn in functions:
+        if fn.__name__ in SCENARIOS:
+            raise ValueError(f"scenario {fn.__name__!r} is registered already; give the function another name")
+        SCENARIOS[fn.__name__] = scenario(fn)
+
+
 DEMO = ("vsa2_fbl_matched", "vsa2_fbl_unmatched", "vsa2_fbl_sampled", "gravity_vsa2", "vsa2_collision_reaction",
         "vsa2_estimation")
 
@@ -196,7 +177,7 @@ def run(name: str, out_dir: str | Path = "out", plots: bool = True) -> tuple[Sim
     m["scenario"], m["description"] = name, scenario.description
     m["total_time_s"] = time.perf_counter() - t0
     if plots:
-        from . import plots as pl
+        from . import figures as pl
 
         paths = (pl.plot_runs(built, folder, title=scenario.description) if isinstance(built, dict)
                  else pl.plot_tracking(result, flex, names, folder, title=scenario.description))

@@ -12,14 +12,14 @@ import numpy as np
 
 import generated
 
-from .estimation import mse_msrep
-from .c_estimator import CStiffnessEstimator
-from .controllers import FeedbackLinearization, holding_torques
-from .estimated_fbl import EstimatedFBL
-from .references import Logistic, StiffWhenSlow
-from .sensors import Sensors
-from .simulate import simulate
-from .stiffness_estimation import MODES, EstimatorSettings, StiffnessEstimator
+from ..estimation import mse_msrep
+from ..c_estimator import CStiffnessEstimator
+from ..controllers import FeedbackLinearization, holding_torques
+from ..estimated_fbl import EstimatedFBL
+from ..references import Logistic, StiffWhenSlow
+from ..sensors import Sensors
+from ..simulate import simulate, with_unit
+from ..stiffness_estimation import MODES, EstimatorSettings, StiffnessEstimator
 
 
 @dataclass(frozen=True)
@@ -120,7 +120,24 @@ class EstimationRun:
     fits: dict  # mode -> (N, transmissions) fitted flexibility torque f(phi, alpha)
     residual: np.ndarray  # (N, transmissions) residual r_e (RESIDUAL mode)
     velocity: np.ndarray  # (N, positions) filtered velocities (RESIDUAL mode)
+    positions: np.ndarray  # (N, positions) MKKF positions (RESIDUAL mode)
     info: dict = field(default_factory=dict)
+
+    @property
+    def positions_names(self) -> list[str]:
+        return list(self.case.measurement.counts_per_rev)
+
+    def deflections(self) -> tuple[np.ndarray, np.ndarray]:
+        """(true, MKKF) deflections phi_i = q - theta_i per transmission, each (N, transmissions) (Fig. 9.2)."""
+        ntr = self.record.flexibility.shape[1]
+        X, P = self.record.states, self.positions
+        return X[:, :1] - X[:, 1:1 + ntr], P[:, :1] - P[:, 1:1 + ntr]
+
+    def numerical_velocity(self) -> np.ndarray:
+        """Backward difference of the encoder readings, (z(k) - z(k-1))/T, 0 at k = 0: what the MKKF replaces
+        (Fig. 9.6)."""
+        z = self.record.encoders
+        return np.vstack([np.zeros((1, z.shape[1])), np.diff(z, axis=0) / self.case.settings.period])
 
     def scores(self, start: float | None = None) -> dict:
         """(9.32)-(9.33) per mode over t >= start (default: the scoring window, after the learning phase; 0 gives
@@ -152,17 +169,23 @@ class EstimationRun:
         rec = self.record
         cols = {"t": rec.time, "sigma": rec.stiffness}
         cols.update({f"sigma_{m}": e for m, e in self.estimates.items()})
+        phi, phi_hat = self.deflections()
         for i in range(rec.flexibility.shape[1]):
             cols[f"tau_e{i + 1}"], cols[f"r_e{i + 1}"] = rec.flexibility[:, i], self.residual[:, i]
             cols[f"tau_e{i + 1}_sensor"] = rec.sensed[:, i]
             cols.update({f"tau_e{i + 1}_fit_{m}": fit[:, i] for m, fit in self.fits.items()})
+            cols[f"phi{i + 1}"], cols[f"phi{i + 1}_mkkf"] = phi[:, i], phi_hat[:, i]
+        nq, numerical = rec.states.shape[1] // 2, self.numerical_velocity()
+        for j, name in enumerate(self.positions_names):
+            cols[f"d{name}"], cols[f"d{name}_mkkf"] = rec.states[:, nq + j], self.velocity[:, j]
+            cols[f"d{name}_numerical"] = numerical[:, j]
         with open(folder / "estimation.csv", "w", newline="") as fh:
             w = csv.writer(fh)
-            w.writerow(cols)
+            w.writerow([with_unit(c) for c in cols])
             w.writerows(np.column_stack(list(cols.values())).tolist())
         paths = []
         if plots:
-            from .plots import plot_estimation
+            from .figures import plot_estimation
 
             paths = plot_estimation(self, folder, title)
         return self.metrics(), paths
@@ -181,7 +204,7 @@ def estimate(case: Case, rec: Record | None = None, modes=MODES) -> EstimationRu
             rec.encoders, rec.torques, rec.sensed if m == "sensor" else None)
         sig[m], fits[m], out[m] = res["stiffness"], res["transmissions"][:, :, 0], res
     main = out.get("residual", next(iter(out.values())))
-    return EstimationRun(case, rec, sig, fits, main["residual"], main["state"][:, nq:])
+    return EstimationRun(case, rec, sig, fits, main["residual"], main["state"][:, nq:], main["state"][:, :nq])
 
 
 def vsa2_estimation() -> EstimationRun:
@@ -206,6 +229,7 @@ class SweepRun:
     traces: dict
     time: np.ndarray
     actual: np.ndarray
+    factor: np.ndarray | None = None  # (N, RLS blocks) a(k) of (9.28) in the RESIDUAL mode (Fig. 9.9)
 
     def metrics(self) -> dict:
         return {"model": self.name, "msrep_percent": self.rows}
@@ -214,11 +238,16 @@ class SweepRun:
         modes = list(next(iter(self.rows.values())))
         with open(folder / "msrep.csv", "w", newline="") as fh:
             w = csv.writer(fh)
-            w.writerow(["setting", *modes])
+            w.writerow(["setting", *(f"{m} MSREP [%]" for m in modes)])
             w.writerows([[k, *(v[m] for m in modes)] for k, v in self.rows.items()])
+        if self.factor is not None:
+            with open(folder / "factor.csv", "w", newline="") as fh:
+                w = csv.writer(fh)
+                w.writerow(["t [s]", *(f"a{i + 1}" for i in range(self.factor.shape[1]))])
+                w.writerows(np.column_stack([self.time, self.factor]).tolist())
         paths = []
         if plots:
-            from .plots import plot_sweep
+            from .figures import plot_sweep
 
             paths = plot_sweep(self, folder, title)
         return self.metrics(), paths
@@ -244,12 +273,15 @@ def stability_factors(factors=(1e-6, 1e-5, 1e-4, 1e-3)) -> SweepRun:
     cases = {"a(k) of (9.28)": base, **{f"a = {a:g}": replace(base, settings=replace(base.settings, factor=a))
                                          for a in factors}}
     rows, traces = {}, {}
+    f = generated.load(base.model)  # a(k) (Fig. 9.9): the Python estimator reports it, the C one does not
+    factor = StiffnessEstimator(f, base.measurement.counts_per_rev, base.settings, mode="residual",
+                                p=base.p or None).run(rec.encoders, rec.torques)["factor"]
     for label, case in cases.items():
         run = estimate(case, rec, ("residual",))
         sc = run.scores()
         rows[label] = {"residual": sc["residual"][1], "constant": sc["constant"][1]}
         traces[label] = run.estimates["residual"]
-    return SweepRun("awas", rows, traces, rec.time, rec.stiffness)
+    return SweepRun("awas", rows, traces, rec.time, rec.stiffness, factor)
 
 
 def vsa2_encoder_sweep() -> SweepRun:
@@ -294,7 +326,7 @@ class ClosedLoopRun:
                                                        "sigma_hat": self.sigma_hat, "fbl_on": self.fbl_on})
         paths = []
         if plots:
-            from .plots import plot_closed_loop
+            from .figures import plot_closed_loop
 
             paths = plot_closed_loop(self, folder, title)
         return self.metrics(), paths

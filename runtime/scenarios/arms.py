@@ -25,8 +25,8 @@ from scipy.integrate import solve_ivp
 
 import generated
 
-from .controllers import holding_torques, poles_to_gains, state_from_coordinates
-from .simulate import SimulationResult, simulate
+from ..controllers import holding_torques, poles_to_gains, state_from_coordinates
+from ..simulate import SimulationResult, simulate
 
 
 def _times(t_final: float, n_out: int) -> np.ndarray:
@@ -427,7 +427,7 @@ class ArmReport:
             r.to_csv(folder / f"{name}.csv", {nm: flex[:, j] for j, nm in enumerate(f.module.FLEXIBILITY)})
         paths = []
         if plots:
-            from .plots import plot_arm
+            from .figures import plot_arm
 
             paths = plot_arm(self.runs, folder, title)
         return self.metrics(), paths

@@ -1,0 +1,102 @@
+"""The scenario commands of `python -m runtime`: list | run NAME [NAME ...] | demo, with [--out DIR] [--no-plots]
+[--format png,pdf,svg] [--debug].
+
+Exit status 0 on success; 1, with a one-line message on stderr, for an unknown scenario, an unusable
+--out directory or an error the library reports (a simulation that stopped, bad input, a model that
+cannot be evaluated or built, a file that cannot be written). --debug shows the traceback as well.
+"""
+
+from __future__ import annotations
+
+import argparse
+import difflib
+import json
+import sys
+import traceback
+
+from generated._support import BuildError, CompilerNotFound
+
+from ..simulate import SimulationError
+from . import DEMO, SCENARIOS, run, writable_folder
+from .figures import FORMATS, set_formats
+
+# The library's documented errors: SimulationError; ValueError (ModelInputError, ReferenceError, ...);
+# FloatingPointError (EvaluationError, CheckError); the C build; OSError writing the outputs.
+REPORTED = (SimulationError, ValueError, FloatingPointError, BuildError, CompilerNotFound, OSError)
+COMMANDS = ("list", "run", "demo")
+
+
+def _print(name: str, m: dict, folder) -> None:
+    print(f"{name}: {m['description'].strip()}")
+    for k, v in m.items():
+        if k in ("scenario", "description", "plots", "model", "mode", "total_time_s"):
+            continue
+        if isinstance(v, float):
+            print(f"  {k:34} {v:.3e}")
+        elif isinstance(v, (dict, list)):
+            print(f"  {k:34} {json.dumps(v, default=lambda o: round(o, 6))}")
+    print(f"  outputs in {folder}/ ({', '.join(sorted(p.name for p in folder.iterdir()))})")
+
+
+def error(prefix: str, exc: BaseException, debug: bool) -> int:
+    """Print a one-line message (the traceback too with debug) and return the exit status 1."""
+    if debug:
+        traceback.print_exception(exc)
+    print(f"{prefix}: {' '.join(str(exc).split()) if not debug else exc}", file=sys.stderr)
+    return 1
+
+
+def _unknown(names: list[str]) -> str:
+    close = [m for n in names for m in difflib.get_close_matches(n, SCENARIOS, n=1)]
+    hint = f" (did you mean {', '.join(close)}?)" if close else ""
+    return (f"unknown scenario {', '.join(map(repr, names))}{hint}; `python -m runtime list` shows the "
+            f"{len(SCENARIOS)} scenarios")
+
+
+def _formats(text: str) -> tuple[str, ...]:
+    chosen = tuple(f.strip().lower() for f in text.split(",") if f.strip())
+    bad = [f for f in chosen if f not in FORMATS]
+    if bad or not chosen:
+        raise argparse.ArgumentTypeError(f"unknown figure format {', '.join(bad) or repr(text)}; give a comma-"
+                                         f"separated list of {', '.join(FORMATS)} (e.g. --format png,pdf)")
+    return chosen
+
+
+def add_commands(sub) -> None:
+    """Add list, run and demo to the subparsers of the `python -m runtime` parser."""
+    sub.add_parser("list", help="list the scenarios")
+    r = sub.add_parser("run", help="run scenarios")
+    r.add_argument("names", nargs="+")
+    d = sub.add_parser("demo", help=f"run the demo scenarios ({', '.join(DEMO)})")
+    for p in (r, d):
+        p.add_argument("--out", default="out", help="output directory (default: out/)")
+        p.add_argument("--no-plots", action="store_true")
+        p.add_argument("--format", type=_formats, default=("png",),
+                       help="figure formats, comma-separated: png (200 dpi), pdf, svg (default: png)")
+        p.add_argument("--debug", action="store_true", help="show the traceback of an error")
+
+
+def dispatch(args) -> int:
+    """Run the command parsed by add_commands' parsers; the exit status."""
+    if args.command == "list":
+        width = max(map(len, SCENARIOS))  # the longest name sets the column
+        for name, s in SCENARIOS.items():
+            print(f"{name:{width}}  {s.description.strip()}")
+        return 0
+    names = DEMO if args.command == "demo" else args.names
+    unknown = [n for n in names if n not in SCENARIOS]
+    if unknown:
+        print(_unknown(unknown), file=sys.stderr)
+        return 1
+    try:
+        writable_folder(args.out)
+    except OSError as exc:
+        return error("--out", exc, args.debug)
+    set_formats(args.format)
+    for name in names:
+        try:
+            _, m, folder = run(name, args.out, plots=not args.no_plots)
+        except REPORTED as exc:
+            return error(name, exc, args.debug)
+        _print(name, m, folder)
+    return 0
