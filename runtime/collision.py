@@ -2,6 +2,8 @@
 
 - CompliantObstacle: a unilateral spring-damper on the link, tau_ext(t, x).
 - MomentumResidual: the discrete residual at the control period (generated residual_update, 8.2, 8.5).
+- ResidualObserver: the continuous momentum residual of an arm (8.9-8.10) as an observer of simulate(),
+  integrated with the plant, optionally beside the first-order filter of tau_ext it must reproduce.
 - continuous_residual / first_order_filter: the continuous-time residual along a simulated trajectory,
   r' = K_I (tau_ext - r), for analysis (both integrate the same exact first-order-hold recursion).
 - CollisionReaction: feedback linearization that, once |r| exceeds the threshold, switches v1 to the
@@ -18,6 +20,7 @@ from typing import Sequence
 import numpy as np
 
 from .controllers import FeedbackLinearization, poles_to_gains
+from .simulate import Observer
 
 
 class CompliantObstacle:
@@ -64,6 +67,40 @@ class MomentumResidual:
         """r_k for (x_k, u_k), and advance rho to k + 1."""
         r, self.obs[0] = self.fns.residual_update(x, u, self.obs)
         return float(r)
+
+
+class ResidualObserver(Observer):
+    """The continuous momentum residual (8.9-8.10) of an arm for simulate(..., observer=...): rho' = beta(x, u)
+    + r with r = K_I (p(x) - rho) and rho(0) = p(x0), so r(0) = 0 and r' = K_I (tau_ext - r). With filter=True
+    it also integrates y' = K_I (tau_ext - y), the first-order filter r must reproduce. Signals: residual
+    (N, joints), and filtered (N, joints) with filter=True. p: the parameter overrides of the run."""
+
+    def __init__(self, fns, K_I: float, p=None, filter: bool = False) -> None:
+        if not (math.isfinite(K_I) and K_I > 0):
+            raise ValueError(f"{fns.module.MODEL}: K_I must be a finite number > 0 (the residual gain in 1/s), got "
+                             f"{K_I!r}")
+        self.fns, self.K_I, self.p, self.filter = fns, float(K_I), p, filter
+        self.n = fns.module.LINKS
+
+    def initial(self, x0) -> np.ndarray:
+        rho = self.fns.momentum(x0, p=self.p)
+        return np.concatenate([rho, np.zeros(self.n)]) if self.filter else rho
+
+    def residual(self, x, z) -> np.ndarray:
+        return self.K_I * (self.fns.momentum(x, p=self.p) - z[:self.n])
+
+    def rate(self, t, x, u, tau_ext, z) -> np.ndarray:
+        r = self.residual(x, z)
+        drho = self.fns.momentum_rate(x, u, p=self.p) + r
+        if not self.filter:
+            return drho
+        return np.concatenate([drho, self.K_I * (np.asarray(tau_ext, dtype=float) - z[self.n:])])
+
+    def signals(self, times, X, Z) -> dict:
+        out = {"residual": self.K_I * (self.fns.batch("momentum", X, p=self.p) - Z[:, :self.n])}
+        if self.filter:
+            out["filtered"] = Z[:, self.n:]
+        return out
 
 
 def first_order_filter(times: np.ndarray, signal: np.ndarray, K_I: float, y0: float = 0.0) -> np.ndarray:

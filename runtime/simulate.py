@@ -49,6 +49,25 @@ class _Stop(Exception):
         self.t, self.x = float(t), np.array(x, dtype=float)
 
 
+class Observer:
+    """A continuous-time observer integrated beside the plant by simulate(..., observer=...): state z (size,)
+    with z(0) = initial(x0) and z' = rate(t, x, u, tau_ext, z). sample(t, x, z) is called at each output time
+    after the integration reached it; it may change the controller (a reaction) and then returns True.
+    signals(times, X, Z) gives the named arrays stored in result.signals. Subclass it, or duck-type it."""
+
+    def initial(self, x0) -> np.ndarray:
+        raise NotImplementedError
+
+    def rate(self, t: float, x, u, tau_ext, z) -> np.ndarray:
+        raise NotImplementedError
+
+    def sample(self, t: float, x, z) -> bool:
+        return False
+
+    def signals(self, times, X, Z) -> dict:
+        return {}
+
+
 def signal_unit(name: str) -> str:
     """The SI unit of a signal named by the project's conventions (t, q, theta1, dq, tau1, tau_e1, sigma_d, r_e1,
     y_sigma, ...), "" for a dimensionless or unknown one."""
@@ -168,6 +187,7 @@ def simulate(
     max_step: float = np.inf,
     backend: str = "c",
     validate: bool = True,
+    observer: "Observer | None" = None,
 ) -> SimulationResult:
     """Simulate `model` (a name, a generated module or loaded functions) from x0.
 
@@ -177,6 +197,9 @@ def simulate(
     continuous run (default every `period` up to t_final); rtol, atol, max_step: of the continuous
     integrator (max_step keeps it from stepping over short input pulses). In sampled and compiled modes the output times
     are the control instants k * period, and inputs[k] is the torque held over [t_k, t_k+1).
+    observer (continuous runs): a state z integrated with x, z' = observer.rate(t, x, u, tau_ext, z), e.g. the
+    momentum residual (8.9); observer.sample(t, x, z) runs at each output time (True: the controller changed
+    there, the integration restarts from it); observer.signals(times, X, Z) become result.signals.
     """
     fns = _resolve(model, backend)
     mod = fns.module
@@ -195,6 +218,9 @@ def simulate(
             or isinstance(substeps, bool):
         raise bad_input(f"{mod.MODEL}: substeps must be an integer >= 1, got {substeps!r}: the number of RK4 "
                         "steps of the plant per control period")
+    if observer is not None and mode != "continuous":
+        raise bad_input(f"{mod.MODEL}: an observer is integrated with the plant in continuous runs; give "
+                        "mode='continuous' (a sampled controller keeps its own discrete-time observer)")
     if mode == "continuous":
         if sensors is not None:
             raise bad_input(f"{mod.MODEL}: sensors apply to sampled runs (mode='sampled'), not continuous ones")
@@ -218,16 +244,23 @@ def simulate(
     t0 = _time.perf_counter()
     run = {"continuous": _continuous, "sampled": _sampled, "compiled": _compiled}[mode]
     info = {"mode": mode, "backend": fns.backend, "model": mod.MODEL}
+    if observer is not None:
+        info["observer"] = observer
     try:
         X, U, sat, table = run(fns, times, x0, controller, pv, ext, period, int(substeps), sensors, limits,
                                (rtol, atol, max_step), info)
     except SimulationError as exc:
+        info.pop("observer", None)
         exc.result.info.update(info, wall_time_s=_time.perf_counter() - t0, failed=str(exc))
         raise
     info["wall_time_s"] = _time.perf_counter() - t0
     if hasattr(controller, "log"):
         info["controller_log"] = {k: np.asarray(v) for k, v in controller.log.items()}
+    Z = info.pop("observer_states", None)
+    info.pop("observer", None)
     result = _result(fns, times, X, U, controller, info, sat, pv, table)
+    if observer is not None:
+        result.signals.update(observer.signals(result.time, result.states, Z[:len(result.time)]))
     _check_range(fns, result, pv)
     return result
 
@@ -498,7 +531,11 @@ def _continuous(fns, times, x0, controller, pv, ext, period, substeps, sensors, 
     dyn = fns.dynamics
     has_range = "range_margin" in mod.FUNCTIONS
     evals, rejected = [0], [None]
-    nan = np.full(len(x0), np.nan)
+    obs = info.get("observer")
+    nx = len(x0)
+    z0 = np.zeros(0) if obs is None else np.asarray(obs.initial(x0), dtype=float).ravel()
+    y0 = np.concatenate([x0, z0])
+    nan = np.full(len(y0), np.nan)
 
     def beyond_range(x) -> bool:
         if not np.all(np.isfinite(x)):
@@ -508,15 +545,17 @@ def _continuous(fns, times, x0, controller, pv, ext, period, substeps, sensors, 
         except mod.EvaluationError:
             return True
 
-    def rhs(t, x):
+    def rhs(t, y):
         # Every value is checked: a non-finite controller output, tau_ext or derivative stops the run. At the
         # first evaluation a NaN would give the integrator a NaN step size, and it would never finish. Only a
         # trial stage that an adaptive step put beyond the mechanical range (never x0, checked to be inside)
         # is rejected instead, by a NaN derivative: the integrator then shrinks its finite step (by >= 5x).
         evals[0] += 1
+        x = y[:nx]
         try:
             u = zero if controller is None else _control(mod, controller(t, x), t, x, limits)[0]
-            return dyn(x, u, p=pv, tau_ext=0.0 if ext is None else ext(t, x))
+            te = 0.0 if ext is None else ext(t, x)
+            dx = dyn(x, u, p=pv, tau_ext=te)
         except (_Stop, mod.EvaluationError) as exc:
             if beyond_range(x):
                 rejected[0] = exc
@@ -524,31 +563,52 @@ def _continuous(fns, times, x0, controller, pv, ext, period, substeps, sensors, 
             if isinstance(exc, _Stop):
                 raise
             raise _Stop(str(exc), t, x) from exc
+        return dx if obs is None else np.concatenate([dx, obs.rate(t, x, u, te, y[nx:])])
 
-    X = np.full((len(times), len(x0)), np.nan)
-    X[0] = x0
+    X = np.full((len(times), nx), np.nan)
+    Z = np.full((len(times), len(z0)), np.nan)
+    X[0], Z[0] = x0, z0
     sat = np.zeros(len(times), dtype=np.int64)
+    U_live = np.zeros((len(times), len(mod.INPUT))) if obs is not None else None
     idx = 1
+
+    def record_input(i):  # with an observer the controller may change during the run: u where it was used
+        if U_live is not None and controller is not None:
+            U_live[i], sat[i] = _control(mod, controller(times[i], X[i]), times[i], X[i], limits)
+
     try:
-        solver = DOP853(rhs, times[0], x0, times[-1], rtol=rtol, atol=atol, max_step=max_step)
+        record_input(0)
+        if obs is not None and obs.sample(times[0], x0, z0):
+            record_input(0)
+        solver = DOP853(rhs, times[0], y0, times[-1], rtol=rtol, atol=atol, max_step=max_step)
         while solver.status == "running":
             message = solver.step()
             if solver.status == "failed":
                 last = f"; last failure: {rejected[0]}" if rejected[0] else ""
-                raise _Stop(f"integrator failed: {message}{last}", solver.t, solver.y)
+                raise _Stop(f"integrator failed: {message}{last}", solver.t, solver.y[:nx])
             dense = solver.dense_output()
+            restart = False
             while idx < len(times) and times[idx] <= solver.t:
-                X[idx] = dense(times[idx])
+                y = dense(times[idx])
+                X[idx], Z[idx] = y[:nx], y[nx:]
+                record_input(idx)
+                restart = obs is not None and bool(obs.sample(times[idx], X[idx], Z[idx]))
                 idx += 1
-            if has_range and not np.all(fns.range_margin(solver.y, p=pv) > 0):
+                if restart:  # the controller changed at times[idx - 1]: integrate on from there
+                    break
+            if has_range and not np.all(fns.range_margin(solver.y[:nx], p=pv) > 0):
                 break  # reported with the output samples by _check_range
+            if restart and idx < len(times):
+                solver = DOP853(rhs, times[idx - 1], np.concatenate([X[idx - 1], Z[idx - 1]]), times[-1], rtol=rtol,
+                                atol=atol, max_step=max_step)
         X = X[:idx]
-        U = _inputs_at(mod, controller, times, X, limits, sat)
+        U = _inputs_at(mod, controller, times, X, limits, sat) if U_live is None else U_live[:idx]
     except _Stop as stop:
         info["rhs_evaluations"] = evals[0]
         U = _inputs_at(mod, controller, times, X[:idx], limits, sat, safe=True)
         raise _fail(fns, times, X[:idx], U, controller, info, sat, pv, stop) from stop
     info["rhs_evaluations"] = evals[0]
+    info["observer_states"] = Z[:idx]
     return X, U, sat if limits is not None else None, None
 
 

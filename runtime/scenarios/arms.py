@@ -16,31 +16,20 @@ Each builder returns a SimulationResult (or named ones); ArmReport writes them l
 from __future__ import annotations
 
 import math
-import time as _time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 import generated
 
 from ..controllers import holding_torques, poles_to_gains, state_from_coordinates
+from ..collision import ResidualObserver
 from ..simulate import SimulationResult, simulate
 
 
 def _times(t_final: float, n_out: int) -> np.ndarray:
     return np.linspace(0.0, t_final, n_out)
-
-
-def _record(f, T, X, U, p=None, signals=None, info=None) -> SimulationResult:
-    """A SimulationResult of a run integrated here (the residual scenarios below), outputs from the model."""
-    mod = f.module
-    X = np.asarray(X, dtype=float)
-    return SimulationResult(mod.MODEL, np.asarray(T, dtype=float), X, np.asarray(U, dtype=float),
-                            f.batch("outputs", X, p=p), None, mod.STATE, mod.INPUT, mod.OUTPUT,
-                            info={"mode": "continuous", "backend": f.backend, "model": mod.MODEL, **(info or {})},
-                            signals=dict(signals or {}))
 
 
 def joint_references(run: SimulationResult) -> np.ndarray:
@@ -226,83 +215,57 @@ def arm2_pd_regulation() -> dict[str, SimulationResult]:
     return runs
 
 
-# The residual runs below integrate rho (8.9) as an augmented state next to x: r = K_I (p(x) - rho) is a
-# state of the observer, not a function of (t, x), so it cannot be a controller of simulate(), which integrates
-# the model's own state only. They return SimulationResults all the same.
+# The residual runs below integrate rho (8.9) beside the arm as an observer of simulate() (ResidualObserver).
 
 
 def residual_run(f, x0, control, tau_ext, K_I: float, t_final: float, n_out: int = 1001) -> SimulationResult:
     """Continuous momentum residual (8.9-8.10) alongside the arm: rho' = beta(x, u) + r, r = K_I (p(x) - rho),
     r(0) = 0; also the first-order filter y' = K_I (tau_ext - y) that r must reproduce."""
-    n = f.module.LINKS
-    nx = len(f.module.STATE)
-
-    def rhs(t, y):
-        x, rho, filt = y[:nx], y[nx: nx + n], y[nx + n:]
-        u = control(t, x)
-        te = np.asarray(tau_ext(t, x), dtype=float)
-        r = K_I * (f.momentum(x) - rho)
-        return np.concatenate([f.dynamics(x, u, tau_ext=te), f.momentum_rate(x, u) + r, K_I * (te - filt)])
-
-    t0 = _time.perf_counter()
-    y0 = np.concatenate([x0, f.momentum(x0), np.zeros(n)])
-    times = _times(t_final, n_out)
-    sol = solve_ivp(rhs, (0.0, t_final), y0, method="DOP853", t_eval=times, rtol=1e-11, atol=1e-11, max_step=0.01)
-    if sol.status < 0:
-        raise RuntimeError(f"{f.module.MODEL}: residual run failed at t = {sol.t[-1]:.6g} s: {sol.message}")
-    X = sol.y[:nx].T
-    r = K_I * (f.batch("momentum", X) - sol.y[nx: nx + n].T)
-    U = np.array([control(t, x) for t, x in zip(sol.t, X)])
-    return _record(f, sol.t, X, U, signals={"residual": r, "filtered": sol.y[nx + n:].T,
-                                            "tau_ext": np.array([tau_ext(t, x) for t, x in zip(sol.t, X)])},
-                   info={"wall_time_s": _time.perf_counter() - t0})
+    run = simulate(f, t_final, x0, control, timepts=_times(t_final, n_out), tau_ext=tau_ext, rtol=1e-11, atol=1e-11,
+                   max_step=0.01, observer=ResidualObserver(f, K_I, filter=True))
+    run.signals["tau_ext"] = np.array([tau_ext(t, x) for t, x in zip(run.time, run.states)])
+    return run
 
 
 STIFF_JOINTS = {"K_1": 2.0, "K_2": 2.0}
 
 
+class _Reaction(ResidualObserver):
+    """The residual, checked at each output time (every millisecond): the first max |r| > threshold sets
+    q_d <- reaction(q, r) (the controller changed: simulate restarts the integration there)."""
+
+    def __init__(self, f, K_I, p, q_d, reaction, threshold: float) -> None:
+        super().__init__(f, K_I, p=p)
+        self.q_d, self.reaction, self.threshold, self.t_detect = np.array(q_d, dtype=float), reaction, threshold, None
+
+    def sample(self, t, x, z) -> bool:
+        r = self.residual(x, z)
+        if self.reaction is None or self.t_detect is not None or not np.abs(r).max() > self.threshold:
+            return False
+        self.t_detect, self.q_d = t, np.asarray(self.reaction(x[:self.n], r), dtype=float)
+        return True
+
+
 def _collision_run(f, pv, contact, q_d, reaction, K_I: float, threshold: float, t_final: float) -> SimulationResult:
     """The PD-regulated arm with tau_ext = contact(x) and the continuous residual (8.9-8.10) beside it; once
     max |r| > threshold (checked every millisecond), q_d <- reaction(q, r)."""
-    state = {"q_d": np.array(q_d, dtype=float), "t_detect": None}
     K_P, K_D = 2.0, 1.0
-    nx, n = len(f.module.STATE), f.module.LINKS
+    n = f.module.LINKS
+    watch = _Reaction(f, K_I, pv, q_d, reaction, threshold)
 
     def control(t, x):
-        return f.pd_regulator(x, np.concatenate([state["q_d"], [K_P] * n, [K_D] * n]), p=pv)
+        return f.pd_regulator(x, np.concatenate([watch.q_d, [K_P] * n, [K_D] * n]), p=pv)
 
-    def rhs(t, yy):
-        x, rho = yy[:nx], yy[nx:]
-        u = control(t, x)
-        return np.concatenate([f.dynamics(x, u, p=pv, tau_ext=contact(x)),
-                               f.momentum_rate(x, u, p=pv) + K_I * (f.momentum(x, p=pv) - rho)])
-
-    t0 = _time.perf_counter()
     x0 = static_equilibrium(f, np.zeros(n), p=pv)
     dt = 1e-3  # the reaction is checked once per millisecond; the residual runs in continuous time
-    y, t = np.concatenate([x0, f.momentum(x0, p=pv)]), 0.0
-    T, X, R, E, U = [0.0], [x0], [np.zeros(n)], [np.zeros(n)], [control(0.0, x0)]
-    while t < t_final - 1e-12:
-        sol = solve_ivp(rhs, (t, t + dt), y, method="DOP853", rtol=1e-10, atol=1e-10)
-        if sol.status < 0:
-            raise RuntimeError(f"{f.module.MODEL}: collision run failed at t = {t:.6g} s: {sol.message}")
-        y, t = sol.y[:, -1], t + dt
-        x = y[:nx]
-        r = K_I * (f.momentum(x, p=pv) - y[nx:])
-        T.append(t)
-        X.append(x)
-        R.append(r)
-        E.append(contact(x))
-        U.append(control(t, x))
-        if reaction is not None and state["t_detect"] is None and np.abs(r).max() > threshold:
-            state["t_detect"] = t
-            state["q_d"] = reaction(x[:n], r)
-    run = _record(f, T, X, U, p=pv, signals={"residual": np.array(R), "tau_ext": np.array(E)},
-                  info={"wall_time_s": _time.perf_counter() - t0})
+    times = np.arange(round(t_final / dt) + 1) * dt
+    run = simulate(f, x0=x0, controller=control, timepts=times, p=pv, tau_ext=lambda t, x: contact(x), rtol=1e-10,
+                   atol=1e-10, observer=watch)
+    run.signals["tau_ext"] = np.array([contact(x) for x in run.states])
     touching = run.time[np.abs(run.signals["tau_ext"]).max(axis=1) > 0]
-    run.info.update(t_contact=float(touching[0]) if touching.size else None, t_detect=state["t_detect"],
-                    t_last_contact=float(touching[-1]) if touching.size else None, final_q=X[-1][:n].tolist(),
-                    threshold=threshold, K_I=K_I)
+    run.info.update(t_contact=float(touching[0]) if touching.size else None, t_detect=watch.t_detect,
+                    t_last_contact=float(touching[-1]) if touching.size else None,
+                    final_q=run.states[-1, :n].tolist(), threshold=threshold, K_I=K_I)
     return run
 
 

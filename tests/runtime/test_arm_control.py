@@ -344,3 +344,36 @@ def test_one_dof_tau_ext_must_be_a_number_or_a_callable():
     a = simulate(f, 0.01, x0, tau_ext=np.float64(0.1))
     b = simulate(f, 0.01, x0, tau_ext=lambda t, x: 0.1)
     assert np.array_equal(a.states, b.states) and a.states[-1, 0] > 0
+
+
+def test_observer_hook_integrates_the_residual_with_the_plant_and_restarts_on_a_reaction(arm2):
+    """simulate(observer=...): the momentum residual (8.9-8.10) integrated beside the arm equals the first-order
+    filter of tau_ext; an observer that changes the controller at a sample restarts the integration there, and
+    the recorded inputs are those of the law in effect at each sample (not the final law for all)."""
+    from runtime.collision import ResidualObserver
+
+    x0 = np.array(arm2.module.NOMINAL_STATE, dtype=float)
+    times = np.linspace(0.0, 0.5, 501)
+    push = np.array([0.0, 0.05])
+    run = simulate(arm2, x0=x0, timepts=times, tau_ext=lambda t, x: push * (t > 0.1), rtol=1e-11, atol=1e-11,
+                   max_step=1e-3, observer=ResidualObserver(arm2, 50.0, filter=True))
+    r, y = run.signals["residual"], run.signals["filtered"]
+    assert np.abs(r[:, 1]).max() > 0.02 and np.abs(r - y).max() <= 1e-4 * np.abs(y).max()
+    gain = {"k": 0.0}
+
+    class Switch(ResidualObserver):
+        def sample(self, t, x, z):
+            if gain["k"] == 0.0 and np.abs(self.residual(x, z)).max() > 0.02:
+                gain["k"], gain["t"] = 1.0, t
+                return True
+            return False
+
+    def law(t, x):
+        return -gain["k"] * x[arm2.module.LINKS * 3:]  # motor damping once switched on
+
+    run = simulate(arm2, x0=x0, controller=law, timepts=times, tau_ext=lambda t, x: push * (t > 0.1),
+                   observer=Switch(arm2, 50.0))
+    before = run.time < gain["t"]
+    assert np.all(run.inputs[before] == 0.0) and np.abs(run.inputs[~before]).max() > 0
+    with pytest.raises(ValueError, match="observer is integrated with the plant in continuous runs"):
+        simulate(arm2, 0.01, x0, observer=ResidualObserver(arm2, 50.0), mode="sampled")

@@ -140,3 +140,34 @@ def test_holding_torques_keep_every_motor_at_rest(name):
         flex = f.flexibility_torque(x)
         expected = [-flex[0], flex[1]] if f.module.TYPOLOGY == "serial" else -flex[:len(u)]
         np.testing.assert_allclose(u, expected, rtol=1e-12)
+
+
+def test_sensors_velocity_estimator_is_a_choice_alpha_beta_or_the_kalman_filter():
+    """Sensors(velocity=...): "kalman" runs the MKKF (9.6)-(9.8) on the quantized encoders (the same numbers as
+    KinematicKalmanFilter fed those readings), "alpha-beta" the alpha-beta filter; both are far closer to the true
+    velocity than the backward difference of the encoder. A name that is neither is refused."""
+    from runtime import Sensors
+    from runtime.estimation import KinematicKalmanFilter
+
+    state = ("q", "theta", "dq", "dtheta")
+    counts = {"q": 4096, "theta": 4096}
+    t = np.arange(2000) * 1e-3
+    X = np.column_stack([np.sin(t), 0.5 * np.sin(2 * t), np.cos(t), np.cos(2 * t)])
+    kalman = Sensors(counts_per_rev=counts, velocity="kalman").bind("saft_cubic", state)
+    ab = Sensors(counts_per_rev=counts, velocity="alpha-beta", velocity_bandwidth=50.0).bind("saft_cubic", state)
+    Yk, Ya = np.array([kalman(x) for x in X]), np.array([ab(x) for x in X])
+    res = 2 * math.pi / 4096
+    Z = np.floor(X[:, :2] / res) * res
+    np.testing.assert_array_equal(Yk[:, :2], Z)
+    kkf = KinematicKalmanFilter(1e-3, [4096, 4096])
+    kkf.reset(Z[0], X[0, 2:])
+    np.testing.assert_allclose(Yk[1:, 2:], [kkf.update(z)[1] for z in Z[1:]], rtol=1e-12, atol=1e-12)
+    numerical = np.diff(Z, axis=0) / 1e-3
+    true = X[1:, 2:]
+    rms = {k: np.sqrt(np.mean((v - true) ** 2)) for k, v in (("num", numerical), ("kf", Yk[1:, 2:]),
+                                                           ("ab", Ya[1:, 2:]))}
+    assert rms["kf"] < 0.2 * rms["num"] and rms["ab"] < 0.2 * rms["num"], rms
+    with pytest.raises(ValueError, match="velocity estimator must be one of alpha-beta, kalman"):
+        Sensors(counts_per_rev=counts, velocity="luenberger").bind("saft_cubic", state)
+    with pytest.raises(ValueError, match="velocity_bandwidth must be > 0"):
+        Sensors(counts_per_rev=counts, velocity="alpha-beta").bind("saft_cubic", state)
