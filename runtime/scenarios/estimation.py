@@ -13,6 +13,7 @@ import numpy as np
 import generated
 
 from ..estimation import mse_msrep
+from ..progress import track
 from ..c_estimator import CStiffnessEstimator
 from ..controllers import FeedbackLinearization, holding_torques
 from ..estimated_fbl import EstimatedFBL
@@ -258,7 +259,7 @@ def encoder_sweep(model: str, counts=(256, 1024, 4096, 16384)) -> SweepRun:
     the AwAS secondary-motor encoder keeps its 1024 counts."""
     base = CASES[model]()
     rows, traces, run = {}, {}, None
-    for c in counts:
+    for c in track(counts, f"{model} encoder sweep", unit="run"):
         enc = {k: (c if k != "theta_c" else v) for k, v in base.measurement.counts_per_rev.items()}
         run = estimate(replace(base, measurement=replace(base.measurement, counts_per_rev=enc)))
         rows[c] = {m: s[1] for m, s in run.scores().items()}  # with the constant baseline
@@ -276,7 +277,7 @@ def stability_factors(factors=(1e-6, 1e-5, 1e-4, 1e-3)) -> SweepRun:
     f = generated.load(base.model)  # a(k) (Fig. 9.9): the Python estimator reports it, the C one does not
     factor = StiffnessEstimator(f, base.measurement.counts_per_rev, base.settings, mode="residual",
                                 p=base.p or None).run(rec.encoders, rec.torques)["factor"]
-    for label, case in cases.items():
+    for label, case in track(list(cases.items()), "awas stability factors", unit="run"):
         run = estimate(case, rec, ("residual",))
         sc = run.scores()
         rows[label] = {"residual": sc["residual"][1], "constant": sc["constant"][1]}
