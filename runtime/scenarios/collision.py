@@ -27,8 +27,14 @@ def _collision(name: str, react: bool) -> dict:
     tracking = thesis_tracking(f)
     contact_at = float(tracking.references[0](2.6))
     period, substeps, limit = 1e-3, 10, None
+    t_final = 5.0
     if name == "vsa2":
-        obstacle, threshold, low = CompliantObstacle(contact_at, 10.0, 1.0), 0.05, 2.0
+        # [A] 10 N m/rad with heavy damping, 25 N m s/rad (a padded surface): the link then retreats 7.8 deg with
+        # reaction (Sect. 8.6: about 8); with 1 N m s/rad it rebounds 21.6 deg, with 10, 13.0 deg (k_R 15-50 hardly
+        # matters). Without reaction the run lasts 10 s: the link bounces back once and then stays pressed on
+        # the obstacle, the tracking still pulling it towards q_d = pi/2 (Sect. 8.6: bounces, stays in contact).
+        obstacle, threshold, low = CompliantObstacle(contact_at, 10.0, 25.0), 0.05, 2.0
+        t_final = 5.0 if react else 10.0
     elif name == "awas":
         obstacle, threshold, low = CompliantObstacle(contact_at, 1000.0, 100.0), 0.05, 50.0
         period, substeps, limit = 1e-4, 4, (5.0, 0.5)
@@ -36,7 +42,7 @@ def _collision(name: str, react: bool) -> dict:
         obstacle, threshold, low = CompliantObstacle(contact_at, 1.0, 0.1), 0.01, None
     ctl = CollisionReaction(tracking, K_I=1e3, threshold=threshold, period=period, react=react, k_R=50.0,
                             reflex_poles=REFLEX_POLES, stiffness_low=low)
-    r = simulate(f, 5.0, matched_state(tracking), ctl, mode="sampled", period=period, substeps=substeps,
+    r = simulate(f, t_final, matched_state(tracking), ctl, mode="sampled", period=period, substeps=substeps,
                  tau_ext=obstacle, torque_limit=limit)
     r.info["tau_ext"] = obstacle.torque(r.states[:, 0], r.states[:, len(r.state_names) // 2])
     r.info["contact"] = contact_metrics(obstacle, r, ctl.detected_at)
@@ -45,7 +51,8 @@ def _collision(name: str, react: bool) -> dict:
 
 
 def vsa2_collision() -> dict:
-    """VSA-II rest-to-rest with a compliant obstacle midway (contact near 2.6 s), no reaction (Figs. 8.1-8.2)."""
+    """VSA-II rest-to-rest with a compliant obstacle midway (contact near 2.6 s), no reaction, 10 s: it bounces
+    and stays in contact (Figs. 8.1-8.2)."""
     return _collision("vsa2", react=False)
 
 

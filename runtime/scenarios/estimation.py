@@ -164,6 +164,20 @@ class EstimationRun:
         lo, hi = rec.stiffness[w].min(), rec.stiffness[w].max()
         out["stiffness_variation_percent"] = float(100 * (hi - lo) / lo)  # over the scoring window
         out["velocity_error_rms"] = float(np.sqrt(np.mean((self.velocity - rec.states[:, nq:]) ** 2)))
+        # Fig. 9.7: the RLS fit f(phi_hat, alpha) is evaluated at the MKKF deflection, so it carries about sigma
+        # times the deflection error, which the raw residual (from momenta and torques) does not; for the AwAS
+        # (phi ~ 1e-3 rad, one 4096-count step 1.5e-3 rad) that makes the fit the worse of the two.
+        phi, phi_hat = self.deflections()
+        fit = self.fits.get("residual", next(iter(self.fits.values())))
+
+        def rms(e):
+            return float(np.sqrt(np.mean(e[w] ** 2)))
+
+        out["fit_error_rms_Nm"] = rms(fit - rec.flexibility)
+        out["residual_error_rms_Nm"] = rms(self.residual - rec.flexibility)
+        per_transmission = rec.stiffness[:, None] / ntr if ntr > 1 else rec.stiffness[:, None]
+        out["fit_error_from_deflection_rms_Nm"] = rms(per_transmission * (phi_hat - phi))
+        out["deflection_error_rms_rad"] = rms(phi_hat - phi)
         return {**out, **self.info}
 
     def write(self, folder: Path, plots: bool, title: str) -> tuple[dict, list[Path]]:

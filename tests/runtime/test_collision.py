@@ -3,6 +3,8 @@ every typology and control law, detects with quantized encoders, and the reactio
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.integrate import solve_ivp
 import pytest
@@ -174,7 +176,7 @@ def test_reaction_applies_the_reflex_law_8_7_and_the_link_follows_its_poles(name
     z = f.linearizing_coordinates(r.states[k1])
     w = solve_ivp(reflex, (t[0], t[-1]), z[1:4], t_eval=t, max_step=1e-4, rtol=1e-10, atol=1e-12).y[0]
     dq = r.states[k1:k1 + 1001, len(r.state_names) // 2]
-    assert np.abs(dq).max() > 0.5  # the link does move in that second
+    assert np.abs(dq).max() > 0.1  # the link does move in that second (0.25 rad/s after the damped VSA-II contact)
     assert np.abs(w - dq).max() < 1e-3 * np.abs(dq).max()
 
 
@@ -209,3 +211,13 @@ def test_obstacle_torque_is_the_unilateral_hunt_crossley_law():
     assert floor.torque(-0.35, -0.5) == pytest.approx(0.05 * (10.0 + 2.0 * 0.5))
     assert floor(0.0, [-0.35, 0.0, -0.5, 0.0]) == pytest.approx(0.55)
     assert floor.torque(-0.25, -0.5) == 0.0
+
+
+def test_vsa2_without_reaction_bounces_and_stays_in_contact_with_reaction_retreats_about_8_degrees():
+    """Sect. 8.6: without reaction the link bounces off the obstacle and ends pressed on it; with reaction it
+    moves back about 8 degrees (the [A] obstacle: 10 N m/rad, 25 N m s/rad)."""
+    r = vsa2_collision()["collision"]
+    touching = r.info["tau_ext"] != 0
+    assert np.count_nonzero(np.diff(touching.astype(int)) == 1) >= 2 and touching[-1]
+    retreat = math.degrees(vsa2_collision_reaction()["collision"].info["contact"]["retreat_angle_rad"])
+    assert 6.0 < retreat < 10.0, retreat

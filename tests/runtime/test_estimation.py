@@ -297,6 +297,22 @@ def test_stability_factor_a_k_of_9_28_stays_in_c_1_and_dips_at_small_deflections
 
 
 @pytest.mark.slow
+def test_awas_rls_fit_error_is_the_stiffness_times_the_encoder_limited_deflection_error(awas_run):
+    """Issue 16 item 3 (Fig. 9.7): the AwAS RLS fit f(phi_hat, eta) is ~9x worse in rms than the raw residual
+    because it is evaluated at the MKKF deflection: phi ~ 1e-3 rad is about one 4096-count step, and sigma
+    (115-166 N m/rad) times the deflection error accounts for the whole fit error; a 16x finer encoder on q and
+    theta shrinks the fit error accordingly. The stiffness estimate is not affected (MSREP 0.1 %)."""
+    m = awas_run.metrics()
+    assert m["fit_error_rms_Nm"] > 5 * m["residual_error_rms_Nm"]
+    assert m["fit_error_from_deflection_rms_Nm"] == pytest.approx(m["fit_error_rms_Nm"], rel=0.2)
+    assert m["deflection_error_rms_rad"] < 2 * math.pi / 4096
+    base = awas_run.case
+    enc = {**base.measurement.counts_per_rev, "q": 65536, "theta": 65536}
+    fine = es.estimate(replace(base, measurement=replace(base.measurement, counts_per_rev=enc)), modes=("residual",))
+    assert fine.metrics()["fit_error_rms_Nm"] < 0.3 * m["fit_error_rms_Nm"]
+
+
+@pytest.mark.slow
 def test_awas_is_poorly_excited(awas_run):
     phi = awas_run.record.states[:, 0] - awas_run.record.states[:, 1]
     assert 3e-4 < np.abs(phi).max() < 5e-3  # deflection of order 1e-3 rad
