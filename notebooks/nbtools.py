@@ -1,20 +1,64 @@
-"""Helpers shared by the notebooks: LaTeX display of derived expressions, backend agreement, plots."""
+"""Helpers shared by the notebooks: LaTeX display of derived expressions (dots and Greek letters, long ones in
+pieces), visible checks, backend agreement, and plots in the figure style of the scenarios."""
 
 from __future__ import annotations
 
 import matplotlib.pyplot as plt
 import numpy as np
 import sympy as sp
-from IPython.display import Math, display
+from IPython.display import Markdown, Math, display
+
+from runtime.scenarios.figures import REFERENCE, latex, log_error, stacked, use_style
+
+use_style()  # one figure style for the scenarios and the notebooks
+
+
+def symbol_names(expr) -> dict:
+    """sympy's symbol_names for the project's names: dq -> \\dot{q}, dtheta1 -> \\dot{\\theta}_{1},
+    theta_c -> \\theta_{c}, tau_e1 -> \\tau_{e,1}, sigma -> \\sigma (the labels of the figure layer)."""
+    out = {}
+    for s in getattr(expr, "free_symbols", set()):
+        label = latex(s.name)
+        if label.startswith("$") and label.endswith("$"):
+            out[s] = label[1:-1]
+    return out
+
+
+def tex(expr) -> str:
+    return sp.latex(expr, symbol_names=symbol_names(expr))
 
 
 def show(label: str, expr, max_chars: int = 10000) -> None:
-    """Display `label = expr` as LaTeX; an expression too long to read shows its size instead."""
-    tex = sp.latex(expr)
-    if len(tex) <= max_chars:
-        display(Math(f"{label} = {tex}"))
+    """Display `label = expr` as LaTeX, with dotted and Greek symbols; an expression too long to read shows
+    its size instead (show_pieces splits it)."""
+    t = tex(expr)
+    if len(t) <= max_chars:
+        display(Math(f"{label} = {t}"))
     else:
         display(Math(rf"{label}:\ \text{{{sp.count_ops(expr)} operations before CSE, too long to display}}"))
+
+
+def show_pieces(label: str, expr, max_pieces: int = 12) -> None:
+    """A long expression in readable pieces: the common subexpressions w_1, w_2, ... (sympy's cse) one per line,
+    then `label` in terms of them; if that is still too long, its additive terms one per line."""
+    names = sp.numbered_symbols("w_")
+    pieces, (reduced,) = sp.cse(expr, symbols=names, order="none")
+    shown = pieces[:max_pieces]
+    for w, e in shown:
+        display(Math(f"{tex(w)} = {tex(e)}"))
+    if len(pieces) > max_pieces:
+        display(Markdown(f"... and {len(pieces) - max_pieces} more pieces"))
+    terms = sp.Add.make_args(reduced[0]) if getattr(reduced, "shape", None) == (1, 1) else None
+    if terms is not None and len(tex(reduced)) > 1500:
+        display(Math(f"{label} = " + r" \\ ".join(tex(t) for t in terms[:max_pieces])))
+    else:
+        display(Math(f"{label} = {tex(reduced)}"))
+
+
+def check(label: str, ok: bool, detail: str = "") -> None:
+    """A visible check: prints what was checked and its result, and fails the notebook when it does not hold."""
+    print(f"{'OK  ' if ok else 'FAIL'} {label}{': ' + detail if detail else ''}")
+    assert ok, label
 
 
 def det2(A: sp.Matrix) -> sp.Expr:
@@ -46,23 +90,24 @@ def agreement(mod, model, exprs: dict, n: int = 50, seed: int = 0) -> dict[str, 
 
 
 def plot_tracking(r, title: str) -> None:
-    """Position (and stiffness, for a VSA) against the reference, and the motor torques."""
+    """q and q_d, |q - q_d| on a log scale, sigma and sigma_d for a VSA, the motor torques: stacked panels over
+    one time axis, the figure layer of the scenarios."""
     vsa = "sigma_d" in r.reference_names
-    fig, axes = plt.subplots(1, 3 if vsa else 2, figsize=(13 if vsa else 9, 3.2))
-    axes[0].plot(r.time, r["y_q"], label="q")
-    axes[0].plot(r.time, r["q_d"], "--", label="q_d")
-    axes[0].set(xlabel="t [s]", ylabel="[rad]")
+    fig, axes = stacked(3 + vsa, title)
+    axes[0].plot(r.time, r["y_q"], label="$q$")
+    axes[0].plot(r.time, r["q_d"], label="$q_d$", **REFERENCE)
+    axes[0].set_ylabel("position [rad]")
+    log_error(axes[1], r.time, r["y_q"] - r["q_d"], label="$|q - q_d|$")
+    axes[1].set_ylabel("error [rad]")
     if vsa:
-        axes[1].plot(r.time, r["y_sigma"], label="sigma")
-        axes[1].plot(r.time, r["sigma_d"], "--", label="sigma_d")
-        axes[1].set(xlabel="t [s]", ylabel="[N m/rad]")
+        axes[2].plot(r.time, r["y_sigma"], label=r"$\sigma$")
+        axes[2].plot(r.time, r["sigma_d"], label=r"$\sigma_d$", **REFERENCE)
+        axes[2].set_ylabel("stiffness [N m/rad]")
     for j, name in enumerate(r.input_names):
-        axes[-1].plot(r.time, r.inputs[:, j], label=name)
-    axes[-1].set(xlabel="t [s]", ylabel="[N m]")
+        axes[-1].plot(r.time, r.inputs[:, j], label=latex(name))
+    axes[-1].set_ylabel("torque [N m]")
     for ax in axes:
         ax.legend()
-        ax.grid(True)
-    fig.suptitle(title)
     fig.tight_layout()
     plt.show()
 
