@@ -1,6 +1,8 @@
-"""Thin runtime over the generated models: simulation, controllers, references, sensors, scenarios.
+"""Thin runtime over the generated models: simulation, controllers, references, sensors, collision
+detection and stiffness estimation. The thesis scenarios, their CLI and the figure layer are in
+runtime.scenarios, apart from this library.
 
-Imports numpy, scipy, matplotlib (plots only) and the generated package; never sympy.
+Imports numpy, scipy, matplotlib (figures only) and the generated package; never sympy.
 """
 
 from .controllers import (

@@ -4,17 +4,12 @@ Fig. 6.1 (det A of the VSA-II) and Fig. 7.1 (the trigonometric equation (7.36)).
 from __future__ import annotations
 
 import math
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from runtime.scenarios import figures, thesis_figures
 from runtime.simulate import signal_unit, with_unit
-
-ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.mark.parametrize("name, label", [
@@ -56,14 +51,18 @@ def test_formats_write_png_at_200_dpi_pdf_and_svg(tmp_path):
         figures.set_formats(("jpg",))
 
 
-def test_cli_format_option_and_its_error(tmp_path):
-    ok = subprocess.run([sys.executable, "-m", "runtime", "run", "vsa2_det_A", "--out", str(tmp_path), "--format",
-                         "svg,pdf"], cwd=ROOT, capture_output=True, text=True)
-    assert ok.returncode == 0, ok.stderr
+def test_cli_format_option_and_its_error(tmp_path, capsys):
+    from runtime.__main__ import main
+
+    try:
+        assert main(["run", "vsa2_det_A", "--out", str(tmp_path), "--format", "svg,pdf"]) == 0
+    finally:
+        figures.set_formats(("png",))
     assert {"det_A.svg", "det_A.pdf", "det_A.csv"} <= {p.name for p in (tmp_path / "vsa2_det_A").iterdir()}
-    bad = subprocess.run([sys.executable, "-m", "runtime", "run", "vsa2_det_A", "--format", "gif"], cwd=ROOT,
-                         capture_output=True, text=True)
-    assert bad.returncode == 2 and "unknown figure format gif" in bad.stderr
+    assert not (tmp_path / "vsa2_det_A" / "det_A.png").exists()
+    with pytest.raises(SystemExit) as exit_:
+        main(["run", "vsa2_det_A", "--format", "gif"])
+    assert exit_.value.code == 2 and "unknown figure format gif" in capsys.readouterr().err
 
 
 def test_det_A_map_is_zero_only_on_theta1_equal_theta2():
