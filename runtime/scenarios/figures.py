@@ -232,7 +232,8 @@ def plot_runs(runs: dict, folder: Path, title: str = "") -> list[Path]:
         return _collision(runs, folder, title)
     first = next(iter(runs.values()))
     free = runs.get("gravity_free")
-    vsa = "sigma" in first.output_names
+    runs = {k: v for k, v in runs.items() if k != "gravity_free"} | ({"gravity_free": free} if free else {})
+    vsa = "sigma" in first.output_names  # the twin is drawn last, its dashes on top of the runs that match it
     lyap = "lyapunov" in first.info
     n = 3 + (free is not None) + vsa + lyap
     fig, axes = stacked(n, title)
@@ -303,10 +304,10 @@ def plot_estimation(run, folder: Path, title: str = "") -> list[Path]:
     fig, axes = stacked(2, title)
     w = t >= run.case.window
     constant = rec.stiffness[w].mean()
-    axes[0].plot(t, rec.stiffness, label=r"true $\sigma$", **REFERENCE)
     for m, e in run.estimates.items():
         axes[0].plot(t, e, label=m.upper())
         log_error(axes[1], t, (e - rec.stiffness) / rec.stiffness, label=m.upper())
+    axes[0].plot(t, rec.stiffness, label=r"true $\sigma$", **REFERENCE)  # on top of the estimates it matches
     axes[0].axhline(constant, label="best constant", **MARKER)
     log_error(axes[1], t, (constant - rec.stiffness) / rec.stiffness, label="best constant", **MARKER)
     axes[1].axvline(run.case.window, color="0.5", linewidth=0.6)
