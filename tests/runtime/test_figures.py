@@ -91,3 +91,18 @@ def test_trig_equation_7_36_roots_are_the_crossings_of_its_curve():
     assert np.abs(r.x0_closed - r.x0_newton).max() <= 1e-12
     phi10, phi20 = r.R * math.cos(r.roots[0]), r.R * math.sin(r.roots[0])
     assert r.K * (phi10 + phi20) + r.K_c * (phi10**3 + phi20**3) == pytest.approx(r.a1, rel=1e-12)  # (7.34)
+
+
+def test_register_adds_a_scenario_and_refuses_a_taken_name(monkeypatch):
+    """The registry is a plain dict; register() is how another module of scenarios plugs in."""
+    from runtime import scenarios
+
+    monkeypatch.setattr(scenarios, "SCENARIOS", dict(scenarios.SCENARIOS))
+
+    def my_scenario():
+        """A user scenario."""
+
+    scenarios.register(my_scenario)
+    assert scenarios.SCENARIOS["my_scenario"].description == "A user scenario."
+    with pytest.raises(ValueError, match="'my_scenario' is registered already"):
+        scenarios.register(my_scenario)

@@ -82,6 +82,10 @@ def test_every_scenario_runs(tmp_path):
             assert m["residual_msrep_percent"] < 1.0 and (folder / "estimation.csv").exists(), (name, m)
         elif "msrep_percent" in m:  # chapter 9 sweeps: one MSREP per setting and mode
             assert len(m["msrep_percent"]) >= 4 and (folder / "msrep.csv").exists(), (name, m)
+        elif "det_A_max_abs" in m:  # Fig. 6.1: det A vanishes only on theta1 = theta2
+            assert m["det_A_on_diagonal_max_abs"] <= 1e-12 * m["det_A_max_abs"] and (folder / "det_A.csv").exists()
+        elif "alpha_roots_rad" in m:  # Fig. 7.1: the closed form of (7.36) equals Newton
+            assert m["closed_form_vs_newton_max"] <= 1e-12 and (folder / "trig_equation.csv").exists(), (name, m)
         elif "estimate_rel_error_final" in m:  # Sect. 9.9: closed on the estimates
             assert m["q_error_final_rad"] < 0.02 and m["estimate_rel_error_final"] < 0.05, (name, m)
         else:
