@@ -31,6 +31,9 @@ from . import tracking as tr
 from ..simulate import SimulationResult
 
 
+FORMATS = ("png", "pdf", "svg")  # figure formats (figures.set_formats); here so that the CLI needs no matplotlib
+
+
 @dataclass(frozen=True)
 class Scenario:
     name: str

@@ -17,8 +17,7 @@ import traceback
 from generated._support import BuildError, CompilerNotFound
 
 from ..simulate import SimulationError
-from . import DEMO, SCENARIOS, run, writable_folder
-from .figures import FORMATS, set_formats
+from . import DEMO, FORMATS, SCENARIOS, run, writable_folder
 
 # The library's documented errors: SimulationError; ValueError (ModelInputError, ReferenceError, ...);
 # FloatingPointError (EvaluationError, CheckError); the C build; OSError writing the outputs.
@@ -92,7 +91,10 @@ def dispatch(args) -> int:
         writable_folder(args.out)
     except OSError as exc:
         return error("--out", exc, args.debug)
-    set_formats(args.format)
+    if not args.no_plots:
+        from .figures import set_formats  # matplotlib only where figures are drawn
+
+        set_formats(args.format)
     for name in names:
         try:
             _, m, folder = run(name, args.out, plots=not args.no_plots)

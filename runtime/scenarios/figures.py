@@ -22,8 +22,8 @@ import numpy as np  # noqa: E402
 from cycler import cycler  # noqa: E402
 
 from ..simulate import signal_unit  # noqa: E402
+from . import FORMATS  # noqa: E402
 
-FORMATS = ("png", "pdf", "svg")
 DPI = 200
 _chosen = ["png"]
 

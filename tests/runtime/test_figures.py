@@ -106,3 +106,18 @@ def test_register_adds_a_scenario_and_refuses_a_taken_name(monkeypatch):
     assert scenarios.SCENARIOS["my_scenario"].description == "A user scenario."
     with pytest.raises(ValueError, match="'my_scenario' is registered already"):
         scenarios.register(my_scenario)
+
+
+def test_cli_lists_and_runs_without_matplotlib(tmp_path):
+    """matplotlib (the `plot` extra) is needed for figures only: list and run --no-plots work without it."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    code = ("import sys; sys.modules['matplotlib'] = None\n"
+            "from runtime.__main__ import main\n"
+            f"sys.exit(main(['list']) or main(['run', 'vsa2_det_A', '--no-plots', '--out', {str(tmp_path)!r}]))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=Path(__file__).resolve().parents[2], capture_output=True,
+                         text=True)
+    assert out.returncode == 0, out.stderr
+    assert (tmp_path / "vsa2_det_A" / "metrics.json").exists()
