@@ -1,0 +1,70 @@
+"""Straight-line programs: named intermediate symbols with their definitions, in order.
+
+The recursions bind every per-body quantity (rotation, velocity, force, composite inertia) to a symbol, so no
+expression ever holds M(q) or tau(q, dq, ddq) expanded; the lowering emits the definitions a function needs,
+then CSE runs over them together (symbolic.backends.lowering). Time derivatives of a program are programs
+too (forward mode, one new symbol per definition), which is how ddg/dt^2 of (7.60) stays polynomial in N.
+"""
+
+from __future__ import annotations
+
+import sympy as sp
+
+from ..models.base import derivative
+
+
+class Program:
+    def __init__(self, prefix: str = "t_"):
+        self.prefix = prefix
+        self.defs: dict[sp.Symbol, sp.Expr] = {}
+        self._rates: dict[tuple[str, sp.Symbol], sp.Expr] = {}
+
+    def let(self, name: str, expr) -> sp.Expr:
+        """A symbol bound to expr (atoms are returned as they are: nothing to share)."""
+        expr = sp.sympify(expr)
+        if expr.is_Atom:
+            return expr
+        s = sp.Symbol(self.prefix + name)
+        if s in self.defs:
+            raise ValueError(f"intermediate symbol {s.name} is defined twice")
+        self.defs[s] = expr
+        return s
+
+    def vec(self, name: str, exprs) -> list[sp.Expr]:
+        return [self.let(f"{name}{i}", e) for i, e in enumerate(exprs)]
+
+    def mat(self, name: str, M: sp.Matrix) -> sp.Matrix:
+        return sp.Matrix(M.shape[0], M.shape[1], [self.let(f"{name}{i}{j}", M[i, j]) for i in range(M.shape[0])
+                                                  for j in range(M.shape[1])])
+
+    def needed(self, exprs) -> list[tuple[sp.Symbol, sp.Expr]]:
+        """The definitions the expressions use, directly or through others, in program order."""
+        seen: set[sp.Symbol] = set()
+        stack = [s for e in exprs for s in sp.sympify(e).free_symbols if s in self.defs]
+        while stack:
+            s = stack.pop()
+            if s in seen:
+                continue
+            seen.add(s)
+            stack += [t for t in self.defs[s].free_symbols if t in self.defs and t not in seen]
+        return [(s, e) for s, e in self.defs.items() if s in seen]
+
+    def rate(self, exprs, rates: dict[sp.Symbol, sp.Expr], tag: str) -> list[sp.Expr]:
+        """d/dt of the expressions by the chain rule through the program; rates[s] = ds/dt of the inputs.
+        One derivative symbol per definition and tag ('<name>_<tag>'); definitions that do not depend on
+        the rates' symbols have rate zero."""
+        for s, e in self.needed(exprs):
+            if (tag, s) not in self._rates:
+                self._rates[(tag, s)] = self.let(f"{s.name[len(self.prefix):]}_{tag}", self._rate(e, rates, tag))
+        return [self._rate(sp.sympify(e), rates, tag) for e in exprs]
+
+    def _rate(self, e: sp.Expr, rates, tag: str) -> sp.Expr:
+        terms = []
+        for x in sorted(e.free_symbols, key=lambda s: s.name):
+            r = self._rates.get((tag, x), sp.S.Zero) if x in self.defs else rates.get(x, sp.S.Zero)
+            if r != 0:
+                terms.append(derivative(e, x) * r)
+        return sp.Add(*terms)
+
+    def __len__(self) -> int:
+        return len(self.defs)
