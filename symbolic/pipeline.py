@@ -60,7 +60,7 @@ class OutputError(RuntimeError):
 def generator_files() -> list[Path]:
     """The generator's own sources: a change to any of them regenerates every model."""
     files = [SYMBOLIC / "pipeline.py", SYMBOLIC / "models" / "base.py"]
-    for sub in ("derive", "backends"):
+    for sub in ("derive", "backends", "spatial"):
         files += sorted((SYMBOLIC / sub).rglob("*.py"))
     files += sorted((SYMBOLIC / "backends" / "templates").glob("*.jinja"))  # the emitted files' templates
     files.append(CALLPATH_TEMPLATE)
@@ -102,6 +102,10 @@ def model_fingerprint(model: Model) -> str:
             "joint_inverse": [s(e) for e in model.joint_inverse], "coupled": [list(c) for c in model.coupled_motors],
             "motor_inertia": [[s(b) for b in bs] for bs in model.motor_inertia],
         }
+    from .spatial.model import SpatialArm, chain_data
+
+    if isinstance(model, SpatialArm):  # M, C dq, g are program symbols: the URDF chain they come from
+        data["spatial"] = chain_data(model)
     return json.dumps(data, sort_keys=True)
 
 

@@ -101,13 +101,53 @@ def lower(spec: FunctionSpec) -> Lowered:
     for sv in spec.solves:
         n = sv.matrix.shape[0]
         exprs += [sv.matrix[i, j] for i in range(n) for j in range(i + 1)] + list(sv.rhs)
-    repl, red = sp.cse(exprs, symbols=sp.numbered_symbols(TEMP_PREFIX), optimizations=None, order="canonical")
+    defs = needed_definitions(spec.program, exprs)
+    repl, red = sp.cse([e for _, e in defs] + exprs, symbols=sp.numbered_symbols(TEMP_PREFIX), optimizations=None,
+                       order="canonical")
+    if defs:  # the program's definitions become assignments, after what they use
+        repl, red = straight_line(list(repl) + [(s, e) for (s, _), e in zip(defs, red)]), red[len(defs):]
     ops = sum(sp.count_ops(e) for _, e in repl) + sum(sp.count_ops(e) for e in red)
     if not spec.solves:
         return Lowered(spec, tuple(repl), tuple(red[: len(outs)]), tuple(red[len(outs):]), int(ops))
     repl, solves = _schedule(spec, repl, red[nout:])
     ops += sum(solve_ops(s.n, s.k) for s in solves)
     return Lowered(spec, repl, tuple(red[: len(outs)]), tuple(red[len(outs):nout]), int(ops), solves)
+
+
+def needed_definitions(program, exprs) -> list[tuple[sp.Symbol, sp.Expr]]:
+    """The definitions of a straight-line program that the expressions use, directly or not, in program order."""
+    if not program:
+        return []
+    defs = dict(program)
+    seen: set[sp.Symbol] = set()
+    stack = [s for e in exprs for s in e.free_symbols if s in defs]
+    while stack:
+        s = stack.pop()
+        if s not in seen:
+            seen.add(s)
+            stack += [t for t in defs[s].free_symbols if t in defs and t not in seen]
+    return [(s, e) for s, e in program if s in seen]
+
+
+def straight_line(assignments) -> tuple[tuple[sp.Symbol, sp.Expr], ...]:
+    """The assignments ordered so that each follows those it uses (depth first, in the given order)."""
+    defs = dict(assignments)
+    done: set[sp.Symbol] = set()
+    out = []
+    for root, _ in assignments:
+        stack = [(root, False)]
+        while stack:
+            s, ready = stack.pop()
+            if s in done:
+                continue
+            if ready:
+                done.add(s)
+                out.append((s, defs[s]))
+                continue
+            stack.append((s, True))
+            stack += [(t, False) for t in sorted(defs[s].free_symbols, key=lambda x: x.name, reverse=True)
+                      if t in defs and t not in done]
+    return tuple(out)
 
 
 def _schedule(spec: FunctionSpec, repl, solve_exprs):

@@ -406,13 +406,15 @@ def _pd_specs(d: ArmDerivation, X: Arg, spec, law: FunctionSpec, x0, x0_closed, 
     return out
 
 
-def _observer_specs(arm: Arm, X: Arg, U: Arg, spec) -> list[FunctionSpec]:
+def _observer_specs(arm: Arm, X: Arg, U: Arg, spec, coriolis_t_dq: sp.Matrix | None = None) -> list[FunctionSpec]:
     """(8.8)-(8.10) with link friction: p = M dq + sum B dtheta over the coupled motors; its rate without
-    tau_ext is beta = C^T dq - g - D_q dq + sum (tau_j - D_j dtheta_j), free of the transmissions."""
+    tau_ext is beta = C^T dq - g - D_q dq + sum (tau_j - D_j dtheta_j), free of the transmissions.
+    coriolis_t_dq: C^T dq where C itself is not formed (spatial arms: dM/dt dq - C dq)."""
     n = arm.links
     dq = sp.Matrix(arm.dq)
     Mdq = arm.mass_matrix * dq
-    beta0 = arm.coriolis.T * dq - arm.gravity_vector - arm.link_friction * dq - arm.link_torque
+    ctdq = arm.coriolis.T * dq if coriolis_t_dq is None else coriolis_t_dq
+    beta0 = ctdq - arm.gravity_vector - arm.link_friction * dq - arm.link_torque
     p, beta = [], []
     k = 0
     for i in range(n):

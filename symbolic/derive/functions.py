@@ -18,6 +18,12 @@ MAX_SUBSTEPS = 16  # RK4 substeps per rk4() call; casadi unrolls this many
 
 def derivation_and_functions(model: Model) -> tuple[Derivation, list[FunctionSpec]]:
     """The derivation (relative degrees, coordinates) and the function specs of any model, arms included."""
+    from ..spatial.model import SpatialArm
+
+    if isinstance(model, SpatialArm):  # recursive (straight-line) derivation of URDF arms
+        from ..spatial.functions import spatial_functions
+
+        return spatial_functions(model)
     if isinstance(model, Arm):
         return arm_functions(model)
     d = derive(model)

@@ -53,6 +53,9 @@ class FunctionSpec:
     # Named parts of the output vector; the generated method returns them split, e.g. (u, x0, info).
     parts: tuple[tuple[str, int], ...] = ()
     solves: tuple[Solve, ...] = ()  # evaluated in order before the outputs; status len(checks) + k on failure
+    # A straight-line program (symbol, definition) in order, that the outputs, checks and solves may use: the
+    # lowering emits the definitions they need (symbolic.spatial: recursions that never expand M(q)).
+    program: tuple[tuple[sp.Symbol, sp.Expr], ...] = ()
 
     @property
     def messages(self) -> tuple[str, ...]:

@@ -10,6 +10,20 @@ from .base import PHI, TAU, TAU_EXT, THETA_C, Model, ModelDefinitionError, Param
 from .saft import saft, saft_cubic, saft_elastic
 from .serial import awas, serial
 
+def panda_saft() -> Model:
+    """Franka Panda from its URDF with elastic joints (symbolic.spatial.catalog)."""
+    from ..spatial.catalog import panda_saft as build
+
+    return build()
+
+
+def ur5_saft() -> Model:
+    """UR5 from its URDF with elastic joints (symbolic.spatial.catalog)."""
+    from ..spatial.catalog import ur5_saft as build
+
+    return build()
+
+
 #: Built-in models by name, in catalog order.
 BUILTIN: dict[str, Callable[[], Model]] = {
     "saft_elastic": saft_elastic,
@@ -20,6 +34,8 @@ BUILTIN: dict[str, Callable[[], Model]] = {
     "arm2_elastic": arm2_elastic,
     "arm3_elastic": arm3_elastic,
     "arm2_vsa2": arm2_vsa2,
+    "panda_saft": panda_saft,
+    "ur5_saft": ur5_saft,
 }
 
 

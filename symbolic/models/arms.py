@@ -216,52 +216,11 @@ def arm(
                                   sp.Symbol("g0"))
     C = christoffel(M, q, dq)
 
-    pos, vel, ins, kinds, B, coupled, sig, outs, inv, accel, flex = [], [], [], [], [], [], [], [], [], [], []
-    D_q = sp.zeros(n, n)
-    tau_e = sp.zeros(n, 1)
-    motor_T, U_e, domain, deflections, motors, limits = sp.S.Zero, sp.S.Zero, {}, {}, {}, []
-    for i, joint in enumerate(joints, 1):
-        if not isinstance(joint, Model) or isinstance(joint, Arm):
-            raise ModelDefinitionError(f"arm {name!r}: joint {i} must be a 1-dof model (saft(...), "
-                                       f"antagonistic(...), serial(...)), got {joint!r}")
-        sub = _rename(joint, i)
-        k = len(joint.state) // 2
-        jpos = tuple(sub[s] for s in joint.state[1:k])
-        jvel = tuple(sub[s] for s in joint.state[k + 1:])
-        pos.append(jpos)
-        vel.append(jvel)
-        ins.append(tuple(sub[s] for s in joint.inputs))
-        kinds.append(joint.typology)
-        for p in joint.params:
-            if p.name not in JOINT_LINK_PARAMS:
-                params.append(Parameter(f"{p.name}_{i}", p.value, p.unit, p.tag, f"joint {i}: {p.note}"))
-        D_q[i - 1, i - 1] = sub[sp.Symbol("D_q")]
-        link_tau = sp.Add(*[e for nm, e in joint.flexibility if nm.startswith("tau_e")])
-        tau_e[i - 1] = link_tau.xreplace(sub)
-        flex.append((f"tau_e_{i}", tau_e[i - 1]))
-        rows = joint.f + joint.G * sp.Matrix(joint.inputs)
-        accel += [rows[j].xreplace(sub) for j in range(k + 1, 2 * k)]
-        B.append(tuple(1 / joint.G[j, c].xreplace(sub) for j in range(k + 1, 2 * k)
-                       for c in range(joint.G.shape[1]) if joint.G[j, c] != 0))
-        coupled.append(tuple(s.name in joint.deflections.values() for s in joint.state[1:k]))
-        sig.append(joint.stiffness.xreplace(sub))
-        outs.append(tuple((f"{o}_{i}", h.xreplace(sub)) for o, h in joint.outputs))
-        inv.append(None if joint.inverse_deflection is None else joint.inverse_deflection.xreplace(sub))
-        Mlink = sp.Symbol("M")
-        motor_T += (joint.kinetic - Mlink * joint.state[k] ** 2 / 2).expand().xreplace(sub)
-        if U_e is not None and joint.potential is not None:
-            U_e += joint.potential.xreplace({sp.Symbol("m"): 0}).xreplace(sub)
-        else:
-            U_e = None
-        for key, rng in joint.domain.items():
-            if key in ("q", "dq"):
-                continue
-            domain[f"{key}_{i}"] = rng
-        for phi, motor in joint.deflections.items():
-            deflections[f"{phi}_{i}"] = (f"{motor}_{i}", f"q_{i}")
-        for motor, names in joint.motors.items():
-            motors[f"{motor}_{i}"] = tuple(f"{nm}_{i}" for nm in names)
-        limits += [(f"joint {i}: {text}", e.xreplace(sub)) for text, e in joint.limits]
+    J = joint_parts(name, joints, params)
+    pos, vel, ins, kinds, B, coupled, sig, outs, inv, accel, flex = (
+        J.pos, J.vel, J.ins, J.kinds, J.B, J.coupled, J.sig, J.outs, J.inv, J.accel, J.flex)
+    D_q, tau_e, motor_T, U_e, domain, deflections, motors, limits = (
+        J.D_q, J.tau_e, J.motor_T, J.U_e, J.domain, J.deflections, J.motors, J.limits)
     for i in range(1, n + 1):
         domain[f"q_{i}"] = q_range
         domain[f"dq_{i}"] = (-1.0, 1.0)
@@ -310,6 +269,84 @@ def arm(
         joint_stiffness=tuple(sig), joint_outputs=tuple(outs), joint_inverse=tuple(inv),
         tau_ext_vector=tau_ext, motor_kinetic=motor_T, elastic_potential=U_e, gravity_potential=Ug,
     )
+
+
+@dataclass
+class JointParts:
+    """The actuator side of an arm, joint by joint: each 1-dof model renamed with its joint index."""
+
+    pos: list
+    vel: list
+    ins: list
+    kinds: list
+    B: list
+    coupled: list
+    sig: list
+    outs: list
+    inv: list
+    accel: list
+    flex: list
+    D_q: sp.Matrix
+    tau_e: sp.Matrix
+    motor_T: sp.Expr
+    U_e: sp.Expr | None
+    domain: dict
+    deflections: dict
+    motors: dict
+    limits: list
+
+
+def joint_parts(name: str, joints: Sequence[Model], params: list[Parameter]) -> JointParts:
+    """Rename each joint's model (theta -> theta_i, K -> K_i), collect its rows; appends its parameters."""
+    n = len(joints)
+    pos, vel, ins, kinds, B, coupled, sig, outs, inv, accel, flex = [], [], [], [], [], [], [], [], [], [], []
+    D_q = sp.zeros(n, n)
+    tau_e = sp.zeros(n, 1)
+    motor_T, U_e, domain, deflections, motors, limits = sp.S.Zero, sp.S.Zero, {}, {}, {}, []
+    for i, joint in enumerate(joints, 1):
+        if not isinstance(joint, Model) or isinstance(joint, Arm):
+            raise ModelDefinitionError(f"arm {name!r}: joint {i} must be a 1-dof model (saft(...), "
+                                       f"antagonistic(...), serial(...)), got {joint!r}")
+        sub = _rename(joint, i)
+        k = len(joint.state) // 2
+        jpos = tuple(sub[s] for s in joint.state[1:k])
+        jvel = tuple(sub[s] for s in joint.state[k + 1:])
+        pos.append(jpos)
+        vel.append(jvel)
+        ins.append(tuple(sub[s] for s in joint.inputs))
+        kinds.append(joint.typology)
+        for p in joint.params:
+            if p.name not in JOINT_LINK_PARAMS:
+                params.append(Parameter(f"{p.name}_{i}", p.value, p.unit, p.tag, f"joint {i}: {p.note}"))
+        D_q[i - 1, i - 1] = sub[sp.Symbol("D_q")]
+        link_tau = sp.Add(*[e for nm, e in joint.flexibility if nm.startswith("tau_e")])
+        tau_e[i - 1] = link_tau.xreplace(sub)
+        flex.append((f"tau_e_{i}", tau_e[i - 1]))
+        rows = joint.f + joint.G * sp.Matrix(joint.inputs)
+        accel += [rows[j].xreplace(sub) for j in range(k + 1, 2 * k)]
+        B.append(tuple(1 / joint.G[j, c].xreplace(sub) for j in range(k + 1, 2 * k)
+                       for c in range(joint.G.shape[1]) if joint.G[j, c] != 0))
+        coupled.append(tuple(s.name in joint.deflections.values() for s in joint.state[1:k]))
+        sig.append(joint.stiffness.xreplace(sub))
+        outs.append(tuple((f"{o}_{i}", h.xreplace(sub)) for o, h in joint.outputs))
+        inv.append(None if joint.inverse_deflection is None else joint.inverse_deflection.xreplace(sub))
+        Mlink = sp.Symbol("M")
+        motor_T += (joint.kinetic - Mlink * joint.state[k] ** 2 / 2).expand().xreplace(sub)
+        if U_e is not None and joint.potential is not None:
+            U_e += joint.potential.xreplace({sp.Symbol("m"): 0}).xreplace(sub)
+        else:
+            U_e = None
+        for key, rng in joint.domain.items():
+            if key in ("q", "dq"):
+                continue
+            domain[f"{key}_{i}"] = rng
+        for phi, motor in joint.deflections.items():
+            deflections[f"{phi}_{i}"] = (f"{motor}_{i}", f"q_{i}")
+        for motor, names in joint.motors.items():
+            motors[f"{motor}_{i}"] = tuple(f"{nm}_{i}" for nm in names)
+        limits += [(f"joint {i}: {text}", e.xreplace(sub)) for text, e in joint.limits]
+    return JointParts(pos, vel, ins, kinds, B, coupled, sig, outs, inv, accel, flex, D_q, tau_e, motor_T, U_e,
+                      domain, deflections, motors, limits)
 
 
 def _nominal_state(joints: Sequence[Model], n: int) -> list[float]:

@@ -67,8 +67,8 @@ class Recursions:
                 self.p.append(P.vec(f"p{i + 1}_", p0 + R0 * a * q[i]))
             self.p[-1] = sp.Matrix(self.p[-1])
         # spatial inertia about the body origin: m, h = m c, I_o = I_c - m [c]x^2
-        self.h = [P.vec(f"h{i + 1}_", I.m * I.c) for i, I in enumerate(inertia)]
-        self.Io = [P.mat(f"Io{i + 1}_", I.Ic - I.m * skew(I.c) * skew(I.c)) for i, I in enumerate(inertia)]
+        self.h = [P.vec(f"h{i + 1}_", b.m * b.c) for i, b in enumerate(inertia)]
+        self.Io = [P.mat(f"Io{i + 1}_", b.Ic - b.m * skew(b.c) * skew(b.c)) for i, b in enumerate(inertia)]
         self._world = None
 
     # --- kinematics -------------------------------------------------------------------------------------
@@ -107,7 +107,7 @@ class Recursions:
     def com_height(self) -> sp.Expr:
         """sum m_i z_com,i: U_g = g0 times this (base z up, gravity -g0 e_z)."""
         W, o = self.world()
-        return sp.Add(*[I.m * (o[i + 1] + W[i + 1] * I.c)[2] for i, I in enumerate(self.inertia)])
+        return sp.Add(*[b.m * (o[i + 1] + W[i + 1] * b.c)[2] for i, b in enumerate(self.inertia)])
 
     # --- dynamics ---------------------------------------------------------------------------------------
     def rnea(self, dq, ddq, gravity: bool, tag: str) -> list[sp.Expr]:
@@ -157,8 +157,8 @@ class Recursions:
         comp = [None] * n
         mc, hc, Ic = sp.S.Zero, sp.zeros(3, 1), sp.zeros(3, 3)
         for i in reversed(range(n)):
-            I = self.inertia[i]
-            m_i, h_i, Io_i = I.m, sp.Matrix(self.h[i]), self.Io[i]
+            body = self.inertia[i]
+            m_i, h_i, Io_i = body.m, sp.Matrix(self.h[i]), self.Io[i]
             if i + 1 < n:  # child composite into this frame: h' = E h + m p, I' = E I E^T - [p][Eh] - [Eh][p] - m [p]^2
                 E, p = self.E[i + 1], self.p[i + 1]
                 Eh = sp.Matrix(P.vec(f"Eh{i + 2}_", E * hc))

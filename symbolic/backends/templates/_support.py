@@ -103,8 +103,7 @@ def _state_text(module, x) -> str:
 
 
 def _names_for(module, sig: Signature, argname: str) -> tuple[str, ...]:
-    ext = ("tau_ext",) if module.LINKS == 1 else tuple(f"tau_ext_{i}" for i in range(1, module.LINKS + 1))
-    return {"x": module.STATE, "u": module.INPUT, "tau_ext": ext}.get(
+    return {"x": module.STATE, "u": module.INPUT, "tau_ext": module.EXTERNAL}.get(
         argname, tuple(f"{argname}{i + 1}" for i in range(dict(sig.args)[argname]))
     )
 

@@ -1,0 +1,174 @@
+"""Function specs of spatial arms: rigid-body terms, kinematics, the elastic-joint dynamics with a Cartesian
+wrench, the residual (8.9), gravity cancellation (7.60) and the PD regulator (7.65-7.67).
+
+Every spec carries the arm's straight-line program; the lowering emits only the definitions it needs.
+Derivatives along the motion (dg/dt, d^2g/dt^2, dM/dt) are programs too (Program.rate), so nothing here
+expands M(q) or g(q). Feedback linearization is not generated for spatial arms (q^[4] through M^-1 in 3D is
+beyond what this derivation does in minutes; the planar arms keep it).
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import replace
+
+import sympy as sp
+
+from ..derive.arms import SOLVE_MESSAGE, _observer_specs
+from ..derive.lie import Derivation
+from ..models.base import TAU, derivative
+from .model import SpatialArm
+from ..derive.spec import Arg, Check, FunctionSpec, Solve
+
+
+def _ident(frame: str) -> str:
+    return re.sub(r"\W", "_", frame)
+
+
+def spatial_functions(arm: SpatialArm) -> tuple[Derivation, list[FunctionSpec]]:
+    P, R = arm.program, arm.recursions
+    n = arm.links
+    M, g, cdq = arm.mass_matrix, arm.gravity_vector, arm.coriolis_dq
+    dq = sp.Matrix(arm.dq)
+    X = Arg("x", arm.state, f"state ({', '.join(arm.state_names())})")
+    U = Arg("u", arm.inputs, f"motor torques ({', '.join(s.name for s in arm.inputs)}) [N m]")
+    T = Arg("tau_ext", (*arm.wrench, *arm.tau_ext_vector),
+            f"external wrench (force [N], moment [N m], base axes) at frame {arm.contact_frame!r}, then link-side "
+            f"torque per joint [N m]")
+    A = Arg("a", arm.ddq, "link accelerations ddq [rad/s^2 or m/s^2]")
+
+    def spec(name, doc, args, out_name, out, shape, out_doc, checks=(), solves=(), **kw):
+        return FunctionSpec(name, doc, args, out_name, sp.Matrix(out), shape, out_doc, tuple(checks),
+                            solves=tuple(solves), **kw)
+
+    motor_rates = [s for v in arm.motor_rates for s in v]
+    dx = sp.Matrix([*arm.dq, *motor_rates, *arm.ddq, *arm.motor_accel])
+    dyn_solve = Solve(arm.ddq, M, arm.link_rhs(), SOLVE_MESSAGE)
+    tau_id = R.rnea(arm.dq, arm.ddq, True, "i")
+    specs = [
+        spec("dynamics", "x' of the arm: M(q) ddq = J^T F + tau_ext - C dq - g - D_q dq - tau_e, motor equations "
+             "(3.5-3.6, 3.12, 3.15)", (X, U, T), "dx", dx, (len(arm.state),), "state derivative", solves=(dyn_solve,)),
+        spec("mass_matrix", "link inertia matrix M(q) (composite rigid bodies)", (X,), "M", M, (n, n),
+             "M(q), row-major"),
+        spec("nonlinear_effects", "C(q, dq) dq + g(q) (Newton-Euler)", (X,), "h", cdq + g, (n,), "[N m]"),
+        spec("coriolis_dq", "C(q, dq) dq (Newton-Euler without gravity)", (X,), "c", cdq, (n,), "[N m]"),
+        spec("gravity_torque", "gravity torque vector g(q) = dU_g/dq (Newton-Euler)", (X,), "g", g, (n,),
+             "g(q) [N m]"),
+        spec("inverse_dynamics", "link torques M(q) ddq + C(q, dq) dq + g(q) (recursive Newton-Euler)", (X, A),
+             "tau", tau_id, (n,), "[N m]"),
+    ]
+    for f in arm.frame_names:
+        pos, rot = R.frame_pose(f)
+        J = R.frame_jacobian(f, pos)
+        specs.append(spec(f"pose_{_ident(f)}", f"pose of frame {f!r} in the base frame: [R | p]", (X,), "T",
+                          rot.row_join(pos), (3, 4), "rotation (3x3) then position [m], row-major 3x4"))
+        specs.append(spec(f"jacobian_{_ident(f)}", f"geometric Jacobian of frame {f!r}: linear velocity of its origin, "
+                          f"then angular velocity, base axes", (X,), "J", J, (6, n), "6 x N, row-major"))
+    specs += [
+        spec("stiffness", "joint stiffness sigma_i(x) per joint (3.4, 3.10, 3.14)", (X,), "sigma",
+             list(arm.joint_stiffness), (n,), "stiffness per joint [N m/rad]"),
+        spec("flexibility_torque", "transmission torque on each link tau_e,i (3.1, 3.9, 3.13)", (X,), "tau_e",
+             list(arm.link_torque), (n,), "tau_e per joint [N m]"),
+    ]
+    if arm.limits:
+        specs.append(spec("range_margin", "margins to the mechanical range: all > 0 inside", (X,), "margin",
+                          [e for _, e in arm.limits], (len(arm.limits),), "; ".join(t for t, _ in arm.limits)))
+    step = Arg("step", (sp.Symbol("h"), sp.Symbol("substeps")), "(h [s], substeps in 1..16)")
+    specs.append(FunctionSpec(
+        "rk4", "fixed-step RK4 of the dynamics over substeps steps of size h, u and tau_ext held", (X, U, step, T),
+        "x_next", sp.Matrix(arm.state), (len(arm.state),), "state after substeps * h seconds",
+        (Check(sp.S.One, "step must be (h > 0, integer substeps in 1..16)"),), template="rk4"))
+    # C^T dq = dM/dt dq - C dq for the momentum rate (8.9)
+    Mdot = sp.Matrix(n, n, P.rate(list(M), dict(zip(arm.q, arm.dq)), "Md"))
+    ctdq = sp.Matrix(P.vec("CTdq", Mdot * dq - cdq))
+    specs += _observer_specs(arm, X, U, lambda *a, **k: spec(*a, **k), coriolis_t_dq=ctdq)
+    if arm.potential is not None:
+        specs.append(spec("energy", "kinetic and potential (elastic + gravity) energy", (X,), "energy",
+                          [arm.kinetic, arm.potential], (2,), "(kinetic, potential) [J]"))
+    if all(k == "saft" for k in arm.joint_kinds) and all(inv is not None for inv in arm.joint_inverse):
+        specs += _cancellation_specs(arm, X, spec)
+    program = tuple(P.defs.items())
+    specs = [replace(s, program=program + s.program) if s.template is None else s for s in specs]
+    outs = [o for o, _ in arm.outputs]
+    degrees = tuple(4 if o.startswith("q_") else 2 for o in outs)
+    return Derivation(arm, degrees, (), (), sp.zeros(0, 0), sp.zeros(0, 1)), specs
+
+
+def _cancellation_specs(arm: SpatialArm, X: Arg, spec) -> list[FunctionSpec]:
+    """(7.60) for SAFT joints with an invertible spring: the gravity-free state in closed form,
+    theta0 = q - tau_e^-1(tau_e(x) + g(q)), and the law that keeps the loaded arm on its twin: the motors follow
+    theta(t) = q - tau_e^-1(tau_e(x0) - g(q)) (7.21), so u makes theta'' equal the second derivative of that
+    along the twin (q'' of the loaded arm, theta0'' of the twin under u0). The PD regulator (7.65-7.67) uses
+    it with u0 = K_P (q_d - theta0) - K_D dtheta0; V is the twin's energy plus 1/2 K_P (q_d - theta0)^2."""
+    P = arm.program
+    n = arm.links
+    g = arm.gravity_vector
+    th = [p[0] for p in arm.motor_positions]
+    dth = [r[0] for r in arm.motor_rates]
+    th0 = [sp.Symbol(f"{s.name}_0") for s in th]
+    dth0 = [sp.Symbol(f"{s.name}_0") for s in dth]
+    x0 = (*arm.q, *th0, *arm.dq, *dth0)
+    to0 = dict(zip(arm.state, x0))
+    U0 = Arg("u0", tuple(sp.Symbol(f"{s.name}_0") for s in arm.inputs), "inputs of the gravity-free arm [N m]")
+    X0 = Arg("x0", x0, "gravity-free state")
+    inv = [arm.joint_inverse[i] for i in range(n)]
+
+    # gravity-free state from x (7.10-7.11, 7.60) and its rates (7.23), through the program
+    theta0 = [P.let(f"th0_{i + 1}", arm.q[i] - inv[i].subs(TAU, arm.link_torque[i] + g[i])) for i in range(n)]
+    rates = {**dict(zip(arm.q, arm.dq)), **dict(zip(th, dth))}
+    dtheta0 = P.rate(theta0, rates, "r")
+    x0_of_x = [*arm.q, *theta0, *arm.dq, *dtheta0]
+    N2 = len(arm.state)
+    parts = (("x0", N2), ("iterations", 1), ("step", 1))
+    guess = Arg("guess", tuple(sp.Symbol(f"guess_{s.name}") for s in th0), "unused: the closed form needs no start")
+    free = spec("gravity_free_state", "gravity-free state x0 with the same link motion, in closed form (7.10-7.11, "
+                "7.60)", (X, guess), "x0", [*x0_of_x, 0, 0], (N2 + 2,),
+                f"gravity-free state ({', '.join(s.name for s in x0)}), then (iterations, last Newton step)",
+                (Check(arm.joint_stiffness[0] if n == 1 else sp.Min(*arm.joint_stiffness),
+                       "a joint stiffness is <= 0 at this state: its spring cannot be inverted (7.10)"),),
+                parts=parts)
+
+    # the law at (x, x0, u0)
+    Theta = [P.let(f"Th_{i + 1}", arm.q[i] - inv[i].subs(TAU, arm.link_torque[i].xreplace(to0) - g[i]))
+             for i in range(n)]
+    ddth0 = [a.xreplace({**to0, **dict(zip(arm.inputs, U0.symbols))}) for a in arm.motor_accel]
+    r1 = {**dict(zip(arm.q, arm.dq)), **dict(zip(th0, dth0))}
+    dTheta = P.vec("dTh", P.rate(Theta, r1, "t1"))
+    r2 = {**r1, **dict(zip(arm.dq, arm.ddq)), **dict(zip(dth0, ddth0))}
+    ddTheta = P.rate(dTheta, r2, "t2")
+    no_ext = {s: 0 for s in (*arm.wrench, *arm.tau_ext_vector)}
+    solve = Solve(arm.ddq, arm.mass_matrix, arm.link_rhs().xreplace(no_ext), SOLVE_MESSAGE)
+    u, margins = [], []
+    zero = {s: 0 for s in arm.inputs}
+    for i, a in enumerate(arm.motor_accel):
+        b = derivative(a, arm.inputs[i])  # 1/B: theta'' = a0 + b u (the motor equation)
+        u.append((ddTheta[i] - a.xreplace(zero)) / b)
+        margins.append(sp.Abs(b))
+    law_check = Check(margins[0] if n == 1 else sp.Min(*margins), "a motor inertia is zero: the law has no solution")
+    law = spec("gravity_cancellation_law", "u making the loaded arm's motors follow theta(t) = q - tau_e^-1(tau_e(x0) "
+               "- g(q)) of the twin at x0 under u0 (7.21, 7.60)", (X, X0, U0), "u", u, (n,), "motor torques [N m]",
+               (law_check,), solves=(solve,))
+    nu = len(arm.inputs)
+    cancel = FunctionSpec(
+        "gravity_cancellation", "dynamic gravity cancellation: the loaded arm reproduces the gravity-free one",
+        (X, U0, guess), "u", sp.zeros(nu + N2 + 2, 1), (nu + N2 + 2,), "motor torques, then x0, iterations, step",
+        tuple(Check(sp.S.One, msg) for msg in (*free.messages, *law.messages)), template="cancellation",
+        parts=(("u", nu), ("x0", N2), ("iterations", 1), ("step", 1)))
+
+    # PD regulator with exact gravity cancellation (7.65-7.67) and its Lyapunov function (Sect. 7.7)
+    q_d = [sp.Symbol(f"q_d_{i}") for i in range(1, n + 1)]
+    K_P = [sp.Symbol(f"K_P_{i}") for i in range(1, n + 1)]
+    K_D = [sp.Symbol(f"K_D_{i}") for i in range(1, n + 1)]
+    PD = Arg("pd", (*q_d, *K_P, *K_D), "set-points [rad], then K_P [N m/rad], then K_D [N m s/rad], per joint")
+    # x0 and u0 bound to their values at x: the law's program is in terms of the twin's state symbols
+    bind = tuple(zip((*th0, *dth0), (*theta0, *dtheta0))) + tuple(
+        (u0, K_P[i] * (q_d[i] - theta0[i]) - K_D[i] * dtheta0[i]) for i, u0 in enumerate(U0.symbols))
+    pd = spec("pd_regulator", "PD regulator with exact gravity cancellation per joint (7.65-7.67)", (X, PD), "tau",
+              u, (n,), "motor torques [N m]", (law_check,), solves=(solve,), program=bind)
+    out = [free, law, cancel, pd]
+    if arm.elastic_potential is not None:
+        V = arm.kinetic.xreplace(to0) + arm.elastic_potential.xreplace(to0) + \
+            sp.Add(*[K_P[i] * (q_d[i] - th0[i]) ** 2 for i in range(n)]) / 2
+        out.append(spec("lyapunov", "Lyapunov function of the PD regulator (Sect. 7.7)", (X, PD), "V", [V], (),
+                        "V [J]", program=bind[:2 * n]))
+    return out
