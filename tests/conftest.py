@@ -28,7 +28,6 @@ def specs(name: str):
 
 def reference(model, spec, arrays, p):
     """Evaluate the un-CSE'd sympy expressions of `spec` with lambdify (numpy), rows of `arrays`."""
-    import sympy as sp
 
     syms, cols = [], []
     for a, arr in zip(spec.args, arrays):
@@ -39,9 +38,11 @@ def reference(model, spec, arrays, p):
     syms += list(model.param_symbols)
     cols += [np.full(arrays[0].shape[0], v) for v in p]
     n = arrays[0].shape[0]
-    for sv in spec.solves:  # nested evaluation: the unknowns by numpy's LU, row by row, then as columns
+    program = _Program(spec, syms, cols, n)  # a spatial arm's straight-line program, level by level
+    program.run(0)
+    for level, sv in enumerate(spec.solves, 1):  # nested evaluation: the unknowns by numpy's LU, row by row
         def ev(e, syms=tuple(syms), cols=tuple(cols)):
-            return np.broadcast_to(sp.lambdify(syms, e, modules="numpy")(*cols), (n,)).astype(float)
+            return _lambdified(e, syms, cols, n)
 
         k = sv.matrix.shape[0]
         A = np.stack([np.stack([ev(sv.matrix[i, j]) for j in range(k)], -1) for i in range(k)], -2)
@@ -49,10 +50,56 @@ def reference(model, spec, arrays, p):
         X = np.linalg.solve(A, R).reshape(n, -1)
         syms += list(sv.unknowns)
         cols += [X[:, j] for j in range(X.shape[1])]
+        program.run(level)
     out = np.empty((n, len(spec.out)))
     for k, e in enumerate(spec.out):
-        out[:, k] = np.broadcast_to(sp.lambdify(syms, e, modules="numpy")(*cols), (n,))
+        out[:, k] = _lambdified(e, syms, cols, n)
     return out
+
+
+def _lambdified(e, syms, cols, n: int) -> np.ndarray:
+    """e at the rows of cols, lambdify over the symbols it uses only (a spatial arm binds thousands)."""
+    import sympy as sp
+
+    free = e.free_symbols
+    used = [(s, c) for s, c in zip(syms, cols) if s in free]
+    f = sp.lambdify([s for s, _ in used], e, modules="numpy")
+    return np.broadcast_to(f(*[c for _, c in used]), (n,)).astype(float)
+
+
+class _Program:
+    """The definitions of spec.program that the function uses, evaluated in order as extra columns (numpy); level
+    k: those that need the unknowns of solve k (evaluated after it)."""
+
+    def __init__(self, spec, syms: list, cols: list, n: int):
+        from sympy.printing.numpy import NumPyPrinter
+
+        from symbolic.backends.lowering import needed_definitions, straight_line
+
+        exprs = [*spec.out, *[c.expr for c in spec.checks], *[e for sv in spec.solves for e in (*sv.matrix, *sv.rhs)]]
+        self.defs = straight_line(needed_definitions(spec.program, exprs))
+        level = {u: k for k, sv in enumerate(spec.solves, 1) for u in sv.unknowns}
+        for s, e in self.defs:
+            level[s] = max([level.get(t, 0) for t in e.free_symbols], default=0)
+        self.level, self.syms, self.cols, self.n, self.printer = level, syms, cols, n, NumPyPrinter()
+
+    _printed: dict = {}  # (symbol, definition) -> its line: every function of an arm shares the program
+
+    def line(self, s, e) -> str:
+        key = (s, e)
+        if key not in self._printed:
+            self._printed[key] = f"{s.name} = {self.printer.doprint(e)}"
+        return self._printed[key]
+
+    def run(self, k: int) -> None:
+        todo = [(s, e) for s, e in self.defs if self.level[s] == k]
+        if not todo:
+            return
+        env = {"numpy": np, **{s.name: c for s, c in zip(self.syms, self.cols)}}
+        exec("\n".join(self.line(s, e) for s, e in todo), env)  # noqa: S102
+        for s, _ in todo:
+            self.syms.append(s)
+            self.cols.append(np.broadcast_to(np.asarray(env[s.name], float), (self.n,)))
 
 
 def random_args(mod, spec, n: int, seed: int):
@@ -94,8 +141,11 @@ def rel_err(a: np.ndarray, b: np.ndarray) -> float:
     return float((np.abs(a - b) / scale).max())
 
 
-# arm2_vsa2's references (lambdify of the VSA-II arm's fourth derivatives) take over 20 s per backend
-@pytest.fixture(params=[pytest.param(n, marks=pytest.mark.slow) if n == "arm2_vsa2" else n for n in MODELS])
+# arm2_vsa2's references (lambdify of the VSA-II arm's fourth derivatives) take over 20 s per backend. Of the
+# spatial arms only the Panda runs the generic checks (about 40 s): the UR5 would add as much again, and it is
+# checked against Pinocchio in tests/spatial like the Panda.
+@pytest.fixture(params=[pytest.param(n, marks=pytest.mark.slow) if n == "arm2_vsa2" else n for n in MODELS
+                        if n != "ur5_saft"])
 def model_name(request):
     return request.param
 

@@ -50,7 +50,9 @@ def _expression(model: Model, low: Lowered, pr: CPrinter) -> dict:
         steps.append({
             "kind": "solve", "k": k, "n": n, "m": item.k, "status": len(low.checks) + k,
             "matrix": [pr(item.matrix[i * (i + 1) // 2 + j]) if j <= i else "0.0" for i in range(n) for j in range(n)],
-            "rhs": [pr(e) for e in item.rhs], "unknowns": [u.name for u in item.unknowns],
+            "rhs": [pr(e) for e in item.rhs],
+            # only the unknowns used later (a spatial arm's law may not need every ddq_i: no unused variables)
+            "unknowns": [{"name": u.name, "index": i} for i, u in enumerate(item.unknowns) if u in used],
         })
     return {"unused": unused, "bindings": bindings, "steps": steps, "checks": [pr(c) for c in low.checks],
             "outputs": [pr(e) for e in low.outputs]}

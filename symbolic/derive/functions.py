@@ -31,8 +31,8 @@ def derivation_and_functions(model: Model) -> tuple[Derivation, list[FunctionSpe
 
 
 def model_functions(model: Model, d: Derivation | None = None) -> list[FunctionSpec]:
-    if isinstance(model, Arm):
-        return arm_functions(model)[1]
+    if isinstance(model, Arm):  # planar or spatial: the dispatch of derivation_and_functions
+        return derivation_and_functions(model)[1]
     d = derive(model) if d is None else d
     n, m = len(model.state), len(model.inputs)
     npos = n // 2

@@ -71,7 +71,7 @@ def test_rk4_equals_numpy_rk4_on_dynamics(model_name, backend):
     rng = np.random.default_rng(1)
     for x in mod.sample_states(10, seed=3):
         u, h = rng.uniform(-1, 1, len(mod.INPUT)), 2e-4
-        ext = float(rng.uniform(-1, 1)) if mod.LINKS == 1 else rng.uniform(-1, 1, mod.LINKS)
+        ext = float(rng.uniform(-1, 1)) if len(mod.EXTERNAL) == 1 else rng.uniform(-1, 1, len(mod.EXTERNAL))
         y = x.copy()
         for _ in range(3):
             k1 = f.dynamics(y, u, tau_ext=ext)

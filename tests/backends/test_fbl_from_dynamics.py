@@ -8,6 +8,8 @@ test_user_model and the arm FBL tests would pass a wrong derivation; this one wo
 
 from __future__ import annotations
 
+import importlib
+
 import numpy as np
 import pytest
 
@@ -26,7 +28,8 @@ def _rate(fn, x, xdot, h):
     return (4 * d(h / 2) - d(h)) / 3
 
 
-@pytest.mark.parametrize("name", generated.MODELS)
+@pytest.mark.parametrize("name", [n for n in generated.MODELS  # spatial arms have no FBL
+                                  if "fbl" in importlib.import_module(f"generated.{n}").FUNCTIONS])
 def test_fbl_gives_y_r_equal_v_along_the_dynamics(name):
     f = generated.load(name)
     mod = f.module

@@ -32,7 +32,8 @@ def test_imports_and_evaluates_without_sympy():
             x = np.array(mod.NOMINAL_STATE)
             for backend in ("c", "casadi"):
                 f = mod.load(backend)
-                u = f.fbl(x, np.zeros(len(mod.INPUT)))
+                u = (f.fbl(x, np.zeros(len(mod.INPUT))) if "fbl" in mod.FUNCTIONS  # spatial arms: no FBL
+                     else f.dynamics(x, np.zeros(len(mod.INPUT))))
                 assert np.all(np.isfinite(u)), (name, backend, u)
         assert "sympy" not in [m.split(".")[0] for m in sys.modules if sys.modules[m] is not None]
         print("ok", generated.MODELS)
@@ -213,8 +214,11 @@ def test_energy_is_conserved_without_damping(name):
     e0 = f.energy(x0, p=p).sum()
     scale = np.abs(f.energy(x0, p=p)).sum()
     x, drift = x0, 0.0
-    for _ in range(10):  # 0.2 s of free motion, checked along the way
-        x = _rk4(f, x, 2e-5, 1000, p)
+    # 0.2 s of free motion, checked along the way; the spatial arms' harmonic-drive stiffness (10^4 N m/rad, modes
+    # near 10^3 rad/s) needs the smaller step for RK4's own energy error to stay below the tolerance
+    dt = 1e-5 if "inverse_dynamics" in mod.FUNCTIONS else 2e-5
+    for _ in range(10):
+        x = _rk4(f, x, dt, round(0.02 / dt), p)
         drift = max(drift, abs(f.energy(x, p=p).sum() - e0) / scale)
     assert np.linalg.norm(x - x0) > 1e-3  # it did move
     assert drift < 1e-9, drift
