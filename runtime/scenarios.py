@@ -23,6 +23,7 @@ from . import arm_scenarios as arms
 from . import collision_scenarios as col
 from . import estimation_scenarios as es
 from . import gravity_scenarios as gs
+from . import panda_scenarios as panda
 from .controllers import matched_state, thesis_tracking
 from .simulate import SimulationResult, simulate
 
@@ -84,7 +85,7 @@ SCENARIOS: dict[str, Scenario] = {
         col.saft_elastic_collision_reaction, col.awas_collision, col.awas_collision_reaction,
         es.vsa2_estimation, es.awas_estimation, es.vsa2_estimated_fbl,
         es.vsa2_encoder_sweep, es.awas_encoder_sweep, es.awas_stability_factor,
-        *arms.REPORTS,
+        *arms.REPORTS, *panda.REPORTS,
     )
 }
 DEMO = ("vsa2_fbl_matched", "vsa2_fbl_unmatched", "vsa2_fbl_sampled", "gravity_vsa2", "vsa2_collision_reaction",
