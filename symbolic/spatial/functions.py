@@ -65,6 +65,8 @@ def spatial_functions(arm: SpatialArm) -> tuple[Derivation, list[FunctionSpec]]:
         specs.append(spec(f"jacobian_{_ident(f)}", f"geometric Jacobian of frame {f!r}: linear velocity of its origin, "
                           f"then angular velocity, base axes", (X,), "J", J, (6, n), "6 x N, row-major"))
     specs += [
+        spec("outputs", "outputs y = h(x): joint positions, then the stiffness of each VSA joint", (X,), "y",
+             [h for _, h in arm.outputs], (len(arm.outputs),), f"outputs ({', '.join(o for o, _ in arm.outputs)})"),
         spec("stiffness", "joint stiffness sigma_i(x) per joint (3.4, 3.10, 3.14)", (X,), "sigma",
              list(arm.joint_stiffness), (n,), "stiffness per joint [N m/rad]"),
         spec("flexibility_torque", "transmission torque on each link tau_e,i (3.1, 3.9, 3.13)", (X,), "tau_e",
