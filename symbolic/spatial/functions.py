@@ -14,9 +14,11 @@ from dataclasses import replace
 
 import sympy as sp
 
-from ..derive.arms import SOLVE_MESSAGE, _observer_specs
+from ..derive.arms import SOLVE_MESSAGE, _min, _observer_specs
+from ..derive.control import explicit_solve
+from ..derive.gravity import NEWTON_ITERATIONS
 from ..derive.lie import Derivation
-from ..models.base import TAU, derivative
+from ..models.base import TAU, derivative, jacobian
 from .model import SpatialArm
 from ..derive.spec import Arg, Check, FunctionSpec, Solve
 
@@ -89,6 +91,8 @@ def spatial_functions(arm: SpatialArm) -> tuple[Derivation, list[FunctionSpec]]:
                           [arm.kinetic, arm.potential], (2,), "(kinetic, potential) [J]"))
     if all(k == "saft" for k in arm.joint_kinds) and all(inv is not None for inv in arm.joint_inverse):
         specs += _cancellation_specs(arm, X, spec)
+    else:
+        specs += _newton_cancellation_specs(arm, X, spec)
     program = tuple(P.defs.items())
     specs = [replace(s, program=program + s.program) if s.template is None else s for s in specs]
     outs = [o for o, _ in arm.outputs]
@@ -174,3 +178,99 @@ def _cancellation_specs(arm: SpatialArm, X: Arg, spec) -> list[FunctionSpec]:
         out.append(spec("lyapunov", "Lyapunov function of the PD regulator (Sect. 7.7)", (X, PD), "V", [V], (),
                         "V [J]", program=bind[:2 * n]))
     return out
+
+
+def _newton_cancellation_specs(arm: SpatialArm, X: Arg, spec) -> list[FunctionSpec]:
+    """Gravity cancellation for any joints (VSA included), Newton per joint: the twin's motor positions w_i solve
+    F_i = (tau_e,i(x0) - tau_e,i(x) - g_i(q) [, sigma_i(x0) - sigma_i(x)]) = 0 (7.21, 7.33), their rates
+    dF_i/dt = 0 (7.23); the law keeps F_i = 0 along the motion: d^2F_i/dt^2 = c_i + (dF_i/dtheta_i) theta_i'' = 0
+    gives the loaded motors' accelerations, the motor equations of joint i its inputs (one small solve each)."""
+    P = arm.program
+    n = arm.links
+    g = arm.gravity_vector
+    w_joint = [tuple(sp.Symbol(f"{s.name}_0") for s in p) for p in arm.motor_positions]
+    v_joint = [tuple(sp.Symbol(f"{s.name}_0") for s in r) for r in arm.motor_rates]
+    w = tuple(s for p in w_joint for s in p)
+    vv = tuple(s for r in v_joint for s in r)
+    x0 = (*arm.q, *w, *arm.dq, *vv)
+    to0 = dict(zip(arm.state, x0))
+    U0 = Arg("u0", tuple(sp.Symbol(f"{s.name}_0") for s in arm.inputs), "inputs of the gravity-free arm [N m]")
+    pos = [s for p in arm.motor_positions for s in p]
+    vel = [s for r in arm.motor_rates for s in r]
+    rates = {**dict(zip(arm.q, arm.dq)), **dict(zip(pos, vel)), **dict(zip(w, vv))}
+    F, newton, jac_margins, rate_sol, rate_margins = [], [], [], [], []
+    for i in range(n):
+        rows = [arm.link_torque[i].xreplace(to0) - arm.link_torque[i] - g[i]]
+        if len(arm.joint_outputs[i]) > 1:  # a VSA joint: the same stiffness (7.33)
+            sigma = arm.joint_outputs[i][1][1]
+            rows.append(sigma.xreplace(to0) - sigma)
+        F.append(sp.Matrix(rows))
+        delta, jm = explicit_solve(jacobian(F[i], w_joint[i]), F[i])
+        newton.append((sp.Matrix(w_joint[i]) - delta, delta))
+        jac_margins.append(jm)
+        dF = sp.Matrix(P.rate(list(F[i]), rates, "gf"))  # affine in the twin's motor rates v_i (7.23)
+        sol, mg = explicit_solve(jacobian(dF, v_joint[i]), -dF.xreplace({s: 0 for s in v_joint[i]}))
+        rate_sol += list(sol)
+        rate_margins.append(mg)
+    W = Arg("w", w, f"motor positions of the gravity-free state ({', '.join(s.name for s in w)})")
+    guess = Arg("guess", tuple(sp.Symbol(f"guess_{s.name}") for s in w), "Newton start for those positions")
+    x0_rates = [*arm.q, *w, *arm.dq, *rate_sol]
+    to_x0 = dict(zip(arm.state, x0_rates))
+    range_checks = tuple(Check(e.xreplace(to_x0), f"no gravity-free state inside the mechanical range: it would "
+                               f"violate {t}") for t, e in arm.limits)
+    rate_check = Check(_min(rate_margins), "the gravity-free state's rate equations are singular (7.23)")
+    newton_checks = (
+        Check(_min(jac_margins), "the Jacobian of the gravity-free position equations (7.21, 7.33) of a joint is "
+              "singular: Newton cannot continue, and there may be no gravity-free state here"),
+        Check(sp.S.One, f"Newton's method did not converge in {NEWTON_ITERATIONS} iterations: there may be no "
+              "gravity-free state with the same link motion"),
+    )
+    steps = [sp.Abs(e) for _, dl in newton for e in dl]
+    N2 = len(arm.state)
+    parts = (("x0", N2), ("iterations", 1), ("step", 1))
+    specs = [
+        spec("gravity_free_newton", "one Newton step on the position equations of the gravity-free state, per joint",
+             (X, W), "w_next", [*[e for nx, _ in newton for e in nx], steps[0] if len(steps) == 1 else
+                                sp.Max(*steps)], (len(w) + 1,), "next positions, then the step size",
+             newton_checks[:1]),
+        spec("gravity_free_rates", "gravity-free state from its motor positions: rates from (7.23) per joint",
+             (X, W), "x0", x0_rates, (N2,), "gravity-free state", (rate_check, *range_checks)),
+    ]
+    free = FunctionSpec(
+        "gravity_free_state", "gravity-free state x0 with the same link motion, by Newton's method per joint (7.21, "
+        "7.33)", (X, guess), "x0", sp.zeros(N2 + 2, 1), (N2 + 2,),
+        f"gravity-free state ({', '.join(s.name for s in x0)}), then (iterations, last Newton step)",
+        (*newton_checks, rate_check, *range_checks), template="newton", parts=parts)
+    specs.append(free)
+
+    # the law at (x, x0, u0): d^2 F_i / dt^2 = 0 along the loaded arm (q'' by a solve) and the twin (u0)
+    ddw = [a.xreplace({**to0, **dict(zip(arm.inputs, U0.symbols))}) for a in arm.motor_accel]
+    r2 = {**rates, **dict(zip(arm.dq, arm.ddq)), **dict(zip(vv, ddw))}  # the loaded motors' rates: unknown
+    no_ext = {s: 0 for s in (*arm.wrench, *arm.tau_ext_vector)}
+    solve = Solve(arm.ddq, arm.mass_matrix, arm.link_rhs().xreplace(no_ext), SOLVE_MESSAGE)
+    u, margins, k = [], [], 0
+    zero_u = {s: 0 for s in arm.inputs}
+    for i in range(n):
+        dF = P.vec(f"dF{i + 1}_", P.rate(list(F[i]), rates, "gf"))
+        c = sp.Matrix(P.rate(dF, r2, "gl"))
+        theta_dd, m1 = explicit_solve(jacobian(F[i], arm.motor_positions[i]), -c)  # theta_i'' of the loaded motors
+        nm = len(arm.motor_positions[i])
+        rows = [arm.motor_accel[k + j] for j in range(nm)]
+        Bm = jacobian(rows, arm.joint_inputs[i])
+        ui, m2 = explicit_solve(Bm, theta_dd - sp.Matrix(rows).xreplace(zero_u))
+        u += list(ui)
+        margins += [m1, m2]
+        k += nm
+    law = spec("gravity_cancellation_law", "u keeping each joint's gravity-free relations (7.21, 7.33) along the "
+               "motion of the loaded arm and of the twin at x0 under u0: d^2F_i/dt^2 = 0", (X, Arg("x0", x0,
+               "gravity-free state"), U0), "u", u, (len(arm.inputs),), "motor torques [N m]",
+               (Check(_min(margins), "a joint's decoupling block is singular (or numerically so) at this state"),),
+               solves=(solve,))
+    specs.append(law)
+    nu = len(arm.inputs)
+    specs.append(FunctionSpec(
+        "gravity_cancellation", "dynamic gravity cancellation: the loaded arm reproduces the gravity-free one",
+        (X, U0, guess), "u", sp.zeros(nu + N2 + 2, 1), (nu + N2 + 2,), "motor torques, then x0, iterations, step",
+        tuple(Check(sp.S.One, msg) for msg in (*free.messages, *law.messages)), template="cancellation",
+        parts=(("u", nu), ("x0", N2), ("iterations", 1), ("step", 1))))
+    return specs
