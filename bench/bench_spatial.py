@@ -105,22 +105,23 @@ def calls() -> list[list[str]]:
          "-", "-"],
     ]
     nb = len(xs)
-    threads = os.cpu_count() or 1  # both sides: one thread per CPU
-    b_M = _median_us(lambda: f.batch("mass_matrix", xs, threads=threads), 3) / nb
-    b_dyn = _median_us(lambda: f.batch("dynamics", xs, u, ext, threads=threads), 3) / nb
-    b_g = _median_us(lambda: f.batch("gravity_torque", xs, threads=threads), 3) / nb
+    qT, dqT, tT = (np.asfortranarray(a.T) for a in (q, dq, tau))
+    for threads in (1, os.cpu_count() or 1):  # both sides with the same number of threads
+        b_M = _median_us(lambda t=threads: f.batch("mass_matrix", xs, threads=t), 3) / nb
+        b_dyn = _median_us(lambda t=threads: f.batch("dynamics", xs, u, ext, threads=t), 3) / nb
+        b_g = _median_us(lambda t=threads: f.batch("gravity_torque", xs, threads=t), 3) / nb
+        par = "-"
+        if hasattr(pin, "abaInParallel"):
+            pool = pin.ModelPool(model, threads)
+            par = f"{_median_us(lambda t=threads, pl=pool: pin.abaInParallel(t, pl, qT, dqT, tT), 3) / nb:.3f}"
+        rows += [
+            [f"batch of {nb}, {threads} thread(s): M per state", f"{b_M:.3f}", "", ""],
+            [f"batch of {nb}, {threads} thread(s): dynamics per state", f"{b_dyn:.3f}", "abaInParallel per state",
+             par],
+            [f"batch of {nb}, {threads} thread(s): g per state", f"{b_g:.3f}", "", ""],
+        ]
     loop_aba = _median_us(lambda: [pin.aba(model, data, a, b, c) for a, b, c in zip(q, dq, tau)], 3) / nb
-    par = "-"
-    if hasattr(pin, "abaInParallel"):
-        pool = pin.ModelPool(model, threads)
-        qT, dqT, tT = (np.asfortranarray(a.T) for a in (q, dq, tau))
-        par = f"{_median_us(lambda: pin.abaInParallel(threads, pool, qT, dqT, tT), 3) / nb:.3f}"
-    rows += [
-        [f"batch of {nb}: M per state", f"{b_M:.3f}", "", ""],
-        [f"batch of {nb}: dynamics per state", f"{b_dyn:.3f}", "aba in a Python loop / abaInParallel",
-         f"{loop_aba:.3f} / {par}"],
-        [f"batch of {nb}: g per state", f"{b_g:.3f}", "", ""],
-    ]
+    rows.append(["", "", "aba in a Python loop, per state", f"{loop_aba:.3f}"])
     return rows
 
 
