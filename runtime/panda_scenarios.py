@@ -33,16 +33,20 @@ def panda_gravity_twin() -> dict:
 
 
 def panda_pd_pose() -> dict:
-    """Panda from rest at Q_START to the pose of q_d = Q_START + (0.4, 0.3, -0.3, 0.4, 0.3, -0.3, 0.4) with the PD
-    regulator and exact gravity cancellation, K_P = 300 N m/rad, K_D = 40 N m s/rad per joint [A], 3 s."""
+    """Panda to the pose of q_d = Q_START + (0.4, 0.3, -0.3, 0.4, 0.3, -0.3, 0.4) with the PD regulator and exact
+    gravity cancellation, K_P = 300 N m/rad, K_D = 40 N m s/rad per joint [A], from rest at three poses, 3 s."""
     f = generated.load("panda_saft")
     q_d = Q_START + np.array([0.4, 0.3, -0.3, 0.4, 0.3, -0.3, 0.4])
-    run = arms.pd_regulation(f, arms.static_equilibrium(f, Q_START), q_d, 300.0, 40.0, 3.0, n_out=301)
     target = f.pose_panda_hand_tcp(np.concatenate([q_d, np.zeros(21)]))
-    poses = f.batch("pose_panda_hand_tcp", run.states)
-    run.signals["tcp_position_error"] = np.linalg.norm(poses[:, :, 3] - target[:, 3], axis=1)
-    run.info["tcp_position_error_final_m"] = float(run.signals["tcp_position_error"][-1])
-    return {"pd": run}
+    runs = {}
+    for k, dq0 in enumerate((np.zeros(7), np.array([0.3, -0.2, 0.2, 0.3, -0.2, 0.2, -0.3]),
+                             np.array([-0.3, 0.2, -0.2, -0.3, 0.2, -0.2, 0.3]))):
+        run = arms.pd_regulation(f, arms.static_equilibrium(f, Q_START + dq0), q_d, 300.0, 40.0, 3.0, n_out=301)
+        poses = f.batch("pose_panda_hand_tcp", run.states)
+        run.signals["tcp_position_error"] = np.linalg.norm(poses[:, :, 3] - target[:, 3], axis=1)
+        run.info["tcp_position_error_final_m"] = float(run.signals["tcp_position_error"][-1])
+        runs[f"start{k}"] = run
+    return runs
 
 
 def panda_contact(react: bool = True, K_I: float = 100.0, threshold: float = 2.0, t_final: float = 1.5):
