@@ -5,7 +5,7 @@ figures (the figure layer), cli (`python -m runtime list | run | demo`). Each sc
 references, controller and initial state from parameters.md and returns a SimulationResult, named runs, or a
 report with .write() (chapter 9, arms, thesis figures); run() writes <out>/<name>/{trajectory.csv or <run>.csv,
 figures, metrics.json}. SCENARIOS is a plain dict name -> Scenario; register() adds functions to it (another
-module of scenarios, e.g. runtime/panda_scenarios.py, calls it when imported).
+module of scenarios can call it when imported).
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ from . import arms
 from . import collision as col
 from . import estimation as es
 from . import gravity as gs
+from . import panda
 from . import thesis_figures as tf
 from . import tracking as tr
 from ..simulate import SimulationResult
@@ -58,7 +59,7 @@ SCENARIOS: dict[str, Scenario] = {
         col.saft_elastic_collision_reaction, col.awas_collision, col.awas_collision_reaction,
         es.vsa2_estimation, es.awas_estimation, es.vsa2_estimated_fbl,
         es.vsa2_encoder_sweep, es.awas_encoder_sweep, es.awas_stability_factor,
-        *arms.REPORTS,
+        *arms.REPORTS, *panda.REPORTS,
     )
 }
 

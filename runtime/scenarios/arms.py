@@ -246,17 +246,17 @@ class _Reaction(ResidualObserver):
         return True
 
 
-def _collision_run(f, pv, contact, q_d, reaction, K_I: float, threshold: float, t_final: float) -> SimulationResult:
-    """The PD-regulated arm with tau_ext = contact(x) and the continuous residual (8.9-8.10) beside it; once
-    max |r| > threshold (checked every millisecond), q_d <- reaction(q, r)."""
-    K_P, K_D = 2.0, 1.0
+def _collision_run(f, pv, contact, q_d, reaction, K_I: float, threshold: float, t_final: float, K_P: float = 2.0,
+                   K_D: float = 1.0, q0=None) -> SimulationResult:
+    """The PD-regulated arm (7.65) from rest at q0 (default 0) with tau_ext = contact(x) and the continuous residual
+    (8.9-8.10) beside it; once max |r| > threshold (checked every millisecond), q_d <- reaction(q, r)."""
     n = f.module.LINKS
     watch = _Reaction(f, K_I, pv, q_d, reaction, threshold)
 
     def control(t, x):
         return f.pd_regulator(x, np.concatenate([watch.q_d, [K_P] * n, [K_D] * n]), p=pv)
 
-    x0 = static_equilibrium(f, np.zeros(n), p=pv)
+    x0 = static_equilibrium(f, np.zeros(n) if q0 is None else np.asarray(q0, dtype=float), p=pv)
     dt = 1e-3  # the reaction is checked once per millisecond; the residual runs in continuous time
     times = np.arange(round(t_final / dt) + 1) * dt
     run = simulate(f, x0=x0, controller=control, timepts=times, p=pv, tau_ext=lambda t, x: contact(x), rtol=1e-10,

@@ -18,6 +18,12 @@ MAX_SUBSTEPS = 16  # RK4 substeps per rk4() call; casadi unrolls this many
 
 def derivation_and_functions(model: Model) -> tuple[Derivation, list[FunctionSpec]]:
     """The derivation (relative degrees, coordinates) and the function specs of any model, arms included."""
+    from ..spatial.model import SpatialArm
+
+    if isinstance(model, SpatialArm):  # recursive (straight-line) derivation of URDF arms
+        from ..spatial.functions import spatial_functions
+
+        return spatial_functions(model)
     if isinstance(model, Arm):
         return arm_functions(model)
     d = derive(model)
@@ -25,8 +31,8 @@ def derivation_and_functions(model: Model) -> tuple[Derivation, list[FunctionSpe
 
 
 def model_functions(model: Model, d: Derivation | None = None) -> list[FunctionSpec]:
-    if isinstance(model, Arm):
-        return arm_functions(model)[1]
+    if isinstance(model, Arm):  # planar or spatial: the dispatch of derivation_and_functions
+        return derivation_and_functions(model)[1]
     d = derive(model) if d is None else d
     n, m = len(model.state), len(model.inputs)
     npos = n // 2

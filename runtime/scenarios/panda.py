@@ -1,0 +1,85 @@
+"""Franka Panda scenarios (issue 15): the URDF arm with elastic joints (generated panda_saft) in 3D.
+
+- panda_gravity_twin: dynamic gravity cancellation (7.60) against the gravity-free twin driven by the same u0;
+- panda_pd_pose: PD regulator with exact gravity cancellation (7.65-7.67) to a pose, V along the run;
+- panda_contact: the PD-held arm moves its hand down onto a compliant table; the momentum residual (8.9-8.10)
+  detects the Cartesian contact and the reaction lifts the set-point.
+
+Built like runtime.scenarios.arms (whose runs, reports, CSV and figures they reuse).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+import generated
+
+from . import arms
+
+Q_START = np.array([0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8])  # [A] a pose of the Panda's usual workspace
+TWIN_AMPLITUDE = np.array([5.0, 5, 5, 5, 0.5, 0.5, 0.5])  # [A] N m, open-loop u0 of the twin
+
+
+def panda_gravity_twin() -> dict:
+    """Panda, elastic joints (K = 1e4 / 5e3 N m/rad [A]), from rest at q = Q_START under gravity cancellation with
+    u0_i = a_i sin(3 i t / 7) [A: a = 5 N m on joints 1-4, 0.5 on 5-7], against its gravity-free twin, 2 s."""
+    f = generated.load("panda_saft")
+    x0 = arms.static_equilibrium(f, Q_START)
+    w = 3.0 * np.arange(1, 8) / 7
+    return arms.gravity_twin(f, x0, lambda t: TWIN_AMPLITUDE * np.sin(w * t), t_final=2.0, n_out=201)
+
+
+def panda_pd_pose() -> dict:
+    """Panda to the pose of q_d = Q_START + (0.4, 0.3, -0.3, 0.4, 0.3, -0.3, 0.4) with the PD regulator and exact
+    gravity cancellation, K_P = 300 N m/rad, K_D = 40 N m s/rad per joint [A], from rest at three poses, 3 s."""
+    f = generated.load("panda_saft")
+    q_d = Q_START + np.array([0.4, 0.3, -0.3, 0.4, 0.3, -0.3, 0.4])
+    target = f.pose_panda_hand_tcp(np.concatenate([q_d, np.zeros(21)]))
+    runs = {}
+    for k, dq0 in enumerate((np.zeros(7), np.array([0.3, -0.2, 0.2, 0.3, -0.2, 0.2, -0.3]),
+                             np.array([-0.3, 0.2, -0.2, -0.3, 0.2, -0.2, 0.3]))):
+        run = arms.pd_regulation(f, arms.static_equilibrium(f, Q_START + dq0), q_d, 300.0, 40.0, 3.0, n_out=301)
+        poses = f.batch("pose_panda_hand_tcp", run.states)
+        run.signals["tcp_position_error"] = np.linalg.norm(poses[:, :, 3] - target[:, 3], axis=1)
+        run.info["tcp_position_error_final_m"] = float(run.signals["tcp_position_error"][-1])
+        runs[f"start{k}"] = run
+    return runs
+
+
+def panda_contact(react: bool = True, K_I: float = 100.0, threshold: float = 2.0, t_final: float = 1.5):
+    """The PD-held Panda (K_P = 300, K_D = 40 [A]) lowers its hand 8 cm towards a compliant table 5 cm below the
+    TCP: F_z = max(0, k pen (1 + c v)) (Hunt-Crossley [A: k = 5000 N/m, c = 1 s/m]), tau_ext = J^T F. The
+    residual (K_I = 100 /s) detects max |r| > 2 N m (checked every millisecond); the reaction sets q_d 5 cm above
+    the contact point (J^+ of the hand's linear Jacobian)."""
+    f = generated.load("panda_saft")
+    n, nx = 7, len(f.module.STATE)
+    x0 = arms.static_equilibrium(f, Q_START)
+    table, k_c, c_c = f.pose_panda_hand_tcp(x0)[2, 3] - 0.05, 5000.0, 1.0
+
+    def joint_step(x, dz):  # joint motion that moves the TCP by dz along z (least squares)
+        J = f.jacobian_panda_hand_tcp(x)[:3]
+        return np.linalg.pinv(J) @ np.array([0.0, 0.0, dz])
+
+    def contact(x):  # the wrench (F, M) at the TCP in base axes, then no joint torques (tau_ext = J^T F)
+        pen = table - f.pose_panda_hand_tcp(x)[2, 3]
+        F = np.zeros(6 + n)
+        if pen > 0:
+            vz = (f.jacobian_panda_hand_tcp(x) @ x[nx // 2: nx // 2 + n])[2]
+            F[2] = max(0.0, k_c * pen * (1.0 - c_c * vz))  # pushes up only
+        return F
+
+    def reaction(q, r):  # the set-point 5 cm above the hand where the contact was detected
+        x = np.concatenate([q, np.zeros(nx - n)])
+        return q + joint_step(x, 0.05)
+
+    run = arms._collision_run(f, None, contact, Q_START + joint_step(x0, -0.08), reaction if react else None, K_I,
+                              threshold, t_final, K_P=300.0, K_D=40.0, q0=Q_START)
+    # the joint torques of the contact, what r estimates, and the height of the hand
+    run.signals["tau_ext"] = np.array([f.jacobian_panda_hand_tcp(x).T @ contact(x)[:6] for x in run.states])
+    run.signals["tcp_z"] = f.batch("pose_panda_hand_tcp", run.states)[:, 2, 3]
+    run.info["max_penetration"] = float(max(0.0, table - run.signals["tcp_z"].min()))
+    return run
+
+
+REPORTS = tuple(arms._report(kind, fn) for kind, fn in (
+    ("twin", panda_gravity_twin), ("pd", panda_pd_pose), ("collision", panda_contact)))
