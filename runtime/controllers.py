@@ -119,12 +119,15 @@ class FeedbackLinearization:
         return out
 
     def validate(self, times: np.ndarray) -> None:
-        """Reject, before a run, references that are not smooth or ask for an infeasible stiffness."""
+        """Reject, before a run, references that are not smooth or ask for an infeasible stiffness. The costly
+        parts run once: the smoothness check once per reference and time span, the stiffness range once."""
         what = ("position reference q_d", "stiffness reference sigma_d")
         for r, k, w in zip(self.references, self.degrees, what):
             r.check_consistent(times, k, f"{self.model}: {w}")
         if len(self.references) > 1:
-            lo, hi = stiffness_range(self.fns, self.p)
+            if getattr(self, "_stiffness_range", None) is None:  # once per controller (its p is fixed)
+                self._stiffness_range = stiffness_range(self.fns, self.p)
+            lo, hi = self._stiffness_range
             sig = self.references[1].derivatives(times, 0)[0]
             bad = np.flatnonzero((sig <= lo) | (sig >= hi))
             if bad.size:

@@ -38,8 +38,13 @@ class Reference:
             )
 
     def check_consistent(self, times: np.ndarray, k: int, what: str, rtol: float = 1e-3) -> None:
-        """Each derivative must be the time derivative of the one below it (catches jumps and typos)."""
-        t = np.linspace(float(times[0]), float(times[-1]), 20001)
+        """Each derivative must be the time derivative of the one below it (catches jumps and typos). Checked
+        once per reference and time span: a passed check is remembered (a reference is not changed after use)."""
+        key = (float(times[0]), float(times[-1]), k, rtol)
+        passed = self.__dict__.setdefault("_consistent", set())
+        if key in passed:
+            return
+        t = np.linspace(key[0], key[1], 20001)
         D = self.derivatives(t, k)
         if not np.all(np.isfinite(D)):
             bad = int(np.flatnonzero(~np.all(np.isfinite(D), axis=0))[0])
@@ -56,6 +61,7 @@ class Reference:
                     f"is not C^{j + 1} there or its derivative is wrong. Feedback linearization needs a smooth "
                     f"reference (q_d in C^4, sigma_d in C^2)."
                 )
+        passed.add(key)
 
 
 class Constant(Reference):

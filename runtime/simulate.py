@@ -4,7 +4,8 @@
   as in the thesis' simulations;
 - sampled: zero-order hold at `period` (default 1 kHz), the plant integrated with fixed-step RK4
   substeps (the generated rk4), optional sensors and torque saturation, as on a real controller;
-- compiled: the same as sampled for the generated tracking controller, looped in C (rollout).
+- compiled: the same as sampled for the generated tracking controller, looped in C (rollout); the plant
+  takes simulate()'s p, the controller its own, as in sampled mode.
 
 Before a run, every argument is checked (ModelInputError, naming the argument, the expected form and
 the fix): x0, p and tau_ext finite, x0 inside the mechanical range, the output times finite and
@@ -593,16 +594,12 @@ def _compiled(fns, times, x0, controller, pv, ext, period, substeps, sensors, li
     if fns.backend != "c" or substeps > 16:
         raise mod.ModelInputError(f"{mod.MODEL}: mode='compiled' needs the C backend and substeps in 1..16, got "
                                   f"backend {fns.backend!r}, substeps {substeps}; use mode='sampled' otherwise")
-    same = (pv is None and controller.p is None) or (
-        pv is not None and controller.p is not None and np.array_equal(pv, controller.p))
-    if not same:
-        raise mod.ModelInputError(f"{mod.MODEL}: mode='compiled' uses one parameter set for plant and controller; "
-                                  "give the controller and simulate() the same p, or use mode='sampled'")
     law, table = controller.law(times)
     umax = np.zeros(len(mod.INPUT)) if limits is None else limits
     n = len(times) - 1
-    try:
-        roll = fns.rollout(x0, table[:-1], controller.gains, [period / substeps, substeps], umax=umax, p=pv)
+    try:  # the plant with simulate()'s p, the controller with its own (model mismatch where they differ)
+        roll = fns.rollout(x0, table[:-1], controller.gains, [period / substeps, substeps], umax=umax, p=pv,
+                           pc=fns.param_vector() if controller.p is None else controller.p)
     except mod._support.RolloutError as exc:
         k = exc.step
         X, U = exc.result.states[:k + 1], np.vstack([exc.result.inputs[:k], np.full((1, len(mod.INPUT)), np.nan)])

@@ -10,9 +10,13 @@ from .lowering import C_HELPERS, CPrinter, Lowered, array_name, by_name
 from .params import bounds
 from .render import render
 
-ABI_VERSION = 2  # 2: status -2 (non-finite input) and -3 (parameter out of range)
+ABI_VERSION = 3  # 2: status -2 (non-finite input) and -3 (parameter out of range); 3: rollout pc, rollouts
 ROLLOUT_ARGS = ("long n", "const double *x0", "const double *ref", "const double *gains", "const double *step",
-                "const double *umax", "const double *p", "double *X", "double *U", "int *saturated", "long *fail")
+                "const double *umax", "const double *p", "const double *pc", "double *X", "double *U",
+                "int *saturated", "long *fail")
+ROLLOUTS_ARGS = ("long rows", "long n", "const double *x0", "const double *ref", "const double *gains",
+                 "const double *step", "const double *umax", "const double *p", "const double *pc", "double *X",
+                 "double *U", "int *saturated", "long *fail", "int *status")
 ANGLE, RATE, TORQUE = "rad", "rad/s", "N m"  # every joint and motor is revolute
 
 
@@ -117,6 +121,8 @@ def context(model: Model, lowered: list[Lowered], banner: str, input_hash: str) 
         "tracking": None,
         "rollout_head": f"int {model.name}_rollout(",
         "rollout_args": ROLLOUT_ARGS,
+        "rollouts_head": f"long {model.name}_rollouts(",
+        "rollouts_args": ROLLOUTS_ARGS,
     }
     if has_tracking(lowered):
         tracking = by_name(lowered, "fbl_tracking")

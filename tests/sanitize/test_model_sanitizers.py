@@ -98,10 +98,13 @@ def driver(mod) -> str:
                   f"        double ref[3 * {nr}]; for (int i = 0; i < 3 * {nr}; ++i) ref[i] = 0.0;",
                   "        " + _array("gains", [1.0] * ng), "        double step[2] = {1e-3, 2.0};",
                   f"        double umax[{nu}]; for (int i = 0; i < {nu}; ++i) umax[i] = 0.0;",
-                  f"        double X[4 * {nx}], U[3 * {nu}]; int sat[3]; long fail[2];"]
-        roll = f"{m}_rollout({{n}}, x0, ref, gains, step, umax, pnom, X, U, sat, fail)"
+                  f"        double X[4 * {nx}], U[3 * {nu}]; int sat[3], st = 7; long fail[2];"]
+        roll = f"{m}_rollout({{n}}, x0, ref, gains, step, umax, pnom, pnom, X, U, sat, fail)"
+        rolls = f"{m}_rollouts(1, {{n}}, x0, ref, gains, step, umax, pnom, pnom, X, U, sat, fail, &st)"
         lines += [f'        expect("rollout nominal", {roll.format(n=3)}, -1, {kr}, 99);',
                   f'        expect("rollout n=0", {roll.format(n=0)}, 0, 0, 0);',
+                  f'        expect("rollouts one row", (int){rolls.format(n=3)}, 0, 1, 99);',
+                  '        expect("rollouts row status", st, -1, ' + str(kr) + ', 99);',
                   "        step[0] = 0.0;", f'        expect("rollout zero step", {roll.format(n=3)}, -1, {kr}, 99);',
                   "        step[0] = 1e-3; step[1] = 1e9;",
                   f'        expect("rollout huge substeps", {roll.format(n=3)}, -1, {kr}, 99);',

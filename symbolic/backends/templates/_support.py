@@ -67,6 +67,7 @@ class Rollouts:
     saturated: "np.ndarray"  # (N, n)
     status: "np.ndarray"  # (N,) 0, or the C status of the failing controller or plant call
     step: "np.ndarray"  # (N,) the failing control period, -1 where the row succeeded
+    errors: tuple = ()  # (N,) why row i failed, as rollout() would raise it; "" where it succeeded
 
 
 class CompilerNotFound(RuntimeError):
@@ -678,7 +679,10 @@ class ModelFunctions:
             if module.REFERENCE:  # models with a tracking controller have the C rollout
                 self._rollout_fn = getattr(lib, f"{module.MODEL}_rollout")
                 self._rollout_fn.restype = ctypes.c_int
-                self._rollout_fn.argtypes = [ctypes.c_long] + [ctypes.c_void_p] * 10
+                self._rollout_fn.argtypes = [ctypes.c_long] + [ctypes.c_void_p] * 11
+                self._rollouts_fn = getattr(lib, f"{module.MODEL}_rollouts")
+                self._rollouts_fn.restype = ctypes.c_long
+                self._rollouts_fn.argtypes = [ctypes.c_long, ctypes.c_long] + [ctypes.c_void_p] * 12
         else:
             import importlib
 
@@ -689,90 +693,139 @@ class ModelFunctions:
             setattr(self, "_" + n, getattr(f, "kernel", None) or f)
         self._warm = ThreadValue()  # Newton warm start (gravity_free_state, gravity_cancellation), per thread
 
-    def rollout(self, x0, ref, gains, step, umax=None, p=None) -> "Rollout":
-        """The tracking controller (fbl_tracking, held over each period) on the model, looped in C.
-
-        ref: (n, len(REFERENCE)) reference row per control period; gains: (len(GAINS),);
-        step: (h, substeps) of the plant RK4 per period; umax: (len(INPUT),) torque limits (<= 0: none).
-        Returns X (n + 1, nx), U (n, nu) and the saturation flags; raises RolloutError (with the partial
-        arrays) where the controller or the plant fails.
-        """
+    def _rollout_shared(self, label: str, ref, step, umax) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The arguments every row of a rollout shares, checked: ref (n, nref), step (h, substeps), umax."""
         if self.backend != "c":
             raise ModelInputError(f"model {self.model}: rollout() runs in C; load the model with backend 'c'")
         if not self.module.REFERENCE:
             raise ModelInputError(f"model {self.model}: has no tracking controller (fbl_tracking), so no rollout")
-        mod = self.module
-        nx, nu = len(mod.STATE), len(mod.INPUT)
-        x0 = self._functions["fbl_tracking"].coerce(0, x0).copy()
-        ref = np.ascontiguousarray(_real_array(f"{self.model}.rollout", "ref", ref))
+        mod, nu = self.module, len(self.module.INPUT)
+        ref = np.ascontiguousarray(_real_array(label, "ref", ref))
         if ref.ndim != 2 or ref.shape[1] != len(mod.REFERENCE):
             raise ModelInputError(
-                f"{self.model}.rollout: ref must have shape (n, {len(mod.REFERENCE)}), columns "
-                f"({', '.join(mod.REFERENCE)}); got {ref.shape}"
+                f"{label}: ref must have shape (n, {len(mod.REFERENCE)}), columns ({', '.join(mod.REFERENCE)}); "
+                f"got {ref.shape}"
             )
-        gains = self._functions["fbl_tracking"].coerce(2, gains).copy()
         step = self._functions["rk4"].coerce(2, step).copy()
         umax = np.zeros(nu) if umax is None else \
-            np.ascontiguousarray(np.broadcast_to(_real_array(f"{self.model}.rollout", "umax", umax), (nu,)))
-        pv = np.ascontiguousarray(self.parameters.checked(p), dtype=float)
-        for what, arr in (("x0", x0), ("gains", gains), ("step", step), ("umax", umax)):
+            np.ascontiguousarray(np.broadcast_to(_real_array(label, "umax", umax), (nu,)))
+        for what, arr in (("step", step), ("umax", umax)):
             if not np.all(np.isfinite(arr)):
-                raise EvaluationError(f"{self.model}.rollout: {what} is not finite: {arr}")
+                raise EvaluationError(f"{label}: {what} is not finite: {arr}")
+        return ref, step, umax
+
+    def _rollout_error(self, k: int, stage: int, status: int, X, U, ref, gains, step, p, pc) -> EvaluationError:
+        """The error of a rollout stopped in period k by the controller (stage 0) or the plant (stage 1)."""
+        mod = self.module
+        func = self._functions["rk4" if stage else "fbl_tracking"]
+        args = [X[k], U[k], step, np.zeros(mod.LINKS)] if stage else [X[k], ref[k], gains]
+        err = func.failure(status, args, p if stage else pc, None)
+        return type(err)(f"{self.model}.rollout: period {k} ({'plant' if stage else 'controller'}): {err}")
+
+    def rollout(self, x0, ref, gains, step, umax=None, p=None, pc=None) -> "Rollout":
+        """The tracking controller (fbl_tracking, held over each period) on the model, looped in C.
+
+        ref: (n, len(REFERENCE)) reference row per control period; gains: (len(GAINS),);
+        step: (h, substeps) of the plant RK4 per period; umax: (len(INPUT),) torque limits (<= 0: none);
+        p: the plant's parameters, pc: the controller's (default: p; differing: model mismatch).
+        Returns X (n + 1, nx), U (n, nu) and the saturation flags; raises RolloutError (with the partial
+        arrays) where the controller or the plant fails.
+        """
+        label = f"{self.model}.rollout"
+        ref, step, umax = self._rollout_shared(label, ref, step, umax)
+        nx, nu = len(self.module.STATE), len(self.module.INPUT)
+        x0 = self._functions["fbl_tracking"].coerce(0, x0).copy()
+        gains = self._functions["fbl_tracking"].coerce(2, gains).copy()
+        pv = np.ascontiguousarray(self.parameters.checked(p), dtype=float)
+        pcv = pv if pc is None else np.ascontiguousarray(self.parameters.checked(pc), dtype=float)
+        for what, arr in (("x0", x0), ("gains", gains)):
+            if not np.all(np.isfinite(arr)):
+                raise EvaluationError(f"{label}: {what} is not finite: {arr}")
         n = ref.shape[0]
         X, U = np.full((n + 1, nx), np.nan), np.full((n, nu), np.nan)
         sat, fail = np.zeros(n, dtype=np.int32), np.zeros(2, dtype=np.int_)
-        fn = self._rollout_fn
-        status = fn(n, x0.ctypes.data, ref.ctypes.data, gains.ctypes.data, step.ctypes.data, umax.ctypes.data,
-                    pv.ctypes.data, X.ctypes.data, U.ctypes.data, sat.ctypes.data, fail.ctypes.data)
+        status = self._rollout_fn(n, x0.ctypes.data, ref.ctypes.data, gains.ctypes.data, step.ctypes.data,
+                                  umax.ctypes.data, pv.ctypes.data, pcv.ctypes.data, X.ctypes.data, U.ctypes.data,
+                                  sat.ctypes.data, fail.ctypes.data)
         result = Rollout(X, U, sat)
         if status:
-            k, stage = int(fail[0]), int(fail[1])
-            func = self._functions["rk4" if stage else "fbl_tracking"]
-            args = [X[k], U[k], step, np.zeros(mod.LINKS)] if stage else [X[k], ref[k], gains]
-            err = func.failure(status, args, p, None)
-            raise RolloutError(f"{self.model}.rollout: period {k} ({'plant' if stage else 'controller'}): {err}",
-                               k, result, int(status))
+            k = int(fail[0])
+            err = self._rollout_error(k, int(fail[1]), status, X, U, ref, gains, step, p, pc if pc is not None else p)
+            raise RolloutError(str(err), k, result, int(status))
         return result
 
-    def rollouts(self, x0, ref, gains, step, umax=None, p=None, threads: int | None = None) -> Rollouts:
-        """rollout() from N initial states and/or N parameter sets, rows split over `threads` threads (the GIL
-        is released in C; default: one per core, at most one per row). x0: (N, nx) or one state; p: None, one
-        parameter set (dict or vector) for all rows, or (N, len(PARAMS)) rows. ref, gains, step and umax are
-        shared. A failing row does not stop the others: see Rollouts.status."""
+    def rollouts(self, x0, ref, gains, step, umax=None, p=None, pc=None, threads: int | None = None) -> Rollouts:
+        """rollout() from N initial states, gains and/or parameter sets: one C call per thread over a block of
+        rows (the GIL released; `threads` default: one per core, at most one per row). x0: (N, nx) or one
+        state; gains: (N, len(GAINS)) or one set; p (the plant) and pc (the controller, default: p): None,
+        one parameter set (dict or vector) for all rows, or (N, len(PARAMS)) rows. ref, step and umax are
+        shared. A failing row does not stop the others: see Rollouts.status and .errors; row i equals
+        rollout() with row i's arguments."""
         import concurrent.futures
 
         mod, label = self.module, f"{self.model}.rollouts"
-        nx, npar = len(mod.STATE), len(self.parameters.names)
+        ref, step, umax = self._rollout_shared(label, ref, step, umax)
+        nx, nu, npar, ngain = len(mod.STATE), len(mod.INPUT), len(self.parameters.names), len(mod.GAINS)
         x0 = np.atleast_2d(_real_array(label, "x0", x0))
-        rows_p = isinstance(p, (np.ndarray, list, tuple)) and np.ndim(p) == 2
-        P = np.ascontiguousarray(_real_array(label, "p", p)) if rows_p else None
-        n_rows = max(x0.shape[0], P.shape[0] if rows_p else 1)
-        if x0.shape[1:] != (nx,) or x0.shape[0] not in (1, n_rows) or (rows_p and P.shape != (n_rows, npar)):
-            raise ModelInputError(f"{label}: x0 must be (N, {nx}) or ({nx},), p None, one parameter set or "
-                                  f"(N, {npar}) rows; got x0 {x0.shape}, p {None if P is None else P.shape}")
-        if rows_p:
-            for i, row in enumerate(P):
+        gains = np.atleast_2d(_real_array(label, "gains", gains))
+
+        def param_rows(q, what):
+            if isinstance(q, (np.ndarray, list, tuple)) and np.ndim(q) == 2:
+                return np.asarray(_real_array(label, what, q), dtype=float)
+            return self.parameters.checked(q)[None, :]
+
+        P = param_rows(p, "p")
+        PC = P if pc is None else param_rows(pc, "pc")
+        n_rows = max(x0.shape[0], gains.shape[0], P.shape[0], PC.shape[0])
+        if x0.shape[1:] != (nx,) or gains.shape[1:] != (ngain,) or P.shape[1:] != (npar,) or \
+                PC.shape[1:] != (npar,) or {x0.shape[0], gains.shape[0], P.shape[0], PC.shape[0]} - {1, n_rows}:
+            raise ModelInputError(
+                f"{label}: x0 must be (N, {nx}) or ({nx},), gains (N, {ngain}) or ({ngain},), p and pc None, one "
+                f"parameter set or (N, {npar}) rows; got x0 {x0.shape}, gains {gains.shape}, p {P.shape}, pc "
+                f"{PC.shape}")
+        for what, R in [("p", P)] + ([("pc", PC)] if pc is not None else []):
+            for i, row in enumerate(R):
                 if why := self.parameters.problem(row):
-                    raise ModelInputError(f"{label}: row {i}: {why}")
-        n = np.shape(ref)[0] if np.ndim(ref) == 2 else 0
+                    raise ModelInputError(f"{label}: {what} row {i}: {why}")
+
+        def rows(a):
+            return np.ascontiguousarray(np.broadcast_to(a, (n_rows, a.shape[1])), dtype=float)
+
+        x0, gains, P, PC = rows(x0), rows(gains), rows(P), rows(PC)
+        n = ref.shape[0]
         X = np.full((n_rows, n + 1, nx), np.nan)
-        U = np.full((n_rows, n, len(mod.INPUT)), np.nan)
+        U = np.full((n_rows, n, nu), np.nan)
         sat = np.zeros((n_rows, n), dtype=np.int32)
-        status, fail_step = np.zeros(n_rows, dtype=np.int32), np.full(n_rows, -1)
+        status, fail = np.zeros(n_rows, dtype=np.int32), np.zeros((n_rows, 2), dtype=np.int_)
 
-        def run(i: int) -> None:
-            try:
-                r = self.rollout(x0[min(i, x0.shape[0] - 1)], ref, gains, step, umax, P[i] if rows_p else p)
-            except RolloutError as err:
-                r, fail_step[i] = err.result, err.step
-                status[i] = err.status
-            X[i], U[i], sat[i] = r.states, r.inputs, r.saturated
+        def run(block: range) -> None:
+            i, d = block.start, 8  # byte offsets of row i
+            self._rollouts_fn(len(block), n, x0.ctypes.data + d * nx * i, ref.ctypes.data,
+                              gains.ctypes.data + d * ngain * i, step.ctypes.data, umax.ctypes.data,
+                              P.ctypes.data + d * npar * i, PC.ctypes.data + d * npar * i,
+                              X.ctypes.data + d * (n + 1) * nx * i, U.ctypes.data + d * n * nu * i,
+                              sat.ctypes.data + 4 * n * i, fail.ctypes.data + fail.itemsize * 2 * i,
+                              status.ctypes.data + 4 * i)
 
-        run(0)  # argument errors (shapes, finiteness) raise here, before any thread starts
-        workers = max(1, min(os.cpu_count() or 1, n_rows - 1, 64)) if threads is None else max(1, int(threads))
-        with concurrent.futures.ThreadPoolExecutor(workers) as pool:
-            list(pool.map(run, range(1, n_rows)))
-        return Rollouts(X, U, sat, status, fail_step)
+        workers = max(1, min(os.cpu_count() or 1, n_rows, 64)) if threads is None else max(1, min(int(threads), n_rows))
+        bounds = np.linspace(0, n_rows, workers + 1).astype(int)
+        blocks = [range(a, b) for a, b in zip(bounds[:-1], bounds[1:])]
+        if workers == 1:
+            run(blocks[0])
+        else:
+            with concurrent.futures.ThreadPoolExecutor(workers) as pool:
+                list(pool.map(run, blocks))
+        fail_step, errors = np.full(n_rows, -1), [""] * n_rows
+        for i in np.flatnonzero(status):
+            k, stage = int(fail[i, 0]), int(fail[i, 1])
+            fail_step[i] = k
+            X[i, k + 1:], U[i, k:], sat[i, k:] = np.nan, np.nan, 0  # nothing after the failing period
+            if not (np.all(np.isfinite(x0[i])) and np.all(np.isfinite(gains[i]))):
+                errors[i] = f"{label}: row {i}: x0 or gains not finite: x0 {x0[i]}, gains {gains[i]}"
+            else:
+                errors[i] = str(self._rollout_error(k, stage, int(status[i]), X[i], U[i], ref, gains[i], step,
+                                                    P[i], PC[i]))
+        return Rollouts(X, U, sat, status, fail_step, tuple(errors))
 
     def newton_parts(self, name: str, args: tuple, p, guess) -> tuple:
         """gravity_free_state / gravity_cancellation: call from guess, else from this thread's previous solution
