@@ -1,4 +1,4 @@
-"""python -m runtime list | run NAME [NAME ...] [--out DIR] [--no-plots] [--debug] | demo [--out DIR]
+"""python -m runtime list | run NAME [NAME ...] [--out DIR] [--no-plots] [--debug] | demo [--out DIR] | sweep SPEC
 
 Exit status 0 on success; 1, with a one-line message on stderr, for an unknown scenario, an unusable
 --out directory or an error the library reports (a simulation that stopped, bad input, a model that
@@ -50,10 +50,16 @@ def _unknown(names: list[str]) -> str:
 
 
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["sweep"]:  # studies on Dask: runtime/studies/cli.py parses its own arguments
+        from .studies.cli import main as sweep
+
+        return sweep(argv[1:])
     parser = argparse.ArgumentParser(prog="python -m runtime", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
     sub.add_parser("list", help="list the scenarios")
+    sub.add_parser("sweep", help="run a study: python -m runtime sweep SPEC (see python -m runtime sweep -h)")
     r = sub.add_parser("run", help="run scenarios")
     r.add_argument("names", nargs="+")
     d = sub.add_parser("demo", help=f"run the demo scenarios ({', '.join(DEMO)})")

@@ -819,12 +819,12 @@ class ModelFunctions:
         for i in np.flatnonzero(status):
             k, stage = int(fail[i, 0]), int(fail[i, 1])
             fail_step[i] = k
-            X[i, k + 1:], U[i, k:], sat[i, k:] = np.nan, np.nan, 0  # nothing after the failing period
             if not (np.all(np.isfinite(x0[i])) and np.all(np.isfinite(gains[i]))):
                 errors[i] = f"{label}: row {i}: x0 or gains not finite: x0 {x0[i]}, gains {gains[i]}"
             else:
                 errors[i] = str(self._rollout_error(k, stage, int(status[i]), X[i], U[i], ref, gains[i], step,
                                                     P[i], PC[i]))
+            X[i, k + 1:], U[i, k + stage:], sat[i, k + stage:] = np.nan, np.nan, 0  # nothing after the failure
         return Rollouts(X, U, sat, status, fail_step, tuple(errors))
 
     def newton_parts(self, name: str, args: tuple, p, guess) -> tuple:

@@ -1,0 +1,343 @@
+"""What one chunk of a study runs, per kind. Each returns the chunk's table: its input columns, then the
+metrics, then status ("ok" | "failed") and error (why, "" where it ran) per sample; a failing sample never
+stops the others.
+
+- tracking: the feedback-linearizing tracking (6.9, 6.15) of a rest-to-rest motion (6.16), all samples of
+  the chunk in one batched C rollout (ModelFunctions.rollouts, the plant's p and the controller's pc apart,
+  one C call per control period in the chunk).
+- collision: there is no compiled collision rollout (the momentum residual, the obstacle and the reaction run
+  in Python around the generated functions, chapter 8), so each sample is one simulate(mode="sampled") run;
+  the collision-free calibration of the threshold depends only on the encoders and the plant, so a worker
+  computes it once per (encoders, plant) and reuses it.
+- estimation: the open-loop excitation of Sect. 9.6 recorded once per excitation amplitude (a worker caches
+  it), then per sample the encoders and noise (its own noise seed) and the C estimator (one C call over the
+  whole record per mode, RESIDUAL and SENSOR), scored by MSREP (9.33).
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+
+import numpy as np
+
+from .spec import Spec, SpecError
+
+TEMPLATES = {
+    "tracking": {"amplitude": math.pi / 2, "a": 10.0, "b": 4.0, "sigma_init": 3.5, "c_sigma": 0.5,
+                 "position_poles": [-1.0, -1.0, -10.0, -10.0], "stiffness_poles": [-10.0, -10.0],
+                 "torque_limit": 0.0},
+    "collision": {"amplitude": math.pi / 2, "a": 10.0, "b": 4.0, "sigma_init": 3.5, "c_sigma": 0.5,
+                  "contact_time": 2.6, "damping_ratio": 0.1, "K_I": 1e3, "k_R": 50.0,
+                  "reflex_poles": [-22.0, -17.4, -4.6], "stiffness_low": 2.0},
+    "estimation": {"amplitudes": [1e-2, 1e-2], "frequencies": [0.1 * math.pi, 0.2 * math.pi], "sensor_noise": 5e-4,
+                   "torque_noise": 1e-4, "encoder_counts": 4096, "window": 5.0, "excitation": 1.0},
+}
+METRICS = {
+    "tracking": {"q_error_max": "max |q - q_d| [rad]", "q_error_rms": "rms (q - q_d) [rad]",
+                 "q_error_final": "|q - q_d| at the end [rad]",
+                 "sigma_error_max": "max |sigma - sigma_d| / sigma_d (VSAs; every 10th period)",
+                 "torque_max": "max |u| over the inputs [N m]", "saturated_periods": "periods with a clipped input"},
+    "collision": {"detected": "1 if |r| exceeded the threshold", "detection_delay_s": "detection - first contact [s]",
+                  "contact_torque_peak_Nm": "max |tau_ext| [N m]", "contact_start_s": "first contact [s]",
+                  "false_alarm": "1 if detected before the contact", "threshold": "the calibrated threshold [N m]"},
+    "estimation": {"residual_msrep_percent": "MSREP (9.33) of the RESIDUAL estimate [%]",
+                   "sensor_msrep_percent": "MSREP of the SENSOR estimate [%]",
+                   "residual_mse": "MSE (9.32) of the RESIDUAL estimate", "sensor_mse": "MSE of the SENSOR estimate"},
+}
+SIGMA_EVERY = 10  # the stiffness error of a tracking run on every 10th control instant: y = h(x) costs 1/3 of a run
+PLAIN_AXES = {"tracking": ("period",), "collision": ("obstacle_stiffness", "encoder_counts", "threshold_factor"),
+              "estimation": ("encoder_counts", "torque_noise", "excitation")}
+PREFIXES = {"tracking": ("plant.", "controller.", "x0.", "gains."), "collision": ("plant.",), "estimation": ()}
+
+
+@functools.lru_cache(maxsize=None)
+def _model(name: str):
+    import generated
+
+    return generated.load(name)
+
+
+def check(spec: Spec) -> None:
+    """The kind's checks of a parsed spec: the model, the axis names, the template keys and the metrics."""
+    where = f"study spec {spec.source}"
+    try:
+        f = _model(spec.model)
+    except (KeyError, ValueError, ImportError) as exc:
+        raise SpecError(f"{where}: model {spec.model!r} cannot be loaded: {exc}") from None
+    mod = f.module
+    if spec.kind in ("tracking", "collision") and not mod.REFERENCE:
+        raise SpecError(f"{where}: model {spec.model} has no tracking controller (fbl_tracking); a {spec.kind} study "
+                        "needs one")
+    names = {"plant.": mod.PARAMS, "controller.": mod.PARAMS, "x0.": mod.STATE, "gains.": mod.GAINS}
+    for a in spec.axes:
+        prefix = next((p for p in PREFIXES[spec.kind] if a.name.startswith(p)), None)
+        if a.name in PLAIN_AXES[spec.kind]:
+            ok = not a.relative
+        elif prefix is not None:
+            ok = a.name[len(prefix):] in names[prefix] and (prefix not in ("x0.",) or not a.relative)
+        else:
+            ok = False
+        if not ok:
+            allowed = [*PLAIN_AXES[spec.kind], *(f"{p}<{'|'.join(names[p])}>" for p in PREFIXES[spec.kind])]
+            raise SpecError(f"{where}: axis {a.name!r} is not an axis of a {spec.kind} study of {spec.model} (or "
+                            f"cannot be relative); axes: {', '.join(allowed)}")
+    if unknown := set(spec.template) - set(TEMPLATES[spec.kind]):
+        raise SpecError(f"{where}: [template] key(s) {', '.join(sorted(unknown))} unknown for a {spec.kind} study; "
+                        f"keys: {', '.join(TEMPLATES[spec.kind])}")
+    if unknown := set(spec.metrics) - set(METRICS[spec.kind]):
+        raise SpecError(f"{where}: metric(s) {', '.join(sorted(unknown))} unknown for a {spec.kind} study; metrics: "
+                        f"{', '.join(METRICS[spec.kind])}")
+    if round(spec.duration / spec.period) * spec.period - spec.duration > 1e-9 * spec.duration:
+        raise SpecError(f"{where}: duration {spec.duration} s is not a whole number of periods ({spec.period} s)")
+
+
+def run_chunk(spec_dict: dict, cols: dict) -> dict:
+    """The chunk's table (a dict of columns): the input columns, the metrics, status and error."""
+    from .spec import Axis
+
+    spec = Spec(**{**spec_dict, "axes": tuple(Axis(**a) for a in spec_dict["axes"])})
+    out = {"tracking": _tracking, "collision": _collision, "estimation": _estimation}[spec.kind](spec, cols)
+    table = {k: np.asarray(v) for k, v in cols.items()}
+    for m in spec.metrics or METRICS[spec.kind]:
+        table[m] = np.asarray(out[m], dtype=float)
+    table["status"] = np.array(["failed" if e else "ok" for e in out["error"]])
+    table["error"] = np.array(out["error"], dtype=object).astype(str)
+    return table
+
+
+def _template(spec: Spec) -> dict:
+    return {**TEMPLATES[spec.kind], **spec.template}
+
+
+def _relative(spec: Spec) -> set[str]:
+    return {a.name for a in spec.axes if a.relative}
+
+
+def _params(f, spec: Spec, cols: dict, prefix: str) -> np.ndarray:
+    """(n, len(PARAMS)) rows: nominal, with the sample's value (or nominal * (1 + u) on a relative axis)."""
+    n, names, rel = len(cols["sample"]), list(f.module.PARAMS), _relative(spec)
+    P = np.tile(f.param_vector(), (n, 1))
+    for key, v in cols.items():
+        if key.startswith(prefix):
+            j = names.index(key[len(prefix):])
+            P[:, j] = P[:, j] * (1.0 + v) if key in rel else v
+    return P
+
+
+# ------------------------------------------------------------------------------------------- tracking
+@functools.lru_cache(maxsize=16)
+def _tracking_loop(model: str, template_json: str, duration: float, period: float):
+    """(controller, x0 on the reference, reference table) of the tracking template, once per worker."""
+    from ..controllers import FeedbackLinearization, matched_state
+    from ..references import Logistic, StiffWhenSlow
+
+    f, t = _model(model), json.loads(template_json)
+    q_d = Logistic(0.0, t["amplitude"], t["a"], t["b"])
+    vsa = len(f.module.RELATIVE_DEGREES) > 1
+    c = FeedbackLinearization(f, q_d, StiffWhenSlow(q_d, t["sigma_init"], t["c_sigma"]) if vsa else None,
+                              position_poles=t["position_poles"], stiffness_poles=t["stiffness_poles"])
+    times = np.arange(round(duration / period) + 1) * period
+    c.validate(times)
+    return c, matched_state(c), c.reference(times)
+
+
+def _tracking(spec: Spec, cols: dict) -> dict:
+    f = _model(spec.model)
+    mod, t = f.module, _template(spec)
+    n = len(cols["sample"])
+    P, PC = _params(f, spec, cols, "plant."), _params(f, spec, cols, "controller.")
+    periods = np.asarray(cols.get("period", np.full(n, spec.period)), dtype=float)
+    res = {m: np.full(n, np.nan) for m in METRICS["tracking"]}
+    res["error"] = [""] * n
+    want = set(spec.metrics or METRICS["tracking"])
+    umax = np.full(len(mod.INPUT), float(t["torque_limit"]))
+    for period in np.unique(periods):  # one batched C call per control period in the chunk
+        rows = np.flatnonzero(periods == period)
+        if abs(round(spec.duration / period) * period - spec.duration) > 1e-9 * spec.duration:
+            for i in rows:
+                res["error"][i] = f"duration {spec.duration} s is not a whole number of periods ({period} s)"
+            continue
+        c, x_ref, table = _tracking_loop(spec.model, json.dumps(t, sort_keys=True), spec.duration, float(period))
+        X0 = np.tile(x_ref, (len(rows), 1))
+        G = np.tile(c.gains, (len(rows), 1))
+        for key, v in cols.items():
+            if key.startswith("x0."):
+                X0[:, mod.STATE.index(key[3:])] += v[rows]
+            elif key.startswith("gains."):
+                j = mod.GAINS.index(key[6:])
+                G[:, j] = G[:, j] * (1.0 + v[rows]) if key in _relative(spec) else v[rows]
+        ok = []
+        for r, i in enumerate(rows):  # a sample with bad parameters or x0 fails alone, before the C call
+            why = f.parameters.problem(P[i]) or f.parameters.problem(PC[i])
+            if not why and "range_margin" in mod.FUNCTIONS and not np.all(f.range_margin(X0[r], p=P[i]) > 0):
+                why = f"x0 is outside the mechanical range: {dict(zip(mod.STATE, X0[r].round(6)))}"
+            if why:
+                res["error"][i] = why
+            else:
+                ok.append(r)
+        if not ok:
+            continue
+        ok = np.array(ok)
+        idx = rows[ok]
+        roll = f.rollouts(X0[ok], table[:-1], G[ok], [period / spec.substeps, spec.substeps], umax=umax,
+                          p=P[idx], pc=PC[idx], threads=1)
+        Xs, Us = roll.states, roll.inputs
+        err = Xs[:, :, 0] - table[None, :, 0]
+        for m, v in (("q_error_max", np.abs(err).max(axis=1)), ("q_error_rms", np.sqrt(np.mean(err**2, axis=1))),
+                     ("q_error_final", np.abs(err[:, -1])), ("torque_max", np.abs(Us).max(axis=(1, 2))),
+                     ("saturated_periods", np.count_nonzero(roll.saturated, axis=1))):
+            res[m][idx] = v
+        for r, i in enumerate(idx):
+            if roll.errors[r]:
+                res["error"][i] = " ".join(roll.errors[r].split())
+                continue
+            # a run must stay inside the mechanical range (a stop) with finite outputs
+            margins = f.batch("range_margin", Xs[r], p=P[i], threads=1) if "range_margin" in mod.FUNCTIONS else None
+            if margins is not None and not np.all(margins > 0):
+                k = int(np.flatnonzero(~np.all(margins > 0, axis=1))[0])
+                res["error"][i] = (f"left the mechanical range at t = {k * period:.6g} s: "
+                                   f"{'; '.join(mod.RANGE[j] for j in np.flatnonzero(~(margins[k] > 0)))}")
+            elif "sigma_error_max" in want and "sigma_d" in mod.REFERENCE:  # on every SIGMA_EVERY-th sample
+                sigma = f.batch("outputs", Xs[r, ::SIGMA_EVERY], p=P[i], threads=1)[:, 1]
+                sd = table[::SIGMA_EVERY, mod.REFERENCE.index("sigma_d")]
+                res["sigma_error_max"][i] = np.abs((sigma - sd) / sd).max()
+        for i in idx:
+            if res["error"][i]:
+                for m in METRICS["tracking"]:
+                    res[m][i] = np.nan
+    return res
+
+
+# ------------------------------------------------------------------------------------------- collision
+def _tracking_controller(f, t):
+    from ..controllers import FeedbackLinearization
+    from ..references import Logistic, StiffWhenSlow
+
+    q_d = Logistic(0.0, t["amplitude"], t["a"], t["b"])
+    vsa = len(f.module.RELATIVE_DEGREES) > 1
+    return FeedbackLinearization(f, q_d, StiffWhenSlow(q_d, t["sigma_init"], t["c_sigma"]) if vsa else None)
+
+
+def _collision_run(spec: Spec, t: dict, p: np.ndarray, counts: int, obstacle, threshold: float, react: bool):
+    from ..collision import CollisionReaction
+    from ..controllers import matched_state
+    from ..sensors import Sensors
+    from ..simulate import simulate
+
+    f = _model(spec.model)
+    tracking = _tracking_controller(f, t)
+    vsa = len(f.module.RELATIVE_DEGREES) > 1
+    ctl = CollisionReaction(tracking, K_I=t["K_I"], threshold=threshold, period=spec.period, react=react,
+                            k_R=t["k_R"], reflex_poles=t["reflex_poles"],
+                            stiffness_low=t["stiffness_low"] if vsa else None)
+    enc = Sensors(counts_per_rev=dict.fromkeys(f.module.STATE[:len(f.module.STATE) // 2], int(counts)))
+    r = simulate(f, spec.duration, matched_state(tracking), ctl, mode="sampled", period=spec.period,
+                 substeps=spec.substeps, tau_ext=obstacle, sensors=enc, p=p)
+    return r, ctl
+
+
+@functools.lru_cache(maxsize=64)
+def _calibration(spec_json: str, p: tuple, counts: int) -> float:
+    """max |r| of the collision-free run with these encoders and this plant (calibrate_threshold's base)."""
+    from .spec import Axis
+
+    d = json.loads(spec_json)
+    spec = Spec(**{**d, "axes": tuple(Axis(**a) for a in d["axes"])})
+    t = _template(spec)
+    _, ctl = _collision_run(spec, t, np.array(p), counts, None, 1e300, react=False)
+    return float(np.abs(ctl.log["r"]).max())
+
+
+def _collision(spec: Spec, cols: dict) -> dict:
+    from ..collision import CompliantObstacle, calibrate_threshold
+    from ..simulate import SimulationError
+
+    f = _model(spec.model)
+    t = _template(spec)
+    n = len(cols["sample"])
+    P = _params(f, spec, cols, "plant.")
+    res = {m: np.full(n, np.nan) for m in METRICS["collision"]}
+    res["error"] = [""] * n
+    spec_json = json.dumps({**spec.as_dict(), "source": ""}, sort_keys=True)
+    contact_at = float(_tracking_controller(f, t).references[0](t["contact_time"]))
+    for i in range(n):
+        K = float(cols.get("obstacle_stiffness", [10.0] * n)[i])
+        counts = int(cols.get("encoder_counts", [4096] * n)[i])
+        factor = float(cols.get("threshold_factor", [3.0] * n)[i])
+        try:
+            if why := f.parameters.problem(P[i]):
+                raise ValueError(why)
+            base = _calibration(spec_json, tuple(P[i]), counts)
+            threshold = calibrate_threshold(np.array([base]), factor)
+            obstacle = CompliantObstacle(contact_at, K, t["damping_ratio"] * K)
+            r, ctl = _collision_run(spec, t, P[i], counts, obstacle, threshold, react=True)
+        except (SimulationError, ValueError, FloatingPointError) as exc:
+            res["error"][i] = " ".join(str(exc).split())
+            continue
+        nq = len(r.state_names) // 2
+        tau = obstacle.torque(r.states[:, 0], r.states[:, nq])
+        contact = np.flatnonzero(tau != 0)
+        start = float(r.time[contact[0]]) if contact.size else math.nan
+        det = ctl.detected_at
+        res["threshold"][i] = threshold
+        res["detected"][i] = float(det is not None)
+        res["contact_start_s"][i] = start
+        res["contact_torque_peak_Nm"][i] = float(np.abs(tau).max())
+        res["false_alarm"][i] = float(det is not None and (not contact.size or det < start))
+        res["detection_delay_s"][i] = det - start if det is not None and contact.size else math.nan
+    return res
+
+
+# ------------------------------------------------------------------------------------------- estimation
+@functools.lru_cache(maxsize=16)
+def _excitation(model: str, duration: float, period: float, substeps: int, amplitudes: tuple, frequencies: tuple):
+    """The open-loop motion of Sect. 9.6 from rest (u = a sin(w t)): states, torques, actual stiffness and
+    flexibility torques, once per worker and excitation."""
+    from ..simulate import simulate
+
+    f = _model(model)
+    amp, w = np.array(amplitudes), np.array(frequencies)
+    run = simulate(f, duration, np.zeros(len(f.module.STATE)), lambda t, x: amp * np.sin(w * t), mode="sampled",
+                   period=period, substeps=substeps)
+    X = run.states
+    flex = f.batch("flexibility_torque", X)[:, :len(f.module.DEFLECTIONS)]
+    return run.time, X, run.inputs, f.batch("stiffness", X), flex
+
+
+def _estimation(spec: Spec, cols: dict) -> dict:
+    from ..c_estimator import CStiffnessEstimator
+    from ..estimation import mse_msrep
+    from ..stiffness_estimation import EstimatorSettings
+
+    f = _model(spec.model)
+    t = _template(spec)
+    mod = f.module
+    n = len(cols["sample"])
+    res = {m: np.full(n, np.nan) for m in METRICS["estimation"]}
+    res["error"] = [""] * n
+    settings = EstimatorSettings(period=spec.period)
+    nq = len(mod.STATE) // 2
+    for i in range(n):
+        scale = float(cols.get("excitation", [t["excitation"]] * n)[i])
+        counts = int(cols.get("encoder_counts", [t["encoder_counts"]] * n)[i])
+        noise = float(cols.get("torque_noise", [t["torque_noise"]] * n)[i])
+        try:
+            time, X, U, sigma, flex = _excitation(spec.model, spec.duration, spec.period, spec.substeps,
+                                                  tuple(scale * a for a in t["amplitudes"]), tuple(t["frequencies"]))
+            rng = np.random.default_rng(int(cols["noise_seed"][i]))
+            res_q = 2 * math.pi / counts
+            Z = np.floor(X[:, :nq] / res_q) * res_q  # encoders: floor to the last count (sensors.Sensors)
+            TAU = U + rng.normal(0.0, noise, U.shape)  # noisy commanded torques (9.29)
+            TE = flex + rng.normal(0.0, t["sensor_noise"], flex.shape)  # a torque sensor per transmission (9.30)
+            w = time >= t["window"]
+            enc = dict.fromkeys(mod.STATE[:nq], counts)
+            for m in ("residual", "sensor"):
+                est = CStiffnessEstimator(f, enc, settings, mode=m).run(Z, TAU, TE if m == "sensor" else None)
+                res[f"{m}_mse"][i], res[f"{m}_msrep_percent"][i] = mse_msrep(sigma[w], est["stiffness"][w])
+        except (ValueError, FloatingPointError, RuntimeError) as exc:
+            res["error"][i] = " ".join(str(exc).split())
+            for m in METRICS["estimation"]:
+                res[m][i] = np.nan
+    return res

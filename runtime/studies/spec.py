@@ -1,0 +1,221 @@
+"""A study spec (TOML): the closed-loop template, the space of samples and the metrics to record.
+
+    name = "fbl_robustness"
+    kind = "tracking"          # tracking | collision | estimation: what one sample runs (see kernels.py)
+    model = "vsa2"
+    duration = 5.0             # s
+    period = 1e-3              # s, the control period
+    substeps = 1               # plant RK4 steps per period
+    seed = 1                   # samples and per-sample noise seeds derive from it
+    chunk = 250                # samples per chunk: one task, one batched C call, one Parquet file
+    metrics = ["q_error_max", "q_error_rms"]
+
+    [template]                 # kind-specific settings of the closed loop (kernels.TEMPLATES lists them)
+    sigma_init = 3.5
+
+    [space]
+    method = "lhs"             # grid | random | lhs | sobol
+    samples = 10000            # random / lhs / sobol (a grid has the product of its axes)
+    [space.axes]
+    "plant.M" = { relative = [-0.2, 0.2] }           # the plant's M perturbed by -20..+20 %; the controller keeps M
+    "x0.q" = { range = [-0.01, 0.01] }               # an offset of the initial state
+    "encoder_counts" = { values = [1024, 4096] }     # a listed set
+    "obstacle_stiffness" = { range = [10, 1000], log = true, points = 5 }   # points: grid only
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+KINDS = ("tracking", "collision", "estimation")
+METHODS = ("grid", "random", "lhs", "sobol")
+INTEGER_AXES = ("encoder_counts", "seed")
+
+
+class SpecError(ValueError):
+    """A study spec that cannot be run: the message names the spec, the key, the expected form and the fix."""
+
+
+@dataclass(frozen=True)
+class Axis:
+    name: str
+    lo: float | None = None
+    hi: float | None = None
+    values: tuple | None = None
+    relative: bool = False  # the value is nominal * (1 + u), u in [lo, hi]
+    log: bool = False
+    points: int | None = None
+
+    def grid(self) -> list[float]:
+        if self.values is not None:
+            return list(self.values)
+        import numpy as np
+
+        pts = np.geomspace(self.lo, self.hi, self.points) if self.log else np.linspace(self.lo, self.hi, self.points)
+        return [self._cast(v) for v in pts]
+
+    def at(self, u: float) -> float:
+        """The axis value at u in [0, 1): a uniform (or log-uniform) position, or an entry of `values`."""
+        if self.values is not None:
+            return self.values[min(int(u * len(self.values)), len(self.values) - 1)]
+        v = math.exp(math.log(self.lo) + u * (math.log(self.hi) - math.log(self.lo))) if self.log else \
+            self.lo + u * (self.hi - self.lo)
+        return self._cast(v)
+
+    def _cast(self, v):
+        return int(round(v)) if self.name in INTEGER_AXES else float(v)
+
+
+@dataclass(frozen=True)
+class Spec:
+    name: str
+    kind: str
+    model: str
+    duration: float
+    period: float
+    substeps: int
+    seed: int
+    chunk: int
+    method: str
+    samples: int
+    axes: tuple[Axis, ...]
+    metrics: tuple[str, ...]
+    template: dict = field(default_factory=dict)
+    source: str = ""
+
+    def digest(self) -> str:
+        """What identifies the results and chunk files (all but the source path): a rerun resumes only the same."""
+        d = self.as_dict()
+        d.pop("source")
+        return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
+
+    def as_dict(self) -> dict:
+        return {"name": self.name, "kind": self.kind, "model": self.model, "duration": self.duration,
+                "period": self.period, "substeps": self.substeps, "seed": self.seed, "chunk": self.chunk,
+                "method": self.method, "samples": self.samples, "metrics": list(self.metrics),
+                "template": self.template, "source": self.source,
+                "axes": [{k: v for k, v in a.__dict__.items()} for a in self.axes]}
+
+
+def _fail(where: str, msg: str):
+    raise SpecError(f"study spec {where}: {msg}")
+
+
+def _number(where: str, key: str, value, *, positive=True, integer=False):
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    if ok and integer:
+        ok = float(value).is_integer()
+    if ok and positive:
+        ok = value > 0
+    if not ok:
+        what = "an integer" if integer else "a finite number"
+        _fail(where, f"{key} must be {what}{' > 0' if positive else ''}, got {value!r}")
+    return int(value) if integer else float(value)
+
+
+def _axis(where: str, name: str, d) -> Axis:
+    w = f"{where} [space.axes] {name!r}"
+    form = "{ values = [...] }, { range = [lo, hi] } (log = true, points = n for a grid) or { relative = [lo, hi] }"
+    if not isinstance(d, dict) or len({"values", "range", "relative"} & set(d)) != 1:
+        _fail(w, f"an axis is one of {form}, got {d!r}")
+    unknown = set(d) - {"values", "range", "relative", "log", "points"}
+    if unknown:
+        _fail(w, f"unknown key(s) {', '.join(sorted(unknown))}; an axis is {form}")
+    if "values" in d:
+        vals = d["values"]
+        if not isinstance(vals, list) or not vals:
+            _fail(w, f"values must be a non-empty list of numbers, got {vals!r}")
+        return Axis(name, values=tuple(_number(w, "values[]", v, positive=False) if name not in INTEGER_AXES
+                                       else _number(w, "values[]", v, integer=True, positive=False) for v in vals))
+    key = "range" if "range" in d else "relative"
+    r = d[key]
+    if not (isinstance(r, list) and len(r) == 2):
+        _fail(w, f"{key} must be [lo, hi], got {r!r}")
+    lo, hi = (_number(w, key, v, positive=False) for v in r)
+    if not lo < hi:
+        _fail(w, f"{key} = [{lo}, {hi}] needs lo < hi")
+    log = bool(d.get("log", False))
+    if log and lo <= 0:
+        _fail(w, f"a log axis needs lo > 0, got {lo}")
+    if key == "relative" and lo <= -1:
+        _fail(w, f"relative = [{lo}, {hi}]: the value is nominal * (1 + u), so lo must be > -1")
+    points = d.get("points")
+    if points is not None:
+        points = _number(w, "points", points, integer=True)
+    return Axis(name, lo, hi, relative=key == "relative", log=log, points=points)
+
+
+def parse(text: str, where: str = "<text>") -> Spec:
+    """A Spec from TOML text; SpecError names the key, the expected form and the fix."""
+    try:
+        d = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SpecError(f"study spec {where}: not valid TOML: {exc}") from None
+    known = {"name", "kind", "model", "duration", "period", "substeps", "seed", "chunk", "metrics", "template",
+             "space"}
+    if unknown := set(d) - known:
+        _fail(where, f"unknown key(s) {', '.join(sorted(unknown))}; keys: {', '.join(sorted(known))}")
+    for key in ("name", "kind", "model", "duration", "space"):
+        if key not in d:
+            _fail(where, f"{key} is required (see runtime/studies/spec.py for the format)")
+    if d["kind"] not in KINDS:
+        _fail(where, f"kind must be one of {', '.join(KINDS)}, got {d['kind']!r}")
+    space = d["space"]
+    if not isinstance(space, dict) or not isinstance(space.get("axes"), dict) or not space["axes"]:
+        _fail(where, "[space.axes] must name at least one axis, e.g. \"plant.M\" = { relative = [-0.2, 0.2] }")
+    method = space.get("method", "grid")
+    if method not in METHODS:
+        _fail(where, f"space.method must be one of {', '.join(METHODS)}, got {method!r}")
+    axes = tuple(_axis(where, k, v) for k, v in space["axes"].items())
+    if method == "grid":
+        for a in axes:
+            if a.values is None and a.points is None:
+                _fail(where, f"axis {a.name!r}: a grid needs values = [...] or points = n with its range")
+        samples = math.prod(len(a.grid()) for a in axes)
+        if "samples" in space and space["samples"] != samples:
+            _fail(where, f"space.samples = {space['samples']} but the grid has {samples}; drop samples for a grid")
+    else:
+        samples = _number(where, "space.samples", space.get("samples"), integer=True)
+    metrics = d.get("metrics", [])
+    if not isinstance(metrics, list) or not all(isinstance(m, str) for m in metrics):
+        _fail(where, f"metrics must be a list of names, got {metrics!r}")
+    template = d.get("template", {})
+    if not isinstance(template, dict):
+        _fail(where, f"[template] must be a table of settings, got {template!r}")
+    spec = Spec(
+        name=str(d["name"]), kind=d["kind"], model=str(d["model"]),
+        duration=_number(where, "duration", d["duration"]),
+        period=_number(where, "period", d.get("period", 1e-3)),
+        substeps=_number(where, "substeps", d.get("substeps", 1), integer=True),
+        seed=_number(where, "seed", d.get("seed", 0), integer=True, positive=False),
+        chunk=_number(where, "chunk", d.get("chunk", 200), integer=True),
+        method=method, samples=samples, axes=axes, metrics=tuple(metrics), template=template, source=where)
+    from .kernels import check  # the kind's own checks: axis names, metrics, template keys, the model
+
+    check(spec)
+    return spec
+
+
+def load(path_or_name: str | Path) -> Spec:
+    """A spec from a TOML file, or one of the built-in studies by name (builtin())."""
+    p = Path(path_or_name)
+    if not p.suffix and not p.exists():
+        if str(path_or_name) not in builtin():
+            raise SpecError(f"study {str(path_or_name)!r}: no such file and no built-in study of that name; built-in: "
+                            f"{', '.join(builtin())}")
+        p = builtin()[str(path_or_name)]
+    try:
+        text = p.read_text()
+    except OSError as exc:
+        raise SpecError(f"study spec {p}: cannot be read: {exc.strerror}") from None
+    return parse(text, str(p))
+
+
+def builtin() -> dict[str, Path]:
+    """The built-in studies (TOML files in this package) by name."""
+    return {p.stem: p for p in sorted(Path(__file__).parent.glob("*.toml"))}
