@@ -1,0 +1,108 @@
+"""The study engine on a real LocalCluster (2 worker processes): the same table as a synchronous run, every sample
+exactly once when a worker dies mid-study, a resumed rerun after the driver was interrupted, failures per sample."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from runtime import studies
+from runtime.studies.engine import chunk_path
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def same_table(a, b) -> bool:
+    """Same schema and the same values in every column (NaN equal to NaN: a failed sample's metrics)."""
+    if a.schema != b.schema or a.num_rows != b.num_rows:
+        return False
+    for name in a.column_names:
+        x, y = (t.column(name).to_numpy(zero_copy_only=False) for t in (a, b))
+        if not np.array_equal(x, y, equal_nan=x.dtype.kind == "f"):
+            return False
+    return True
+
+
+def _samples(result) -> np.ndarray:
+    return result.table.column("sample").to_numpy()
+
+
+def test_synchronous_and_cluster_give_the_same_table_with_failures_per_sample(tmp_path, client, small):
+    spec = studies.load(small())
+    sync = studies.run(spec, tmp_path / "sync", scheduler="synchronous", plots=False)
+    dist = studies.run(spec, tmp_path / "dist", scheduler=client, plots=False)
+    assert same_table(dist.table, sync.table) and dist.workers == 2
+    assert _samples(sync).tolist() == list(range(spec.samples))
+    status = sync.table.column("status").to_numpy(zero_copy_only=False)
+    error = sync.table.column("error").to_numpy(zero_copy_only=False)
+    m = sync.table.column("plant.m").to_numpy()
+    assert np.all((status == "failed") == (m < 0)) and (m < 0).any() and (m > 0).any()
+    assert all("parameter 'm'" in e for e in error[m < 0]) and all(e == "" for e in error[m > 0])
+    assert np.all(np.isnan(sync.table.column("q_error_max").to_numpy()[m < 0]))
+    assert np.all(sync.table.column("q_error_max").to_numpy()[m > 0] > 0)
+    assert same_table(pq.read_table(tmp_path / "sync" / "table.parquet"), sync.table)
+
+
+def test_a_worker_killed_mid_study_leaves_every_sample_exactly_once(tmp_path, client, small):
+    client.wait_for_workers(2, timeout=60)
+    spec = studies.load(small(samples=600, chunk=20, duration=5.0))
+    addr, pid = next(iter(client.run(os.getpid).items()))
+    killed, after = [], []
+
+    def kill_one(i: int) -> None:
+        if killed:
+            after.append(i)
+            return
+        killed.append(client.processing()[addr])  # the chunks the worker is running or holds: lost with it
+        os.kill(pid, signal.SIGKILL)
+
+    r = studies.run(spec, tmp_path / "kill", scheduler=client, plots=False, on_chunk=kill_one)
+    assert killed[0] and len(after) >= 20  # the worker died holding a chunk; the study went on
+    assert sorted(_samples(r).tolist()) == list(range(spec.samples)) and r.table.num_rows == spec.samples
+    assert not r.failed_chunks and sorted(r.computed) == list(range(30))
+    with pytest.raises(ProcessLookupError):
+        os.kill(pid, 0)
+
+
+def test_an_interrupted_driver_is_resumed_without_recomputing_finished_chunks(tmp_path, client, small):
+    spec_path = small(samples=1200, chunk=20, duration=5.0)
+    out = tmp_path / "study"
+    env = {**os.environ, "COMPLIANT_PROGRESS": "0"}
+    proc = subprocess.Popen([sys.executable, "-m", "runtime", "sweep", str(spec_path), "--out", str(out),
+                             "--workers", "2", "--no-plots"], cwd=ROOT, env=env, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while len(list((out / "chunks").glob("chunk-*.parquet"))) < 3 and time.monotonic() < deadline:
+        assert proc.poll() is None, proc.stderr.read()
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=60) == 130, proc.stderr.read()
+    assert "rerun the same command to resume" in proc.stderr.read()
+    kept = {p.name: p.stat().st_mtime_ns for p in (out / "chunks").glob("chunk-*.parquet")}
+    assert 3 <= len(kept) < 60 and not (out / "table.parquet").exists()
+    torn = sorted(kept)[-1]  # a half-written file is not a finished chunk
+    (out / "chunks" / torn).write_bytes(b"PAR1 torn")
+    spec = studies.load(spec_path)
+    r = studies.run(spec, out, scheduler=client, plots=False)
+    resumed = {chunk_path(out, i).name for i in r.resumed}
+    assert resumed == set(kept) - {torn}
+    assert {p.name for p in (out / "chunks").glob("*.parquet")} == {chunk_path(out, i).name for i in range(60)}
+    assert all(chunk_path(out, i).stat().st_mtime_ns == kept[chunk_path(out, i).name] for i in r.resumed)
+    assert sorted(r.computed) == sorted(set(range(60)) - set(r.resumed))
+    assert _samples(r).tolist() == list(range(spec.samples))
+
+
+def test_a_folder_of_another_spec_is_refused(tmp_path, small):
+    a = studies.load(small(samples=4, chunk=4))
+    studies.run(a, tmp_path / "s", scheduler="synchronous", plots=False)
+    b = studies.load(small(samples=8, chunk=4, name="b.toml"))
+    with pytest.raises(studies.SpecError, match="holds the results of another spec.*--fresh"):
+        studies.run(b, tmp_path / "s", scheduler="synchronous", plots=False)
+    assert studies.run(b, tmp_path / "s", scheduler="synchronous", plots=False, fresh=True).table.num_rows == 8

@@ -1,0 +1,38 @@
+"""The collision and estimation chunks: one simulate() per sample (collision) and one recording per excitation
+(estimation), their metrics consistent with the library's own functions."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from runtime import studies
+from runtime.studies import kernels, sampling
+
+
+def test_collision_samples_measure_detection_and_contact():
+    spec = studies.load("collision_map")
+    cols = {k: v[[0, 12]] for k, v in sampling.samples(spec).items()}  # 1024 counts, 10 and 1000 N m/rad
+    assert cols["obstacle_stiffness"].tolist() == [10.0, 1000.0]
+    out = kernels.run_chunk(spec.as_dict(), cols)
+    assert out["status"].tolist() == ["ok", "ok"], out["error"]
+    assert np.all(out["detected"] == 1) and np.all(out["false_alarm"] == 0)
+    assert np.all(out["detection_delay_s"] >= 0) and np.all(out["contact_torque_peak_Nm"] > 0)
+    assert out["contact_torque_peak_Nm"][1] > out["contact_torque_peak_Nm"][0]  # a stiffer obstacle pushes harder
+    base = kernels._calibration(__import__("json").dumps({**spec.as_dict(), "source": ""}, sort_keys=True),
+                                tuple(kernels._model("vsa2").param_vector()), 1024)
+    assert np.allclose(out["threshold"], 1.5 * base)
+
+
+def test_estimation_samples_score_both_modes_and_noise_has_its_own_seed():
+    spec = dataclasses.replace(studies.load("estimation_noise"), duration=8.0)
+    cols = {k: v[[1, 1]] for k, v in sampling.samples(spec).items()}
+    cols["noise_seed"] = np.array([1, 2])
+    out = kernels.run_chunk(spec.as_dict(), cols)
+    assert out["status"].tolist() == ["ok", "ok"], out["error"]
+    for m in ("residual", "sensor"):
+        assert np.all(np.isfinite(out[f"{m}_msrep_percent"])) and np.all(out[f"{m}_msrep_percent"] > 0)
+    assert out["sensor_msrep_percent"][0] != out["sensor_msrep_percent"][1]  # other noise, other score
+    again = kernels.run_chunk(spec.as_dict(), cols)
+    assert np.array_equal(again["sensor_msrep_percent"], out["sensor_msrep_percent"])
