@@ -37,6 +37,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_estimation.py
 	$(BIN)/python bench/bench_arms.py
 	$(BIN)/python bench/bench_callpath.py
+	$(BIN)/python bench/bench_studies.py
 
 generate: $(STAMP)
 	$(BIN)/python codegen.py generate

@@ -4,13 +4,15 @@ Scenario: 5 s, q_d(t) = pi/2 / (1 + exp(10 - 4 t)), sigma_d = 3.5 / (1 + 0.5 dq_
 and (-10, -10), started on the reference (matched_state), controller at 1 kHz. Measured in one run and
 written as markdown to bench/results_runtime.md:
   1. simulate(mode="sampled"): the Python loop, zero-order hold + one generated RK4 step per period (C backend),
-  2. simulate(mode="compiled"): the same loop in C, and the raw f.rollout() call alone,
+  2. simulate(mode="compiled"): the same loop in C (with its default reference validation, and without), and the
+     raw f.rollout() call alone,
   3. simulate(mode="continuous"): DOP853 at rtol = atol = 1e-12, for information,
   4. baselines a user would write without the toolchain, from the same symbolic model with sympy.lambdify:
      (a) scipy solve_ivp RK45 (rtol = atol = 1e-8) with the controller inside the right-hand side,
      (b) the same 1 kHz ZOH + one RK4 step per period in plain numpy,
   5. the sampled run with the casadi backend, for information (mode="compiled" needs the C backend).
-Wall times are medians (7 repeats; 31 for the ~ms C runs, 3 for casadi) of the simulate() call measured
+simulate() runs with its defaults (validate=True: the reference checked before each call, its costly parts
+once per reference). Wall times are medians (7 repeats; 31 for the ~ms C runs, 3 for casadi) of the call measured
 here (and of r.info["wall_time_s"], the run itself);
 "x real time" = 5 s / wall. No asserts: each goal is reported as met or NOT met.
 """
@@ -42,7 +44,7 @@ from symbolic import models  # noqa: E402
 from symbolic.derive.functions import model_functions  # noqa: E402
 
 T_FINAL, PERIOD, REPEATS, FAST_REPEATS, SLOW_REPEATS = 5.0, 1e-3, 7, 31, 3
-GOAL_SAMPLED, GOAL_COMPILED = 200.0, 2000.0  # x faster than real time
+GOAL_SAMPLED, GOAL_COMPILED = 200.0, 1800.0  # x faster than real time, simulate()'s defaults (issue 17)
 OUT = ROOT / "bench" / "results_runtime.md"
 
 
@@ -90,8 +92,9 @@ REF = c.reference(times)  # (5001, 8) reference rows on the 1 ms grid
 gains = [float(g) for g in c.gains]
 
 
-def run(fns, ctrl, mode):
-    return lambda: simulate(fns, T_FINAL, x0, ctrl, mode=mode, period=PERIOD, substeps=1, validate=False)
+def run(fns, ctrl, mode, **options):
+    """simulate() with its defaults (the reference validated before every call), as a user calls it."""
+    return lambda: simulate(fns, T_FINAL, x0, ctrl, mode=mode, period=PERIOD, substeps=1, **options)
 
 
 _, table = c.law(times)
@@ -99,6 +102,7 @@ runs: dict[str, tuple[float, float | None, np.ndarray, int]] = {}  # name -> (wa
 for name, fn, reps in [
     ("ours: `simulate(mode='sampled')`, C backend (Python loop, ZOH + RK4)", run(f, c, "sampled"), REPEATS),
     ("ours: `simulate(mode='compiled')`, C rollout", run(f, c, "compiled"), FAST_REPEATS),
+    ("ours: `simulate(mode='compiled', validate=False)`", run(f, c, "compiled", validate=False), FAST_REPEATS),
     ("ours: raw `f.rollout(x0, table[:-1], gains, [1e-3, 1])`",
      lambda: f.rollout(x0, table[:-1], c.gains, [PERIOD, 1]), FAST_REPEATS),
     ("ours: `simulate(mode='continuous')`, DOP853 rtol = atol = 1e-12", run(f, c, "continuous"), REPEATS),
@@ -108,7 +112,7 @@ for name, fn, reps in [
     runs[name] = (wall, inner, r.states, reps)
 names = list(runs)
 try:
-    simulate(fk, T_FINAL, x0, ck, mode="compiled", period=PERIOD, validate=False)
+    simulate(fk, T_FINAL, x0, ck, mode="compiled", period=PERIOD)
     casadi_compiled = "ran (unexpected)"
 except ValueError as exc:
     casadi_compiled = f"refused, as documented: {exc}"
@@ -163,7 +167,7 @@ for name, fn in [("baseline: lambdify + `solve_ivp(RK45, rtol = atol = 1e-8)`, c
                  ("baseline: lambdify, 1 kHz ZOH + RK4 loop in plain numpy", baseline_zoh)]:
     wall, _, X = measure(fn, REPEATS)
     runs[name] = (wall, None, X, REPEATS)
-S, COMP, RAW, CONT, CAS, IVP, ZOH = names + list(runs)[len(names):]
+S, COMP, NOVAL, RAW, CONT, CAS, IVP, ZOH = names + list(runs)[len(names):]
 
 # ------------------------------------------------------------------------------------------ report
 emit(f"## 1. Runs (5 s simulated, {len(times)} output samples; median of N repeats after one warm-up)")
@@ -197,6 +201,7 @@ for a, b, text in [
     (CONT, IVP, "our continuous DOP853 (1e-12) vs lambdify + solve_ivp RK45 (1e-8), for information"),
     (COMP, S, "our compiled rollout vs our sampled loop"),
     (RAW, COMP, "raw f.rollout vs simulate(mode='compiled')"),
+    (NOVAL, COMP, "simulate(mode='compiled'): validate=False vs the default (the reference validation)"),
     (CAS, S, "our sampled loop, casadi backend vs C backend"),
 ]:
     emit(f"| {text} | {faster(wall[a], wall[b])} |")
@@ -225,7 +230,8 @@ emit()
 emit("## Goals (x real time of the whole simulate() call)")
 emit()
 goals = []
-for label, key, target in [("sampled Python loop", S, GOAL_SAMPLED), ("compiled rollout", COMP, GOAL_COMPILED)]:
+for label, key, target in [("sampled Python loop", S, GOAL_SAMPLED), ("compiled rollout", COMP, GOAL_COMPILED),
+                           ("compiled rollout, validate=False", NOVAL, GOAL_COMPILED)]:
     x_total, x_run = T_FINAL / wall[key], T_FINAL / runs[key][1]
     goals.append(goal(f"{label} >= {target:g}x real time", x_total >= target,
                       f"{x_total:,.0f}x for the whole call, {x_run:,.0f}x for the run itself "

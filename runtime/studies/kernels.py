@@ -29,8 +29,8 @@ TEMPLATES = {
                  "position_poles": [-1.0, -1.0, -10.0, -10.0], "stiffness_poles": [-10.0, -10.0],
                  "torque_limit": 0.0},
     "collision": {"amplitude": math.pi / 2, "a": 10.0, "b": 4.0, "sigma_init": 3.5, "c_sigma": 0.5,
-                  "contact_time": 2.6, "damping_ratio": 0.1, "K_I": 1e3, "k_R": 50.0,
-                  "reflex_poles": [-22.0, -17.4, -4.6], "stiffness_low": 2.0},
+                  "contact_time": 2.6, "damping_ratio": 0.1, "K_I": 30.0, "k_R": 50.0, "velocity_bandwidth": 100.0,
+                  "reflex_poles": [-22.0, -17.4, -4.6], "stiffness_low": 2.0, "react": True},
     "estimation": {"amplitudes": [1e-2, 1e-2], "frequencies": [0.1 * math.pi, 0.2 * math.pi], "sensor_noise": 5e-4,
                    "torque_noise": 1e-4, "encoder_counts": 4096, "window": 5.0, "excitation": 1.0},
 }
@@ -232,7 +232,9 @@ def _collision_run(spec: Spec, t: dict, p: np.ndarray, counts: int, obstacle, th
     ctl = CollisionReaction(tracking, K_I=t["K_I"], threshold=threshold, period=spec.period, react=react,
                             k_R=t["k_R"], reflex_poles=t["reflex_poles"],
                             stiffness_low=t["stiffness_low"] if vsa else None)
-    enc = Sensors(counts_per_rev=dict.fromkeys(f.module.STATE[:len(f.module.STATE) // 2], int(counts)))
+    # every position quantized, the velocities estimated from the encoders (alpha-beta filter), as a controller has
+    enc = Sensors(counts_per_rev=dict.fromkeys(f.module.STATE[:len(f.module.STATE) // 2], int(counts)),
+                  velocity_bandwidth=t["velocity_bandwidth"], period=spec.period)
     r = simulate(f, spec.duration, matched_state(tracking), ctl, mode="sampled", period=spec.period,
                  substeps=spec.substeps, tau_ext=obstacle, sensors=enc, p=p)
     return r, ctl
@@ -272,7 +274,7 @@ def _collision(spec: Spec, cols: dict) -> dict:
             base = _calibration(spec_json, tuple(P[i]), counts)
             threshold = calibrate_threshold(np.array([base]), factor)
             obstacle = CompliantObstacle(contact_at, K, t["damping_ratio"] * K)
-            r, ctl = _collision_run(spec, t, P[i], counts, obstacle, threshold, react=True)
+            r, ctl = _collision_run(spec, t, P[i], counts, obstacle, threshold, react=bool(t["react"]))
         except (SimulationError, ValueError, FloatingPointError) as exc:
             res["error"][i] = " ".join(str(exc).split())
             continue

@@ -1,0 +1,162 @@
+"""Side-by-side benchmark of the study engine (runtime.studies) on the built-in fbl_robustness study (10,000
+closed-loop runs of the VSA-II 5 s tracking at 1 kHz, plant M, B, k, D_q perturbed by up to +-20 %), and the
+per-sample cost of collision_map and estimation_noise. Measured in one run and written to bench/results_studies.md:
+
+  1. the batched C rollout (f.rollouts, one call per chunk of 250 rows, one thread) called directly in a loop,
+  2. the study's chunk function (rollout + metrics + range check) called directly in a loop, one process,
+  3. studies.run() with the synchronous scheduler (Parquet per chunk, no Dask),
+  4. studies.run() on a LocalCluster with 1 worker process, then 2 (the default on this machine): the whole call,
+     cluster start and Parquet included, and its compute part (first chunk submitted to last chunk written).
+
+Medians of REPEATS runs; the load average (uptime) before and after is reported: the machine is shared.
+No asserts: each goal is reported as met or NOT met.
+"""
+
+from __future__ import annotations
+
+import datetime
+import json
+import os
+import platform
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from report import emit, goal, lines  # noqa: E402
+
+from runtime import studies  # noqa: E402
+from runtime.studies import kernels, sampling  # noqa: E402
+
+REPEATS = int(os.environ.get("BENCH_REPEATS", "3"))
+OUT = ROOT / "bench" / "results_studies.md"
+GOAL_WALL, GOAL_SCALING, GOAL_OVERHEAD = 15.0, 1.7, 0.15
+
+
+def load() -> str:
+    return " ".join(f"{v:.2f}" for v in os.getloadavg())
+
+
+def median_of(fn) -> tuple[float, object]:
+    walls, out = [], None
+    for _ in range(REPEATS):
+        t0 = time.perf_counter()
+        out = fn()
+        walls.append(time.perf_counter() - t0)
+    return statistics.median(walls), out
+
+
+def main() -> None:
+    spec = studies.load("fbl_robustness")
+    parts = sampling.chunks(spec, sampling.samples(spec))
+    emit("# bench_studies results: fbl_robustness (10,000 VSA-II 5 s runs at 1 kHz) on Dask")
+    emit()
+    emit(f"- date: {datetime.datetime.now().isoformat(timespec='seconds')}")
+    emit(f"- machine: cpu_count={os.cpu_count()}, {platform.system()} {platform.release()}, python "
+         f"{platform.python_version()}; load average (1, 5, 15 min) before: {load()}")
+    emit(f"- study: {spec.samples} samples in {len(parts)} chunks of {spec.chunk}; median of {REPEATS} runs each")
+    emit()
+    f = kernels._model(spec.model)
+    t = kernels._template(spec)
+    c, x0, table = kernels._tracking_loop(spec.model, json.dumps(t, sort_keys=True), spec.duration, spec.period)
+    step = [spec.period / spec.substeps, spec.substeps]
+
+    def raw_loop():
+        for p in parts:
+            P = kernels._params(f, spec, p, "plant.")
+            f.rollouts(x0, table[:-1], c.gains, step, p=P, pc=f.param_vector(), threads=1)
+
+    def chunk_loop():
+        for p in parts:
+            kernels.run_chunk(spec.as_dict(), p)
+
+    folder = Path(tempfile.mkdtemp(prefix="bench_studies_"))
+    compute = {}
+
+    def study(scheduler, workers):
+        def go():
+            marks = []
+            r = studies.run(spec, folder / f"{scheduler}-{workers}", scheduler=scheduler, workers=workers,
+                            fresh=True, plots=False, on_chunk=lambda i: marks.append(time.perf_counter()))
+            compute.setdefault((scheduler, workers), []).append(marks[-1] - t_start[0])
+            return r
+        return go
+
+    t_start = [0.0]
+    rows = {}
+    for name, fn in [("batched rollout (f.rollouts per chunk) in a loop, 1 process", raw_loop),
+                     ("chunk function (rollout + metrics + range check) in a loop, 1 process", chunk_loop)]:
+        rows[name] = median_of(fn)[0]
+    for name, sched, w in [("studies.run, synchronous scheduler", "synchronous", None),
+                           ("studies.run, LocalCluster 1 worker", None, 1),
+                           ("studies.run, LocalCluster 2 workers (default here)", None, 2)]:
+        fn = study(sched, w)
+
+        def timed(fn=fn):
+            t_start[0] = time.perf_counter()
+            return fn()
+
+        rows[name], result = median_of(timed)
+    failed = result.failed_samples
+    emit("## Runs")
+    emit()
+    emit("| run | median wall [s] | compute part [s] | per sample [ms] | samples/s |")
+    emit("|---|---:|---:|---:|---:|")
+    comp = {k: statistics.median(v) for k, v in compute.items()}
+    keys = [None, None, ("synchronous", None), (None, 1), (None, 2)]
+    for (name, wall), k in zip(rows.items(), keys):
+        cp = f"{comp[k]:.2f}" if k in comp else "-"
+        emit(f"| {name} | {wall:.2f} | {cp} | {wall / spec.samples * 1e3:.3f} | {spec.samples / wall:,.0f} |")
+    emit()
+    emit(f"- {failed} of {spec.samples} samples failed (recorded with their error: k below about -6 % drives "
+         "the link into the four-bar stop); the times include them")
+    names = list(rows)
+    raw, kern, sync, one, two = (rows[n] for n in names)
+    emit(f"- load average after: {load()}")
+    emit()
+    emit("## Ratios")
+    emit()
+    emit("| comparison | ratio |")
+    emit("|---|---:|")
+    emit(f"| 2 workers vs 1 worker, throughput of the whole call | {one / two:.2f}x |")
+    emit(f"| 2 workers vs 1 worker, throughput of the compute part | {comp[(None, 1)] / comp[(None, 2)]:.2f}x |")
+    emit(f"| 1 worker (whole call) vs the batched rollout in a loop | {one / raw - 1:+.1%} |")
+    emit(f"| 1 worker (whole call) vs the chunk function in a loop (Dask + Parquet alone) | {one / kern - 1:+.1%} |")
+    emit(f"| chunk function vs the bare rollout (metrics, range check) | {kern / raw - 1:+.1%} |")
+    emit(f"| synchronous run vs the chunk function in a loop (Parquet, sampling) | {sync / kern - 1:+.1%} |")
+    emit()
+    emit("## Per-sample cost of the other built-in studies (one process, chunk function, a few samples)")
+    emit()
+    emit("| study | per sample [s] | what a sample runs |")
+    emit("|---|---:|---|")
+    for name, k, what in [("collision_map", [0, 1, 2], "simulate(mode='sampled'), 3.5 s, 10 RK4 substeps, obstacle, "
+                           "momentum residual and reaction in Python (the calibration run of its encoders counted)"),
+                          ("estimation_noise", [0, 1, 2], "encoders + noise on a cached 20 s recording, the C "
+                           "estimator in RESIDUAL and SENSOR mode (the recording counted)")]:
+        s = studies.load(name)
+        cols = {key: v[k] for key, v in sampling.samples(s).items()}
+        kernels._calibration.cache_clear()
+        kernels._excitation.cache_clear()
+        t0 = time.perf_counter()
+        kernels.run_chunk(s.as_dict(), cols)
+        emit(f"| {name} | {(time.perf_counter() - t0) / len(k):.3f} | {what} |")
+    emit()
+    emit("## Goals")
+    emit()
+    goal(f"fbl_robustness in <= {GOAL_WALL:g} s wall on 2 cores", two <= GOAL_WALL,
+         f"{two:.2f} s for the whole studies.run() call, cluster start included")
+    goal(f"2 workers >= {GOAL_SCALING}x the throughput of 1 worker", one / two >= GOAL_SCALING,
+         f"{one / two:.2f}x (whole call), {comp[(None, 1)] / comp[(None, 2)]:.2f}x (compute part)")
+    goal(f"Dask overhead <= {GOAL_OVERHEAD:.0%} over the batched rollout in a loop", one / raw - 1 <= GOAL_OVERHEAD,
+         f"1 worker {one / raw - 1:+.1%} over the bare rollouts ({one / kern - 1:+.1%} over the chunk function)")
+    OUT.write_text("\n".join(lines) + "\n")
+    print(f"\nwrote {OUT}")
+
+
+if __name__ == "__main__":  # the LocalCluster starts worker processes that import this module
+    main()
