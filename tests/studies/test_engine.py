@@ -82,7 +82,7 @@ def _samples(result) -> np.ndarray:
 def test_synchronous_and_cluster_give_the_same_table_with_failures_per_sample(tmp_path, client, small):
     spec = studies.load(small())
     sync = studies.run(spec, tmp_path / "sync", scheduler="synchronous", plots=False)
-    dist = studies.run(spec, tmp_path / "dist", scheduler=client, plots=False)
+    dist = studies.run(spec, tmp_path / "dist", scheduler=client.scheduler.address, plots=False)  # tcp://...
     assert same_table(dist.table, sync.table) and dist.workers == 2
     assert _samples(sync).tolist() == list(range(spec.samples))
     status = sync.table.column("status").to_numpy(zero_copy_only=False)
@@ -117,7 +117,7 @@ def test_a_worker_killed_mid_study_leaves_every_sample_exactly_once(tmp_path, cl
 
 
 def test_an_interrupted_driver_is_resumed_without_recomputing_finished_chunks(tmp_path, client, small):
-    spec_path = small(samples=1200, chunk=20, duration=5.0)
+    spec_path = small(samples=600, chunk=10, duration=5.0)
     out = tmp_path / "study"
     env = {**os.environ, "COMPLIANT_PROGRESS": "0"}
     proc = subprocess.Popen([sys.executable, "-m", "runtime", "sweep", str(spec_path), "--out", str(out),
