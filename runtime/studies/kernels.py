@@ -48,7 +48,7 @@ METRICS = {
 }
 SIGMA_EVERY = 10  # the stiffness error of a tracking run on every 10th control instant: y = h(x) costs 1/3 of a run
 PLAIN_AXES = {"tracking": ("period",), "collision": ("obstacle_stiffness", "encoder_counts", "threshold_factor"),
-              "estimation": ("encoder_counts", "torque_noise", "excitation")}
+              "estimation": ("encoder_counts", "torque_noise", "excitation", "replicate")}  # replicate: n noise seeds
 PREFIXES = {"tracking": ("plant.", "controller.", "x0.", "gains."), "collision": ("plant.",), "estimation": ()}
 
 

@@ -34,7 +34,7 @@ from pathlib import Path
 
 KINDS = ("tracking", "collision", "estimation")
 METHODS = ("grid", "random", "lhs", "sobol")
-INTEGER_AXES = ("encoder_counts", "seed")
+INTEGER_AXES = ("encoder_counts", "replicate")
 
 
 class SpecError(ValueError):
