@@ -8,7 +8,8 @@ per-sample cost of collision_map and estimation_noise. Measured in one run and w
   4. studies.run() on a LocalCluster with 1 worker process, then 2 (the default on this machine): the whole call,
      cluster start and Parquet included, and its compute part (first chunk submitted to last chunk written).
 
-Medians of REPEATS runs; the load average (uptime) before and after is reported: the machine is shared.
+Medians of REPEATS rounds, each running every variant once in turn (round robin, so that a change of load hits
+all alike); the load average (uptime) before, after each round and after is reported: the machine is shared.
 No asserts: each goal is reported as met or NOT met.
 """
 
@@ -42,15 +43,6 @@ def load() -> str:
     return " ".join(f"{v:.2f}" for v in os.getloadavg())
 
 
-def median_of(fn) -> tuple[float, object]:
-    walls, out = [], None
-    for _ in range(REPEATS):
-        t0 = time.perf_counter()
-        out = fn()
-        walls.append(time.perf_counter() - t0)
-    return statistics.median(walls), out
-
-
 def main() -> None:
     spec = studies.load("fbl_robustness")
     parts = sampling.chunks(spec, sampling.samples(spec))
@@ -80,28 +72,28 @@ def main() -> None:
 
     def study(scheduler, workers):
         def go():
-            marks = []
             r = studies.run(spec, folder / f"{scheduler}-{workers}", scheduler=scheduler, workers=workers,
-                            fresh=True, plots=False, on_chunk=lambda i: marks.append(time.perf_counter()))
-            compute.setdefault((scheduler, workers), []).append(marks[-1] - t_start[0])
+                            fresh=True, plots=False)
+            compute.setdefault((scheduler, workers), []).append(r.compute_s)
             return r
         return go
 
-    t_start = [0.0]
-    rows = {}
-    for name, fn in [("batched rollout (f.rollouts per chunk) in a loop, 1 process", raw_loop),
-                     ("chunk function (rollout + metrics + range check) in a loop, 1 process", chunk_loop)]:
-        rows[name] = median_of(fn)[0]
+    variants = [("batched rollout (f.rollouts per chunk) in a loop, 1 process", raw_loop),
+                ("chunk function (rollout + metrics + range check) in a loop, 1 process", chunk_loop)]
     for name, sched, w in [("studies.run, synchronous scheduler", "synchronous", None),
                            ("studies.run, LocalCluster 1 worker", None, 1),
                            ("studies.run, LocalCluster 2 workers (default here)", None, 2)]:
-        fn = study(sched, w)
-
-        def timed(fn=fn):
-            t_start[0] = time.perf_counter()
-            return fn()
-
-        rows[name], result = median_of(timed)
+        variants.append((name, study(sched, w)))
+    walls: dict[str, list[float]] = {name: [] for name, _ in variants}
+    loads, result = [], None
+    for _ in range(REPEATS):  # round robin: a change of the machine's load hits every variant alike
+        for name, fn in variants:
+            t0 = time.perf_counter()
+            out = fn()
+            walls[name].append(time.perf_counter() - t0)
+            result = out if out is not None else result
+        loads.append(os.getloadavg()[0])
+    rows = {name: statistics.median(w) for name, w in walls.items()}
     failed = result.failed_samples
     emit("## Runs")
     emit()
@@ -117,7 +109,9 @@ def main() -> None:
          "the link into the four-bar stop); the times include them")
     names = list(rows)
     raw, kern, sync, one, two = (rows[n] for n in names)
-    emit(f"- load average after: {load()}")
+    emit(f"- load average after: {load()}; 1-min load after each round: {', '.join(f'{x:.2f}' for x in loads)}")
+    for n, w in walls.items():
+        emit(f"- every wall of {n} [s]: {', '.join(f'{x:.2f}' for x in w)}")
     emit()
     emit("## Ratios")
     emit()

@@ -36,6 +36,7 @@ class StudyResult:
     failed_chunks: dict  # chunk index -> error of a chunk that could not be computed (rerun to retry)
     wall_s: float
     workers: int
+    compute_s: float = 0.0  # from the first chunk sent to the last one written (no cluster start, no reading back)
 
     @property
     def failed_samples(self) -> int:
@@ -150,18 +151,20 @@ def run(spec: Spec, folder: str | Path | None = None, *, scheduler=None, workers
     n_workers = 1
     with progress(spec.samples, spec.name, unit="sample") as bar:
         bar.update(sum(len(parts[i]["sample"]) for i in resumed))
-        bad = 0
+        bad, t_done = 0, [0.0]
 
         def done(i: int, cols: dict) -> None:
             nonlocal bad
             tables[i] = _write_chunk(spec, folder, i, cols)
             computed.append(i)
+            t_done[0] = time.perf_counter()
             bad += int(np.count_nonzero(cols["status"] == "failed"))
             bar.update(len(cols["sample"]))
             bar.set_postfix_str(f"{bad} failed")
             if on_chunk is not None:
                 on_chunk(i)
 
+        t_first = time.perf_counter()
         if todo and scheduler == "synchronous":
             for i in todo:
                 done(i, run_chunk(spec_dict, parts[i]))
@@ -171,6 +174,7 @@ def run(spec: Spec, folder: str | Path | None = None, *, scheduler=None, workers
             client, cluster, close = _client(scheduler, workers)
             try:
                 n_workers = len(client.scheduler_info()["workers"])
+                t_first = time.perf_counter()
                 futures = {client.submit(run_chunk, spec_dict, parts[i], key=f"{spec.name}-{spec.digest()}-{i}",
                                          retries=1): i for i in todo}
                 for fut in as_completed(futures):
@@ -189,10 +193,12 @@ def run(spec: Spec, folder: str | Path | None = None, *, scheduler=None, workers
     if not failed and table is not None:
         pq.write_table(table, folder / "table.parquet")
     wall = time.perf_counter() - t0
-    result = StudyResult(spec, folder, table, sorted(computed), resumed, failed, wall, n_workers)
+    result = StudyResult(spec, folder, table, sorted(computed), resumed, failed, wall, n_workers,
+                         max(t_done[0] - t_first, 0.0))
     summary = {"study": spec.name, "digest": spec.digest(), "samples": spec.samples, "chunks": len(parts),
                "computed_chunks": len(computed), "resumed_chunks": len(resumed), "failed_chunks": failed,
                "failed_samples": result.failed_samples if table is not None else None, "wall_s": wall,
+               "compute_s": result.compute_s,
                "workers": n_workers, "scheduler": scheduler if isinstance(scheduler, str) or scheduler is None
                else "client"}
     _write_atomic(folder / "summary.json", json.dumps(summary, indent=1))
