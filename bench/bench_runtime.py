@@ -73,6 +73,7 @@ emit(f"- machine: processor={platform.processor() or platform.machine()!r}, cpu_
      f"{platform.system()} {platform.release()}")
 emit(f"- python {platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}, "
      f"casadi {casadi.__version__}, sympy {sp.__version__}")
+emit(f"- load average (1, 5, 15 min) at the start: {' '.join(f'{v:.2f}' for v in os.getloadavg())} (shared machine)")
 emit()
 
 # ------------------------------------------------------------------------------------------ scenario
@@ -236,5 +237,6 @@ for label, key, target in [("sampled Python loop", S, GOAL_SAMPLED), ("compiled 
     goals.append(goal(f"{label} >= {target:g}x real time", x_total >= target,
                       f"{x_total:,.0f}x for the whole call, {x_run:,.0f}x for the run itself "
                       f"(info wall_time_s){', met on the run itself only' if x_run >= target > x_total else ''}"))
+emit(f"- load average at the end: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
 OUT.write_text("\n".join(lines) + "\n")
 print(f"\nwrote {OUT}")
