@@ -1,10 +1,11 @@
 """python -m runtime list | run NAME [NAME ...] [--out DIR] [--no-plots] [--format png,pdf,svg] [--debug] |
-demo [--out DIR]
+demo [--out DIR] | sweep SPEC [...]
 
 Exit status 0 on success; 1, with a one-line message on stderr, for an unknown scenario, an unusable
 --out directory or an error the library reports (a simulation that stopped, bad input, a model that
 cannot be evaluated or built, a file that cannot be written). --debug shows the traceback as well.
-The scenario commands live in runtime/scenarios/cli.py; this module only builds the parser and dispatches.
+The scenario commands live in runtime/scenarios/cli.py, the studies' in runtime/studies/cli.py (it parses its own
+arguments); this module only builds the parser and dispatches.
 """
 
 from __future__ import annotations
@@ -16,10 +17,16 @@ from .scenarios import cli
 
 
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["sweep"]:  # studies on Dask
+        from .studies.cli import main as sweep
+
+        return sweep(argv[1:])
     parser = argparse.ArgumentParser(prog="python -m runtime", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
     cli.add_commands(sub)
+    sub.add_parser("sweep", help="run a study: python -m runtime sweep SPEC (see python -m runtime sweep -h)")
     args = parser.parse_args(argv)
     if args.command in cli.COMMANDS:
         return cli.dispatch(args)
