@@ -93,22 +93,34 @@ class Record:
     sensed: np.ndarray  # noisy torque sensor (9.30)
 
 
-def record(case: Case) -> Record:
-    """Open-loop sinusoids at 1 kHz (zero-order hold, RK4 substeps) and the measurements of each sample."""
+def motion(case: Case) -> tuple:
+    """The true open-loop motion: sinusoids at 1 kHz (zero-order hold, RK4 substeps) on the holding torques of
+    x0 if case.hold. (time, states, inputs, stiffness, flexibility torque per transmission)."""
     f = generated.load(case.model)
     amp, freq, p = np.array(case.amplitudes), np.array(case.frequencies), case.p or None
     bias = holding_torques(f, np.asarray(case.x0, dtype=float), p=p) if case.hold else 0.0
     run = simulate(f, case.duration, case.x0, lambda t, x: bias + amp * np.sin(freq * t), mode="sampled",
                    period=case.settings.period, substeps=case.substeps, p=p)
-    X, U = run.states, run.inputs
-    meas = case.measurement
-    nq = X.shape[1] // 2
-    encoder = Sensors(counts_per_rev=meas.counts_per_rev).bind(f.module.MODEL, f.module.STATE)
-    rng = np.random.default_rng(meas.seed)
+    X = run.states
     flex = f.batch("flexibility_torque", X, p=p)[:, :len(f.module.DEFLECTIONS)]
-    return Record(run.time, X, U, f.batch("stiffness", X, p=p), flex, np.array([encoder(x)[:nq] for x in X]),
+    return run.time, X, run.inputs, f.batch("stiffness", X, p=p), flex
+
+
+def measure(model: str, true_motion: tuple, meas: Measurement) -> Record:
+    """What the sensors give along a motion: encoders (floor to the last count), noisy commanded torques (9.29)
+    and a noisy torque sensor per transmission (9.30), the noise drawn from meas.seed."""
+    mod = generated.load(model).module
+    time, X, U, sigma, flex = true_motion
+    encoder = Sensors(counts_per_rev=meas.counts_per_rev).bind(mod.MODEL, mod.STATE)
+    rng = np.random.default_rng(meas.seed)
+    return Record(time, X, U, sigma, flex, np.array([encoder(x)[:X.shape[1] // 2] for x in X]),
                   U + rng.normal(0.0, meas.torque_noise, U.shape),
                   flex + rng.normal(0.0, meas.sensor_noise, flex.shape))
+
+
+def record(case: Case) -> Record:
+    """The motion of the case and the measurements of each sample."""
+    return measure(case.model, motion(case), case.measurement)
 
 
 @dataclass

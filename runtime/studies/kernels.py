@@ -9,9 +9,10 @@ stops the others.
   in Python around the generated functions, chapter 8), so each sample is one simulate(mode="sampled") run;
   the collision-free calibration of the threshold depends only on the encoders and the plant, so a worker
   computes it once per (encoders, plant) and reuses it.
-- estimation: the open-loop excitation of Sect. 9.6 recorded once per excitation amplitude (a worker caches
-  it), then per sample the encoders and noise (its own noise seed) and the C estimator (one C call over the
-  whole record per mode, RESIDUAL and SENSOR), scored by MSREP (9.33).
+- estimation: the chapter-9 scenario's excitation (runtime.scenarios.estimation: the pre-loaded VSA-II, the AwAS
+  lever motion) scaled per sample, its true motion simulated once per excitation (a worker caches it), then per
+  sample the measurements (runtime.scenarios.estimation.measure: encoders and noise, its own noise seed) and the
+  C estimator (one C call over the whole record per mode, RESIDUAL and SENSOR), scored by MSREP (9.33).
 """
 
 from __future__ import annotations
@@ -31,8 +32,10 @@ TEMPLATES = {
     "collision": {"amplitude": math.pi / 2, "a": 10.0, "b": 4.0, "sigma_init": 3.5, "c_sigma": 0.5,
                   "contact_time": 2.6, "damping_ratio": 0.1, "K_I": 30.0, "k_R": 50.0, "velocity_bandwidth": 100.0,
                   "reflex_poles": [-22.0, -17.4, -4.6], "stiffness_low": 2.0, "react": True},
-    "estimation": {"amplitudes": [1e-2, 1e-2], "frequencies": [0.1 * math.pi, 0.2 * math.pi], "sensor_noise": 5e-4,
-                   "torque_noise": 1e-4, "encoder_counts": 4096, "window": 5.0, "excitation": 1.0},
+    # the excitation, pre-load, estimator settings and window of the chapter-9 scenario (runtime.scenarios.estimation);
+    # amplitudes / sensor_noise None: the scenario's
+    "estimation": {"amplitudes": None, "sensor_noise": None, "torque_noise": 1e-4, "encoder_counts": 4096,
+                   "excitation": 1.0},
 }
 METRICS = {
     "tracking": {"q_error_max": "max |q - q_d| [rad]", "q_error_rms": "rms (q - q_d) [rad]",
@@ -67,6 +70,11 @@ def check(spec: Spec) -> None:
     except (KeyError, ValueError, ImportError) as exc:
         raise SpecError(f"{where}: model {spec.model!r} cannot be loaded: {exc}") from None
     mod = f.module
+    from ..scenarios.estimation import CASES
+
+    if spec.kind == "estimation" and spec.model not in CASES:
+        raise SpecError(f"{where}: an estimation study runs the chapter-9 scenario of its model "
+                        f"(runtime.scenarios.estimation.CASES: {', '.join(CASES)}), not {spec.model}")
     if spec.kind in ("tracking", "collision") and not mod.REFERENCE:
         raise SpecError(f"{where}: model {spec.model} has no tracking controller (fbl_tracking); a {spec.kind} study "
                         "needs one")
@@ -95,9 +103,7 @@ def check(spec: Spec) -> None:
 
 def run_chunk(spec_dict: dict, cols: dict) -> dict:
     """The chunk's table (a dict of columns): the input columns, the metrics, status and error."""
-    from .spec import Axis
-
-    spec = Spec(**{**spec_dict, "axes": tuple(Axis(**a) for a in spec_dict["axes"])})
+    spec = _spec(spec_dict)
     out = {"tracking": _tracking, "collision": _collision, "estimation": _estimation}[spec.kind](spec, cols)
     table = {k: np.asarray(v) for k, v in cols.items()}
     for m in spec.metrics or METRICS[spec.kind]:
@@ -105,6 +111,12 @@ def run_chunk(spec_dict: dict, cols: dict) -> dict:
     table["status"] = np.array(["failed" if e else "ok" for e in out["error"]])
     table["error"] = np.array(out["error"], dtype=object).astype(str)
     return table
+
+
+def _spec(spec_dict: dict) -> Spec:
+    from .spec import Axis
+
+    return Spec(**{**spec_dict, "axes": tuple(Axis(**a) for a in spec_dict["axes"])})
 
 
 def _template(spec: Spec) -> dict:
@@ -293,51 +305,56 @@ def _collision(spec: Spec, cols: dict) -> dict:
 
 
 # ------------------------------------------------------------------------------------------- estimation
-@functools.lru_cache(maxsize=16)
-def _excitation(model: str, duration: float, period: float, substeps: int, amplitudes: tuple, frequencies: tuple):
-    """The open-loop motion of Sect. 9.6 from rest (u = a sin(w t)): states, torques, actual stiffness and
-    flexibility torques, once per worker and excitation."""
-    from ..simulate import simulate
+def _case(spec: Spec, excitation: float):
+    """The chapter-9 scenario's case of the model (runtime.scenarios.estimation: its excitation, pre-load,
+    estimator settings and sensor noise), over the spec's duration, with the sinusoids scaled by `excitation`."""
+    from dataclasses import replace
 
-    f = _model(model)
-    amp, w = np.array(amplitudes), np.array(frequencies)
-    run = simulate(f, duration, np.zeros(len(f.module.STATE)), lambda t, x: amp * np.sin(w * t), mode="sampled",
-                   period=period, substeps=substeps)
-    X = run.states
-    flex = f.batch("flexibility_torque", X)[:, :len(f.module.DEFLECTIONS)]
-    return run.time, X, run.inputs, f.batch("stiffness", X), flex
+    from ..scenarios import estimation as es
+
+    base = es.CASES[spec.model]()
+    amplitudes = _template(spec).get("amplitudes") or base.amplitudes
+    return replace(base, duration=spec.duration, amplitudes=tuple(excitation * a for a in amplitudes),
+                   substeps=spec.substeps, settings=replace(base.settings, period=spec.period))
+
+
+@functools.lru_cache(maxsize=16)
+def _motion(spec_json: str, excitation: float):
+    """The true motion of one excitation, once per worker (runtime.scenarios.estimation.motion)."""
+    from ..scenarios import estimation as es
+
+    return es.motion(_case(_spec(json.loads(spec_json)), excitation))
 
 
 def _estimation(spec: Spec, cols: dict) -> dict:
+    from dataclasses import replace
+
     from ..c_estimator import CStiffnessEstimator
     from ..estimation import mse_msrep
-    from ..stiffness_estimation import EstimatorSettings
+    from ..scenarios import estimation as es
 
     f = _model(spec.model)
     t = _template(spec)
-    mod = f.module
     n = len(cols["sample"])
     res = {m: np.full(n, np.nan) for m in METRICS["estimation"]}
     res["error"] = [""] * n
-    settings = EstimatorSettings(period=spec.period)
-    nq = len(mod.STATE) // 2
+    spec_json = json.dumps(spec.as_dict(), sort_keys=True)
     for i in range(n):
         scale = float(cols.get("excitation", [t["excitation"]] * n)[i])
         counts = int(cols.get("encoder_counts", [t["encoder_counts"]] * n)[i])
         noise = float(cols.get("torque_noise", [t["torque_noise"]] * n)[i])
         try:
-            time, X, U, sigma, flex = _excitation(spec.model, spec.duration, spec.period, spec.substeps,
-                                                  tuple(scale * a for a in t["amplitudes"]), tuple(t["frequencies"]))
-            rng = np.random.default_rng(int(cols["noise_seed"][i]))
-            res_q = 2 * math.pi / counts
-            Z = np.floor(X[:, :nq] / res_q) * res_q  # encoders: floor to the last count (sensors.Sensors)
-            TAU = U + rng.normal(0.0, noise, U.shape)  # noisy commanded torques (9.29)
-            TE = flex + rng.normal(0.0, t["sensor_noise"], flex.shape)  # a torque sensor per transmission (9.30)
-            w = time >= t["window"]
-            enc = dict.fromkeys(mod.STATE[:nq], counts)
+            case = _case(spec, scale)
+            enc = dict.fromkeys(case.measurement.counts_per_rev, counts)
+            sensor_noise = case.measurement.sensor_noise if t["sensor_noise"] is None else t["sensor_noise"]
+            meas = replace(case.measurement, counts_per_rev=enc, torque_noise=noise, seed=int(cols["noise_seed"][i]),
+                           sensor_noise=sensor_noise)
+            rec = es.measure(spec.model, _motion(spec_json, scale), meas)
+            w = rec.time >= case.window
             for m in ("residual", "sensor"):
-                est = CStiffnessEstimator(f, enc, settings, mode=m).run(Z, TAU, TE if m == "sensor" else None)
-                res[f"{m}_mse"][i], res[f"{m}_msrep_percent"][i] = mse_msrep(sigma[w], est["stiffness"][w])
+                est = CStiffnessEstimator(f, enc, case.settings, mode=m).run(
+                    rec.encoders, rec.torques, rec.sensed if m == "sensor" else None)
+                res[f"{m}_mse"][i], res[f"{m}_msrep_percent"][i] = mse_msrep(rec.stiffness[w], est["stiffness"][w])
         except (ValueError, FloatingPointError, RuntimeError) as exc:
             res["error"][i] = " ".join(str(exc).split())
             for m in METRICS["estimation"]:
