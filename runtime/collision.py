@@ -1,7 +1,10 @@
 """Collision detection from encoders with the momentum residual, and reaction (thesis ch. 8).
 
 - CompliantObstacle: a unilateral spring-damper on the link, tau_ext(t, x).
-- MomentumResidual: the discrete residual at the control period (generated residual_update, 8.2, 8.5).
+- MomentumResidual: the discrete residual at the control period (generated residual_update, 8.2, 8.5; 8.9-8.10
+  per joint for an arm).
+- SampledReaction: a sampled arm controller from encoder readings with that residual, and the reaction on
+  detection (the set-point moved from the next sample on).
 - ResidualObserver: the continuous momentum residual of an arm (8.9-8.10) as an observer of simulate(),
   integrated with the plant, optionally beside the first-order filter of tau_ext it must reproduce.
 - continuous_residual / first_order_filter: the continuous-time residual along a simulated trajectory,
@@ -47,26 +50,71 @@ class CompliantObstacle:
 
 class MomentumResidual:
     """r_k = K_I (p(x_k) - rho_k), rho_{k+1} = rho_k + T (beta(x_k, u_k) + r_k), rho_0 = p(x_0) so that r
-    starts at 0 from any initial state (moving or not)."""
+    starts at 0 from any initial state (moving or not): the generated residual_update (8.2, 8.5; per joint for an
+    arm, 8.9-8.10). A float for a 1-dof model, one value per joint for an arm. p: the parameter overrides."""
 
-    def __init__(self, fns, K_I: float, period: float) -> None:
+    def __init__(self, fns, K_I: float, period: float, p=None) -> None:
         if not K_I > 0:
             raise ValueError(f"residual gain K_I must be > 0 (r' = K_I (tau_ext - r) is stable only then), got {K_I}")
         if not period > 0:
             raise ValueError(f"control period must be > 0, got {period}")
-        self.fns, self.K_I, self.T = fns, float(K_I), float(period)
-        self.obs = np.array([0.0, self.K_I, self.T])
+        self.fns, self.K_I, self.T, self.p = fns, float(K_I), float(period), p
+        self.n = dict(fns.module.FUNCTIONS["residual_update"].args)["obs"] - 2  # obs = (rho, K_I, T)
+        self.obs = np.concatenate([np.zeros(self.n), [self.K_I, self.T]])
+
+    def _out(self, r):
+        return float(r[0]) if self.fns.module.FUNCTIONS["momentum"].shape == () else np.array(r)
 
     def reset(self, x0) -> None:
-        self.obs[0] = self.fns.momentum(x0)
+        self.obs[:self.n] = self.fns.momentum(x0, p=self.p)
 
-    def value(self, x) -> float:
-        return self.K_I * (self.fns.momentum(x) - self.obs[0])
+    def value(self, x):
+        return self._out(np.atleast_1d(self.K_I * (self.fns.momentum(x, p=self.p) - self.obs[:self.n])))
 
-    def update(self, x, u) -> float:
+    def update(self, x, u):
         """r_k for (x_k, u_k), and advance rho to k + 1."""
-        r, self.obs[0] = self.fns.residual_update(x, u, self.obs)
-        return float(r)
+        out = self.fns.residual_update(x, u, self.obs, p=self.p)
+        self.obs[:self.n] = out[self.n:]
+        return self._out(out[:self.n])
+
+
+class SampledReaction:
+    """Sampled-time arm controller (simulate mode='sampled'): u_k = law(t_k, y_k, q_d) from the measured state y_k
+    (encoders through simulate's sensors), with the discrete momentum residual r_k (MomentumResidual, 8.9-8.10)
+    of y_k and u_k beside it. The first sample with max |r_k| > threshold is the detection; reaction(q_k, r_k)
+    (if given) then sets q_d, which acts from the next sample on (u_{k+1}). rho starts at p(y_0), so r_0 = 0.
+    Keeps .log (t, r per sample); simulate() stores it in result.info["controller_log"]."""
+
+    sampled_only = True
+
+    def __init__(self, fns, law, q_d, K_I: float, threshold: float, period: float = 1e-3, reaction=None,
+                 p=None) -> None:
+        if not threshold > 0:  # NaN too
+            raise ValueError(f"{fns.module.MODEL}: the detection threshold must be a number > 0 (N m; inf never "
+                             f"detects), got {threshold!r}")
+        self.fns, self.law, self.reaction, self.threshold = fns, law, reaction, float(threshold)
+        self.residual = MomentumResidual(fns, K_I, period, p=p)
+        self.q_d0 = np.array(q_d, dtype=float)
+        self.reset(0.0, None)
+
+    def reset(self, t0: float, x0) -> None:
+        self.q_d, self.detected_at, self._started = self.q_d0.copy(), None, False
+        self.log: dict[str, list] = {"t": [], "r": []}
+
+    def __call__(self, t: float, y) -> np.ndarray:
+        if not self._started:
+            self.residual.reset(y)
+            self._started = True
+        r = self.residual.value(y)
+        u = self.law(t, y, self.q_d)
+        if self.detected_at is None and np.abs(r).max() > self.threshold:
+            self.detected_at = t
+            if self.reaction is not None:
+                self.q_d = np.asarray(self.reaction(y[:len(self.q_d)], r), dtype=float)
+        self.residual.update(y, u)
+        self.log["t"].append(t)
+        self.log["r"].append(r)
+        return u
 
 
 class ResidualObserver(Observer):

@@ -24,7 +24,8 @@ import numpy as np
 import generated
 
 from ..controllers import holding_torques, poles_to_gains, state_from_coordinates
-from ..collision import ResidualObserver
+from ..collision import ResidualObserver, SampledReaction, calibrate_threshold, smooth_drop
+from ..sensors import Sensors
 from ..simulate import SimulationResult, simulate
 
 
@@ -246,26 +247,60 @@ class _Reaction(ResidualObserver):
         return True
 
 
+def encoders(f, counts: int, velocity: str = "kalman", bandwidth: float | None = None, period: float = 1e-3,
+             **kalman) -> Sensors:
+    """Link and motor encoders of `counts` per turn on every position of an arm (q_i and each motor), the
+    velocities estimated from them by `velocity` (Sensors: "kalman", the MKKF 9.6-9.8, or "alpha-beta" of
+    `bandwidth` rad/s)."""
+    positions = f.module.STATE[:len(f.module.STATE) // 2]
+    return Sensors(counts_per_rev={name: int(counts) for name in positions}, velocity=velocity,
+                   velocity_bandwidth=bandwidth, period=period, kalman=kalman)
+
+
 def _collision_run(f, pv, contact, q_d, reaction, K_I: float, threshold: float, t_final: float, K_P: float = 2.0,
-                   K_D: float = 1.0, q0=None) -> SimulationResult:
-    """The PD-regulated arm (7.65) from rest at q0 (default 0) with tau_ext = contact(x) and the continuous residual
-    (8.9-8.10) beside it; once max |r| > threshold (checked every millisecond), q_d <- reaction(q, r)."""
+                   K_D: float = 1.0, q0=None, sensors: Sensors | None = None, substeps: int = 10,
+                   approach: float = 0.0) -> SimulationResult:
+    """The PD-regulated arm (7.65) from rest at q0 (default 0) with tau_ext = contact(x); once max |r| > threshold,
+    q_d <- reaction(q, r). approach > 0: the set-point moves from q0 to q_d along a C^2 quintic over that many
+    seconds (smooth_drop) instead of a step (a reaction's new q_d is a step).
+
+    With sensors: sampled at 1 kHz (SampledReaction): the PD law and the discrete residual (8.9-8.10) from the
+    encoder readings, the reaction from the next sample on; the plant by RK4 with `substeps` per period. Without:
+    the continuous residual beside the arm (ResidualObserver, true state), checked every millisecond (reference).
+    info: residual_noise_floor (max |r| before the contact) and the threshold it implies (3x, calibrate_threshold)."""
     n = f.module.LINKS
-    watch = _Reaction(f, K_I, pv, q_d, reaction, threshold)
-
-    def control(t, x):
-        return f.pd_regulator(x, np.concatenate([watch.q_d, [K_P] * n, [K_D] * n]), p=pv)
-
     x0 = static_equilibrium(f, np.zeros(n) if q0 is None else np.asarray(q0, dtype=float), p=pv)
-    dt = 1e-3  # the reaction is checked once per millisecond; the residual runs in continuous time
-    times = np.arange(round(t_final / dt) + 1) * dt
-    run = simulate(f, x0=x0, controller=control, timepts=times, p=pv, tau_ext=lambda t, x: contact(x), rtol=1e-10,
-                   atol=1e-10, observer=watch)
+    dt = 1e-3
+    ext = lambda t, x: contact(x)  # noqa: E731
+
+    start, target = x0[:n].copy(), np.array(q_d, dtype=float)
+
+    def law(t, x, q_set):
+        if approach > 0 and q_set is not None and np.array_equal(q_set, target):
+            q_set = start + smooth_drop(t, 0.0, 0.0, 1.0, approach)[0] * (target - start)
+        return f.pd_regulator(x, np.concatenate([q_set, [K_P] * n, [K_D] * n]), p=pv)
+
+    if sensors is not None:
+        watch = SampledReaction(f, law, q_d, K_I, threshold, dt, reaction, p=pv)
+        run = simulate(f, t_final, x0, watch, mode="sampled", period=dt, substeps=substeps, sensors=sensors, p=pv,
+                       tau_ext=ext)
+        run.signals["residual"] = np.array(run.info["controller_log"]["r"])
+    else:
+        watch = _Reaction(f, K_I, pv, q_d, reaction, threshold)
+        times = np.arange(round(t_final / dt) + 1) * dt
+        run = simulate(f, x0=x0, controller=lambda t, x: law(t, x, watch.q_d), timepts=times, p=pv, tau_ext=ext,
+                       rtol=1e-10, atol=1e-10, observer=watch)
+    t_detect = watch.detected_at if sensors is not None else watch.t_detect
     run.signals["tau_ext"] = np.array([contact(x) for x in run.states])
     touching = run.time[np.abs(run.signals["tau_ext"]).max(axis=1) > 0]
-    run.info.update(t_contact=float(touching[0]) if touching.size else None, t_detect=watch.t_detect,
+    before = run.signals["residual"][run.time < touching[0]] if touching.size else run.signals["residual"]
+    floor = float(np.abs(before).max()) if before.size else 0.0
+    run.info.update(t_contact=float(touching[0]) if touching.size else None, t_detect=t_detect,
                     t_last_contact=float(touching[-1]) if touching.size else None,
-                    final_q=run.states[-1, :n].tolist(), threshold=threshold, K_I=K_I)
+                    final_q=run.states[-1, :n].tolist(), threshold=threshold, K_I=K_I, residual_noise_floor=floor,
+                    threshold_implied=calibrate_threshold(before) if before.size else 0.0,
+                    encoders=None if sensors is None else dict(sensors.counts_per_rev),
+                    velocity_estimator=None if sensors is None else sensors.velocity)
     return run
 
 
@@ -374,7 +409,9 @@ class ArmReport:
                        t_detect_s=i["t_detect"],
                        detection_delay_s=None if i["t_detect"] is None else i["t_detect"] - i["t_contact"],
                        contact_duration_s=None if i["t_contact"] is None else i["t_last_contact"] - i["t_contact"],
-                       max_penetration=i["max_penetration"], final_q_rad=i["final_q"])
+                       max_penetration=i["max_penetration"], final_q_rad=i["final_q"], threshold_Nm=i["threshold"],
+                       residual_noise_floor_Nm=i["residual_noise_floor"], threshold_implied_Nm=i["threshold_implied"],
+                       encoders_counts_per_rev=i["encoders"], velocity_estimator=i["velocity_estimator"])
         else:
             raise ValueError(f"unknown arm report kind {self.kind!r}")
         out["torque_max_Nm"] = {u: float(max(np.nanmax(np.abs(r[u])) for r in self.runs.values()))

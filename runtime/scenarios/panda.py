@@ -18,6 +18,9 @@ from . import arms
 
 Q_START = np.array([0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8])  # [A] a pose of the Panda's usual workspace
 TWIN_AMPLITUDE = np.array([5.0, 5, 5, 5, 0.5, 0.5, 0.5])  # [A] N m, open-loop u0 of the twin
+COUNTS = 2**18  # [A] counts per turn of every link and motor encoder of panda_contact
+VELOCITY, BANDWIDTH = "alpha-beta", 200.0  # [A] velocities from the encoders (Sensors), bandwidth in rad/s
+APPROACH = 1.0  # [A] s, the set-point's quintic way down in panda_contact
 
 
 def panda_gravity_twin() -> dict:
@@ -46,11 +49,15 @@ def panda_pd_pose() -> dict:
     return runs
 
 
-def panda_contact(react: bool = True, K_I: float = 100.0, threshold: float = 2.0, t_final: float = 1.5):
-    """The PD-held Panda (K_P = 300, K_D = 40 [A]) lowers its hand 8 cm towards a compliant table 5 cm below the
-    TCP: F_z = max(0, k pen (1 + c v)) (Hunt-Crossley [A: k = 5000 N/m, c = 1 s/m]), tau_ext = J^T F. The
-    residual (K_I = 100 /s) detects max |r| > 2 N m (checked every millisecond); the reaction sets q_d 5 cm above
-    the contact point (J^+ of the hand's linear Jacobian)."""
+def panda_contact(react: bool = True, K_I: float = 100.0, threshold: float = 1.0, t_final: float = 1.5,
+                  counts: int | None = COUNTS, velocity: str = VELOCITY, bandwidth: float | None = BANDWIDTH,
+                  approach: float = APPROACH, lift: float = 0.05):
+    """The PD-held Panda (K_P = 300, K_D = 40 [A]) lowers its hand 8 cm (set-point along a quintic over 1 s [A])
+    towards a compliant table 5 cm below the TCP: F_z = max(0, k pen (1 + c v)) (Hunt-Crossley [A: k = 5000 N/m,
+    c = 1 s/m]), tau_ext = J^T F. Sampled at 1 kHz from 2^18-count encoders on every link and motor [A], velocities
+    by an alpha-beta filter of 200 rad/s [A]: the PD law and the discrete residual (8.9-8.10, K_I = 100 /s) from
+    the readings; detection at max |r| > 1 N m; from the next sample the set-point is `lift` (5 cm) above the hand
+    (J^+ of the hand's linear Jacobian). counts=None: the continuous residual of the true state instead."""
     f = generated.load("panda_saft")
     n, nx = 7, len(f.module.STATE)
     x0 = arms.static_equilibrium(f, Q_START)
@@ -70,10 +77,12 @@ def panda_contact(react: bool = True, K_I: float = 100.0, threshold: float = 2.0
 
     def reaction(q, r):  # the set-point 5 cm above the hand where the contact was detected
         x = np.concatenate([q, np.zeros(nx - n)])
-        return q + joint_step(x, 0.05)
+        return q + joint_step(x, lift)
 
+    sensors = None if counts is None else arms.encoders(f, counts, velocity, bandwidth)
     run = arms._collision_run(f, None, contact, Q_START + joint_step(x0, -0.08), reaction if react else None, K_I,
-                              threshold, t_final, K_P=300.0, K_D=40.0, q0=Q_START)
+                              threshold, t_final, K_P=300.0, K_D=40.0, q0=Q_START, sensors=sensors,
+                              approach=approach)
     # the joint torques of the contact, what r estimates, and the height of the hand
     run.signals["tau_ext"] = np.array([f.jacobian_panda_hand_tcp(x).T @ contact(x)[:6] for x in run.states])
     run.signals["tcp_z"] = f.batch("pose_panda_hand_tcp", run.states)[:, 2, 3]
