@@ -19,7 +19,7 @@ from . import arms
 Q_START = np.array([0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8])  # [A] a pose of the Panda's usual workspace
 TWIN_AMPLITUDE = np.array([5.0, 5, 5, 5, 0.5, 0.5, 0.5])  # [A] N m, open-loop u0 of the twin
 COUNTS = 2**18  # [A] counts per turn of every link and motor encoder of panda_contact
-VELOCITY, BANDWIDTH = "alpha-beta", 200.0  # [A] velocities from the encoders (Sensors), bandwidth in rad/s
+VELOCITY, BANDWIDTH = "alpha-beta", 500.0  # [A] velocities from the encoders (Sensors), bandwidth in rad/s
 APPROACH = 1.0  # [A] s, the set-point's quintic way down in panda_contact
 
 
@@ -49,14 +49,14 @@ def panda_pd_pose() -> dict:
     return runs
 
 
-def panda_contact(react: bool = True, K_I: float = 100.0, threshold: float = 1.0, t_final: float = 1.5,
+def panda_contact(react: bool = True, K_I: float = 100.0, threshold: float = 3.0, t_final: float = 1.5,
                   counts: int | None = COUNTS, velocity: str = VELOCITY, bandwidth: float | None = BANDWIDTH,
                   approach: float = APPROACH, lift: float = 0.05):
     """The PD-held Panda (K_P = 300, K_D = 40 [A]) lowers its hand 8 cm (set-point along a quintic over 1 s [A])
     towards a compliant table 5 cm below the TCP: F_z = max(0, k pen (1 + c v)) (Hunt-Crossley [A: k = 5000 N/m,
     c = 1 s/m]), tau_ext = J^T F. Sampled at 1 kHz from 2^18-count encoders on every link and motor [A], velocities
-    by an alpha-beta filter of 200 rad/s [A]: the PD law and the discrete residual (8.9-8.10, K_I = 100 /s) from
-    the readings; detection at max |r| > 1 N m; from the next sample the set-point is `lift` (5 cm) above the hand
+    by an alpha-beta filter of 500 rad/s [A]: the PD law and the discrete residual (8.9-8.10, K_I = 100 /s) from
+    the readings; detection at max |r| > 3 N m; from the next sample the set-point is `lift` (5 cm) above the hand
     (J^+ of the hand's linear Jacobian). counts=None: the continuous residual of the true state instead."""
     f = generated.load("panda_saft")
     n, nx = 7, len(f.module.STATE)

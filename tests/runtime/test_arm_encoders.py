@@ -50,9 +50,10 @@ def test_encoder_residual_detects_the_panda_contact_and_the_reaction_lifts_the_h
     _reacted(reacting, passive)
     # the passive arm stays on the table to the end
     assert passive.info["t_last_contact"] == pytest.approx(passive.time[-1])
-    # detection from the encoders is at most 10 ms later than from the true state (continuous residual)
+    # at the same threshold, detection from the encoders is at most 5 ms later than from the true state (continuous
+    # residual; measured 1 ms): the delay is the contact force's rise to the threshold
     exact = panda.panda_contact(react=True, counts=None)
-    assert reacting.info["t_detect"] - exact.info["t_detect"] <= 0.01
+    assert reacting.info["t_detect"] - exact.info["t_detect"] <= 0.005
 
 
 def test_a_reaction_of_the_wrong_sign_fails_the_check(passive):
@@ -74,9 +75,9 @@ def _push(f, sensors, K_I=100.0, t_final=1.0):
 
 
 def test_encoder_residual_tends_to_J_transpose_F_as_the_counts_grow(f):
-    """Relative error of r against J^T F in the steady push, 2^10 to 2^22 counts. The velocity filter is 500 rad/s
-    here: with 200 rad/s (panda_contact's) in the PD's feedback the pushed arm keeps a 0.15 rad/s oscillation of
-    its elastic joints, which biases r by 0.5 % whatever the counts."""
+    """Relative error of r against J^T F in the steady push, 2^10 to 2^22 counts, alpha-beta at 500 rad/s as in
+    panda_contact (with 200 rad/s in the PD's feedback the pushed arm keeps a 0.15 rad/s oscillation of its elastic
+    joints, which biases r by 0.5 % whatever the counts)."""
     errors = []
     for counts in (2**10, 2**14, 2**18, 2**22):
         r, JF = _push(f, arms.encoders(f, counts, "alpha-beta", 500.0))
@@ -98,3 +99,9 @@ def test_momentum_residual_per_joint_is_the_generated_residual_update(f):
     r0 = res.update(x, u)
     out = f.residual_update(x, u, np.concatenate([f.momentum(x), [100.0, 1e-3]]))
     assert r0.shape == (7,) and np.array_equal(r0, out[:7]) and np.array_equal(res.obs[:7], out[7:])
+
+
+def test_a_threshold_that_is_not_a_positive_number_is_refused(f):
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError, match="panda_saft: the detection threshold must be a number > 0"):
+            SampledReaction(f, lambda t, y, q_d: np.zeros(7), panda.Q_START, 100.0, bad)
