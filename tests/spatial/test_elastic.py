@@ -112,8 +112,9 @@ def test_momentum_rate_is_the_known_part_plus_the_external_torque(panda):
     assert worst < 1e-7, worst
 
 
-def test_residual_from_motor_encoders_detects_a_cartesian_contact(panda):
-    """Held by the PD regulator, the arm is pushed at the hand from t = 0.1 s: r -> J^T F (8.9-8.10), r ~ 0 before."""
+def test_residual_of_the_true_state_detects_a_cartesian_contact(panda):
+    """Held by the PD regulator, the arm is pushed at the hand from t = 0.1 s: r -> J^T F (8.9-8.10), r ~ 0 before.
+    The true state, no sensors (from encoders: tests/runtime/test_arm_encoders.py)."""
     n, N2, half = _sizes(panda)
     x = _rest(panda, Q_START)
     pd = np.concatenate([Q_START, [200.0] * n, [30.0] * n])
