@@ -105,3 +105,22 @@ def test_a_threshold_that_is_not_a_positive_number_is_refused(f):
     for bad in (0.0, -1.0, float("nan")):
         with pytest.raises(ValueError, match="panda_saft: the detection threshold must be a number > 0"):
             SampledReaction(f, lambda t, y, q_d: np.zeros(7), panda.Q_START, 100.0, bad)
+
+
+def test_the_reaction_acts_from_the_sample_after_the_detection(f):
+    seen = []
+    gains = np.array([300.0] * 7 + [40.0] * 7)
+
+    def law(t, y, q_d):
+        seen.append((t, q_d.copy()))
+        return f.pd_regulator(y, np.concatenate([q_d, gains]))
+
+    moved = panda.Q_START + 0.01
+    ctl = SampledReaction(f, law, panda.Q_START, 100.0, 1.0, 1e-3, reaction=lambda q, r: moved)
+    F = np.array([0.0, 0.0, -30.0, 0.0, 0.0, 0.0])
+    simulate(f, 0.05, arms.static_equilibrium(f, panda.Q_START), ctl, mode="sampled", substeps=10,
+             sensors=arms.encoders(f, 2**18, "alpha-beta", 500.0),
+             tau_ext=lambda t, x: np.concatenate([F if t >= 0.01 else np.zeros(6), np.zeros(7)]))
+    k = int(np.argmax(np.abs(np.array(ctl.log["r"])).max(axis=1) > 1.0))  # the detection sample
+    assert 0.01 < ctl.detected_at == seen[k][0] < 0.05
+    assert np.array_equal(seen[k][1], panda.Q_START) and np.array_equal(seen[k + 1][1], moved)
