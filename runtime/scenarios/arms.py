@@ -247,7 +247,7 @@ class _Reaction(ResidualObserver):
         return True
 
 
-def encoders(f, counts: int, velocity: str = "kalman", bandwidth: float | None = None, period: float = 1e-3,
+def encoders(f, counts: int, velocity: str, bandwidth: float | None = None, period: float = 1e-3,
              **kalman) -> Sensors:
     """Link and motor encoders of `counts` per turn on every position of an arm (q_i and each motor), the
     velocities estimated from them by `velocity` (Sensors: "kalman", the MKKF 9.6-9.8, or "alpha-beta" of
@@ -272,11 +272,10 @@ def _collision_run(f, pv, contact, q_d, reaction, K_I: float, threshold: float, 
     x0 = static_equilibrium(f, np.zeros(n) if q0 is None else np.asarray(q0, dtype=float), p=pv)
     dt = 1e-3
     ext = lambda t, x: contact(x)  # noqa: E731
-
     start, target = x0[:n].copy(), np.array(q_d, dtype=float)
 
     def law(t, x, q_set):
-        if approach > 0 and q_set is not None and np.array_equal(q_set, target):
+        if approach > 0 and np.array_equal(q_set, target):  # until a reaction replaces q_d
             q_set = start + smooth_drop(t, 0.0, 0.0, 1.0, approach)[0] * (target - start)
         return f.pd_regulator(x, np.concatenate([q_set, [K_P] * n, [K_D] * n]), p=pv)
 

@@ -2,8 +2,9 @@
 
 - panda_gravity_twin: dynamic gravity cancellation (7.60) against the gravity-free twin driven by the same u0;
 - panda_pd_pose: PD regulator with exact gravity cancellation (7.65-7.67) to a pose, V along the run;
-- panda_contact: the PD-held arm moves its hand down onto a compliant table; the momentum residual (8.9-8.10)
-  detects the Cartesian contact and the reaction lifts the set-point.
+- panda_contact: the PD-held arm moves its hand down onto a compliant table; sampled at 1 kHz from link and motor
+  encoders, the discrete momentum residual (8.9-8.10) detects the Cartesian contact and the reaction lifts the
+  set-point.
 
 Built like runtime.scenarios.arms (whose runs, reports, CSV and figures they reuse).
 """
