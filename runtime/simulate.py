@@ -438,8 +438,8 @@ def _outputs(fns, X, pv) -> np.ndarray:
     """y = h(x) on each row; NaN in a row where h cannot be evaluated (a state beyond the mechanical range,
     which _check_range reports, or the last state of a failed run)."""
     mod = fns.module
-    try:
-        return fns.batch("outputs", X, p=pv) if len(X) else np.zeros((0, len(mod.OUTPUT)))
+    try:  # one thread: X was just written by this thread (a second one costs more than it saves at 5,000 rows)
+        return fns.batch("outputs", X, p=pv, threads=1) if len(X) else np.zeros((0, len(mod.OUTPUT)))
     except mod.EvaluationError:
         Y = np.full((len(X), len(mod.OUTPUT)), np.nan)
         for i, x in enumerate(X):
@@ -477,7 +477,7 @@ def _check_range(fns, result: SimulationResult, pv) -> None:
     mod = fns.module
     if not len(result.time):
         return
-    margins = (fns.batch("range_margin", result.states, p=pv) if "range_margin" in mod.FUNCTIONS
+    margins = (fns.batch("range_margin", result.states, p=pv, threads=1) if "range_margin" in mod.FUNCTIONS
                else np.ones((len(result.time), 1)))
     bad = np.flatnonzero(~np.all(margins > 0, axis=1) | ~np.all(np.isfinite(result.outputs), axis=1))
     if bad.size:
