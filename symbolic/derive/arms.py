@@ -39,17 +39,22 @@ def _min(exprs):
     return exprs[0] if len(exprs) == 1 else sp.Min(*exprs)
 
 
-def needed_solves(solves: tuple[Solve, ...], exprs) -> tuple[Solve, ...]:
-    """The solves whose unknowns the expressions use, directly or through later solves."""
-    used = set()
-    for e in exprs:
-        used |= sp.sympify(e).free_symbols
+def needed_solves(solves: tuple[Solve, ...], exprs, program=None) -> tuple[Solve, ...]:
+    """The solves whose unknowns the expressions use, directly or through later solves (and through the
+    definitions of `program` they use, where there is one)."""
+    def uses(es) -> set:
+        es = [sp.sympify(e) for e in es]
+        out = set().union(*[e.free_symbols for e in es])
+        if program is not None:
+            out |= set().union(*[e.free_symbols for _, e in program.needed(es)])
+        return out
+
+    used = uses(exprs)
     keep = []
     for s in reversed(solves):
         if used & set(s.unknowns):
             keep.append(s)
-            for e in (*s.matrix, *s.rhs):
-                used |= e.free_symbols
+            used |= uses((*s.matrix, *s.rhs))
     return tuple(reversed(keep))
 
 
@@ -80,7 +85,9 @@ class ArmDerivation:
         return tuple(out)
 
 
-def derive_arm(arm: Arm) -> ArmDerivation:
+def derive_arm(arm: Arm, program=None) -> ArmDerivation:
+    """program: where M(q) and the link terms are symbols of a straight-line program (symbolic.spatial), the
+    time derivatives go through it in forward mode (Program.rate), so nothing expands M(q)."""
     n = arm.links
     dddq = tuple(sp.Symbol(f"dddq_{i}") for i in range(1, n + 1))
     pos = [s for p in arm.motor_positions for s in p]
@@ -88,13 +95,31 @@ def derive_arm(arm: Arm) -> ArmDerivation:
     rates = {**dict(zip(arm.q, arm.dq)), **dict(zip(arm.dq, arm.ddq)), **dict(zip(arm.ddq, dddq)),
              **dict(zip(pos, vel)), **dict(zip(vel, arm.motor_accel))}
     M = arm.mass_matrix
-    Mdot = _matrix_derivative(M, {k: rates[k] for k in arm.q})
-    no_ext = {s: 0 for s in arm.tau_ext_vector}
+    q_rates = {k: rates[k] for k in arm.q}
+    if program is None:
+        Mdot = _matrix_derivative(M, q_rates)
+
+        def d_dt(v: sp.Matrix, tag: str) -> sp.Matrix:
+            return v.applyfunc(lambda e: time_derivative(e, rates))
+    else:
+        Mdot = sp.Matrix(n, n, program.rate(list(M), q_rates, "Md"))
+        motor = {*pos, *vel, *arm.inputs}
+
+        def d_dt(v: sp.Matrix, tag: str) -> sp.Matrix:
+            out = sp.Matrix(program.rate(list(v), rates, tag))
+            # the inputs must stay outside the program's definitions: Gamma and the blocks are read off the top
+            inside = {s for _, e in program.needed(out) for s in e.free_symbols} & motor
+            if inside:
+                raise DerivationError(f"arm {arm.name!r}: the link terms' program depends on the motor variables "
+                                      f"{sorted(s.name for s in inside)}; the joints must enter the link rows only "
+                                      f"through tau_e")
+            return out
+    no_ext = {s: 0 for s in (*arm.tau_ext_vector, *getattr(arm, "wrench", ()))}
 
     def chain(with_gravity):
         r0 = arm.link_rhs(with_gravity).xreplace(no_ext)
-        r1 = r0.applyfunc(lambda e: time_derivative(e, rates)) - Mdot * sp.Matrix(arm.ddq)
-        r2 = r1.applyfunc(lambda e: time_derivative(e, rates)) - Mdot * sp.Matrix(dddq)
+        r1 = d_dt(r0, "r1") - Mdot * sp.Matrix(arm.ddq)
+        r2 = d_dt(r1, "r2") - Mdot * sp.Matrix(dddq)
         return r0, r1, r2
 
     r0, r1, r2 = chain(True)
@@ -174,20 +199,8 @@ def _targets(d: ArmDerivation, Mq4: sp.Matrix, vsigma) -> list[sp.Matrix]:
     return out
 
 
-def arm_functions(arm: Arm) -> tuple[Derivation, list[FunctionSpec]]:
-    d = derive_arm(arm)
-    n, m = arm.links, len(arm.inputs)
-    M = arm.mass_matrix
-    X = Arg("x", arm.state, f"state ({', '.join(arm.state_names())})")
-    U = Arg("u", arm.inputs, f"motor torques ({', '.join(s.name for s in arm.inputs)}) [N m]")
-    T = Arg("tau_ext", arm.tau_ext_vector, "link-side external torque per joint [N m]")
-    outs = [o for o, _ in arm.outputs]
-    nq = len(outs)
-    v = tuple(sp.Symbol(f"v{i + 1}") for i in range(nq))
-    orders = [f"{o}^[{4 if o.startswith('q_') else 2}]" for o in outs]
-    V = Arg("v", v, f"new inputs ({', '.join(orders)})")
-    solves = d.solves
-
+def solve_spec(solves: tuple[Solve, ...], program=None):
+    """A FunctionSpec maker that attaches the solves (of `solves` and extra_solves) its expressions need."""
     def spec(name, doc, args, out_name, out, shape, out_doc, checks=(), extra_solves=(), **kw):
         out = sp.Matrix(out)
         exprs = [*out, *[c.expr for c in checks]]
@@ -195,17 +208,28 @@ def arm_functions(arm: Arm) -> tuple[Derivation, list[FunctionSpec]]:
         base = tuple(s for s in solves if not set(s.unknowns) & replaced)
         candidates = base + tuple(extra_solves)
         return FunctionSpec(name, doc, args, out_name, out, shape, out_doc, tuple(checks),
-                            solves=needed_solves(candidates, exprs), **kw)
+                            solves=needed_solves(candidates, exprs, program), **kw)
+    return spec
 
-    dyn_solve = Solve(arm.ddq, M, arm.link_rhs(), SOLVE_MESSAGE)
-    dx = sp.Matrix([*arm.dq, *[s for v_ in arm.motor_rates for s in v_], *arm.ddq, *arm.motor_accel])
+
+def fbl_specs(d: ArmDerivation, X: Arg, spec) -> tuple[list[FunctionSpec], list, Derivation]:
+    """Feedback linearization per joint (6.3, 6.9 per joint) with q^[4] through M^-1 by solves: the
+    linearizing coordinates, A(x), b(x), fbl and the tracking law (6.15); also the per-joint blocks and the
+    Derivation. Shared by the planar and the spatial arms (d from derive_arm, with or without a program)."""
+    arm = d.arm
+    n, m = arm.links, len(arm.inputs)
+    M = arm.mass_matrix
+    outs = [o for o, _ in arm.outputs]
+    nq = len(outs)
+    v = tuple(sp.Symbol(f"v{i + 1}") for i in range(nq))
+    orders = [f"{o}^[{4 if o.startswith('q_') else 2}]" for o in outs]
+    V = Arg("v", v, f"new inputs ({', '.join(orders)})")
     coords = d.coordinates
     Mv = M * sp.Matrix(v[:n])
     blocks = joint_blocks(d)
     _check_regular_at_nominal(arm, blocks)
     u_fbl, margin = _law(d, _targets(d, Mv, v[n:]), blocks)
     lin = Check(margin, "a joint's decoupling block is singular (or numerically so) at this state")
-
     # decoupling matrix and drift in y^[r] = b + A u, rows in output order: q^[4] = M^-1 (r2_0 + Gamma u)
     zero_u = {u: 0 for u in arm.inputs}
     Gamma = jacobian(d.r2, arm.inputs)
@@ -234,14 +258,6 @@ def arm_functions(arm: Arm) -> tuple[Derivation, list[FunctionSpec]]:
     Kg = Arg("gains", tuple(gains), f"gains ({', '.join(s.name for s in gains)}) on (ref_i - z_i)")
 
     specs = [
-        spec("dynamics", "x' of the arm: M(q) ddq = tau_ext - C dq - g - D_q dq - tau_e, motor equations "
-             "(3.5-3.6, 3.12, 3.15)", (X, U, T), "dx", dx, (len(arm.state),), "state derivative",
-             extra_solves=(dyn_solve,)),
-        spec("mass_matrix", "link inertia matrix M(q) (Lagrange)", (X,), "M", M, (n, n), "M(q), row-major"),
-        spec("coriolis_matrix", "Coriolis and centrifugal factor C(q, dq) (Christoffel symbols)", (X,), "C",
-             arm.coriolis, (n, n), "C(q, dq), row-major; dM/dt - 2C is skew-symmetric"),
-        spec("outputs", "linearizing outputs y = h(x) (ch. 6)", (X,), "y", [h for _, h in arm.outputs], (nq,),
-             f"outputs ({', '.join(outs)})"),
         spec("linearizing_coordinates", "z(x): per output its derivatives up to the relative degree (6.1); "
              "ddq, dddq by linear solves with M(q)", (X,), "z", [e for _, e in coords], (len(coords),),
              f"coordinates ({', '.join(k for k, _ in coords)})"),
@@ -253,6 +269,36 @@ def arm_functions(arm: Arm) -> tuple[Derivation, list[FunctionSpec]]:
              u_fbl, (m,), f"motor torques ({', '.join(s.name for s in arm.inputs)}) [N m]", (lin,)),
         spec("fbl_tracking", "tracking controller: fbl with v from the linear law (6.15) per output", (X, R, Kg),
              "u", u_track, (m,), f"motor torques ({', '.join(s.name for s in arm.inputs)}) [N m]", (lin,)),
+    ]
+    degrees = tuple(4 if o.startswith("q_") else 2 for o in outs)
+    deriv = Derivation(arm, degrees, tuple(e for _, e in coords), tuple(k for k, _ in coords), sp.Matrix(A_rows),
+                       sp.Matrix(b_rows))
+    return specs, blocks, deriv
+
+
+def arm_functions(arm: Arm) -> tuple[Derivation, list[FunctionSpec]]:
+    d = derive_arm(arm)
+    n = arm.links
+    M = arm.mass_matrix
+    X = Arg("x", arm.state, f"state ({', '.join(arm.state_names())})")
+    U = Arg("u", arm.inputs, f"motor torques ({', '.join(s.name for s in arm.inputs)}) [N m]")
+    T = Arg("tau_ext", arm.tau_ext_vector, "link-side external torque per joint [N m]")
+    outs = [o for o, _ in arm.outputs]
+    spec = solve_spec(d.solves)
+    dyn_solve = Solve(arm.ddq, M, arm.link_rhs(), SOLVE_MESSAGE)
+    dx = sp.Matrix([*arm.dq, *[s for v_ in arm.motor_rates for s in v_], *arm.ddq, *arm.motor_accel])
+    fbl, blocks, deriv = fbl_specs(d, X, spec)
+
+    specs = [
+        spec("dynamics", "x' of the arm: M(q) ddq = tau_ext - C dq - g - D_q dq - tau_e, motor equations "
+             "(3.5-3.6, 3.12, 3.15)", (X, U, T), "dx", dx, (len(arm.state),), "state derivative",
+             extra_solves=(dyn_solve,)),
+        spec("mass_matrix", "link inertia matrix M(q) (Lagrange)", (X,), "M", M, (n, n), "M(q), row-major"),
+        spec("coriolis_matrix", "Coriolis and centrifugal factor C(q, dq) (Christoffel symbols)", (X,), "C",
+             arm.coriolis, (n, n), "C(q, dq), row-major; dM/dt - 2C is skew-symmetric"),
+        spec("outputs", "linearizing outputs y = h(x) (ch. 6)", (X,), "y", [h for _, h in arm.outputs], (len(outs),),
+             f"outputs ({', '.join(outs)})"),
+        *fbl,
         spec("stiffness", "joint stiffness sigma_i(x) per joint (3.4, 3.10, 3.14)", (X,), "sigma",
              list(arm.joint_stiffness), (n,), "stiffness per joint [N m/rad]"),
         spec("flexibility_torque", "transmission torque on each link tau_e,i (3.1, 3.9, 3.13)", (X,), "tau_e",
@@ -273,9 +319,6 @@ def arm_functions(arm: Arm) -> tuple[Derivation, list[FunctionSpec]]:
     if arm.potential is not None:
         specs.append(spec("energy", "kinetic and potential (elastic + gravity) energy", (X,), "energy",
                           [arm.kinetic, arm.potential], (2,), "(kinetic, potential) [J]"))
-    degrees = tuple(4 if o.startswith("q_") else 2 for o in outs)
-    deriv = Derivation(arm, degrees, tuple(e for _, e in coords), tuple(k for k, _ in coords), sp.Matrix(A_rows),
-                       sp.Matrix(b_rows))
     return deriv, specs
 
 
@@ -414,7 +457,7 @@ def _observer_specs(arm: Arm, X: Arg, U: Arg, spec, coriolis_t_dq: sp.Matrix | N
     dq = sp.Matrix(arm.dq)
     Mdq = arm.mass_matrix * dq
     ctdq = arm.coriolis.T * dq if coriolis_t_dq is None else coriolis_t_dq
-    beta0 = ctdq - arm.gravity_vector - arm.link_friction * dq - arm.link_torque
+    beta0 = ctdq - arm.gravity_vector - arm.link_friction * dq - arm.link_torque + arm.link_drive
     p, beta = [], []
     k = 0
     for i in range(n):
@@ -440,7 +483,8 @@ def _observer_specs(arm: Arm, X: Arg, U: Arg, spec, coriolis_t_dq: sp.Matrix | N
     return [
         spec("momentum", "coupled generalized momentum p_sum = M(q) dq + B dtheta (8.8)", (X,), "p_sum", p, (n,),
              "p_sum per joint [N m s]"),
-        spec("momentum_rate", "known part of dp_sum/dt: C^T dq - g - D_q dq + tau - D dtheta (8.9)", (X, U), "beta",
+        spec("momentum_rate", "known part of dp_sum/dt: C^T dq - g - D_q dq + tau - D dtheta (8.9; a rigid joint's "
+             "tau on its link)", (X, U), "beta",
              beta, (n,), "beta per joint [N m]"),
         spec("residual_update", "discrete momentum residual at the control period (8.9-8.10)", (X, U, obs), "r",
              [*r, *[rho[i] + T * (beta[i] + r[i]) for i in range(n)]], (2 * n,), "(r_k [N m], rho_{k+1})"),

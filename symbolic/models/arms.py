@@ -62,6 +62,7 @@ class Arm(Model):
     joint_outputs: tuple[tuple[tuple[str, sp.Expr], ...], ...] = ()
     joint_inverse: tuple[sp.Expr | None, ...] = ()  # SAFT: phi = tau_e^-1(TAU), renamed per joint
     tau_ext_vector: tuple[sp.Symbol, ...] = ()
+    link_input: sp.Matrix | None = None  # torques the inputs put on the links directly (rigid joints: u_i)
     motor_kinetic: sp.Expr = sp.S.Zero
     elastic_potential: sp.Expr | None = None
     gravity_potential: sp.Expr = sp.S.Zero
@@ -74,7 +75,13 @@ class Arm(Model):
         """tau_ext - C dq - g - D_q dq - tau_e: the right-hand side of M(q) ddq = ... (3.5, 3.12)."""
         dq = sp.Matrix(self.dq)
         g = self.gravity_vector if with_gravity else sp.zeros(self.links, 1)
-        return sp.Matrix(self.tau_ext_vector) - self.coriolis * dq - g - self.link_friction * dq - self.link_torque
+        return sp.Matrix(self.tau_ext_vector) - self.coriolis * dq - g - self.link_friction * dq - self.link_torque \
+            + self.link_drive
+
+    @property
+    def link_drive(self) -> sp.Matrix:
+        """The inputs' torques on the links themselves (rigid joints), zero for compliant joints."""
+        return sp.zeros(self.links, 1) if self.link_input is None else self.link_input
 
 
 def _link_value(arm: str, i: int, fields: Mapping, key: str) -> Parameter:
@@ -146,10 +153,11 @@ def kinematic_terms(n: int, q, m, l_, d, inertia, g0) -> tuple[sp.Matrix, sp.Mat
     return M, g, Ug
 
 
-def christoffel(M: sp.Matrix, q, dq) -> sp.Matrix:
-    """C[i, j] = sum_k 1/2 (dM_ij/dq_k + dM_ik/dq_j - dM_jk/dq_i) dq_k: dM/dt - 2C is skew-symmetric."""
+def christoffel(M: sp.Matrix, q, dq, partials: Sequence[sp.Matrix] | None = None) -> sp.Matrix:
+    """C[i, j] = sum_k 1/2 (dM_ij/dq_k + dM_ik/dq_j - dM_jk/dq_i) dq_k: dM/dt - 2C is skew-symmetric.
+    partials: dM/dq_k where M is not an explicit expression (the spatial arms' program symbols)."""
     n = M.shape[0]
-    dM = [derivative(M, qk) for qk in q]
+    dM = [derivative(M, qk) for qk in q] if partials is None else list(partials)
     C = sp.zeros(n, n)
     for i in range(n):
         for j in range(n):
@@ -217,6 +225,10 @@ def arm(
     C = christoffel(M, q, dq)
 
     J = joint_parts(name, joints, params)
+    if "rigid" in J.kinds:
+        raise ModelDefinitionError(f"arm {name!r}: joint {J.kinds.index('rigid') + 1} is rigid; the planar arms need "
+                                   f"a compliant actuator per joint (feedback linearization of relative degree 4); "
+                                   f"rigid joints are for the spatial arms (symbolic.spatial.model.urdf_arm)")
     pos, vel, ins, kinds, B, coupled, sig, outs, inv, accel, flex = (
         J.pos, J.vel, J.ins, J.kinds, J.B, J.coupled, J.sig, J.outs, J.inv, J.accel, J.flex)
     D_q, tau_e, motor_T, U_e, domain, deflections, motors, limits = (
@@ -294,6 +306,25 @@ class JointParts:
     deflections: dict
     motors: dict
     limits: list
+    link_in: sp.Matrix  # inputs acting on the links directly (rigid joints)
+
+
+def rigid_joint() -> Model:
+    """A joint without motor dynamics or elasticity: the input is the link torque, M q'' + D_q q' + g(q) = tau.
+    State (q, dq); in an arm it adds only tau_i to its link row (3.5 with tau_e,i = 0 and no motor equation)."""
+    q, dq, tau = sp.symbols("q dq tau")
+    M, m, d, g0, D_q = sp.symbols("M m d g0 D_q")
+    P = (Parameter("M", 8.333e-3, "kg m^2", "A", "link inertia about the joint (1-dof use only)"),
+         Parameter("m", 0.1, "kg", "A", "link mass (1-dof use only)"),
+         Parameter("d", 0.25, "m", "A", "centre-of-mass distance (1-dof use only)"),
+         Parameter("g0", 9.81, "m/s^2", "T", "gravity acceleration (1-dof use only)"),
+         Parameter("D_q", 0.0, "N m s/rad", "A", "link friction"))
+    g = m * g0 * d * sp.sin(q)
+    return Model(name="rigid", typology="rigid", description="rigid joint: the input torque drives the link",
+                 state=(q, dq), inputs=(tau,), params=P, f=sp.Matrix([dq, (-D_q * dq - g) / M]),
+                 G=sp.Matrix([0, 1 / M]), e_ext=sp.Matrix([0, 1 / M]), outputs=(("q", q),), stiffness=sp.S.Zero,
+                 flexibility=(), kinetic=M * dq**2 / 2, potential=m * g0 * d * (1 - sp.cos(q)),
+                 nominal_state=(0.0, 0.0), domain={"q": (-3.0, 3.0), "dq": (-2.0, 2.0)}, gravity=g)
 
 
 def joint_parts(name: str, joints: Sequence[Model], params: list[Parameter]) -> JointParts:
@@ -302,6 +333,7 @@ def joint_parts(name: str, joints: Sequence[Model], params: list[Parameter]) -> 
     pos, vel, ins, kinds, B, coupled, sig, outs, inv, accel, flex = [], [], [], [], [], [], [], [], [], [], []
     D_q = sp.zeros(n, n)
     tau_e = sp.zeros(n, 1)
+    link_in = sp.zeros(n, 1)
     motor_T, U_e, domain, deflections, motors, limits = sp.S.Zero, sp.S.Zero, {}, {}, {}, []
     for i, joint in enumerate(joints, 1):
         if not isinstance(joint, Model) or isinstance(joint, Arm):
@@ -323,6 +355,8 @@ def joint_parts(name: str, joints: Sequence[Model], params: list[Parameter]) -> 
         tau_e[i - 1] = link_tau.xreplace(sub)
         flex.append((f"tau_e_{i}", tau_e[i - 1]))
         rows = joint.f + joint.G * sp.Matrix(joint.inputs)
+        # inputs in the joint's own link row (rigid joints): M times that row's input part acts on link i
+        link_in[i - 1] = sp.expand(sp.Symbol("M") * (joint.G[k, :] * sp.Matrix(joint.inputs))[0]).xreplace(sub)
         accel += [rows[j].xreplace(sub) for j in range(k + 1, 2 * k)]
         B.append(tuple(1 / joint.G[j, c].xreplace(sub) for j in range(k + 1, 2 * k)
                        for c in range(joint.G.shape[1]) if joint.G[j, c] != 0))
@@ -346,7 +380,7 @@ def joint_parts(name: str, joints: Sequence[Model], params: list[Parameter]) -> 
             motors[f"{motor}_{i}"] = tuple(f"{nm}_{i}" for nm in names)
         limits += [(f"joint {i}: {text}", e.xreplace(sub)) for text, e in joint.limits]
     return JointParts(pos, vel, ins, kinds, B, coupled, sig, outs, inv, accel, flex, D_q, tau_e, motor_T, U_e,
-                      domain, deflections, motors, limits)
+                      domain, deflections, motors, limits, link_in)
 
 
 def _nominal_state(joints: Sequence[Model], n: int) -> list[float]:

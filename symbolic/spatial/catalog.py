@@ -12,7 +12,7 @@ from pathlib import Path
 from ..models.base import Parameter
 from .model import SpatialArm, urdf_arm
 
-URDF_DIR = Path(__file__).resolve().parent.parent.parent / "tests" / "data" / "urdf"
+URDF_DIR = Path(__file__).resolve().parent / "data"  # package data: the URDFs and their licenses
 
 
 def _saft(K: float, B: float) -> dict:

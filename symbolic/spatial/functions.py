@@ -3,8 +3,8 @@ wrench, the residual (8.9), gravity cancellation (7.60) and the PD regulator (7.
 
 Every spec carries the arm's straight-line program; the lowering emits only the definitions it needs.
 Derivatives along the motion (dg/dt, d^2g/dt^2, dM/dt) are programs too (Program.rate), so nothing here
-expands M(q) or g(q). Feedback linearization is not generated for spatial arms (q^[4] through M^-1 in 3D is
-beyond what this derivation does in minutes; the planar arms keep it).
+expands M(q) or g(q); so do the link rows' derivatives of feedback linearization (q^[4] through M^-1, shared
+with the planar arms: symbolic.derive.arms.fbl_specs), generated where every joint is compliant.
 """
 
 from __future__ import annotations
@@ -14,10 +14,11 @@ from dataclasses import replace
 
 import sympy as sp
 
-from ..derive.arms import SOLVE_MESSAGE, _min, _observer_specs
+from ..derive.arms import SOLVE_MESSAGE, _min, _observer_specs, derive_arm, fbl_specs, solve_spec
 from ..derive.control import explicit_solve
 from ..derive.gravity import NEWTON_ITERATIONS
 from ..derive.lie import Derivation
+from ..models.arms import christoffel
 from ..models.base import TAU, derivative, jacobian
 from .model import SpatialArm
 from ..derive.spec import Arg, Check, FunctionSpec, Solve
@@ -59,6 +60,11 @@ def spatial_functions(arm: SpatialArm) -> tuple[Derivation, list[FunctionSpec]]:
         spec("inverse_dynamics", "link torques M(q) ddq + C(q, dq) dq + g(q) (recursive Newton-Euler)", (X, A),
              "tau", tau_id, (n,), "[N m]"),
     ]
+    # C(q, dq) by the Christoffel symbols of dM/dq_k, each dM/dq_k a forward-mode program of the CRBA (O(N^3))
+    partials = [sp.Matrix(n, n, P.rate(list(M), {qk: sp.S.One}, f"pq{k + 1}")) for k, qk in enumerate(arm.q)]
+    specs.append(spec("coriolis_matrix", "Coriolis and centrifugal factor C(q, dq) (Christoffel symbols of dM/dq)",
+                      (X,), "C", christoffel(M, arm.q, arm.dq, partials), (n, n),
+                      "C(q, dq), row-major; dM/dt - 2C is skew-symmetric and C dq = coriolis_dq"))
     for f in arm.frame_names:
         pos, rot = R.frame_pose(f)
         J = R.frame_jacobian(f, pos)
@@ -69,11 +75,17 @@ def spatial_functions(arm: SpatialArm) -> tuple[Derivation, list[FunctionSpec]]:
     specs += [
         spec("outputs", "outputs y = h(x): joint positions, then the stiffness of each VSA joint", (X,), "y",
              [h for _, h in arm.outputs], (len(arm.outputs),), f"outputs ({', '.join(o for o, _ in arm.outputs)})"),
-        spec("stiffness", "joint stiffness sigma_i(x) per joint (3.4, 3.10, 3.14)", (X,), "sigma",
-             list(arm.joint_stiffness), (n,), "stiffness per joint [N m/rad]"),
-        spec("flexibility_torque", "transmission torque on each link tau_e,i (3.1, 3.9, 3.13)", (X,), "tau_e",
-             list(arm.link_torque), (n,), "tau_e per joint [N m]"),
     ]
+    compliant = [i for i, k in enumerate(arm.joint_kinds) if k != "rigid"]  # a rigid joint has no spring
+    if compliant:
+        which = "per joint" if len(compliant) == n else \
+            f"of the compliant joints {', '.join(str(i + 1) for i in compliant)} (the others are rigid)"
+        specs += [
+            spec("stiffness", f"joint stiffness sigma_i(x) {which} (3.4, 3.10, 3.14)", (X,), "sigma",
+                 [arm.joint_stiffness[i] for i in compliant], (len(compliant),), f"stiffness {which} [N m/rad]"),
+            spec("flexibility_torque", f"transmission torque on the link tau_e,i {which} (3.1, 3.9, 3.13)", (X,),
+                 "tau_e", [arm.link_torque[i] for i in compliant], (len(compliant),), f"tau_e {which} [N m]"),
+        ]
     if arm.limits:
         specs.append(spec("range_margin", "margins to the mechanical range: all > 0 inside", (X,), "margin",
                           [e for _, e in arm.limits], (len(arm.limits),), "; ".join(t for t, _ in arm.limits)))
@@ -91,13 +103,18 @@ def spatial_functions(arm: SpatialArm) -> tuple[Derivation, list[FunctionSpec]]:
                           [arm.kinetic, arm.potential], (2,), "(kinetic, potential) [J]"))
     if all(k == "saft" for k in arm.joint_kinds) and all(inv is not None for inv in arm.joint_inverse):
         specs += _cancellation_specs(arm, X, spec)
-    else:
+    elif compliant:
         specs += _newton_cancellation_specs(arm, X, spec)
+    outs = [o for o, _ in arm.outputs]
+    degrees = tuple(2 if not o.startswith("q_") or arm.joint_kinds[int(o[2:]) - 1] == "rigid" else 4 for o in outs)
+    deriv = Derivation(arm, degrees, (), (), sp.zeros(0, 0), sp.zeros(0, 1))
+    if len(compliant) == n:  # FBL: q^[4] through M^-1, the derivatives of the link rows through the program
+        d = derive_arm(arm, program=P)
+        fbl, _, deriv = fbl_specs(d, X, solve_spec(d.solves, P))
+        specs += fbl
     program = tuple(P.defs.items())
     specs = [replace(s, program=program + s.program) if s.template is None else s for s in specs]
-    outs = [o for o, _ in arm.outputs]
-    degrees = tuple(4 if o.startswith("q_") else 2 for o in outs)
-    return Derivation(arm, degrees, (), (), sp.zeros(0, 0), sp.zeros(0, 1)), specs
+    return deriv, specs
 
 
 def _cancellation_specs(arm: SpatialArm, X: Arg, spec) -> list[FunctionSpec]:
@@ -200,6 +217,9 @@ def _newton_cancellation_specs(arm: SpatialArm, X: Arg, spec) -> list[FunctionSp
     rates = {**dict(zip(arm.q, arm.dq)), **dict(zip(pos, vel)), **dict(zip(w, vv))}
     F, newton, jac_margins, rate_sol, rate_margins = [], [], [], [], []
     for i in range(n):
+        if not w_joint[i]:  # a rigid joint: no motor, the twin's link row differs by g_i only (u_i = u0_i + g_i)
+            F.append(None)
+            continue
         rows = [arm.link_torque[i].xreplace(to0) - arm.link_torque[i] - g[i]]
         if len(arm.joint_outputs[i]) > 1:  # a VSA joint: the same stiffness (7.33)
             sigma = arm.joint_outputs[i][1][1]
@@ -247,10 +267,15 @@ def _newton_cancellation_specs(arm: SpatialArm, X: Arg, spec) -> list[FunctionSp
     ddw = [a.xreplace({**to0, **dict(zip(arm.inputs, U0.symbols))}) for a in arm.motor_accel]
     r2 = {**rates, **dict(zip(arm.dq, arm.ddq)), **dict(zip(vv, ddw))}  # the loaded motors' rates: unknown
     no_ext = {s: 0 for s in (*arm.wrench, *arm.tau_ext_vector)}
-    solve = Solve(arm.ddq, arm.mass_matrix, arm.link_rhs().xreplace(no_ext), SOLVE_MESSAGE)
+    u0_of = dict(zip(arm.inputs, U0.symbols))
+    rigid_u = {arm.joint_inputs[i][0]: u0_of[arm.joint_inputs[i][0]] + g[i] for i in range(n) if F[i] is None}
+    solve = Solve(arm.ddq, arm.mass_matrix, arm.link_rhs().xreplace({**no_ext, **rigid_u}), SOLVE_MESSAGE)
     u, margins, k = [], [], 0
     zero_u = {s: 0 for s in arm.inputs}
     for i in range(n):
+        if F[i] is None:
+            u.append(rigid_u[arm.joint_inputs[i][0]])
+            continue
         dF = P.vec(f"dF{i + 1}_", P.rate(list(F[i]), rates, "gf"))
         c = sp.Matrix(P.rate(dF, r2, "gl"))
         theta_dd, m1 = explicit_solve(jacobian(F[i], arm.motor_positions[i]), -c)  # theta_i'' of the loaded motors

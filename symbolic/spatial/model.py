@@ -18,7 +18,7 @@ from typing import Mapping
 import numpy as np
 import sympy as sp
 
-from ..models.arms import Arm, joint_parts
+from ..models.arms import Arm, joint_parts, rigid_joint
 from ..models.base import Model, ModelDefinitionError, Parameter, derivative
 from .program import Program
 from .recursion import Inertia, Recursions
@@ -44,7 +44,7 @@ class SpatialArm(Arm):
         g = self.gravity_vector if with_gravity else sp.zeros(self.links, 1)
         dq = sp.Matrix(self.dq)
         return self.contact_torque() + sp.Matrix(self.tau_ext_vector) - self.coriolis_dq - g \
-            - self.link_friction * dq - self.link_torque
+            - self.link_friction * dq - self.link_torque + self.link_drive
 
     def contact_torque(self) -> sp.Matrix:
         R = self.recursions
@@ -68,10 +68,8 @@ def _catalog_joint(arm: str, joint: str, entry) -> Model:
         raise ModelDefinitionError(f"arm {arm!r}: actuation of joint {joint!r} has unknown keys {unknown}; the keys "
                                    f"are 'model' and 'params'")
     kind = entry["model"]
-    if kind == "rigid":
-        raise ModelDefinitionError(f"arm {arm!r}: joint {joint!r}: 'rigid' actuation is not supported yet; use a "
-                                   f"stiff SAFT joint (model = 'saft_elastic', K large) or see the README")
     one_dof = {k: f for k, f in catalog.BUILTIN.items() if not k.startswith("arm")}
+    one_dof["rigid"] = rigid_joint  # no motor, no spring: the input is the link torque
     if kind not in one_dof:
         raise ModelDefinitionError(f"arm {arm!r}: joint {joint!r} names the actuator {kind!r}; the 1-dof models "
                                    f"are {', '.join(one_dof)}")
@@ -208,7 +206,8 @@ def urdf_arm(name: str, urdf, base: str, tip: str, actuation, *, frames: tuple[s
         joint_inputs=tuple(J.ins), mass_matrix=M, coriolis=sp.zeros(n, n), gravity_vector=g, link_friction=J.D_q,
         link_torque=J.tau_e, motor_accel=sp.Matrix(J.accel), motor_inertia=tuple(J.B), coupled_motors=tuple(J.coupled),
         joint_stiffness=tuple(J.sig), joint_outputs=tuple(J.outs), joint_inverse=tuple(J.inv),
-        tau_ext_vector=tuple(sp.Symbol(f"tau_ext_{i}") for i in range(1, n + 1)), motor_kinetic=J.motor_T,
+        tau_ext_vector=tuple(sp.Symbol(f"tau_ext_{i}") for i in range(1, n + 1)), link_input=J.link_in,
+        motor_kinetic=J.motor_T,
         elastic_potential=J.U_e, gravity_potential=Ug,
         chain=chain, program=prog, recursions=R, frame_names=frames, contact_frame=contact_frame, coriolis_dq=cdq,
         wrench=tuple(sp.Symbol(s) for s in ("F_x", "F_y", "F_z", "M_x", "M_y", "M_z")),

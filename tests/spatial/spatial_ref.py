@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-URDF = Path(__file__).resolve().parent.parent / "data" / "urdf"
+from symbolic.spatial.catalog import URDF_DIR as URDF  # the package data the built-ins use
+
 ROBOTS = {  # generated model -> (URDF file, base, tip, frames)
     "panda_saft": ("panda.urdf", "panda_link0", "panda_hand_tcp", ("panda_link4", "panda_hand_tcp")),
     "ur5_saft": ("ur5.urdf", "base_link", "tool0", ("tool0",)),

@@ -69,7 +69,7 @@ def test_prismatic_joints_and_toml_actuation(tmp_path):
     ({}, "tool", {"j1": "saft_elastic"}, ["'j2'", "has no actuation"]),
     ({}, "tool", {"*": "spring"}, ["'j1'", "'spring'", "saft_elastic"]),
     ({}, "tool", {"*": {"model": "saft_elastic", "params": {"Q": 1.0}}}, ["'j1'", "['Q']", "K"]),
-    ({}, "tool", {"*": "rigid"}, ["'j1'", "'rigid'", "not supported"]),
+    ({}, "tool", {"*": {"model": "rigid", "params": {"K": 1.0}}}, ["'j1'", "rigid", "['K']", "D_q"]),
 ])
 def test_bad_input_is_refused_naming_the_link_or_joint(kwargs, tip, actuation, words):
     base = "l2" if tip == "side" else "base"  # 'side' hangs off l1, not below l2
