@@ -2,7 +2,9 @@
 
 Joint data [A]: the thesis has no data for these robots. Stiffness of the order of harmonic-drive joints
 (10^4 N m/rad on the four large joints, 5 10^3 on the wrist), motor inertias reflected through the gear of
-the order of 0.5 / 0.2 kg m^2, light motor and link damping.
+the order of 0.5 / 0.2 kg m^2, light motor and link damping. No feedback linearization (fbl=False): it would
+quadruple the emitted C (Panda: 26.6k lines, 39 s to compile at -O2 instead of about 10 s); urdf_arm(...,
+fbl=True) of the same URDF generates it (the Panda tracks to 1e-11).
 """
 
 from __future__ import annotations
@@ -31,12 +33,12 @@ def panda_saft() -> SpatialArm:
     """Franka Panda (7 revolute joints, panda_link0 -> panda_hand_tcp) with elastic joints."""
     act = {f"panda_joint{i}": _saft(1e4 if i <= 4 else 5e3, 0.5 if i <= 4 else 0.2) for i in range(1, 8)}
     return urdf_arm("panda_saft", URDF_DIR / "panda.urdf", "panda_link0", "panda_hand_tcp", act,
-                    frames=("panda_link4", "panda_hand_tcp"), q_range=(-1.5, 1.5),
+                    frames=("panda_link4", "panda_hand_tcp"), q_range=(-1.5, 1.5), fbl=False,
                     description="Franka Panda (example-robot-data URDF) with elastic joints (SAFT, tau_e = K phi)")
 
 
 def ur5_saft() -> SpatialArm:
     """Universal Robots UR5 (6 revolute joints, base_link -> tool0) with elastic joints."""
     act = {"*": _saft(1e4, 0.5)}
-    return urdf_arm("ur5_saft", URDF_DIR / "ur5.urdf", "base_link", "tool0", act, frames=("tool0",),
+    return urdf_arm("ur5_saft", URDF_DIR / "ur5.urdf", "base_link", "tool0", act, frames=("tool0",), fbl=False,
                     description="UR5 (example-robot-data URDF) with elastic joints (SAFT, tau_e = K phi)")

@@ -108,7 +108,7 @@ def spatial_functions(arm: SpatialArm) -> tuple[Derivation, list[FunctionSpec]]:
     outs = [o for o, _ in arm.outputs]
     degrees = tuple(2 if not o.startswith("q_") or arm.joint_kinds[int(o[2:]) - 1] == "rigid" else 4 for o in outs)
     deriv = Derivation(arm, degrees, (), (), sp.zeros(0, 0), sp.zeros(0, 1))
-    if len(compliant) == n:  # FBL: q^[4] through M^-1, the derivatives of the link rows through the program
+    if arm.fbl and len(compliant) == n:  # FBL: q^[4] through M^-1, the derivatives of the link rows through the program
         d = derive_arm(arm, program=P)
         fbl, _, deriv = fbl_specs(d, X, solve_spec(d.solves, P))
         specs += fbl

@@ -38,6 +38,7 @@ class SpatialArm(Arm):
     contact_frame: str = ""  # where the dynamics' wrench acts (tau_ext = J^T F)
     coriolis_dq: sp.Matrix = field(default_factory=lambda: sp.zeros(1, 1))  # C(q, dq) dq
     wrench: tuple[sp.Symbol, ...] = ()  # (F_x, F_y, F_z, M_x, M_y, M_z) at contact_frame, base axes
+    fbl: bool = True  # generate feedback linearization (where every joint is compliant)
 
     def link_rhs(self, with_gravity: bool = True) -> sp.Matrix:
         """J^T F + tau_ext - C dq - g - D_q dq - tau_e (3.5, 3.12) with the wrench F at the contact frame."""
@@ -122,11 +123,13 @@ def actuation_models(arm: str, chain: Chain, actuation) -> list[Model]:
 
 def urdf_arm(name: str, urdf, base: str, tip: str, actuation, *, frames: tuple[str, ...] | None = None,
              contact_frame: str | None = None, g0: float = 9.81, description: str = "",
-             q_range: tuple[float, float] = (-1.5, 1.5)) -> SpatialArm:
+             q_range: tuple[float, float] = (-1.5, 1.5), fbl: bool = True) -> SpatialArm:
     """A spatial elastic-joint / VSA arm: the chain base -> tip of a URDF with one actuator model per joint.
 
     frames: links on the chain whose pose and Jacobian are generated (default: the tip); contact_frame: where
-    the dynamics' external wrench acts (default: the tip); q_range: the sampling box of each joint (tests).
+    the dynamics' external wrench acts (default: the tip); q_range: the sampling box of each joint (tests);
+    fbl: generate feedback linearization (linearizing_coordinates, decoupling_matrix, drift, fbl, fbl_tracking)
+    when every joint is compliant; about 40k operations for 7 joints, so False where it is not needed.
     """
     chain = load_chain(urdf, base, tip, robot=name)
     n = len(chain.bodies)
@@ -210,7 +213,7 @@ def urdf_arm(name: str, urdf, base: str, tip: str, actuation, *, frames: tuple[s
         motor_kinetic=J.motor_T,
         elastic_potential=J.U_e, gravity_potential=Ug,
         chain=chain, program=prog, recursions=R, frame_names=frames, contact_frame=contact_frame, coriolis_dq=cdq,
-        wrench=tuple(sp.Symbol(s) for s in ("F_x", "F_y", "F_z", "M_x", "M_y", "M_z")),
+        wrench=tuple(sp.Symbol(s) for s in ("F_x", "F_y", "F_z", "M_x", "M_y", "M_z")), fbl=bool(fbl),
     )
     return arm
 
@@ -222,4 +225,4 @@ def chain_data(arm: SpatialArm) -> dict:
             "frames": {k: [i, np.asarray(T).tolist()] for k, (i, T) in ch.frames.items()},
             "bodies": [[b.joint, b.link, b.kind, np.asarray(b.origin).tolist(), np.asarray(b.axis).tolist(),
                         list(b.limits or ())] for b in ch.bodies],
-            "frame_names": list(arm.frame_names), "contact_frame": arm.contact_frame}
+            "frame_names": list(arm.frame_names), "contact_frame": arm.contact_frame, "fbl": arm.fbl}
