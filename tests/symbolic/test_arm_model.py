@@ -8,7 +8,7 @@ import sympy as sp
 
 from symbolic import models
 from symbolic.models import ModelDefinitionError
-from symbolic.models.arms import arm, elastic_arm
+from symbolic.models.arms import arm, elastic_arm, rigid_joint
 
 ARMS = [models.arm2_elastic, models.arm3_elastic, models.arm2_vsa2, lambda: elastic_arm(5)]
 
@@ -111,6 +111,8 @@ def test_joint_count_and_kind_checked():
         arm("bad", links=[], joints=[])
     with pytest.raises(ModelDefinitionError, match=r"joint 1 must be a 1-dof model"):
         arm("bad", links=[GOOD], joints=["saft"])
+    with pytest.raises(ModelDefinitionError, match=r"arm 'bad': joint 2 is rigid; .* spatial arms"):
+        arm("bad", links=[GOOD, GOOD], joints=[models.saft_elastic(), rigid_joint()])
 
 
 def test_generated_arm_metadata():
