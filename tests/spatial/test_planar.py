@@ -1,6 +1,7 @@
 """The planar arms as URDF chains: arm2_elastic and arm2_vsa2 written as URDFs (two joints about y, links hanging
 down at q = 0) through the recursive path equal the closed-form Lagrangian arms function by function, Newton
-gravity cancellation of the VSA-II joints included; and the spatial VSA arm follows its gravity-free twin."""
+gravity cancellation of the VSA-II joints and feedback linearization included; and the spatial VSA arm follows
+its gravity-free twin."""
 
 from __future__ import annotations
 
@@ -19,12 +20,14 @@ from symbolic.spatial.model import urdf_arm
 
 pytestmark = pytest.mark.slow  # generates two spatial arms (about 30 s on 2 shared cores)
 
+# feedback linearization: the spatial arms' derivatives through the program against the closed-form planar ones
+FBL = ("coriolis_matrix", "linearizing_coordinates", "decoupling_matrix", "drift", "fbl")
 PAIRS = {
     "arm2_elastic": ("dynamics", "mass_matrix", "gravity_torque", "stiffness", "flexibility_torque", "outputs",
                      "momentum", "momentum_rate", "gravity_free_state", "gravity_cancellation", "pd_regulator",
-                     "lyapunov"),
+                     "lyapunov", *FBL),
     "arm2_vsa2": ("dynamics", "mass_matrix", "gravity_torque", "stiffness", "flexibility_torque", "outputs",
-                  "momentum", "momentum_rate", "gravity_free_state", "gravity_cancellation"),
+                  "momentum", "momentum_rate", "gravity_free_state", "gravity_cancellation", *FBL),
 }
 
 
@@ -59,6 +62,8 @@ def _args(name, fname, x, rng, mod):
     m = len(mod.INPUT)
     if fname in ("dynamics", "momentum_rate", "gravity_cancellation"):
         return (x, rng.uniform(-0.02, 0.02, m))
+    if fname == "fbl":
+        return (x, rng.uniform(-1, 1, len(mod.RELATIVE_DEGREES)))
     if fname in ("pd_regulator", "lyapunov"):
         return (x, np.concatenate([rng.uniform(-1, 1, 2), [0.3, 0.3, 0.2, 0.2]]))
     return (x,)
