@@ -180,7 +180,7 @@ def urdf_arm(name: str, urdf, base: str, tip: str, actuation, *, frames: tuple[s
     flat_vel = tuple(s for v in J.vel for s in v)
     state = (*q, *flat_pos, *dq, *flat_vel)
     inputs = tuple(s for u in J.ins for s in u)
-    Gm = sp.Matrix([[derivative(a, u) for u in inputs] for a in J.accel])
+    Gm = sp.Matrix(len(J.accel), len(inputs), [derivative(a, u) for a in J.accel for u in inputs])  # motor rows
     f = sp.Matrix([*dq, *flat_vel, *ddq, *sp.Matrix(J.accel).xreplace({u: 0 for u in inputs})])
     G_full = sp.zeros(len(state), len(inputs))
     G_full[len(state) - len(flat_vel):, :] = Gm

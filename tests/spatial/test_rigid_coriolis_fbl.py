@@ -37,7 +37,8 @@ def pkg(tmp_path_factory):
     """The two arms generated into a temporary package (about 8 s)."""
     out = tmp_path_factory.mktemp("pkgs") / "spatial_rest_pkg"
     arms = [urdf_arm("mixed3", URDF / "panda.urdf", "panda_link0", TIP, MIXED),
-            urdf_arm("saft3", URDF / "panda.urdf", "panda_link0", TIP, {"*": _saft(300.0, 0.05)})]
+            urdf_arm("saft3", URDF / "panda.urdf", "panda_link0", TIP, {"*": _saft(300.0, 0.05)}),
+            urdf_arm("rigid3", URDF / "panda.urdf", "panda_link0", TIP, {"*": "rigid"})]
     pipeline.generate(arms, out_dir=out, progress=lambda s: None)
     sys.path.insert(0, str(out.parent))
     return {a.name: importlib.import_module(f"spatial_rest_pkg.{a.name}").load("c") for a in arms}
@@ -72,6 +73,21 @@ def test_a_rigid_joint_has_no_motor_and_its_input_drives_the_link(pkg, model3):
         worst_motor = max(worst_motor, rel(dx[8:], motor))
         assert np.allclose(dx[:5], [*dq, *dth], rtol=0, atol=0)
     assert worst_link < 1e-11 and worst_motor < 1e-13, (worst_link, worst_motor)
+
+
+def test_an_all_rigid_arm_is_the_rigid_body_dynamics(pkg, model3):
+    """No motor at all (this crashed building the input matrix): x' = (dq, ABA(q, dq, u + J^T F + tau_ext))."""
+    f = pkg["rigid3"]
+    assert f.module.STATE == ("q_1", "q_2", "q_3", "dq_1", "dq_2", "dq_3")
+    assert not hasattr(f, "stiffness") and not hasattr(f, "gravity_cancellation")
+    data = model3.createData()
+    rng = np.random.default_rng(6)
+    for x in states(f, 50, seed=10):
+        u, ext = rng.uniform(-20, 20, 3), rng.uniform(-5, 5, 9)
+        q, dq = x[:3], x[3:]
+        J = pin.computeFrameJacobian(model3, data, q, model3.getFrameId(TIP), pin.LOCAL_WORLD_ALIGNED)
+        ref = pin.aba(model3, data, q, dq, u + J.T @ ext[:6] + ext[6:])  # D_q = 0 by default
+        assert rel(f.dynamics(x, u, tau_ext=ext)[3:], ref) < 1e-11
 
 
 def test_mixed_arm_momentum_rate_counts_the_rigid_input(pkg, model3):
