@@ -55,7 +55,7 @@ def scale(n_max: int) -> list[list[str]]:
         tip = "panda_hand_tcp" if n == 7 else f"panda_link{n}"
         act = {f"panda_joint{i}": _saft(1e4 if i <= 4 else 5e3, 0.5 if i <= 4 else 0.2) for i in range(1, n + 1)}
         t0 = time.perf_counter()
-        arm = urdf_arm(f"panda{n}", URDF_DIR / "panda.urdf", "panda_link0", tip, act)
+        arm = urdf_arm(f"panda{n}", URDF_DIR / "panda.urdf", "panda_link0", tip, act, fbl=False)  # as panda_saft
         files = pipeline.emit_model(arm, gen_hash)
         seconds = time.perf_counter() - t0
         import json
