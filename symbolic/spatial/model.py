@@ -18,7 +18,7 @@ from typing import Mapping
 import numpy as np
 import sympy as sp
 
-from ..models.arms import Arm, joint_parts
+from ..models.arms import Arm, joint_parts, rigid_joint
 from ..models.base import Model, ModelDefinitionError, Parameter, derivative
 from .program import Program
 from .recursion import Inertia, Recursions
@@ -38,13 +38,14 @@ class SpatialArm(Arm):
     contact_frame: str = ""  # where the dynamics' wrench acts (tau_ext = J^T F)
     coriolis_dq: sp.Matrix = field(default_factory=lambda: sp.zeros(1, 1))  # C(q, dq) dq
     wrench: tuple[sp.Symbol, ...] = ()  # (F_x, F_y, F_z, M_x, M_y, M_z) at contact_frame, base axes
+    fbl: bool = True  # generate feedback linearization (where every joint is compliant)
 
     def link_rhs(self, with_gravity: bool = True) -> sp.Matrix:
         """J^T F + tau_ext - C dq - g - D_q dq - tau_e (3.5, 3.12) with the wrench F at the contact frame."""
         g = self.gravity_vector if with_gravity else sp.zeros(self.links, 1)
         dq = sp.Matrix(self.dq)
         return self.contact_torque() + sp.Matrix(self.tau_ext_vector) - self.coriolis_dq - g \
-            - self.link_friction * dq - self.link_torque
+            - self.link_friction * dq - self.link_torque + self.link_drive
 
     def contact_torque(self) -> sp.Matrix:
         R = self.recursions
@@ -68,10 +69,8 @@ def _catalog_joint(arm: str, joint: str, entry) -> Model:
         raise ModelDefinitionError(f"arm {arm!r}: actuation of joint {joint!r} has unknown keys {unknown}; the keys "
                                    f"are 'model' and 'params'")
     kind = entry["model"]
-    if kind == "rigid":
-        raise ModelDefinitionError(f"arm {arm!r}: joint {joint!r}: 'rigid' actuation is not supported yet; use a "
-                                   f"stiff SAFT joint (model = 'saft_elastic', K large) or see the README")
     one_dof = {k: f for k, f in catalog.BUILTIN.items() if not k.startswith("arm")}
+    one_dof["rigid"] = rigid_joint  # no motor, no spring: the input is the link torque
     if kind not in one_dof:
         raise ModelDefinitionError(f"arm {arm!r}: joint {joint!r} names the actuator {kind!r}; the 1-dof models "
                                    f"are {', '.join(one_dof)}")
@@ -124,11 +123,13 @@ def actuation_models(arm: str, chain: Chain, actuation) -> list[Model]:
 
 def urdf_arm(name: str, urdf, base: str, tip: str, actuation, *, frames: tuple[str, ...] | None = None,
              contact_frame: str | None = None, g0: float = 9.81, description: str = "",
-             q_range: tuple[float, float] = (-1.5, 1.5)) -> SpatialArm:
+             q_range: tuple[float, float] = (-1.5, 1.5), fbl: bool = True) -> SpatialArm:
     """A spatial elastic-joint / VSA arm: the chain base -> tip of a URDF with one actuator model per joint.
 
     frames: links on the chain whose pose and Jacobian are generated (default: the tip); contact_frame: where
-    the dynamics' external wrench acts (default: the tip); q_range: the sampling box of each joint (tests).
+    the dynamics' external wrench acts (default: the tip); q_range: the sampling box of each joint (tests);
+    fbl: generate feedback linearization (linearizing_coordinates, decoupling_matrix, drift, fbl, fbl_tracking)
+    when every joint is compliant; about 40k operations for 7 joints, so False where it is not needed.
     """
     chain = load_chain(urdf, base, tip, robot=name)
     n = len(chain.bodies)
@@ -179,7 +180,7 @@ def urdf_arm(name: str, urdf, base: str, tip: str, actuation, *, frames: tuple[s
     flat_vel = tuple(s for v in J.vel for s in v)
     state = (*q, *flat_pos, *dq, *flat_vel)
     inputs = tuple(s for u in J.ins for s in u)
-    Gm = sp.Matrix([[derivative(a, u) for u in inputs] for a in J.accel])
+    Gm = sp.Matrix(len(J.accel), len(inputs), [derivative(a, u) for a in J.accel for u in inputs])  # motor rows
     f = sp.Matrix([*dq, *flat_vel, *ddq, *sp.Matrix(J.accel).xreplace({u: 0 for u in inputs})])
     G_full = sp.zeros(len(state), len(inputs))
     G_full[len(state) - len(flat_vel):, :] = Gm
@@ -208,10 +209,11 @@ def urdf_arm(name: str, urdf, base: str, tip: str, actuation, *, frames: tuple[s
         joint_inputs=tuple(J.ins), mass_matrix=M, coriolis=sp.zeros(n, n), gravity_vector=g, link_friction=J.D_q,
         link_torque=J.tau_e, motor_accel=sp.Matrix(J.accel), motor_inertia=tuple(J.B), coupled_motors=tuple(J.coupled),
         joint_stiffness=tuple(J.sig), joint_outputs=tuple(J.outs), joint_inverse=tuple(J.inv),
-        tau_ext_vector=tuple(sp.Symbol(f"tau_ext_{i}") for i in range(1, n + 1)), motor_kinetic=J.motor_T,
+        tau_ext_vector=tuple(sp.Symbol(f"tau_ext_{i}") for i in range(1, n + 1)), link_input=J.link_in,
+        motor_kinetic=J.motor_T,
         elastic_potential=J.U_e, gravity_potential=Ug,
         chain=chain, program=prog, recursions=R, frame_names=frames, contact_frame=contact_frame, coriolis_dq=cdq,
-        wrench=tuple(sp.Symbol(s) for s in ("F_x", "F_y", "F_z", "M_x", "M_y", "M_z")),
+        wrench=tuple(sp.Symbol(s) for s in ("F_x", "F_y", "F_z", "M_x", "M_y", "M_z")), fbl=bool(fbl),
     )
     return arm
 
@@ -223,4 +225,4 @@ def chain_data(arm: SpatialArm) -> dict:
             "frames": {k: [i, np.asarray(T).tolist()] for k, (i, T) in ch.frames.items()},
             "bodies": [[b.joint, b.link, b.kind, np.asarray(b.origin).tolist(), np.asarray(b.axis).tolist(),
                         list(b.limits or ())] for b in ch.bodies],
-            "frame_names": list(arm.frame_names), "contact_frame": arm.contact_frame}
+            "frame_names": list(arm.frame_names), "contact_frame": arm.contact_frame, "fbl": arm.fbl}
