@@ -135,7 +135,7 @@ def main() -> None:
         s = studies.load(name)
         cols = {key: v[k] for key, v in sampling.samples(s).items()}
         kernels._calibration.cache_clear()
-        kernels._excitation.cache_clear()
+        kernels._motion.cache_clear()
         t0 = time.perf_counter()
         kernels.run_chunk(s.as_dict(), cols)
         emit(f"| {name} | {(time.perf_counter() - t0) / len(k):.3f} | {what} |")

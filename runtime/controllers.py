@@ -130,11 +130,13 @@ class FeedbackLinearization:
 
     def validate(self, times: np.ndarray) -> None:
         """Reject, before a run, references that are not smooth or ask for an infeasible stiffness. The costly
-        parts run once: the smoothness check once per reference and time span, the stiffness range once."""
+        parts run once: the smoothness check once per reference and time span, the stiffness range once, the
+        stiffness check once per set of times."""
         what = ("position reference q_d", "stiffness reference sigma_d")
         for r, k, w in zip(self.references, self.degrees, what):
             r.check_consistent(times, k, f"{self.model}: {w}")
-        if len(self.references) > 1:
+        passed, key = self.__dict__.setdefault("_feasible", set()), _times_key(times)
+        if len(self.references) > 1 and key not in passed:
             if getattr(self, "_stiffness_range", None) is None:  # once per controller (its p is fixed)
                 self._stiffness_range = stiffness_range(self.fns, self.p)
             lo, hi = self._stiffness_range
@@ -147,15 +149,31 @@ class FeedbackLinearization:
                     f"device can reach, ({lo:.6g}, {hi:.6g}) N m/rad over its mechanical range; at the minimum "
                     f"an antagonistic device has theta1 = theta2, where A(x) is singular. Keep sigma_d inside."
                 )
+            passed.add(key)  # once per set of times, as the smoothness check
 
     def __call__(self, t: float, x) -> np.ndarray:
         return self.fns.fbl_tracking(x, self.reference(t), self.gains, p=self.p)
 
     def law(self, times: np.ndarray):
-        """A sampled-time law u_k = law(k, x) with the references tabulated at `times` once."""
-        table = self.reference(np.asarray(times, dtype=float))
+        """A sampled-time law u_k = law(k, x) with the references tabulated at `times` once. The table (read-only)
+        is kept for the next call on the same times, as validate() keeps its checks: references are not changed
+        after use."""
+        times = np.asarray(times, dtype=float)
+        key = _times_key(times)
+        cached = getattr(self, "_table", None)
+        if cached is not None and cached[0] == key:
+            table = cached[1]
+        else:
+            table = self.reference(times)
+            table.flags.writeable = False
+            self._table = (key, table)
         track, gains, p = self.fns.fbl_tracking, self.gains, self.p
         return (lambda k, x: track(x, table[k], gains, p)), table
+
+
+def _times_key(times) -> tuple:
+    times = np.asarray(times, dtype=float)
+    return times.shape, hash(times.tobytes())
 
 
 def thesis_tracking(fns) -> FeedbackLinearization:

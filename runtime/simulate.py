@@ -420,7 +420,7 @@ def _result(fns, times, X, U, controller, info, sat, pv, table=None) -> Simulati
     times = times[:n]
     refs, ref_names = None, ()
     if isinstance(controller, FeedbackLinearization):
-        refs = table[:n] if table is not None else controller.reference(times)
+        refs = table[:n].copy() if table is not None else controller.reference(times)
         ref_names = mod.REFERENCE
     if sat is not None:
         sat = np.asarray(sat[:n])
