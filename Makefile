@@ -25,7 +25,7 @@ demo: $(STAMP)
 # Everything CI runs: the generated code is fresh, then the whole test suite (slow tests included).
 test: $(STAMP)
 	$(BIN)/python codegen.py check
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q --durations=20
 
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest -q -m "not slow"

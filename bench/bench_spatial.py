@@ -15,7 +15,6 @@ from __future__ import annotations
 import datetime
 import os
 import platform
-import statistics
 import subprocess
 import sys
 import tempfile
@@ -29,6 +28,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests" / "spatial"))
 
 from symbolic import pipeline  # noqa: E402
+from symbolic.pipeline import median_us  # noqa: E402
 from symbolic.spatial.catalog import URDF_DIR, _saft  # noqa: E402
 from symbolic.spatial.model import urdf_arm  # noqa: E402
 
@@ -38,14 +38,6 @@ ROWS = {"M": ("mass_matrix",), "dynamics": ("dynamics",), "inverse dynamics": ("
         "residual update": ("residual_update",)}
 
 
-def _median_us(call, n: int) -> float:
-    samples = []
-    for _ in range(7):
-        t0 = time.perf_counter()
-        for _ in range(n):
-            call()
-        samples.append((time.perf_counter() - t0) / n * 1e6)
-    return statistics.median(samples)
 
 
 def scale(n_max: int) -> list[list[str]]:
@@ -95,32 +87,32 @@ def calls() -> list[list[str]]:
     ext = np.zeros((len(xs), 13))
     x, q0, dq0, t0 = xs[0], q[0], dq[0], tau[0]
     rows = [
-        ["M(q)", f"{_median_us(lambda: f.mass_matrix(x), 2000):.2f}", "crba",
-         f"{_median_us(lambda: pin.crba(model, data, q0), 2000):.2f}"],
-        ["dynamics (elastic: ddq and motor rows)", f"{_median_us(lambda: f.dynamics(x, u[0]), 2000):.2f}", "aba",
-         f"{_median_us(lambda: pin.aba(model, data, q0, dq0, t0), 2000):.2f}"],
-        ["gravity_torque g(q)", f"{_median_us(lambda: f.gravity_torque(x), 2000):.2f}", "computeGeneralizedGravity",
-         f"{_median_us(lambda: pin.computeGeneralizedGravity(model, data, q0), 2000):.2f}"],
-        ["gravity_cancellation (7.60)", f"{_median_us(lambda: f.gravity_cancellation(x, u[0]), 2000):.2f}",
+        ["M(q)", f"{median_us(lambda: f.mass_matrix(x), 2000):.2f}", "crba",
+         f"{median_us(lambda: pin.crba(model, data, q0), 2000):.2f}"],
+        ["dynamics (elastic: ddq and motor rows)", f"{median_us(lambda: f.dynamics(x, u[0]), 2000):.2f}", "aba",
+         f"{median_us(lambda: pin.aba(model, data, q0, dq0, t0), 2000):.2f}"],
+        ["gravity_torque g(q)", f"{median_us(lambda: f.gravity_torque(x), 2000):.2f}", "computeGeneralizedGravity",
+         f"{median_us(lambda: pin.computeGeneralizedGravity(model, data, q0), 2000):.2f}"],
+        ["gravity_cancellation (7.60)", f"{median_us(lambda: f.gravity_cancellation(x, u[0]), 2000):.2f}",
          "-", "-"],
     ]
     nb = len(xs)
     qT, dqT, tT = (np.asfortranarray(a.T) for a in (q, dq, tau))
     for threads in (1, os.cpu_count() or 1):  # both sides with the same number of threads
-        b_M = _median_us(lambda t=threads: f.batch("mass_matrix", xs, threads=t), 3) / nb
-        b_dyn = _median_us(lambda t=threads: f.batch("dynamics", xs, u, ext, threads=t), 3) / nb
-        b_g = _median_us(lambda t=threads: f.batch("gravity_torque", xs, threads=t), 3) / nb
+        b_M = median_us(lambda t=threads: f.batch("mass_matrix", xs, threads=t), 3) / nb
+        b_dyn = median_us(lambda t=threads: f.batch("dynamics", xs, u, ext, threads=t), 3) / nb
+        b_g = median_us(lambda t=threads: f.batch("gravity_torque", xs, threads=t), 3) / nb
         par = "-"
         if hasattr(pin, "abaInParallel"):
             pool = pin.ModelPool(model, threads)
-            par = f"{_median_us(lambda t=threads, pl=pool: pin.abaInParallel(t, pl, qT, dqT, tT), 3) / nb:.3f}"
+            par = f"{median_us(lambda t=threads, pl=pool: pin.abaInParallel(t, pl, qT, dqT, tT), 3) / nb:.3f}"
         rows += [
             [f"batch of {nb}, {threads} thread(s): M per state", f"{b_M:.3f}", "", ""],
             [f"batch of {nb}, {threads} thread(s): dynamics per state", f"{b_dyn:.3f}", "abaInParallel per state",
              par],
             [f"batch of {nb}, {threads} thread(s): g per state", f"{b_g:.3f}", "", ""],
         ]
-    loop_aba = _median_us(lambda: [pin.aba(model, data, a, b, c) for a, b, c in zip(q, dq, tau)], 3) / nb
+    loop_aba = median_us(lambda: [pin.aba(model, data, a, b, c) for a, b, c in zip(q, dq, tau)], 3) / nb
     rows.append(["", "", "aba in a Python loop, per state", f"{loop_aba:.3f}"])
     return rows
 

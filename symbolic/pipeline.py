@@ -702,7 +702,8 @@ def clean(out_dir: Path = DEFAULT_OUT, progress: Progress = print, cache: bool =
             shutil.rmtree(pyc, ignore_errors=True)
 
 
-def _median_us(call, n: int) -> float:
+def median_us(call, n: int) -> float:
+    """Median over 7 rounds of the time of one call in microseconds (n calls a round)."""
     import statistics
 
     samples = []
@@ -741,8 +742,8 @@ def summary(models: Iterable[str] | None = None, progress: Progress = print, out
         for fname, sig in mod.FUNCTIONS.items():
             args = mod._support.example_arguments(mod, fname)
             c_fn, k_fn = getattr(fc, fname), getattr(fk, fname)
-            c_us = _median_us(lambda c_fn=c_fn, args=args: c_fn(*args), 2000)
-            k_us = _median_us(lambda k_fn=k_fn, args=args: k_fn(*args), 100)
+            c_us = median_us(lambda c_fn=c_fn, args=args: c_fn(*args), 2000)
+            k_us = median_us(lambda k_fn=k_fn, args=args: k_fn(*args), 100)
             argtxt = ", ".join(f"{a}[{n}]" for a, n in sig.args) + ", p"
             out = f"{sig.out_name}{list(sig.shape) if sig.shape else ''}"
             rows.append([fname, argtxt, out, str(mod.OP_COUNTS[fname]), f"{c_us:.2f}", f"{k_us:.1f}"])

@@ -322,17 +322,22 @@ def arm_functions(arm: Arm) -> tuple[Derivation, list[FunctionSpec]]:
     return deriv, specs
 
 
+def twin_symbols(arm):
+    """The gravity-free twin's motor positions and rates, per joint and all, and its state x0 (the links' q, dq)."""
+    w_joint = [tuple(sp.Symbol(f"{s.name}_0") for s in p) for p in arm.motor_positions]
+    v_joint = [tuple(sp.Symbol(f"{s.name}_0") for s in r) for r in arm.motor_rates]
+    w = tuple(s for p in w_joint for s in p)
+    vv = tuple(s for r in v_joint for s in r)
+    return w_joint, v_joint, w, vv, (*arm.q, *w, *arm.dq, *vv)
+
+
 def _gravity_specs(d: ArmDerivation, X: Arg, spec, blocks) -> list[FunctionSpec]:
     """Gravity-free twin state x0 with z0(x0) = z(x), joint by joint, and u = the law of (7.60) generalized:
     per joint, (M q^[4])_i and sigma_i'' of the loaded arm equal those of the twin driven by u0."""
     arm = d.arm
     n = arm.links
     g = arm.gravity_vector
-    w_joint = [tuple(sp.Symbol(f"{s.name}_0") for s in p) for p in arm.motor_positions]
-    v_joint = [tuple(sp.Symbol(f"{s.name}_0") for s in r) for r in arm.motor_rates]
-    w = tuple(s for p in w_joint for s in p)
-    vv = tuple(s for r in v_joint for s in r)
-    x0 = (*arm.q, *w, *arm.dq, *vv)
+    w_joint, v_joint, w, vv, x0 = twin_symbols(arm)
     to0 = dict(zip(arm.state, x0))
     rates0 = {**dict(zip(arm.q, arm.dq)), **dict(zip(w, vv))}
     rates = {**dict(zip(arm.q, arm.dq)), **{s: d.rates[s] for p in arm.motor_positions for s in p}}

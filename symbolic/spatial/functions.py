@@ -14,7 +14,7 @@ from dataclasses import replace
 
 import sympy as sp
 
-from ..derive.arms import SOLVE_MESSAGE, _min, _observer_specs, derive_arm, fbl_specs, solve_spec
+from ..derive.arms import SOLVE_MESSAGE, _min, _observer_specs, derive_arm, fbl_specs, solve_spec, twin_symbols
 from ..derive.control import explicit_solve
 from ..derive.gravity import NEWTON_ITERATIONS
 from ..derive.lie import Derivation
@@ -205,11 +205,7 @@ def _newton_cancellation_specs(arm: SpatialArm, X: Arg, spec) -> list[FunctionSp
     P = arm.program
     n = arm.links
     g = arm.gravity_vector
-    w_joint = [tuple(sp.Symbol(f"{s.name}_0") for s in p) for p in arm.motor_positions]
-    v_joint = [tuple(sp.Symbol(f"{s.name}_0") for s in r) for r in arm.motor_rates]
-    w = tuple(s for p in w_joint for s in p)
-    vv = tuple(s for r in v_joint for s in r)
-    x0 = (*arm.q, *w, *arm.dq, *vv)
+    w_joint, v_joint, w, vv, x0 = twin_symbols(arm)
     to0 = dict(zip(arm.state, x0))
     U0 = Arg("u0", tuple(sp.Symbol(f"{s.name}_0") for s in arm.inputs), "inputs of the gravity-free arm [N m]")
     pos = [s for p in arm.motor_positions for s in p]

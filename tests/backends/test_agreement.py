@@ -31,7 +31,8 @@ def test_every_function_matches_sympy(model_name, backend):
         for p in (None, _perturbed(mod, k)):
             arrays = random_args(mod, spec, N, seed=100 + k)
             pvec = fns.param_vector(p)
-            ref = reference(model, spec, arrays, pvec)
+            with np.errstate(invalid="ignore"):  # arccos of (7.36) where no gravity-free state exists: NaN rows
+                ref = reference(model, spec, arrays, pvec)
             finite = np.isfinite(ref).all(axis=1)
             if spec.parts and not finite.all():  # a closed-form gravity-free state (7.36): only where one exists
                 assert finite.sum() >= N // 3, f"{model_name}.{fname}: only {finite.sum()} of {N} rows have one"
