@@ -306,20 +306,27 @@ def arm_functions(arm: Arm) -> tuple[Derivation, list[FunctionSpec]]:
         spec("gravity_torque", "gravity torque vector g(q) = dU_g/dq", (X,), "g", list(arm.gravity_vector), (n,),
              "g(q) [N m]"),
     ]
-    if arm.limits:
-        specs.append(spec("range_margin", "margins to the mechanical range: all > 0 inside", (X,), "margin",
-                          [e for _, e in arm.limits], (len(arm.limits),), "; ".join(t for t, _ in arm.limits)))
-    step = Arg("step", (sp.Symbol("h"), sp.Symbol("substeps")), "(h [s], substeps in 1..16)")
-    specs.append(FunctionSpec(
-        "rk4", "fixed-step RK4 of the dynamics over substeps steps of size h, u and tau_ext held", (X, U, step, T),
-        "x_next", sp.Matrix(arm.state), (len(arm.state),), "state after substeps * h seconds",
-        (Check(sp.S.One, "step must be (h > 0, integer substeps in 1..16)"),), template="rk4"))
+    specs += range_and_rk4_specs(arm, X, U, T, spec)
     specs += _gravity_specs(d, X, spec, blocks)
     specs += _observer_specs(arm, X, U, spec)
     if arm.potential is not None:
         specs.append(spec("energy", "kinetic and potential (elastic + gravity) energy", (X,), "energy",
                           [arm.kinetic, arm.potential], (2,), "(kinetic, potential) [J]"))
     return deriv, specs
+
+
+def range_and_rk4_specs(arm, X: Arg, U: Arg, T: Arg, spec) -> list[FunctionSpec]:
+    """range_margin (where the arm has mechanical limits) and the RK4 step of its dynamics, planar or spatial."""
+    out = []
+    if arm.limits:
+        out.append(spec("range_margin", "margins to the mechanical range: all > 0 inside", (X,), "margin",
+                        [e for _, e in arm.limits], (len(arm.limits),), "; ".join(t for t, _ in arm.limits)))
+    step = Arg("step", (sp.Symbol("h"), sp.Symbol("substeps")), "(h [s], substeps in 1..16)")
+    out.append(FunctionSpec(
+        "rk4", "fixed-step RK4 of the dynamics over substeps steps of size h, u and tau_ext held", (X, U, step, T),
+        "x_next", sp.Matrix(arm.state), (len(arm.state),), "state after substeps * h seconds",
+        (Check(sp.S.One, "step must be (h > 0, integer substeps in 1..16)"),), template="rk4"))
+    return out
 
 
 def twin_symbols(arm):

@@ -14,7 +14,8 @@ from dataclasses import replace
 
 import sympy as sp
 
-from ..derive.arms import SOLVE_MESSAGE, _min, _observer_specs, derive_arm, fbl_specs, solve_spec, twin_symbols
+from ..derive.arms import (SOLVE_MESSAGE, _min, _observer_specs, derive_arm, fbl_specs, range_and_rk4_specs,
+                           solve_spec, twin_symbols)
 from ..derive.control import explicit_solve
 from ..derive.gravity import NEWTON_ITERATIONS
 from ..derive.lie import Derivation
@@ -86,14 +87,7 @@ def spatial_functions(arm: SpatialArm) -> tuple[Derivation, list[FunctionSpec]]:
             spec("flexibility_torque", f"transmission torque on the link tau_e,i {which} (3.1, 3.9, 3.13)", (X,),
                  "tau_e", [arm.link_torque[i] for i in compliant], (len(compliant),), f"tau_e {which} [N m]"),
         ]
-    if arm.limits:
-        specs.append(spec("range_margin", "margins to the mechanical range: all > 0 inside", (X,), "margin",
-                          [e for _, e in arm.limits], (len(arm.limits),), "; ".join(t for t, _ in arm.limits)))
-    step = Arg("step", (sp.Symbol("h"), sp.Symbol("substeps")), "(h [s], substeps in 1..16)")
-    specs.append(FunctionSpec(
-        "rk4", "fixed-step RK4 of the dynamics over substeps steps of size h, u and tau_ext held", (X, U, step, T),
-        "x_next", sp.Matrix(arm.state), (len(arm.state),), "state after substeps * h seconds",
-        (Check(sp.S.One, "step must be (h > 0, integer substeps in 1..16)"),), template="rk4"))
+    specs += range_and_rk4_specs(arm, X, U, T, spec)
     # C^T dq = dM/dt dq - C dq for the momentum rate (8.9)
     Mdot = sp.Matrix(n, n, P.rate(list(M), dict(zip(arm.q, arm.dq)), "Md"))
     ctdq = sp.Matrix(P.vec("CTdq", Mdot * dq - cdq))

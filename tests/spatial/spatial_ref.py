@@ -53,3 +53,10 @@ def rel(a, b) -> float:
     """Largest difference relative to the largest reference entry."""
     a, b = np.asarray(a, float), np.asarray(b, float)
     return float(np.max(np.abs(a - b)) / max(np.max(np.abs(b)), 1e-300))
+
+
+def flat(out) -> np.ndarray:
+    """A generated function's result as one flat array (the array parts of a tuple result, in order)."""
+    if isinstance(out, tuple):
+        return np.concatenate([np.ravel(o) for o in out if isinstance(o, np.ndarray)])
+    return np.ravel(out)

@@ -12,6 +12,7 @@ import pytest
 import generated
 from symbolic import models, pipeline
 from symbolic.spatial.model import urdf_arm
+from spatial_ref import flat
 
 PAIRS = {  # functions with the same arguments and meaning in both paths for N = 1
     "saft_elastic": ("dynamics", "gravity_free_state", "gravity_cancellation", "pd_regulator", "lyapunov", "momentum",
@@ -51,12 +52,6 @@ def _args(name, fname, x, rng):
     return (x,)
 
 
-def _flat(out):
-    if isinstance(out, tuple):
-        return np.concatenate([np.ravel(o) for o in out if isinstance(o, np.ndarray)])
-    return np.ravel(out)
-
-
 @pytest.mark.parametrize("name", list(PAIRS))
 def test_urdf_pendulum_equals_the_one_dof_model(pkg, name):
     one_dof, one_urdf = generated.load(name), pkg[name]
@@ -64,7 +59,7 @@ def test_urdf_pendulum_equals_the_one_dof_model(pkg, name):
     for x in one_dof.module.sample_states(20, seed=12):
         for fname in PAIRS[name]:
             args = _args(name, fname, x, rng)
-            a, b = _flat(getattr(one_urdf, fname)(*args)), _flat(getattr(one_dof, fname)(*args))
+            a, b = flat(getattr(one_urdf, fname)(*args)), flat(getattr(one_dof, fname)(*args))
             if fname == "flexibility_torque":  # per transmission (1-dof) against per joint (arms): the sum
                 b = b.sum(keepdims=True)
             assert np.allclose(a, b, rtol=1e-11, atol=1e-13), (name, fname, a, b)

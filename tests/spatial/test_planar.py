@@ -16,6 +16,7 @@ import generated
 from runtime.controllers import holding_torques
 from generated._support import CheckError
 from symbolic import models, pipeline
+from spatial_ref import flat
 from symbolic.spatial.model import urdf_arm
 
 pytestmark = pytest.mark.slow  # generates two spatial arms (about 30 s on 2 shared cores)
@@ -69,12 +70,6 @@ def _args(name, fname, x, rng, mod):
     return (x,)
 
 
-def _flat(out):
-    if isinstance(out, tuple):
-        return np.concatenate([np.ravel(o) for o in out if isinstance(o, np.ndarray)])
-    return np.ravel(out)
-
-
 @pytest.mark.parametrize("name", list(PAIRS))
 def test_planar_arm_as_urdf_equals_the_lagrangian_arm(pkg, name):
     planar, spatial = generated.load(name), pkg[name]
@@ -88,10 +83,10 @@ def test_planar_arm_as_urdf_equals_the_lagrangian_arm(pkg, name):
             # Newton from the same cold start on both sides (not each wrapper's warm start of its last call)
             kw = {"guess": x[2:6]} if name == "arm2_vsa2" and fname.startswith("gravity_free_state") else {}
             try:
-                b = _flat(getattr(planar, fname)(*args, **kw))
+                b = flat(getattr(planar, fname)(*args, **kw))
             except CheckError:  # no gravity-free state reached from this start: not a comparison
                 continue
-            a = _flat(getattr(spatial, fname)(*args, **kw))
+            a = flat(getattr(spatial, fname)(*args, **kw))
             assert np.allclose(a, b, rtol=1e-9, atol=1e-12), (name, fname, a, b)
             compared += 1
     assert compared >= 18 * len(PAIRS[name])
