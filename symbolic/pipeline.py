@@ -94,18 +94,16 @@ def model_fingerprint(model: Model) -> str:
         "limits": [[k, s(v)] for k, v in model.limits],
         "gravity": s(model.gravity), "inverse_deflection": s(model.inverse_deflection),
     }
-    if isinstance(model, Arm):  # the implicit link equation M(q) ddq = rhs and the joint structure
+    if isinstance(model, Arm):  # the joint structure, and the chain that M, C dq and g (program symbols) come from
+        from .spatial.model import chain_data
+
         data["arm"] = {
-            "mass_matrix": s(model.mass_matrix), "link_rhs": s(model.link_rhs()), "coriolis": s(model.coriolis),
-            "motor_accel": s(model.motor_accel), "joint_kinds": list(model.joint_kinds),
+            "link_rhs": s(model.link_rhs()), "motor_accel": s(model.motor_accel), "joint_kinds": list(model.joint_kinds),
             "joint_outputs": [[[k, s(v)] for k, v in jo] for jo in model.joint_outputs],
             "joint_inverse": [s(e) for e in model.joint_inverse], "coupled": [list(c) for c in model.coupled_motors],
             "motor_inertia": [[s(b) for b in bs] for bs in model.motor_inertia],
+            "inertia": [[s(b.m), s(b.c), s(b.Ic)] for b in model.recursions.inertia], "chain": chain_data(model),
         }
-    from .spatial.model import SpatialArm, chain_data
-
-    if isinstance(model, SpatialArm):  # M, C dq, g are program symbols: the URDF chain they come from
-        data["spatial"] = chain_data(model)
     return json.dumps(data, sort_keys=True)
 
 

@@ -3,7 +3,7 @@ The text is in templates/model.c.jinja and model.h.jinja; this module builds the
 
 from __future__ import annotations
 
-from ..derive.functions import MAX_SUBSTEPS
+from ..derive.common import MAX_SUBSTEPS
 from ..derive.gravity import NEWTON_ITERATIONS, NEWTON_TOL
 from ..models.base import TAGS, Model
 from .lowering import C_HELPERS, CPrinter, Lowered, array_name, by_name

@@ -3,7 +3,7 @@ The text is in templates/casadi_functions.py.jinja; this module builds its conte
 
 from __future__ import annotations
 
-from ..derive.functions import MAX_SUBSTEPS
+from ..derive.common import MAX_SUBSTEPS
 from ..derive.gravity import NEWTON_ITERATIONS, NEWTON_TOL
 from ..models.base import Model
 from .lowering import CASADI_HELPERS, CasadiPrinter, Lowered, array_name

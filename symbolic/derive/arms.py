@@ -11,15 +11,14 @@ cancellation end in one 1x1 or 2x2 solve per joint (decoupled position and stiff
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import sympy as sp
 
 from ..models.arms import Arm
 from ..models.base import derivative, jacobian
 from .control import explicit_solve
-from .gravity import NEWTON_ITERATIONS
-from .lie import Derivation, DerivationError, singularity_margin
+from .lie import Derivation, DerivationError, check_regular_at_nominal
 from .spec import Arg, Check, FunctionSpec, Solve
 
 SOLVE_MESSAGE = "the mass matrix M(q) is not positive definite (numerically): a link has no inertia"
@@ -28,10 +27,6 @@ SOLVE_MESSAGE = "the mass matrix M(q) is not positive definite (numerically): a 
 def time_derivative(e: sp.Expr, rates: dict[sp.Symbol, sp.Expr]) -> sp.Expr:
     """d/dt e by the chain rule, rates[s] = ds/dt."""
     return sp.Add(*[derivative(e, s) * r for s, r in rates.items() if r != 0 and e.has(s)])
-
-
-def _matrix_derivative(M: sp.Matrix, rates) -> sp.Matrix:
-    return M.applyfunc(lambda e: time_derivative(e, rates))
 
 
 def _min(exprs):
@@ -66,7 +61,6 @@ class ArmDerivation:
     r0: sp.Matrix  # M ddq = r0 (tau_ext = 0)
     r1: sp.Matrix  # M dddq = r1
     r2: sp.Matrix  # M q^[4] = r2, affine in u
-    r2_twin: sp.Matrix  # the same with g = 0 (gravity-free twin)
     sigma: tuple[sp.Expr, ...]  # stiffness outputs of the VSA joints, in output order
     dsigma: tuple[sp.Expr, ...]
     ddsigma: tuple[sp.Expr, ...]  # affine in u
@@ -85,9 +79,9 @@ class ArmDerivation:
         return tuple(out)
 
 
-def derive_arm(arm: Arm, program=None) -> ArmDerivation:
-    """program: where M(q) and the link terms are symbols of a straight-line program (symbolic.spatial), the
-    time derivatives go through it in forward mode (Program.rate), so nothing expands M(q)."""
+def derive_arm(arm: Arm, program) -> ArmDerivation:
+    """M(q) and the link terms are symbols of the straight-line program `program` (symbolic.spatial): the time
+    derivatives go through it in forward mode (Program.rate), so nothing expands M(q)."""
     n = arm.links
     dddq = tuple(sp.Symbol(f"dddq_{i}") for i in range(1, n + 1))
     pos = [s for p in arm.motor_positions for s in p]
@@ -95,62 +89,40 @@ def derive_arm(arm: Arm, program=None) -> ArmDerivation:
     rates = {**dict(zip(arm.q, arm.dq)), **dict(zip(arm.dq, arm.ddq)), **dict(zip(arm.ddq, dddq)),
              **dict(zip(pos, vel)), **dict(zip(vel, arm.motor_accel))}
     M = arm.mass_matrix
-    q_rates = {k: rates[k] for k in arm.q}
-    if program is None:
-        Mdot = _matrix_derivative(M, q_rates)
+    Mdot = sp.Matrix(n, n, program.rate(list(M), {k: rates[k] for k in arm.q}, "Md"))
+    motor = {*pos, *vel, *arm.inputs}
 
-        def d_dt(v: sp.Matrix, tag: str) -> sp.Matrix:
-            return v.applyfunc(lambda e: time_derivative(e, rates))
-    else:
-        Mdot = sp.Matrix(n, n, program.rate(list(M), q_rates, "Md"))
-        motor = {*pos, *vel, *arm.inputs}
+    def d_dt(v: sp.Matrix, tag: str) -> sp.Matrix:
+        out = sp.Matrix(program.rate(list(v), rates, tag))
+        # the inputs must stay outside the program's definitions: Gamma and the blocks are read off the top
+        inside = {s for _, e in program.needed(out) for s in e.free_symbols} & motor
+        if inside:
+            raise DerivationError(f"arm {arm.name!r}: the link terms' program depends on the motor variables "
+                                  f"{sorted(s.name for s in inside)}; the joints must enter the link rows only "
+                                  f"through tau_e")
+        return out
 
-        def d_dt(v: sp.Matrix, tag: str) -> sp.Matrix:
-            out = sp.Matrix(program.rate(list(v), rates, tag))
-            # the inputs must stay outside the program's definitions: Gamma and the blocks are read off the top
-            inside = {s for _, e in program.needed(out) for s in e.free_symbols} & motor
-            if inside:
-                raise DerivationError(f"arm {arm.name!r}: the link terms' program depends on the motor variables "
-                                      f"{sorted(s.name for s in inside)}; the joints must enter the link rows only "
-                                      f"through tau_e")
-            return out
-    no_ext = {s: 0 for s in (*arm.tau_ext_vector, *getattr(arm, "wrench", ()))}
-
-    def chain(with_gravity):
-        r0 = arm.link_rhs(with_gravity).xreplace(no_ext)
-        r1 = d_dt(r0, "r1") - Mdot * sp.Matrix(arm.ddq)
-        r2 = d_dt(r1, "r2") - Mdot * sp.Matrix(dddq)
-        return r0, r1, r2
-
-    r0, r1, r2 = chain(True)
-    r2_twin = chain(False)[2]
+    r0 = arm.link_rhs().xreplace({s: 0 for s in (*arm.tau_ext_vector, *arm.wrench)})
+    r1 = d_dt(r0, "r1") - Mdot * sp.Matrix(arm.ddq)
+    r2 = d_dt(r1, "r2") - Mdot * sp.Matrix(dddq)
     vsa = tuple(i for i, outs in enumerate(arm.joint_outputs) if len(outs) > 1)
     sigma = tuple(arm.joint_outputs[i][1][1] for i in vsa)
     dsigma = tuple(time_derivative(s, rates) for s in sigma)
     ddsigma = tuple(time_derivative(s, rates) for s in dsigma)
     solves = (Solve(arm.ddq, M, r0, SOLVE_MESSAGE), Solve(dddq, M, r1, SOLVE_MESSAGE))
-    return ArmDerivation(arm, dddq, rates, r0, r1, r2, r2_twin, sigma, dsigma, ddsigma, solves, vsa)
+    return ArmDerivation(arm, dddq, rates, r0, r1, r2, sigma, dsigma, ddsigma, solves, vsa)
 
 
-def _joint_rows(d: ArmDerivation, i: int, r2: sp.Matrix, ddsigma) -> list[sp.Expr]:
-    rows = [r2[i]]
-    if i in d.vsa_joints:
-        rows.append(ddsigma[d.vsa_joints.index(i)])
-    return rows
-
-
-def joint_blocks(d: ArmDerivation, r2=None, ddsigma=None, inputs=None):
+def joint_blocks(d: ArmDerivation):
     """Per joint: (A_i, c_i) with rows (M q^[4])_i [, sigma_i''] = c_i + A_i u_i; checks that no other joint's
     inputs appear (the decoupling the law relies on)."""
     arm = d.arm
-    r2 = d.r2 if r2 is None else r2
-    ddsigma = d.ddsigma if ddsigma is None else ddsigma
-    inputs = arm.joint_inputs if inputs is None else inputs
+    inputs = arm.joint_inputs
     flat = [u for us in inputs for u in us]
     zero = {u: 0 for u in flat}
     blocks = []
     for i in range(arm.links):
-        rows = _joint_rows(d, i, r2, ddsigma)
+        rows = [d.r2[i]] + ([d.ddsigma[d.vsa_joints.index(i)]] if i in d.vsa_joints else [])
         others = [u for u in flat if u not in inputs[i]]
         if any(derivative(r, u) != 0 for r in rows for u in others):
             raise DerivationError(f"arm {arm.name!r}: joint {i + 1}'s rows depend on other joints' inputs")
@@ -160,23 +132,6 @@ def joint_blocks(d: ArmDerivation, r2=None, ddsigma=None, inputs=None):
             raise DerivationError(f"arm {arm.name!r}: joint {i + 1} has {A.shape[0]} outputs for {A.shape[1]} inputs")
         blocks.append((A, c))
     return blocks
-
-
-def _check_regular_at_nominal(arm: Arm, blocks) -> None:
-    """Each joint's decoupling block must be regular at the nominal state (6.3, 6.9, 6.12 per joint)."""
-    subs = {s: sp.Float(v) for s, v in zip(arm.state, arm.nominal_state)}
-    subs.update({s: sp.Float(v) for s, v in arm.nominal.items()})
-    for i, (A, _) in enumerate(blocks, 1):
-        A_nom = A.xreplace(subs).evalf()
-        if A_nom.free_symbols:
-            continue
-        if not float(singularity_margin(A_nom)) > 0:
-            raise DerivationError(
-                f"arm {arm.name!r}: the decoupling block of joint {i} ({arm.joint_kinds[i - 1]}) is singular at the "
-                f"nominal state with nominal parameters: {A_nom.tolist()}. Feedback linearization and gravity "
-                f"cancellation need it invertible; an antagonistic joint needs nonlinear transmissions and a "
-                f"pre-load, a serial joint a stiffness that depends on theta_c."
-            )
 
 
 def _law(d: ArmDerivation, targets: list[sp.Matrix], blocks) -> tuple[sp.Matrix, sp.Expr]:
@@ -227,7 +182,8 @@ def fbl_specs(d: ArmDerivation, X: Arg, spec) -> tuple[list[FunctionSpec], list,
     coords = d.coordinates
     Mv = M * sp.Matrix(v[:n])
     blocks = joint_blocks(d)
-    _check_regular_at_nominal(arm, blocks)
+    check_regular_at_nominal(arm, [(f"the decoupling block of joint {i} ({arm.joint_kinds[i - 1]})", A)
+                                   for i, (A, _) in enumerate(blocks, 1)])
     u_fbl, margin = _law(d, _targets(d, Mv, v[n:]), blocks)
     lin = Check(margin, "a joint's decoupling block is singular (or numerically so) at this state")
     # decoupling matrix and drift in y^[r] = b + A u, rows in output order: q^[4] = M^-1 (r2_0 + Gamma u)
@@ -276,59 +232,6 @@ def fbl_specs(d: ArmDerivation, X: Arg, spec) -> tuple[list[FunctionSpec], list,
     return specs, blocks, deriv
 
 
-def arm_functions(arm: Arm) -> tuple[Derivation, list[FunctionSpec]]:
-    d = derive_arm(arm)
-    n = arm.links
-    M = arm.mass_matrix
-    X = Arg("x", arm.state, f"state ({', '.join(arm.state_names())})")
-    U = Arg("u", arm.inputs, f"motor torques ({', '.join(s.name for s in arm.inputs)}) [N m]")
-    T = Arg("tau_ext", arm.tau_ext_vector, "link-side external torque per joint [N m]")
-    outs = [o for o, _ in arm.outputs]
-    spec = solve_spec(d.solves)
-    dyn_solve = Solve(arm.ddq, M, arm.link_rhs(), SOLVE_MESSAGE)
-    dx = sp.Matrix([*arm.dq, *[s for v_ in arm.motor_rates for s in v_], *arm.ddq, *arm.motor_accel])
-    fbl, blocks, deriv = fbl_specs(d, X, spec)
-
-    specs = [
-        spec("dynamics", "x' of the arm: M(q) ddq = tau_ext - C dq - g - D_q dq - tau_e, motor equations "
-             "(3.5-3.6, 3.12, 3.15)", (X, U, T), "dx", dx, (len(arm.state),), "state derivative",
-             extra_solves=(dyn_solve,)),
-        spec("mass_matrix", "link inertia matrix M(q) (Lagrange)", (X,), "M", M, (n, n), "M(q), row-major"),
-        spec("coriolis_matrix", "Coriolis and centrifugal factor C(q, dq) (Christoffel symbols)", (X,), "C",
-             arm.coriolis, (n, n), "C(q, dq), row-major; dM/dt - 2C is skew-symmetric"),
-        spec("outputs", "linearizing outputs y = h(x) (ch. 6)", (X,), "y", [h for _, h in arm.outputs], (len(outs),),
-             f"outputs ({', '.join(outs)})"),
-        *fbl,
-        spec("stiffness", "joint stiffness sigma_i(x) per joint (3.4, 3.10, 3.14)", (X,), "sigma",
-             list(arm.joint_stiffness), (n,), "stiffness per joint [N m/rad]"),
-        spec("flexibility_torque", "transmission torque on each link tau_e,i (3.1, 3.9, 3.13)", (X,), "tau_e",
-             list(arm.link_torque), (n,), "tau_e per joint [N m]"),
-        spec("gravity_torque", "gravity torque vector g(q) = dU_g/dq", (X,), "g", list(arm.gravity_vector), (n,),
-             "g(q) [N m]"),
-    ]
-    specs += range_and_rk4_specs(arm, X, U, T, spec)
-    specs += _gravity_specs(d, X, spec, blocks)
-    specs += _observer_specs(arm, X, U, spec)
-    if arm.potential is not None:
-        specs.append(spec("energy", "kinetic and potential (elastic + gravity) energy", (X,), "energy",
-                          [arm.kinetic, arm.potential], (2,), "(kinetic, potential) [J]"))
-    return deriv, specs
-
-
-def range_and_rk4_specs(arm, X: Arg, U: Arg, T: Arg, spec) -> list[FunctionSpec]:
-    """range_margin (where the arm has mechanical limits) and the RK4 step of its dynamics, planar or spatial."""
-    out = []
-    if arm.limits:
-        out.append(spec("range_margin", "margins to the mechanical range: all > 0 inside", (X,), "margin",
-                        [e for _, e in arm.limits], (len(arm.limits),), "; ".join(t for t, _ in arm.limits)))
-    step = Arg("step", (sp.Symbol("h"), sp.Symbol("substeps")), "(h [s], substeps in 1..16)")
-    out.append(FunctionSpec(
-        "rk4", "fixed-step RK4 of the dynamics over substeps steps of size h, u and tau_ext held", (X, U, step, T),
-        "x_next", sp.Matrix(arm.state), (len(arm.state),), "state after substeps * h seconds",
-        (Check(sp.S.One, "step must be (h > 0, integer substeps in 1..16)"),), template="rk4"))
-    return out
-
-
 def twin_symbols(arm):
     """The gravity-free twin's motor positions and rates, per joint and all, and its state x0 (the links' q, dq)."""
     w_joint = [tuple(sp.Symbol(f"{s.name}_0") for s in p) for p in arm.motor_positions]
@@ -338,138 +241,14 @@ def twin_symbols(arm):
     return w_joint, v_joint, w, vv, (*arm.q, *w, *arm.dq, *vv)
 
 
-def _gravity_specs(d: ArmDerivation, X: Arg, spec, blocks) -> list[FunctionSpec]:
-    """Gravity-free twin state x0 with z0(x0) = z(x), joint by joint, and u = the law of (7.60) generalized:
-    per joint, (M q^[4])_i and sigma_i'' of the loaded arm equal those of the twin driven by u0."""
-    arm = d.arm
-    n = arm.links
-    g = arm.gravity_vector
-    w_joint, v_joint, w, vv, x0 = twin_symbols(arm)
-    to0 = dict(zip(arm.state, x0))
-    rates0 = {**dict(zip(arm.q, arm.dq)), **dict(zip(w, vv))}
-    rates = {**dict(zip(arm.q, arm.dq)), **{s: d.rates[s] for p in arm.motor_positions for s in p}}
-    rate_sol, rate_margins, newton, jac_margins = [], [], [], []
-    for i in range(n):
-        eqs = [arm.link_torque[i].xreplace(to0) - arm.link_torque[i] - g[i]]  # tau_e(x0) = tau_e(x) + g (7.21)
-        if i in d.vsa_joints:
-            s = d.sigma[d.vsa_joints.index(i)]
-            eqs.append(s.xreplace(to0) - s)  # same stiffness (7.33)
-        Fi = sp.Matrix(eqs)
-        Ei = Fi.applyfunc(lambda e: time_derivative(e, {**rates0, **rates}))  # velocity level (7.23)
-        Jv = jacobian(Ei, v_joint[i])
-        sol, mg = explicit_solve(Jv, -Ei.xreplace({s: 0 for s in v_joint[i]}))
-        rate_sol += list(sol)
-        rate_margins.append(mg)
-        J = jacobian(Fi, w_joint[i])
-        delta, jm = explicit_solve(J, Fi)
-        newton.append((sp.Matrix(w_joint[i]) - delta, delta))
-        jac_margins.append(jm)
-    W = Arg("w", w, f"motor positions of the gravity-free state ({', '.join(s.name for s in w)})")
-    guess = Arg("guess", tuple(sp.Symbol(f"guess_{s.name}") for s in w), "Newton start for those positions")
-    X0 = Arg("x0", x0, "gravity-free state")
-    U0 = Arg("u0", tuple(sp.Symbol(f"{s.name}_0") for s in arm.inputs), "inputs of the gravity-free arm [N m]")
-    x0_rates = sp.Matrix([*arm.q, *w, *arm.dq, *rate_sol])
-    to_x0 = dict(zip(arm.state, x0_rates))
-    range_checks = tuple(Check(e.xreplace(to_x0), f"no gravity-free state inside the mechanical range: it would "
-                               f"violate {t}") for t, e in arm.limits)
-    rate_check = Check(_min(rate_margins), "the gravity-free state's rate equations are singular (7.23)")
-    w_next = [e for nx, _ in newton for e in nx]
-    step = sp.Max(*[sp.Abs(e) for _, dl in newton for e in dl]) if len(w) > 1 else sp.Abs(newton[0][1][0])
-    newton_checks = (
-        Check(_min(jac_margins), "the Jacobian of the gravity-free position equations (7.21, 7.33) of a joint is "
-              "singular: Newton cannot continue, and there may be no gravity-free state here"),
-        Check(sp.S.One, f"Newton's method did not converge in {NEWTON_ITERATIONS} iterations: there may be no "
-              "gravity-free state with the same linearizing coordinates"),
-    )
-    N2 = len(arm.state)
-    x0_doc = f"gravity-free state ({', '.join(s.name for s in x0)}), then (iterations, last Newton step)"
-    parts = (("x0", N2), ("iterations", 1), ("step", 1))
-    specs = [
-        spec("gravity_free_newton", "one Newton step on the position equations of the gravity-free state, per joint",
-             (X, W), "w_next", [*w_next, step], (len(w) + 1,), "next positions, then the step size",
-             newton_checks[:1]),
-        spec("gravity_free_rates", "gravity-free state from its motor positions: rates from (7.23) per joint",
-             (X, W), "x0", x0_rates, (N2,), "gravity-free state", (rate_check, *range_checks)),
-    ]
-    newton_spec = FunctionSpec(
-        "gravity_free_state", "gravity-free state x0 with z0(x0) = z(x), by Newton's method per joint (7.21, 7.33)",
-        (X, guess), "x0", sp.zeros(N2 + 2, 1), (N2 + 2,), x0_doc, (*newton_checks, rate_check, *range_checks),
-        template="newton", parts=parts)
-    closed = None
-    if all(inv is not None for inv in arm.joint_inverse):
-        from ..models.base import TAU
-
-        closed = {w_joint[i][0]: arm.q[i] - arm.joint_inverse[i].subs(TAU, arm.link_torque[i] + g[i])
-                  for i in range(n)}  # theta0 = q - tau_e^-1(tau_e + g)  (7.10-7.11, 7.60)
-    if closed is None:
-        specs.append(newton_spec)
-        free_messages = newton_spec.messages
-    else:
-        x0_closed = x0_rates.xreplace(closed)
-        free_checks = (Check(rate_check.expr.xreplace(closed), rate_check.message),
-                       *[Check(c.expr.xreplace(closed), c.message) for c in range_checks])
-        specs.append(spec("gravity_free_state", "gravity-free state x0 with z0(x0) = z(x), in closed form "
-                          "(7.10-7.11, 7.60)", (X, guess), "x0", [*x0_closed, 0, 0], (N2 + 2,), x0_doc,
-                          free_checks, parts=parts))
-        specs.append(replace(newton_spec, name="gravity_free_state_newton"))
-        free_messages = specs[-2].messages
-
-    # the law: per joint, rows of the loaded arm with u equal the twin's at x0 with u0 (same ddq, dddq)
-    sub0 = {**to0, **dict(zip(arm.inputs, U0.symbols))}
-    twin_rows = [sp.Matrix(_joint_rows(d, i, d.r2_twin, d.ddsigma)).xreplace(sub0) for i in range(n)]
-    u_law, law_margin = _law(d, twin_rows, blocks)
-    law_check = Check(law_margin, "a joint's decoupling block is singular (or numerically so) at this state")
-    law = spec("gravity_cancellation_law", "u per joint from (M q^[4])_i and sigma_i'' of the loaded arm equal to "
-               "the twin's at x0 under u0 (7.60 for elastic joints)", (X, X0, U0), "u", u_law, (len(arm.inputs),),
-               "motor torques", (law_check,))
-    specs.append(law)
-    nu = len(arm.inputs)
-    specs.append(FunctionSpec(
-        "gravity_cancellation", "dynamic gravity cancellation: the loaded arm reproduces the gravity-free one",
-        (X, U0, guess), "u", sp.zeros(nu + N2 + 2, 1), (nu + N2 + 2,), "motor torques, then x0, iterations, step",
-        tuple(Check(sp.S.One, msg) for msg in (*free_messages, *law.messages)), template="cancellation",
-        parts=(("u", nu), ("x0", N2), ("iterations", 1), ("step", 1))))
-    if closed is not None and all(k == "saft" for k in arm.joint_kinds):
-        specs += _pd_specs(d, X, spec, law, x0, x0_closed, U0)
-    return specs
-
-
-def _pd_specs(d: ArmDerivation, X: Arg, spec, law: FunctionSpec, x0, x0_closed, U0) -> list[FunctionSpec]:
-    """(7.65)-(7.67) per joint: tau = tau_g + tau_0, tau_0 = K_P (q_d - theta0) - K_D dtheta0 on the gravity-free
-    motor variables; V = twin energy + 1/2 sum K_P (q_d - theta0)^2 (Sect. 7.7)."""
-    arm = d.arm
-    n = arm.links
-    q_d = [sp.Symbol(f"q_d_{i}") for i in range(1, n + 1)]
-    K_P = [sp.Symbol(f"K_P_{i}") for i in range(1, n + 1)]
-    K_D = [sp.Symbol(f"K_D_{i}") for i in range(1, n + 1)]
-    PD = Arg("pd", (*q_d, *K_P, *K_D), "set-points [rad], then K_P [N m/rad], then K_D [N m s/rad], per joint")
-    theta0 = x0_closed[n: 2 * n]
-    dtheta0 = x0_closed[3 * n: 4 * n]
-    tau0 = [K_P[i] * (q_d[i] - theta0[i]) - K_D[i] * dtheta0[i] for i in range(n)]
-    sub = {**dict(zip(x0, x0_closed)), **dict(zip(U0.symbols, tau0))}
-    tau = law.out.xreplace(sub)
-    checks = tuple(Check(c.expr.xreplace(sub), c.message) for c in law.checks)
-    to0 = dict(zip(arm.state, x0_closed))
-    twin_energy = arm.kinetic.xreplace(to0) + (arm.elastic_potential.xreplace(to0) if arm.elastic_potential is not None
-                                               else sp.S.Zero)
-    V = twin_energy + sp.Add(*[K_P[i] * (q_d[i] - theta0[i]) ** 2 for i in range(n)]) / 2
-    out = [spec("pd_regulator", "PD regulator with exact gravity cancellation per joint (7.65-7.67)", (X, PD), "tau",
-                tau, (n,), "motor torques [N m]", checks)]
-    if arm.elastic_potential is not None:
-        out.append(spec("lyapunov", "Lyapunov function of the PD regulator (Sect. 7.7)", (X, PD), "V", [V], (),
-                        "V [J]"))
-    return out
-
-
-def _observer_specs(arm: Arm, X: Arg, U: Arg, spec, coriolis_t_dq: sp.Matrix | None = None) -> list[FunctionSpec]:
+def _observer_specs(arm: Arm, X: Arg, U: Arg, spec, ctdq: sp.Matrix) -> list[FunctionSpec]:
     """(8.8)-(8.10) with link friction: p = M dq + sum B dtheta over the coupled motors; its rate without
     tau_ext is beta = C^T dq - g - D_q dq + sum (tau_j - D_j dtheta_j), free of the transmissions.
-    coriolis_t_dq: C^T dq where C itself is not formed (spatial arms: dM/dt dq - C dq)."""
+    ctdq: C^T dq, without forming C (dM/dt dq - C dq)."""
     n = arm.links
     dq = sp.Matrix(arm.dq)
     Mdq = arm.mass_matrix * dq
-    ctdq = arm.coriolis.T * dq if coriolis_t_dq is None else coriolis_t_dq
-    beta0 = ctdq - arm.gravity_vector - arm.link_friction * dq - arm.link_torque + arm.link_drive
+    beta0 = ctdq - arm.gravity_vector - arm.link_friction * dq - arm.link_torque + arm.link_input
     p, beta = [], []
     k = 0
     for i in range(n):

@@ -6,32 +6,27 @@ import sympy as sp
 
 from ..models.arms import Arm
 from ..models.base import TAU_EXT, Model, derivative
-from .arms import arm_functions
+from .common import common_specs
 from .control import fbl_law
 from .gravity import gravity_functions
 from .lie import Derivation, derive
 from .observers import observer_functions
 from .spec import Arg, Check, FunctionSpec
 
-MAX_SUBSTEPS = 16  # RK4 substeps per rk4() call; casadi unrolls this many
-
 
 def derivation_and_functions(model: Model) -> tuple[Derivation, list[FunctionSpec]]:
-    """The derivation (relative degrees, coordinates) and the function specs of any model, arms included."""
-    from ..spatial.model import SpatialArm
-
-    if isinstance(model, SpatialArm):  # recursive (straight-line) derivation of URDF arms
-        from ..spatial.functions import spatial_functions
-
-        return spatial_functions(model)
+    """The derivation (relative degrees, coordinates) and the function specs of any model: an arm (planar or
+    from a URDF) through the chain recursions, a 1-dof model through its Lie derivatives (lie.py)."""
     if isinstance(model, Arm):
+        from ..spatial.functions import arm_functions
+
         return arm_functions(model)
     d = derive(model)
     return d, model_functions(model, d)
 
 
 def model_functions(model: Model, d: Derivation | None = None) -> list[FunctionSpec]:
-    if isinstance(model, Arm):  # planar or spatial: the dispatch of derivation_and_functions
+    if isinstance(model, Arm):
         return derivation_and_functions(model)[1]
     d = derive(model) if d is None else d
     n, m = len(model.state), len(model.inputs)
@@ -94,20 +89,8 @@ def model_functions(model: Model, d: Derivation | None = None) -> list[FunctionS
                      "tau_e", sp.Matrix([e for _, e in model.flexibility]), (len(model.flexibility),),
                      f"({flex_names}) [N m]"),
     ]
-    if model.limits:
-        specs.append(FunctionSpec(
-            "range_margin", "margins to the mechanical range: all > 0 inside", (X,), "margin",
-            sp.Matrix([e for _, e in model.limits]), (len(model.limits),),
-            "; ".join(text for text, _ in model.limits)))
-    step = Arg("step", (sp.Symbol("h"), sp.Symbol("substeps")), f"(h [s], substeps in 1..{MAX_SUBSTEPS})")
-    specs.append(FunctionSpec(
-        "rk4", "fixed-step RK4 of the dynamics over substeps steps of size h, u and tau_ext held", (X, U, step, T),
-        "x_next", sp.Matrix(model.state), (n,), "state after substeps * h seconds",
-        (Check(sp.S.One, f"step must be (h > 0, integer substeps in 1..{MAX_SUBSTEPS})"),), template="rk4"))
+    specs += common_specs(model, X, U, T)
     U0 = Arg("u0", tuple(sp.Symbol(f"{s.name}_0") for s in model.inputs), "inputs of the gravity-free model [N m]")
     specs += gravity_functions(model, d, X, U0)
     specs += observer_functions(model, X, U)
-    if model.potential is not None:
-        specs.append(FunctionSpec("energy", "kinetic and potential (elastic + gravity) energy", (X,), "energy",
-                                  sp.Matrix([model.kinetic, model.potential]), (2,), "(kinetic, potential) [J]"))
     return specs

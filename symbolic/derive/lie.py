@@ -92,7 +92,7 @@ def derive(model: Model, outputs: tuple[tuple[str, sp.Expr], ...] | None = None)
             f"Choose outputs whose relative degrees sum to {n} (q and sigma for a 1-dof VSA)."
         )
     d = Derivation(model, tuple(degrees), tuple(coords), tuple(names), sp.Matrix(A_rows), sp.Matrix(b_rows))
-    _check_regular_at_nominal(d)
+    check_regular_at_nominal(model, [("the decoupling matrix A(x)", d.A)])
     return d
 
 
@@ -106,17 +106,20 @@ def singularity_margin(A: sp.Matrix) -> sp.Expr:
     raise NotImplementedError(f"decoupling matrices larger than 2x2 (got {A.shape}) are not supported yet")
 
 
-def _check_regular_at_nominal(d: Derivation) -> None:
-    model = d.model
+def check_regular_at_nominal(model: Model, blocks: list[tuple[str, sp.Matrix]]) -> None:
+    """Each decoupling matrix (what, A) must be regular at the nominal state with nominal parameters (6.3, 6.9,
+    6.12; per joint for the arms). One with parameters left symbolic is not judged here."""
     subs = {s: sp.Float(v) for s, v in zip(model.state, model.nominal_state)}
     subs.update({s: sp.Float(v) for s, v in model.nominal.items()})
-    A_nom = d.A.xreplace(subs).evalf()
-    margin = float(singularity_margin(A_nom))
-    if not margin > 0:
-        state = ", ".join(f"{s.name}={v:g}" for s, v in zip(model.state, model.nominal_state))
-        raise DerivationError(
-            f"model {model.name!r}: the decoupling matrix A(x) is singular at the nominal state ({state}) "
-            f"with nominal parameters: A = {A_nom.tolist()}. Feedback linearization (6.3, 6.9, 6.12) needs "
-            f"A invertible; for an antagonistic VSA give a pre-load (theta1 != theta2), for a serial VSA the "
-            f"stiffness must depend on theta_c."
-        )
+    state = ", ".join(f"{s.name}={v:g}" for s, v in zip(model.state, model.nominal_state))
+    for what, A in blocks:
+        A_nom = A.xreplace(subs).evalf()
+        if A_nom.free_symbols:
+            continue
+        if not float(singularity_margin(A_nom)) > 0:
+            raise DerivationError(
+                f"{'arm' if model.typology == 'arm' else 'model'} {model.name!r}: {what} is singular at the nominal "
+                f"state ({state}) with nominal parameters: {A_nom.tolist()}. Feedback linearization (6.3, 6.9, 6.12) "
+                f"and gravity cancellation need it invertible; an antagonistic actuator needs nonlinear "
+                f"transmissions and a pre-load (theta1 != theta2), a serial one a stiffness that depends on theta_c."
+            )

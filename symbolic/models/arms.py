@@ -1,25 +1,32 @@
-"""Planar N-link revolute arms in a vertical plane, each joint driven by a compliant actuator (3.5, 3.12, 3.15).
+"""Arms: serial chains of links, each joint driven by a compliant actuator or rigid (3.5, 3.12, 3.15).
 
-Link i has mass m_i, length l_i, centre-of-mass distance d_i from its joint and inertia I_i about its centre
-of mass. q_i is the relative joint angle; q = 0 hangs straight down, as for the 1-dof models. Reduced model
-(Spong's assumption): the rotors' kinetic energy is only their own spinning, so the motors add B_j to their
-own equations and nothing to M(q):
+One class and one derivation for every arm: the planar N-link arms built here and the spatial arms read from
+a URDF (symbolic.spatial.model.urdf_arm) are both a chain of bodies (symbolic.spatial.urdf.Chain) whose M(q),
+C(q, dq) dq and g(q) the recursions compute as symbols of a straight-line program (symbolic.spatial.recursion),
+never expanded. Reduced model (Spong's assumption): the rotors' kinetic energy is only their own spinning, so
+the motors add B_j to their own equations and nothing to M(q):
 
-    M(q) q'' + C(q, dq) dq + g(q) + D_q dq + tau_e = tau_ext               (3.5, 3.12, 3.15)
+    M(q) q'' + C(q, dq) dq + g(q) + D_q dq + tau_e = J^T F + tau_ext         (3.5, 3.12, 3.15)
     motor equations of each joint's actuator, unchanged (3.6, 3.8, 3.13)
 
-Each joint is a 1-dof model (saft, antagonistic or serial; symbolic.models): its transmission, motors,
-motor parameters and link friction D_q are used, renamed with the joint index (theta -> theta_1, K -> K_1);
-its own link parameters (M, m, d, g0) are not. M(q) comes from the kinetic energy (Lagrange) in closed
-form, C from the Christoffel symbols of M, so that dM/dt - 2C is skew-symmetric, and g = dU_g/dq.
+Each joint is a 1-dof model (saft, antagonistic, serial, or rigid_joint()): its transmission, motors, motor
+parameters and link friction D_q are used, renamed with the joint index (theta -> theta_1, K -> K_1); its own
+link parameters (M, m, d, g0) are not.
+
+Planar arms: link i has mass m_i, length l_i, centre-of-mass distance d_i from its joint and inertia I_i about
+its centre of mass (model parameters). They move in the vertical x-z plane of the base, joints about -y, so
+that with absolute angles a_k = q_1 + ... + q_k the centre of mass of link k is
+sum_{j<k} l_j e(a_j) + d_k e(a_k), e(a) = (sin a, 0, -cos a): q = 0 hangs straight down, as for the 1-dof
+models. The gravity potential is zero at q = 0 for every arm (U_g = int_0^q g, as for the 1-dof models).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Mapping, Sequence
 
+import numpy as np
 import sympy as sp
 
 from .base import Model, ModelDefinitionError, Parameter, derivative
@@ -31,57 +38,72 @@ LINK_FIELDS = {
     "I": ("kg m^2", "inertia about the centre of mass"),
 }
 JOINT_LINK_PARAMS = ("M", "m", "d", "g0")  # the 1-dof model's own link: replaced by the arm's
+PLANAR_AXIS = (0.0, -1.0, 0.0)  # joints about -y: positive q swings the links towards +x
 
 
 @dataclass
 class Arm(Model):
-    """A Model whose link accelerations are implicit: M(q) ddq = link_rhs (never inverted symbolically).
+    """A Model whose link accelerations are implicit: M(q) ddq = link_rhs() (never inverted symbolically).
 
     `f` holds the symbols ddq_i in the link-acceleration rows; the generated code obtains them from a linear
-    solve with M. The Model fields outputs, stiffness (Matrix of the joint stiffnesses), flexibility (link
-    torque per joint) follow the 1-dof conventions per joint.
+    solve with M. mass_matrix, coriolis_dq, gravity_vector and gravity_potential are symbols of `program`
+    (explicit() substitutes them). The Model fields outputs, stiffness (the joint stiffnesses), flexibility
+    (link torque per joint) follow the 1-dof conventions per joint.
     """
 
     links: int = 1
-    joint_kinds: tuple[str, ...] = ()  # typology of each joint's actuator
+    joint_kinds: tuple[str, ...] = ()  # typology of each joint's actuator ("rigid" for a rigid joint)
     q: tuple[sp.Symbol, ...] = ()
     dq: tuple[sp.Symbol, ...] = ()
     ddq: tuple[sp.Symbol, ...] = ()
     motor_positions: tuple[tuple[sp.Symbol, ...], ...] = ()  # per joint
     motor_rates: tuple[tuple[sp.Symbol, ...], ...] = ()
     joint_inputs: tuple[tuple[sp.Symbol, ...], ...] = ()
-    mass_matrix: sp.Matrix = field(default_factory=lambda: sp.zeros(1, 1))
-    coriolis: sp.Matrix = field(default_factory=lambda: sp.zeros(1, 1))
-    gravity_vector: sp.Matrix = field(default_factory=lambda: sp.zeros(1, 1))
-    link_friction: sp.Matrix = field(default_factory=lambda: sp.zeros(1, 1))  # diagonal D_q
-    link_torque: sp.Matrix = field(default_factory=lambda: sp.zeros(1, 1))  # tau_e per joint, on the link
-    motor_accel: sp.Matrix = field(default_factory=lambda: sp.zeros(1, 1))  # motor rows of x', with u
+    mass_matrix: Any = None  # M(q), n x n
+    coriolis_dq: Any = None  # C(q, dq) dq, n x 1
+    gravity_vector: Any = None  # g(q), n x 1
+    link_friction: Any = None  # diagonal D_q
+    link_torque: Any = None  # tau_e per joint, on the link
+    motor_accel: Any = None  # motor rows of x', with u
     motor_inertia: tuple[tuple[sp.Expr, ...], ...] = ()  # B of each motor, per joint
     coupled_motors: tuple[tuple[bool, ...], ...] = ()  # motors the transmission couples to the link (8.9)
     joint_stiffness: tuple[sp.Expr, ...] = ()
     joint_outputs: tuple[tuple[tuple[str, sp.Expr], ...], ...] = ()
     joint_inverse: tuple[sp.Expr | None, ...] = ()  # SAFT: phi = tau_e^-1(TAU), renamed per joint
     tau_ext_vector: tuple[sp.Symbol, ...] = ()
-    link_input: sp.Matrix | None = None  # torques the inputs put on the links directly (rigid joints: u_i)
+    link_input: Any = None  # torques the inputs put on the links directly (rigid joints: u_i)
     motor_kinetic: sp.Expr = sp.S.Zero
     elastic_potential: sp.Expr | None = None
     gravity_potential: sp.Expr = sp.S.Zero
+    chain: Any = None  # symbolic.spatial.urdf.Chain
+    program: Any = None  # symbolic.spatial.program.Program: the definitions of the link terms, in order
+    recursions: Any = None  # symbolic.spatial.recursion.Recursions over chain and program
+    frame_names: tuple[str, ...] = ()  # frames with generated pose and Jacobian
+    contact_frame: str | None = None  # where the dynamics' wrench acts (tau_ext = J^T F); None: no wrench
+    wrench: tuple[sp.Symbol, ...] = ()  # (F_x, F_y, F_z, M_x, M_y, M_z) at contact_frame, base axes
+    fbl: bool = True  # generate feedback linearization (where every joint is compliant)
 
     def dynamics(self) -> sp.Matrix:
         """x' with the link accelerations left as the symbols ddq_i: they solve M(q) ddq = link_rhs()."""
         return self.f + self.G * sp.Matrix(self.inputs)
 
     def link_rhs(self, with_gravity: bool = True) -> sp.Matrix:
-        """tau_ext - C dq - g - D_q dq - tau_e: the right-hand side of M(q) ddq = ... (3.5, 3.12)."""
-        dq = sp.Matrix(self.dq)
+        """J^T F + tau_ext - C dq - g - D_q dq - tau_e (+ the rigid joints' inputs): M(q) ddq = ... (3.5, 3.12)."""
         g = self.gravity_vector if with_gravity else sp.zeros(self.links, 1)
-        return sp.Matrix(self.tau_ext_vector) - self.coriolis * dq - g - self.link_friction * dq - self.link_torque \
-            + self.link_drive
+        rhs = sp.Matrix(self.tau_ext_vector) - self.coriolis_dq - g - self.link_friction * sp.Matrix(self.dq) \
+            - self.link_torque + self.link_input
+        if self.wrench:
+            R = self.recursions
+            pos, _ = R.frame_pose(self.contact_frame)
+            rhs += R.frame_jacobian(self.contact_frame, pos).T * sp.Matrix(self.wrench)
+        return rhs
 
-    @property
-    def link_drive(self) -> sp.Matrix:
-        """The inputs' torques on the links themselves (rigid joints), zero for compliant joints."""
-        return sp.zeros(self.links, 1) if self.link_input is None else self.link_input
+    def explicit(self, e):
+        """e (an expression or a matrix) with the program's definitions substituted: closed forms of M(q), g(q),
+        ... to read or simplify, for small arms (notebooks, tests); the generated code never expands them."""
+        if isinstance(e, sp.MatrixBase):
+            return sp.Matrix(e.shape[0], e.shape[1], self.program.inline(list(e)))
+        return self.program.inline([e])[0]
 
 
 def _link_value(arm: str, i: int, fields: Mapping, key: str) -> Parameter:
@@ -120,39 +142,6 @@ def _check_link(arm: str, i: int, n: int, P: dict[str, Parameter]) -> None:
                                    f"would be singular; give 'I' > 0 or 'd' > 0")
 
 
-def kinematic_terms(n: int, q, m, l_, d, inertia, g0) -> tuple[sp.Matrix, sp.Matrix, sp.Expr]:
-    """M(q), g(q), U_g(q) of the planar chain, in closed form.
-
-    With absolute angles a_k = q_1 + ... + q_k, the centre of mass of link k is
-    sum_{j<k} l_j e(a_j) + d_k e(a_k), e(a) = (sin a, -cos a). Its velocity has the lever L_kj = l_j (j < k),
-    d_k (j = k) on da_j, so in absolute rates M_a[j, r] = sum_k m_k L_kj L_kr cos(a_j - a_r) + I_j delta_jr,
-    and M = S^T M_a S with S the lower-triangular ones (da = S dq).
-    U_g = g0 sum_k m_k sum_j L_kj (1 - cos a_j), zero hanging down.
-    """
-    def lever(k, j):
-        return l_[j] if j < k else (d[k] if j == k else sp.S.Zero)
-
-    def rel(j, r):  # a_j - a_r as a sum of joint angles
-        lo, hi = min(j, r), max(j, r)
-        return sp.Add(*q[lo + 1: hi + 1]) * (1 if j >= r else -1)
-
-    Ma = sp.zeros(n, n)
-    for j in range(n):
-        for r in range(n):
-            coeff = sp.Add(*[m[k] * lever(k, j) * lever(k, r) for k in range(max(j, r), n)])
-            Ma[j, r] = coeff * (sp.cos(rel(j, r)) if j != r else 1) + (inertia[j] if j == r else 0)
-    M = sp.zeros(n, n)
-    for i in range(n):
-        for k in range(n):
-            M[i, k] = sp.Add(*[Ma[j, r] for j in range(i, n) for r in range(k, n)])
-    a = [sp.Add(*q[: k + 1]) for k in range(n)]
-    # zero hanging down (q = 0), like U_g = int_0^q g of the 1-dof models
-    Ug = g0 * sp.Add(*[m[k] * lever(k, j) * (1 - sp.cos(a[j])) for k in range(n) for j in range(k + 1)])
-    ga = [g0 * sp.Add(*[m[k] * lever(k, j) for k in range(j, n)]) * sp.sin(a[j]) for j in range(n)]
-    g = sp.Matrix([sp.Add(*ga[i:]) for i in range(n)])  # g = S^T dU/da
-    return M, g, Ug
-
-
 def christoffel(M: sp.Matrix, q, dq, partials: Sequence[sp.Matrix] | None = None) -> sp.Matrix:
     """C[i, j] = sum_k 1/2 (dM_ij/dq_k + dM_ik/dq_j - dM_jk/dq_i) dq_k: dM/dt - 2C is skew-symmetric.
     partials: dM/dq_k where M is not an explicit expression (the spatial arms' program symbols)."""
@@ -188,8 +177,12 @@ def arm(
     q_range: tuple[float, float] = (-1.5, 1.5),
 ) -> Arm:
     """An N-link planar arm; links[i] = {'m', 'l', 'd', 'I'} (Parameter or float, SI; floats are tagged U);
-    joints[i]: the 1-dof actuator model driving joint i (saft, antagonistic or serial); g0: None for 9.81 m/s^2.
-    q_range: the sampling box of each joint angle (tests, benchmarks)."""
+    joints[i]: the 1-dof actuator model driving joint i (saft, antagonistic, serial, or rigid_joint());
+    g0: None for 9.81 m/s^2. q_range: the sampling box of each joint angle (tests, benchmarks). Frames: link_i
+    at joint i, and tip at the end of the last link (pose_tip, jacobian_tip); tau_ext is one torque per joint."""
+    from ..spatial.model import chain_arm
+    from ..spatial.recursion import Inertia
+
     n = len(links)
     if n < 1:
         raise ModelDefinitionError(f"arm {name!r}: needs at least one link, got none")
@@ -197,7 +190,7 @@ def arm(
         raise ModelDefinitionError(f"arm {name!r}: {n} links but {len(joints)} joints; give one actuator model "
                                    f"per joint (e.g. joints=[saft_elastic()] * {n})")
     params: list[Parameter] = []
-    link_syms = {k: [] for k in LINK_FIELDS}
+    values = []
     for i, fields in enumerate(links, 1):
         if not isinstance(fields, Mapping):
             raise ModelDefinitionError(f"arm {name!r}: link {i} must be a mapping with fields "
@@ -209,78 +202,35 @@ def arm(
         P = {k: _link_value(name, i, fields, k) for k in LINK_FIELDS}
         _check_link(name, i, n, P)
         params += P.values()
-        for k in LINK_FIELDS:
-            link_syms[k].append(sp.Symbol(f"{k}_{i}"))
+        values.append({k: P[k].value for k in LINK_FIELDS})
     if g0 is None:
         g0p = Parameter("g0", 9.81, "m/s^2", "T", "gravity acceleration; 0: gravity-free twin")
     else:
         g0p = g0 if isinstance(g0, Parameter) else Parameter("g0", float(g0), "m/s^2", "U", "gravity acceleration")
     params.append(Parameter("g0", g0p.value, "m/s^2", g0p.tag, g0p.note or "gravity acceleration; 0: gravity-free"))
+    sym = {k: [sp.Symbol(f"{k}_{i}") for i in range(1, n + 1)] for k in LINK_FIELDS}
+    inertia = [Inertia(sym["m"][i], sp.Matrix([0, 0, -sym["d"][i]]), sp.diag(0, sym["I"][i], 0)) for i in range(n)]
+    return chain_arm(name, planar_chain(name, values, sym["l"]), inertia, params, joints, frames=("tip",),
+                     contact_frame=None, description=description or f"{n}-link planar arm {name}", q_range=q_range)
 
-    q = tuple(sp.Symbol(f"q_{i}") for i in range(1, n + 1))
-    dq = tuple(sp.Symbol(f"dq_{i}") for i in range(1, n + 1))
-    ddq = tuple(sp.Symbol(f"ddq_{i}") for i in range(1, n + 1))
-    M, g, Ug = kinematic_terms(n, q, link_syms["m"], link_syms["l"], link_syms["d"], link_syms["I"],
-                                  sp.Symbol("g0"))
-    C = christoffel(M, q, dq)
 
-    J = joint_parts(name, joints, params)
-    if "rigid" in J.kinds:
-        raise ModelDefinitionError(f"arm {name!r}: joint {J.kinds.index('rigid') + 1} is rigid; the planar arms need "
-                                   f"a compliant actuator per joint (feedback linearization of relative degree 4); "
-                                   f"rigid joints are for the spatial arms (symbolic.spatial.model.urdf_arm)")
-    pos, vel, ins, kinds, B, coupled, sig, outs, inv, accel, flex = (
-        J.pos, J.vel, J.ins, J.kinds, J.B, J.coupled, J.sig, J.outs, J.inv, J.accel, J.flex)
-    D_q, tau_e, motor_T, U_e, domain, deflections, motors, limits = (
-        J.D_q, J.tau_e, J.motor_T, J.U_e, J.domain, J.deflections, J.motors, J.limits)
-    for i in range(1, n + 1):
-        domain[f"q_{i}"] = q_range
-        domain[f"dq_{i}"] = (-1.0, 1.0)
-    flat_pos = tuple(s for p in pos for s in p)
-    flat_vel = tuple(s for v in vel for s in v)
-    state = (*q, *flat_pos, *dq, *flat_vel)
-    inputs = tuple(s for u in ins for s in u)
-    G = sp.Matrix([[derivative(a, u) for u in inputs] for a in accel])
-    drift_motor = sp.Matrix(accel).xreplace({u: 0 for u in inputs})
-    f = sp.Matrix([*dq, *flat_vel, *ddq, *drift_motor])
-    G_full = sp.zeros(len(state), len(inputs))
-    G_full[len(state) - len(flat_vel):, :] = G
-    tau_ext = tuple(sp.Symbol(f"tau_ext_{i}") for i in range(1, n + 1))
-    kinetic = (sp.Matrix([dq]) * M * sp.Matrix(dq))[0, 0] / 2 + motor_T
-    potential = None if U_e is None else U_e + Ug
-    outputs = tuple(o for jo in outs for o in jo if o[0].startswith("q_")) + \
-        tuple(o for jo in outs for o in jo if not o[0].startswith("q_"))
-    nominal = tuple(float(v) for v in _nominal_state(joints, n))
-    return Arm(
-        name=name,
-        typology="arm",
-        description=description or f"{n}-link planar arm {name}",
-        state=state,
-        inputs=inputs,
-        params=tuple(params),
-        f=f,
-        G=G_full,
-        e_ext=sp.zeros(len(state), 1),
-        outputs=outputs,
-        stiffness=sp.Matrix(sig),
-        flexibility=tuple(flex),
-        kinetic=kinetic,
-        potential=potential,
-        nominal_state=nominal,
-        domain=domain,
-        deflections=deflections,
-        motors=motors,
-        limits=tuple(limits),
-        gravity=sp.S.Zero,
-        links=n,
-        joint_kinds=tuple(kinds),
-        q=q, dq=dq, ddq=ddq,
-        motor_positions=tuple(pos), motor_rates=tuple(vel), joint_inputs=tuple(ins),
-        mass_matrix=M, coriolis=C, gravity_vector=g, link_friction=D_q, link_torque=tau_e,
-        motor_accel=sp.Matrix(accel), motor_inertia=tuple(B), coupled_motors=tuple(coupled),
-        joint_stiffness=tuple(sig), joint_outputs=tuple(outs), joint_inverse=tuple(inv),
-        tau_ext_vector=tau_ext, motor_kinetic=motor_T, elastic_potential=U_e, gravity_potential=Ug,
-    )
+def planar_chain(name: str, values: Sequence[Mapping[str, float]], lengths: Sequence[sp.Symbol]):
+    """The planar arm as a chain: joint i about -y at the end of link i - 1 (origin (0, 0, -l_{i-1}), a symbol),
+    link frames link_i at the joints, the frame tip at the end of the last link."""
+    from ..spatial.urdf import Body, Chain
+
+    def shift(length) -> sp.Matrix:
+        T = sp.eye(4)
+        T[2, 3] = -length
+        return T
+
+    n = len(values)
+    bodies = tuple(Body(f"joint_{i}", f"link_{i}", "revolute", sp.eye(4) if i == 1 else shift(lengths[i - 2]),
+                        np.array(PLANAR_AXIS), v["m"], np.array([0.0, 0.0, -v["d"]]), np.diag([0.0, v["I"], 0.0]))
+                   for i, v in enumerate(values, 1))
+    frames = {"base": (0, sp.eye(4)), **{f"link_{i}": (i, sp.eye(4)) for i in range(1, n + 1)},
+              "tip": (n, shift(lengths[-1]))}
+    return Chain(name, "base", "tip", bodies, frames)
 
 
 @dataclass
@@ -381,16 +331,6 @@ def joint_parts(name: str, joints: Sequence[Model], params: list[Parameter]) -> 
         limits += [(f"joint {i}: {text}", e.xreplace(sub)) for text, e in joint.limits]
     return JointParts(pos, vel, ins, kinds, B, coupled, sig, outs, inv, accel, flex, D_q, tau_e, motor_T, U_e,
                       domain, deflections, motors, limits, link_in)
-
-
-def _nominal_state(joints: Sequence[Model], n: int) -> list[float]:
-    """Each joint's own nominal motor positions (pre-loads), links at rest hanging down."""
-    pos, vel = [], []
-    for j in joints:
-        k = len(j.state) // 2
-        pos += list(j.nominal_state[1:k])
-        vel += list(j.nominal_state[k + 1:])
-    return [0.0] * n + pos + [0.0] * n + vel
 
 
 def _link(m: float, l_: float, d: float, inertia: float, what: str) -> dict[str, Parameter]:

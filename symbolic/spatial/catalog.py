@@ -12,7 +12,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..models.base import Parameter
-from .model import SpatialArm, urdf_arm
+from ..models.arms import Arm
+from .model import urdf_arm
 
 URDF_DIR = Path(__file__).resolve().parent / "data"  # package data: the URDFs and their licenses
 
@@ -29,7 +30,7 @@ def _saft(K: float, B: float) -> dict:
     }}
 
 
-def panda_saft() -> SpatialArm:
+def panda_saft() -> Arm:
     """Franka Panda (7 revolute joints, panda_link0 -> panda_hand_tcp) with elastic joints."""
     act = {f"panda_joint{i}": _saft(1e4 if i <= 4 else 5e3, 0.5 if i <= 4 else 0.2) for i in range(1, 8)}
     return urdf_arm("panda_saft", URDF_DIR / "panda.urdf", "panda_link0", "panda_hand_tcp", act,
@@ -37,7 +38,7 @@ def panda_saft() -> SpatialArm:
                     description="Franka Panda (example-robot-data URDF) with elastic joints (SAFT, tau_e = K phi)")
 
 
-def ur5_saft() -> SpatialArm:
+def ur5_saft() -> Arm:
     """Universal Robots UR5 (6 revolute joints, base_link -> tool0) with elastic joints."""
     act = {"*": _saft(1e4, 0.5)}
     return urdf_arm("ur5_saft", URDF_DIR / "ur5.urdf", "base_link", "tool0", act, frames=("tool0",), fbl=False,

@@ -1,5 +1,6 @@
-"""Function specs of spatial arms: rigid-body terms, kinematics, the elastic-joint dynamics with a Cartesian
-wrench, the residual (8.9), gravity cancellation (7.60) and the PD regulator (7.65-7.67).
+"""Function specs of every arm (planar or from a URDF): rigid-body terms, kinematics, the elastic-joint dynamics
+(with a Cartesian wrench where the arm has a contact frame), the residual (8.9), gravity cancellation (7.60 in
+closed form, Newton per joint for any joint) and the PD regulator (7.65-7.67).
 
 Every spec carries the arm's straight-line program; the lowering emits only the definitions it needs.
 Derivatives along the motion (dg/dt, d^2g/dt^2, dM/dt) are programs too (Program.rate), so nothing here
@@ -14,14 +15,14 @@ from dataclasses import replace
 
 import sympy as sp
 
-from ..derive.arms import (SOLVE_MESSAGE, _min, _observer_specs, derive_arm, fbl_specs, range_and_rk4_specs,
-                           solve_spec, twin_symbols)
+from ..derive.arms import SOLVE_MESSAGE, _min, _observer_specs, derive_arm, fbl_specs, solve_spec, twin_symbols
+from ..derive.common import common_specs
 from ..derive.control import explicit_solve
 from ..derive.gravity import NEWTON_ITERATIONS
 from ..derive.lie import Derivation
 from ..models.arms import christoffel
 from ..models.base import TAU, derivative, jacobian
-from .model import SpatialArm
+from ..models.arms import Arm
 from ..derive.spec import Arg, Check, FunctionSpec, Solve
 
 
@@ -29,7 +30,7 @@ def _ident(frame: str) -> str:
     return re.sub(r"\W", "_", frame)
 
 
-def spatial_functions(arm: SpatialArm) -> tuple[Derivation, list[FunctionSpec]]:
+def arm_functions(arm: Arm) -> tuple[Derivation, list[FunctionSpec]]:
     P, R = arm.program, arm.recursions
     n = arm.links
     M, g, cdq = arm.mass_matrix, arm.gravity_vector, arm.coriolis_dq
@@ -38,7 +39,7 @@ def spatial_functions(arm: SpatialArm) -> tuple[Derivation, list[FunctionSpec]]:
     U = Arg("u", arm.inputs, f"motor torques ({', '.join(s.name for s in arm.inputs)}) [N m]")
     T = Arg("tau_ext", (*arm.wrench, *arm.tau_ext_vector),
             f"external wrench (force [N], moment [N m], base axes) at frame {arm.contact_frame!r}, then link-side "
-            f"torque per joint [N m]")
+            f"torque per joint [N m]" if arm.wrench else "link-side external torque per joint [N m]")
     A = Arg("a", arm.ddq, "link accelerations ddq [rad/s^2 or m/s^2]")
 
     def spec(name, doc, args, out_name, out, shape, out_doc, checks=(), solves=(), **kw):
@@ -87,18 +88,16 @@ def spatial_functions(arm: SpatialArm) -> tuple[Derivation, list[FunctionSpec]]:
             spec("flexibility_torque", f"transmission torque on the link tau_e,i {which} (3.1, 3.9, 3.13)", (X,),
                  "tau_e", [arm.link_torque[i] for i in compliant], (len(compliant),), f"tau_e {which} [N m]"),
         ]
-    specs += range_and_rk4_specs(arm, X, U, T, spec)
+    specs += common_specs(arm, X, U, T)
     # C^T dq = dM/dt dq - C dq for the momentum rate (8.9)
     Mdot = sp.Matrix(n, n, P.rate(list(M), dict(zip(arm.q, arm.dq)), "Md"))
     ctdq = sp.Matrix(P.vec("CTdq", Mdot * dq - cdq))
-    specs += _observer_specs(arm, X, U, lambda *a, **k: spec(*a, **k), coriolis_t_dq=ctdq)
-    if arm.potential is not None:
-        specs.append(spec("energy", "kinetic and potential (elastic + gravity) energy", (X,), "energy",
-                          [arm.kinetic, arm.potential], (2,), "(kinetic, potential) [J]"))
-    if all(k == "saft" for k in arm.joint_kinds) and all(inv is not None for inv in arm.joint_inverse):
-        specs += _cancellation_specs(arm, X, spec)
-    elif compliant:
-        specs += _newton_cancellation_specs(arm, X, spec)
+    specs += _observer_specs(arm, X, U, spec, ctdq)
+    if compliant:  # (7.60) in closed form where it exists, and Newton per joint (beside it, for checking)
+        closed = all(k == "saft" for k in arm.joint_kinds) and all(inv is not None for inv in arm.joint_inverse)
+        if closed:
+            specs += _cancellation_specs(arm, X, spec)
+        specs += _newton_cancellation_specs(arm, X, spec, law=not closed)
     outs = [o for o, _ in arm.outputs]
     degrees = tuple(2 if not o.startswith("q_") or arm.joint_kinds[int(o[2:]) - 1] == "rigid" else 4 for o in outs)
     deriv = Derivation(arm, degrees, (), (), sp.zeros(0, 0), sp.zeros(0, 1))
@@ -111,7 +110,7 @@ def spatial_functions(arm: SpatialArm) -> tuple[Derivation, list[FunctionSpec]]:
     return deriv, specs
 
 
-def _cancellation_specs(arm: SpatialArm, X: Arg, spec) -> list[FunctionSpec]:
+def _cancellation_specs(arm: Arm, X: Arg, spec) -> list[FunctionSpec]:
     """(7.60) for SAFT joints with an invertible spring: the gravity-free state in closed form,
     theta0 = q - tau_e^-1(tau_e(x) + g(q)), and the law that keeps the loaded arm on its twin: the motors follow
     theta(t) = q - tau_e^-1(tau_e(x0) - g(q)) (7.21), so u makes theta'' equal the second derivative of that
@@ -191,11 +190,12 @@ def _cancellation_specs(arm: SpatialArm, X: Arg, spec) -> list[FunctionSpec]:
     return out
 
 
-def _newton_cancellation_specs(arm: SpatialArm, X: Arg, spec) -> list[FunctionSpec]:
+def _newton_cancellation_specs(arm: Arm, X: Arg, spec, law: bool = True) -> list[FunctionSpec]:
     """Gravity cancellation for any joints (VSA included), Newton per joint: the twin's motor positions w_i solve
     F_i = (tau_e,i(x0) - tau_e,i(x) - g_i(q) [, sigma_i(x0) - sigma_i(x)]) = 0 (7.21, 7.33), their rates
     dF_i/dt = 0 (7.23); the law keeps F_i = 0 along the motion: d^2F_i/dt^2 = c_i + (dF_i/dtheta_i) theta_i'' = 0
-    gives the loaded motors' accelerations, the motor equations of joint i its inputs (one small solve each)."""
+    gives the loaded motors' accelerations, the motor equations of joint i its inputs (one small solve each).
+    law=False (a closed form exists): only the Newton state, as gravity_free_state_newton."""
     P = arm.program
     n = arm.links
     g = arm.gravity_vector
@@ -247,11 +247,14 @@ def _newton_cancellation_specs(arm: SpatialArm, X: Arg, spec) -> list[FunctionSp
              (X, W), "x0", x0_rates, (N2,), "gravity-free state", (rate_check, *range_checks)),
     ]
     free = FunctionSpec(
-        "gravity_free_state", "gravity-free state x0 with the same link motion, by Newton's method per joint (7.21, "
+        "gravity_free_state" if law else "gravity_free_state_newton",
+        "gravity-free state x0 with the same link motion, by Newton's method per joint (7.21, "
         "7.33)", (X, guess), "x0", sp.zeros(N2 + 2, 1), (N2 + 2,),
         f"gravity-free state ({', '.join(s.name for s in x0)}), then (iterations, last Newton step)",
         (*newton_checks, rate_check, *range_checks), template="newton", parts=parts)
     specs.append(free)
+    if not law:
+        return specs
 
     # the law at (x, x0, u0): d^2 F_i / dt^2 = 0 along the loaded arm (q'' by a solve) and the twin (u0)
     ddw = [a.xreplace({**to0, **dict(zip(arm.inputs, U0.symbols))}) for a in arm.motor_accel]

@@ -1,17 +1,18 @@
-"""Spatial arms from a URDF chain and a per-joint actuation description (thesis 3.5, 3.12, 3.15 in 3D).
+"""Arms from a chain of bodies (chain_arm, every arm), and from a URDF with a per-joint actuation description
+(urdf_arm; thesis 3.5, 3.12, 3.15 in 3D).
 
-The link side comes from the URDF (symbolic.spatial.urdf), with each moving body's lumped inertia as model
-parameters (m_i, c{x,y,z}_i, I{xx,..}_i: a payload is a parameter change, not a regeneration); the actuator
-side from 1-dof catalog models per joint, renamed with the joint index as for the planar arms
-(symbolic.models.arms.joint_parts). M(q), C(q, dq) dq and g(q) are symbols of a straight-line program built by
-the recursions (symbolic.spatial.recursion), never expanded.
+The link side comes from the chain: a URDF's (symbolic.spatial.urdf), with each moving body's lumped inertia as
+model parameters (m_i, c{x,y,z}_i, I{xx,..}_i: a payload is a parameter change, not a regeneration), or the
+planar arms' (symbolic.models.arms.planar_chain, with m_i, l_i, d_i, I_i). The actuator side comes from 1-dof
+catalog models per joint, renamed with the joint index (symbolic.models.arms.joint_parts). M(q), C(q, dq) dq
+and g(q) are symbols of a straight-line program built by the recursions (symbolic.spatial.recursion), never
+expanded.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import tomllib
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Mapping
 
@@ -25,32 +26,6 @@ from .recursion import Inertia, Recursions
 from .urdf import Chain, load_chain
 
 INERTIA_KEYS = (("xx", 0, 0), ("xy", 0, 1), ("xz", 0, 2), ("yy", 1, 1), ("yz", 1, 2), ("zz", 2, 2))
-
-
-@dataclass
-class SpatialArm(Arm):
-    """An Arm whose M, C dq and g are symbols of `program` (definitions in order), from a URDF chain."""
-
-    chain: Chain | None = None
-    program: Program = field(default_factory=Program)
-    recursions: Recursions | None = None
-    frame_names: tuple[str, ...] = ()  # frames with generated pose and Jacobian
-    contact_frame: str = ""  # where the dynamics' wrench acts (tau_ext = J^T F)
-    coriolis_dq: sp.Matrix = field(default_factory=lambda: sp.zeros(1, 1))  # C(q, dq) dq
-    wrench: tuple[sp.Symbol, ...] = ()  # (F_x, F_y, F_z, M_x, M_y, M_z) at contact_frame, base axes
-    fbl: bool = True  # generate feedback linearization (where every joint is compliant)
-
-    def link_rhs(self, with_gravity: bool = True) -> sp.Matrix:
-        """J^T F + tau_ext - C dq - g - D_q dq - tau_e (3.5, 3.12) with the wrench F at the contact frame."""
-        g = self.gravity_vector if with_gravity else sp.zeros(self.links, 1)
-        dq = sp.Matrix(self.dq)
-        return self.contact_torque() + sp.Matrix(self.tau_ext_vector) - self.coriolis_dq - g \
-            - self.link_friction * dq - self.link_torque + self.link_drive
-
-    def contact_torque(self) -> sp.Matrix:
-        R = self.recursions
-        pos, _ = R.frame_pose(self.contact_frame)
-        return R.frame_jacobian(self.contact_frame, pos).T * sp.Matrix(self.wrench)
 
 
 def _catalog_joint(arm: str, joint: str, entry) -> Model:
@@ -123,7 +98,7 @@ def actuation_models(arm: str, chain: Chain, actuation) -> list[Model]:
 
 def urdf_arm(name: str, urdf, base: str, tip: str, actuation, *, frames: tuple[str, ...] | None = None,
              contact_frame: str | None = None, g0: float = 9.81, description: str = "",
-             q_range: tuple[float, float] = (-1.5, 1.5), fbl: bool = True) -> SpatialArm:
+             q_range: tuple[float, float] = (-1.5, 1.5), fbl: bool = True) -> Arm:
     """A spatial elastic-joint / VSA arm: the chain base -> tip of a URDF with one actuator model per joint.
 
     frames: links on the chain whose pose and Jacobian are generated (default: the tip); contact_frame: where
@@ -159,17 +134,30 @@ def urdf_arm(name: str, urdf, base: str, tip: str, actuation, *, frames: tuple[s
         Ic = sp.Matrix(3, 3, [S[(r, col)] for r in range(3) for col in range(3)])
         inertia.append(Inertia(sp.Symbol(f"m_{i}"), sp.Matrix(c), Ic))
     params.append(Parameter("g0", float(g0), "m/s^2", "U", "gravity acceleration along -z of the base; 0: twin"))
-    J = joint_parts(name, joints, params)
+    return chain_arm(name, chain, inertia, params, joints, frames=frames, contact_frame=contact_frame, fbl=fbl,
+                     description=description or f"{n}-dof spatial arm {name} ({chain.name} URDF, {chain.base} -> "
+                     f"{chain.tip})", q_range=q_range)
 
+
+def chain_arm(name: str, chain: Chain, inertia: list[Inertia], params: list[Parameter], joints: list[Model], *,
+              frames: tuple[str, ...], contact_frame: str | None, description: str,
+              q_range: tuple[float, float] = (-1.5, 1.5), fbl: bool = True) -> Arm:
+    """The arm of a chain, one 1-dof model per moving body: params holds the link parameters and g0, the joints'
+    are appended. contact_frame None: tau_ext is one torque per joint, without a wrench."""
+    n = len(chain.bodies)
+    J = joint_parts(name, joints, params)
     q = tuple(sp.Symbol(f"q_{i}") for i in range(1, n + 1))
     dq = tuple(sp.Symbol(f"dq_{i}") for i in range(1, n + 1))
     ddq = tuple(sp.Symbol(f"ddq_{i}") for i in range(1, n + 1))
+    g0 = sp.Symbol("g0")
     prog = Program()
-    R = Recursions(chain, q, dq, inertia, sp.Symbol("g0"), prog)
+    R = Recursions(chain, q, dq, inertia, g0, prog)
     M = R.crba()
     cdq = sp.Matrix(R.rnea(dq, [0] * n, False, "c"))  # C(q, dq) dq
     g = sp.Matrix(R.rnea([0] * n, [0] * n, True, "g"))
-    Ug = prog.let("Ug", sp.Symbol("g0") * R.com_height())  # U_g, zero where the centres of mass are at z = 0
+    # U_g = g0 (height of the centres of mass - that height at q = 0): zero at q = 0, as for the 1-dof models
+    at_zero = Recursions(chain, [0] * n, [0] * n, inertia, g0, Program("z_"))
+    Ug = prog.let("Ug", g0 * (R.com_height() - at_zero.P.inline([at_zero.com_height()])[0]))
 
     domain = dict(J.domain)
     for i in range(1, n + 1):
@@ -185,7 +173,7 @@ def urdf_arm(name: str, urdf, base: str, tip: str, actuation, *, frames: tuple[s
     G_full = sp.zeros(len(state), len(inputs))
     G_full[len(state) - len(flat_vel):, :] = Gm
     kinetic = (sp.Matrix([dq]) * M * sp.Matrix(dq))[0, 0] / 2 + J.motor_T
-    nominal = [0.0] * n
+    nominal = [0.0] * n  # links at rest at q = 0, each joint's own nominal motor positions (pre-loads)
     vel0 = []
     for j in joints:
         k = len(j.state) // 2
@@ -199,30 +187,34 @@ def urdf_arm(name: str, urdf, base: str, tip: str, actuation, *, frames: tuple[s
                                    f"derivation's intermediate symbols; rename them")
     outputs = tuple(o for jo in J.outs for o in jo if o[0].startswith("q_")) + \
         tuple(o for jo in J.outs for o in jo if not o[0].startswith("q_"))
-    arm = SpatialArm(
-        name=name, typology="arm", description=description or f"{n}-dof spatial arm {name} ({chain.name} URDF, "
-        f"{chain.base} -> {chain.tip})", state=state, inputs=inputs, params=tuple(params), f=f, G=G_full,
-        e_ext=sp.zeros(len(state), 1), outputs=outputs, stiffness=sp.Matrix(J.sig), flexibility=tuple(J.flex),
+    wrench = () if contact_frame is None else tuple(sp.Symbol(s) for s in ("F_x", "F_y", "F_z", "M_x", "M_y", "M_z"))
+    return Arm(
+        name=name, typology="arm", description=description, state=state, inputs=inputs, params=tuple(params), f=f,
+        G=G_full, e_ext=sp.zeros(len(state), 1), outputs=outputs, stiffness=sp.Matrix(J.sig), flexibility=tuple(J.flex),
         kinetic=kinetic, potential=None if J.U_e is None else J.U_e + Ug, nominal_state=tuple(nominal), domain=domain,
         deflections=J.deflections, motors=J.motors, limits=tuple(J.limits), gravity=sp.S.Zero, links=n,
         joint_kinds=tuple(J.kinds), q=q, dq=dq, ddq=ddq, motor_positions=tuple(J.pos), motor_rates=tuple(J.vel),
-        joint_inputs=tuple(J.ins), mass_matrix=M, coriolis=sp.zeros(n, n), gravity_vector=g, link_friction=J.D_q,
+        joint_inputs=tuple(J.ins), mass_matrix=M, coriolis_dq=cdq, gravity_vector=g, link_friction=J.D_q,
         link_torque=J.tau_e, motor_accel=sp.Matrix(J.accel), motor_inertia=tuple(J.B), coupled_motors=tuple(J.coupled),
         joint_stiffness=tuple(J.sig), joint_outputs=tuple(J.outs), joint_inverse=tuple(J.inv),
         tau_ext_vector=tuple(sp.Symbol(f"tau_ext_{i}") for i in range(1, n + 1)), link_input=J.link_in,
-        motor_kinetic=J.motor_T,
-        elastic_potential=J.U_e, gravity_potential=Ug,
-        chain=chain, program=prog, recursions=R, frame_names=frames, contact_frame=contact_frame, coriolis_dq=cdq,
-        wrench=tuple(sp.Symbol(s) for s in ("F_x", "F_y", "F_z", "M_x", "M_y", "M_z")), fbl=bool(fbl),
+        motor_kinetic=J.motor_T, elastic_potential=J.U_e, gravity_potential=Ug, chain=chain, program=prog,
+        recursions=R, frame_names=frames, contact_frame=contact_frame, wrench=wrench, fbl=bool(fbl),
     )
-    return arm
 
 
-def chain_data(arm: SpatialArm) -> dict:
-    """What the URDF contributes, as plain data (the model fingerprint)."""
+def _data(a) -> list:
+    """A chain matrix as JSON data: numbers, or sympy entries as srepr text (a planar arm's -l_i)."""
+    if isinstance(a, sp.MatrixBase):
+        return [[sp.srepr(e) for e in row] for row in a.tolist()]
+    return np.asarray(a).tolist()
+
+
+def chain_data(arm: Arm) -> dict:
+    """What the chain contributes, as plain data (the model fingerprint)."""
     ch = arm.chain
     return {"base": ch.base, "tip": ch.tip,
-            "frames": {k: [i, np.asarray(T).tolist()] for k, (i, T) in ch.frames.items()},
-            "bodies": [[b.joint, b.link, b.kind, np.asarray(b.origin).tolist(), np.asarray(b.axis).tolist(),
-                        list(b.limits or ())] for b in ch.bodies],
+            "frames": {k: [i, _data(T)] for k, (i, T) in ch.frames.items()},
+            "bodies": [[b.joint, b.link, b.kind, _data(b.origin), _data(b.axis), list(b.limits or ())]
+                       for b in ch.bodies],
             "frame_names": list(arm.frame_names), "contact_frame": arm.contact_frame, "fbl": arm.fbl}

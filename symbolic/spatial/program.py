@@ -20,12 +20,15 @@ class Program:
         self._rates: dict[tuple[str, sp.Symbol], sp.Expr] = {}
 
     def let(self, name: str, expr) -> sp.Expr:
-        """A symbol bound to expr (atoms are returned as they are: nothing to share)."""
+        """A symbol bound to expr (atoms are returned as they are: nothing to share). Binding a name again to the
+        same expression returns its symbol (deriving an arm's functions twice); to another one is an error."""
         expr = sp.sympify(expr)
         if expr.is_Atom:
             return expr
         s = sp.Symbol(self.prefix + name)
         if s in self.defs:
+            if self.defs[s] == expr:
+                return s
             raise ValueError(f"intermediate symbol {s.name} is defined twice")
         self.defs[s] = expr
         return s
@@ -48,6 +51,14 @@ class Program:
             seen.add(s)
             stack += [t for t in self.defs[s].free_symbols if t in self.defs and t not in seen]
         return [(s, e) for s, e in self.defs.items() if s in seen]
+
+    def inline(self, exprs) -> list[sp.Expr]:
+        """The expressions with every definition they use substituted: closed forms to read or simplify (small
+        arms; notebooks, tests). Exponential in the depth for large arms, so never used to generate code."""
+        value: dict[sp.Symbol, sp.Expr] = {}
+        for s, e in self.needed(exprs):
+            value[s] = e.xreplace(value)
+        return [sp.sympify(e).xreplace(value) for e in exprs]
 
     def rate(self, exprs, rates: dict[sp.Symbol, sp.Expr], tag: str) -> list[sp.Expr]:
         """d/dt of the expressions by the chain rule through the program; rates[s] = ds/dt of the inputs.

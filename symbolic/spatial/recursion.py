@@ -25,7 +25,10 @@ def num(x: float) -> sp.Expr:
     return sp.Integer(int(x)) if x == int(x) and abs(x) < 2**31 else sp.Float(x)
 
 
-def const(a: np.ndarray) -> sp.Matrix:
+def const(a) -> sp.Matrix:
+    """Chain data as a sympy matrix: URDF numbers (num), or sympy entries as they are (a planar arm's l_i)."""
+    if isinstance(a, sp.MatrixBase):
+        return sp.Matrix(a)
     a = np.atleast_2d(np.asarray(a, dtype=float))
     return sp.Matrix(a.shape[0], a.shape[1], [num(v) for v in a.ravel()])
 

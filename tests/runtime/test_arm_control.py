@@ -9,6 +9,7 @@ import pytest
 import sympy as sp
 
 import generated
+from planar_lagrange import lagrange
 from runtime.scenarios import arms as sc
 from runtime.controllers import poles_to_gains
 from runtime.simulate import simulate
@@ -40,11 +41,12 @@ def _tau_g_760(a, x, p):
     n = a.links
     subs = {sp.Symbol(k): v for k, v in p.items()}
     sym = [*a.q]
-    Jg = sp.lambdify(sym, a.gravity_vector.jacobian(a.q).xreplace(subs))
-    H = [sp.lambdify(sym, a.gravity_vector.jacobian(a.q).diff(qi).xreplace(subs)) for qi in a.q]
-    Mf = sp.lambdify(sym, a.mass_matrix.xreplace(subs))
-    cf = sp.lambdify([*a.q, *a.dq], (a.coriolis * sp.Matrix(a.dq)).xreplace(subs))
-    gf = sp.lambdify(sym, a.gravity_vector.xreplace(subs))
+    M, c, g, _ = lagrange(a)  # the closed-form Lagrangian link terms, independent of the generator's recursions
+    Jg = sp.lambdify(sym, g.jacobian(a.q).xreplace(subs))
+    H = [sp.lambdify(sym, g.jacobian(a.q).diff(qi).xreplace(subs)) for qi in a.q]
+    Mf = sp.lambdify(sym, M.xreplace(subs))
+    cf = sp.lambdify([*a.q, *a.dq], c.xreplace(subs))
+    gf = sp.lambdify(sym, g.xreplace(subs))
     q, th, dq = x[:n], x[n:2 * n], x[2 * n:3 * n]
     K = np.array([p[f"K_{i}"] for i in range(1, n + 1)])
     B = np.array([p[f"B_{i}"] for i in range(1, n + 1)])

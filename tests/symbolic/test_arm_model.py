@@ -1,4 +1,5 @@
-"""N-link arm builder: M(q), C, g against an independent Lagrange derivation, their invariants, bad input."""
+"""Planar N-link arms: M(q), C, g, U_g of the recursions against an independent Lagrange derivation, their
+invariants, bad input."""
 
 from __future__ import annotations
 
@@ -8,6 +9,8 @@ import sympy as sp
 
 from symbolic import models
 from symbolic.models import ModelDefinitionError
+from planar_lagrange import lagrange
+from symbolic.derive.functions import model_functions
 from symbolic.models.arms import arm, elastic_arm, rigid_joint
 
 ARMS = [models.arm2_elastic, models.arm3_elastic, models.arm2_vsa2, lambda: elastic_arm(5)]
@@ -22,51 +25,41 @@ def _numeric(a, expr_matrix, rng, n=20):
     return [np.array(f(*pt), dtype=float) for pt in pts]
 
 
-def _lagrange(a):
-    """Independent derivation: centre-of-mass positions -> T, U -> M = d2T/d dq2, c = dM/dt dq - dT/dq, g."""
-    n = a.links
-    q, dq = sp.Matrix(a.q), sp.Matrix(a.dq)
-    m, l_, d, inertia = ([sp.Symbol(f"{k}_{i}") for i in range(1, n + 1)] for k in "mldI")
-    g0 = sp.Symbol("g0")
-    T, U = sp.S.Zero, sp.S.Zero
-    angle, base = sp.S.Zero, sp.Matrix([0, 0])
-    for i in range(n):
-        angle = angle + q[i]
-        com = base + d[i] * sp.Matrix([sp.sin(angle), -sp.cos(angle)])
-        v = com.jacobian(q) * dq
-        w = sp.Matrix([[1] * (i + 1) + [0] * (n - i - 1)]) * dq
-        T += (m[i] * (v.T * v)[0] + inertia[i] * w[0] ** 2) / 2
-        U += m[i] * g0 * com[1]
-        base = base + l_[i] * sp.Matrix([sp.sin(angle), -sp.cos(angle)])
-    M = sp.hessian(T, list(dq))
-    Mdot = M.applyfunc(lambda e: sum(sp.diff(e, qi) * dqi for qi, dqi in zip(q, dq)))
-    c = Mdot * dq - sp.Matrix([sp.diff(T, qi) for qi in q])
-    return M, c, sp.Matrix([sp.diff(U, qi) for qi in q])
-
-
 @pytest.mark.parametrize("build", ARMS[:3], ids=["arm2_elastic", "arm3_elastic", "arm2_vsa2"])
-def test_mass_coriolis_gravity_match_an_independent_lagrange_derivation(build):
+def test_recursive_link_terms_match_an_independent_lagrange_derivation(build):
+    """M (composite rigid bodies), C dq and g (Newton-Euler) and U_g of the planar chain, with the program
+    substituted, against the closed-form Lagrangian of planar_lagrange."""
     a = build()
-    M, c, g = _lagrange(a)
-    for got, ref in [(a.mass_matrix, M), (a.coriolis * sp.Matrix(a.dq), c), (a.gravity_vector, g)]:
+    M, c, g, U = lagrange(a)
+    pairs = [(a.mass_matrix, M), (a.coriolis_dq, c), (a.gravity_vector, g), (sp.Matrix([a.gravity_potential]),
+                                                                                 sp.Matrix([U]))]
+    for got, ref in pairs:
         # the same 20 seeded (q, dq) for both
-        for x, y in zip(_numeric(a, got, np.random.default_rng(4)), _numeric(a, ref, np.random.default_rng(4))):
+        for x, y in zip(_numeric(a, a.explicit(got), np.random.default_rng(4)),
+                        _numeric(a, ref, np.random.default_rng(4))):
             assert np.allclose(x, y, rtol=1e-12, atol=1e-13)
             assert np.abs(y).max() > 1e-6  # a non-trivial value
 
 
 @pytest.mark.parametrize("build", ARMS, ids=["arm2_elastic", "arm3_elastic", "arm2_vsa2", "arm5_elastic"])
 def test_mass_matrix_spd_and_mdot_minus_2c_skew(build):
+    """The generated coriolis_matrix spec (Christoffel symbols of the program's dM/dq_k): dM/dt - 2C skew, C dq
+    equal to Newton-Euler's coriolis_dq; M SPD."""
     a = build()
-    Mdot = a.mass_matrix.applyfunc(lambda e: sum(sp.diff(e, qi) * dqi for qi, dqi in zip(a.q, a.dq)))
+    specs = {s.name: s for s in model_functions(a)}
+    M = a.explicit(a.mass_matrix)
+    C = a.explicit(specs["coriolis_matrix"].out)
+    Mdot = M.applyfunc(lambda e: sum(sp.diff(e, qi) * dqi for qi, dqi in zip(a.q, a.dq)))
     rng = np.random.default_rng(9)
-    for M in _numeric(a, a.mass_matrix, rng):
-        assert np.allclose(M, M.T, rtol=0, atol=1e-15)
-        assert np.linalg.eigvalsh(M).min() > 1e-6
-    S = Mdot - 2 * a.coriolis
-    for s in _numeric(a, S, np.random.default_rng(10)):
+    for Mx in _numeric(a, M, rng):
+        assert np.allclose(Mx, Mx.T, rtol=0, atol=1e-15)
+        assert np.linalg.eigvalsh(Mx).min() > 1e-6
+    for s, c, cdq in zip(_numeric(a, Mdot - 2 * C, np.random.default_rng(10)),
+                         _numeric(a, C * sp.Matrix(a.dq), np.random.default_rng(10)),
+                         _numeric(a, a.explicit(a.coriolis_dq), np.random.default_rng(10))):
         assert np.abs(s).max() > 1e-6  # not trivially zero
         assert np.allclose(s, -s.T, rtol=0, atol=1e-12)
+        assert np.allclose(c, cdq, rtol=1e-12, atol=1e-13)
 
 
 def test_one_link_arm_is_the_one_dof_saft():
@@ -74,9 +67,9 @@ def test_one_link_arm_is_the_one_dof_saft():
     a = arm("one", links=[{"m": 0.1, "l": 0.5, "d": 0.25, "I": 0.0}], joints=[models.saft_elastic()])
     q = a.q[0]
     m, d, g0, inertia = sp.symbols("m_1 d_1 g0 I_1")
-    assert sp.simplify(a.mass_matrix[0, 0] - (inertia + m * d**2)) == 0
-    assert sp.simplify(a.gravity_vector[0] - m * g0 * d * sp.sin(q)) == 0
-    assert a.coriolis[0, 0] == 0
+    assert sp.simplify(a.explicit(a.mass_matrix)[0, 0] - (inertia + m * d**2)) == 0
+    assert sp.simplify(a.explicit(a.gravity_vector)[0] - m * g0 * d * sp.sin(q)) == 0
+    assert sp.simplify(a.explicit(a.coriolis_dq)[0]) == 0
 
 
 GOOD = {"m": 1.0, "l": 0.5, "d": 0.25, "I": 0.02}
@@ -111,8 +104,16 @@ def test_joint_count_and_kind_checked():
         arm("bad", links=[], joints=[])
     with pytest.raises(ModelDefinitionError, match=r"joint 1 must be a 1-dof model"):
         arm("bad", links=[GOOD], joints=["saft"])
-    with pytest.raises(ModelDefinitionError, match=r"arm 'bad': joint 2 is rigid; .* spatial arms"):
-        arm("bad", links=[GOOD, GOOD], joints=[models.saft_elastic(), rigid_joint()])
+
+
+def test_planar_arm_with_a_rigid_joint_has_its_dynamics_without_feedback_linearization():
+    """One machinery for every arm: a rigid joint (input = link torque) in a planar arm, as in a URDF arm;
+    feedback linearization needs every joint compliant (relative degrees 2 and 4 would couple through M^-1)."""
+    a = arm("mixed", links=[GOOD, GOOD], joints=[models.saft_elastic(), rigid_joint()])
+    assert a.joint_kinds == ("saft", "rigid") and [s.name for s in a.inputs] == ["tau_1", "tau_2"]
+    names = {s.name for s in model_functions(a)}
+    assert {"dynamics", "gravity_cancellation", "residual_update", "pose_tip"} <= names
+    assert not names & {"fbl", "drift", "pd_regulator"}
 
 
 def test_generated_arm_metadata():
@@ -136,7 +137,6 @@ def test_generated_arm_metadata():
 
 def test_arm_with_a_joint_that_cannot_be_linearized_fails_at_derivation():
     """An antagonistic joint with linear springs has constant stiffness: its block is singular, named."""
-    from symbolic.derive.arms import arm_functions
     from symbolic.derive.lie import DerivationError
 
     K = sp.Symbol("K")
@@ -146,4 +146,4 @@ def test_arm_with_a_joint_that_cannot_be_linearized_fails_at_derivation():
     a = arm("bad", links=[GOOD, GOOD], joints=[models.saft_elastic(), linear])
     with pytest.raises(DerivationError, match=r"arm 'bad': the decoupling block of joint 2 \(antagonistic\) is "
                                               r"singular at the nominal state"):
-        arm_functions(a)
+        model_functions(a)
