@@ -98,7 +98,8 @@ def model_fingerprint(model: Model) -> str:
         from .spatial.model import chain_data
 
         data["arm"] = {
-            "link_rhs": s(model.link_rhs()), "motor_accel": s(model.motor_accel), "joint_kinds": list(model.joint_kinds),
+            "link_rhs": s(model.link_rhs()), "motor_accel": s(model.motor_accel),
+            "joint_kinds": list(model.joint_kinds),
             "joint_outputs": [[[k, s(v)] for k, v in jo] for jo in model.joint_outputs],
             "joint_inverse": [s(e) for e in model.joint_inverse], "coupled": [list(c) for c in model.coupled_motors],
             "motor_inertia": [[s(b) for b in bs] for bs in model.motor_inertia],

@@ -29,13 +29,18 @@ def test_check_passes_on_the_committed_tree():
     assert "up to date" in proc.stdout
 
 
-@pytest.mark.slow  # two full generations, the arms included: about 30 s
+@pytest.mark.slow  # two full generations at once, one per core: about 90 s
 def test_regeneration_is_byte_identical_across_hash_seeds(tmp_path):
     """Generate from scratch in two processes with different PYTHONHASHSEED; both equal the commit."""
+    procs = {}
     for seed in ("0", "4242"):
         out = tmp_path / f"gen{seed}"
-        proc = codegen("generate", "--out", str(out), env={"PYTHONHASHSEED": seed})
-        assert proc.returncode == 0, proc.stderr
+        procs[seed] = (out, subprocess.Popen([sys.executable, str(ROOT / "codegen.py"), "generate", "--out", str(out)],
+                                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                             env={**os.environ, "PYTHONHASHSEED": seed}))
+    for seed, (out, proc) in procs.items():
+        _, err = proc.communicate(timeout=600)
+        assert proc.returncode == 0, err
         cmp = filecmp.dircmp(ROOT / "generated", out, ignore=["__pycache__", "_build", pipeline.LOCK])
         for name in MODELS:
             sub = cmp.subdirs[name]

@@ -63,13 +63,9 @@ def test_urdf_pendulum_equals_the_one_dof_model(pkg, name):
             if fname == "flexibility_torque":  # per transmission (1-dof) against per joint (arms): the sum
                 b = b.sum(keepdims=True)
             assert np.allclose(a, b, rtol=1e-11, atol=1e-13), (name, fname, a, b)
-        # energy: the same kinetic part; the potentials differ by a constant: zero hanging down (1-dof) against
-        # zero at z = 0 of the base, with the joint 1 m up: U_urdf - U = m g0 (1 - d)
-        P = one_dof.module.PARAMS
-        ea, eb = one_urdf.energy(x), one_dof.energy(x) if "energy" in one_dof.module.FUNCTIONS else None
-        if eb is not None:
-            assert np.isclose(ea[0], eb[0], rtol=1e-12) and np.isclose(ea[1] - P["m"] * P["g0"] * (1 - P["d"]), eb[1],
-                                                                        rtol=1e-11, atol=1e-13)
+        # energy: kinetic and potential, both zero-potential at q = 0 (hanging down)
+        if "energy" in one_dof.module.FUNCTIONS:
+            assert np.allclose(one_urdf.energy(x), one_dof.energy(x), rtol=1e-11, atol=1e-13)
         # the wrench at the rod's frame: a force F_x at the joint axis height gives no torque, a moment M_y does
         ext = np.zeros(7)
         ext[4] = 0.3

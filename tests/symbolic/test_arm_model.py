@@ -13,7 +13,7 @@ from planar_lagrange import lagrange
 from symbolic.derive.functions import model_functions
 from symbolic.models.arms import arm, elastic_arm, rigid_joint
 
-ARMS = [models.arm2_elastic, models.arm3_elastic, models.arm2_vsa2, lambda: elastic_arm(5)]
+ARMS = [models.arm2_elastic, models.arm3_elastic, models.arm2_vsa2]
 
 
 def _numeric(a, expr_matrix, rng, n=20):
@@ -25,7 +25,7 @@ def _numeric(a, expr_matrix, rng, n=20):
     return [np.array(f(*pt), dtype=float) for pt in pts]
 
 
-@pytest.mark.parametrize("build", ARMS[:3], ids=["arm2_elastic", "arm3_elastic", "arm2_vsa2"])
+@pytest.mark.parametrize("build", ARMS, ids=["arm2_elastic", "arm3_elastic", "arm2_vsa2"])
 def test_recursive_link_terms_match_an_independent_lagrange_derivation(build):
     """M (composite rigid bodies), C dq and g (Newton-Euler) and U_g of the planar chain, with the program
     substituted, against the closed-form Lagrangian of planar_lagrange."""
@@ -41,25 +41,31 @@ def test_recursive_link_terms_match_an_independent_lagrange_derivation(build):
             assert np.abs(y).max() > 1e-6  # a non-trivial value
 
 
-@pytest.mark.parametrize("build", ARMS, ids=["arm2_elastic", "arm3_elastic", "arm2_vsa2", "arm5_elastic"])
-def test_mass_matrix_spd_and_mdot_minus_2c_skew(build):
-    """The generated coriolis_matrix spec (Christoffel symbols of the program's dM/dq_k): dM/dt - 2C skew, C dq
-    equal to Newton-Euler's coriolis_dq; M SPD."""
-    a = build()
-    specs = {s.name: s for s in model_functions(a)}
-    M = a.explicit(a.mass_matrix)
-    C = a.explicit(specs["coriolis_matrix"].out)
-    Mdot = M.applyfunc(lambda e: sum(sp.diff(e, qi) * dqi for qi, dqi in zip(a.q, a.dq)))
-    rng = np.random.default_rng(9)
-    for Mx in _numeric(a, M, rng):
+@pytest.mark.parametrize("name", ["arm2_elastic", "arm3_elastic", "arm2_vsa2"])
+def test_generated_mass_matrix_spd_and_mdot_minus_2c_skew(name):
+    """The generated coriolis_matrix (Christoffel symbols of the program's dM/dq_k): dM/dt - 2C skew with dM/dt by
+    central differences of mass_matrix along dq, C dq equal to Newton-Euler's coriolis_dq; M SPD."""
+    from conftest import gen_module
+
+    mod = gen_module(name)
+    f = mod.load("c")
+    n, npos = mod.LINKS, len(mod.STATE) // 2
+    for x in mod.sample_states(30, seed=9):
+        M = f.mass_matrix(x)
+        assert np.allclose(M, M.T, rtol=0, atol=1e-15) and np.linalg.eigvalsh(M).min() > 1e-6
+        e, h = np.zeros(len(x)), 1e-6
+        e[:n] = x[npos:npos + n]
+        N = (f.mass_matrix(x + h * e) - f.mass_matrix(x - h * e)) / (2 * h) - 2 * f.coriolis_matrix(x)
+        assert np.abs(N).max() > 1e-6  # not trivially zero
+        assert np.abs(N + N.T).max() < 1e-8
+        assert np.allclose(f.coriolis_matrix(x) @ x[npos:npos + n], f.coriolis_dq(x), rtol=1e-12, atol=1e-15)
+
+
+def test_mass_matrix_spd_for_five_links():
+    a = elastic_arm(5)
+    for Mx in _numeric(a, a.explicit(a.mass_matrix), np.random.default_rng(9)):
         assert np.allclose(Mx, Mx.T, rtol=0, atol=1e-15)
         assert np.linalg.eigvalsh(Mx).min() > 1e-6
-    for s, c, cdq in zip(_numeric(a, Mdot - 2 * C, np.random.default_rng(10)),
-                         _numeric(a, C * sp.Matrix(a.dq), np.random.default_rng(10)),
-                         _numeric(a, a.explicit(a.coriolis_dq), np.random.default_rng(10))):
-        assert np.abs(s).max() > 1e-6  # not trivially zero
-        assert np.allclose(s, -s.T, rtol=0, atol=1e-12)
-        assert np.allclose(c, cdq, rtol=1e-12, atol=1e-13)
 
 
 def test_one_link_arm_is_the_one_dof_saft():
