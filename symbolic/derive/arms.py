@@ -1,4 +1,5 @@
-"""Function specs of N-link arms (multi-dof ch. 6-8), by nested evaluation: M(q)^-1 is never expanded.
+"""Feedback linearization and the residual of every arm (multi-dof ch. 6-8), by nested evaluation: M(q)^-1 is
+never expanded (the rest of an arm's specs: symbolic.spatial.functions).
 
 The link equation M(q) ddq = r0(q, dq, motors) (3.5, 3.12) is differentiated along the dynamics:
     M dddq  = r1 = d/dt r0 - dM/dt ddq
@@ -170,7 +171,7 @@ def solve_spec(solves: tuple[Solve, ...], program=None):
 def fbl_specs(d: ArmDerivation, X: Arg, spec) -> tuple[list[FunctionSpec], list, Derivation]:
     """Feedback linearization per joint (6.3, 6.9 per joint) with q^[4] through M^-1 by solves: the
     linearizing coordinates, A(x), b(x), fbl and the tracking law (6.15); also the per-joint blocks and the
-    Derivation. Shared by the planar and the spatial arms (d from derive_arm, with or without a program)."""
+    Derivation (d from derive_arm: the link rows' derivatives through the arm's program)."""
     arm = d.arm
     n, m = arm.links, len(arm.inputs)
     M = arm.mass_matrix

@@ -144,7 +144,7 @@ def _check_link(arm: str, i: int, n: int, P: dict[str, Parameter]) -> None:
 
 def christoffel(M: sp.Matrix, q, dq, partials: Sequence[sp.Matrix] | None = None) -> sp.Matrix:
     """C[i, j] = sum_k 1/2 (dM_ij/dq_k + dM_ik/dq_j - dM_jk/dq_i) dq_k: dM/dt - 2C is skew-symmetric.
-    partials: dM/dq_k where M is not an explicit expression (the spatial arms' program symbols)."""
+    partials: dM/dq_k where M is not an explicit expression (an arm's program symbols)."""
     n = M.shape[0]
     dM = [derivative(M, qk) for qk in q] if partials is None else list(partials)
     C = sp.zeros(n, n)

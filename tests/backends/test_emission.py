@@ -96,7 +96,9 @@ def test_saft_elastic_renders_and_reads_well():
 @pytest.mark.slow
 @pytest.mark.parametrize("name", MODELS)
 def test_every_model_renders_and_reads_well(name):
-    check_text(name, emitted(name))
+    """On the committed files: byte-identical to a fresh emission (codegen check, and the hash-seed test)."""
+    folder = ROOT / "generated" / name
+    check_text(name, {f.name: f.read_text() for f in sorted(folder.iterdir()) if f.is_file()})
 
 
 @pytest.mark.parametrize("name", ["saft_elastic", "arm2_elastic"])
