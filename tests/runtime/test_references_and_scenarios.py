@@ -58,10 +58,23 @@ def test_scenarios_write_csv_plots_and_metrics(tmp_path):
     assert {"tau1", "tau2"} == set(saved["torque_max_Nm"])
 
 
+def _run_scenario(name: str, out) -> tuple[str, dict, object]:
+    """One scenario in a worker process: its metrics and folder (the runs themselves stay there)."""
+    _, m, folder = scenarios.run(name, out, plots=name.startswith(("gravity_vsa2", "arm2_collision_c")))
+    return name, m, folder
+
+
 @pytest.mark.slow
 def test_every_scenario_runs(tmp_path):
-    for name in scenarios.SCENARIOS:
-        _, m, folder = scenarios.run(name, tmp_path, plots=name.startswith(("gravity_vsa2", "arm2_collision_c")))
+    """Every scenario, two at a time in fresh processes (one per core), the sweeps first."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    names = sorted(scenarios.SCENARIOS, key=lambda n: "sweep" not in n)
+    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
+        done = list(pool.map(_run_scenario, names, [tmp_path] * len(names)))
+    assert [n for n, _, _ in done] == names
+    for name, m, folder in done:
         if "cancellation_q_error_max_rad" in m:  # chapter 7: the loaded joint reproduces its twin
             assert m["cancellation_q_error_max_rad"] < 1e-6, (name, m)
             assert (folder / "gravity_free.csv").exists() and (folder / "cancellation.csv").exists()
