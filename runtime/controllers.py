@@ -190,14 +190,18 @@ def thesis_tracking(fns) -> FeedbackLinearization:
     return FeedbackLinearization(fns, q_d)
 
 
-def state_from_coordinates(fns, z, guess=None, p=None) -> np.ndarray:
+def state_from_coordinates(fns, z, guess=None, p=None, tol: float = 1e-10) -> np.ndarray:
     """The state x with linearizing_coordinates(x) = z (q, dq, ddq, dddq[, sigma, dsigma]).
 
     Newton-type solve (scipy hybr) from `guess` or from the nominal deflections (antagonistic devices
     keep their pre-load sign, theta1 != theta2), then from the sampling-box centre. For an arm (z in its
-    COORDINATES order) the guess is required.
+    COORDINATES order) the guess is required. Accepted where max |z(x) - z| <= tol max(1, |z|); stiff joints
+    (K of 1e4 N m/rad: ddq and dddq carry the spring's scale) may need a larger tol.
     """
     mod = fns.module
+    if not (isinstance(tol, (int, float)) and math.isfinite(tol) and tol > 0):
+        raise ValueError(f"{mod.MODEL}: state_from_coordinates tol must be a finite number > 0 (a relative "
+                         f"tolerance on z, default 1e-10), got {tol!r}")
     z = np.asarray(z, dtype=float)
     pv = fns.param_vector(p)
     guesses = [np.asarray(guess, float)] if guess is not None else []
@@ -232,11 +236,12 @@ def state_from_coordinates(fns, z, guess=None, p=None) -> np.ndarray:
         err = np.abs(residual(sol.x)).max()
         if best is None or err < best[1]:
             best = (sol.x, err)
-        if err <= 1e-10 * max(1.0, np.abs(z).max()):
+        if err <= tol * max(1.0, np.abs(z).max()):
             return sol.x
     raise ValueError(
         f"{mod.MODEL}: no state with linearizing coordinates z = {z.tolist()} found (best residual "
-        f"{best[1]:.3g}); the target may be outside the device's range (e.g. a stiffness it cannot reach)"
+        f"{best[1]:.3g}, tol={tol:g} relative); the target may be outside the device's range (e.g. a stiffness it "
+        f"cannot reach), or for stiff joints pass a larger tol"
     )
 
 

@@ -35,15 +35,12 @@ def _min(exprs):
     return exprs[0] if len(exprs) == 1 else sp.Min(*exprs)
 
 
-def needed_solves(solves: tuple[Solve, ...], exprs, program=None) -> tuple[Solve, ...]:
-    """The solves whose unknowns the expressions use, directly or through later solves (and through the
-    definitions of `program` they use, where there is one)."""
+def needed_solves(solves: tuple[Solve, ...], exprs, program) -> tuple[Solve, ...]:
+    """The solves whose unknowns the expressions use, directly or through later solves and through the
+    definitions of `program` they use."""
     def uses(es) -> set:
         es = [sp.sympify(e) for e in es]
-        out = set().union(*[e.free_symbols for e in es])
-        if program is not None:
-            out |= set().union(*[e.free_symbols for _, e in program.needed(es)])
-        return out
+        return set().union(*[e.free_symbols for e in es], *[e.free_symbols for _, e in program.needed(es)])
 
     used = uses(exprs)
     keep = []
@@ -67,6 +64,7 @@ class ArmDerivation:
     ddsigma: tuple[sp.Expr, ...]  # affine in u
     solves: tuple[Solve, Solve]  # ddq, dddq
     vsa_joints: tuple[int, ...]  # 0-based joints with a stiffness output
+    program: object  # the arm's Program, which the derivatives above extend
 
     @property
     def coordinates(self) -> tuple[tuple[str, sp.Expr], ...]:
@@ -111,7 +109,7 @@ def derive_arm(arm: Arm, program) -> ArmDerivation:
     dsigma = tuple(time_derivative(s, rates) for s in sigma)
     ddsigma = tuple(time_derivative(s, rates) for s in dsigma)
     solves = (Solve(arm.ddq, M, r0, SOLVE_MESSAGE), Solve(dddq, M, r1, SOLVE_MESSAGE))
-    return ArmDerivation(arm, dddq, rates, r0, r1, r2, sigma, dsigma, ddsigma, solves, vsa)
+    return ArmDerivation(arm, dddq, rates, r0, r1, r2, sigma, dsigma, ddsigma, solves, vsa, program)
 
 
 def joint_blocks(d: ArmDerivation):
@@ -135,7 +133,7 @@ def joint_blocks(d: ArmDerivation):
     return blocks
 
 
-def _law(d: ArmDerivation, targets: list[sp.Matrix], blocks) -> tuple[sp.Matrix, sp.Expr]:
+def _law(targets: list[sp.Matrix], blocks) -> tuple[sp.Matrix, sp.Expr]:
     """u_i = A_i^-1 (target_i - c_i) per joint; the smallest regularity margin."""
     u, margins = [], []
     for (A, c), t in zip(blocks, targets):
@@ -155,7 +153,7 @@ def _targets(d: ArmDerivation, Mq4: sp.Matrix, vsigma) -> list[sp.Matrix]:
     return out
 
 
-def solve_spec(solves: tuple[Solve, ...], program=None):
+def solve_spec(solves: tuple[Solve, ...], program):
     """A FunctionSpec maker that attaches the solves (of `solves` and extra_solves) its expressions need."""
     def spec(name, doc, args, out_name, out, shape, out_doc, checks=(), extra_solves=(), **kw):
         out = sp.Matrix(out)
@@ -168,11 +166,12 @@ def solve_spec(solves: tuple[Solve, ...], program=None):
     return spec
 
 
-def fbl_specs(d: ArmDerivation, X: Arg, spec) -> tuple[list[FunctionSpec], list, Derivation]:
+def fbl_specs(d: ArmDerivation, X: Arg) -> tuple[list[FunctionSpec], Derivation]:
     """Feedback linearization per joint (6.3, 6.9 per joint) with q^[4] through M^-1 by solves: the
-    linearizing coordinates, A(x), b(x), fbl and the tracking law (6.15); also the per-joint blocks and the
-    Derivation (d from derive_arm: the link rows' derivatives through the arm's program)."""
+    linearizing coordinates, A(x), b(x), fbl and the tracking law (6.15); and the Derivation (d from
+    derive_arm: the link rows' derivatives through the arm's program)."""
     arm = d.arm
+    spec = solve_spec(d.solves, d.program)
     n, m = arm.links, len(arm.inputs)
     M = arm.mass_matrix
     outs = [o for o, _ in arm.outputs]
@@ -185,7 +184,7 @@ def fbl_specs(d: ArmDerivation, X: Arg, spec) -> tuple[list[FunctionSpec], list,
     blocks = joint_blocks(d)
     check_regular_at_nominal(arm, [(f"the decoupling block of joint {i} ({arm.joint_kinds[i - 1]})", A)
                                    for i, (A, _) in enumerate(blocks, 1)])
-    u_fbl, margin = _law(d, _targets(d, Mv, v[n:]), blocks)
+    u_fbl, margin = _law(_targets(d, Mv, v[n:]), blocks)
     lin = Check(margin, "a joint's decoupling block is singular (or numerically so) at this state")
     # decoupling matrix and drift in y^[r] = b + A u, rows in output order: q^[4] = M^-1 (r2_0 + Gamma u)
     zero_u = {u: 0 for u in arm.inputs}
@@ -230,7 +229,7 @@ def fbl_specs(d: ArmDerivation, X: Arg, spec) -> tuple[list[FunctionSpec], list,
     degrees = tuple(4 if o.startswith("q_") else 2 for o in outs)
     deriv = Derivation(arm, degrees, tuple(e for _, e in coords), tuple(k for k, _ in coords), sp.Matrix(A_rows),
                        sp.Matrix(b_rows))
-    return specs, blocks, deriv
+    return specs, deriv
 
 
 def twin_symbols(arm):

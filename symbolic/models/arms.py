@@ -87,11 +87,10 @@ class Arm(Model):
         """x' with the link accelerations left as the symbols ddq_i: they solve M(q) ddq = link_rhs()."""
         return self.f + self.G * sp.Matrix(self.inputs)
 
-    def link_rhs(self, with_gravity: bool = True) -> sp.Matrix:
+    def link_rhs(self) -> sp.Matrix:
         """J^T F + tau_ext - C dq - g - D_q dq - tau_e (+ the rigid joints' inputs): M(q) ddq = ... (3.5, 3.12)."""
-        g = self.gravity_vector if with_gravity else sp.zeros(self.links, 1)
-        rhs = sp.Matrix(self.tau_ext_vector) - self.coriolis_dq - g - self.link_friction * sp.Matrix(self.dq) \
-            - self.link_torque + self.link_input
+        rhs = sp.Matrix(self.tau_ext_vector) - self.coriolis_dq - self.gravity_vector \
+            - self.link_friction * sp.Matrix(self.dq) - self.link_torque + self.link_input
         if self.wrench:
             R = self.recursions
             pos, _ = R.frame_pose(self.contact_frame)

@@ -4,8 +4,8 @@ closed form, Newton per joint for any joint) and the PD regulator (7.65-7.67).
 
 Every spec carries the arm's straight-line program; the lowering emits only the definitions it needs.
 Derivatives along the motion (dg/dt, d^2g/dt^2, dM/dt) are programs too (Program.rate), so nothing here
-expands M(q) or g(q); so do the link rows' derivatives of feedback linearization (q^[4] through M^-1, shared
-with the planar arms: symbolic.derive.arms.fbl_specs), generated where every joint is compliant.
+expands M(q) or g(q); so do the link rows' derivatives of feedback linearization (q^[4] through M^-1:
+symbolic.derive.arms.fbl_specs), generated where every joint is compliant.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from dataclasses import replace
 
 import sympy as sp
 
-from ..derive.arms import SOLVE_MESSAGE, _min, _observer_specs, derive_arm, fbl_specs, solve_spec, twin_symbols
+from ..derive.arms import SOLVE_MESSAGE, _min, _observer_specs, derive_arm, fbl_specs, twin_symbols
 from ..derive.common import common_specs
 from ..derive.control import explicit_solve
 from ..derive.gravity import NEWTON_ITERATIONS
@@ -102,8 +102,7 @@ def arm_functions(arm: Arm) -> tuple[Derivation, list[FunctionSpec]]:
     degrees = tuple(2 if not o.startswith("q_") or arm.joint_kinds[int(o[2:]) - 1] == "rigid" else 4 for o in outs)
     deriv = Derivation(arm, degrees, (), (), sp.zeros(0, 0), sp.zeros(0, 1))
     if arm.fbl and len(compliant) == n:  # FBL: q^[4] through M^-1, the derivatives of the link rows through the program
-        d = derive_arm(arm, program=P)
-        fbl, _, deriv = fbl_specs(d, X, solve_spec(d.solves, P))
+        fbl, deriv = fbl_specs(derive_arm(arm, P), X)
         specs += fbl
     program = tuple(P.defs.items())
     specs = [replace(s, program=program + s.program) if s.template is None else s for s in specs]

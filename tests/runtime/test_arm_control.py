@@ -336,6 +336,11 @@ def test_state_from_coordinates_needs_a_guess_for_an_arm(arm2):
         state_from_coordinates(arm2, z)
     x = sc.matched_joint_state(arm2, z)
     assert np.allclose(arm2.linearizing_coordinates(x), z, rtol=1e-10, atol=1e-12)
+    loose = state_from_coordinates(arm2, z, guess=x + 0.01, tol=1e-6)
+    assert np.abs(arm2.linearizing_coordinates(loose) - z).max() <= 1e-6 * max(1.0, np.abs(z).max())
+    for bad in (0.0, -1e-10, float("nan")):
+        with pytest.raises(ValueError, match=r"arm2_elastic: state_from_coordinates tol must be a finite number > 0"):
+            state_from_coordinates(arm2, z, guess=x, tol=bad)
 
 
 def test_one_dof_tau_ext_must_be_a_number_or_a_callable():
