@@ -324,15 +324,10 @@ def arm2_collision(react: bool = True, K_I: float = 50.0, threshold: float = 0.0
     return run
 
 
-def link2_point(f, x, s: float, p=None):
-    """Position of the point at distance s along link 2 and its Jacobian in q (planar chain, q = 0 hanging down)."""
-    pv = f.parameters.vector(p)
-    l1 = pv[list(f.module.PARAMS).index("l_1")]
-    a1, a2 = x[0], x[0] + x[1]
-    pos = np.array([l1 * math.sin(a1) + s * math.sin(a2), -l1 * math.cos(a1) - s * math.cos(a2)])
-    J = np.array([[l1 * math.cos(a1) + s * math.cos(a2), s * math.cos(a2)],
-                  [l1 * math.sin(a1) + s * math.sin(a2), s * math.sin(a2)]])
-    return pos, J
+def tip_in_plane(f, x, p=None):
+    """Position (x, z) of the tip of the last link in the arm's vertical plane and its Jacobian in q, from the
+    generated pose_tip and jacobian_tip (the planar arms move in the x-z plane of the base)."""
+    return f.pose_tip(x, p=p)[[0, 2], 3], f.jacobian_tip(x, p=p)[[0, 2], :]
 
 
 def arm2_collision_cartesian(react: bool = True, K_I: float = 50.0, threshold: float = 0.02,
@@ -345,10 +340,9 @@ def arm2_collision_cartesian(react: bool = True, K_I: float = 50.0, threshold: f
     f = generated.load("arm2_elastic")
     pv = f.param_vector(STIFF_JOINTS)
     wall, k_c, c_c = 0.6, 20.0, 2.0
-    l2 = pv[list(f.module.PARAMS).index("l_2")]
 
     def contact(x):
-        pos, J = link2_point(f, x, l2, p=pv)
+        pos, J = tip_in_plane(f, x, p=pv)
         pen = pos[0] - wall
         if pen <= 0:
             return np.zeros(2)
@@ -359,7 +353,7 @@ def arm2_collision_cartesian(react: bool = True, K_I: float = 50.0, threshold: f
         return q + 0.3 * r / np.linalg.norm(r)
 
     run = _collision_run(f, pv, contact, [0.6, 0.9], reaction if react else None, K_I, threshold, t_final)
-    tips = np.array([link2_point(f, x, l2, p=pv)[0][0] for x in run.states])
+    tips = np.array([tip_in_plane(f, x, p=pv)[0][0] for x in run.states])
     run.signals["tip_x"] = tips
     run.info["max_penetration"] = float(max(0.0, (tips - wall).max()))
     return run

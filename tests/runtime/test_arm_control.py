@@ -328,6 +328,28 @@ def test_result_signals_go_to_the_csv_and_clashing_names_are_refused(arm2, tmp_p
         run.to_csv(tmp_path / "bad.csv")
 
 
+def test_generated_tip_kinematics_equal_the_planar_formula(arm2):
+    """pose_tip and jacobian_tip of the planar chain (x-z plane of the base) against the tip of link 2 written out:
+    (l1 sin a1 + l2 sin a2, -l1 cos a1 - l2 cos a2), a2 = q1 + q2; the rotation about -y by a2."""
+    from runtime.scenarios.arms import tip_in_plane
+
+    l1, l2 = arm2.module.PARAMS["l_1"], arm2.module.PARAMS["l_2"]
+    for x in arm2.module.sample_states(20, seed=5):
+        a1, a2 = x[0], x[0] + x[1]
+        pos = np.array([l1 * math.sin(a1) + l2 * math.sin(a2), -l1 * math.cos(a1) - l2 * math.cos(a2)])
+        J = np.array([[l1 * math.cos(a1) + l2 * math.cos(a2), l2 * math.cos(a2)],
+                      [l1 * math.sin(a1) + l2 * math.sin(a2), l2 * math.sin(a2)]])
+        T = arm2.pose_tip(x)
+        c, s = math.cos(a2), math.sin(a2)
+        assert np.allclose(T[:, :3], [[c, 0, -s], [0, 1, 0], [s, 0, c]], rtol=0, atol=1e-15)
+        assert np.allclose(T[[0, 2], 3], pos, rtol=0, atol=1e-15) and abs(T[1, 3]) < 1e-300
+        Jg = arm2.jacobian_tip(x)
+        assert np.allclose(Jg[[0, 2]], J, rtol=0, atol=1e-15) and np.allclose(Jg[[1, 3, 5]], 0, atol=0)
+        assert np.allclose(Jg[4], [-1, -1], rtol=0, atol=0)  # both joints about -y
+        got = tip_in_plane(arm2, x)
+        assert np.array_equal(got[0], T[[0, 2], 3]) and np.array_equal(got[1], Jg[[0, 2]])
+
+
 def test_state_from_coordinates_needs_a_guess_for_an_arm(arm2):
     from runtime.controllers import state_from_coordinates
 
