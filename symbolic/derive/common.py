@@ -12,7 +12,7 @@ MAX_SUBSTEPS = 16  # RK4 substeps per rk4() call; casadi unrolls this many
 
 def common_specs(model: Model, X: Arg, U: Arg, T: Arg) -> list[FunctionSpec]:
     """range_margin (where the model has mechanical limits), rk4 of its dynamics, and (kinetic, potential)
-    where it has a potential. Their expressions need no solves and no program."""
+    where it has a potential. Their expressions need no solves (an arm adds its program to them)."""
     out = []
     if model.limits:
         out.append(FunctionSpec("range_margin", "margins to the mechanical range: all > 0 inside", (X,), "margin",

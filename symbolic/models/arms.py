@@ -23,7 +23,7 @@ models. The gravity potential is zero at q = 0 for every arm (U_g = int_0^q g, a
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -82,6 +82,8 @@ class Arm(Model):
     contact_frame: str | None = None  # where the dynamics' wrench acts (tau_ext = J^T F); None: no wrench
     wrench: tuple[sp.Symbol, ...] = ()  # (F_x, F_y, F_z, M_x, M_y, M_z) at contact_frame, base axes
     fbl: bool = True  # generate feedback linearization (where every joint is compliant)
+    # (Derivation, specs) once derived: the derivation extends `program`, so it runs once per arm
+    derived: Any = field(default=None, init=False, repr=False, compare=False)
 
     def dynamics(self) -> sp.Matrix:
         """x' with the link accelerations left as the symbols ddq_i: they solve M(q) ddq = link_rhs()."""

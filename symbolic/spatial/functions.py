@@ -20,9 +20,8 @@ from ..derive.common import common_specs
 from ..derive.control import explicit_solve
 from ..derive.gravity import NEWTON_ITERATIONS
 from ..derive.lie import Derivation
-from ..models.arms import christoffel
+from ..models.arms import Arm, christoffel
 from ..models.base import TAU, derivative, jacobian
-from ..models.arms import Arm
 from ..derive.spec import Arg, Check, FunctionSpec, Solve
 
 
@@ -31,6 +30,14 @@ def _ident(frame: str) -> str:
 
 
 def arm_functions(arm: Arm) -> tuple[Derivation, list[FunctionSpec]]:
+    """The derivation and the function specs of the arm, derived once (the derivation extends its program)."""
+    if arm.derived is None:
+        arm.derived = _derive_functions(arm)
+    d, specs = arm.derived
+    return d, list(specs)
+
+
+def _derive_functions(arm: Arm) -> tuple[Derivation, list[FunctionSpec]]:
     P, R = arm.program, arm.recursions
     n = arm.links
     M, g, cdq = arm.mass_matrix, arm.gravity_vector, arm.coriolis_dq

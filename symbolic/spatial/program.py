@@ -20,15 +20,12 @@ class Program:
         self._rates: dict[tuple[str, sp.Symbol], sp.Expr] = {}
 
     def let(self, name: str, expr) -> sp.Expr:
-        """A symbol bound to expr (atoms are returned as they are: nothing to share). Binding a name again to the
-        same expression returns its symbol (deriving an arm's functions twice); to another one is an error."""
+        """A symbol bound to expr (atoms are returned as they are: nothing to share)."""
         expr = sp.sympify(expr)
         if expr.is_Atom:
             return expr
         s = sp.Symbol(self.prefix + name)
         if s in self.defs:
-            if self.defs[s] == expr:
-                return s
             raise ValueError(f"intermediate symbol {s.name} is defined twice")
         self.defs[s] = expr
         return s
