@@ -209,6 +209,8 @@ def simulate(
         raise bad_input(f"{mod.MODEL}: mode must be one of {MODES}, got {mode!r}")
     x0 = _initial_state(fns, x0)
     pv = parameter_vector(fns, p)
+    if pv is not None and (why := fns.parameters.problem(pv)):  # by name, before any function sees p
+        raise bad_input(f"{mod.MODEL}: {why}; pass a valid value in p (nominal values in {mod.MODEL}.PARAMS)")
     _inside_range(fns, x0, pv)
     period = _positive(mod, "period", period, "the control period in s, e.g. 1e-3")
     for name, value in (("rtol", rtol), ("atol", atol)):

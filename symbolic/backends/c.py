@@ -104,7 +104,7 @@ def context(model: Model, lowered: list[Lowered], banner: str, input_hash: str) 
     """Everything model.c.jinja and model.h.jinja render."""
     pr = CPrinter()
     index = {p.name: i for i, p in enumerate(model.params)}
-    b = bounds(model.name, model.params)
+    b = bounds(model, lowered)
     ctx = {
         "banner": banner.replace("#", "//"), "name": model.name, "NAME": model.name.upper(),
         "typology": model.typology, "description": model.description, "input_hash": input_hash,

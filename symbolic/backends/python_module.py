@@ -84,7 +84,7 @@ def emit_wrapper(model: Model, d: Derivation, lowered: list[Lowered], banner: st
         domain=dict(model.domain), deflections=dict(model.deflections), motors=dict(model.motors),
         range=tuple(text for text, _ in model.limits),
         params=[{"name": p.name, "value": p.value, "info": (p.unit, p.tag, p.note)} for p in model.params],
-        bounds=bounds(model.name, model.params), op_counts={low.spec.name: low.ops for low in lowered},
+        bounds=bounds(model, lowered), op_counts={low.spec.name: low.ops for low in lowered},
         functions=[_method(low, model) for low in lowered],
         external=next(tuple(s.name for s in a.symbols) for low in lowered if low.spec.name == "dynamics"
                       for a in low.spec.args if a.name == "tau_ext"),

@@ -124,23 +124,49 @@ def _link_value(arm: str, i: int, fields: Mapping, key: str) -> Parameter:
 
 
 def _check_link(arm: str, i: int, n: int, P: dict[str, Parameter]) -> None:
-    m, l_, d, inertia = (P[k].value for k in ("m", "l", "d", "I"))
-    if not m > 0:
-        raise ModelDefinitionError(f"arm {arm!r}: link {i} field 'm' (mass) must be > 0 kg, got {m}")
-    if inertia < 0:
-        raise ModelDefinitionError(f"arm {arm!r}: link {i} field 'I' (inertia about the centre of mass) must be "
-                                   f">= 0 kg m^2, got {inertia}")
-    if d < 0:
-        raise ModelDefinitionError(f"arm {arm!r}: link {i} field 'd' (centre-of-mass distance) must be >= 0 m, "
-                                   f"got {d}")
-    if i < n and not l_ > 0:
-        raise ModelDefinitionError(f"arm {arm!r}: link {i} field 'l' (length) must be > 0 m: it carries joint "
-                                   f"{i + 1}; got {l_}")
-    if l_ < 0:
-        raise ModelDefinitionError(f"arm {arm!r}: link {i} field 'l' (length) must be >= 0 m, got {l_}")
-    if not inertia + m * d**2 > 0:
-        raise ModelDefinitionError(f"arm {arm!r}: link {i} has no inertia about its joint (I + m d^2 = 0): M(q) "
-                                   f"would be singular; give 'I' > 0 or 'd' > 0")
+    """Each field >= 0; whether the links together have inertia about every joint is M(q)'s to say (a massless
+    link, a point mass on a joint or coinciding joints are valid where M(q) stays positive definite)."""
+    for key, what in (("m", "mass"), ("I", "inertia about the centre of mass"), ("d", "centre-of-mass distance"),
+                      ("l", "length")):
+        if P[key].value < 0:
+            raise ModelDefinitionError(f"arm {arm!r}: link {i} field {key!r} ({what}) must be >= 0 "
+                                       f"{LINK_FIELDS[key][0]}, got {P[key].value}")
+
+
+def mass_matrix_at(arm: "Arm", values: Mapping[sp.Symbol, float]) -> np.ndarray:
+    """M(q) as numbers: the program's definitions evaluated in order at the state and parameter values."""
+    num = {s: sp.Float(v) for s, v in values.items()}
+    for s, e in arm.program.needed(list(arm.mass_matrix)):
+        num[s] = e.xreplace(num)
+    M = arm.mass_matrix.xreplace(num)
+    return np.array([[float(M[i, j]) for j in range(M.shape[1])] for i in range(M.shape[0])])
+
+
+def check_mass_matrix(arm: "Arm", states: int = 4, rtol: float = 1e-10) -> None:
+    """M(q) positive definite with the nominal parameters, at the nominal state and states sampled from the
+    domain; else refused naming the joints that move no mass and the link masses and inertias that are zero.
+    Per-link masses and inertias may be zero as long as M(q) as a whole stays positive definite."""
+    from .base import sample_states
+
+    nominal = {sp.Symbol(p.name): p.value for p in arm.params}
+    points = [tuple(arm.nominal_state)] + sample_states(arm, np.random.default_rng(0), states - 1)
+    for xs in points:
+        M = mass_matrix_at(arm, {**nominal, **dict(zip(arm.state, xs))})
+        w, V = np.linalg.eigh(M)
+        if w[0] > rtol * max(abs(w[-1]), 1e-300):
+            continue
+        v = np.abs(V[:, 0])
+        joints = [int(j) + 1 for j in np.flatnonzero(v > 1e-6 * v.max())]
+        used = set().union(*(e.free_symbols for _, e in arm.program.needed(list(arm.mass_matrix))))
+        zero = [f"{p.name} = 0" for p in arm.params if sp.Symbol(p.name) in used and p.value == 0 and
+                p.unit in ("kg", "kg m^2", "m")]
+        q = ", ".join(f"{s.name}={v:g}" for s, v in zip(arm.q, xs))
+        raise ModelDefinitionError(
+            f"arm {arm.name!r}: the mass matrix M(q) is singular (not positive definite) with the nominal link "
+            f"parameters, e.g. at q = ({q}): a motion of joint(s) {joints} moves no mass"
+            f"{' (zero: ' + ', '.join(zero) + ')' if zero else ''}; give the links beyond those joints a mass "
+            f"off the joint axes or an inertia about them"
+        )
 
 
 def christoffel(M: sp.Matrix, q, dq, partials: Sequence[sp.Matrix] | None = None) -> sp.Matrix:
@@ -211,8 +237,10 @@ def arm(
     params.append(Parameter("g0", g0p.value, "m/s^2", g0p.tag, g0p.note or "gravity acceleration; 0: gravity-free"))
     sym = {k: [sp.Symbol(f"{k}_{i}") for i in range(1, n + 1)] for k in LINK_FIELDS}
     inertia = [Inertia(sym["m"][i], sp.Matrix([0, 0, -sym["d"][i]]), sp.diag(0, sym["I"][i], 0)) for i in range(n)]
-    return chain_arm(name, planar_chain(name, values, sym["l"]), inertia, params, joints, frames=("tip",),
-                     contact_frame=None, description=description or f"{n}-link planar arm {name}", q_range=q_range)
+    out = chain_arm(name, planar_chain(name, values, sym["l"]), inertia, params, joints, frames=("tip",),
+                    contact_frame=None, description=description or f"{n}-link planar arm {name}", q_range=q_range)
+    check_mass_matrix(out)
+    return out
 
 
 def planar_chain(name: str, values: Sequence[Mapping[str, float]], lengths: Sequence[sp.Symbol]):

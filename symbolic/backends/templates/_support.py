@@ -109,15 +109,77 @@ def _names_for(module, sig: Signature, argname: str) -> tuple[str, ...]:
     )
 
 
-def _real_array(label: str, what: str, value, dtype=float) -> np.ndarray:
-    """value as a float64 array, refusing complex and non-numeric values (numpy would drop the imaginary part
-    with a warning, or fail with its own message)."""
-    if np.iscomplexobj(value):
-        raise ModelInputError(f"{label}: {what} must be real, got a complex value {value!r}")
+def _show(value) -> str:
+    """A short repr for messages (an int of 10**400 digits has none: Python refuses to print it)."""
+    import reprlib
+
     try:
-        return np.asarray(value, dtype=dtype)
-    except (TypeError, ValueError):
-        raise ModelInputError(f"{label}: {what} must be numeric, got {value!r}") from None
+        return reprlib.repr(value)
+    except ValueError:
+        return f"an int of about {int(value.bit_length() * 0.30103)} digits"
+
+
+def _real_array(label: str, what: str, value, dtype=float) -> np.ndarray:
+    """value as a float64 array: the one conversion of every argument, parameter and option array. Takes real
+    numbers (Python and numpy ints and floats, nested sequences of them, real arrays); refuses with
+    ModelInputError, naming `what`, complex values, bools, text, None, ragged nestings, objects that are not
+    real numbers and ints too large for a float64 (numpy would drop an imaginary part with a warning, turn
+    True into 1.0 and "2" into 2.0, or fail with an OverflowError or its own message)."""
+    if type(value) is np.ndarray and value.dtype.kind in "fiu":
+        return value.astype(dtype, copy=False)
+    if isinstance(value, (bool, np.bool_, str, bytes)) or value is None or \
+            isinstance(value, (list, tuple)) and _holds_bool(value):
+        raise ModelInputError(f"{label}: {what} must be a real number or array of them, got {_show(value)}")
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError, OverflowError):  # a ragged nesting, an object numpy cannot read
+        raise ModelInputError(f"{label}: {what} must be numeric (a number or a regular array of numbers), got "
+                              f"{_show(value)}") from None
+    kind = arr.dtype.kind
+    if kind in "fiu":
+        return arr.astype(dtype, copy=False)
+    if kind == "c" or kind == "O" and any(isinstance(v, (complex, np.complexfloating)) for v in arr.flat):
+        raise ModelInputError(f"{label}: {what} must be real, got a complex value {_show(value)}")
+    if kind == "O":
+        out = np.empty(arr.shape, dtype=dtype)
+        for i, v in enumerate(arr.flat):
+            if isinstance(v, (bool, np.bool_, str, bytes)) or v is None:
+                break
+            try:
+                out.flat[i] = float(v)
+            except OverflowError:
+                raise ModelInputError(f"{label}: {what} holds {_show(v)}, too large for a float64 (at most about "
+                                      f"1.8e308)") from None
+            except (TypeError, ValueError):
+                break
+        else:
+            return out
+    raise ModelInputError(f"{label}: {what} must be numeric (real numbers), got {_show(value)}"
+                          f"{' (bools)' if kind == 'b' else ''}")
+
+
+def _holds_bool(seq, depth: int = 0) -> bool:
+    """A bool anywhere in nested lists or tuples (numpy reads [True, 0.5] as [1.0, 0.5] without a word)."""
+    return depth < 32 and any(isinstance(v, (bool, np.bool_)) or isinstance(v, (list, tuple)) and
+                              _holds_bool(v, depth + 1) for v in seq)
+
+
+MAX_THREADS = 1024
+
+
+def thread_count(label: str, threads) -> int | None:
+    """`threads` of batch() and rollouts(): None (the default) or an integer from 1 to MAX_THREADS."""
+    if threads is None:
+        return None
+    if isinstance(threads, (int, np.integer)) and not isinstance(threads, (bool, np.bool_)) \
+            and 1 <= threads <= MAX_THREADS:
+        return int(threads)
+    raise ModelInputError(f"{label}: threads must be None (the default) or an integer from 1 to {MAX_THREADS}, "
+                          f"got {_show(threads)}")
+
+
+BOUND_RULES = {">": "the model divides by it, or its checks need it nonzero",
+               ">=": "a mass, length, inertia, damping or stiffness", "!=": "the model divides by it"}
 
 
 class Parameters:
@@ -162,15 +224,14 @@ class Parameters:
 
     def problem(self, vec: np.ndarray) -> str | None:
         """Why the vector is not a valid parameter set (a non-finite value, a value out of its physical
-        range), or None."""
+        range: symbolic/backends/params.py), or None."""
         for name, v in zip(self.names, vec):
             unit = self.info[name][0]
             if not np.isfinite(v):
                 return f"parameter {name!r} [{unit}] = {float(v)} must be finite"
             op = self.bounds.get(name)
-            if op and not (v > 0.0 if op == ">" else v >= 0.0):
-                kind = "a mass or stiffness" if op == ">" else "a length, inertia or damping"
-                return f"parameter {name!r} [{unit}] = {float(v)!r} must be {op} 0 ({kind})"
+            if op and not (v > 0.0 if op == ">" else v >= 0.0 if op == ">=" else v != 0.0):
+                return f"parameter {name!r} [{unit}] = {float(v)!r} must be {op} 0 ({BOUND_RULES[op]})"
         return None
 
     def checked(self, p=None) -> np.ndarray:
@@ -259,6 +320,8 @@ class _Function:
         where = f"at x = ({_state_text(self.module, inputs[0])})"
         if bad:
             return EvaluationError(f"{self.label}: input is not finite: {', '.join(bad)}")
+        if self.sig.name != "mass_matrix" and (why := self.owner.mass_matrix_problem(inputs[0], p)):
+            return ModelInputError(f"{self.label}: {why}")  # an arm's M(q) singular because of p
         if code > 0:
             got = "" if out is None else \
                 f" (result {self.sig.out_name} = {np.array2string(np.ravel(out), precision=6)})"
@@ -346,11 +409,12 @@ class _CFunction(_Function):
         return ws.out.item() if self.scalar else ws.out.reshape(self.sig.shape).copy()
 
     def batch(self, *arrays, p=None, threads: int | None = None) -> np.ndarray:
+        threads = thread_count(self.label, threads)
         rows = [self.coerce_rows(i, a) for i, a in enumerate(arrays)]
         n = _common_rows(self.label, rows)
         pv = np.ascontiguousarray(self.owner.parameters.vector(p), dtype=float)
         if self.kernel is not None:
-            out, status, failed = self.kernel.batch(default_threads(n) if threads is None else int(threads), *rows, pv)
+            out, status, failed = self.kernel.batch(default_threads(n) if threads is None else threads, *rows, pv)
         else:
             out = np.empty((n, self.sig.size))
             status = np.zeros(n, dtype=np.int32)
@@ -361,6 +425,11 @@ class _CFunction(_Function):
             err = self.failure(int(status[i]), [r[i] for r in rows], p, out[i])
             raise type(err)(f"{failed} of {n} rows failed; first is row {i}: {err}")
         return out.reshape((n, *self.sig.shape))
+
+
+def _positive_definite(M, rtol: float = 1e-10) -> bool:
+    w = np.linalg.eigvalsh(0.5 * (M + M.T))
+    return bool(w[0] > rtol * max(abs(w[-1]), 1e-300))
 
 
 def default_threads(n: int) -> int:
@@ -638,6 +707,7 @@ class _CasadiFunction(_Function):
         return float(out.reshape(-1)[0]) if not self.sig.shape else out.reshape(self.sig.shape).copy()
 
     def batch(self, *arrays, p=None, threads: int | None = None) -> np.ndarray:  # threads: C only
+        thread_count(self.label, threads)
         rows = [self.coerce_rows(i, a) for i, a in enumerate(arrays)]
         n = _common_rows(self.label, rows)
         pv = self.owner.parameters.checked(p)
@@ -763,6 +833,7 @@ class ModelFunctions:
         import concurrent.futures
 
         mod, label = self.module, f"{self.model}.rollouts"
+        threads = thread_count(label, threads)
         ref, step, umax = self._rollout_shared(label, ref, step, umax)
         nx, nu, npar, ngain = len(mod.STATE), len(mod.INPUT), len(self.parameters.names), len(mod.GAINS)
         x0 = np.atleast_2d(_real_array(label, "x0", x0))
@@ -806,7 +877,7 @@ class ModelFunctions:
                               sat.ctypes.data + 4 * n * i, fail.ctypes.data + fail.itemsize * 2 * i,
                               status.ctypes.data + 4 * i)
 
-        workers = max(1, min(os.cpu_count() or 1, n_rows, 64)) if threads is None else max(1, min(int(threads), n_rows))
+        workers = max(1, min(os.cpu_count() or 1, n_rows, 64)) if threads is None else min(threads, n_rows)
         bounds = np.linspace(0, n_rows, workers + 1).astype(int)
         blocks = [range(a, b) for a, b in zip(bounds[:-1], bounds[1:])]
         if workers == 1:
@@ -852,6 +923,36 @@ class ModelFunctions:
         x = self._functions["gravity_free_state"].coerce(0, x)  # the checks and errors of any argument x
         return x[self.module.LINKS: len(self.module.STATE) // 2].copy()
 
+    def mass_matrix_problem(self, x, p) -> str | None:
+        """Where an arm's function failed: why M(q) is singular because of the parameters p, naming them, or
+        None (no mass matrix, M(q) positive definite at x, or singular at x with the nominal parameters too).
+        Per-link masses and inertias may be zero; M(q) as a whole must stay positive definite."""
+        mm = self._functions.get("mass_matrix")
+        if mm is None or p is None:
+            return None
+        pv = self.parameters.vector(p)
+        names = [n for n, v in zip(self.parameters.names, pv) if v == 0.0 and self.parameters.info[n][0] in
+                 ("kg", "kg m^2", "m")]
+        zero = f" (zero: {', '.join(f'{n} = 0' for n in names)})" if names else ""
+        try:
+            x = np.asarray(x, dtype=float)
+            M = mm(x, pv)
+            if _positive_definite(M) or not _positive_definite(mm(x)):
+                return None
+            generic = sample_states(self.module, 3, seed=0)
+            everywhere = not any(_positive_definite(mm(xs, pv)) for xs in generic)
+        except EvaluationError:
+            return None
+        v = np.abs(np.linalg.eigh(0.5 * (M + M.T))[1][:, 0])
+        joints = ", ".join(str(j + 1) for j in np.flatnonzero(v > 1e-6 * v.max()))
+        if everywhere:
+            return (f"the parameters make the mass matrix M(q) singular at every configuration{zero}: a motion of "
+                    f"joint(s) {joints} moves no mass; give the links beyond them a mass off their axes or an "
+                    f"inertia about them")
+        q = ", ".join(f"{n}={v:.6g}" for n, v in zip(self.module.STATE[:self.module.LINKS], x))
+        return (f"the parameters make the mass matrix M(q) singular at q = ({q}){zero}, where the nominal "
+                f"parameters do not: give the links a mass or an inertia that keeps M(q) positive definite")
+
     def param_vector(self, p: dict | None = None) -> np.ndarray:
         """The parameter vector (PARAMS order) for p; pass it as p to skip the dict lookup per call."""
         return self.parameters.vector(p).copy() if p is not None else self.parameters.nominal.copy()
@@ -872,8 +973,11 @@ class ModelFunctions:
 
 
 def load(module, cls: type, backend: str = "c", build_dir: str | os.PathLike | None = None) -> ModelFunctions:
-    if backend not in ("c", "casadi"):
-        raise ModelInputError(f"model {module.MODEL}: backend must be 'c' or 'casadi', got {backend!r}")
+    if not isinstance(backend, str) or backend not in ("c", "casadi"):
+        raise ModelInputError(f"model {module.MODEL}: backend must be 'c' or 'casadi', got {_show(backend)}")
+    if build_dir is not None and not isinstance(build_dir, (str, os.PathLike)):
+        raise ModelInputError(f"model {module.MODEL}: build_dir must be None (the default cache) or a directory "
+                              f"path (str or os.PathLike), got {_show(build_dir)}")
     if backend == "c":
         try:
             return cls(module, "c", build_dir)
@@ -887,6 +991,10 @@ def load(module, cls: type, backend: str = "c", build_dir: str | os.PathLike | N
 
 def sample_states(module, n: int, seed: int = 0) -> np.ndarray:
     """n states drawn uniformly from module.DOMAIN (deflections phi mapped to theta = q - phi)."""
+    for what, v in (("n", n), ("seed", seed)):
+        if not isinstance(v, (int, np.integer)) or isinstance(v, (bool, np.bool_)) or v < 0:
+            raise ModelInputError(f"model {module.MODEL}: sample_states {what} must be an integer >= 0, got "
+                                  f"{_show(v)}")
     rng = np.random.default_rng(seed)
     out = np.empty((n, len(module.STATE)))
     for i in range(n):
