@@ -109,14 +109,14 @@ def test_bad_parameters_are_named(backend):
     g = vsa2.load(backend)
     with pytest.raises(ModelInputError, match=r"parameter 'm' \[kg\] = nan must be finite"):
         g.fbl(X, [0.0, 0.0], p={"m": np.nan})  # once reported as "A singular"
-    for name, value, rule in (("m", -0.2, "> 0"), ("m", 0.0, "> 0"), ("M", -0.1, ">= 0"), ("k", 0.0, "> 0"),
-                              ("D_q", -0.1, ">= 0"), ("B", -1e-3, ">= 0")):
+    for name, value, rule in (("m", -0.2, ">= 0"), ("M", 0.0, "> 0"), ("M", -0.1, "> 0"), ("k", 0.0, "> 0"),
+                              ("D_q", -0.1, ">= 0"), ("B", -1e-3, "> 0"), ("R_over_L", 0.0, "!= 0")):
         with pytest.raises(ModelInputError, match=rf"parameter '{name}' .* must be {rule}"):
             g.fbl(X, [0.0, 0.0], p={name: value})
     vec = g.param_vector()
     vec[list(vsa2.PARAMS).index("g0")] = 0.0  # unbounded: the gravity-free twin
     g.stiffness(X, p=vec)
-    with pytest.raises(ModelInputError, match="must be > 0"):
+    with pytest.raises(ModelInputError, match="must be >= 0"):
         g.batch("stiffness", np.tile(X, (3, 1)), p={"m": -1.0})
 
 
@@ -171,7 +171,7 @@ def test_rollout_refuses_nonfinite_reference_rows(f):
     with pytest.raises(_support.RolloutError, match="period 3") as err:
         f.rollout(X, ref, [1.0, 4.0, 6.0, 4.0, 100.0, 20.0], [1e-3, 2])
     assert np.all(np.isfinite(err.value.result.states[:4]))
-    with pytest.raises(ModelInputError, match="'M' .* must be >= 0"):
+    with pytest.raises(ModelInputError, match="'M' .* must be > 0"):
         f.rollout(X, ref[:2], [1.0, 4.0, 6.0, 4.0, 100.0, 20.0], [1e-3, 2], p={"M": -1.0})
 
 

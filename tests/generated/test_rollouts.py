@@ -44,7 +44,7 @@ def test_parameter_rows_are_the_plants_of_each_row(f):
 def test_bad_rows_are_refused_by_name(f):
     P = np.tile(f.param_vector(), (3, 1))
     P[2, list(vsa2.PARAMS).index("m")] = -1.0
-    with pytest.raises(ModelInputError, match=r"row 2: parameter 'm' \[kg\] = -1.0 must be > 0"):
+    with pytest.raises(ModelInputError, match=r"row 2: parameter 'm' \[kg\] = -1.0 must be >= 0"):
         f.rollouts(X, REF, GAINS, [1e-3, 2], p=P)
     with pytest.raises(ModelInputError, match=r"x0 must be \(N, 6\)"):
         f.rollouts(np.zeros((2, 5)), REF, GAINS, [1e-3, 2])

@@ -54,7 +54,7 @@ def driver(mod) -> str:
              "    }",
              "}", "",
              "int main(void)", "{", "    " + _array("pnom", pnom), f"    double p[{len(pnom)}];"]
-    bounded = [i for i, n in enumerate(mod.PARAMS) if n in mod.PARAM_BOUNDS]
+    bounded = [i for i, n in enumerate(mod.PARAMS) if mod.PARAM_BOUNDS.get(n) in (">", ">=")]  # -1 is out of range
     for name, sig in mod.FUNCTIONS.items():
         k = len(sig.checks)
         nominal = dict(zip([a for a, _ in sig.args if a not in ("tau_ext", "guess")], example_arguments(mod, name)))
