@@ -82,13 +82,12 @@ GOOD = {"m": 1.0, "l": 0.5, "d": 0.25, "I": 0.02}
 
 
 @pytest.mark.parametrize("link, pattern", [
-    ({**GOOD, "m": -1.0}, r"link 2 field 'm' \(mass\) must be > 0"),
-    ({**GOOD, "m": 0.0}, r"link 2 field 'm' \(mass\) must be > 0"),
+    ({**GOOD, "m": -1.0}, r"link 2 field 'm' \(mass\) must be >= 0"),
+    ({**GOOD, "l": -0.5}, r"link 2 field 'l' \(length\) must be >= 0"),
     ({**GOOD, "I": -0.01}, r"link 2 field 'I' \(inertia about the centre of mass\) must be >= 0"),
     ({**GOOD, "d": -0.1}, r"link 2 field 'd'"),
     ({k: v for k, v in GOOD.items() if k != "l"}, r"link 2 is missing 'l' \(link length"),
     ({**GOOD, "mass": 1.0}, r"link 2 has unknown fields \['mass'\]"),
-    ({**GOOD, "I": 0.0, "d": 0.0}, r"link 2 has no inertia about its joint"),
     ({**GOOD, "m": float("nan")}, r"link 2 field 'm' = nan is not finite"),
 ])
 def test_bad_links_are_rejected_naming_link_and_field(link, pattern):
@@ -96,10 +95,9 @@ def test_bad_links_are_rejected_naming_link_and_field(link, pattern):
         arm("bad", links=[GOOD, link, GOOD], joints=[models.saft_elastic()] * 3)
 
 
-def test_zero_length_rejected_where_a_joint_follows():
-    with pytest.raises(ModelDefinitionError, match=r"arm 'bad': link 1 field 'l' \(length\) must be > 0 m: it carries "
-                                                   r"joint 2"):
-        arm("bad", links=[{**GOOD, "l": 0.0}, GOOD], joints=[models.saft_elastic()] * 2)
+def test_zero_length_accepted_where_M_stays_positive_definite():
+    """Coinciding joints (issue 23: lengths >= 0; only M(q) as a whole must be positive definite)."""
+    arm("ok", links=[{**GOOD, "l": 0.0}, GOOD], joints=[models.saft_elastic()] * 2)
     arm("ok", links=[GOOD, {**GOOD, "l": 0.0}], joints=[models.saft_elastic()] * 2)  # the last link may be a point
 
 
