@@ -324,3 +324,121 @@ def test_ctypes_fallback_is_thread_safe_too(tmp_path):
         print("ok")
     """)
     assert out.startswith("ok")
+
+
+# ---------------------------------------------------------- issue 23: values numpy reads wrongly or not at all
+
+# (value in place of one number, what the message says): once a bare OverflowError (ints too large for a
+# float64), a silent 1.0 / 2.0 (a bool, a numeric string), or numpy's own TypeError or ValueError
+BAD_NUMBERS = [(10**400, "too large for a float64"), (-(10**309), "too large for a float64"),
+               (True, "must be"), (np.True_, "must be"), ("2", "must be"), (None, "must be"), (1j, "must be real"),
+               ([1.0, [2.0]], "must be numeric"), (b"1", "must be")]
+
+
+def _with(size: int, bad):
+    """A (size,) argument whose first entry is bad: a list (the slow path), or bad itself for size 1."""
+    return [bad] + [0.0] * (size - 1)
+
+
+@pytest.mark.parametrize("backend", ["c", "casadi"])
+@pytest.mark.parametrize("module", [vsa2, arm2_elastic], ids=["vsa2", "arm2_elastic"])
+def test_every_argument_of_every_function_refuses_bad_numbers_by_name(module, backend):
+    fns = module.load(backend)
+    for name, sig in module.FUNCTIONS.items():
+        good = dict(zip([a for a, _ in sig.args if a not in ("tau_ext", "guess")],
+                        _support.example_arguments(module, name)))
+        x = np.array(module.NOMINAL_STATE)
+        args = [good.get(a, x[module.LINKS:len(x) // 2] if a == "guess" else np.zeros(n)) for a, n in sig.args]
+        raw = fns._functions[name]
+        for i, (argname, size) in enumerate(sig.args):
+            for bad, says in BAD_NUMBERS:
+                call = list(args)
+                call[i] = _with(size, bad)
+                with pytest.raises(ModelInputError, match=rf"{module.MODEL}\.{name}: argument {argname} .*{says}"):
+                    raw(*call)
+                rows = [np.tile(a, (2, 1)) for a in args]
+                rows[i] = [_with(size, bad)] * 2
+                with pytest.raises(ModelInputError, match=rf"{module.MODEL}\.{name}: batch argument {argname} "):
+                    fns.batch(name, *rows)
+
+
+@pytest.mark.parametrize("backend", ["c", "casadi"])
+def test_parameters_refuse_bad_numbers_by_name(backend):
+    """p = {"m": 10**400} was a bare OverflowError; {"m": True} or {"m": "0.1"} read as numbers."""
+    g = vsa2.load(backend)
+    n = len(vsa2.PARAMS)
+    for bad, says in BAD_NUMBERS:
+        for call in (lambda p: g.fbl(X, [0.0, 0.0], p=p), lambda p: g.dynamics(X, [0.0, 0.0], p=p),
+                     lambda p: g.param_vector(p), lambda p: g.batch("stiffness", np.tile(X, (2, 1)), p=p),
+                     lambda p: g.gravity_free_state(X, p=p)):
+            with pytest.raises(ModelInputError, match=rf"model vsa2: parameter 'm' .*{says}"):
+                call({"m": bad})
+            with pytest.raises(ModelInputError, match=rf"model vsa2: p .*{says}"):
+                call(_with(n, bad))
+    with pytest.raises(ModelInputError, match="model vsa2: p must be numeric"):
+        g.fbl(X, [0.0, 0.0], p=np.array([None] * n, dtype=object))
+    assert g.fbl(X, [0.0, 0.0], p=np.array(g.param_vector(), dtype=object)).tolist() == g.fbl(X, [0.0, 0.0]).tolist()
+    assert g.param_vector({"m": 10**30})[list(vsa2.PARAMS).index("m")] == 1e30  # a big int that fits is a number
+
+
+def test_tau_ext_and_the_rollout_arguments_refuse_bad_numbers_by_name(f):
+    gains, ref = [1.0, 4.0, 6.0, 4.0, 100.0, 20.0], np.tile([0.0] * 5 + [1.4, 0.0, 0.0], (3, 1))
+    for bad, says in BAD_NUMBERS:
+        with pytest.raises(ModelInputError, match=rf"vsa2\.dynamics: argument tau_ext .*{says}"):
+            f.dynamics(X, [0.0, 0.0], tau_ext=bad)
+        with pytest.raises(ModelInputError, match=rf"vsa2\.fbl_tracking: argument gains .*{says}"):
+            f.rollout(X, ref, _with(6, bad), [1e-3, 2])
+        with pytest.raises(ModelInputError, match=rf"vsa2\.rk4: argument step .*{says}"):
+            f.rollout(X, ref, gains, _with(2, bad))
+        with pytest.raises(ModelInputError, match=rf"vsa2\.rollouts: x0 .*{says}"):
+            f.rollouts([_with(6, bad)], ref, gains, [1e-3, 2])
+        with pytest.raises(ModelInputError, match=rf"vsa2\.rollout: ref .*{says}"):
+            f.rollout(X, [_with(8, bad)], gains, [1e-3, 2])
+        with pytest.raises(ModelInputError, match=rf"vsa2\.rollout: umax .*{says}"):
+            f.rollout(X, ref, gains, [1e-3, 2], umax=_with(2, bad))
+
+
+@pytest.mark.parametrize("threads", [10**30, float("nan"), "x", True, 0, -1, 2.5, None.__class__, [2]])
+def test_threads_must_be_a_count(f, threads):
+    """threads=10**30 was a bare OverflowError, nan and "x" a bare ValueError."""
+    rows = (np.tile(X, (3, 1)), np.zeros((3, 2)))
+    with pytest.raises(ModelInputError, match=r"vsa2\.fbl: threads must be None \(the default\) or an integer"):
+        f.batch("fbl", *rows, threads=threads)
+    with pytest.raises(ModelInputError, match=r"vsa2\.fbl: threads must be"):
+        vsa2.load("casadi").batch("fbl", *rows, threads=threads)
+    with pytest.raises(ModelInputError, match=r"vsa2\.rollouts: threads must be"):
+        f.rollouts(X, np.tile([0.0] * 5 + [1.4, 0.0, 0.0], (2, 1)), [1.0, 4.0, 6.0, 4.0, 100.0, 20.0], [1e-3, 2],
+                   threads=threads)
+    assert f.batch("fbl", *rows, threads=np.int64(3)).shape == (3, 2)
+
+
+def test_load_and_sampling_options_are_checked():
+    with pytest.raises(ModelInputError, match="model vsa2: build_dir must be None"):
+        vsa2.load(build_dir=5)
+    with pytest.raises(ModelInputError, match="model vsa2: backend must be 'c' or 'casadi'"):
+        vsa2.load(["c"])
+    for n, seed in ((-1, 0), (2.5, 0), (True, 0), (2, -1), (2, "x")):
+        with pytest.raises(ModelInputError, match=r"model vsa2: sample_states (n|seed) must be an integer >= 0"):
+            vsa2.sample_states(n, seed)
+
+
+def test_the_ctypes_path_refuses_the_same_values():
+    out = run_isolated("""
+        import os
+        os.environ["COMPLIANT_NO_EXTENSION"] = "1"
+        from generated import vsa2
+        from generated._support import ModelInputError
+        f = vsa2.load("c")
+        assert type(f._fbl).__name__ == "_CFunction"
+        x = vsa2.NOMINAL_STATE
+        for call in (lambda: f.fbl(x, [10**400, 0]), lambda: f.fbl(x, [True, 0.0]), lambda: f.fbl(x, [0.0, 0.0], p={"m": 10**400}),
+                     lambda: f.batch("fbl", [x] * 2, [[0.0, 0.0]] * 2, threads=10**30)):
+            try:
+                call()
+            except ModelInputError as exc:
+                assert str(exc).startswith("vsa2.fbl: ") or str(exc).startswith("model vsa2: "), exc
+            else:
+                raise AssertionError("accepted")
+        print("ok")
+    """)
+    assert out.startswith("ok")
