@@ -431,7 +431,8 @@ def test_the_ctypes_path_refuses_the_same_values():
         f = vsa2.load("c")
         assert type(f._fbl).__name__ == "_CFunction"
         x = vsa2.NOMINAL_STATE
-        for call in (lambda: f.fbl(x, [10**400, 0]), lambda: f.fbl(x, [True, 0.0]), lambda: f.fbl(x, [0.0, 0.0], p={"m": 10**400}),
+        for call in (lambda: f.fbl(x, [10**400, 0]), lambda: f.fbl(x, [True, 0.0]),
+                     lambda: f.fbl(x, [0.0, 0.0], p={"m": 10**400}),
                      lambda: f.batch("fbl", [x] * 2, [[0.0, 0.0]] * 2, threads=10**30)):
             try:
                 call()
