@@ -196,11 +196,24 @@ def runtime_support():
 
 def default_out(user_models: bool = False) -> Path:
     """The CLI's output directory without --out: the built-in package of a checkout for the built-in models;
-    ./generated of the current directory for user models, or where the built-in package is installed."""
-    if not user_models and os.access(DEFAULT_OUT, os.W_OK) and \
-            not runtime_support().installed_location(DEFAULT_OUT):
+    ./generated of the current directory for user models. Where the built-in package is installed (or not
+    writable) the built-in models are refused: they are generated there already, and a ./generated copy would
+    hide that package from every Python started in this folder (`import generated` finds ./generated first)."""
+    if user_models:
+        return Path.cwd() / "generated"
+    if os.access(DEFAULT_OUT, os.W_OK) and not runtime_support().installed_location(DEFAULT_OUT):
         return DEFAULT_OUT
-    return Path.cwd() / "generated"
+    raise OutputError(
+        f"the built-in models are installed, generated already, in {DEFAULT_OUT} (read-only); use them as they "
+        f"are (`codegen check` says whether they are fresh). For a copy of your own pass --out DIR with a name "
+        f"other than `generated`: a ./generated would hide the installed package from Python started here"
+    )
+
+
+def shadows_builtin(out_dir: Path) -> bool:
+    """A package folder named `generated` that is not the built-in package: Python started in its parent folder
+    imports it as `generated` instead of the built-ins (`python -m runtime run ...` then lacks them)."""
+    return Path(out_dir).name == "generated" and not is_builtin_package(out_dir)
 
 
 def check_target(out_dir: Path, user_models: bool) -> None:
@@ -282,9 +295,11 @@ def package_files(model_names: Iterable[str], gen_hash: str,
     """The package's __init__.py, _support.py and _callpath.c."""
     names = tuple(model_names)
     first = "vsa2" if identity.builtin and "vsa2" in names else (names[0] if names else "MODEL")
+    # a user package named `generated` hides the built-in one from Python started in the folder that holds it
+    shadows = not identity.builtin and identity.import_path == "generated"
     init = render("package_init.py.jinja", banner=banner("as the package index", gen_hash, identity.command),
                   models=names, builtin=identity.builtin, top=identity.top, command=identity.command,
-                  import_path=identity.import_path, first=first)
+                  import_path=identity.import_path, first=first, shadows=shadows)
     support = banner("from symbolic/backends/templates/_support.py", gen_hash, identity.command) + "\n" + \
         SUPPORT_TEMPLATE.read_text()
     callpath = banner("from symbolic/backends/templates/_callpath.c", gen_hash, identity.command).replace(
@@ -442,6 +457,23 @@ def _check_model_dirs(out_dir: Path, names: Iterable[str]) -> None:
             )
 
 
+def _index_command(out_dir: Path) -> str | None:
+    """The regeneration command recorded in the banner of out_dir's index, None without one."""
+    try:
+        with open(out_dir / "__init__.py") as fh:
+            for line in (fh.readline(), fh.readline()):
+                if line.startswith("# Regenerate with: "):
+                    return line[len("# Regenerate with: "):].strip()
+    except (OSError, UnicodeDecodeError):
+        pass
+    return None
+
+
+def _whole_name(models) -> str:
+    """What the whole package is, for messages: the catalog (models None), else the MODELS given."""
+    return "the model catalog" if models is None else "MODELS"
+
+
 def _resolve(models: Iterable[str | Model] | None) -> list[Model]:
     """The models to generate or check: valid names, each once."""
     if models is None:
@@ -461,10 +493,23 @@ def _resolve(models: Iterable[str | Model] | None) -> list[Model]:
     return chosen
 
 
-def present_models(out_dir: Path) -> list[str]:
-    found = {p.parent.name for p in out_dir.glob("*/manifest.json")}
+def index_order(names: Iterable[str]) -> list[str]:
+    """The order of a package index: built-in models in catalog order, then the others sorted. It depends on
+    the set of names only (not on the order of MODELS or of the command line), so generate and check agree."""
+    found = set(names)
     order = [n for n in catalog.BUILTIN if n in found]
     return order + sorted(found - set(order))
+
+
+def present_models(out_dir: Path) -> list[str]:
+    """The models generated in out_dir (those with a manifest), in index order."""
+    return index_order(p.parent.name for p in out_dir.glob("*/manifest.json"))
+
+
+def index_files(out_dir: Path, gen_hash: str, identity: PackageIdentity) -> dict[str, str]:
+    """The package files (index, _support.py, _callpath.c) for the models present in out_dir: what generate
+    writes and check compares, from this one function."""
+    return package_files(present_models(out_dir), gen_hash, identity)
 
 
 def _manifest(out_dir: Path, name: str) -> dict | None:
@@ -529,20 +574,24 @@ def generate(
     force: bool = False,
     progress: Progress = print,
     models_file: str | Path | None = None,
+    whole: bool | None = None,
 ) -> list[Result]:
     """Generate the given models (default: all built-ins) into out_dir, skipping fresh ones. out_dir defaults to
     the built-in package for built-in models and is required for user models; models_file (where the user
-    models come from) goes into the regeneration command of the files' banners."""
+    models come from) goes into the regeneration command of the files' banners. whole (default: models is
+    None) says that the models are the whole package (all of the catalog, or all of a MODELS): the models
+    generated there before that are not among them are removed, as check reports them."""
     chosen = _resolve(models)
     out_dir, identity = _target(models, chosen, out_dir, models_file)
     check_target(out_dir, not identity.builtin)
     check_out_dir(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     with locked(out_dir, progress):
-        return _generate(chosen, models is None, out_dir, force, progress, identity)
+        whole_name = _whole_name(models) if (models is None if whole is None else whole) else None
+        return _generate(chosen, whole_name, out_dir, force, progress, identity)
 
 
-def _generate(chosen: list[Model], builtins: bool, out_dir: Path, force: bool, progress: Progress,
+def _generate(chosen: list[Model], whole: str | None, out_dir: Path, force: bool, progress: Progress,
               identity: PackageIdentity) -> list[Result]:
     check_out_dir(out_dir)  # again under the lock: another run may have changed it
     _check_model_dirs(out_dir, [m.name for m in chosen])
@@ -560,12 +609,20 @@ def _generate(chosen: list[Model], builtins: bool, out_dir: Path, force: bool, p
         _replace_dir(out_dir, model.name, files)
         results.append(Result(model.name, "generated", time.perf_counter() - t0))
         progress(f"{model.name}: wrote {len(files)} files in {results[-1].seconds:.2f} s")
-    if builtins and is_builtin_package(out_dir):  # drop models that left the catalog
-        for name in present_models(out_dir):
-            if name not in catalog.BUILTIN:
-                shutil.rmtree(out_dir / name)
-                progress(f"{name}: not in the catalog any more, removed")
-    for fname, text in package_files(present_models(out_dir), gen_hash, identity).items():
+    if whole:  # drop models that left the catalog, or the MODELS of a user package
+        names = {m.name for m in chosen}
+        extra = [n for n in present_models(out_dir) if n not in names]
+        made_by = _index_command(out_dir)
+        if extra and made_by not in (None, identity.command):
+            raise OutputError(
+                f"{out_dir} holds {', '.join(extra)}, not in {whole} of this run, and was generated by another "
+                f"command ({made_by}): refusing to remove them; one package per models file: remove them by hand "
+                f"(rm -r {out_dir / extra[0]}) or generate into another --out"
+            )
+        for name in extra:
+            shutil.rmtree(out_dir / name)
+            progress(f"{name}: not in {whole} any more, removed")
+    for fname, text in index_files(out_dir, gen_hash, identity).items():
         path = out_dir / fname
         if not path.exists() or path.read_text() != text:
             _write_atomic(path, text)
@@ -573,25 +630,29 @@ def _generate(chosen: list[Model], builtins: bool, out_dir: Path, force: bool, p
 
 
 def check(out_dir: Path | None = None, models: Iterable[str | Model] | None = None, full: bool = False,
-          models_file: str | Path | None = None) -> list[str]:
+          models_file: str | Path | None = None, whole: bool | None = None) -> list[str]:
     """Problems that make out_dir stale (empty list: fresh). full=True also regenerates into a temp dir
-    and compares bytes, which catches a non-deterministic generator."""
+    and compares bytes, which catches a non-deterministic generator. whole (default: models is None): the
+    models are the whole package, and a model generated there but not among them is a problem (generate with
+    the same arguments removes it)."""
     chosen = _resolve(models)
     out_dir, identity = _target(models, chosen, out_dir, models_file)
     if not out_dir.is_dir():
         return [f"{m.name}: not generated ({out_dir} does not exist)" for m in chosen]
     with locked(out_dir, shared=True):  # not in the middle of another run's directory swap
-        return _check(out_dir, chosen, models is None, full, identity)
+        whole_name = _whole_name(models) if (models is None if whole is None else whole) else None
+        return _check(out_dir, chosen, whole_name, full, identity)
 
 
-def _check(out_dir: Path, chosen: list[Model], builtins: bool, full: bool, identity: PackageIdentity) -> list[str]:
+def _check(out_dir: Path, chosen: list[Model], whole: str | None, full: bool,
+           identity: PackageIdentity) -> list[str]:
     gen_hash = generator_hash()
     problems = [p for m in chosen for p in model_problems(out_dir, m, gen_hash)]
-    if builtins:
-        extra = [n for n in present_models(out_dir) if n not in catalog.BUILTIN]
-        problems += [f"{n}: generated but not in the model catalog" for n in extra]
-    names = [m.name for m in chosen] if not builtins else present_models(out_dir)
-    for fname, text in package_files(names, gen_hash, identity).items():
+    if whole:
+        names = {m.name for m in chosen}
+        extra = [n for n in present_models(out_dir) if n not in names]
+        problems += [f"{n}: generated but not in {whole}" for n in extra]
+    for fname, text in index_files(out_dir, gen_hash, identity).items():
         path = out_dir / fname
         if not path.exists() or path.read_text() != text:
             problems.append(f"package: {out_dir.name}/{fname} is missing or out of date")

@@ -13,7 +13,9 @@ import difflib
 import json
 import sys
 import traceback
+from pathlib import Path
 
+import generated
 from generated._support import BuildError, CompilerNotFound
 
 from ..simulate import SimulationError
@@ -43,6 +45,23 @@ def error(prefix: str, exc: BaseException, debug: bool) -> int:
         traceback.print_exception(exc)
     print(f"{prefix}: {' '.join(str(exc).split()) if not debug else exc}", file=sys.stderr)
     return 1
+
+
+def _lacking(exc: KeyError) -> str | None:
+    """The message for a scenario whose model the imported `generated` package lacks (its load() refused the
+    name), naming where that package was imported from and the fix; None for any other KeyError (a bug)."""
+    text = str(exc.args[0]) if exc.args else ""
+    if not text.startswith("unknown generated model"):
+        return None
+    text = text.split(" (the package ")[0]  # where: said below
+    where = Path(generated.__file__).resolve().parent
+    builtin = Path(__file__).resolve().parents[2] / "generated"  # installed (or checked out) beside runtime/
+    if where != builtin.resolve():
+        return (f"{text}; `generated` was imported from {where}, not the built-in package beside runtime "
+                f"({builtin}): a package named `generated` in {where.parent} hides the built-in one from Python "
+                f"started there; run from another folder, or regenerate yours under another name "
+                f"(codegen generate ... --out my_controllers)")
+    return f"{text}; regenerate the built-in package (python codegen.py generate) or reinstall compliant-codegen"
 
 
 def _unknown(names: list[str]) -> str:
@@ -100,5 +119,13 @@ def dispatch(args) -> int:
             _, m, folder = run(name, args.out, plots=not args.no_plots)
         except REPORTED as exc:
             return error(name, exc, args.debug)
+        except KeyError as exc:  # the imported `generated` lacks the scenario's model (one shadowing the built-ins)
+            message = _lacking(exc)
+            if message is None:
+                raise
+            if args.debug:
+                traceback.print_exception(exc)
+            print(f"{name}: {message}", file=sys.stderr)
+            return 1
         _print(name, m, folder)
     return 0

@@ -3,6 +3,9 @@ The text is in templates/model.c.jinja and model.h.jinja; this module builds the
 
 from __future__ import annotations
 
+import json
+import math
+
 from ..derive.common import MAX_SUBSTEPS
 from ..derive.gravity import NEWTON_ITERATIONS, NEWTON_TOL
 from ..models.base import TAGS, Model
@@ -126,11 +129,41 @@ def context(model: Model, lowered: list[Lowered], banner: str, input_hash: str) 
         "rollouts_head": f"long {model.name}_rollouts(",
         "rollouts_args": ROLLOUTS_ARGS,
     }
+    ctx["tables"] = tables(model)
     if has_tracking(lowered):
         tracking = by_name(lowered, "fbl_tracking")
         ctx["tracking"] = {"nref": len(tracking.spec.args[1].symbols), "ngain": len(tracking.spec.args[2].symbols),
                            "next": len(by_name(lowered, "rk4").spec.args[3].symbols)}
     return ctx
+
+
+def c_double(value) -> str:
+    """A C literal of the double nearest to value: Python's shortest round-trip repr, which a C compiler reads
+    back to the same double (correctly rounded decimal conversion)."""
+    v = float(value)
+    if not math.isfinite(v):
+        raise ValueError(f"{value!r} is not finite: no C literal")
+    text = repr(v)
+    return text if any(c in text for c in ".en") else text + ".0"
+
+
+def tables(model: Model) -> list[dict]:
+    """The header's read-only tables (model.h.jinja declares them): nominal parameters and state, names."""
+    NAME = model.name.upper()
+
+    def table(kind: str, what: str, size: str, items: list[str]) -> dict:
+        return {"head": f"const {kind} {model.name}_{what}[{NAME}_{size}] = {{", "values_": items}
+
+    def strings(names) -> list[str]:
+        return [json.dumps(n) for n in names]  # ASCII identifiers: a JSON string is a C string literal
+
+    return [
+        table("double", "nominal_params", "NP", [c_double(p.value) for p in model.params]),
+        table("double", "nominal_state", "NX", [c_double(v) for v in model.nominal_state]),
+        table("char *const", "param_names", "NP", strings(p.name for p in model.params)),
+        table("char *const", "state_names", "NX", strings(model.state_names())),
+        table("char *const", "input_names", "NU", strings(s.name for s in model.inputs)),
+    ]
 
 
 def emit_header(model: Model, lowered: list[Lowered], banner: str, input_hash: str) -> str:
