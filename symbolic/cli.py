@@ -11,8 +11,10 @@ Commands (each takes --models-file FILE and --out DIR):
 
 User models: `codegen generate --models-file my_models.py --out my_controllers` emits the models listed in
 MODELS = [...] of that file (built with symbolic.models.saft / antagonistic / serial) into their own package,
-importable as `import my_controllers.<model>` from the folder that holds it; without --out, into ./generated.
-The built-in models live in the package `generated` (read-only where it is installed).
+importable as `import my_controllers.<model>` from the folder that holds it; without --out, into ./generated
+(with a warning: it hides the built-in package from Python started there). `check` with the arguments of a
+`generate` passes right after it. The built-in models live in the package `generated` (read-only where it is
+installed: generating them there without --out is refused).
 
 Errors (a model that cannot be derived, a models file that fails, an output directory that is not the
 generator's, a compiler that fails) print one line on stderr and exit 1; --debug shows the traceback.

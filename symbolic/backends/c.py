@@ -144,7 +144,7 @@ def c_double(value) -> str:
     if not math.isfinite(v):
         raise ValueError(f"{value!r} is not finite: no C literal")
     text = repr(v)
-    return text if any(c in text for c in ".en") else text + ".0"
+    return text if any(c in text for c in ".e") else text + ".0"
 
 
 def tables(model: Model) -> list[dict]:

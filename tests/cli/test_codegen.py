@@ -265,9 +265,11 @@ def test_an_installed_package_is_never_written(tmp_path, monkeypatch):
     assert "clean --cache" in said[0]
     assert _tree(out) == before and (out / "vsa2" / "__pycache__").is_dir()
     assert not (out / pipeline.LOCK).exists()
-    monkeypatch.setattr(pipeline, "DEFAULT_OUT", out)  # as if installed: the CLI generates into ./generated
+    monkeypatch.setattr(pipeline, "DEFAULT_OUT", out)  # as if installed: built-ins refused, user models ./generated
     monkeypatch.chdir(tmp_path)
-    assert pipeline.default_out() == tmp_path / "generated"
+    with pytest.raises(pipeline.OutputError, match="installed, generated already"):
+        pipeline.default_out()
+    assert pipeline.default_out(user_models=True) == tmp_path / "generated"
 
 
 def test_a_user_package_names_its_import_path_and_regeneration_command(tmp_path):
