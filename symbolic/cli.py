@@ -119,8 +119,7 @@ def _fix(args, out: Path) -> str:
         base = Path(out).resolve().parents[identity.import_path.count(".")]  # the folder that holds the top package
         return identity.command + ("" if base == Path.cwd().resolve() else f"   (run in {base})")
     if not args.out and pipeline.runtime_support().installed_location(out):
-        return (f"the installed package {out} is never written: reinstall compliant-codegen with the "
-                f"versions it was made with (constraints.txt)")
+        return f"reinstall compliant-codegen (pip install --force-reinstall): the installed {out} is never written"
     return pipeline.FIX + (f" --out {args.out}" if args.out else "")
 
 

@@ -190,6 +190,17 @@ def test_builtins_are_not_generated_into_a_users_folder_where_they_are_installed
     proc = installed(site, "-m", "symbolic", "generate", "vsa2", "--out", "my_builtins", cwd=user, tmp=tmp_path)
     assert proc.returncode == 0 and (user / "my_builtins" / "vsa2" / "vsa2.c").exists(), proc.stderr
     assert "named like the built-in" not in proc.stderr
+    # check without --out reads the installed package, as generate would have: fresh, and a fix that applies
+    assert installed(site, "-m", "symbolic", "check", cwd=user, tmp=tmp_path).returncode == 0
+    c_file = site / "generated" / "vsa2" / "vsa2.c"
+    text = c_file.read_text()
+    c_file.write_text(text + "\n")
+    try:
+        proc = installed(site, "-m", "symbolic", "check", cwd=user, tmp=tmp_path)
+    finally:
+        c_file.write_text(text)
+    assert proc.returncode == 1 and "vsa2: vsa2.c was edited by hand" in proc.stdout, proc.stdout + proc.stderr
+    assert "fix: reinstall compliant-codegen" in proc.stdout, proc.stdout
 
 
 def test_runtime_run_beside_a_package_named_generated_says_so(site, tmp_path):
