@@ -96,24 +96,26 @@ def actuation_models(arm: str, chain: Chain, actuation) -> list[Model]:
     return out
 
 
-def urdf_arm(name: str, urdf, base: str, tip: str, actuation, *, frames: tuple[str, ...] | None = None,
-             contact_frame: str | None = None, g0: float = 9.81, description: str = "",
-             q_range: tuple[float, float] = (-1.5, 1.5), fbl: bool = True) -> Arm:
+def urdf_arm(name: str, urdf, base: str, tip: str, actuation, *, locked: Mapping[str, float] | None = None,
+             frames: tuple[str, ...] | None = None, contact_frame: str | None = None, g0: float = 9.81,
+             description: str = "", q_range: tuple[float, float] = (-1.5, 1.5), fbl: bool = True) -> Arm:
     """A spatial elastic-joint / VSA arm: the chain base -> tip of a URDF with one actuator model per joint.
 
-    frames: links on the chain whose pose and Jacobian are generated (default: the tip); contact_frame: where
+    Every body the chain carries counts (symbolic.spatial.urdf): locked holds movable joints off the chain
+    (a gripper's fingers) at a value, rad or m (default 0). frames: links carried by the chain whose pose and
+    Jacobian are generated (default: the tip; a fingertip off the path too); contact_frame: where
     the dynamics' external wrench acts (default: the tip); q_range: the sampling box of each joint (tests);
     fbl: generate feedback linearization (linearizing_coordinates, decoupling_matrix, drift, fbl, fbl_tracking)
     when every joint is compliant; about 40k operations for 7 joints, so False where it is not needed.
     """
-    chain = load_chain(urdf, base, tip, robot=name)
+    chain = load_chain(urdf, base, tip, robot=name, locked=locked)
     n = len(chain.bodies)
     frames = tuple(frames or (tip,))
     contact_frame = contact_frame or tip
     for f in (*frames, contact_frame):
         if f not in chain.frames:
-            raise ModelDefinitionError(f"arm {name!r}: frame {f!r} is not a link on the chain {base} -> {tip}; the "
-                                       f"frames are {', '.join(chain.frames)}")
+            raise ModelDefinitionError(f"arm {name!r}: frame {f!r} is not a link on the chain {base} -> {tip} nor "
+                                       f"carried by it; the frames are {', '.join(chain.frames)}")
     joints = actuation_models(name, chain, actuation)
     params: list[Parameter] = []
     inertia = []

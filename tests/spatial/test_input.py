@@ -13,14 +13,14 @@ LINK = '<link name="{name}"><inertial><origin xyz="{c}" rpy="0 0 0"/><mass value
        '<inertia ixx="0.01" ixy="0" ixz="0" iyy="0.02" iyz="0" izz="0.03"/></inertial></link>'
 
 
-def robot(joint2="revolute", mass2=1.0, inertial2=True, extra=""):
+def robot(joint2="revolute", mass2=1.0, inertial2=True, extra="", mass_tool=0.5):
     """base -(revolute z)- l1 -(joint2, y)- l2 -(fixed)- tool, and an off-chain link on l1."""
     l2 = LINK.format(name="l2", c="0.1 0 0", m=mass2) if inertial2 else '<link name="l2"/>'
     return f"""<robot name="two">
   <link name="base"/>
   {LINK.format(name="l1", c="0 0 0.1", m=2.0)}
   {l2}
-  {LINK.format(name="tool", c="0 0 0.05", m=0.5)}
+  {LINK.format(name="tool", c="0 0 0.05", m=mass_tool)}
   {LINK.format(name="side", c="0 0 0", m=9.0)}
   <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><origin xyz="0 0 0.3" rpy="0 0 0"/>
     <axis xyz="0 0 1"/><limit lower="-2" upper="2" effort="10" velocity="1"/></joint>
@@ -40,7 +40,9 @@ SAFT = {"*": {"model": "saft_elastic", "params": {"K": 100.0}}}
 def test_chain_is_cut_and_fixed_links_are_lumped():
     ch = load_chain(robot(), "base", "tool", robot="two")
     assert [b.joint for b in ch.bodies] == ["j1", "j2"]
-    assert ch.bodies[0].mass == 2.0  # the off-chain link 'side' (9 kg) is dropped
+    assert ch.bodies[0].mass == 11.0  # the off-chain link 'side' (9 kg at x = 1) is carried by l1 (issue 23)
+    np.testing.assert_allclose(ch.bodies[0].com, (2.0 * np.array([0, 0, 0.1]) + 9.0 * np.array([1.0, 0, 0])) / 11)
+    assert ch.frames["side"][0] == 1 and ch.bodies[0].carried == ("l1", "side")
     assert ch.bodies[1].mass == 1.5  # l2 with the tool fixed to it
     np.testing.assert_allclose(ch.bodies[1].com, (1.0 * np.array([0.1, 0, 0]) + 0.5 * np.array([0.3, 0, 0.05])) / 1.5)
     assert ch.frames["tool"][0] == 2 and ch.bodies[0].limits == (-2.0, 2.0)
@@ -59,7 +61,7 @@ def test_prismatic_joints_and_toml_actuation(tmp_path):
 
 @pytest.mark.parametrize("kwargs, tip, actuation, words", [
     ({"inertial2": False}, "tool", SAFT, ["'l2'", "no <inertial>"]),
-    ({"mass2": 0.0, "extra": ""}, "l2", SAFT, ["'l2'", "'j2'", "zero mass"]),
+    ({"mass2": 0.0, "mass_tool": 0.0}, "l2", SAFT, ["'l2'", "'j2'", "zero mass"]),  # the tool below counts
     ({"joint2": "floating"}, "tool", SAFT, ["'j2'", "'floating'", "revolute, continuous, prismatic, fixed"]),
     ({}, "side", SAFT, ["'side'", "cannot be reached", "'l2'"]),
     ({}, "nowhere", SAFT, ["'nowhere'", "not in the URDF"]),
@@ -85,8 +87,8 @@ def test_zero_mass_link_is_fine_where_a_fixed_child_carries_mass():
 
 
 def test_bad_frame_and_bad_inertia_are_refused():
-    with pytest.raises(ModelDefinitionError, match="frame 'side' is not a link on the chain"):
-        urdf_arm("two", robot(), "base", "tool", SAFT, frames=("side",))
+    with pytest.raises(ModelDefinitionError, match="frame 'base' is not a link on the chain"):
+        urdf_arm("two", robot(), "l1", "tool", SAFT, frames=("base",))  # above the base: carried by nothing
     bad = robot().replace('ixx="0.01" ixy="0"', 'ixx="0.01" ixy="5"', 1)
     with pytest.raises(ModelDefinitionError, match="link 'l1' has an inertia tensor that is not"):
         load_chain(bad, "base", "tool", robot="two")
