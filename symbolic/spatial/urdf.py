@@ -261,7 +261,7 @@ def _structure(root: ET.Element, robot: str):
             if at in seen:
                 loop = seen[seen.index(at):]
                 raise ModelDefinitionError(f"arm {robot!r}: the joints form a cycle through the links "
-                                           f"{' -> '.join(loop + [at])}; a URDF is a tree: break the loop")
+                                           f"{' -> '.join(map(repr, loop + [at]))}; a URDF is a tree: break the loop")
             seen.append(at)
             at = parent_joint[at].parent
         done.update(seen)
@@ -468,26 +468,24 @@ def load_chain(source, base: str, tip: str, robot: str | None = None, locked=Non
 
     def hang(link: str, k: int, T) -> None:
         """The links below `link` off the path, carried by body k (0: the base) at T (body frame -> link)."""
-        stack = [(link, T)]
+        stack = [(j, T) for j in reversed(children[link])]  # depth first, in file order
         while stack:
-            at, Tat = stack.pop()
-            for j in children[at]:  # file order
-                if j.name in on_path:
-                    continue
-                if j.type in ("floating", "planar"):
-                    if k > 0:
-                        raise ModelDefinitionError(
-                            f"arm {robot!r}: joint {j.name!r} ({j.type}) hangs below the chain; a floating or "
-                            f"planar joint cannot be held: make it fixed or remove its subtree")
-                    continue
-                Tj = _compose(Tat, _origin(_one(j.el, "origin", robot, f"joint {j.name!r}"), robot,
-                                           f"joint {j.name!r}"))
-                if j.type in MOVING:
-                    value = _held(robot, j, joints, on_path, held)
-                    held_values[j.name] = float(value)
-                    Tj = _compose(Tj, _motion(robot, j, value))
-                add(j.child, k, Tj, required=False)
-                stack.append((j.child, Tj))
+            j, Tat = stack.pop()
+            if j.name in on_path:
+                continue
+            if j.type in ("floating", "planar"):
+                if k > 0:
+                    raise ModelDefinitionError(
+                        f"arm {robot!r}: joint {j.name!r} ({j.type}) hangs below the chain; a floating or "
+                        f"planar joint cannot be held: make it fixed or remove its subtree")
+                continue
+            Tj = _compose(Tat, _origin(_one(j.el, "origin", robot, f"joint {j.name!r}"), robot, f"joint {j.name!r}"))
+            if j.type in MOVING:
+                value = _held(robot, j, joints, on_path, held)
+                held_values[j.name] = float(value)
+                Tj = _compose(Tj, _motion(robot, j, value))
+            add(j.child, k, Tj, required=False)
+            stack += [(c, Tj) for c in reversed(children[j.child])]
 
     def add(link: str, k: int, T, required: bool) -> None:
         frames[link] = (k, T)

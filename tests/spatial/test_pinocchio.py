@@ -1,4 +1,5 @@
-"""Acceptance of issue 15: the generated spatial arms against Pinocchio at 200 random states, both backends.
+"""Acceptance of issue 15: the generated spatial arms against Pinocchio at 200 random states, both backends. The
+reference is Pinocchio's model of the whole URDF reduced to the chain (issue 23: the Panda's fingers count).
 
 M, nonlinear effects, g, inverse dynamics, frame placements and Jacobians to 1e-12 (relative to the largest
 reference entry of each quantity); the elastic-joint link accelerations equal Pinocchio's ABA with tau_e and the
@@ -13,7 +14,7 @@ import pytest
 
 import generated
 
-from spatial_ref import ROBOTS, pin_model, rel, states
+from spatial_ref import ROBOTS, reference, rel, states
 
 pin = pytest.importorskip("pinocchio")
 N_STATES = 200
@@ -24,20 +25,7 @@ TOL = 1e-12
 def robot(request):
     name = request.param
     f = generated.load(name)
-    return name, f, pin_model(name), states(f, N_STATES, seed=15)
-
-
-def _reference(model, data, q, dq, ddq, frames):
-    out = {"M": pin.crba(model, data, q).copy(), "h": pin.nonLinearEffects(model, data, q, dq).copy(),
-           "g": pin.computeGeneralizedGravity(model, data, q).copy(), "tau": pin.rnea(model, data, q, dq, ddq).copy()}
-    out["M"] = np.triu(out["M"]) + np.triu(out["M"], 1).T  # crba fills the upper triangle
-    pin.framesForwardKinematics(model, data, q)
-    for fr in frames:
-        fid = model.getFrameId(fr)
-        T = data.oMf[fid]
-        out[f"pose {fr}"] = np.hstack([T.rotation, T.translation[:, None]])
-        out[f"J {fr}"] = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED).copy()
-    return out
+    return name, f, reference(name), states(f, N_STATES, seed=15)
 
 
 def _ours(fn, x, ddq, frames):
@@ -51,14 +39,13 @@ def _ours(fn, x, ddq, frames):
 
 def _worst(name, fn, model, xs, p=None):
     frames = ROBOTS[name][3]
-    N = model.nq
+    N = model.n
     half = xs.shape[1] // 2
-    data = model.createData()
     rng = np.random.default_rng(3)
     worst = {}
     for x in xs:
         ddq = rng.uniform(-5, 5, N)
-        ref = _reference(model, data, x[:N], x[half:half + N], ddq, frames)
+        ref = model.quantities(x[:N], x[half:half + N], ddq, frames)
         mine = _ours(fn, x, ddq, frames) if p is None else {k: v for k, v in _ours_p(fn, x, ddq, frames, p).items()}
         for k in ref:
             worst[k] = max(worst.get(k, 0.0), rel(mine[k], ref[k]))
@@ -91,8 +78,9 @@ def test_a_wrong_model_fails_the_comparison(robot):
     worst = _worst(name, f, model, xs[:20], p=p)
     assert worst["M"] > 10 * TOL and worst["g"] > 10 * TOL, worst
     assert worst[f"pose {ROBOTS[name][2]}"] < TOL  # a mass changes no kinematics
-    shifted = model.copy()
-    shifted.jointPlacements[3].translation[0] += 1e-9
+    shifted = reference(name)
+    shifted.model.jointPlacements[3].translation[0] += 1e-9
+    shifted.data = shifted.model.createData()
     worst = _worst(name, f, shifted, xs[:20])
     assert worst[f"pose {ROBOTS[name][2]}"] > 10 * TOL, worst
 
@@ -100,12 +88,10 @@ def test_a_wrong_model_fails_the_comparison(robot):
 def test_elastic_link_accelerations_equal_aba_with_tau_e(robot):
     """ddq of the generated dynamics = ABA(q, dq, -tau_e - D_q dq + J^T F + tau_ext) to 1e-11."""
     name, f, model, xs = robot
-    N = model.nq
+    N = model.n
     half = xs.shape[1] // 2
-    data = model.createData()
     rng = np.random.default_rng(4)
     tip = ROBOTS[name][2]
-    fid = model.getFrameId(tip)
     D_q = np.array([f.module.PARAMS[f"D_q_{i}"] for i in range(1, N + 1)])
     worst = 0.0
     for x in xs:
@@ -113,8 +99,8 @@ def test_elastic_link_accelerations_equal_aba_with_tau_e(robot):
         ext = np.concatenate([rng.uniform(-50, 50, 6), rng.uniform(-5, 5, N)])
         ddq = f.dynamics(x, u, tau_ext=ext)[half:half + N]
         q, dq = x[:N], x[half:half + N]
-        J = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)
+        J = model.jacobian(q, tip)
         tau = -f.flexibility_torque(x) - D_q * dq + J.T @ ext[:6] + ext[6:]
-        ref = pin.aba(model, data, q, dq, tau)
+        ref = model.aba(q, dq, tau)
         worst = max(worst, rel(ddq, ref))
     assert worst < 1e-11, worst

@@ -1,5 +1,6 @@
 """Issue 15, the rest: a rigid joint in a mixed rigid/elastic chain, the matrix C(q, dq), and feedback linearization
-of a spatial elastic-joint arm, on the Panda cut after joint 3 (the URDF of the package data), against Pinocchio.
+of a spatial elastic-joint arm, on the Panda cut after joint 3 (the URDF of the package data; joints 4-7, hand and fingers locked at 0 and carried
+by link 3), against Pinocchio of the whole URDF.
 
 - mixed3: joints 1 and 3 SAFT, joint 2 rigid (no motor: its input is the link torque). The link accelerations equal
   Pinocchio's ABA with (-tau_e,1 - D_q dq_1, u_2 - D_q dq_2, -tau_e,3 - D_q dq_3); the motor rows are the SAFT ones.
@@ -24,7 +25,7 @@ from symbolic import pipeline
 from symbolic.spatial.catalog import _saft
 from symbolic.spatial.model import urdf_arm
 
-from spatial_ref import ROBOTS, URDF, chain_urdf, pin_model, rel, states
+from spatial_ref import ROBOTS, URDF, Reference, reference, rel, states
 
 pin = pytest.importorskip("pinocchio")
 TIP = "panda_link3"
@@ -46,7 +47,8 @@ def pkg(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def model3():
-    return pin.buildModelFromXML(chain_urdf(URDF / "panda.urdf", "panda_link0", TIP))
+    """The whole Panda reduced to joints 1-3 (joints 4-7 and the fingers locked at 0: carried by link 3)."""
+    return Reference(URDF / "panda.urdf", "panda_link0", TIP)
 
 
 def test_a_rigid_joint_has_no_motor_and_its_input_drives_the_link(pkg, model3):
@@ -56,7 +58,6 @@ def test_a_rigid_joint_has_no_motor_and_its_input_drives_the_link(pkg, model3):
     assert mod.INPUT == ("tau_1", "tau_2", "tau_3") and mod.RELATIVE_DEGREES == (4, 2, 4)
     assert not hasattr(f, "fbl")  # mixed relative degrees: not generated
     P = mod.PARAMS
-    data = model3.createData()
     rng = np.random.default_rng(7)
     worst_link = worst_motor = 0.0
     for x in states(f, 200, seed=11):
@@ -65,9 +66,9 @@ def test_a_rigid_joint_has_no_motor_and_its_input_drives_the_link(pkg, model3):
         dx = f.dynamics(x, u, tau_ext=ext)
         tau_e = np.array([P["K_1"] * (q[0] - th[0]), 0.0, P["K_3"] * (q[2] - th[1])])
         D_q = np.array([P["D_q_1"], P["D_q_2"], P["D_q_3"]])
-        J = pin.computeFrameJacobian(model3, data, q, model3.getFrameId(TIP), pin.LOCAL_WORLD_ALIGNED)
+        J = model3.jacobian(q, TIP)
         tau = -tau_e - D_q * dq + np.array([0.0, u[1], 0.0]) + J.T @ ext[:6] + ext[6:]
-        worst_link = max(worst_link, rel(dx[5:8], pin.aba(model3, data, q, dq, tau)))
+        worst_link = max(worst_link, rel(dx[5:8], model3.aba(q, dq, tau)))
         motor = [(u[0] + tau_e[0] - P["D_theta_1"] * dth[0]) / P["B_1"],
                  (u[2] + tau_e[2] - P["D_theta_3"] * dth[1]) / P["B_3"]]
         worst_motor = max(worst_motor, rel(dx[8:], motor))
@@ -80,13 +81,12 @@ def test_an_all_rigid_arm_is_the_rigid_body_dynamics(pkg, model3):
     f = pkg["rigid3"]
     assert f.module.STATE == ("q_1", "q_2", "q_3", "dq_1", "dq_2", "dq_3")
     assert not hasattr(f, "stiffness") and not hasattr(f, "gravity_cancellation")
-    data = model3.createData()
     rng = np.random.default_rng(6)
     for x in states(f, 50, seed=10):
         u, ext = rng.uniform(-20, 20, 3), rng.uniform(-5, 5, 9)
         q, dq = x[:3], x[3:]
-        J = pin.computeFrameJacobian(model3, data, q, model3.getFrameId(TIP), pin.LOCAL_WORLD_ALIGNED)
-        ref = pin.aba(model3, data, q, dq, u + J.T @ ext[:6] + ext[6:])  # D_q = 0 by default
+        J = model3.jacobian(q, TIP)
+        ref = model3.aba(q, dq, u + J.T @ ext[:6] + ext[6:])  # D_q = 0 by default
         assert rel(f.dynamics(x, u, tau_ext=ext)[3:], ref) < 1e-11
 
 
@@ -95,13 +95,12 @@ def test_mixed_arm_momentum_rate_counts_the_rigid_input(pkg, model3):
     joint's tau enters its link row."""
     f = pkg["mixed3"]
     P = f.module.PARAMS
-    data = model3.createData()
     rng = np.random.default_rng(8)
     for x in states(f, 20, seed=12):
         u = rng.uniform(-5, 5, 3)
         dx = f.dynamics(x, u)
         q, dq = x[:3], x[5:8]
-        C = pin.computeCoriolisMatrix(model3, data, q, dq).copy()
+        C = model3.coriolis_matrix(q, dq)
         dp = (C + C.T) @ dq + f.mass_matrix(x) @ dx[5:8] + np.array([P["B_1"] * dx[8], 0.0, P["B_3"] * dx[9]])
         assert rel(f.momentum_rate(x, u), dp) < 1e-9, (f.momentum_rate(x, u), dp)  # terms of 1e4 N m cancel
 
@@ -132,14 +131,13 @@ def test_mixed_arm_follows_its_gravity_free_twin(pkg):
 
 
 def _coriolis_worst(f, model, xs):
-    data = model.createData()
-    N = model.nq
+    N = model.n
     half = xs.shape[1] // 2
     w = {"C dq": 0.0, "C + C^T": 0.0, "skew": 0.0}
     for x in xs:
         q, dq = x[:N], x[half:half + N]
         C = f.coriolis_matrix(x)
-        Mdot = pin.computeCoriolisMatrix(model, data, q, dq).copy()
+        Mdot = model.coriolis_matrix(q, dq)
         Mdot = Mdot + Mdot.T  # Pinocchio's C satisfies dM/dt = C + C^T
         w["C dq"] = max(w["C dq"], rel(C @ dq, f.coriolis_dq(x)))
         w["C + C^T"] = max(w["C + C^T"], rel(C + C.T, Mdot))
@@ -156,7 +154,7 @@ def test_coriolis_matrix_of_the_mixed_arm(pkg, model3):
 @pytest.mark.parametrize("name", sorted(ROBOTS))
 def test_coriolis_matrix_of_the_builtin_arms(name):
     f = generated.load(name)
-    w = _coriolis_worst(f, pin_model(name), states(f, 200, seed=14))
+    w = _coriolis_worst(f, reference(name), states(f, 200, seed=14))
     assert max(w.values()) < 1e-12, w
     # the comparison can fail: a mass 1e-9 off changes C
     xs = states(f, 20, seed=14)
