@@ -120,7 +120,7 @@ def urdf_arm(name: str, urdf, base: str, tip: str, actuation, *, locked: Mapping
     params: list[Parameter] = []
     inertia = []
     for i, b in enumerate(chain.bodies, 1):
-        what = f"link {b.link!r} (URDF, with the links fixed to it)"
+        what = f"link {b.link!r} (URDF, with the links it carries)"
         params.append(Parameter(f"m_{i}", b.mass, "kg", "U", f"mass of {what}"))
         c = []
         for k, axis in enumerate("xyz"):
