@@ -85,7 +85,7 @@ def test_generated_bytes_are_the_same_under_every_kernel(tmp_path):
         runs[name] = (out, log, subprocess.Popen([sys.executable, "codegen.py", "generate", "--force", "--out",
                                                   str(out)], cwd=ROOT, env=_env(extra), stdout=log,
                                                  stderr=subprocess.STDOUT))
-    for name, (out, log, proc) in runs.items():
+    for name, (_, log, proc) in runs.items():
         rc = proc.wait(timeout=1800)
         log.close()
         assert rc == 0, (name, (tmp_path / f"{name}.log").read_text()[-3000:])

@@ -1,6 +1,6 @@
 """Issue 15, the rest: a rigid joint in a mixed rigid/elastic chain, the matrix C(q, dq), and feedback linearization
-of a spatial elastic-joint arm, on the Panda cut after joint 3 (the URDF of the package data; joints 4-7, hand and fingers locked at 0 and carried
-by link 3), against Pinocchio of the whole URDF.
+of a spatial elastic-joint arm, on the Panda cut after joint 3 (the URDF of the package data; joints 4-7, the hand
+and the fingers held at 0 and carried by link 3), against Pinocchio of the whole URDF.
 
 - mixed3: joints 1 and 3 SAFT, joint 2 rigid (no motor: its input is the link torque). The link accelerations equal
   Pinocchio's ABA with (-tau_e,1 - D_q dq_1, u_2 - D_q dq_2, -tau_e,3 - D_q dq_3); the motor rows are the SAFT ones.
