@@ -4,7 +4,8 @@ joint and equals Pinocchio on M, C dq + g, g, inverse dynamics, and the pose and
 intermediate frame, to 1e-10 relative (to the largest reference entry of each quantity) at random states.
 
 The reference is Pinocchio's model of the WHOLE URDF (buildModelFromUrdf), reduced by buildReducedModel with every
-joint off the chain locked at the case's value (0 unless given; the same values go to urdf_arm(locked=)): never a
+joint off the chain locked at the case's value (0 unless given, a <mimic> joint following the joint it mimics; the
+same values go to urdf_arm(locked=)): never a
 model cut by our own rules, so a body the chain carries and our parser dropped shows as a mismatch. Pinocchio's
 continuous joints are (cos, sin) pairs in its q; we compare in joint angles. Our side is the generated code: the
 arm's function specs (symbolic.spatial.functions), lowered and emitted by the casadi backend as in `codegen
@@ -63,8 +64,7 @@ ZOO_CASES = {
     "ur10": Case("ur10_robot.urdf", "base_link", "tool0", "forearm_link"),
     "ur10_joint_limited": Case("ur10_joint_limited_robot.urdf", "base_link", "tool0", "forearm_link"),
     # the fingers (prismatic, the second a mimic of the first) held open at 2 cm, lumped into link 7
-    "panda": Case("panda.urdf", "panda_link0", "panda_hand_tcp", "panda_link4",
-                  {"panda_finger_joint1": 0.02, "panda_finger_joint2": 0.02}),
+    "panda": Case("panda.urdf", "panda_link0", "panda_hand_tcp", "panda_link4", {"panda_finger_joint1": 0.02}),
     "kinova_j2s6s200": Case("kinova.urdf", "base", "j2s6s200_end_effector", "j2s6s200_link_3"),  # 3 continuous
     "xarm7": Case("xarm7.urdf", "link_base", "link_eef", "link4"),  # link_eef has no <inertial>
     "so100": Case("so100.urdf", "base", "gripper", "lower_arm", {"gripper": 0.3}),  # jaw held at 0.3 rad
@@ -121,28 +121,62 @@ class Reference:
     continuous: list[bool]
 
 
+def held(case: Case) -> dict[str, float]:
+    """The value of each joint off the chain: case.locked, else a <mimic> joint's multiplier * value + offset of
+    the joint it mimics, else 0."""
+    root = ET.parse(ZOO / case.file).getroot()
+    mimic = {j.get("name"): j.find("mimic") for j in root.findall("joint") if j.find("mimic") is not None}
+
+    def value(name):
+        if name in case.locked or name not in mimic:
+            return case.locked.get(name, 0.0)
+        m = mimic[name]
+        return float(m.get("multiplier", "1")) * value(m.get("joint")) + float(m.get("offset", "0"))
+
+    return {j.get("name"): value(j.get("name")) for j in root.findall("joint")}
+
+
+def pinocchio_urdf(case: Case) -> tuple[str, dict[str, str]]:
+    """The URDF text for Pinocchio, and its joint names: a joint named like a link (SO-100's 'gripper') is renamed
+    there, since buildReducedModel refuses to lock it ("Several frames match the filter"); nothing else changes."""
+    root = ET.parse(ZOO / case.file).getroot()
+    links = {ln.get("name") for ln in root.findall("link")}
+    names = {}
+    for j in root.findall("joint"):
+        names[j.get("name")] = j.get("name") + "__pin" if j.get("name") in links else j.get("name")
+    for j in root.findall("joint"):
+        j.set("name", names[j.get("name")])
+        m = j.find("mimic")
+        if m is not None:
+            m.set("joint", names[m.get("joint")])
+    return ET.tostring(root, encoding="unicode"), names
+
+
 def reference(case: Case) -> Reference:
-    """Pinocchio's model of the whole URDF, every joint off the chain locked (at case.locked, else 0)."""
-    full = pin.buildModelFromUrdf(str(ZOO / case.file))
+    """Pinocchio's model of the whole URDF, every joint off the chain locked (at held(case))."""
+    text, names = pinocchio_urdf(case)
+    ours_of = {v: k for k, v in names.items()}
+    full = pin.buildModelFromXML(text)
     keep = set(chain_joints(case))
+    values = held(case)
     q_ref = pin.neutral(full)
     lock = []
     for jid in range(1, full.njoints):
-        name = full.names[jid]
+        name = ours_of[full.names[jid]]
         if name in keep:
             continue
         lock.append(jid)
-        v, jm = case.locked.get(name, 0.0), full.joints[jid]
+        v, jm = values[name], full.joints[jid]
         if jm.nq == 1:
             q_ref[jm.idx_q] = v
         elif jm.nq == 2:  # continuous: (cos, sin)
             q_ref[jm.idx_q:jm.idx_q + 2] = np.cos(v), np.sin(v)
         else:
             raise AssertionError(f"{case.file}: joint {name} with nq = {jm.nq} off the chain")
-    unknown = set(case.locked) - {full.names[j] for j in lock}
+    unknown = set(case.locked) - {ours_of[full.names[j]] for j in lock}
     assert not unknown, f"locked values for joints that are not off the chain: {unknown}"
     model = pin.buildReducedModel(full, lock, q_ref)
-    assert list(model.names)[1:] == chain_joints(case)
+    assert [ours_of[nm] for nm in list(model.names)[1:]] == chain_joints(case)
     data = model.createData()
     pin.framesForwardKinematics(model, data, pin.neutral(model))
     T0 = data.oMf[model.getFrameId(case.base, pin.BODY)].copy()
@@ -261,10 +295,10 @@ def test_zoo_arm_equals_pinocchio_on_the_whole_urdf(name):
 
 @pytest.mark.parametrize("name", [_params(n) for n in ZOO_CASES])
 def test_zoo_negative_control_one_mass_off_fails(name):
-    """The heaviest moving body 1e-6 heavier (relative) on our side: the same comparison reports failure."""
+    """The heaviest moving body after the first 1e-6 heavier (relative, our side): the comparison reports failure."""
     o = ours(name)
-    masses = {i: p for i, p in enumerate(o.arm.params) if p.name.startswith("m_")}
-    i = max(masses, key=lambda k: masses[k].value)
+    masses = {i: p for i, p in enumerate(o.arm.params) if p.name.startswith("m_") and p.name != "m_1"}
+    i = max(masses, key=lambda k: masses[k].value)  # body 1 turns about the first axis: little weight on M and g
     p = o.p.copy()
     p[i] *= 1 + 1e-6
     ok, worst = compare(name, p, n_states=5)
