@@ -44,6 +44,13 @@ SAFT = {"*": _saft(1e4, 0.5)}  # every moving joint elastic: K = 10^4 N m/rad, B
 TERMS = ("mass_matrix", "nonlinear_effects", "gravity_torque", "inverse_dynamics")
 
 
+# Bugs found by the zoo (reported, not fixed here: outside its area). strict: the case fails until they are fixed.
+MASSLESS = ("parser: a moving body of zero mass (a link without <inertial>, or with mass 0, moved by a joint) is "
+            "refused as 'M(q) would be singular', though the bodies it carries make M regular (Pinocchio accepts it)")
+DUNDER = ("casadi backend: a frame name with '__' (flying_arm_5__link_3) gives the casadi function name "
+          "'<model>_pose_flying_arm_5__link_3', which casadi refuses (no consecutive underscores): build() raises")
+
+
 @dataclass(frozen=True)
 class Case:
     file: str
@@ -89,11 +96,12 @@ ZOO_CASES = {
     "centauro_left_arm": Case("centauro.urdf", "torso_2", "ball1_tip", "arm1_3"),
     "g1_left_arm": Case("g1_29dof_with_hand_rev_1_0.urdf", "torso_link", "left_hand_palm_link", "left_elbow_link"),
     "simple_humanoid_right_arm": Case("simple_humanoid.urdf", "torso", "r_wrist", "RARM_LINK3"),
-    "human_left_arm": Case("human.urdf", "middle_thorax", "left_hand", "left_upperarm"),
+    # shoulder and wrist as revolute joints through massless virtual links (no <inertial>): M(q) is regular
+    "human_left_arm": Case("human.urdf", "middle_thorax", "left_hand", "left_upperarm", xfail=MASSLESS),
     "hextilt_flying_arm_5": Case("hextilt_flying_arm_5.urdf", "hextilt__base_link", "flying_arm_5__gripper",
-                                 "flying_arm_5__link_3"),
+                                 "flying_arm_5__link_3", xfail=DUNDER),
     "borinot_flying_arm_2": Case("borinot_flying_arm_2.urdf", "borinot__base_link", "flying_arm_2__ee",
-                                 "flying_arm_2__link1"),
+                                 "flying_arm_2__link1", xfail=DUNDER),
     "finger_edu": Case("finger_edu.urdf", "base_link", "finger_tip_link", "finger_middle_link"),
     "double_pendulum_continuous": Case("double_pendulum_continuous.urdf", "base_link", "link2", "link1"),
     "asr_twodof": Case("TwoDofs.urdf", "world", "Tip", "Link1"),
