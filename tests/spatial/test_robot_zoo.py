@@ -3,16 +3,16 @@ zoo/, README there: the sources, and the robots left out with the reason) builds
 joint and equals Pinocchio on M, C dq + g, g, inverse dynamics, and the pose and Jacobian of the tip and of one
 intermediate frame, to 1e-10 relative (to the largest reference entry of each quantity) at random states.
 
-The reference is Pinocchio's model of the WHOLE URDF (buildModelFromUrdf), reduced by buildReducedModel with every
-joint off the chain locked at the case's value (0 unless given, a <mimic> joint following the joint it mimics; the
-same values go to urdf_arm(locked=)): never a
-model cut by our own rules, so a body the chain carries and our parser dropped shows as a mismatch. Pinocchio's
-continuous joints are (cos, sin) pairs in its q; we compare in joint angles. Our side is the generated code: the
-arm's function specs (symbolic.spatial.functions), lowered and emitted by the casadi backend as in `codegen
-generate` (only the functions compared, no C compiled: test_the_zoo_evaluates_the_generated_casadi_code checks the
-text equals the committed package's), executed and called. A chain whose base is not the URDF root sits in
-Pinocchio's world at the constant pose T0 of its base link: poses are compared as T0^-1 T, Jacobians (LOCAL_WORLD_
-ALIGNED) rotated to base axes, and Pinocchio's gravity is -g0 along the base's z (our convention).
+The reference is Pinocchio's model of the WHOLE URDF (buildModelFromXML of the file's text; a joint named like a
+link renamed for Pinocchio only), reduced by buildReducedModel with every joint off the chain locked at the case's
+value (0 unless given, a <mimic> joint following the joint it mimics; the same values go to urdf_arm(locked=)):
+never a model cut by our own rules, so a body the chain carries and our parser dropped shows as a mismatch.
+Pinocchio's continuous joints are (cos, sin) pairs in its q; we compare in joint angles. Our side is the generated
+code: the arm's function specs (symbolic.spatial.functions), lowered and emitted by the casadi backend as in
+`codegen generate` (only the functions compared, no C compiled: test_the_zoo_evaluates_the_generated_casadi_code
+checks that text equals the committed package's), executed and called. A chain whose base is not the URDF root
+sits in Pinocchio's world at the constant pose T0 of its base link: poses are compared as T0^-1 T, Jacobians
+(LOCAL_WORLD_ALIGNED) rotated to base axes, and Pinocchio's gravity is -g0 along the base's z (our convention).
 
 The negative control: one mass 1e-6 off (relative, on our side) fails the same comparison, for every robot.
 """
