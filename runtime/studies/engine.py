@@ -4,9 +4,16 @@ scheduler: None (a LocalCluster with one single-threaded worker process per core
 (every chunk in this process, in order: for debugging), "tcp://host:port" (an existing Dask cluster whose workers
 have the project installed), or a distributed.Client. The folder holds study.json (the spec and its digest),
 chunks/chunk-NNNNN.parquet and, at the end, table.parquet (every sample, ordered by sample) and summary.json.
-A rerun of the same spec resumes: finished chunks are read back, not recomputed; a folder of another spec is
-refused. Dask reruns the chunks of a worker that died; the driver writes each chunk once, so every sample is
-in the table exactly once.
+A rerun of the same spec resumes: finished chunks are read back, not recomputed; a folder of another spec (or of
+the same spec run on another version of its model: the digest holds the model's INPUT_HASH) is refused, and so is
+a folder that is neither empty nor a study's. Dask reruns the chunks of a worker that died; the driver writes each
+chunk once, so every sample is in the table exactly once.
+
+Nothing holds every sample: a chunk's samples are drawn by the worker that runs it (sampling.chunk), the driver
+keeps a few chunks per worker in flight and writes table.parquet by appending the chunk files in order.
+A model of a user package ("my_controllers.saft_exp") is imported by each worker as by the driver: the package
+must be importable there (its parent folder on the workers' PYTHONPATH, or installed); the driver asks every
+worker for the model's input hash before it sends a chunk.
 """
 
 from __future__ import annotations
@@ -22,25 +29,46 @@ import numpy as np
 
 from ..progress import progress
 from . import sampling
-from .kernels import run_chunk
-from .spec import Spec, SpecError
+from .kernels import check, model_identity, run_chunk_at
+from .spec import Spec, SpecError, check_name
 
 
 @dataclass
 class StudyResult:
     spec: Spec
     folder: Path
-    table: object  # pyarrow.Table, one row per sample
     computed: list[int]  # chunk indices computed by this run
     resumed: list[int]  # chunk indices read back from an earlier run
     failed_chunks: dict  # chunk index -> error of a chunk that could not be computed (rerun to retry)
     wall_s: float
     workers: int
     compute_s: float = 0.0  # from the first chunk sent to the last one written (no cluster start, no reading back)
+    rows: int = 0  # samples in the table
+    failed_samples: int = 0
+    first_error: str = ""  # the error of the first failed sample
+    _table: object = None
 
     @property
-    def failed_samples(self) -> int:
-        return int(np.count_nonzero(self.table.column("status").to_numpy(zero_copy_only=False) == "failed"))
+    def table(self):
+        """pyarrow.Table, one row per sample ordered by sample (read from the folder on first use); None if no chunk
+        finished."""
+        if self._table is None and self.rows:
+            import pyarrow as pa
+            import pyarrow.parquet as pq
+
+            whole = self.folder / "table.parquet"
+            if not self.failed_chunks and whole.exists():
+                self._table = pq.read_table(whole)
+            else:
+                done = sorted({*self.computed, *self.resumed})
+                self._table = pa.concat_tables([pq.read_table(chunk_path(self.folder, i)).replace_schema_metadata(None)
+                                                for i in done])
+        return self._table
+
+    @property
+    def all_failed(self) -> bool:
+        """Every sample ran and failed: the spec, not the samples, is the likely cause."""
+        return self.rows > 0 and self.failed_samples == self.rows and not self.failed_chunks
 
 
 def chunk_path(folder: Path, i: int) -> Path:
@@ -48,19 +76,35 @@ def chunk_path(folder: Path, i: int) -> Path:
 
 
 def _prepare(spec: Spec, folder: Path, fresh: bool) -> None:
-    folder.mkdir(parents=True, exist_ok=True)
+    """The study folder, made or checked: a new or empty folder, or one of this study (study.json). A folder with
+    other files is never written (nor its Parquet files deleted by --fresh)."""
     meta = folder / "study.json"
+    if folder.exists() and not folder.is_dir():
+        raise SpecError(f"study {spec.name}: {folder} is a file, not a folder; give another --out")
+    if folder.is_dir() and not meta.exists() and any(folder.iterdir()):
+        raise SpecError(f"study {spec.name}: {folder} is not empty and holds no study (no study.json): nothing is "
+                        "written or deleted there; give a new or empty --out folder")
     if meta.exists() and not fresh:
         try:
-            old = json.loads(meta.read_text()).get("digest")
+            old = json.loads(meta.read_text())
         except (OSError, ValueError):
-            old = None
-        if old != spec.digest():
-            raise SpecError(f"study {spec.name}: {folder} holds the results of another spec (digest {old}, this spec "
-                            f"{spec.digest()}); give another --out folder, or --fresh to discard them")
+            old = {}
+        if old.get("digest") != spec.digest():
+            was = old.get("spec") if isinstance(old.get("spec"), dict) else {}
+            now = spec.as_dict()
+            if was.get("model_hash") != now["model_hash"] and \
+                    {**was, "model_hash": "", "source": ""} == {**now, "model_hash": "", "source": ""}:
+                why = (f"of another version of model {spec.model} (input hash {was.get('model_hash') or 'unknown'}, "
+                       f"now {spec.model_hash}: it was regenerated or changed)")
+            else:
+                why = f"of another spec (digest {old.get('digest')}, this spec {spec.digest()})"
+            raise SpecError(f"study {spec.name}: {folder} holds the results {why}; give another --out folder, or "
+                            "--fresh to discard them")
+    folder.mkdir(parents=True, exist_ok=True)
     if fresh:
-        for p in (folder / "chunks").glob("*.parquet"):
+        for p in (folder / "chunks").glob("chunk-*.parquet"):
             p.unlink()
+        (folder / "table.parquet").unlink(missing_ok=True)
     (folder / "chunks").mkdir(exist_ok=True)
     _write_atomic(meta, json.dumps({"digest": spec.digest(), "spec": spec.as_dict()}, indent=1))
 
@@ -71,22 +115,22 @@ def _write_atomic(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
-def _finished(spec: Spec, folder: Path, n_chunks: int) -> dict[int, object]:
-    """The chunk files of this spec that are complete and readable (a torn file is recomputed)."""
+def _finished(spec: Spec, folder: Path) -> dict[int, np.ndarray]:
+    """The chunk files of this spec that are complete and readable, as their status column (a torn file, or one of
+    another spec, is removed and recomputed)."""
     import pyarrow.parquet as pq
 
     done = {}
-    for i in range(n_chunks):
-        p = chunk_path(folder, i)
-        if not p.exists():
-            continue
+    for p in sorted((folder / "chunks").glob("chunk-*.parquet")):
         try:
-            t = pq.read_table(p)
-            ok = (t.schema.metadata or {}).get(b"digest") == spec.digest().encode()
-        except (OSError, ValueError):
+            i = int(p.stem.split("-")[1])
+            f = pq.ParquetFile(p)
+            ok = i < spec.n_chunks and (f.schema_arrow.metadata or {}).get(b"digest") == spec.digest().encode()
+            status = f.read(columns=["status"]).column("status").to_numpy(zero_copy_only=False) if ok else None
+        except (OSError, ValueError, IndexError):
             ok = False
         if ok:
-            done[i] = t
+            done[i] = status
         else:
             p.unlink()
     return done
@@ -99,7 +143,7 @@ def _to_table(spec: Spec, i: int, cols: dict):
     return t.replace_schema_metadata({b"digest": spec.digest().encode(), b"chunk": str(i).encode()})
 
 
-def _write_chunk(spec: Spec, folder: Path, i: int, cols: dict):
+def _write_chunk(spec: Spec, folder: Path, i: int, cols: dict) -> None:
     import pyarrow.parquet as pq
 
     t = _to_table(spec, i, cols)
@@ -107,7 +151,25 @@ def _write_chunk(spec: Spec, folder: Path, i: int, cols: dict):
     tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp")
     pq.write_table(t, tmp)
     os.replace(tmp, p)  # a chunk file exists only complete
-    return t
+
+
+def _write_whole(spec: Spec, folder: Path) -> None:
+    """table.parquet: the chunk files appended in order, one chunk in memory at a time."""
+    import pyarrow.parquet as pq
+
+    path = folder / "table.parquet"
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    writer = None
+    try:
+        for i in range(spec.n_chunks):
+            t = pq.read_table(chunk_path(folder, i)).replace_schema_metadata(None)
+            if writer is None:
+                writer = pq.ParquetWriter(tmp, t.schema)
+            writer.write_table(t)
+    finally:
+        if writer is not None:
+            writer.close()
+    os.replace(tmp, path)
 
 
 def _client(scheduler, workers: int | None):
@@ -134,31 +196,48 @@ def _client(scheduler, workers: int | None):
     return scheduler, None, False  # a distributed.Client
 
 
-def run(spec: Spec, folder: str | Path | None = None, *, scheduler=None, workers: int | None = None,
-        fresh: bool = False, plots: bool = True, on_chunk: Callable[[int], None] | None = None) -> StudyResult:
-    """Run (or resume) the study into `folder` (default studies/<name>); see the module doc."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
+def _check_workers(spec: Spec, client) -> None:
+    """Every worker imports the spec's model, the same version (input hash) as the driver."""
+    for addr, have in client.run(model_identity, spec.model).items():
+        if have != spec.model_hash:
+            where = "cannot import it" if have.startswith("error") else f"has another version of it (input hash {have})"
+            raise SpecError(f"study {spec.name}: worker {addr} {where}: model {spec.model} (input hash "
+                            f"{spec.model_hash} here){': ' + have[7:] if have.startswith('error') else ''}; every "
+                            "worker needs the same generated package importable (on its PYTHONPATH, or installed)")
 
+
+def run(spec: Spec, folder: str | Path | None = None, *, scheduler=None, workers: int | None = None,
+        fresh: bool = False, plots: bool = True, on_chunk: Callable[[int], None] | None = None,
+        max_memory_gib: float | None = None) -> StudyResult:
+    """Run (or resume) the study into `folder` (default studies/<name>); see the module doc. max_memory_gib: the
+    bound on each memory estimate of the study (kernels.memory; default spec.DEFAULT_MAX_MEMORY_GIB)."""
     t0 = time.perf_counter()
+    check_name(spec.name, spec.source or spec.name)
+    spec = check(spec, max_memory_gib)  # a spec built or replaced in Python is checked as a parsed one
     folder = Path(folder) if folder is not None else Path("studies") / spec.name
     _prepare(spec, folder, fresh)
-    parts = sampling.chunks(spec, sampling.samples(spec))
-    tables = _finished(spec, folder, len(parts))
-    resumed, computed, failed = sorted(tables), [], {}
-    todo = [i for i in range(len(parts)) if i not in tables]
+    n_chunks = spec.n_chunks
+    size = [min(spec.chunk, spec.samples - i * spec.chunk) for i in range(n_chunks)]
+    statuses = _finished(spec, folder)
+    resumed, computed, failed = sorted(statuses), [], {}
+    todo = [i for i in range(n_chunks) if i not in statuses]
     spec_dict = spec.as_dict()
     n_workers = 1
+    errors: dict[int, str] = {}  # the first failed sample's error per computed chunk
     with progress(spec.samples, spec.name, unit="sample") as bar:
-        bar.update(sum(len(parts[i]["sample"]) for i in resumed))
-        bad, t_done = 0, [0.0]
+        bar.update(sum(size[i] for i in resumed))
+        bad, t_done = sum(int(np.count_nonzero(s == "failed")) for s in statuses.values()), [0.0]
 
         def done(i: int, cols: dict) -> None:
             nonlocal bad
-            tables[i] = _write_chunk(spec, folder, i, cols)
+            _write_chunk(spec, folder, i, cols)
+            statuses[i] = cols["status"]
             computed.append(i)
             t_done[0] = time.perf_counter()
-            bad += int(np.count_nonzero(cols["status"] == "failed"))
+            failed_here = np.flatnonzero(cols["status"] == "failed")
+            if failed_here.size:
+                errors[i] = str(cols["error"][failed_here[0]])
+            bad += int(failed_here.size)
             bar.update(len(cols["sample"]))
             bar.set_postfix_str(f"{bad} failed")
             if on_chunk is not None:
@@ -167,42 +246,66 @@ def run(spec: Spec, folder: str | Path | None = None, *, scheduler=None, workers
         t_first = time.perf_counter()
         if todo and scheduler == "synchronous":
             for i in todo:
-                done(i, run_chunk(spec_dict, parts[i]))
+                done(i, run_chunk_at(spec_dict, i))
         elif todo:
             from distributed import as_completed
 
             client, cluster, close = _client(scheduler, workers)
             try:
                 n_workers = len(client.scheduler_info()["workers"])
+                _check_workers(spec, client)
                 t_first = time.perf_counter()
-                futures = {client.submit(run_chunk, spec_dict, parts[i], key=f"{spec.name}-{spec.digest()}-{i}",
-                                         retries=1): i for i in todo}
-                for fut in as_completed(futures):
-                    i = futures[fut]
+                pending, futures = iter(todo), {}
+                window = max(4 * n_workers, 8)  # chunks in flight: every worker busy, the driver holding few
+
+                def submit() -> None:
+                    i = next(pending, None)
+                    if i is not None:
+                        fut = client.submit(run_chunk_at, spec_dict, i, key=f"{spec.name}-{spec.digest()}-{i}",
+                                            retries=1)
+                        futures[fut] = i
+                        queue.add(fut)
+
+                queue = as_completed()
+                for _ in range(window):
+                    submit()
+                for fut in queue:
+                    i = futures.pop(fut)
                     if fut.status == "error":
                         failed[i] = f"{type(fut.exception()).__name__}: {fut.exception()}"
-                        continue
-                    done(i, fut.result())
+                    else:
+                        done(i, fut.result())
+                    fut.release()
+                    submit()
             finally:
                 if close:
                     client.close()
                 if cluster is not None:
                     cluster.close()
-    order = sorted(tables)
-    table = pa.concat_tables([tables[i].replace_schema_metadata(None) for i in order]) if order else None
-    if not failed and table is not None:
-        pq.write_table(table, folder / "table.parquet")
+    if not failed and statuses:
+        _write_whole(spec, folder)
     wall = time.perf_counter() - t0
-    result = StudyResult(spec, folder, table, sorted(computed), resumed, failed, wall, n_workers,
-                         max(t_done[0] - t_first, 0.0))
-    summary = {"study": spec.name, "digest": spec.digest(), "samples": spec.samples, "chunks": len(parts),
+    rows = sum(len(s) for s in statuses.values())
+    first = next((errors[i] for i in sorted(errors)), "")
+    if not first and bad:  # the failures are in resumed chunks
+        import pyarrow.parquet as pq
+
+        for i in sorted(statuses):
+            if np.any(statuses[i] == "failed"):
+                t = pq.read_table(chunk_path(folder, i), columns=["status", "error"])
+                first = str(t.column("error")[int(np.flatnonzero(statuses[i] == "failed")[0])])
+                break
+    result = StudyResult(spec, folder, sorted(computed), resumed, failed, wall, n_workers,
+                         max(t_done[0] - t_first, 0.0), rows=rows, failed_samples=bad, first_error=first)
+    summary = {"study": spec.name, "digest": spec.digest(), "model": spec.model, "model_hash": spec.model_hash,
+               "samples": spec.samples, "chunks": n_chunks,
                "computed_chunks": len(computed), "resumed_chunks": len(resumed), "failed_chunks": failed,
-               "failed_samples": result.failed_samples if table is not None else None, "wall_s": wall,
+               "failed_samples": bad if rows else None, "first_error": first, "wall_s": wall,
                "compute_s": result.compute_s,
                "workers": n_workers, "scheduler": scheduler if isinstance(scheduler, str) or scheduler is None
                else "client"}
     _write_atomic(folder / "summary.json", json.dumps(summary, indent=1))
-    if plots and table is not None and not failed:
+    if plots and rows and not failed:
         from .plots import plot_study
 
         plot_study(result)

@@ -20,10 +20,11 @@ from __future__ import annotations
 import functools
 import json
 import math
+from dataclasses import replace
 
 import numpy as np
 
-from .spec import Spec, SpecError
+from .spec import DEFAULT_MAX_MEMORY_GIB, MAX_CHUNKS, Spec, SpecError
 
 TEMPLATES = {
     "tracking": {"amplitude": math.pi / 2, "a": 10.0, "b": 4.0, "sigma_init": 3.5, "c_sigma": 0.5,
@@ -55,21 +56,153 @@ PLAIN_AXES = {"tracking": ("period",), "collision": ("obstacle_stiffness", "enco
 PREFIXES = {"tracking": ("plant.", "controller.", "x0.", "gains."), "collision": ("plant.",), "estimation": ()}
 
 
+# [template] keys: (the expected form, its test). Poles are real (TOML has no complex numbers) and < 0.
+def _finite(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _poles(v) -> bool:
+    return isinstance(v, list) and bool(v) and all(_finite(x) and x < 0 for x in v)
+
+
+_ANY = ("a finite number", _finite)
+_POS = ("a finite number > 0", lambda v: _finite(v) and v > 0)
+_NONNEG = ("a finite number >= 0", lambda v: _finite(v) and v >= 0)
+_POLES = ("a non-empty list of finite numbers < 0 (real closed-loop poles)", _poles)
+TEMPLATE_FORMS = {
+    "amplitude": _ANY, "a": _ANY, "b": _POS, "sigma_init": _POS, "c_sigma": _NONNEG,
+    "position_poles": _POLES, "stiffness_poles": _POLES, "reflex_poles": _POLES,
+    "torque_limit": ("a finite number >= 0 (0: no limit)", _NONNEG[1]),
+    "contact_time": _NONNEG, "damping_ratio": _NONNEG, "K_I": _POS, "k_R": _POS, "velocity_bandwidth": _POS,
+    "stiffness_low": _POS, "react": ("true or false", lambda v: isinstance(v, bool)),
+    "amplitudes": ("a non-empty list of finite numbers (the excitation's sinusoid amplitudes)",
+                   lambda v: isinstance(v, list) and bool(v) and all(_finite(x) for x in v)),
+    "sensor_noise": _NONNEG, "torque_noise": _NONNEG, "excitation": _POS,
+    "encoder_counts": ("an integer >= 1", lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 1),
+}
+# the values a plain axis may take: (the expected form, its test on a value)
+AXIS_FORMS = {"period": _POS, "obstacle_stiffness": _NONNEG, "threshold_factor": _POS, "torque_noise": _NONNEG,
+              "excitation": _POS, "encoder_counts": ("an integer >= 1", lambda v: v >= 1),
+              "replicate": ("an integer >= 0", lambda v: v >= 0)}
+
+
 @functools.lru_cache(maxsize=None)
-def _model(name: str):
+def _module(name: str):
+    """The generated model module a study names: a built-in model (generated.MODELS) or the import path of a
+    generated model module of a user package (codegen generate --models-file F --out P: "P.<model>")."""
+    import importlib
+
     import generated
 
-    return generated.load(name)
+    if "." not in name:
+        if name not in generated.MODELS:
+            raise KeyError(f"no built-in model {name!r} (built-in: {', '.join(generated.MODELS)}); a model of "
+                           "your own is named by its import path, e.g. \"my_controllers.saft_exp\"")
+        name = f"generated.{name}"
+    try:
+        mod = importlib.import_module(name)
+    except ImportError as exc:
+        raise ImportError(f"{name} cannot be imported ({exc}): its package (the --out folder of codegen generate) "
+                          "must be importable, i.e. its parent folder on sys.path / PYTHONPATH, here and on every "
+                          "worker") from None
+    if not all(hasattr(mod, k) for k in ("MODEL", "INPUT_HASH", "FUNCTIONS", "load")):
+        raise ValueError(f"{name} is not a generated model module (no MODEL, INPUT_HASH, FUNCTIONS, load); name a "
+                         "model of a generated package, e.g. my_controllers.saft_exp")
+    return mod
 
 
-def check(spec: Spec) -> None:
-    """The kind's checks of a parsed spec: the model, the axis names, the template keys and the metrics."""
+@functools.lru_cache(maxsize=None)
+def _model(name: str):
+    return _module(name).load()
+
+
+def model_identity(name: str) -> str:
+    """The INPUT_HASH of the model as this process imports it, or "error: why" (run on every worker)."""
+    try:
+        return _module(name).INPUT_HASH
+    except Exception as exc:  # noqa: BLE001 - reported to the driver as text
+        return f"error: {type(exc).__name__}: {exc}"
+
+
+def memory(spec: Spec, mod) -> list[tuple[str, float, str]]:
+    """About how many bytes the study needs at once, per part: (what, bytes, how to lower it). A worker holds one
+    chunk's rollout (tracking: every period of every sample in the chunk) or one run (collision, estimation);
+    the driver the sample design (a Latin hypercube is drawn whole) and the results table."""
+    period = min([spec.period, *(a.bounds()[0] for a in spec.axes if a.name == "period")])
+    steps = spec.duration / period + 1
+    nx, nu, nref = len(mod.STATE), len(mod.INPUT), len(mod.REFERENCE)
+    per = (f"duration = {spec.duration:g} s at period {period:g} s is {steps:.3g} control periods")
+    if spec.kind == "tracking":  # states, inputs, errors, clipped flags per sample; the reference table, margins
+        worker = 8 * steps * (spec.chunk * (nx + nu + 2) + nref + 2 * nx + len(getattr(mod, "RANGE", ())) + 2)
+        parts = [(f"one chunk of {spec.chunk} samples on a worker ({per})", worker,
+                  "shorten duration, lengthen period or lower chunk")]
+    else:  # one simulate() run: states, inputs, outputs, references and the Python logs of each period
+        worker = steps * (8 * (3 * nx + 2 * nu + nref + 8) + 200)
+        parts = [(f"one {spec.kind} run on a worker ({per})", worker, "shorten duration or lengthen period")]
+    d = len(spec.axes)
+    if spec.method == "lhs":  # scipy draws the whole Latin hypercube: points, permutations, jitter
+        parts.append((f"the Latin hypercube of {spec.samples} samples x {d} axes", 32.0 * spec.samples * d,
+                      "lower space.samples or use method = \"sobol\" or \"random\" (drawn per chunk)"))
+    cols = 3 + d + len(spec.metrics or METRICS[spec.kind])
+    parts.append((f"the results table of {spec.samples} samples x {cols + 1} columns", spec.samples * (8.0 * cols + 24),
+                  "lower space.samples (or split the study into several)"))
+    return parts
+
+
+def _check_sizes(where: str, spec: Spec, mod, max_memory_gib: float | None) -> None:
+    """Refuse, before anything is allocated, a study whose parts need more memory than the limit."""
+    limit = DEFAULT_MAX_MEMORY_GIB if max_memory_gib is None else float(max_memory_gib)
+    if not (math.isfinite(limit) and limit > 0):
+        raise SpecError(f"max_memory_gib (--max-memory) must be a finite number > 0, got {max_memory_gib!r}")
+    for what, need, fix in memory(spec, mod):
+        if need > limit * 2**30:
+            raise SpecError(f"{where}: {what} needs about {need / 2**30:.3g} GiB, over the limit of {limit:g} GiB; "
+                            f"{fix}, or raise the limit (--max-memory GIB, max_memory_gib=) if the machine has it")
+    if spec.n_chunks > MAX_CHUNKS:
+        raise SpecError(f"{where}: {spec.samples} samples in chunks of {spec.chunk} are {spec.n_chunks} chunks (one "
+                        f"task and one Parquet file each), over {MAX_CHUNKS}; raise chunk to at least "
+                        f"{-(-spec.samples // MAX_CHUNKS)}")
+
+
+def _check_values(where: str, spec: Spec) -> None:
+    """Template values and plain-axis values of the right type and range; every period a whole fraction of the
+    duration (a sample of another period would only fail)."""
+    for key, value in spec.template.items():
+        form, ok = TEMPLATE_FORMS[key]
+        if not ok(value):
+            raise SpecError(f"{where}: [template] {key} must be {form}, got {value!r}; e.g. {key} = "
+                            f"{json.dumps(TEMPLATES[spec.kind][key]) if TEMPLATES[spec.kind][key] is not None else '...'}")
+    for a in spec.axes:
+        if a.name not in AXIS_FORMS:
+            continue
+        form, ok = AXIS_FORMS[a.name]
+        for v in a.bounds():
+            if not ok(v):
+                raise SpecError(f"{where}: [space.axes] {a.name!r} takes values that must be {form}, got {v!r}")
+    periods = [("period", spec.period)]
+    for a in spec.axes:
+        if a.name == "period":
+            if a.values is None and spec.method != "grid":
+                raise SpecError(f"{where}: [space.axes] 'period' must be {{ values = [...] }} (or a grid's points): a "
+                                f"{spec.method} draw of periods is almost never a whole fraction of duration = "
+                                f"{spec.duration:g} s, so its samples would all fail")
+            periods += [("[space.axes] 'period'", v) for v in a.grid()]
+    for key, period in periods:
+        n = round(spec.duration / period)
+        if n < 1 or abs(n * period - spec.duration) > 1e-9 * spec.duration:
+            raise SpecError(f"{where}: duration {spec.duration:g} s is not a whole number of periods ({key} = "
+                            f"{period:g} s: {spec.duration / period:.6g} periods); make duration a multiple of it, e.g. "
+                            f"duration = {max(n, 1) * period:g}")
+
+
+def check(spec: Spec, max_memory_gib: float | None = None) -> Spec:
+    """The kind's checks of a parsed spec: the model, the axis names and values, the template keys and values,
+    the metrics, the sizes; returns the spec with the model's input hash."""
     where = f"study spec {spec.source}"
     try:
-        f = _model(spec.model)
-    except (KeyError, ValueError, ImportError) as exc:
+        mod = _module(spec.model)
+    except Exception as exc:  # noqa: BLE001 - a user package's import can raise anything: say which model
         raise SpecError(f"{where}: model {spec.model!r} cannot be loaded: {exc}") from None
-    mod = f.module
     from ..scenarios.estimation import CASES
 
     if spec.kind == "estimation" and spec.model not in CASES:
@@ -97,13 +230,43 @@ def check(spec: Spec) -> None:
     if unknown := set(spec.metrics) - set(METRICS[spec.kind]):
         raise SpecError(f"{where}: metric(s) {', '.join(sorted(unknown))} unknown for a {spec.kind} study; metrics: "
                         f"{', '.join(METRICS[spec.kind])}")
-    if round(spec.duration / spec.period) * spec.period - spec.duration > 1e-9 * spec.duration:
-        raise SpecError(f"{where}: duration {spec.duration} s is not a whole number of periods ({spec.period} s)")
+    for a in spec.axes:  # before the sizes (and before any grid is built)
+        if a.name == "period" and not a.bounds()[0] > 0:
+            raise SpecError(f"{where}: [space.axes] 'period' takes values that must be {_POS[0]}, got "
+                            f"{a.bounds()[0]!r}")
+    _check_sizes(where, spec, mod, max_memory_gib)
+    _check_values(where, spec)
+    if spec.kind == "estimation" and "amplitudes" in spec.template:
+        n = len(CASES[spec.model]().amplitudes)
+        if len(spec.template["amplitudes"]) != n:
+            raise SpecError(f"{where}: [template] amplitudes must list {n} amplitudes (one per sinusoid of the "
+                            f"{spec.model} scenario), got {spec.template['amplitudes']!r}")
+    spec = replace(spec, model_hash=mod.INPUT_HASH)
+    if spec.kind == "tracking":  # the closed loop builds with this template, at every period: once, here
+        t = json.dumps(_template(spec), sort_keys=True)
+        for period in sorted({spec.period, *(v for a in spec.axes if a.name == "period" for v in a.grid())}):
+            try:
+                _tracking_loop(spec.model, t, spec.duration, float(period))
+            except Exception as exc:  # noqa: BLE001 - the controller's own message, said for the spec
+                raise SpecError(f"{where}: the tracking loop of {spec.model} cannot be built from [template] "
+                                f"(with the defaults kernels.TEMPLATES): {' '.join(str(exc).split())}") from None
+    return spec
+
+
+def run_chunk_at(spec_dict: dict, i: int) -> dict:
+    """Chunk i of the study: its samples drawn here (sampling.chunk), then run_chunk."""
+    from . import sampling
+
+    return run_chunk(spec_dict, sampling.chunk(_spec(spec_dict), i))
 
 
 def run_chunk(spec_dict: dict, cols: dict) -> dict:
     """The chunk's table (a dict of columns): the input columns, the metrics, status and error."""
     spec = _spec(spec_dict)
+    if spec.model_hash and (have := model_identity(spec.model)) != spec.model_hash:
+        raise SpecError(f"study {spec.name}: this process imports model {spec.model} as {have}, not the model the "
+                        f"spec was parsed with (input hash {spec.model_hash}); give every worker the same generated "
+                        "package on its PYTHONPATH")
     out = {"tracking": _tracking, "collision": _collision, "estimation": _estimation}[spec.kind](spec, cols)
     table = {k: np.asarray(v) for k, v in cols.items()}
     for m in spec.metrics or METRICS[spec.kind]:
