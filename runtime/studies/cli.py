@@ -1,10 +1,12 @@
 """python -m runtime sweep SPEC [--out DIR] [--scheduler synchronous|local|tcp://host:port] [--workers N] [--fresh]
-[--no-plots] [--list] [--debug]
+[--max-memory GIB] [--no-plots] [--list] [--debug]
 
 SPEC: a TOML file (runtime/studies/spec.py describes the format) or a built-in study (--list). Runs the study on
 Dask (default: a LocalCluster with one worker process per core), writes one Parquet file per chunk into --out
 (default studies/<name>) as chunks finish, and at the end table.parquet, summary.json and the summary plots. A
-rerun resumes; Ctrl-C stops it (the finished chunks stay). Exit status 0, or 1 with a one-line message.
+rerun resumes; Ctrl-C stops it (the finished chunks stay). Exit status 0, or 1 with a one-line message: a spec
+or folder refused, a chunk that could not be computed, or a study whose every sample failed (the table is still
+written: a sample's failure is a result, all of them failing says the spec is wrong).
 """
 
 from __future__ import annotations
@@ -26,6 +28,9 @@ def main(argv=None) -> int:
                         help="synchronous (one process), local (default: LocalCluster) or tcp://host:port")
     parser.add_argument("--workers", type=int, default=None, help="LocalCluster worker processes (default: cores)")
     parser.add_argument("--fresh", action="store_true", help="discard the folder's earlier chunks")
+    parser.add_argument("--max-memory", type=float, default=None, metavar="GIB",
+                        help="the bound on each memory estimate of the study: a worker's chunk, the sample design, "
+                             "the results table (default 4 GiB)")
     parser.add_argument("--no-plots", action="store_true")
     parser.add_argument("--list", action="store_true", help="list the built-in studies")
     parser.add_argument("--debug", action="store_true", help="show the traceback of an error")
@@ -35,9 +40,9 @@ def main(argv=None) -> int:
             print(f"{name:18} {path}")
         return 0 if args.list else 1
     try:
-        spec = load(args.spec)
+        spec = load(args.spec, max_memory_gib=args.max_memory)
         result = run(spec, args.out, scheduler=args.scheduler, workers=args.workers, fresh=args.fresh,
-                     plots=not args.no_plots)
+                     plots=not args.no_plots, max_memory_gib=args.max_memory)
     except KeyboardInterrupt:
         print("sweep: interrupted; the finished chunks are kept, rerun the same command to resume", file=sys.stderr)
         return 130
@@ -46,11 +51,15 @@ def main(argv=None) -> int:
             traceback.print_exception(exc)
         print(f"sweep: {' '.join(str(exc).split())}", file=sys.stderr)
         return 1
-    n, bad = result.table.num_rows if result.table is not None else 0, result.failed_samples
+    n, bad = result.rows, result.failed_samples
     print(f"{spec.name}: {n} samples ({bad} failed) in {result.wall_s:.2f} s on {result.workers} worker(s); "
           f"{len(result.computed)} chunks computed, {len(result.resumed)} resumed; {result.folder}/")
     if result.failed_chunks:
         print(f"sweep: {len(result.failed_chunks)} chunk(s) could not be computed: "
               f"{next(iter(result.failed_chunks.values()))}; rerun to retry them", file=sys.stderr)
+        return 1
+    if result.all_failed:
+        print(f"sweep: every sample failed, e.g. {' '.join(result.first_error.split())}; the spec is the likely "
+              f"cause (see the error column of {result.folder}/table.parquet)", file=sys.stderr)
         return 1
     return 0

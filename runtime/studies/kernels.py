@@ -96,7 +96,7 @@ def _module(name: str):
 
     if "." not in name:
         if name not in generated.MODELS:
-            raise KeyError(f"no built-in model {name!r} (built-in: {', '.join(generated.MODELS)}); a model of "
+            raise ValueError(f"no built-in model {name!r} (built-in: {', '.join(generated.MODELS)}); a model of "
                            "your own is named by its import path, e.g. \"my_controllers.saft_exp\"")
         name = f"generated.{name}"
     try:
