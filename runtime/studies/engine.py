@@ -28,7 +28,6 @@ from typing import Callable
 import numpy as np
 
 from ..progress import progress
-from . import sampling
 from .kernels import check, model_identity, run_chunk_at
 from .spec import Spec, SpecError, check_name
 

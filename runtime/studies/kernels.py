@@ -170,8 +170,9 @@ def _check_values(where: str, spec: Spec) -> None:
     for key, value in spec.template.items():
         form, ok = TEMPLATE_FORMS[key]
         if not ok(value):
+            default = TEMPLATES[spec.kind][key]
             raise SpecError(f"{where}: [template] {key} must be {form}, got {value!r}; e.g. {key} = "
-                            f"{json.dumps(TEMPLATES[spec.kind][key]) if TEMPLATES[spec.kind][key] is not None else '...'}")
+                            f"{json.dumps(default) if default is not None else '...'}")
     for a in spec.axes:
         if a.name not in AXIS_FORMS:
             continue
@@ -191,8 +192,8 @@ def _check_values(where: str, spec: Spec) -> None:
         n = round(spec.duration / period)
         if n < 1 or abs(n * period - spec.duration) > 1e-9 * spec.duration:
             raise SpecError(f"{where}: duration {spec.duration:g} s is not a whole number of periods ({key} = "
-                            f"{period:g} s: {spec.duration / period:.6g} periods); make duration a multiple of it, e.g. "
-                            f"duration = {max(n, 1) * period:g}")
+                            f"{period:g} s: {spec.duration / period:.6g} periods); make duration a multiple of it, "
+                            f"e.g. duration = {max(n, 1) * period:g}")
 
 
 def check(spec: Spec, max_memory_gib: float | None = None) -> Spec:
