@@ -100,12 +100,12 @@ def _prepare(spec: Spec, folder: Path, fresh: bool) -> None:
             raise SpecError(f"study {spec.name}: {folder} holds the results {why}; give another --out folder, or "
                             "--fresh to discard them")
     folder.mkdir(parents=True, exist_ok=True)
+    _write_atomic(meta, json.dumps({"digest": spec.digest(), "spec": spec.as_dict()}, indent=1))  # first: a study's
     if fresh:
         for p in (folder / "chunks").glob("chunk-*.parquet"):
             p.unlink()
         (folder / "table.parquet").unlink(missing_ok=True)
     (folder / "chunks").mkdir(exist_ok=True)
-    _write_atomic(meta, json.dumps({"digest": spec.digest(), "spec": spec.as_dict()}, indent=1))
 
 
 def _write_atomic(path: Path, text: str) -> None:
