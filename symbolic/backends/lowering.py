@@ -221,6 +221,10 @@ class Printer:
             if len(e.args) > 1 and e.args[1] != sp.S.Half:
                 raise UnsupportedExpression(f"{e}: only Heaviside(x) with the value 1/2 at 0 has a translation")
             return self.heaviside.format(x=self.print(e.args[0]))
+        if isinstance(e, sp.Piecewise):
+            return self.piecewise(e)
+        if isinstance(e, LOGIC):
+            return self.logic(e)
         fn = self.functions.get(type(e))
         if fn is not None and isinstance(e, (sp.Max, sp.Min)) and len(e.args) > 2:  # binary fmax / fmin, nested
             text = self.print(e.args[0])
@@ -233,6 +237,34 @@ class Printer:
             f"expression node {type(e).__name__} ({e}) has no translation for this backend; supported: "
             f"+, *, powers, Heaviside, {', '.join(sorted(f.__name__ for f in self.functions))}"
         )
+
+    #: Piecewise: comparisons and connectives (And, Or: binary, nested; Not: unary) by function name, the
+    #: if-else and the value where no case holds
+    comparisons: dict[type, str] = {}
+    connectives: dict[type, str] = {}
+    if_else: str = "if_else({c}, {a}, {b})"
+    nan: str = "nan"
+
+    def piecewise(self, e: sp.Piecewise) -> str:
+        """Nested if_else, the last case (cond True) innermost; NaN where no case holds."""
+        text = self.nan
+        for expr, cond in reversed(e.args):
+            text = self.print(expr) if cond == sp.true else self.if_else.format(
+                c=self.print(cond), a=self.print(expr), b=text)
+        return text
+
+    def logic(self, e) -> str:
+        if isinstance(e, sp.logic.boolalg.BooleanAtom):
+            return "1.0" if e == sp.true else "0.0"
+        if type(e) in self.comparisons:
+            return f"{self.comparisons[type(e)]}({self.print(e.lhs)}, {self.print(e.rhs)})"
+        fn = self.connectives[type(e)]
+        text = self.print(e.args[0])
+        if isinstance(e, sp.Not):
+            return f"{fn}({text})"
+        for a in e.args[1:]:
+            text = f"{fn}({text}, {self.print(a)})"
+        return text
 
     def factor(self, e: sp.Expr) -> str:
         s = self.print(e)
@@ -283,6 +315,10 @@ def lowered_power(x) -> tuple[int, int, bool] | None:
     return whole, half, bool(x < 0)
 
 
+#: The nodes of a Piecewise condition: comparisons, And, Or, Not, True and False.
+LOGIC = (sp.core.relational.Relational, sp.And, sp.Or, sp.Not, sp.logic.boolalg.BooleanAtom)
+
+
 class CPrinter(C99CodePrinter):
     """sympy's C99 printer with three differences: integer powers up to MAX_INT_POWER and half-integer
     powers use multiplications and sqrt (helpers in C_HELPERS) instead of pow() (exact for integers, within
@@ -331,6 +367,20 @@ class CPrinter(C99CodePrinter):
             raise UnsupportedExpression(f"{e}: only Heaviside(x) with the value 1/2 at 0 has a translation")
         return f"hvs({self._print(e.args[0])})"
 
+    def _print_Piecewise(self, e) -> str:
+        """(c1 ? e1 : (c2 ? e2 : e3)) on one line; NAN where no case holds."""
+        text = "NAN"
+        for expr, cond in reversed(e.args):
+            text = self._print(expr) if cond == sp.true else \
+                f"({self._print(cond)} ? {self._print(expr)} : {text})"
+        return text
+
+    def _print_BooleanTrue(self, e) -> str:
+        return "1"
+
+    def _print_BooleanFalse(self, e) -> str:
+        return "0"
+
     def _print_not_supported(self, e):
         raise UnsupportedExpression(
             f"expression node {type(e).__name__} ({e}) has no translation for the C backend; supported: "
@@ -339,7 +389,8 @@ class CPrinter(C99CodePrinter):
 
     def _print(self, e, **kwargs) -> str:
         # a whitelist: sympy's C99 printer knows more functions (floor, gamma, ...) than the other backends
-        if not (isinstance(e, (sp.Symbol, sp.Number, sp.Add, sp.Mul, sp.Pow)) or e is sp.pi or type(e) in C_FUNCTIONS):
+        if not (isinstance(e, (sp.Symbol, sp.Number, sp.Add, sp.Mul, sp.Pow, *LOGIC)) or e is sp.pi
+                or type(e) in C_FUNCTIONS):
             self._print_not_supported(e)
         return super()._print(e, **kwargs)
 
@@ -368,6 +419,11 @@ class CasadiPrinter(Printer):
     power = "({b})**({e})"
     sqrt = "ca.sqrt({b})"
     heaviside = "ca.heaviside({x})"
+    comparisons = {sp.StrictLessThan: "ca.lt", sp.LessThan: "ca.le", sp.StrictGreaterThan: "ca.gt",
+                   sp.GreaterThan: "ca.ge", sp.Equality: "ca.eq", sp.Unequality: "ca.ne"}
+    connectives = {sp.And: "ca.logic_and", sp.Or: "ca.logic_or", sp.Not: "ca.logic_not"}
+    if_else = "ca.if_else({c}, {a}, {b})"  # casadi evaluates both cases; the one not taken counts as 0
+    nan = "float('nan')"
 
     def pow(self, e: sp.Pow) -> str:
         """The C lowering (lowered_power): multiplications and ca.sqrt, so that CasADi's own code generator

@@ -16,7 +16,7 @@ from dataclasses import dataclass, replace
 
 import sympy as sp
 
-from ..models.base import PHI, TAU, Model, antiderivative, derivative, jacobian
+from ..models.base import PHI, TAU, Model, antiderivative, derivative, jacobian, real_abs
 from .control import explicit_solve
 from .lie import Derivation, DerivationError, derive
 from .spec import Arg, Check, FunctionSpec
@@ -86,10 +86,10 @@ def build(model: Model, d: Derivation | None = None) -> GravityFree:
 
 
 def newton_step(g: GravityFree) -> tuple[sp.Matrix, sp.Expr, sp.Expr]:
-    """w - J^-1 F(w), the step size max |J^-1 F|, and the regularity margin of J."""
+    """w - J^-1 F(w), the step size max |J^-1 F| (real_abs: no exp(re(...))), and the regularity margin of J."""
     J = jacobian(g.F, g.w)
     delta, margin = explicit_solve(J, g.F)
-    step = sp.Abs(delta[0]) if len(g.w) == 1 else sp.Max(*[sp.Abs(e) for e in delta])
+    step = real_abs(delta[0]) if len(g.w) == 1 else sp.Max(*[real_abs(e) for e in delta])
     return sp.Matrix(g.w) - delta, step, margin
 
 
@@ -142,7 +142,7 @@ def cubic_antagonistic_positions(g: GravityFree) -> tuple[sp.Matrix, tuple[Check
         Check(1 - arg**2, "(7.36) has no root on the branch through a1 = 0: the springs cannot carry tau_e + g(q) "
               "at this stiffness"),
         Check(spread, "the root of (7.36) lies off the circle (7.35): no gravity-free state at this stiffness"),
-        Check(sp.Abs(phi1 - phi2), "theta1 = theta2: the two mirror solutions of (7.36) meet and A(x) is singular"),
+        Check(real_abs(phi1 - phi2), "theta1 = theta2: the two mirror solutions of (7.36) meet and A(x) is singular"),
     )
     return sp.Matrix([q - (u + d) / 2, q - (u - d) / 2]), checks
 

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 import sympy as sp
 
-from ..models.base import Model, derivative, sample_states
+from ..models.base import Model, derivative, real_abs, sample_states
 
 #: A(x) counts as singular where |det A| <= SINGULAR_RTOL * sum of |products| in the determinant.
 SINGULAR_RTOL = 1e-10
@@ -97,12 +97,13 @@ def derive(model: Model, outputs: tuple[tuple[str, sp.Expr], ...] | None = None)
 
 
 def singularity_margin(A: sp.Matrix) -> sp.Expr:
-    """Positive where A is regular: |det A| - SINGULAR_RTOL * (sum of |terms| of det A); |a| for 1x1."""
+    """Positive where A is regular: |det A| - SINGULAR_RTOL * (sum of |terms| of det A); |a| for 1x1.
+    |.| of real expressions (real_abs): sympy's Abs of plain symbols writes |exp(z)| as exp(re(z))."""
     if A.shape == (1, 1):
-        return sp.Abs(A[0, 0])
+        return real_abs(A[0, 0])
     if A.shape == (2, 2):
         p, q = A[0, 0] * A[1, 1], A[0, 1] * A[1, 0]
-        return sp.Abs(p - q) - SINGULAR_RTOL * (sp.Abs(p) + sp.Abs(q))
+        return real_abs(p - q) - SINGULAR_RTOL * (real_abs(p) + real_abs(q))
     raise NotImplementedError(f"decoupling matrices larger than 2x2 (got {A.shape}) are not supported yet")
 
 

@@ -150,9 +150,10 @@ def require_params(model: str, params: tuple[Parameter, ...], names: tuple[str, 
 
 
 #: The functions a model expression may use: those both backends print (symbolic.backends.lowering),
-#: Heaviside included (it appears in the derivatives of Max and Min).
+#: Heaviside included (it appears in the derivatives of Max and Min), and Piecewise (its conditions built of
+#: comparisons, And, Or and Not).
 FUNCTIONS = (sp.sin, sp.cos, sp.tan, sp.asin, sp.acos, sp.atan, sp.atan2, sp.exp, sp.log, sp.sinh, sp.cosh,
-             sp.tanh, sp.Abs, sp.Max, sp.Min, sp.sign, sp.Heaviside)
+             sp.tanh, sp.Abs, sp.Max, sp.Min, sp.sign, sp.Heaviside, sp.Piecewise)
 
 
 def check_functions(model: str, what: str, expr: sp.Expr) -> None:
@@ -163,8 +164,14 @@ def check_functions(model: str, what: str, expr: sp.Expr) -> None:
         raise ModelDefinitionError(
             f"model {model!r}: {what} uses {', '.join(bad)}, which the generated code cannot evaluate; use +, *, "
             f"powers and {', '.join(f.__name__ for f in FUNCTIONS)}. Write asinh(x) as log(x + sqrt(x**2 + 1)) "
-            f"(acosh, atanh likewise with log) and a Piecewise with Max, Min, Abs or sign"
+            f"(acosh, atanh likewise with log)"
         )
+    for pw in expr.atoms(sp.Piecewise):
+        if pw.args[-1].cond != sp.true:
+            raise ModelDefinitionError(
+                f"model {model!r}: {what} has a Piecewise without a last (expression, True) case, so it is "
+                f"undefined where no condition holds: {pw}; end it with (expression, True)"
+            )
 
 
 def check_free_symbols(model: str, what: str, expr: sp.Expr, allowed: set[sp.Symbol]) -> None:
@@ -188,7 +195,47 @@ def check_free_symbols(model: str, what: str, expr: sp.Expr, allowed: set[sp.Sym
 
 
 #: Functions that are differentiable only almost everywhere (README: allowed in user expressions).
-NONSMOOTH = (sp.Abs, sp.sign, sp.Max, sp.Min, sp.Heaviside)
+NONSMOOTH = (sp.Abs, sp.sign, sp.Max, sp.Min, sp.Heaviside, sp.Piecewise)
+
+
+def _real_symbols(expr) -> dict[sp.Symbol, sp.Dummy]:
+    return {s: sp.Dummy(s.name, real=True) for s in sorted(expr.free_symbols, key=lambda s: s.name)}
+
+
+#: What sympy writes for functions of symbols without assumptions that are complex (Abs(exp(z)) = exp(re(z))).
+COMPLEX_PARTS = (sp.re, sp.im, sp.arg, sp.conjugate)
+
+
+def real_form(expr):
+    """expr written for real symbols, where sympy wrote complex parts (COMPLEX_PARTS) of plain symbols.
+
+    Every quantity of a model is real, but its Symbols carry no assumptions, so sympy evaluates some
+    functions of them as complex ones: Abs(x exp(y)) = Abs(x) exp(re(y)). Rebuilt with real symbols,
+    re(y) = y, im(y) = 0, conjugate(y) = y; then written back in the plain symbols. An expression without
+    complex parts is returned unchanged (valid for the reals as it is)."""
+    if not expr.has(*COMPLEX_PARTS):
+        return expr
+    real = _real_symbols(expr)
+    return expr.xreplace(real).xreplace({v: k for k, v in real.items()})
+
+
+def real_abs(expr):
+    """|expr| of a real expression: never exp(re(...)) (real_form of sympy's Abs)."""
+    return real_form(sp.Abs(expr))
+
+
+def _almost_everywhere(expr):
+    """sign(x)**k -> 1 (k even) or sign(x) (k odd), Heaviside(x)**k -> Heaviside(x): equal except at x = 0,
+    where the replacement is the continuous extension of a smooth function of |x| (the stiffness of
+    K (exp(a |phi|) - 1 - a |phi|) is K a^2 exp(a |phi|), K a^2 at phi = 0, not K a^2 sign(phi)^2 = 0)."""
+    def fold(e):
+        base, k = e.args
+        if isinstance(base, sp.Heaviside):
+            return base
+        return sp.S.One if k % 2 == 0 else base
+
+    return expr.replace(lambda e: e.is_Pow and isinstance(e.args[0], (sp.sign, sp.Heaviside)) and e.args[1].is_Integer
+                        and e.args[1] > 0, fold)
 
 
 def derivative(expr, *wrt: sp.Symbol):
@@ -196,15 +243,16 @@ def derivative(expr, *wrt: sp.Symbol):
 
     The model symbols carry no assumptions, so sympy differentiates Abs and sign as complex functions
     (re, im, unevaluated Derivatives). Where they occur, the variables are made real for the
-    differentiation: d|x|/dx = sign(x), d Max(x, y)/dx = Heaviside(x - y), and the DiracDelta of
-    d sign(x)/dx and d Heaviside(x)/dx is dropped (zero almost everywhere).
+    differentiation: d|x|/dx = sign(x), d Max(x, y)/dx = Heaviside(x - y), a Piecewise case by case, the
+    DiracDelta of d sign(x)/dx and d Heaviside(x)/dx is dropped (zero almost everywhere) and powers of sign
+    and Heaviside are folded (_almost_everywhere).
     """
     if not expr.has(*NONSMOOTH):
         return sp.diff(expr, *wrt)
     real = {s: sp.Dummy(s.name, real=True) for s in expr.free_symbols | set(wrt)}
     d = sp.diff(expr.xreplace(real), *(real[w] for w in wrt))
     d = d.replace(lambda e: isinstance(e, sp.DiracDelta), lambda e: sp.S.Zero)
-    return d.xreplace({v: k for k, v in real.items()})
+    return _almost_everywhere(d).xreplace({v: k for k, v in real.items()})
 
 
 def jacobian(rows, wrt) -> sp.Matrix:
@@ -213,11 +261,25 @@ def jacobian(rows, wrt) -> sp.Matrix:
 
 
 def antiderivative(expr: sp.Expr, var: sp.Symbol) -> sp.Expr | None:
-    """int_0^var expr in closed form, or None where sympy leaves an Integral or needs a Piecewise (as for
-    Max and Min), which the backends cannot print."""
-    s = sp.Dummy("s")
-    U = sp.integrate(expr.subs(var, s), (s, 0, var))
-    return None if U.has(sp.Integral, sp.Piecewise) else U
+    """int_0^var expr in closed form over the reals, or None where there is none the backends can print.
+
+    The integral is taken with every symbol real and for generic parameters (conds="none": no Piecewise
+    on a != 0 for exp(a phi)); the result may keep a Piecewise only where its conditions involve var (the
+    cases of a Piecewise, Max, Min or Abs in phi), not a case split on parameters alone."""
+    real = _real_symbols(expr)
+    real.setdefault(var, sp.Dummy(var.name, real=True))
+    s = sp.Dummy("s", real=True)
+    integrand = expr.xreplace(real).xreplace({real[var]: s})
+    try:
+        U = sp.integrate(integrand, (s, 0, real[var]), conds="none")
+    except (NotImplementedError, ValueError, TypeError):  # sympy gives up in some branches of its algorithms
+        return None
+    if U.has(sp.Integral) or not all(isinstance(f, FUNCTIONS) for f in U.atoms(sp.Function)):
+        return None  # left unintegrated, or written with functions the backends do not print (polylog, erf, re)
+    for pw in U.atoms(sp.Piecewise):
+        if any(real[var] not in c.free_symbols for _, c in pw.args if c != sp.true):
+            return None
+    return U.xreplace({v: k for k, v in real.items()})
 
 
 def transmission_from(
@@ -235,16 +297,16 @@ def transmission_from(
         )
     phi = variables[-1]
     if potential is not None:
-        potential = sp.sympify(potential)
+        potential = real_form(sp.sympify(potential))
         return derivative(potential, phi), potential
-    tau_e = sp.sympify(tau_e)
+    tau_e = real_form(sp.sympify(tau_e))
     return tau_e, antiderivative(tau_e, phi)
 
 
 def gravity_torque(gravity: sp.Expr | None, q: sp.Symbol) -> tuple[sp.Expr, sp.Expr]:
     """g(q) and its potential U_g = int_0^q g. Default: g(q) = m g0 d sin q, q = 0 hanging down."""
     m, g0, d = sp.symbols("m g0 d")
-    g = m * g0 * d * sp.sin(q) if gravity is None else sp.sympify(gravity)
+    g = m * g0 * d * sp.sin(q) if gravity is None else real_form(sp.sympify(gravity))
     return g, antiderivative(g, q)
 
 
