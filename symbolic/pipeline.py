@@ -238,9 +238,9 @@ def emit_model(model: Model, gen_hash: str, progress: Progress = lambda s: None,
     progress(f"  {model.name}: derived relative degrees {d.relative_degrees} ({time.perf_counter() - t0:.2f} s)")
     if model.potential is None:  # the energy function needs U in closed form (thesis ch. 3: tau_e = dU_e/dphi)
         progress(f"  {model.name}: no `energy` function: the potential energy has no closed form the backends can "
-                 f"print (sympy integrates tau_e, or g(q), only with a Piecewise case split or not at all, as for "
-                 f"sinh); pass potential=U_e(phi) instead of tau_e= (gravity=: a g with a closed-form integral) "
-                 f"to get it")
+                 f"print (sympy cannot integrate tau_e, or g(q), over the reals, or only with functions such as "
+                 f"polylog or erf, as for log(1 + exp(a phi))); pass potential=U_e(phi) instead of tau_e= "
+                 f"(gravity=: a g with a closed-form integral) to get it")
     lowered = []
     for spec in specs:
         t = time.perf_counter()

@@ -397,10 +397,11 @@ def test_runtime_list_columns_are_aligned():
 
 
 def test_a_torque_without_closed_form_energy_says_to_pass_the_potential(tmp_path):
-    """tau_e = (K/a) sinh(a phi): sympy integrates it only with a Piecewise (a = 0), so there is no energy
-    function; generate says so and how to get it, and writes a complete package otherwise."""
+    """tau_e = K phi + log(1 + exp(a phi)) - log 2 (a stiffness K + a sigmoid): its integral is a polylog, so there
+    is no energy function; generate says so and how to get it, and writes a complete package otherwise."""
     (tmp_path / "m.py").write_text(TINY.replace('K = sp.Symbol("K")', 'K, a = sp.symbols("K a")').replace(
-        '"g0": 9.81}', '"g0": 9.81, "a": 3.0}').replace("potential=K * PHI**2 / 2", "tau_e=K / a * sp.sinh(a * PHI)"))
+        '"g0": 9.81}', '"g0": 9.81, "a": 3.0}').replace(
+        "potential=K * PHI**2 / 2", "tau_e=K * PHI + sp.log(1 + sp.exp(a * PHI)) - sp.log(2)"))
     proc = codegen("generate", "--models-file", "m.py", "--out", "pkg", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert "tiny: no `energy` function" in proc.stdout and "pass potential=U_e(phi) instead of tau_e=" in proc.stdout

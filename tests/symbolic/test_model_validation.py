@@ -146,23 +146,37 @@ def test_the_allowed_functions_are_those_both_printers_translate():
     from symbolic.models.base import FUNCTIONS
 
     x, y = sp.symbols("x y")
-    assert set(CasadiPrinter.functions) | {sp.Heaviside} == set(FUNCTIONS)
+    assert set(CasadiPrinter.functions) | {sp.Heaviside, sp.Piecewise} == set(FUNCTIONS)
     for fn in FUNCTIONS:  # each prints in C, to a call of a C99 function or of the helpers
+        if fn is sp.Piecewise:
+            continue
         expr = fn(x, y, evaluate=False) if fn in (sp.atan2, sp.Max, sp.Min) else fn(x, evaluate=False)
         text = CPrinter().doprint(expr)
         assert "(" in text and "x" in text, (fn, text)
+    # a Piecewise with its conditions: a C conditional expression, nested casadi if_else
+    pw = sp.Piecewise((x, sp.And(x < 1, y >= 2)), (y, sp.Or(sp.Eq(x, y), sp.Not(x > y))), (2 * x, True))
+    assert CPrinter().doprint(pw) == "(y >= 2.0 && x < 1.0 ? x : (x == y || x <= y ? y : 2.0*x))"
+    assert CasadiPrinter().print(pw) == ("ca.if_else(ca.logic_and(ca.ge(y, 2.0), ca.lt(x, 1.0)), x, "
+                                         "ca.if_else(ca.logic_or(ca.eq(x, y), ca.le(x, y)), y, 2.0*x))")
     with pytest.raises(Exception, match="floor"):
         CPrinter().doprint(sp.floor(x))
 
 
 @pytest.mark.parametrize("law, node", [
     (K * sp.asinh(PHI), "asinh"), (K * sp.floor(PHI), "floor"), (sp.Function("f")(PHI), "f"),
-    (sp.Piecewise((K * PHI, PHI > 0), (2 * K * PHI, True)), "Piecewise"),
+    (K * sp.erf(PHI), "erf"),
 ])
 def test_unprintable_functions_are_refused_at_construction(law, node):
     """Before the derivation, which would otherwise fail inside sympy (`Can't calculate derivative wrt`)."""
     with pytest.raises(ModelDefinitionError, match=rf"model 'tiny': the flexibility torque uses {node}\b.*log"):
         tiny(tau_e=law)
+
+
+def test_a_piecewise_without_a_last_true_case_is_refused():
+    """Piecewise laws are allowed (issue 23: piecewise linear springs), but one undefined somewhere is not."""
+    with pytest.raises(ModelDefinitionError, match=r"model 'tiny': the flexibility torque has a Piecewise without"):
+        tiny(tau_e=sp.Piecewise((K * PHI, PHI > 0), (2 * K * PHI, PHI < -1)))
+    assert tiny(tau_e=sp.Piecewise((K * PHI, PHI > 0), (2 * K * PHI, True))).potential is not None
 
 
 def test_symbols_with_assumptions_are_refused_with_the_fix():

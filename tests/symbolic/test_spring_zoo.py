@@ -176,6 +176,23 @@ def test_exponential_law_integrates_without_a_case_on_a():
     assert sp.simplify(sp.diff(U, PHI) - EXP) == 0 and U.subs(PHI, 0) == 0
 
 
+def test_margins_of_exponential_laws_are_real():
+    """|A| of the regularity checks and |step| of Newton, for an exponential spring: sympy's Abs of plain symbols
+    gave exp(re(a q - a theta)), which no backend prints (`expression node re (re(theta))`)."""
+    from symbolic.derive.gravity import build, newton_step
+    from symbolic.derive.lie import singularity_margin
+
+    q, th, M, B = sp.symbols("q theta M B")
+    e = K * sp.exp(a * (q - th)) / (M * B)
+    for A in (sp.Matrix([[e]]), sp.Matrix([[e, 2 * e], [e * sp.exp(q), -e]])):
+        margin = singularity_margin(A)
+        assert not margin.has(*COMPLEX_PARTS), margin
+        sub = {q: 0.3, th: -0.1, K: 1.0, a: 2.0, M: 0.5, B: 0.25}
+        assert float(margin.subs(sub)) > 0
+    _, step, _ = newton_step(build(MODELS["saft_exp"]))
+    assert not step.has(*COMPLEX_PARTS), step
+
+
 def test_energy_equals_the_quadrature_of_the_users_torque(zoo):
     fns, _ = zoo
     for name, (c_fns, _) in fns.items():
@@ -295,3 +312,15 @@ def test_feedback_linearization_tracks_a_matched_reference(zoo, name):
     assert np.abs(r["y_q"] - r["q_d"]).max() < 1e-10, name  # measured: <= 3e-13
     if sigma_d is not None:
         assert np.abs(r["y_sigma"] - r["sigma_d"]).max() < 1e-10, name
+
+
+@pytest.mark.parametrize("law, message", [
+    (EXP, "singular at the nominal state"),  # sigma_i = a tau_ei + K: the load fixes the device stiffness
+    (PIECEWISE, "no relative degree"),  # a stiffness constant almost everywhere
+    (MAXLAW, "no relative degree"),
+])
+def test_antagonistic_devices_that_no_law_linearizes_are_refused_with_the_reason(law, message):
+    from symbolic.derive.lie import DerivationError, derive
+
+    with pytest.raises(DerivationError, match=rf"model 'avsa_bad': .*{message}"):
+        derive(models.antagonistic("avsa_bad", params=AVSA_P, preload=0.4, tau_e=law))
