@@ -22,6 +22,10 @@ TWIN_AMPLITUDE = np.array([5.0, 5, 5, 5, 0.5, 0.5, 0.5])  # [A] N m, open-loop u
 COUNTS = 2**18  # [A] counts per turn of every link and motor encoder of panda_contact
 VELOCITY, BANDWIDTH = "alpha-beta", 500.0  # [A] velocities from the encoders (Sensors), bandwidth in rad/s
 APPROACH = 1.0  # [A] s, the set-point's quintic way down in panda_contact
+TABLE_K, TABLE_C = 5000.0, 1.0  # [A] N/m and s/m, the table of panda_contact (Hunt-Crossley)
+# [A] N m, panda_contact's detection threshold: a margin over 3x the residual's noise floor before contact
+# (calibrate_threshold; README). 2^18 counts, 500 rad/s: floor 1.01 N m (0.84 before the fingers' 30 g), 3x: 3.02.
+THRESHOLD = 3.5
 
 
 def panda_gravity_twin() -> dict:
@@ -50,19 +54,19 @@ def panda_pd_pose() -> dict:
     return runs
 
 
-def panda_contact(react: bool = True, K_I: float = 100.0, threshold: float = 3.0, t_final: float = 1.5,
+def panda_contact(react: bool = True, K_I: float = 100.0, threshold: float = THRESHOLD, t_final: float = 1.5,
                   counts: int | None = COUNTS, velocity: str = VELOCITY, bandwidth: float | None = BANDWIDTH,
                   approach: float = APPROACH, lift: float = 0.05):
     """The PD-held Panda (K_P = 300, K_D = 40 [A]) lowers its hand 8 cm (set-point along a quintic over 1 s [A])
     towards a compliant table 5 cm below the TCP: F_z = max(0, k pen (1 + c v)) (Hunt-Crossley [A: k = 5000 N/m,
     c = 1 s/m]), tau_ext = J^T F. Sampled at 1 kHz from 2^18-count encoders on every link and motor [A], velocities
     by an alpha-beta filter of 500 rad/s [A]: the PD law and the discrete residual (8.9-8.10, K_I = 100 /s) from
-    the readings; detection at max |r| > 3 N m; from the next sample the set-point is `lift` (5 cm) above the hand
+    the readings; detection at max |r| > 3.5 N m; from the next sample the set-point is `lift` (5 cm) above the hand
     (J^+ of the hand's linear Jacobian). counts=None: the continuous residual of the true state instead."""
     f = generated.load("panda_saft")
     n, nx = 7, len(f.module.STATE)
     x0 = arms.static_equilibrium(f, Q_START)
-    table, k_c, c_c = f.pose_panda_hand_tcp(x0)[2, 3] - 0.05, 5000.0, 1.0
+    table, k_c, c_c = f.pose_panda_hand_tcp(x0)[2, 3] - 0.05, TABLE_K, TABLE_C
 
     def joint_step(x, dz):  # joint motion that moves the TCP by dz along z (least squares)
         J = f.jacobian_panda_hand_tcp(x)[:3]

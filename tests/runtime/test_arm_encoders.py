@@ -1,6 +1,8 @@
 """The Panda's Cartesian contact detected from encoders (issue 15): sampled at 1 kHz, quantized link and motor
 encoders, velocities by the alpha-beta filter, the discrete momentum residual (8.9-8.10) and the reaction."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -37,10 +39,36 @@ def test_encoder_residual_stays_below_the_threshold_before_contact(passive):
     assert i["t_detect"] is not None and i["t_detect"] >= i["t_contact"]  # no false alarm; detection only
 
 
+T = 1e-3  # panda_contact's sampling period: t_contact and t_detect are samples of it
+
+
+def _samples(t0, t1):
+    """Samples from t0 to t1, both on the sampling grid: an integer, not a float difference such as
+    0.734 - 0.714 = 0.020000000000000018 (above 0.02)."""
+    return round((t1 - t0) / T)
+
+
+def _delay_bound(f, passive):
+    """Samples within which the encoder residual must see the contact. The contact torque rises from 0 at the
+    rate a = k v (1 + c v) max_i |J_z,i| (Hunt-Crossley at pen = 0, the hand coming down at v); the residual,
+    r' = K_I (tau_ext - r) (8.10), of a ramp a t is a (t - (1 - exp(-K_I t)) / K_I) >= a (t - 1 / K_I), above the
+    threshold by t = threshold / a + 1 / K_I (19.0 ms: 3.5 N m, a = 0.39 N m/ms; the ramp bends by 12 %
+    over it, which the exact residual's 18 ms shows inside). Then 5 samples for the encoders (at most 5 ms later
+    than the true state's residual, asserted below)."""
+    i = passive.info
+    x = passive.states[_samples(0.0, i["t_contact"])]
+    J = f.jacobian_panda_hand_tcp(x)
+    v = -(J @ x[14:21])[2]  # the hand's speed down onto the table
+    rate = panda.TABLE_K * v * (1 + panda.TABLE_C * v) * np.abs(J[2]).max()
+    return math.ceil((i["threshold"] / rate + 1 / i["K_I"]) / T) + 5
+
+
 def _reacted(run, passive):
-    """The reaction took the hand off the table: less penetration than without it, the contact over early."""
+    """Detected within _delay_bound; the reaction took the hand off the table: less penetration than without it,
+    the contact over early."""
     i = run.info
-    assert 0 < i["t_detect"] - i["t_contact"] <= 0.02, (i["t_contact"], i["t_detect"])
+    bound = _delay_bound(generated.load("panda_saft"), passive)
+    assert 0 < _samples(i["t_contact"], i["t_detect"]) <= bound, (i["t_contact"], i["t_detect"], bound)
     assert i["max_penetration"] < 0.9 * passive.info["max_penetration"], (i["max_penetration"],
                                                                           passive.info["max_penetration"])
     assert i["t_last_contact"] < i["t_detect"] + 0.3, i["t_last_contact"]
@@ -51,9 +79,9 @@ def test_encoder_residual_detects_the_panda_contact_and_the_reaction_lifts_the_h
     # the passive arm stays on the table to the end
     assert passive.info["t_last_contact"] == pytest.approx(passive.time[-1])
     # at the same threshold, detection from the encoders is at most 5 ms later than from the true state (continuous
-    # residual; measured 1 ms): the delay is the contact force's rise to the threshold
+    # residual; measured 2 ms): the delay is the contact force's rise to the threshold
     exact = panda.panda_contact(react=True, counts=None)
-    assert reacting.info["t_detect"] - exact.info["t_detect"] <= 0.005
+    assert _samples(exact.info["t_detect"], reacting.info["t_detect"]) <= 5
 
 
 def test_a_reaction_of_the_wrong_sign_fails_the_check(passive):
@@ -76,14 +104,14 @@ def _push(f, sensors, K_I=100.0, t_final=1.0):
 
 def test_encoder_residual_tends_to_J_transpose_F_as_the_counts_grow(f):
     """Relative error of r against J^T F in the steady push, 2^10 to 2^22 counts, alpha-beta at 500 rad/s as in
-    panda_contact (with 200 rad/s in the PD's feedback the pushed arm keeps a 0.15 rad/s oscillation of its elastic
-    joints, which biases r by 0.5 % whatever the counts)."""
+    panda_contact (with 200 rad/s in the PD's feedback the pushed arm keeps a 0.16 rad/s oscillation of its elastic
+    joints, which biases r by 0.6 % whatever the counts)."""
     errors = []
     for counts in (2**10, 2**14, 2**18, 2**22):
         r, JF = _push(f, arms.encoders(f, counts, "alpha-beta", 500.0))
         errors.append(np.abs(r - JF).max() / np.abs(JF).max())
     assert all(b < a for a, b in zip(errors, errors[1:])), errors  # each 16x finer encoder does better
-    assert errors[-1] < 5e-3 and errors[0] > 100 * errors[-1], errors  # measured 4.3, 0.30, 0.034, 0.0019
+    assert errors[-1] < 5e-3 and errors[0] > 100 * errors[-1], errors  # measured 2.9, 0.53, 0.023, 0.0018
     r, JF = _push(f, None)  # true state, sampled: the limit
     assert np.abs(r - JF).max() < 1e-4 * np.abs(JF).max()
 

@@ -78,8 +78,12 @@ def test_every_scenario_runs(tmp_path):
         if "cancellation_q_error_max_rad" in m:  # chapter 7: the loaded joint reproduces its twin
             assert m["cancellation_q_error_max_rad"] < 1e-6, (name, m)
             assert (folder / "gravity_free.csv").exists() and (folder / "cancellation.csv").exists()
-        elif "contact_torque_peak_Nm" in m:  # chapter 8: contact happened and was detected
-            assert m["contact_torque_peak_Nm"] > 0 and 0 <= m["detection_delay_s"] <= 0.02, (name, m)
+        elif "contact_torque_peak_Nm" in m:  # chapter 8: contact happened and was detected, within 20 ms; from
+            # encoders (panda_contact) within threshold / (contact torque rate) + 1 / K_I + 5 samples = 25 ms
+            # (tests/runtime/test_arm_encoders.py, _delay_bound). Delays are differences of 1 ms sample times: 1e-9 s
+            # of slack, so that 0.734 - 0.714 = 0.020000000000000018 counts as 20 ms.
+            delay_max = 0.025 if m.get("encoders_counts_per_rev") else 0.02
+            assert m["contact_torque_peak_Nm"] > 0 and 0 <= m["detection_delay_s"] <= delay_max + 1e-9, (name, m)
             if "contact_duration_s" in m:  # an arm: the reaction ended the contact
                 assert m["contact_duration_s"] < 0.5 and (folder / "trajectory.csv").exists(), (name, m)
         elif "joint_error_max_rad" in m:  # arms, FBL per joint from a matched start
