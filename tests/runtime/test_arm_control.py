@@ -181,16 +181,17 @@ def test_vsa_arm_tracks_position_and_stiffness_decoupled():
 
 @pytest.mark.parametrize("backend", ["c", "casadi"])
 def test_singular_mass_matrix_raises_instead_of_nan(backend):
-    """A link without inertia (p override I_2 = d_2 = 0) makes M(q) singular: the Cholesky solve fails with a
-    CheckError naming the mass matrix, in both backends, instead of returning NaN."""
-    from generated._support import CheckError
+    """A link without inertia (p override I_2 = d_2 = 0) makes M(q) singular: the solve fails, in both backends,
+    with a ModelInputError naming the parameters that cause it (issue 23 section 4), instead of returning NaN."""
+    from generated._support import ModelInputError
 
     f = generated.load("arm2_elastic", backend)
     x = f.module.sample_states(1, seed=1)[0]
     p = {"I_2": 0.0, "d_2": 0.0}
     for call in (lambda: f.dynamics(x, np.zeros(2), p=p), lambda: f.fbl(x, np.zeros(2), p=p),
                  lambda: f.gravity_cancellation(x, np.zeros(2), p=p)):
-        with pytest.raises(CheckError, match="mass matrix M\\(q\\) is not positive definite"):
+        with pytest.raises(ModelInputError, match=r"mass matrix M\(q\) singular at every configuration "
+                                                  r"\(zero: d_2 = 0, I_2 = 0\)"):
             call()
 
 
