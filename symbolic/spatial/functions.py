@@ -21,7 +21,7 @@ from ..derive.control import explicit_solve
 from ..derive.gravity import NEWTON_ITERATIONS
 from ..derive.lie import Derivation
 from ..models.arms import Arm, christoffel
-from ..models.base import TAU, derivative, jacobian
+from ..models.base import TAU, derivative, jacobian, real_abs
 from ..derive.spec import Arg, Check, FunctionSpec, Solve
 
 
@@ -165,7 +165,7 @@ def _cancellation_specs(arm: Arm, X: Arg, spec) -> list[FunctionSpec]:
     for i, a in enumerate(arm.motor_accel):
         b = derivative(a, arm.inputs[i])  # 1/B: theta'' = a0 + b u (the motor equation)
         u.append((ddTheta[i] - a.xreplace(zero)) / b)
-        margins.append(sp.Abs(b))
+        margins.append(real_abs(b))
     law_check = Check(margins[0] if n == 1 else sp.Min(*margins), "a motor inertia is zero: the law has no solution")
     law = spec("gravity_cancellation_law", "u making the loaded arm's motors follow theta(t) = q - tau_e^-1(tau_e(x0) "
                "- g(q)) of the twin at x0 under u0 (7.21, 7.60)", (X, X0, U0), "u", u, (n,), "motor torques [N m]",
@@ -241,7 +241,7 @@ def _newton_cancellation_specs(arm: Arm, X: Arg, spec, law: bool = True) -> list
         Check(sp.S.One, f"Newton's method did not converge in {NEWTON_ITERATIONS} iterations: there may be no "
               "gravity-free state with the same link motion"),
     )
-    steps = [sp.Abs(e) for _, dl in newton for e in dl]
+    steps = [real_abs(e) for _, dl in newton for e in dl]
     N2 = len(arm.state)
     parts = (("x0", N2), ("iterations", 1), ("step", 1))
     specs = [

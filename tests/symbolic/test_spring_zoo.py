@@ -90,8 +90,8 @@ def zoo(tmp_path_factory):
     pipeline.generate(list(MODELS.values()), out_dir=tmp / PKG, progress=messages.append)
     sys.path.insert(0, str(tmp))
     try:
-        yield {n: (importlib.import_module(f"{PKG}.{n}").load("c"), importlib.import_module(f"{PKG}.{n}").load("casadi"))
-               for n in MODELS}, messages
+        mods = {n: importlib.import_module(f"{PKG}.{n}") for n in MODELS}
+        yield {n: (m.load("c"), m.load("casadi")) for n, m in mods.items()}, messages
     finally:
         sys.path.remove(str(tmp))
         for key in [k for k in sys.modules if k == PKG or k.startswith(PKG + ".")]:
@@ -324,3 +324,30 @@ def test_antagonistic_devices_that_no_law_linearizes_are_refused_with_the_reason
 
     with pytest.raises(DerivationError, match=rf"model 'avsa_bad': .*{message}"):
         derive(models.antagonistic("avsa_bad", params=AVSA_P, preload=0.4, tau_e=law))
+
+
+def test_an_arm_of_exponential_springs_generates_in_both_backends(tmp_path, monkeypatch):
+    """The arm path has margins and Newton steps of its own (symbolic/spatial/functions.py): with |.| over
+    assumption-free symbols they became im(theta) for an exponential spring, and generation failed."""
+    monkeypatch.setenv("COMPLIANT_BUILD_DIR", str(tmp_path / "build"))
+    P = {**SAFT_P, "K": 50.0}  # stiff enough to hold the links: K/a (exp(a phi) - 1) > -K/a for any gravity torque
+    joint = models.saft("j_exp", params=P, tau_e=EXP)
+    arm = models.arm("arm2_exp", links=[{"m": 1.0, "l": 0.3, "d": 0.15, "I": 0.01},
+                                        {"m": 0.5, "l": 0.3, "d": 0.15, "I": 0.005}], joints=[joint, joint])
+    pipeline.generate([arm], out_dir=tmp_path / "exp_arm_pkg", progress=lambda _: None)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    mod = importlib.import_module("exp_arm_pkg.arm2_exp")
+    c, ca = mod.load("c"), mod.load("casadi")
+    for x in mod.sample_states(5, seed=3):
+        np.testing.assert_allclose(c.dynamics(x, np.zeros(2)), ca.dynamics(x, np.zeros(2)), rtol=1e-12, atol=1e-12)
+        twin_c, twin_ca = c.gravity_free_state(x)[0], ca.gravity_free_state(x)[0]
+        np.testing.assert_allclose(twin_c, twin_ca, rtol=1e-12, atol=1e-12)
+        # the gravity-free state (7.11, 7.21): tau_e(q - theta_bar) - tau_e(q - theta) = g(q)
+        def tau_e(phi):
+            return P["K"] / P["a"] * np.expm1(P["a"] * phi)
+
+        q = x[:2]
+        np.testing.assert_allclose(tau_e(q - twin_c[2:4]) - tau_e(q - x[2:4]), c.gravity_torque(x), rtol=1e-9,
+                                   atol=1e-9)
+    for key in [k for k in sys.modules if k.startswith("exp_arm_pkg")]:
+        del sys.modules[key]
