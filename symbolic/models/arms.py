@@ -158,15 +158,45 @@ def check_mass_matrix(arm: "Arm", states: int = 4, rtol: float = 1e-10) -> None:
         v = np.abs(V[:, 0])
         joints = [int(j) + 1 for j in np.flatnonzero(v > 1e-6 * v.max())]
         used = set().union(*(e.free_symbols for _, e in arm.program.needed(list(arm.mass_matrix))))
+        first = min(joints) if _urdf_bodies(arm) else 1  # a URDF arm: the parameters of the bodies moved
         zero = [f"{p.name} = 0" for p in arm.params if sp.Symbol(p.name) in used and p.value == 0 and
-                p.unit in ("kg", "kg m^2", "m")]
+                p.unit in ("kg", "kg m^2", "m") and _index(p.name) >= first]
         q = ", ".join(f"{s.name}={v:g}" for s, v in zip(arm.q, xs))
         raise ModelDefinitionError(
             f"arm {arm.name!r}: the mass matrix M(q) is singular (not positive definite) with the nominal link "
-            f"parameters, e.g. at q = ({q}): a motion of joint(s) {joints} moves no mass"
-            f"{' (zero: ' + ', '.join(zero) + ')' if zero else ''}; give the links beyond those joints a mass "
-            f"off the joint axes or an inertia about them"
+            f"parameters, e.g. at q = ({q}): a motion of {_moved(arm, joints)} moves no mass"
+            f"{' (zero: ' + ', '.join(zero) + ')' if zero else ''}; {_fix(arm)}"
         )
+
+
+def _index(name: str) -> int:
+    """The body index of a link parameter (m_3 -> 3; 0 for a name without one)."""
+    tail = name.rsplit("_", 1)[-1]
+    return int(tail) if tail.isdigit() else 0
+
+
+def _urdf_bodies(arm: "Arm"):
+    """The chain's bodies where they name the links they carry (a URDF arm), else ()."""
+    bodies = arm.chain.bodies if arm.chain is not None else ()
+    return bodies if any(b.carried for b in bodies) else ()
+
+
+def _moved(arm: "Arm", joints: list[int]) -> str:
+    """'joint(s) [i, ...]'; for a URDF arm with the joint names and the links they move (bodies and carried)."""
+    bodies = _urdf_bodies(arm)
+    if not bodies:
+        return f"joint(s) {joints}"
+    names = ", ".join(f"{i} {bodies[i - 1].joint!r}" for i in joints)
+    links = [ln for b in bodies[min(joints) - 1:] for ln in b.carried]
+    shown = ", ".join(map(repr, links[:8])) + (f" and {len(links) - 8} more" if len(links) > 8 else "")
+    return f"joint{'s' if len(joints) > 1 else ''} {names} (which move{'' if len(joints) > 1 else 's'} the links {shown})"
+
+
+def _fix(arm: "Arm") -> str:
+    if not _urdf_bodies(arm):
+        return "give the links beyond those joints a mass off the joint axes or an inertia about them"
+    return ("give a link those joints move a mass off their axes or an inertia about them in the URDF (an "
+            "<inertial>), or choose a tip above a joint that moves nothing")
 
 
 def christoffel(M: sp.Matrix, q, dq, partials: Sequence[sp.Matrix] | None = None) -> sp.Matrix:

@@ -19,7 +19,7 @@ from typing import Mapping
 import numpy as np
 import sympy as sp
 
-from ..models.arms import Arm, joint_parts, rigid_joint
+from ..models.arms import Arm, check_mass_matrix, joint_parts, rigid_joint
 from ..models.base import Model, ModelDefinitionError, Parameter, derivative
 from .program import Program
 from .recursion import Inertia, Recursions
@@ -136,9 +136,11 @@ def urdf_arm(name: str, urdf, base: str, tip: str, actuation, *, locked: Mapping
         Ic = sp.Matrix(3, 3, [S[(r, col)] for r in range(3) for col in range(3)])
         inertia.append(Inertia(sp.Symbol(f"m_{i}"), sp.Matrix(c), Ic))
     params.append(Parameter("g0", float(g0), "m/s^2", "U", "gravity acceleration along -z of the base; 0: twin"))
-    return chain_arm(name, chain, inertia, params, joints, frames=frames, contact_frame=contact_frame, fbl=fbl,
-                     description=description or f"{n}-dof spatial arm {name} ({chain.name} URDF, {chain.base} -> "
-                     f"{chain.tip})", q_range=q_range)
+    out = chain_arm(name, chain, inertia, params, joints, frames=frames, contact_frame=contact_frame, fbl=fbl,
+                    description=description or f"{n}-dof spatial arm {name} ({chain.name} URDF, {chain.base} -> "
+                    f"{chain.tip})", q_range=q_range)
+    check_mass_matrix(out)  # a body may be massless (a virtual link): M(q) as a whole must be positive definite
+    return out
 
 
 def chain_arm(name: str, chain: Chain, inertia: list[Inertia], params: list[Parameter], joints: list[Model], *,

@@ -5,6 +5,8 @@ it, below the tip too), and the subtrees of movable joints off the path, held at
 `locked={joint: value}`; a mimic joint follows its mimicked joint: multiplier * value + offset), are lumped into
 the moving body that carries them (mass, centre of mass and inertia combined), as Pinocchio's buildReducedModel
 does with the whole URDF. Every link carried by the chain (or by the base) is a named frame.
+A link without <inertial> is a massless body (as in Pinocchio): a moving body may be massless where M(q) as a
+whole stays positive definite, which urdf_arm checks (check_mass_matrix), naming a joint that moves no mass.
 
 Exact preprocessing, the same bytes on every CPU: the URDF's decimal strings are read as rationals and every
 transform, lumping and parallel axis is computed in 256-bit binary floating point (mpmath, pure Python: no BLAS,
@@ -271,19 +273,20 @@ def _structure(root: ET.Element, robot: str):
     return links, joints, parent_joint, children
 
 
-def _inertial(robot: str, name: str, el: ET.Element, required: bool, physical: bool = True):
-    """(m, c, I about c in link axes) of a link in 256-bit arithmetic; None for a link without <inertial> (a
-    frame) unless required (the link a chain joint moves). physical: refuse a negative mass and an inertia
-    that is not positive semi-definite (checked for the links the chain carries; every number is checked to be
-    finite for every link)."""
+def _inertial(robot: str, name: str, el: ET.Element, physical: bool = True):
+    """(m, c, I about c in link axes) of a link in 256-bit arithmetic; None for a link without <inertial>: a
+    massless body, as in Pinocchio (a frame, a virtual link between two joints). Whether the bodies together
+    have inertia about every joint is M(q)'s to say (check_mass_matrix, run by urdf_arm). An <inertial> without
+    <mass value=...> is refused (as urdfdom does). physical: refuse a negative mass and an inertia that is not
+    positive semi-definite (checked for the links the chain carries; every number is checked to be finite for
+    every link)."""
     inl = _one(el, "inertial", robot, f"link {name!r}")
-    mass = None if inl is None else _one(inl, "mass", robot, f"link {name!r} <inertial>")
-    if inl is None or mass is None or mass.get("value") is None:
-        if not required:
-            return None
-        raise ModelDefinitionError(
-            f"arm {robot!r}: link {name!r} has no <inertial> (mass, origin, inertia); give it one in the "
-            f"URDF (a massless link between joints: <mass value=\"0\"/> and a zero <inertia/>)")
+    if inl is None:
+        return None
+    mass = _one(inl, "mass", robot, f"link {name!r} <inertial>")
+    if mass is None or mass.get("value") is None:
+        raise ModelDefinitionError(f"arm {robot!r}: link {name!r} has an <inertial> without <mass value=...>; give "
+                                   f"its mass (<mass value=\"0\"/> for a massless body), or remove the <inertial>")
     m = _rational(mass.get("value"), robot, f"link {name!r} mass")
     if m < 0 and physical:
         raise ModelDefinitionError(f"arm {robot!r}: link {name!r} has a negative mass {float(m)} kg")
@@ -306,11 +309,11 @@ def _inertial(robot: str, name: str, el: ET.Element, required: bool, physical: b
 
 
 def _lump(parts):
-    """Mass, centre of mass and inertia about it of rigidly joined parts (m, c, I_c), all in one frame."""
+    """Mass, centre of mass and inertia about it of rigidly joined parts (m, c, I_c), all in one frame (none
+    or only massless parts: zero mass, the centre at the origin, the parts' inertias summed)."""
     m = MP.fsum(p[0] for p in parts)
-    if m <= 0:
-        return ZERO, [ZERO] * 3, [[ZERO] * 3 for _ in range(3)]
-    c = [MP.fsum(p[0] * p[1][k] for p in parts) / m for k in range(3)]
+    # massless parts (a virtual link) still add their rotational inertia; no mass: the centre is the origin
+    c = [MP.fsum(p[0] * p[1][k] for p in parts) / m if m > 0 else ZERO for k in range(3)]
     inertia = [[ZERO] * 3 for _ in range(3)]
     for mi, ci, Ii in parts:
         r = [ci[k] - c[k] for k in range(3)]
@@ -421,7 +424,7 @@ def _numbers(robot: str, links: dict, joints: dict) -> None:
                 if mimic is not None:
                     _rational(mimic.get(key, default), robot, f"joint {j.name!r} <mimic> {key}")
     for name, el in links.items():
-        _inertial(robot, name, el, required=False, physical=False)
+        _inertial(robot, name, el, physical=False)
 
 
 def load_chain(source, base: str, tip: str, robot: str | None = None, locked=None) -> Chain:
@@ -484,15 +487,15 @@ def load_chain(source, base: str, tip: str, robot: str | None = None, locked=Non
                 value = _held(robot, j, joints, on_path, held)
                 held_values[j.name] = float(value)
                 Tj = _compose(Tj, _motion(robot, j, value))
-            add(j.child, k, Tj, required=False)
+            add(j.child, k, Tj)
             stack += [(c, Tj) for c in reversed(children[j.child])]
 
-    def add(link: str, k: int, T, required: bool) -> None:
+    def add(link: str, k: int, T) -> None:
         frames[link] = (k, T)
         if k == 0:
             return
         carried[k].append(link)
-        inl = _inertial(robot, link, links[link], required)
+        inl = _inertial(robot, link, links[link])
         if inl is not None:
             m, c, Ic = inl
             R, p = T
@@ -508,24 +511,20 @@ def load_chain(source, base: str, tip: str, robot: str | None = None, locked=Non
         T = _compose(pending, _origin(_one(j.el, "origin", robot, f"joint {j.name!r}"), robot, f"joint {j.name!r}"))
         if j.type == "fixed":
             pending = T
-            add(j.child, k, T, required=False)
+            add(j.child, k, T)
         else:
             k += 1
             parts[k], carried[k] = [], []
             moving.append((j, T, _axis(robot, j), _limits(robot, j)))
             pending = IDENTITY
-            add(j.child, k, IDENTITY, required=True)
+            add(j.child, k, IDENTITY)
         hang(j.child, k, pending)
     if not moving:
         raise ModelDefinitionError(f"arm {robot!r}: the chain {base!r} -> {tip!r} has only fixed joints: nothing moves")
 
     bodies = []
     for k, (j, T, axis, limits) in enumerate(moving, 1):
-        m, c, inertia = _lump(parts[k])
-        if m <= 0:
-            raise ModelDefinitionError(
-                f"arm {robot!r}: link {j.child!r}, moved by joint {j.name!r}, has zero mass (with the links it "
-                f"carries): M(q) would be singular; give it a mass and inertia in the URDF")
+        m, c, inertia = _lump(parts[k])  # may be massless: M(q) as a whole is checked (check_mass_matrix)
         bodies.append(Body(j.name, j.child, MOVING[j.type], _matrix(T), np.array([_double(v) for v in axis]),
                            _double(m), np.array([_double(v) for v in c]),
                            np.array([[_double(v) for v in row] for row in inertia]), limits, tuple(carried[k])))

@@ -60,8 +60,6 @@ def test_prismatic_joints_and_toml_actuation(tmp_path):
 
 
 @pytest.mark.parametrize("kwargs, tip, actuation, words", [
-    ({"inertial2": False}, "tool", SAFT, ["'l2'", "no <inertial>"]),
-    ({"mass2": 0.0, "mass_tool": 0.0}, "l2", SAFT, ["'l2'", "'j2'", "zero mass"]),  # the tool below counts
     ({"joint2": "floating"}, "tool", SAFT, ["'j2'", "'floating'", "revolute, continuous, prismatic, fixed"]),
     ({}, "side", SAFT, ["'side'", "cannot be reached", "'l2'"]),
     ({}, "nowhere", SAFT, ["'nowhere'", "not in the URDF"]),
@@ -81,9 +79,12 @@ def test_bad_input_is_refused_naming_the_link_or_joint(kwargs, tip, actuation, w
         assert w in str(err.value), (w, str(err.value))
 
 
-def test_zero_mass_link_is_fine_where_a_fixed_child_carries_mass():
-    ch = load_chain(robot(mass2=0.0), "base", "tool", robot="two")
+@pytest.mark.parametrize("kwargs", [{"mass2": 0.0}, {"inertial2": False}])
+def test_zero_mass_link_is_fine_where_a_fixed_child_carries_mass(kwargs):
+    """A massless l2 (mass 0, or no <inertial>: once refused) carries the tool: M(q) is regular."""
+    ch = load_chain(robot(**kwargs), "base", "tool", robot="two")
     assert ch.bodies[1].mass == 0.5
+    assert urdf_arm("two", robot(**kwargs), "base", "tool", SAFT).chain.bodies[1].mass == 0.5
 
 
 def test_bad_frame_and_bad_inertia_are_refused():

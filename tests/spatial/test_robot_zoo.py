@@ -45,8 +45,6 @@ TERMS = ("mass_matrix", "nonlinear_effects", "gravity_torque", "inverse_dynamics
 
 
 # Bugs found by the zoo (reported, not fixed here: outside its area). strict: the case fails until they are fixed.
-MASSLESS = ("parser: a moving body of zero mass (a link without <inertial>, or with mass 0, moved by a joint) is "
-            "refused as 'M(q) would be singular', though the bodies it carries make M regular (Pinocchio accepts it)")
 DUNDER = ("casadi backend: a frame name with '__' (flying_arm_5__link_3) gives the casadi function name "
           "'<model>_pose_flying_arm_5__link_3', which casadi refuses (no consecutive underscores): build() raises")
 
@@ -97,7 +95,7 @@ ZOO_CASES = {
     "g1_left_arm": Case("g1_29dof_with_hand_rev_1_0.urdf", "torso_link", "left_hand_palm_link", "left_elbow_link"),
     "simple_humanoid_right_arm": Case("simple_humanoid.urdf", "torso", "r_wrist", "RARM_LINK3"),
     # shoulder and wrist as revolute joints through massless virtual links (no <inertial>): M(q) is regular
-    "human_left_arm": Case("human.urdf", "middle_thorax", "left_hand", "left_upperarm", xfail=MASSLESS),
+    "human_left_arm": Case("human.urdf", "middle_thorax", "left_hand", "left_upperarm"),
     "hextilt_flying_arm_5": Case("hextilt_flying_arm_5.urdf", "hextilt__base_link", "flying_arm_5__gripper",
                                  "flying_arm_5__link_3", xfail=DUNDER),
     "borinot_flying_arm_2": Case("borinot_flying_arm_2.urdf", "borinot__base_link", "flying_arm_2__ee",

@@ -9,7 +9,9 @@ import sys
 import textwrap
 from pathlib import Path
 
+import numpy as np
 import pytest
+import sympy as sp
 
 from symbolic.models import ModelDefinitionError
 from symbolic.spatial.urdf import load_chain
@@ -127,3 +129,61 @@ def test_a_wrong_count_of_numbers_is_refused():
     text = urdf(*GOOD).replace('<axis xyz="0 0 1"/>', '<axis xyz="0 1"/>', 1)
     with pytest.raises(ModelDefinitionError, match="joint 'ja' <axis> xyz='0 1' must be three numbers"):
         load_chain(text, "base", "b", robot="r")
+
+
+# ------------------------------------------------------------------- massless bodies (issue 23 sections 2, 4)
+
+POINT = '<link name="b"><inertial><origin xyz="0.1 0 0"/><mass value="1"/>' \
+        '<inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial></link>'
+
+
+def massless(a: str, tip_link: str = '<link name="c"/>') -> str:
+    """base -j1 (z)-> a -j2 (y)-> b (1 kg point at x = 0.1) -j3 (x)-> c."""
+    return urdf('<link name="base"/>', a, POINT, tip_link,
+                joint("j1", "base", "a", origin='xyz="0 0 0"'), joint("j2", "a", "b", origin='xyz="0 0 0"', axis="0 1 0"),
+                joint("j3", "b", "c", origin='xyz="0 0 0"', axis="1 0 0"))
+
+
+@pytest.mark.parametrize("a", ['<link name="a"/>', '<link name="a"><inertial><mass value="0"/></inertial></link>'])
+def test_a_massless_moving_body_that_carries_mass_loads(a):
+    """Once refused ('no <inertial>', then 'M(q) would be singular' for the <mass value="0"/> it advised), though
+    b makes M(q) regular, as Pinocchio accepts it: M = diag(m (0.1 cos q2)^2, m 0.1^2) for the point mass b."""
+    from symbolic.models.arms import mass_matrix_at
+    from symbolic.spatial.model import urdf_arm
+
+    ch = load_chain(massless(a), "base", "b")
+    assert [b.mass for b in ch.bodies] == [0.0, 1.0] and not ch.bodies[0].inertia.any()
+    arm = urdf_arm("massless", massless(a), "base", "b", {"*": "saft_elastic"})
+    values = {**{sp.Symbol(p.name): p.value for p in arm.params}, **{s: 0.0 for s in arm.state}}
+    values[arm.q[1]] = 0.3
+    M = mass_matrix_at(arm, values)
+    np.testing.assert_allclose(M, np.diag([(0.1 * np.cos(0.3)) ** 2, 0.01]), rtol=1e-14, atol=1e-16)
+
+
+def test_a_massless_body_keeps_its_rotational_inertia():
+    """A body of mass 0 with an inertia: the inertia counts (the lumping once returned zero for zero mass)."""
+    a = ('<link name="a"><inertial><origin xyz="0 0 0" rpy="0 0 1.5707963267948966"/><mass value="0"/>'
+         '<inertia ixx="0.5" ixy="0" ixz="0" iyy="0.25" iyz="0" izz="0.125"/></inertial></link>')
+    body = load_chain(massless(a), "base", "b").bodies[0]
+    assert body.mass == 0.0 and not body.com.any()
+    np.testing.assert_array_equal(body.inertia, np.diag([0.25, 0.5, 0.125]))  # rotated by pi/2 about z
+
+
+def test_a_joint_that_moves_no_mass_is_refused_naming_it():
+    """The tip joint j3 moves only c, massless: M(q) is singular everywhere; named with its link and the fix."""
+    from symbolic.spatial.model import urdf_arm
+
+    with pytest.raises(ModelDefinitionError) as err:
+        urdf_arm("massless", massless('<link name="a"/>'), "base", "c", {"*": "saft_elastic"})
+    for words in ("arm 'massless'", "M(q) is singular", "joint 3 'j3'", "the links 'c'", "moves no mass",
+                  "(zero: m_3 = 0, Ixx_3 = 0, Iyy_3 = 0, Izz_3 = 0)", "<inertial>", "choose a tip above"):
+        assert words in str(err.value), (words, str(err.value))
+    # c given a mass off the x axis: regular
+    c = '<link name="c"><inertial><origin xyz="0 0.1 0"/><mass value="1"/><inertia/></inertial></link>'
+    assert urdf_arm("massless", massless('<link name="a"/>', c), "base", "c", {"*": "saft_elastic"}).links == 3
+
+
+def test_an_inertial_without_a_mass_is_refused():
+    a = '<link name="a"><inertial><inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="1"/></inertial></link>'
+    with pytest.raises(ModelDefinitionError, match=r"link 'a' has an <inertial> without <mass value=...>; give"):
+        load_chain(massless(a), "base", "b")
