@@ -9,7 +9,7 @@ import math
 from ..derive.common import MAX_SUBSTEPS
 from ..derive.gravity import NEWTON_ITERATIONS, NEWTON_TOL
 from ..models.base import TAGS, Model
-from .lowering import C_HELPERS, CPrinter, Lowered, array_name, by_name
+from .lowering import C_HELPERS, CPrinter, Lowered, array_name, bindings, by_name
 from .params import bounds
 from .render import render
 
@@ -40,14 +40,7 @@ def _expression(model: Model, low: Lowered, pr: CPrinter) -> dict:
     unused = [array_name(a) for a in low.spec.args if not any(s in used for s in a.symbols)]
     if not any(p.name in used_names for p in model.params):
         unused.append("p")
-    bindings, seen = [], set()
-    for a in low.spec.args:
-        for i, s in enumerate(a.symbols):
-            if s in used and s not in seen:  # x0 shares q and dq with x: the first binding wins
-                seen.add(s)
-                bindings.append({"name": s.name, "array": array_name(a), "index": i})
-    bindings += [{"name": p.name, "array": "p", "index": i} for i, p in enumerate(model.params)
-                 if p.name in used_names]
+    binds = bindings(model, low)
     steps = []
     for kind, item in low.steps():
         if kind == "let":
@@ -61,7 +54,7 @@ def _expression(model: Model, low: Lowered, pr: CPrinter) -> dict:
             # only the unknowns used later (a spatial arm's law may not need every ddq_i: no unused variables)
             "unknowns": [{"name": u.name, "index": i} for i, u in enumerate(item.unknowns) if u in used],
         })
-    return {"unused": unused, "bindings": bindings, "steps": steps, "checks": [pr(c) for c in low.checks],
+    return {"unused": unused, "bindings": binds, "steps": steps, "checks": [pr(c) for c in low.checks],
             "outputs": [pr(e) for e in low.outputs]}
 
 

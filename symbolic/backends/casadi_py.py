@@ -3,10 +3,13 @@ The text is in templates/casadi_functions.py.jinja; this module builds its conte
 
 from __future__ import annotations
 
+import hashlib
+import re
+
 from ..derive.common import MAX_SUBSTEPS
 from ..derive.gravity import NEWTON_ITERATIONS, NEWTON_TOL
 from ..models.base import Model
-from .lowering import CASADI_HELPERS, CasadiPrinter, Lowered, array_name
+from .lowering import CASADI_HELPERS, CasadiPrinter, Lowered, array_name, bindings
 from .render import render
 
 # The argument names of the template functions, in spec order (p last): rk4 runs RK4 unrolled MAX_SUBSTEPS
@@ -17,16 +20,25 @@ TEMPLATE_ARGS = {"rk4": ("x", "u", "step", "ext", "p"), "newton": ("x", "guess",
                  "cancellation": ("x", "u0", "guess", "p")}
 
 
+CASADI_NAME = re.compile(r"[A-Za-z](_?[A-Za-z0-9])*_?")  # casadi's Function::check_name
+CASADI_RESERVED = ("null", "jac", "hess")
+
+
+def casadi_name(name: str) -> str:
+    """A valid casadi Function name for `name` (a letter first, then letters, digits and single underscores;
+    not null, jac, hess): the name itself where it is valid, else its letters, digits and single underscores
+    with a hash of the whole name (deterministic, distinct names stay distinct). Only the Function's own name:
+    build() keys it, and the model's methods call it, by the spec name (pose_arm__link stays pose_arm__link)."""
+    if CASADI_NAME.fullmatch(name) and name not in CASADI_RESERVED:
+        return name
+    stem = re.sub(r"_+", "_", re.sub(r"[^A-Za-z0-9]", "_", name)).strip("_")
+    stem = stem if stem[:1].isalpha() else "f_" + stem if stem else "f"
+    return f"{stem}_{hashlib.sha256(name.encode()).hexdigest()[:8]}"
+
+
 def _expression(model: Model, low: Lowered, pr: CasadiPrinter) -> dict:
-    s, used = low.spec, low.used_symbols()
-    bindings, seen = [], set()
-    for a in s.args:
-        for i, sym in enumerate(a.symbols):
-            if sym in used and sym not in seen:  # x0 shares q and dq with x: the first binding wins
-                seen.add(sym)
-                bindings.append({"name": sym.name, "array": array_name(a), "index": i})
-    bindings += [{"name": p.name, "array": "p", "index": i} for i, p in enumerate(model.params)
-                 if any(sym.name == p.name for sym in used)]
+    s = low.spec
+    binds = bindings(model, low)
     steps, pivots = [], []
     for kind, item in low.steps():
         if kind == "let":
@@ -48,14 +60,15 @@ def _expression(model: Model, low: Lowered, pr: CasadiPrinter) -> dict:
         out = f"ca.vertcat({', '.join(outs)})"
     checks = [pr(c) for c in low.checks] + pivots
     result = f"{out}, ca.vertcat({', '.join(checks)})" if checks else f"({out},)"
-    return {"bindings": bindings, "steps": steps, "result": result}
+    return {"bindings": binds, "steps": steps, "result": result}
 
 
 def _function(model: Model, low: Lowered, pr: CasadiPrinter) -> dict:
     s = low.spec
     argnames = [array_name(a) for a in s.args] + ["p"]
     f = {
-        "name": s.name, "doc": s.doc, "template": s.template, "argnames": argnames,
+        "name": s.name, "casadi_name": casadi_name(f"{model.name}_{s.name}"), "doc": s.doc, "template": s.template,
+        "argnames": argnames,
         "syms": ", ".join(f'ca.SX.sym("{a.name}", {len(a.symbols)})' for a in s.args),
         "ins": repr([a.name for a in s.args] + ["p"]), "outs": repr([s.out_name] + (["checks"] if s.messages else [])),
     }

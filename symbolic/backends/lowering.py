@@ -37,6 +37,36 @@ def array_name(arg) -> str:
     return arg.name + "_in" if any(s.name == arg.name for s in arg.symbols) else arg.name
 
 
+def bindings(model, low: "Lowered") -> list[dict]:
+    """The variables a generated function binds from its arrays ({name, array, index}, arguments first: x0
+    shares q and dq with x, the first binding wins; then the parameters it uses). A name bound twice (a
+    parameter named like one of the function's argument symbols) or bound under an array's name is refused:
+    it would not compile in C, and would silently be the other variable in Python."""
+    used = low.used_symbols()
+    out, seen = [], set()
+    for a in low.spec.args:
+        for i, sym in enumerate(a.symbols):
+            if sym in used and sym not in seen:
+                seen.add(sym)
+                out.append({"name": sym.name, "array": array_name(a), "index": i})
+    names = {sym.name for sym in used}
+    out += [{"name": p.name, "array": "p", "index": i} for i, p in enumerate(model.params) if p.name in names]
+    arrays = {array_name(a): a for a in low.spec.args}
+    bound = {}
+    for b in out + [{"name": u.name, "array": "a solve"} for s in low.solves for u in s.unknowns]:
+        other = bound.get(b["name"]) or ("the array" if b["name"] in arrays or b["name"] in ("p", "out") else None)
+        if other:
+            from ..models.base import ModelDefinitionError
+
+            what = "a parameter" if b["array"] == "p" else f"an entry of {b['array']!r}"
+            raise ModelDefinitionError(
+                f"model {model.name!r}: function {low.spec.name}: {b['name']!r} is {what} and also "
+                f"{other if other == 'the array' else 'an entry of ' + repr(other)} of that name; rename the "
+                f"parameter (the argument names are the generator's)")
+        bound[b["name"]] = b["array"]
+    return out
+
+
 @dataclass(frozen=True)
 class LoweredSolve:
     """A Solve after CSE: emitted once the first `after` assignments are; matrix = lower triangle, row-major."""

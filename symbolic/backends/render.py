@@ -103,11 +103,21 @@ def wrap_args(head: str, items, tail: str = "", width: int = C_WIDTH, indent: st
     return "\n".join(lines)
 
 
+def c_text(text: str) -> str:
+    """Text for a C block comment: a '*/' in it (a URDF link or a description may hold one) would close it."""
+    return text.replace("*/", "*\\/")
+
+
+def py_text(text: str) -> str:
+    """Text for a (non-raw) Python docstring: backslashes doubled (a '\\N' would not parse), '\"\"\"' escaped."""
+    return text.replace("\\", "\\\\").replace('"""', '\\"\\"\\"')
+
+
 def comment(text: str, close: bool = True, cont: str = " * ", width: int = C_WIDTH) -> str:
     """A C block comment of text (its first line where not `close`), wrapped at width."""
     import textwrap
 
-    lines = textwrap.wrap(text, width - 6, break_long_words=False, break_on_hyphens=False)
+    lines = textwrap.wrap(c_text(text), width - 6, break_long_words=False, break_on_hyphens=False)
     return "/* " + ("\n" + cont).join(lines) + (" */" if close else "")
 
 
@@ -115,7 +125,7 @@ def cline(text: str, lead: str = " *   ", cont: str = " *       ", width: int = 
     """A line inside a C block comment, wrapped at width with a deeper continuation indent."""
     import textwrap
 
-    return "\n".join(textwrap.wrap(text, width, initial_indent=lead, subsequent_indent=cont,
+    return "\n".join(textwrap.wrap(c_text(text), width, initial_indent=lead, subsequent_indent=cont,
                                    break_long_words=False, break_on_hyphens=False))
 
 
@@ -154,10 +164,15 @@ def pyfmt(value, column: int = 0, indent: int = 0, width: int = PY_WIDTH) -> str
 
 
 def doc_lines(text: str, indent: int, width: int = PY_WIDTH) -> str:
-    """A docstring line, wrapped at width with the same indentation."""
+    """A docstring line (the docstring's own quotes at its ends kept), wrapped at width with the same
+    indentation."""
     import textwrap
 
     pad = " " * indent
+    q = '"""'
+    head = q if text.startswith(q) else ""
+    tail = q if text.endswith(q) and len(text) >= len(head) + 3 else ""
+    text = head + py_text(text[len(head):len(text) - len(tail)]) + tail  # the delimiters of a one-line docstring
     return "\n".join(textwrap.wrap(text, width, initial_indent=pad, subsequent_indent=pad + "    ",
                                    break_long_words=False, break_on_hyphens=False)) or pad.rstrip()
 
@@ -175,6 +190,7 @@ def environment():
         autoescape=False,
     )
     env.filters["pyrepr"] = repr
+    env.filters["py_text"] = py_text
     env.globals.update(wrap=wrap, wrap_args=wrap_args, comment=comment, cline=cline, pywrap=pywrap, pyfmt=pyfmt,
                        doc=doc_lines)
     return env

@@ -189,7 +189,8 @@ def _moved(arm: "Arm", joints: list[int]) -> str:
     names = ", ".join(f"{i} {bodies[i - 1].joint!r}" for i in joints)
     links = [ln for b in bodies[min(joints) - 1:] for ln in b.carried]
     shown = ", ".join(map(repr, links[:8])) + (f" and {len(links) - 8} more" if len(links) > 8 else "")
-    return f"joint{'s' if len(joints) > 1 else ''} {names} (which move{'' if len(joints) > 1 else 's'} the links {shown})"
+    many = len(joints) > 1
+    return f"joint{'s' if many else ''} {names} (which move{'' if many else 's'} the links {shown})"
 
 
 def _fix(arm: "Arm") -> str:

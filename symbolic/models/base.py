@@ -51,6 +51,56 @@ def check_model_name(name) -> None:
         raise ModelDefinitionError(f"model {name!r}: the name {rule}; e.g. 'my_saft'")
 
 
+#: Names that mean something in the body of a generated function, C or Python, besides its bound variables: the
+#: argument arrays every model's functions take, the helpers and libm functions the printers call, math.h macros,
+#: the casadi module, C and Python keywords. A parameter of such a name would not compile, or would be another
+#: variable there. (An array name of one function only, as an arm's `a`, is refused where it is bound:
+#: symbolic.backends.lowering.bindings.)
+GENERATED_NAMES = frozenset({
+    "x", "u", "v", "w", "p", "out", "x0", "u0", "ref", "gains", "guess", "obs", "pd", "step", "ca",
+    "sgn", "hvs", "spd_solve", "sin", "cos", "tan", "asin", "acos", "atan", "atan2", "exp", "log", "sinh", "cosh",
+    "tanh", "sqrt", "pow", "fabs", "fmax", "fmin", "isfinite", "isnan", "isinf", "NAN", "INFINITY", "HUGE_VAL",
+    "M_E", "M_PI", "M_PI_2", "M_PI_4", "M_1_PI", "M_2_PI", "M_2_SQRTPI", "M_SQRT2", "M_SQRT1_2", "M_LN2", "M_LN10",
+    "M_LOG2E", "M_LOG10E",
+    "auto", "break", "case", "char", "const", "continue", "default", "do", "double", "else", "enum", "extern",
+    "float", "for", "goto", "if", "inline", "int", "long", "register", "restrict", "return", "short", "signed",
+    "sizeof", "static", "struct", "switch", "typedef", "union", "unsigned", "void", "volatile", "while",
+    *keyword.kwlist,
+})
+#: ... and the families it numbers: CSE temporaries w_k, solve blocks S_k R_k (C) and X_k pivot_k (casadi),
+#: integer powers p2.. (C) and _p2.. (casadi); a leading underscore is the generated module's own.
+GENERATED_PATTERN = re.compile(r"w_\d+|[SRX]\d+|pivot\d+|p\d+|_.*")
+
+
+def check_name(model: str, what: str, name: str) -> None:
+    """A parameter, state or input name becomes a variable of the generated C and Python: an ASCII identifier
+    (letters, digits, underscores, a letter first) that the generated code does not use itself."""
+    rule = None
+    if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*", name):
+        rule = ("must be an ASCII identifier (letters, digits and underscores, a letter first) for the C and "
+                "casadi backends")
+    elif name in GENERATED_NAMES or GENERATED_PATTERN.fullmatch(name):
+        rule = ("is a keyword of C or Python, or a name the generated code uses itself (its arrays and locals, "
+                "a libm or helper function)")
+    if rule:
+        raise ModelDefinitionError(f"model {model!r}: the {what} name {name!r} {rule}; rename it (e.g. "
+                                   f"{(re.sub(r'[^A-Za-z0-9_]', '_', str(name)).strip('_') or 'c') + '_1'!r})")
+
+
+def check_names(model: "Model") -> None:
+    """Every parameter, state and input name valid in the generated code (check_name), and distinct."""
+    seen: dict[str, str] = {}
+    for what, names in (("state", model.state_names()), ("input", [s.name for s in model.inputs]),
+                        ("parameter", [p.name for p in model.params])):
+        for name in names:
+            check_name(model.name, what, name)
+            if name in seen:
+                raise ModelDefinitionError(f"model {model.name!r}: the {what} name {name!r} is also the name of "
+                                           f"{'another' if seen[name] == what else 'a'} {seen[name]}; each names "
+                                           f"one variable of the generated code: rename it")
+            seen[name] = what
+
+
 @dataclass(frozen=True)
 class Parameter:
     """A named physical parameter, SI units, with provenance (parameters.md tags T, D, A; U = user)."""
@@ -100,6 +150,7 @@ class Model:
 
     def __post_init__(self) -> None:
         check_model_name(self.name)
+        check_names(self)
 
     @property
     def param_symbols(self) -> tuple[sp.Symbol, ...]:
@@ -133,8 +184,7 @@ def make_params(model: str, params: Mapping[str, Parameter | float] | tuple | li
             raise ModelDefinitionError(f"model {model!r}: parameters must be Parameter objects, got {p!r}")
         if p.name in out:
             raise ModelDefinitionError(f"model {model!r}: parameter {p.name!r} given twice")
-        if not p.name.isidentifier():
-            raise ModelDefinitionError(f"model {model!r}: parameter name {p.name!r} is not an identifier")
+        check_name(model, "parameter", p.name)
         out[p.name] = p
     return tuple(out.values())
 

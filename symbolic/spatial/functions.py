@@ -10,7 +10,6 @@ symbolic.derive.arms.fbl_specs), generated where every joint is compliant.
 
 from __future__ import annotations
 
-import re
 from dataclasses import replace
 
 import sympy as sp
@@ -22,11 +21,11 @@ from ..derive.gravity import NEWTON_ITERATIONS
 from ..derive.lie import Derivation
 from ..models.arms import Arm, christoffel
 from ..models.base import TAU, derivative, jacobian
+from .model import frame_ident
 from ..derive.spec import Arg, Check, FunctionSpec, Solve
 
 
-def _ident(frame: str) -> str:
-    return re.sub(r"\W", "_", frame)
+_ident = frame_ident  # pose_<ident>, jacobian_<ident>
 
 
 def arm_functions(arm: Arm) -> tuple[Derivation, list[FunctionSpec]]:

@@ -12,6 +12,7 @@ expanded.
 from __future__ import annotations
 
 import dataclasses
+import re
 import tomllib
 from pathlib import Path
 from typing import Mapping
@@ -26,6 +27,38 @@ from .recursion import Inertia, Recursions
 from .urdf import Chain, load_chain
 
 INERTIA_KEYS = (("xx", 0, 0), ("xy", 0, 1), ("xz", 0, 2), ("yy", 1, 1), ("yz", 1, 2), ("zz", 2, 2))
+
+
+def frame_ident(frame: str) -> str:
+    """The name a frame gives its functions (pose_<ident>, jacobian_<ident>): its ASCII letters, digits and
+    underscores, any other character written '_' (a C identifier and a Python one after the prefix; casadi's
+    stricter names are made by its backend, symbolic.backends.casadi_py.casadi_name)."""
+    return re.sub(r"[^A-Za-z0-9_]", "_", frame)
+
+
+def check_frames(arm: str, frames) -> tuple[str, ...]:
+    """The frames, each once, whose functions get distinct names and C symbols (pose_<ident>_batch is the batch
+    form of pose_<ident>): two frames that would clash are refused, naming both and the fix."""
+    frames = tuple(dict.fromkeys(frames))
+    ident: dict[str, str] = {}
+    for f in frames:
+        i = frame_ident(f)
+        if i in ident:
+            clash = (ident[i], f, "the same names")
+        else:
+            ident[i] = f
+            continue
+        break
+    else:
+        batch = [(ident[i], ident[i + "_batch"]) for i in ident if i + "_batch" in ident]
+        if not batch:
+            return frames
+        clash = (*batch[0], f"the names of the C batch forms of the functions of {batch[0][0]!r}")
+    a, b, why = clash
+    raise ModelDefinitionError(
+        f"arm {arm!r}: the frames {a!r} and {b!r} would give their functions {why} (pose_{frame_ident(b)}, "
+        f"jacobian_{frame_ident(b)}: a frame's letters, digits and underscores, any other character as '_'); "
+        f"generate only one of them (frames=...), or a link fixed beside it")
 
 
 def _catalog_joint(arm: str, joint: str, entry) -> Model:
@@ -149,6 +182,7 @@ def chain_arm(name: str, chain: Chain, inertia: list[Inertia], params: list[Para
     """The arm of a chain, one 1-dof model per moving body: params holds the link parameters and g0, the joints'
     are appended. contact_frame None: tau_ext is one torque per joint, without a wrench."""
     n = len(chain.bodies)
+    frames = check_frames(name, frames)
     J = joint_parts(name, joints, params)
     q = tuple(sp.Symbol(f"q_{i}") for i in range(1, n + 1))
     dq = tuple(sp.Symbol(f"dq_{i}") for i in range(1, n + 1))

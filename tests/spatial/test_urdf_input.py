@@ -140,7 +140,8 @@ POINT = '<link name="b"><inertial><origin xyz="0.1 0 0"/><mass value="1"/>' \
 def massless(a: str, tip_link: str = '<link name="c"/>') -> str:
     """base -j1 (z)-> a -j2 (y)-> b (1 kg point at x = 0.1) -j3 (x)-> c."""
     return urdf('<link name="base"/>', a, POINT, tip_link,
-                joint("j1", "base", "a", origin='xyz="0 0 0"'), joint("j2", "a", "b", origin='xyz="0 0 0"', axis="0 1 0"),
+                joint("j1", "base", "a", origin='xyz="0 0 0"'),
+                joint("j2", "a", "b", origin='xyz="0 0 0"', axis="0 1 0"),
                 joint("j3", "b", "c", origin='xyz="0 0 0"', axis="1 0 0"))
 
 
