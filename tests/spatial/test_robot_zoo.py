@@ -44,11 +44,6 @@ SAFT = {"*": _saft(1e4, 0.5)}  # every moving joint elastic: K = 10^4 N m/rad, B
 TERMS = ("mass_matrix", "nonlinear_effects", "gravity_torque", "inverse_dynamics")
 
 
-# Bugs found by the zoo (reported, not fixed here: outside its area). strict: the case fails until they are fixed.
-DUNDER = ("casadi backend: a frame name with '__' (flying_arm_5__link_3) gives the casadi function name "
-          "'<model>_pose_flying_arm_5__link_3', which casadi refuses (no consecutive underscores): build() raises")
-
-
 @dataclass(frozen=True)
 class Case:
     file: str
@@ -56,7 +51,6 @@ class Case:
     tip: str
     mid: str  # an intermediate frame on the chain
     locked: dict = field(default_factory=dict)  # off-chain joints held away from 0 (both sides)
-    xfail: str | None = None  # a parser bug, reported (strict: it must fail)
 
 
 ZOO_CASES = {
@@ -97,9 +91,9 @@ ZOO_CASES = {
     # shoulder and wrist as revolute joints through massless virtual links (no <inertial>): M(q) is regular
     "human_left_arm": Case("human.urdf", "middle_thorax", "left_hand", "left_upperarm"),
     "hextilt_flying_arm_5": Case("hextilt_flying_arm_5.urdf", "hextilt__base_link", "flying_arm_5__gripper",
-                                 "flying_arm_5__link_3", xfail=DUNDER),
+                                 "flying_arm_5__link_3"),
     "borinot_flying_arm_2": Case("borinot_flying_arm_2.urdf", "borinot__base_link", "flying_arm_2__ee",
-                                 "flying_arm_2__link1", xfail=DUNDER),
+                                 "flying_arm_2__link1"),
     "finger_edu": Case("finger_edu.urdf", "base_link", "finger_tip_link", "finger_middle_link"),
     "double_pendulum_continuous": Case("double_pendulum_continuous.urdf", "base_link", "link2", "link1"),
     "asr_twodof": Case("TwoDofs.urdf", "world", "Tip", "Link1"),
@@ -283,13 +277,7 @@ def compare(name: str, p: np.ndarray | None = None, n_states: int = N_STATES) ->
     return max(worst.values()) < TOL, worst
 
 
-def _params(name: str):
-    case = ZOO_CASES[name]
-    marks = [pytest.mark.xfail(strict=True, reason=case.xfail)] if case.xfail else []
-    return pytest.param(name, marks=marks, id=name)
-
-
-@pytest.mark.parametrize("name", [_params(n) for n in ZOO_CASES])
+@pytest.mark.parametrize("name", ZOO_CASES)
 def test_zoo_arm_equals_pinocchio_on_the_whole_urdf(name):
     ok, worst = compare(name)
     o = ours(name)
@@ -299,7 +287,7 @@ def test_zoo_arm_equals_pinocchio_on_the_whole_urdf(name):
     assert ok, worst
 
 
-@pytest.mark.parametrize("name", [_params(n) for n in ZOO_CASES])
+@pytest.mark.parametrize("name", ZOO_CASES)
 def test_zoo_negative_control_one_mass_off_fails(name):
     """The heaviest moving body after the first 1e-6 heavier (relative, our side): the comparison reports failure."""
     o = ours(name)
