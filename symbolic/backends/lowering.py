@@ -40,8 +40,8 @@ def array_name(arg) -> str:
 def bindings(model, low: "Lowered") -> list[dict]:
     """The variables a generated function binds from its arrays ({name, array, index}, arguments first: x0
     shares q and dq with x, the first binding wins; then the parameters it uses). A name bound twice (a
-    parameter named like one of the function's argument symbols) or bound under an array's name is refused:
-    it would not compile in C, and would silently be the other variable in Python."""
+    parameter named like one of the function's argument symbols) or under the name of an array (an argument,
+    p, out, a solve block) is refused: it would not compile in C, and would be the other variable in Python."""
     used = low.used_symbols()
     out, seen = [], set()
     for a in low.spec.args:
@@ -51,10 +51,11 @@ def bindings(model, low: "Lowered") -> list[dict]:
                 out.append({"name": sym.name, "array": array_name(a), "index": i})
     names = {sym.name for sym in used}
     out += [{"name": p.name, "array": "p", "index": i} for i, p in enumerate(model.params) if p.name in names]
-    arrays = {array_name(a): a for a in low.spec.args}
+    arrays = {array_name(a) for a in low.spec.args} | {"p", "out"}  # and the solve blocks (C S_k R_k, casadi X_k)
+    arrays |= {f"{c}{k}" for k in range(1, len(low.solves) + 1) for c in ("S", "R", "X", "pivot")}
     bound = {}
     for b in out + [{"name": u.name, "array": "a solve"} for s in low.solves for u in s.unknowns]:
-        other = bound.get(b["name"]) or ("the array" if b["name"] in arrays or b["name"] in ("p", "out") else None)
+        other = bound.get(b["name"]) or ("the array" if b["name"] in arrays else None)
         if other:
             from ..models.base import ModelDefinitionError
 

@@ -67,9 +67,9 @@ GENERATED_NAMES = frozenset({
     "sizeof", "static", "struct", "switch", "typedef", "union", "unsigned", "void", "volatile", "while",
     *keyword.kwlist,
 })
-#: ... and the families it numbers: CSE temporaries w_k, solve blocks S_k R_k (C) and X_k pivot_k (casadi),
-#: integer powers p2.. (C) and _p2.. (casadi); a leading underscore is the generated module's own.
-GENERATED_PATTERN = re.compile(r"w_\d+|[SRX]\d+|pivot\d+|p\d+|_.*")
+#: ... and the families it numbers: CSE temporaries w_k, integer powers p2.. (C) and _p2.. (casadi); a leading
+#: underscore is the generated module's own. (An arm's solve blocks S_k R_k X_k pivot_k: lowering.bindings.)
+GENERATED_PATTERN = re.compile(r"w_\d+|p\d+|_.*")
 
 
 def check_name(model: str, what: str, name: str) -> None:

@@ -122,3 +122,13 @@ def test_a_parameter_named_like_an_argument_symbol_is_refused_where_bound():
     with pytest.raises(ModelDefinitionError, match=r"model 'odd': function residual_update: 'K_I' is a parameter "
                                                    r"and also an entry of 'obs' of that name; rename the parameter"):
         bindings(model, lower(spec))
+
+
+@pytest.mark.parametrize("name", ["R1", "X1", "S2", "pivot1", "n", "h", "a"])
+def test_names_only_some_functions_use_are_free_where_they_do_not_clash(name):
+    """An arm's solve blocks (S1, R1 in C, X1, pivot1 in casadi), the batch loop's n, RK4's h, an arm's
+    acceleration array a: a 1-dof model's parameter may have these names; every function binds it cleanly."""
+    model = saft("odd", params={**SAFT_P, name: 0.5}, tau_e=sp.Symbol("K") * PHI * (1 + sp.Symbol(name) * PHI**2))
+    for spec in model_functions(model):
+        low = lower(spec)
+        assert sum(b["name"] == name for b in bindings(model, low)) <= 1
