@@ -22,10 +22,12 @@ demo: $(STAMP)
 	$(BIN)/python codegen.py summary
 	$(BIN)/python -m runtime demo --out out
 
-# Everything CI runs: the generated code is fresh, then the whole test suite (slow tests included).
+# Everything CI runs: the generated code is fresh, then the whole test suite (slow tests included), in
+# WORKERS processes (pytest-xdist; a test file stays on one worker, so module fixtures are built once).
+WORKERS ?= 2
 test: $(STAMP)
 	$(BIN)/python codegen.py check
-	$(BIN)/python -m pytest -q --durations=20
+	$(BIN)/python -m pytest -q -n $(WORKERS) --dist loadfile --durations=20
 
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest -q -m "not slow"
