@@ -121,8 +121,9 @@ def _matvec(A, v):
     return [MP.fsum(A[i][k] * v[k] for k in range(3)) for i in range(3)]
 
 
-def _transpose(A):
-    return [[A[j][i] for j in range(3)] for i in range(3)]
+def _rotated(R, inertia):
+    """R I R^T: an inertia tensor in the axes R maps into."""
+    return _matmul(_matmul(R, inertia), [[R[j][i] for j in range(3)] for i in range(3)])
 
 
 def _snap(R):
@@ -193,6 +194,10 @@ def _one(el, tag: str, robot: str, owner: str):
     return found[0] if found else None
 
 
+def _joint_origin(robot: str, j: _Joint):
+    return _origin(_one(j.el, "origin", robot, f"joint {j.name!r}"), robot, f"joint {j.name!r}")
+
+
 def _parse(source, robot: str) -> ET.Element:
     if isinstance(source, Path) or (isinstance(source, str) and "<" not in source):
         path = Path(source)
@@ -212,26 +217,26 @@ def _parse(source, robot: str) -> ET.Element:
     return root
 
 
+def _named(root: ET.Element, tag: str, robot: str) -> dict[str, ET.Element]:
+    """The <link> or <joint> elements by name, refusing a missing or repeated name."""
+    out: dict[str, ET.Element] = {}
+    for el in root.findall(tag):
+        name = el.get("name")
+        if not name:
+            raise ModelDefinitionError(f"arm {robot!r}: a <{tag}> has no name; give every {tag} a unique name")
+        if name in out:
+            raise ModelDefinitionError(f"arm {robot!r}: the {tag} name {name!r} is defined twice; {tag} names must "
+                                       f"be unique (rename or remove one)")
+        out[name] = el
+    return out
+
+
 def _structure(root: ET.Element, robot: str):
     """Links and joints by name, refusing duplicates, dangling references and cycles."""
-    links: dict[str, ET.Element] = {}
-    for el in root.findall("link"):
-        name = el.get("name")
-        if not name:
-            raise ModelDefinitionError(f"arm {robot!r}: a <link> has no name; give every link a unique name")
-        if name in links:
-            raise ModelDefinitionError(f"arm {robot!r}: the link name {name!r} is defined twice; link names must "
-                                       f"be unique (rename or remove one)")
-        links[name] = el
+    links = _named(root, "link", robot)
     joints: dict[str, _Joint] = {}
     parent_joint: dict[str, _Joint] = {}
-    for el in root.findall("joint"):
-        name = el.get("name")
-        if not name:
-            raise ModelDefinitionError(f"arm {robot!r}: a <joint> has no name; give every joint a unique name")
-        if name in joints:
-            raise ModelDefinitionError(f"arm {robot!r}: the joint name {name!r} is defined twice; joint names "
-                                       f"must be unique (rename or remove one)")
+    for name, el in _named(root, "joint", robot).items():
         kind = el.get("type")
         if kind not in JOINT_TYPES:
             raise ModelDefinitionError(f"arm {robot!r}: joint {name!r} has type {kind!r}; URDF joint types are "
@@ -305,7 +310,7 @@ def _inertial(robot: str, name: str, el: ET.Element, physical: bool = True):
         raise ModelDefinitionError(f"arm {robot!r}: link {name!r} has an inertia tensor that is not symmetric "
                                    f"positive semi-definite (eigenvalues {[_double(e) for e in eig]}); check "
                                    f"ixx..izz in its URDF")
-    return _mp(m), c, _matmul(_matmul(R, Ic), _transpose(R))  # inertia about the centre of mass, link axes
+    return _mp(m), c, _rotated(R, Ic)  # inertia about the centre of mass, link axes
 
 
 def _lump(parts):
@@ -415,7 +420,7 @@ def _held(robot: str, j: _Joint, joints, on_path, locked, stack=()) -> Fraction:
 def _numbers(robot: str, links: dict, joints: dict) -> None:
     """Every number of the file, used or not, is a finite decimal: origins, axes, limits, mimic, inertials."""
     for j in joints.values():
-        _origin(_one(j.el, "origin", robot, f"joint {j.name!r}"), robot, f"joint {j.name!r}")
+        _joint_origin(robot, j)
         if j.type in MOVING:
             _axis(robot, j)
             _limits(robot, j)
@@ -482,7 +487,7 @@ def load_chain(source, base: str, tip: str, robot: str | None = None, locked=Non
                         f"arm {robot!r}: joint {j.name!r} ({j.type}) hangs below the chain; a floating or "
                         f"planar joint cannot be held: make it fixed or remove its subtree")
                 continue
-            Tj = _compose(Tat, _origin(_one(j.el, "origin", robot, f"joint {j.name!r}"), robot, f"joint {j.name!r}"))
+            Tj = _compose(Tat, _joint_origin(robot, j))
             if j.type in MOVING:
                 value = _held(robot, j, joints, on_path, held)
                 held_values[j.name] = float(value)
@@ -499,8 +504,7 @@ def load_chain(source, base: str, tip: str, robot: str | None = None, locked=Non
         if inl is not None:
             m, c, Ic = inl
             R, p = T
-            parts[k].append((m, [p[i] + v for i, v in enumerate(_matvec(R, c))], _matmul(_matmul(R, Ic),
-                                                                                        _transpose(R))))
+            parts[k].append((m, [p[i] + v for i, v in enumerate(_matvec(R, c))], _rotated(R, Ic)))
 
     frames[base] = (0, IDENTITY)
     hang(base, 0, IDENTITY)
@@ -508,7 +512,7 @@ def load_chain(source, base: str, tip: str, robot: str | None = None, locked=Non
     k = 0
     moving = []  # (joint, origin (R, p) in the parent body frame)
     for j in path:
-        T = _compose(pending, _origin(_one(j.el, "origin", robot, f"joint {j.name!r}"), robot, f"joint {j.name!r}"))
+        T = _compose(pending, _joint_origin(robot, j))
         if j.type == "fixed":
             pending = T
             add(j.child, k, T)
