@@ -29,13 +29,14 @@ from typing import Callable, Iterable
 import sympy as sp
 
 from . import models as catalog
-from .backends.c import emit_header, emit_source
+from .backends.c import emit_c
 from .backends.casadi_py import emit_casadi_module
 from .backends.lowering import UnsupportedExpression, lower
+from .backends.params import bounds
 from .backends.python_module import emit_wrapper
 from .backends.render import render
 from .derive.functions import derivation_and_functions
-from .models.arms import Arm
+from .models.arms import Arm, check_mass_matrix
 from .models.base import Model, ModelDefinitionError, check_model_name
 
 GENERATOR_VERSION = "0.1.0"
@@ -235,11 +236,15 @@ def _sha(text: str) -> str:
 
 
 def _emit_files(model: Model, d, lowered, mark: str, h: str) -> dict[str, str]:
+    b = bounds(model, lowered)  # the nominal values obey them, else refused
+    if isinstance(model, Arm):
+        check_mass_matrix(model)  # the nominal link parameters keep M(q) positive definite
+    source, header = emit_c(model, lowered, mark, h, b)
     return {
-        "__init__.py": emit_wrapper(model, d, lowered, mark, h),
+        "__init__.py": emit_wrapper(model, d, lowered, mark, h, b),
         "casadi_functions.py": emit_casadi_module(model, lowered, mark),
-        f"{model.name}.c": emit_source(model, lowered, mark, h),
-        f"{model.name}.h": emit_header(model, lowered, mark, h),
+        f"{model.name}.c": source,
+        f"{model.name}.h": header,
     }
 
 

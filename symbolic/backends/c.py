@@ -10,7 +10,6 @@ from ..derive.common import MAX_SUBSTEPS
 from ..derive.gravity import NEWTON_ITERATIONS, NEWTON_TOL
 from ..models.base import TAGS, Model
 from .lowering import C_HELPERS, CPrinter, Lowered, array_name, bindings, by_name
-from .params import bounds
 from .render import render
 
 ABI_VERSION = 3  # 2: status -2 (non-finite input) and -3 (parameter out of range); 3: rollout pc, rollouts
@@ -96,11 +95,10 @@ def _size(shape) -> int:
     return size
 
 
-def context(model: Model, lowered: list[Lowered], banner: str, input_hash: str) -> dict:
-    """Everything model.c.jinja and model.h.jinja render."""
+def context(model: Model, lowered: list[Lowered], banner: str, input_hash: str, b: dict[str, str]) -> dict:
+    """Everything model.c.jinja and model.h.jinja render; b: the parameter bounds (params.bounds)."""
     pr = CPrinter()
     index = {p.name: i for i, p in enumerate(model.params)}
-    b = bounds(model, lowered)
     ctx = {
         "banner": banner.replace("#", "//"), "name": model.name, "NAME": model.name.upper(),
         "typology": model.typology, "description": model.description, "input_hash": input_hash,
@@ -159,12 +157,10 @@ def tables(model: Model) -> list[dict]:
     ]
 
 
-def emit_header(model: Model, lowered: list[Lowered], banner: str, input_hash: str) -> str:
-    return render("model.h.jinja", **context(model, lowered, banner, input_hash))
-
-
-def emit_source(model: Model, lowered: list[Lowered], banner: str, input_hash: str) -> str:
-    return render("model.c.jinja", **context(model, lowered, banner, input_hash))
+def emit_c(model: Model, lowered: list[Lowered], banner: str, input_hash: str, b: dict[str, str]) -> tuple[str, str]:
+    """(source, header): one context, printed once, for both."""
+    ctx = context(model, lowered, banner, input_hash, b)
+    return render("model.c.jinja", **ctx), render("model.h.jinja", **ctx)
 
 
 def has_tracking(lowered: list[Lowered]) -> bool:

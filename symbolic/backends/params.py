@@ -4,11 +4,12 @@ The sign comes from the unit: a mass, length, principal inertia, damping or stif
 gives finite but meaningless results); a coordinate, a product of inertia, g0 or a ratio has either sign.
 Strictness comes from the generated expressions, not from the unit: a parameter that makes a divisor of any
 generated function zero when it is zero (M and B in the dynamics, K where the gravity-free closed form inverts
-the spring), or that makes a validity check (expr > 0, e.g. A(x) regular) zero everywhere, must be nonzero:
-'>' where it has a sign, '!=' where it has none. So a balanced link (m = 0) is valid and M = 0 is refused by
-name, for user models as for the built-in ones. An arm's M(q) is solved numerically (Cholesky), never divided
-by: its link masses and inertias are >= 0 here, and M(q) as a whole is checked positive definite at the nominal
-parameters (check_mass_matrix) and diagnosed by the runtime where a solve fails (generated/_support.py).
+the spring), or that makes a validity check (expr > 0, e.g. A(x) regular) zero everywhere, must be nonzero: '>'
+where it has a sign, '!=' where it has none. So a balanced link (m = 0) is valid and M = 0 is refused by name,
+for user models as for the built-in ones. An arm's M(q) is solved numerically (Cholesky), never divided by: its
+link masses and inertias are >= 0 here, and M(q) as a whole is checked positive definite at the nominal
+parameters (check_mass_matrix, when the arm is built and again at generation) and diagnosed by the runtime where
+a solve fails (generated/_support.py).
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ RULES = {">": "the model divides by it or needs it nonzero", ">=": "a physical m
          "!=": "the model divides by it"}
 
 
-def signed(unit: str) -> bool:
+def magnitude(unit: str) -> bool:
     """True where a parameter of this unit is a magnitude (>= 0): also every 'N m/rad...' stiffness."""
     return unit in NONNEGATIVE_UNITS or unit.startswith("N m/rad")
 
@@ -71,20 +72,15 @@ def needed_nonzero(params: tuple[Parameter, ...], lowered) -> set[str]:
     return {s.name for s in out}
 
 
-_LAST: list = []  # (model, lowered, bounds) of the last call: the header, source and wrapper ask in turn
-
-
 def bounds(model, lowered=()) -> dict[str, str]:
     """name -> '>', '>=' or '!=' (than 0) for the bounded parameters of the model, in parameter order; the
-    nominal values must obey them (and an arm's M(q) be positive definite)."""
-    if _LAST and _LAST[0] is model and _LAST[1] is lowered:
-        return dict(_LAST[2])
+    nominal values must obey them."""
     nonzero = needed_nonzero(model.params, lowered)
     out = {}
     for p in model.params:
         if p.name in nonzero:
-            out[p.name] = ">" if signed(p.unit) else "!="
-        elif signed(p.unit):
+            out[p.name] = ">" if magnitude(p.unit) else "!="
+        elif magnitude(p.unit):
             out[p.name] = ">="
     for p in model.params:
         if p.name in out and not holds(out[p.name], p.value):
@@ -92,11 +88,6 @@ def bounds(model, lowered=()) -> dict[str, str]:
                 f"model {model.name!r}: parameter {p.name!r} [{p.unit}] = {p.value!r} must be {out[p.name]} 0 "
                 f"({RULES[out[p.name]]}); fix its nominal value"
             )
-    if getattr(model, "mass_matrix", None) is not None:
-        from ..models.arms import check_mass_matrix
-
-        check_mass_matrix(model)
-    _LAST[:] = [model, lowered, dict(out)]
     return out
 
 

@@ -7,7 +7,6 @@ from __future__ import annotations
 from ..derive.lie import Derivation
 from ..models.base import Model
 from .lowering import Lowered
-from .params import bounds
 from .render import render
 
 SYMBOLS = ("sigma", "tau", "theta", "phi", "rho")  # Greek names that start a docstring as they are
@@ -70,7 +69,8 @@ def _method(low: Lowered, model: Model) -> dict:
                 "call": ", ".join(names + ["p"])}
 
 
-def emit_wrapper(model: Model, d: Derivation, lowered: list[Lowered], banner: str, input_hash: str) -> str:
+def emit_wrapper(model: Model, d: Derivation, lowered: list[Lowered], banner: str, input_hash: str,
+                 bounds: dict[str, str]) -> str:
     tracking = [low for low in lowered if low.spec.name == "fbl_tracking"]
     return render(
         "model_init.py.jinja", banner=banner, name=model.name, typology=model.typology,
@@ -84,7 +84,7 @@ def emit_wrapper(model: Model, d: Derivation, lowered: list[Lowered], banner: st
         domain=dict(model.domain), deflections=dict(model.deflections), motors=dict(model.motors),
         range=tuple(text for text, _ in model.limits),
         params=[{"name": p.name, "value": p.value, "info": (p.unit, p.tag, p.note)} for p in model.params],
-        bounds=bounds(model, lowered), op_counts={low.spec.name: low.ops for low in lowered},
+        bounds=bounds, op_counts={low.spec.name: low.ops for low in lowered},
         functions=[_method(low, model) for low in lowered],
         external=next(tuple(s.name for s in a.symbols) for low in lowered if low.spec.name == "dynamics"
                       for a in low.spec.args if a.name == "tau_ext"),

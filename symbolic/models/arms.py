@@ -268,10 +268,8 @@ def arm(
     params.append(Parameter("g0", g0p.value, "m/s^2", g0p.tag, g0p.note or "gravity acceleration; 0: gravity-free"))
     sym = {k: [sp.Symbol(f"{k}_{i}") for i in range(1, n + 1)] for k in LINK_FIELDS}
     inertia = [Inertia(sym["m"][i], sp.Matrix([0, 0, -sym["d"][i]]), sp.diag(0, sym["I"][i], 0)) for i in range(n)]
-    out = chain_arm(name, planar_chain(name, values, sym["l"]), inertia, params, joints, frames=("tip",),
-                    contact_frame=None, description=description or f"{n}-link planar arm {name}", q_range=q_range)
-    check_mass_matrix(out)
-    return out
+    return chain_arm(name, planar_chain(name, values, sym["l"]), inertia, params, joints, frames=("tip",),
+                     contact_frame=None, description=description or f"{n}-link planar arm {name}", q_range=q_range)
 
 
 def planar_chain(name: str, values: Sequence[Mapping[str, float]], lengths: Sequence[sp.Symbol]):

@@ -169,11 +169,9 @@ def urdf_arm(name: str, urdf, base: str, tip: str, actuation, *, locked: Mapping
         Ic = sp.Matrix(3, 3, [S[(r, col)] for r in range(3) for col in range(3)])
         inertia.append(Inertia(sp.Symbol(f"m_{i}"), sp.Matrix(c), Ic))
     params.append(Parameter("g0", float(g0), "m/s^2", "U", "gravity acceleration along -z of the base; 0: twin"))
-    out = chain_arm(name, chain, inertia, params, joints, frames=frames, contact_frame=contact_frame, fbl=fbl,
-                    description=description or f"{n}-dof spatial arm {name} ({chain.name} URDF, {chain.base} -> "
-                    f"{chain.tip})", q_range=q_range)
-    check_mass_matrix(out)  # a body may be massless (a virtual link): M(q) as a whole must be positive definite
-    return out
+    return chain_arm(name, chain, inertia, params, joints, frames=frames, contact_frame=contact_frame, fbl=fbl,
+                     description=description or f"{n}-dof spatial arm {name} ({chain.name} URDF, {chain.base} -> "
+                     f"{chain.tip})", q_range=q_range)
 
 
 def chain_arm(name: str, chain: Chain, inertia: list[Inertia], params: list[Parameter], joints: list[Model], *,
@@ -226,7 +224,7 @@ def chain_arm(name: str, chain: Chain, inertia: list[Inertia], params: list[Para
     outputs = tuple(o for jo in J.outs for o in jo if o[0].startswith("q_")) + \
         tuple(o for jo in J.outs for o in jo if not o[0].startswith("q_"))
     wrench = () if contact_frame is None else tuple(sp.Symbol(s) for s in ("F_x", "F_y", "F_z", "M_x", "M_y", "M_z"))
-    return Arm(
+    out = Arm(
         name=name, typology="arm", description=description, state=state, inputs=inputs, params=tuple(params), f=f,
         G=G_full, e_ext=sp.zeros(len(state), 1), outputs=outputs, stiffness=sp.Matrix(J.sig), flexibility=tuple(J.flex),
         kinetic=kinetic, potential=None if J.U_e is None else J.U_e + Ug, nominal_state=tuple(nominal), domain=domain,
@@ -239,6 +237,8 @@ def chain_arm(name: str, chain: Chain, inertia: list[Inertia], params: list[Para
         motor_kinetic=J.motor_T, elastic_potential=J.U_e, gravity_potential=Ug, chain=chain, program=prog,
         recursions=R, frame_names=frames, contact_frame=contact_frame, wrench=wrench, fbl=bool(fbl),
     )
+    check_mass_matrix(out)  # a body may be massless (a virtual link): M(q) as a whole must be positive definite
+    return out
 
 
 def _data(a) -> list:
