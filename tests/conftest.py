@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import importlib
+import logging
 import sys
+from contextlib import contextmanager
 from functools import lru_cache
 from pathlib import Path
 
@@ -152,3 +154,18 @@ def model_name(request):
 
 def gen_module(name: str):
     return importlib.import_module(f"generated.{name}")
+
+
+@contextmanager
+def local_cluster(n_workers: int):
+    """A Dask client on a LocalCluster of n_workers single-threaded worker processes (the studies' tests)."""
+    distributed = pytest.importorskip("distributed")
+    cluster = distributed.LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
+                                       dashboard_address=":0", scheduler_kwargs={"dashboard": False},
+                                       silence_logs=logging.ERROR)
+    client = distributed.Client(cluster)
+    try:
+        yield client
+    finally:
+        client.close()
+        cluster.close()

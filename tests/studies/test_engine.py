@@ -3,7 +3,6 @@ exactly once when a worker dies mid-study, a resumed rerun after the driver was 
 
 from __future__ import annotations
 
-import logging
 import os
 import signal
 import subprocess
@@ -17,6 +16,8 @@ import pytest
 
 from runtime import studies
 from runtime.studies.engine import chunk_path
+
+from conftest import local_cluster
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -55,13 +56,8 @@ def small(tmp_path):
 
 @pytest.fixture(scope="module")
 def client():
-    distributed = pytest.importorskip("distributed")
-    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0",
-                                       scheduler_kwargs={"dashboard": False}, silence_logs=logging.ERROR)
-    c = distributed.Client(cluster)
-    yield c
-    c.close()
-    cluster.close()
+    with local_cluster(2) as c:
+        yield c
 
 
 def same_table(a, b) -> bool:

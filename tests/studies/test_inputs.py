@@ -5,7 +5,6 @@ allocated, samples drawn per chunk, and a changed model never resumed."""
 from __future__ import annotations
 
 import dataclasses
-import logging
 import os
 import re
 import subprocess
@@ -22,7 +21,7 @@ from runtime import studies
 from runtime.__main__ import main
 from runtime.studies import kernels, sampling
 
-from conftest import ROOT
+from conftest import ROOT, local_cluster
 
 TINY = '''
 import sympy as sp
@@ -80,13 +79,8 @@ USER = text(model="userpkg.tiny", top='metrics = ["q_error_max", "torque_max"]\n
 @pytest.fixture(scope="module")
 def bare_cluster():
     """One worker process started before the user package is on any path: a remote worker without it."""
-    distributed = pytest.importorskip("distributed")
-    cluster = distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0",
-                                       scheduler_kwargs={"dashboard": False}, silence_logs=logging.ERROR)
-    client = distributed.Client(cluster)
-    yield client
-    client.close()
-    cluster.close()
+    with local_cluster(1) as client:
+        yield client
 
 
 def _add_path(folder: str) -> None:
