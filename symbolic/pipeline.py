@@ -474,9 +474,18 @@ def _index_command(out_dir: Path) -> str | None:
     return None
 
 
-def _whole_name(models) -> str:
-    """What the whole package is, for messages: the catalog (models None), else the MODELS given."""
+def _whole(models, whole: bool | None) -> str | None:
+    """What the whole package is, for messages (the catalog where models is None, else the MODELS given), or
+    None where the models are not the whole package. whole: None means models is None."""
+    if not (models is None if whole is None else whole):
+        return None
     return "the model catalog" if models is None else "MODELS"
+
+
+def _not_chosen(out_dir: Path, chosen: list[Model]) -> list[str]:
+    """The models generated in out_dir that are not among those chosen."""
+    names = {m.name for m in chosen}
+    return [n for n in present_models(out_dir) if n not in names]
 
 
 def _resolve(models: Iterable[str | Model] | None) -> list[Model]:
@@ -592,8 +601,7 @@ def generate(
     check_out_dir(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     with locked(out_dir, progress):
-        whole_name = _whole_name(models) if (models is None if whole is None else whole) else None
-        return _generate(chosen, whole_name, out_dir, force, progress, identity)
+        return _generate(chosen, _whole(models, whole), out_dir, force, progress, identity)
 
 
 def _generate(chosen: list[Model], whole: str | None, out_dir: Path, force: bool, progress: Progress,
@@ -601,7 +609,7 @@ def _generate(chosen: list[Model], whole: str | None, out_dir: Path, force: bool
     check_out_dir(out_dir)  # again under the lock: another run may have changed it
     _check_model_dirs(out_dir, [m.name for m in chosen])
     _recover(out_dir)
-    extra = [n for n in present_models(out_dir) if n not in {m.name for m in chosen}] if whole else []
+    extra = _not_chosen(out_dir, chosen) if whole else []
     made_by = _index_command(out_dir)
     if extra and made_by not in (None, identity.command):  # before anything is written
         raise OutputError(
@@ -643,8 +651,7 @@ def check(out_dir: Path | None = None, models: Iterable[str | Model] | None = No
     if not out_dir.is_dir():
         return [f"{m.name}: not generated ({out_dir} does not exist)" for m in chosen]
     with locked(out_dir, shared=True):  # not in the middle of another run's directory swap
-        whole_name = _whole_name(models) if (models is None if whole is None else whole) else None
-        return _check(out_dir, chosen, whole_name, full, identity)
+        return _check(out_dir, chosen, _whole(models, whole), full, identity)
 
 
 def _check(out_dir: Path, chosen: list[Model], whole: str | None, full: bool,
@@ -652,9 +659,7 @@ def _check(out_dir: Path, chosen: list[Model], whole: str | None, full: bool,
     gen_hash = generator_hash()
     problems = [p for m in chosen for p in model_problems(out_dir, m, gen_hash)]
     if whole:
-        names = {m.name for m in chosen}
-        extra = [n for n in present_models(out_dir) if n not in names]
-        problems += [f"{n}: generated but not in {whole}" for n in extra]
+        problems += [f"{n}: generated but not in {whole}" for n in _not_chosen(out_dir, chosen)]
     for fname, text in index_files(out_dir, gen_hash, identity).items():
         path = out_dir / fname
         if not path.exists() or path.read_text() != text:

@@ -248,8 +248,9 @@ def check_free_symbols(model: str, what: str, expr: sp.Expr, allowed: set[sp.Sym
 NONSMOOTH = (sp.Abs, sp.sign, sp.Max, sp.Min, sp.Heaviside, sp.Piecewise)
 
 
-def _real_symbols(expr) -> dict[sp.Symbol, sp.Dummy]:
-    return {s: sp.Dummy(s.name, real=True) for s in sorted(expr.free_symbols, key=lambda s: s.name)}
+def _real_symbols(expr, *extra: sp.Symbol) -> dict[sp.Symbol, sp.Dummy]:
+    """A real Dummy for each free symbol of expr (and each of extra); xreplace back with the inverse."""
+    return {s: sp.Dummy(s.name, real=True) for s in sorted(expr.free_symbols | set(extra), key=lambda s: s.name)}
 
 
 #: What sympy writes for functions of symbols without assumptions that are complex (Abs(exp(z)) = exp(re(z))).
@@ -299,7 +300,7 @@ def derivative(expr, *wrt: sp.Symbol):
     """
     if not expr.has(*NONSMOOTH):
         return sp.diff(expr, *wrt)
-    real = {s: sp.Dummy(s.name, real=True) for s in expr.free_symbols | set(wrt)}
+    real = _real_symbols(expr, *wrt)
     d = sp.diff(expr.xreplace(real), *(real[w] for w in wrt))
     d = d.replace(lambda e: isinstance(e, sp.DiracDelta), lambda e: sp.S.Zero)
     return _almost_everywhere(d).xreplace({v: k for k, v in real.items()})
@@ -316,8 +317,7 @@ def antiderivative(expr: sp.Expr, var: sp.Symbol) -> sp.Expr | None:
     The integral is taken with every symbol real and for generic parameters (conds="none": no Piecewise
     on a != 0 for exp(a phi)); the result may keep a Piecewise only where its conditions involve var (the
     cases of a Piecewise, Max, Min or Abs in phi), not a case split on parameters alone."""
-    real = _real_symbols(expr)
-    real.setdefault(var, sp.Dummy(var.name, real=True))
+    real = _real_symbols(expr, var)
     s = sp.Dummy("s", real=True)
     integrand = expr.xreplace(real).xreplace({real[var]: s})
     try:
