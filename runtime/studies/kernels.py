@@ -164,15 +164,8 @@ def _check_sizes(where: str, spec: Spec, mod, max_memory_gib: float | None) -> N
                         f"{-(-spec.samples // MAX_CHUNKS)}")
 
 
-def _check_values(where: str, spec: Spec) -> None:
-    """Template values and plain-axis values of the right type and range; every period a whole fraction of the
-    duration (a sample of another period would only fail)."""
-    for key, value in spec.template.items():
-        form, ok = TEMPLATE_FORMS[key]
-        if not ok(value):
-            default = TEMPLATES[spec.kind][key]
-            raise SpecError(f"{where}: [template] {key} must be {form}, got {value!r}; e.g. {key} = "
-                            f"{json.dumps(default) if default is not None else '...'}")
+def _check_axis_values(where: str, spec: Spec) -> None:
+    """Plain-axis values of the right type and range (before the sizes, which divide by the periods)."""
     for a in spec.axes:
         if a.name not in AXIS_FORMS:
             continue
@@ -180,6 +173,17 @@ def _check_values(where: str, spec: Spec) -> None:
         for v in a.bounds():
             if not ok(v):
                 raise SpecError(f"{where}: [space.axes] {a.name!r} takes values that must be {form}, got {v!r}")
+
+
+def _check_values(where: str, spec: Spec) -> None:
+    """Template values of the right type and range; every period a whole fraction of the duration (a sample of
+    another period would only fail)."""
+    for key, value in spec.template.items():
+        form, ok = TEMPLATE_FORMS[key]
+        if not ok(value):
+            default = TEMPLATES[spec.kind][key]
+            raise SpecError(f"{where}: [template] {key} must be {form}, got {value!r}; e.g. {key} = "
+                            f"{json.dumps(default) if default is not None else '...'}")
     periods = [("period", spec.period)]
     for a in spec.axes:
         if a.name == "period":
@@ -231,10 +235,7 @@ def check(spec: Spec, max_memory_gib: float | None = None) -> Spec:
     if unknown := set(spec.metrics) - set(METRICS[spec.kind]):
         raise SpecError(f"{where}: metric(s) {', '.join(sorted(unknown))} unknown for a {spec.kind} study; metrics: "
                         f"{', '.join(METRICS[spec.kind])}")
-    for a in spec.axes:  # before the sizes (and before any grid is built)
-        if a.name == "period" and not a.bounds()[0] > 0:
-            raise SpecError(f"{where}: [space.axes] 'period' takes values that must be {_POS[0]}, got "
-                            f"{a.bounds()[0]!r}")
+    _check_axis_values(where, spec)  # before the sizes (and before any grid is built)
     _check_sizes(where, spec, mod, max_memory_gib)
     _check_values(where, spec)
     if spec.kind == "estimation" and "amplitudes" in spec.template:
