@@ -44,17 +44,16 @@ def check_frames(arm: str, frames) -> tuple[str, ...]:
     for f in frames:
         i = frame_ident(f)
         if i in ident:
-            clash = (ident[i], f, "the same names")
-        else:
-            ident[i] = f
-            continue
-        break
-    else:
-        batch = [(ident[i], ident[i + "_batch"]) for i in ident if i + "_batch" in ident]
-        if not batch:
-            return frames
-        clash = (*batch[0], f"the names of the C batch forms of the functions of {batch[0][0]!r}")
-    a, b, why = clash
+            _frame_clash(arm, ident[i], f, "the same names")
+        ident[i] = f
+    for i in ident:
+        if i + "_batch" in ident:
+            _frame_clash(arm, ident[i], ident[i + "_batch"],
+                         f"the names of the C batch forms of the functions of {ident[i]!r}")
+    return frames
+
+
+def _frame_clash(arm: str, a: str, b: str, why: str) -> None:
     raise ModelDefinitionError(
         f"arm {arm!r}: the frames {a!r} and {b!r} would give their functions {why} (pose_{frame_ident(b)}, "
         f"jacobian_{frame_ident(b)}: a frame's letters, digits and underscores, any other character as '_'); "
