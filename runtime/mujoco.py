@@ -88,9 +88,9 @@ def spring_library(mj=None):
     handle = _support._LOADED.get(str(lib)) or ctypes.CDLL(str(lib))
     _support._LOADED[str(lib)] = handle
     if not getattr(handle, "_configured", False):
-        P, I = ctypes.c_void_p, ctypes.c_int
-        for name, restype, argtypes in (("spring_add", I, [P, P, P, I, P, P]), ("spring_remove", I, [P]),
-                                        ("spring_status", I, [P]), ("spring_set_previous", None, [P])):
+        P, INT = ctypes.c_void_p, ctypes.c_int
+        for name, restype, argtypes in (("spring_add", INT, [P, P, P, INT, P, P]), ("spring_remove", INT, [P]),
+                                        ("spring_status", INT, [P]), ("spring_set_previous", None, [P])):
             fn = getattr(handle, name)
             fn.restype, fn.argtypes = restype, argtypes
         handle._configured = True

@@ -26,6 +26,7 @@ from . import arms
 from . import collision as col
 from . import estimation as es
 from . import gravity as gs
+from . import mujoco_scenes as mjs
 from . import panda
 from . import thesis_figures as tf
 from . import tracking as tr
@@ -59,7 +60,7 @@ SCENARIOS: dict[str, Scenario] = {
         col.saft_elastic_collision_reaction, col.awas_collision, col.awas_collision_reaction,
         es.vsa2_estimation, es.awas_estimation, es.vsa2_estimated_fbl,
         es.vsa2_encoder_sweep, es.awas_encoder_sweep, es.awas_stability_factor,
-        *arms.REPORTS, *panda.REPORTS,
+        *arms.REPORTS, *panda.REPORTS, *mjs.SCENES,
     )
 }
 
