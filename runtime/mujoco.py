@@ -105,11 +105,7 @@ def _register(mj, plant) -> None:
     plant._keep = (plant.pv, *idx)  # the C registry points at these
     with _LOCK:
         if not _REGISTERED:
-            prev = mj.get_mjcb_passive()
-            if prev is not None and not isinstance(prev, ctypes._CFuncPtr):
-                raise RuntimeError(f"{plant.name}: another passive-force callback (a Python callable, {prev!r}) is "
-                                   "installed; MuJoCo has one global callback and a Python one cannot be chained from "
-                                   "C: remove it (mujoco.set_mjcb_passive(None)) or give it as a ctypes function")
+            prev = _foreign_callback(mj, plant.name)
             _PREVIOUS[:] = [prev]
             lib.spring_set_previous(None if prev is None else ctypes.cast(prev, ctypes.c_void_p))
             mj.set_mjcb_passive(lib.spring_passive)
@@ -121,6 +117,17 @@ def _register(mj, plant) -> None:
             raise RuntimeError(f"{plant.name}: the spring registry is full (64 open plants) or the arm has more than "
                                f"32 joints; close plants you no longer step")
         _REGISTERED.add(plant.model._address)
+
+
+def _foreign_callback(mj, name: str):
+    """The passive callback installed by someone else (None, or a C function this one can chain to)."""
+    prev = mj.get_mjcb_passive()
+    if prev is not None and not isinstance(prev, ctypes._CFuncPtr):
+        raise RuntimeError(f"{name}: another passive-force callback (a Python callable, {prev!r}) is installed; "
+                           "MuJoCo has one global callback, its compiler cannot run a Python one (every compile "
+                           "fails), and C cannot chain to it: remove it (mujoco.set_mjcb_passive(None)) or give it "
+                           "as a ctypes function")
+    return prev
 
 
 def _restore(mj, lib) -> None:
@@ -232,6 +239,8 @@ class MujocoPlant:
                                       f"(e.g. {', '.join(URDF_ARMS)}); this model is a {mod.TYPOLOGY} with "
                                       f"motors {list(mod.MOTORS)}")
         self.mj = mj = load_mujoco()
+        if not _REGISTERED:
+            _foreign_callback(mj, self.name)
         text, base, tip, locked = urdf_source(self.name, urdf, base, tip, locked)
         self.pv = self.fns.param_vector(p)
         self._check_links(p)
