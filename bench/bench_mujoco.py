@@ -39,15 +39,15 @@ def main() -> None:
         with MujocoPlant(f, spring=spring) as plant:
             mj, m, d = plant.mj, plant.model, plant.data
 
-            def alone():
+            def alone(mj=mj, m=m, d=d, plant=plant):
                 plant.set_state(x0)
                 for _ in range(STEPS):
                     mj.mj_step(m, d)
 
-            def with_pd():
+            def with_pd(plant=plant):
                 simulate_mujoco(plant, STEPS * 1e-3, x0, pd)
 
-            def with_gc():
+            def with_gc(plant=plant):
                 simulate_mujoco(plant, STEPS * 1e-3, x0, gc)
 
             base = per_step(alone)

@@ -86,7 +86,6 @@ def test_closed_loop_equals_simulate(plant):
         ours = simulate(f, 2.0, x0, c, mode="sampled", period=1e-3, substeps=1)
         assert np.ptp(ours.states[:, :n], axis=0).max() > 0.3  # the arm moves
         assert np.abs(mj.states - ours.states).max() <= 1e-8
-        assert np.array_equal(mj.inputs[:-1], mj.inputs[:-1])
 
 
 def test_tendon_spring_equals_callback():
