@@ -8,6 +8,8 @@ Commands (each takes --models-file FILE and --out DIR):
   summary [MODEL ...]       per model: functions, op counts, backends, C and casadi call latency
   clean [--cache]           remove compiled libraries and leftovers of interrupted runs (--cache: the per-user
                             build cache too)
+  export fmu MODEL          an FMI 2.0 FMU of a built-in model's generated C ([--out DIR] [--controller NAME]
+                            [--residual]; needs a C compiler, not sympy)
 
 User models: `codegen generate --models-file my_models.py --out my_controllers` emits the models listed in
 MODELS = [...] of that file (built with symbolic.models.saft / antagonistic / serial) into their own package,
@@ -186,16 +188,26 @@ def cmd_clean(args) -> int:
     return 0
 
 
+def cmd_export(args) -> int:
+    from symbolic.export import export_fmu
+
+    done = export_fmu(args.model, args.out or ".", args.controller, args.residual)
+    kinds = "co-simulation" if args.residual else "model exchange and co-simulation"
+    print(f"wrote {done.path} ({kinds}, FMI 2.0, binary for linux64 compiled in {done.compile_seconds:.1f} s)")
+    return 0
+
+
 def _is_expected(exc: BaseException) -> bool:
     """The documented errors of the pipeline and of a generated package (any package's copy of _support, so
     by name there): a message, not a bug."""
     from symbolic import pipeline
     from symbolic.backends.lowering import UnsupportedExpression
     from symbolic.derive.lie import DerivationError
+    from symbolic.export import ExportError
     from symbolic.models import ModelDefinitionError
 
     if isinstance(exc, (ModelsFileError, DerivationError, ModelDefinitionError, UnsupportedExpression,
-                        pipeline.OutputError, OSError)):
+                        pipeline.OutputError, ExportError, OSError)):
         return True
     names = {"BuildError", "CompilerNotFound", "EvaluationError", "ModelInputError"}
     return any(c.__name__ in names and c.__module__.endswith("_support") for c in type(exc).__mro__)
@@ -229,13 +241,26 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
                              "./generated with --models-file, or to generate where the built-ins are installed)")
         # --debug after the command too
         command.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
+    from symbolic.export.fmu import CONTROLLERS
+
+    e = sub.add_parser("export", help="export a built-in model's generated C as an FMU (FMI 2.0)")
+    e.add_argument("format", choices=["fmu"], help="the export format")
+    e.add_argument("model", help="a built-in model (codegen list)")
+    e.add_argument("--out", help="the directory of the .fmu file (default: the current one)")
+    e.add_argument("--controller", choices=CONTROLLERS, help="the closed loop: plant plus this generated controller "
+                   "(default: the plant alone)")
+    e.add_argument("--residual", action="store_true", help="add the discrete momentum residual output (the FMU is "
+                   "then co-simulation only)")
+    e.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
+    e.set_defaults(fn=cmd_export)
     return p
 
 
 def main(argv: list[str] | None = None, prog: str = PROG) -> int:
     args = parser(prog).parse_args(argv)
     try:
-        import sympy  # noqa: F401
+        if args.command != "export":  # the export compiles generated C: no derivation
+            import sympy  # noqa: F401
     except ImportError:
         print(f"{prog}: the code generator needs sympy: pip install 'compliant-codegen[codegen]'", file=sys.stderr)
         return 1
