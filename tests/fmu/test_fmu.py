@@ -258,13 +258,15 @@ def test_runtime_errors_name_the_function_status_and_time(plant):
     def logger(env, name, status, category, message):
         messages.append(message.decode())
 
-    with pytest.raises(Exception):
+    from fmpy.fmi1 import FMICallException
+
+    with pytest.raises(FMICallException, match="fmi2ExitInitializationMode failed with status 3"):
         fmpy.simulate_fmu(str(plant), fmi_type="CoSimulation", stop_time=0.1, start_values={"k": -1.0},
                           logger=logger)
     assert any("parameter k = -1 must be > 0" in m for m in messages), messages
     messages.clear()
     times = np.array([0.0, 0.05, 0.05, 0.1])
-    with pytest.raises(Exception):
+    with pytest.raises(FMICallException, match="fmi2DoStep failed with status 3"):
         fmpy.simulate_fmu(str(plant), fmi_type="CoSimulation", stop_time=0.1, logger=logger,
                           input=_inputs(times, tau1=[0.0, 0.0, np.nan, np.nan], tau2=0.0, tau_ext=0.0))
     assert any("vsa2_rk4 failed at t = 0.05" in m and "status -2: an input or a parameter is not finite" in m
