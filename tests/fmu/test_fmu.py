@@ -271,3 +271,38 @@ def test_runtime_errors_name_the_function_status_and_time(plant):
                           input=_inputs(times, tau1=[0.0, 0.0, np.nan, np.nan], tau2=0.0, tau_ext=0.0))
     assert any("vsa2_rk4 failed at t = 0.05" in m and "status -2: an input or a parameter is not finite" in m
                for m in messages), messages
+
+
+def test_model_exchange_closed_loop_evaluates_the_controller_continuously(tmp_path):
+    """saft_elastic + pd_regulator in model exchange (constant set-point: fmpy holds ME inputs between
+    communication points) against simulate's continuous mode with the same controller."""
+    f = generated.load("saft_elastic")
+    mod = f.module
+    path = export_fmu("saft_elastic", tmp_path, "pd_regulator").path
+    pd = np.array([0.5, 10.0, 1.0])
+    res = fmpy.simulate_fmu(str(path), fmi_type="ModelExchange", stop_time=2.0, output_interval=0.01,
+                            relative_tolerance=1e-12, start_values={"q_d": pd[0]}, output=[*mod.STATE, "tau"])
+    ref = simulate(f, 2.0, mod.NOMINAL_STATE, lambda t, x: f.pd_regulator(x, pd), period=0.01)
+    assert np.abs(_states(res, mod) - ref.states).max() < 1e-7
+    assert np.abs(res["tau"] - ref.inputs[:, 0]).max() < 1e-6
+    assert res["q"][-1] - ref.states[0, 0] > 0.01  # it moves towards q_d
+
+
+def test_gravity_cancellation_newton_warm_start_equals_python(tmp_path):
+    """vsa2 + gravity_cancellation (Newton from the previous solution, as the Python module) sampled at 1 kHz
+    against simulate(mode="sampled") with f.gravity_cancellation, u0 = holding torques + sines."""
+    from runtime.controllers import holding_torques
+
+    path = export_fmu("vsa2", tmp_path, "gravity_cancellation").path
+    x0 = np.array(MOD.NOMINAL_STATE)
+    times = np.arange(2001) * 1e-3
+    s2, s3 = 0.05 * np.sin(2 * times), 0.02 * np.sin(3 * times)
+    U0 = holding_torques(VSA2, x0) + np.stack([s2 + s3, s2 - s3], axis=1)
+    res = fmpy.simulate_fmu(str(path), fmi_type="CoSimulation", stop_time=2.0, output_interval=1e-3,
+                            input=_inputs(times, tau1_0=U0[:, 0], tau2_0=U0[:, 1], tau_ext=0.0),
+                            start_values={"fmu_max_step": 2.5e-4}, output=list(MOD.STATE))
+    ref = simulate(VSA2, 2.0, x0, lambda t, x: VSA2.gravity_cancellation(x, U0[round(t / 1e-3)])[0],
+                   mode="sampled", period=1e-3, substeps=4)
+    X = _states(res)
+    assert np.abs(X - ref.states).max() < 1e-9  # about 3e-14
+    assert np.ptp(X[:, 0]) > 0.3
