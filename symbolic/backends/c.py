@@ -81,6 +81,10 @@ def _function(model: Model, lowered: list[Lowered], low: Lowered, pr: CPrinter) 
         f.update(_expression(model, low, pr))
     elif s.template == "rk4":
         f["ext"] = array_name(s.args[3])
+    elif s.template == "jacobian":  # dynamics_tangent over the unit directions; its tangent solves' codes mapped
+        f["ext"] = array_name(s.args[2])
+        f["ns"] = len(by_name(lowered, "dynamics").spec.solves)  # tangent solve i repeats solve i's matrix
+        f["k"] = len(s.messages)
     elif s.template == "newton":
         f["m"] = len(by_name(lowered, "gravity_free_newton").spec.args[1].symbols)
     elif s.template == "cancellation":

@@ -15,8 +15,9 @@ from .render import render
 # The argument names of the template functions, in spec order (p last): rk4 runs RK4 unrolled MAX_SUBSTEPS
 # times, substep s applying only where s < substeps (as the C loop); newton runs NEWTON_ITERATIONS iterations,
 # those after convergence keeping the converged value (the C loop stops there), checks in the C order
-# (Jacobian, convergence, rates); cancellation chains gravity_free_state and the law.
-TEMPLATE_ARGS = {"rk4": ("x", "u", "step", "ext", "p"), "newton": ("x", "guess", "p"),
+# (Jacobian, convergence, rates); cancellation chains gravity_free_state and the law; jacobian is casadi's own AD
+# of the dynamics (the C backend loops the symbolic forward mode, dynamics_tangent: two independent routes).
+TEMPLATE_ARGS = {"rk4": ("x", "u", "step", "ext", "p"), "jacobian": ("x", "u", "ext", "p"), "newton": ("x", "guess", "p"),
                  "cancellation": ("x", "u0", "guess", "p")}
 
 

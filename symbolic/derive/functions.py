@@ -12,6 +12,7 @@ from .gravity import gravity_functions
 from .lie import Derivation, derive
 from .observers import observer_functions
 from .spec import Arg, Check, FunctionSpec
+from .tangent import linearization_specs
 
 
 def derivation_and_functions(model: Model) -> tuple[Derivation, list[FunctionSpec]]:
@@ -20,7 +21,11 @@ def derivation_and_functions(model: Model) -> tuple[Derivation, list[FunctionSpe
     if isinstance(model, Arm):
         from ..spatial.functions import arm_functions
 
-        return arm_functions(model)
+        d, specs = arm_functions(model)
+        if not any(s.name == "dynamics_tangent" for s in specs):  # derived once, kept with the arm's specs
+            specs += linearization_specs(specs)
+            model.derived = (d, specs)
+        return d, list(specs)
     d = derive(model)
     return d, model_functions(model, d)
 
@@ -93,4 +98,5 @@ def model_functions(model: Model, d: Derivation | None = None) -> list[FunctionS
     U0 = Arg("u0", tuple(sp.Symbol(f"{s.name}_0") for s in model.inputs), "inputs of the gravity-free model [N m]")
     specs += gravity_functions(model, d, X, U0)
     specs += observer_functions(model, X, U)
+    specs += linearization_specs(specs)
     return specs
