@@ -17,8 +17,8 @@ from .render import render
 # those after convergence keeping the converged value (the C loop stops there), checks in the C order
 # (Jacobian, convergence, rates); cancellation chains gravity_free_state and the law; jacobian is casadi's own AD
 # of the dynamics (the C backend loops the symbolic forward mode, dynamics_tangent: two independent routes).
-TEMPLATE_ARGS = {"rk4": ("x", "u", "step", "ext", "p"), "jacobian": ("x", "u", "ext", "p"), "newton": ("x", "guess", "p"),
-                 "cancellation": ("x", "u0", "guess", "p")}
+TEMPLATE_ARGS = {"rk4": ("x", "u", "step", "ext", "p"), "jacobian": ("x", "u", "ext", "p"),
+                 "newton": ("x", "guess", "p"), "cancellation": ("x", "u0", "guess", "p")}
 
 
 CASADI_NAME = re.compile(r"[A-Za-z](_?[A-Za-z0-9])*_?")  # casadi's Function::check_name

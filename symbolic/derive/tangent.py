@@ -22,6 +22,10 @@ from ..models.base import derivative
 from .spec import Arg, Check, FunctionSpec, Solve
 
 
+def _sorted(symbols) -> list:
+    return sorted(symbols, key=lambda s: s.name)
+
+
 class _Forward:
     """Tangents of the symbols of one spec for one seed direction, memoized; new definitions and solves."""
 
@@ -50,19 +54,18 @@ class _Forward:
         """The tangent of an expression of the spec's symbols."""
         e = sp.sympify(e)
         self._ensure(e.free_symbols)
-        return sp.Add(*[derivative(e, s) * self.dot[s] for s in sorted(e.free_symbols, key=lambda s: s.name)
-                        if self.dot[s] != 0])
+        return self._combine(e)
 
     def _ensure(self, roots) -> None:
         """dot[s] for the roots and everything they depend on (iterative post-order: programs are deep)."""
-        stack = [(s, False) for s in roots if s not in self.dot]
+        stack = [(s, False) for s in _sorted(roots) if s not in self.dot]  # sorted: the same code on every run
         while stack:
             s, ready = stack.pop()
             if s in self.dot:
                 continue
             if not ready:
                 stack.append((s, True))
-                stack += [(t, False) for t in self._deps(s) if t not in self.dot]
+                stack += [(t, False) for t in _sorted(self._deps(s)) if t not in self.dot]
                 continue
             if s in self.defs:
                 d = self._combine(self.defs[s])
@@ -77,8 +80,7 @@ class _Forward:
                 self.dot[s] = sp.S.Zero
 
     def _combine(self, e: sp.Expr) -> sp.Expr:
-        return sp.Add(*[derivative(e, t) * self.dot[t] for t in sorted(e.free_symbols, key=lambda s: s.name)
-                        if self.dot[t] != 0])
+        return sp.Add(*[derivative(e, t) * self.dot[t] for t in _sorted(e.free_symbols) if self.dot[t] != 0])
 
     def _solve(self, sv: Solve) -> None:
         """X' = A^-1 (R' - A' X): a solve with the same matrix, its unknowns the tangents of X."""

@@ -59,7 +59,7 @@ def test_dynamics_jacobian_equals_central_differences(loaded, backend):
     for x, u, t in zip(X, U, T):
         J = f.dynamics_jacobian(x, u, tau_ext=ext(t))
         assert J.shape == (nx, nx + len(mod.INPUT))
-        fd = _central(lambda a, b: c.dynamics(a, b, tau_ext=ext(t)), np.concatenate([x, u]), nx)
+        fd = _central(lambda a, b, t=t: c.dynamics(a, b, tau_ext=ext(t)), np.concatenate([x, u]), nx)
         worst = max(worst, _rel(J, fd))
     assert worst <= FD_TOL, f"{mod.MODEL} ({backend}): {worst:.3g}"
 
