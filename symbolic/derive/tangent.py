@@ -133,8 +133,8 @@ def linearization_specs(specs: list[FunctionSpec]) -> list[FunctionSpec]:
     DU = Arg("du", tuple(sp.Symbol(f"du_{s.name}") for s in U.symbols), "direction in the motor torques")
     seeds = {**dict(zip(X.symbols, DX.symbols)), **dict(zip(U.symbols, DU.symbols))}
     jvp = tangent_spec(dyn, [seeds], ["jv"], "dynamics_tangent",
-                       "directional derivative of the dynamics, df/dx dx + df/du du (forward mode)",
-                       (X, U, T, DX, DU), "df", (nx,), "df/dx dx + df/du du")
+                       "directional derivative of the dynamics, (df/dx) dx + (df/du) du (forward mode)",
+                       (X, U, T, DX, DU), "df", (nx,), "(df/dx) dx + (df/du) du")
     jac = FunctionSpec(
         "dynamics_jacobian", "exact Jacobian [df/dx | df/du] of the dynamics at (x, u, tau_ext) (forward mode "
         "in C, casadi's AD in casadi)", (X, U, T), "J", sp.zeros(nx, nx + nu), (nx, nx + nu),
