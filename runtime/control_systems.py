@@ -8,7 +8,7 @@
 
 A, B are the generated dynamics_jacobian ([df/dx | df/du], forward mode in C, casadi's AD in casadi), C the
 generated outputs_jacobian (dy/dx: the stiffness output of a VSA is nonlinear in x) and D = 0 (no output
-depends on u). Needs python-control (the `control` extra: pip install "compliant-actuators[control]").
+depends on u). Needs python-control (the `control` extra: pip install "compliant-codegen[control]").
 """
 
 from __future__ import annotations
