@@ -125,6 +125,7 @@ def contact_agreement(run: SimulationResult, threshold: float = THRESHOLD) -> di
     hit = np.flatnonzero(np.abs(r).max(axis=1) > threshold)
     rest = t >= t[-1] - 0.3  # the last 0.3 s: the hand rests on the table
     return {"t_contact_s": float(t[k0]), "t_detect_s": float(t[hit[0]]) if hit.size else None,
+            "detection_delay_s": float(t[hit[0]] - t[k0]) if hit.size else None,
             "residual_floor_before_contact_Nm": float(np.abs(r[:k0]).max()),
             "contact_torque_peak_Nm": float(np.abs(tc).max()),
             "qfrc_constraint_vs_jtf_max_Nm": float(np.abs(tc - tj).max()),

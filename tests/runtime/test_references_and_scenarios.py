@@ -78,12 +78,19 @@ def test_every_scenario_runs(tmp_path):
         if "cancellation_q_error_max_rad" in m:  # chapter 7: the loaded joint reproduces its twin
             assert m["cancellation_q_error_max_rad"] < 1e-6, (name, m)
             assert (folder / "gravity_free.csv").exists() and (folder / "cancellation.csv").exists()
+        elif "pd_q_error_max_rad" in m:  # MuJoCo as the plant: its RK4 trajectories equal simulate's at the same step
+            assert max(m["gravity_cancellation_q_error_max_rad"], m["pd_q_error_max_rad"]) < 1e-8, (name, m)
+            assert m["gravity_cancellation_q_range_rad"] > 0.1 and (folder / "scene.xml").exists(), (name, m)
         elif "contact_torque_peak_Nm" in m:  # chapter 8: contact happened and was detected, within 20 ms; from
             # encoders (panda_contact) within threshold / (contact torque rate) + 1 / K_I + 5 samples = 25 ms
             # (tests/runtime/test_arm_encoders.py, _delay_bound). Delays are differences of 1 ms sample times: 1e-9 s
             # of slack, so that 0.734 - 0.714 = 0.020000000000000018 counts as 20 ms.
             delay_max = 0.025 if m.get("encoders_counts_per_rev") else 0.02
+            assert m["detection_delay_s"] is not None, (name, m)  # None: never detected
             assert m["contact_torque_peak_Nm"] > 0 and 0 <= m["detection_delay_s"] <= delay_max + 1e-9, (name, m)
+            if "qfrc_constraint_vs_jtf_max_Nm" in m:  # MuJoCo's contact: r = J^T f at rest (first order: lags in between)
+                assert m["qfrc_constraint_vs_jtf_max_Nm"] < 1e-9, (name, m)
+                assert m["residual_vs_contact_at_rest_max_Nm"] < 0.01 * m["contact_at_rest_max_Nm"], (name, m)
             if "contact_duration_s" in m:  # an arm: the reaction ended the contact
                 assert m["contact_duration_s"] < 0.5 and (folder / "trajectory.csv").exists(), (name, m)
         elif "joint_error_max_rad" in m:  # arms, FBL per joint from a matched start
