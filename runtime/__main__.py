@@ -1,4 +1,4 @@
-"""python -m runtime list | run NAME [NAME ...] [--out DIR] [--no-plots] [--format png,pdf,svg] [--debug] |
+"""python -m runtime list | run NAME [NAME ...] [--out DIR] [--no-plots] [--format png,pdf,svg] [--size one|two] [--debug] |
 demo [--out DIR] | sweep SPEC [...]
 
 Exit status 0 on success; 1, with a one-line message on stderr, for an unknown scenario, an unusable

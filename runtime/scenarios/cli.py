@@ -1,5 +1,5 @@
 """The scenario commands of `python -m runtime`: list | run NAME [NAME ...] | demo, with [--out DIR] [--no-plots]
-[--format png,pdf,svg] [--debug].
+[--format png,pdf,svg] [--size one|two] [--debug].
 
 Exit status 0 on success; 1, with a one-line message on stderr, for an unknown scenario, an unusable
 --out directory or an error the library reports (a simulation that stopped, bad input, a model that
@@ -91,6 +91,8 @@ def add_commands(sub) -> None:
         p.add_argument("--no-plots", action="store_true")
         p.add_argument("--format", type=_formats, default=("png",),
                        help="figure formats, comma-separated: png (200 dpi), pdf, svg (default: png)")
+        p.add_argument("--size", choices=("one", "two"), default="two",
+                       help="figure width: one column (3.5 in) or two columns (7.16 in, IEEE) (default: two)")
         p.add_argument("--debug", action="store_true", help="show the traceback of an error")
 
 
@@ -111,9 +113,10 @@ def dispatch(args) -> int:
     except OSError as exc:
         return error("--out", exc, args.debug)
     if not args.no_plots:
-        from .figures import set_formats  # matplotlib only where figures are drawn
+        from .figures import set_formats, set_size  # matplotlib only where figures are drawn
 
         set_formats(args.format)
+        set_size(args.size)
     for name in names:
         try:
             _, m, folder = run(name, args.out, plots=not args.no_plots)
