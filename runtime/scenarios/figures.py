@@ -218,7 +218,8 @@ def save(fig, folder: Path, stem: str) -> list[Path]:
     """Write the figure as stem.<format> for each chosen format (PNG at 200 dpi; no dates in PDF and SVG, so
     the files are reproducible) and its caption as stem.txt, and close it; the figure paths, then the caption's."""
     fig.align_ylabels()
-    fig.tight_layout()
+    if fig.get_layout_engine() is None:  # a figure made with layout="constrained" keeps its own
+        fig.tight_layout()
     paths = []
     for fmt in _chosen:
         path = Path(folder) / f"{stem}.{fmt}"
