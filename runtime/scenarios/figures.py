@@ -306,9 +306,12 @@ def zoom_events(ax, events: dict, pad: float = 2e-3, size=(0.3, 0.55)):
     inset.xaxis.set_major_formatter(ticker.FuncFormatter(lambda v, _: f"{v:.3f}"))
     inset.patch.set_alpha(0.95)
     ax.indicate_inset_zoom(inset, edgecolor="0.3")
-    # an invisible patch where the inset is, so that a legend placed "best" afterwards avoids it
-    ax.add_patch(patches.Rectangle((cx, cy), w, h, transform=ax.transAxes, fill=False,
-                                              visible=False))
+    # an invisible patch over the inset and its tick labels (right of it, or left; below it), so that a legend
+    # placed "best" afterwards avoids them
+    lx = 0.12 * SIZES["one"] / width()  # the labels' width as a fraction of the panel, about 0.4 in
+    ly = 0.15
+    ax.add_patch(patches.Rectangle((cx - (0 if cx < 0.5 else lx), cy - ly), w + lx, h + ly, transform=ax.transAxes,
+                                   fill=False, visible=False))
     names = " and ".join(k for k, t in events.items() if t is not None)
     caption_note(ax.figure, f"Inset: zoom on t = {x0:.4f}-{x1:.4f} s, where the {names} instants "
                             f"({(ts[-1] - ts[0]) * 1e3:.1f} ms apart) overlap at print size.")
@@ -391,7 +394,7 @@ def _collision(runs: dict, folder: Path, title: str) -> list[Path]:
     mark_events(a, events, legend=False)  # named in the panel above
     zoom_events(a, events)
     a.set_ylabel(axis_label("torque", "tau"))
-    _legend(a, ncol=3)
+    _legend(a, ncol=3 if width() > 5 else 1)  # one column: a narrow legend finds room beside the inset
     k = 2
     if vsa:
         axes[k].plot(t, r["y_sigma"], label=r"$\sigma$")
