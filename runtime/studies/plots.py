@@ -23,12 +23,13 @@ AXIS_UNITS = {"period": "s", "duration": "s", "obstacle_stiffness": "N m/rad", "
 
 
 def axis_label(name: str) -> str:
-    """'name [unit]' for a study axis, by AXIS_UNITS or the naming conventions (runtime.simulate.signal_unit);
-    a name of neither gets '[-]', so no axis goes without one."""
+    """'name [unit]' for a study axis: by AXIS_UNITS, '[SI]' for a model parameter (plant.k: the model's
+    parameters are in SI units, parameters.md), or by the naming conventions (runtime.simulate.signal_unit);
+    the bare name for an axis of none of these (no unit is guessed)."""
     from ..simulate import signal_unit
 
-    unit = AXIS_UNITS.get(name) or signal_unit(name.rsplit(".", 1)[-1]) or "-"
-    return f"{name} [{unit}]"
+    unit = AXIS_UNITS.get(name) or ("SI" if name.startswith("plant.") else signal_unit(name))
+    return f"{name} [{unit}]" if unit else name
 
 
 def _col(table, name: str) -> np.ndarray:

@@ -4,6 +4,7 @@ Fig. 6.1 (det A of the VSA-II) and Fig. 7.1 (the trigonometric equation (7.36)).
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -32,37 +33,157 @@ def test_signal_units_by_name(name, unit):
     assert with_unit(name) == (f"{name} [{unit}]" if unit else name)
 
 
-def test_formats_write_png_at_200_dpi_pdf_and_svg(tmp_path):
+def _pdf_facts(path):
+    """The page width and height [pt] (its MediaBox), the font subtypes, and the count of embedded TrueType
+    programs (/FontFile2) of a PDF that matplotlib wrote (its object dictionaries are not compressed)."""
+    data = path.read_bytes()
+    box = [float(v) for v in re.search(rb"/MediaBox\s*\[\s*([-\d.\s]+)\]", data).group(1).split()]
+    subtypes = re.findall(rb"/Subtype\s*/(\w+)", data)
+    return box[2] - box[0], box[3] - box[1], subtypes, data.count(b"/FontFile2")
+
+
+@pytest.mark.parametrize("size, inches", [("one", 3.5), ("two", 7.16)])
+def test_pdf_embeds_truetype_fonts_at_the_column_width_with_a_caption_file(tmp_path, size, inches):
+    """The journal's checks (IEEE PDF eXpress): no Type 3 fonts, every font embedded as TrueType (/FontFile2, one
+    per font: DejaVu Sans and the Computer Modern fonts of the mathtext labels), the page 3.5 in (one column) or
+    7.16 in (two columns) wide to within a point; the long description in <figure>.txt beside it."""
     import matplotlib.image
 
+    long = "VSA-II rest-to-rest with a compliant obstacle midway (contact near 2.6 s), no reaction, 10 s: " * 3
     try:
         figures.set_formats(("png", "pdf", "svg"))
-        fig, axes = figures.stacked(2, "a title " * 30)  # wrapped, not cut
-        axes[0].plot([0, 1], [0, 1])
+        assert figures.set_size(size) == inches
+        fig, axes = figures.stacked(2, long + "(Figs. 8.1-8.2).")
+        axes[0].plot([0, 1], [0, 1], label=r"$\sigma_d$")
+        axes[0].set_ylabel(figures.axis_label("stiffness", "sigma"))
+        axes[0].legend()
         figures.log_error(axes[1], [0, 1, 2], [0.0, 1e-13, 1e-3])  # exact zeros at the floor, not dropped
+        axes[1].set_ylabel(r"$|q - q_d|$ [rad]")
         paths = figures.save(fig, tmp_path, "fig")
     finally:
         figures.set_formats(("png",))
-    assert [p.suffix for p in paths] == [".png", ".pdf", ".svg"] and all(p.stat().st_size > 0 for p in paths)
-    height, width = matplotlib.image.imread(paths[0]).shape[:2]
-    assert width >= 6.0 * figures.DPI  # 6.4 in wide at 200 dpi, less what the tight box trims
-    assert paths[1].read_bytes().startswith(b"%PDF") and b"<svg" in paths[2].read_bytes()[:500]
+        figures.set_size("two")
+    assert [p.name for p in paths] == ["fig.png", "fig.pdf", "fig.svg", "fig.txt"]
+    width, height, subtypes, programs = _pdf_facts(paths[1])
+    assert abs(width - 72 * inches) <= 1.0 and height > 72
+    assert b"Type3" not in subtypes
+    fonts = [t for t in subtypes if t in (b"TrueType", b"CIDFontType2", b"Type1")]
+    assert len(fonts) >= 2 and b"Type1" not in fonts and programs == len(fonts)  # each font carries its program
+    svg = paths[2].read_text()
+    assert "<text" not in svg and "<path" in svg  # SVG text as paths: no font needed where it is shown
+    assert matplotlib.image.imread(paths[0]).shape[1] == round(inches * figures.DPI)  # the PNG as wide, 200 dpi
+    caption = paths[3].read_text()
+    assert caption.startswith(" ".join(long.split())) and "(Figs. 8.1-8.2)" in caption
+    assert "(a) stiffness [N m/rad]; (b) $|q - q_d|$ [rad]" in caption
+    title = fig._suptitle.get_text()
+    assert title == figures.short_title(long + "(Figs. 8.1-8.2).", figures.TITLE_CHARS[size])
+    assert len(title) <= figures.TITLE_CHARS[size] and title.endswith("(Figs. 8.1-8.2)")
     with pytest.raises(ValueError, match="png, pdf, svg"):
         figures.set_formats(("jpg",))
+    with pytest.raises(ValueError, match="one, two"):
+        figures.set_size("three")
 
 
-def test_cli_format_option_and_its_error(tmp_path, capsys):
+@pytest.mark.parametrize("text, limit, title", [
+    ("VSA-II, feedback linearization, initial state matched to the reference (thesis Fig. 6.2).", 62,
+     "VSA-II, feedback linearization (Fig. 6.2)"),
+    ("VSA-II: det A of (6.9) over the deflections theta1 - q and theta2 - q, zero only where theta1 = theta2 "
+     "(Fig. 6.1).", 95, "VSA-II: det A of (6.9) over the deflections theta1 - q and theta2 - q (Fig. 6.1)"),
+    ("AwAS, gains of Sect. 6.6, +10 deg and +3.2 N m/rad initial errors (Fig. 6.4).", 40,
+     "AwAS, gains of Sect. 6.6 (Fig. 6.4)"),
+    ("VSA-II at its nominal pre-load, bang-bang 0.05 and 0.02 N m [A]: about 0.48 rad of link motion", 95,
+     "VSA-II at its nominal pre-load, bang-bang 0.05 and 0.02 N m"),
+    ("Panda to the pose of q_d = Q_START + (0.4, 0.3, -0.3, 0.4, 0.3, -0.3, 0.4) with the PD regulator", 40,
+     "Panda to the pose of q_d = Q_START + ..."),  # cut at a word outside the parentheses
+])
+def test_short_titles_keep_the_head_and_the_thesis_figure(text, limit, title):
+    assert figures.short_title(text, limit) == title
+
+
+def test_zoom_inset_where_contact_and_detection_overlap(tmp_path):
+    """Events 1 ms apart on a 5 s axis get an inset that shows both instants apart, with the curves redrawn
+    there; events 1 s apart, or a missing detection, get none."""
+    t = np.linspace(0, 5, 5001)
+    tau = np.where(t >= 2.601, -100 * (t - 2.601), 0.0)
+    fig, axes = figures.stacked(2, "a collision")
+    for a in axes:
+        a.plot(t, tau, label="tau_ext")
+        a.axhline(-0.05, **figures.MARKER, label="threshold")
+    events = {"contact": 2.601, "detection": 2.602}
+    figures.mark_events(axes[0], events)
+    inset = figures.zoom_events(axes[0], events)
+    assert inset is not None
+    lo, hi = inset.get_xlim()
+    assert lo < 2.601 < 2.602 < hi and hi - lo < 0.02  # both instants, apart: 1 ms of a window under 20 ms
+    xs = [ln.get_xdata()[0] for ln in inset.get_lines() if ln.get_transform() == inset.get_xaxis_transform()]
+    assert xs == [2.601, 2.602]
+    drawn = [ln for ln in inset.get_lines() if ln.get_transform() == inset.transData]
+    assert len(drawn) == 1 and drawn[0].get_xdata().min() <= lo and drawn[0].get_xdata().max() >= hi
+    assert inset.get_ylim()[0] < -0.05 < inset.get_ylim()[1]  # the threshold within the zoom
+    assert figures.zoom_events(axes[1], {"contact": 2.601, "detection": 3.6}) is None
+    assert figures.zoom_events(axes[1], {"contact": 2.601, "detection": None}) is None
+    paths = figures.save(fig, tmp_path, "collision")
+    assert "Inset: zoom on t = 2.5990-2.6040 s" in paths[-1].read_text() and "1.0 ms apart" in paths[-1].read_text()
+
+
+def test_study_heat_maps_share_one_colour_scale_and_name_their_units(tmp_path, monkeypatch):
+    """The estimation study's MSREP maps: every panel of both modes on one log colour scale (the same unit), the
+    scale spanning the medians of all panels; the collision map's two metrics (s, N m) on one scale each; every
+    axis label with its unit."""
+    import itertools
+    from types import SimpleNamespace as NS
+
+    import pyarrow as pa
+
+    from runtime.studies import plots
+
+    rows = list(itertools.product([0.5, 1.0, 2.0], [1024, 4096], [1e-4, 1e-2], [0, 1]))
+    ex, counts, noise, rep = map(np.array, zip(*rows))
+    residual = 0.1 * 4096 / counts / ex + noise * 100 + rep * 1e-3
+    table = pa.table({"excitation": ex, "encoder_counts": counts, "torque_noise": noise, "replicate": rep,
+                      "status": ["ok"] * len(rows), "residual_msrep_percent": residual,
+                      "sensor_msrep_percent": 0.3 / ex + noise * 10})
+    spec = NS(name="estimation_noise", kind="estimation", axes=[NS(name=n) for n in table.column_names[:4]])
+    seen = []
+    save = figures.save
+    monkeypatch.setattr(figures, "save", lambda fig, folder, stem: seen.append(fig) or save(fig, folder, stem))
+    paths = plots.plot_study(NS(table=table, folder=tmp_path, spec=spec))
+    assert [p.name for p in paths] == ["estimation_msrep.png", "estimation_msrep.txt"]
+    (fig,) = seen
+    images = [im for a in fig.axes if a.get_label() != "<colorbar>" for im in a.get_images()]
+    assert len(images) == 6 and len({(im.norm.vmin, im.norm.vmax) for im in images}) == 1
+    medians = np.concatenate([np.ravel(im.get_array()) for im in images])
+    assert images[0].norm.vmin == pytest.approx(medians.min()) and images[0].norm.vmax == pytest.approx(medians.max())
+    assert medians.min() < 0.2 * medians.max()  # a scale of each panel alone would differ
+    assert type(images[0].norm).__name__ == "LogNorm"
+    labels = [lab for a in fig.axes for lab in (a.get_xlabel(), a.get_ylabel()) if lab]
+    labels.append(fig.get_supxlabel())
+    assert "torque_noise [N m]" in labels and "encoder_counts [counts/rev]" in labels
+    assert all(re.search(r"\[[^\]]+\]", lab) for lab in labels), labels
+    assert "one colour scale over the panels of RESIDUAL MSREP [%] and SENSOR MSREP [%]" in paths[-1].read_text()
+    assert plots.axis_label("period") == "period [s]" and plots.axis_label("plant.k") == "plant.k [SI]"
+    assert plots.axis_label("threshold_factor") == "threshold_factor [-]" and plots.axis_label("gain") == "gain"
+
+
+def test_cli_format_and_size_options_and_their_errors(tmp_path, capsys):
     from runtime.__main__ import main
 
     try:
-        assert main(["run", "vsa2_det_A", "--out", str(tmp_path), "--format", "svg,pdf"]) == 0
+        assert main(["run", "vsa2_det_A", "--out", str(tmp_path), "--format", "svg,pdf", "--size", "one"]) == 0
     finally:
         figures.set_formats(("png",))
-    assert {"det_A.svg", "det_A.pdf", "det_A.csv"} <= {p.name for p in (tmp_path / "vsa2_det_A").iterdir()}
-    assert not (tmp_path / "vsa2_det_A" / "det_A.png").exists()
+        figures.set_size("two")
+    folder = tmp_path / "vsa2_det_A"
+    assert {"det_A.svg", "det_A.pdf", "det_A.csv", "det_A.txt"} <= {p.name for p in folder.iterdir()}
+    assert not (folder / "det_A.png").exists()
+    assert abs(_pdf_facts(folder / "det_A.pdf")[0] - 3.5 * 72) <= 1.0
+    assert "(Fig. 6.1)" in (folder / "det_A.txt").read_text()
     with pytest.raises(SystemExit) as exit_:
         main(["run", "vsa2_det_A", "--format", "gif"])
     assert exit_.value.code == 2 and "unknown figure format gif" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_:
+        main(["run", "vsa2_det_A", "--size", "three"])
+    assert exit_.value.code == 2 and "invalid choice: 'three'" in capsys.readouterr().err
 
 
 def test_det_A_map_is_zero_only_on_theta1_equal_theta2():
