@@ -1,5 +1,5 @@
-"""python -m runtime list | run NAME [NAME ...] [--out DIR] [--no-plots] [--format png,pdf,svg] [--size one|two] [--debug] |
-demo [--out DIR] | sweep SPEC [...]
+"""python -m runtime list | run NAME [NAME ...] [--out DIR] [--no-plots] [--format png,pdf,svg] [--size one|two]
+[--debug] | demo [--out DIR] | sweep SPEC [...]
 
 Exit status 0 on success; 1, with a one-line message on stderr, for an unknown scenario, an unusable
 --out directory or an error the library reports (a simulation that stopped, bad input, a model that

@@ -14,7 +14,6 @@ Every plot_* function returns the paths it wrote: one per figure and format, and
 from __future__ import annotations
 
 import re
-import textwrap
 from pathlib import Path
 
 import matplotlib
