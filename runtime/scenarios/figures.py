@@ -301,7 +301,7 @@ def zoom_events(ax, events: dict, pad: float = 2e-3, size=(0.3, 0.55)):
         inset.set_ylim(ys.min() - 0.08 * span, ys.max() + 0.08 * span)
     inset.tick_params(labelsize=plt.rcParams["xtick.labelsize"] - 1.5, pad=1)
     inset.xaxis.set_major_locator(ticker.MaxNLocator(2))
-    inset.yaxis.set_major_locator(ticker.MaxNLocator(3))
+    inset.yaxis.set_major_locator(ticker.MaxNLocator(3, prune="lower"))  # clear of the x labels
     inset.xaxis.set_major_formatter(ticker.FuncFormatter(lambda v, _: f"{v:.3f}"))
     inset.patch.set_alpha(0.95)
     ax.indicate_inset_zoom(inset, edgecolor="0.3")
@@ -675,6 +675,7 @@ def plot_arm(runs: dict, folder: Path, title: str = "") -> list[Path]:
     paths = save(fig, folder, "arm")
     if "residual" in first.signals:
         fig, axes = stacked(n, title)
+        hit = int(np.abs(first.signals["tau_ext"]).max(axis=0).argmax())  # the joint the contact loads most
         for i, a in enumerate(axes):
             a.plot(first.time, first.signals["tau_ext"][:, i], label=r"$\tau_{\mathrm{ext}}$", **REFERENCE)
             a.plot(first.time, first.signals["residual"][:, i], label="residual $r$")
@@ -682,9 +683,11 @@ def plot_arm(runs: dict, folder: Path, title: str = "") -> list[Path]:
                 for s in (1, -1):
                     a.axhline(s * first.info["threshold"], **MARKER, label="threshold" if s == 1 else None)
             events = {"contact": first.info.get("t_contact"), "detection": first.info.get("t_detect")}
-            mark_events(a, events)
-            zoom_events(a, events)
+            mark_events(a, events, legend=i == 0)  # the curves and instants named once, in the first panel
+            if i == hit:
+                zoom_events(a, events)
             a.set_ylabel(axis_label(f"joint {i + 1}", "tau"))
-            _legend(a, ncol=2)
+            if i == 0:
+                _legend(a, ncol=2 if width() > 5 or i != hit else 1)
         paths += save(fig, folder, "residual")
     return paths
