@@ -13,6 +13,7 @@ Every plot_* function returns the paths it wrote: one per figure and format, and
 
 from __future__ import annotations
 
+import logging
 import re
 from pathlib import Path
 
@@ -26,6 +27,9 @@ from cycler import cycler  # noqa: E402
 
 from ..simulate import signal_unit  # noqa: E402
 from . import FORMATS  # noqa: E402
+
+# fontTools, subsetting the TrueType fonts (fonttype 42), warns of the 1970 dates in the Computer Modern fonts
+logging.getLogger("fontTools.ttLib.tables._h_e_a_d").setLevel(logging.ERROR)
 
 DPI = 200
 _chosen = ["png"]
@@ -53,7 +57,7 @@ STYLE = {
     "pdf.fonttype": 42, "ps.fonttype": 42,
     # SVG text as paths: the figure looks the same where DejaVu Sans and the Computer Modern fonts of the mathtext
     # labels are not installed (a publisher's converter, a reviewer's browser); the PDF keeps selectable text
-    "svg.fonttype": "path",
+    "svg.fonttype": "path", "svg.hashsalt": "compliant-codegen",  # and its element ids the same from run to run
 }
 REFERENCE = {"color": "k", "linestyle": (0, (4, 2)), "linewidth": 1.0}  # references and true values: black dashes
 MARKER = {"color": "0.4", "linewidth": 0.8}  # thresholds and event instants

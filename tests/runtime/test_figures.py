@@ -84,6 +84,22 @@ def test_pdf_embeds_truetype_fonts_at_the_column_width_with_a_caption_file(tmp_p
         figures.set_size("three")
 
 
+def test_pdf_and_svg_are_the_same_bytes_from_run_to_run(tmp_path):
+    """No creation date in the PDF, a fixed salt for the SVG's element ids: a rerun writes the same files."""
+    try:
+        figures.set_formats(("pdf", "svg"))
+        for k in (1, 2):
+            fig, (a,) = figures.stacked(1, "a run (Fig. 8.1)")
+            a.plot([0, 1], [0, 1], label="$q$")
+            a.legend()
+            (tmp_path / str(k)).mkdir()
+            figures.save(fig, tmp_path / str(k), "fig")
+    finally:
+        figures.set_formats(("png",))
+    for name in ("fig.pdf", "fig.svg", "fig.txt"):
+        assert (tmp_path / "1" / name).read_bytes() == (tmp_path / "2" / name).read_bytes(), name
+
+
 @pytest.mark.parametrize("text, limit, title", [
     ("VSA-II, feedback linearization, initial state matched to the reference (thesis Fig. 6.2).", 62,
      "VSA-II, feedback linearization (Fig. 6.2)"),
