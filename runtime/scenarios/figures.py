@@ -605,7 +605,7 @@ def plot_det_A(report, folder: Path, title: str = "") -> list[Path]:
     a.plot(d1, d1, color="k", linestyle=":", linewidth=0.8, label=r"$\theta_1 = \theta_2$")
     a.set(xlabel=r"$\theta_1 - q$ [rad]", ylabel=r"$\theta_2 - q$ [rad]", aspect="equal")
     a.legend(loc="lower right")
-    fig.colorbar(im, ax=a, label=r"$\det A$ [SI units of (6.9)]")
+    fig.colorbar(im, ax=a, label=r"$\det A$ [SI]")
     for i in np.linspace(0, len(d1) - 1, 5).astype(int)[1:-1]:
         b.plot(d2, det[i], label=rf"$\theta_1 - q = {d1[i]:.2f}$")
     b.set_yscale("symlog", linthresh=1e-3 * lim)
