@@ -56,7 +56,7 @@ SCENARIOS: dict[str, Scenario] = {
         tf.avsa_cubic_trig_equation,
         gs.gravity_saft_elastic, gs.gravity_saft_cubic, gs.gravity_avsa_cubic, gs.gravity_vsa2, gs.gravity_awas,
         gs.pd_regulator_K01, gs.pd_regulator_K05,
-        col.vsa2_collision, col.vsa2_collision_reaction, col.saft_elastic_collision,
+        col.vsa2_collision, col.vsa2_collision_bounces, col.vsa2_collision_reaction, col.saft_elastic_collision,
         col.saft_elastic_collision_reaction, col.awas_collision, col.awas_collision_reaction,
         es.vsa2_estimation, es.awas_estimation, es.vsa2_estimated_fbl,
         es.vsa2_encoder_sweep, es.awas_encoder_sweep, es.awas_stability_factor,
