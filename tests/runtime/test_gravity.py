@@ -36,7 +36,7 @@ def test_cancellation_reproduces_the_gravity_free_twin(scenario):
     if "sigma" in free.output_names:
         assert (np.abs(gc["y_sigma"] - free["y_sigma"]) / free["y_sigma"]).max() <= 1e-6
     assert np.abs(gc.states[:, 1] - free.states[:, 1]).max() > 1e-3  # the motors do differ
-    assert np.ptp(free["q"]) > 0.3  # and the link really moved
+    assert np.ptp(free["q"]) > 0.25  # and the link really moved (0.30 rad for the VSA-II)
     if "g_only" in runs:  # static compensation alone is visibly wrong (Fig. 7.2)
         assert np.abs(runs["g_only"]["q"] - free["q"]).max() > 1e-2
 
@@ -144,3 +144,39 @@ def test_cubic_antagonistic_closed_form_7_36_agrees_with_newton(backend):
     x[1] = x[2] = 0.3  # theta1 = theta2: the mirror solutions meet
     with pytest.raises(CheckError, match="theta1 = theta2"):
         f.gravity_free_state_closed_form(x)
+
+
+@pytest.mark.parametrize("K", [0.1, 0.5])
+def test_pd_regulator_reproduces_the_same_pd_on_the_gravity_free_robot(K, tmp_path):
+    """Figs. 7.9-7.10: the PD with exact gravity cancellation and the same PD on the motor of the twin (g0 = 0)
+    give the same link motion, to the integration error (5.8e-12 rad at rtol = atol = 1e-12); the motors differ by
+    the charge of the spring, theta - theta0 -> m g0 d sin(q_d) / K (7.64), and the twin's torque vanishes at rest
+    while the loaded one holds m g0 d sin(q_d). The figure has the velocity panels."""
+    comparison = gs._pd(K)
+    pd, free = comparison["pd"], comparison["gravity_free"]
+    assert np.abs(pd["q"] - free["q"]).max() <= 1e-9 and np.abs(pd["dq"] - free["dq"]).max() <= 1e-9
+    assert np.ptp(free["q"]) > 1.5  # the link really moved (overshoot above q_d = pi/2)
+    P = generated.load("saft_elastic").module.PARAMS
+    charge = P["m"] * P["g0"] * P["d"] * math.sin(math.pi / 2)
+    assert pd["theta"][-1] - free["theta"][-1] == pytest.approx(charge / K, rel=1e-3)
+    assert free.inputs[-1, 0] == pytest.approx(0.0, abs=1e-4) and pd.inputs[-1, 0] == pytest.approx(charge, rel=1e-3)
+    m, paths = comparison.write(tmp_path, plots=K == 0.1, title="")
+    assert m["twin_q_difference_max_rad"] <= 1e-9 and m["twin_dq_difference_max_rad_s"] <= 1e-9
+    assert (tmp_path / "pd.csv").exists() and (tmp_path / "gravity_free.csv").exists()
+    assert K != 0.1 or (tmp_path / "runs.png") in paths
+
+
+def test_vsa2_gravity_cancellation_uses_the_open_loop_input_of_fig_7_5c(monkeypatch):
+    """Fig. 7.7: "the same open-loop torque input of Fig. 7.5(c)": apart from the torques that hold each
+    device's pre-load, gravity_vsa2 applies the bang-bang torques of gravity_avsa_cubic."""
+    seen = {}
+    monkeypatch.setattr(gs, "_compare", lambda name, x0, u0, **kw: seen.setdefault(name, (np.array(x0), u0)))
+    gs.gravity_vsa2()
+    gs.gravity_avsa_cubic()
+    t = np.linspace(0.0, 10.0, 1001)
+    bang = {}
+    for name, (x0, u0) in seen.items():
+        hold = gs.holding_torques(generated.load(name), x0)
+        bang[name] = np.array([u0(s) - hold for s in t])
+    assert np.abs(bang["avsa_cubic"]).max() > 0.05  # the input is not zero
+    np.testing.assert_allclose(bang["vsa2"], bang["avsa_cubic"], rtol=0, atol=1e-15)  # (hold + u) - hold
