@@ -17,8 +17,8 @@ from runtime.collision import (
     first_order_filter,
 )
 from runtime.scenarios.collision import (
-    REFLEX_POLES, awas_collision, awas_collision_reaction, saft_elastic_collision, saft_elastic_collision_reaction,
-    vsa2_collision, vsa2_collision_reaction,
+    REFLEX_POLES, VSA2_MOTOR_LIMIT, awas_collision, awas_collision_reaction, saft_elastic_collision,
+    saft_elastic_collision_reaction, vsa2_collision, vsa2_collision_bounces, vsa2_collision_reaction,
 )
 from runtime.controllers import holding_torques
 
@@ -221,3 +221,50 @@ def test_vsa2_without_reaction_bounces_and_stays_in_contact_with_reaction_retrea
     assert np.count_nonzero(np.diff(touching.astype(int)) == 1) >= 2 and touching[-1]
     retreat = math.degrees(vsa2_collision_reaction()["collision"].info["contact"]["retreat_angle_rad"])
     assert 6.0 < retreat < 10.0, retreat
+
+
+def test_vsa2_collision_draws_sigma_d_and_its_stiffness_excursion_is_the_disturbed_stiffness_loop():
+    """Fig. 8.1(b): the run carries the references it tracked (sigma_d drawn and in the CSV). The stiffness leaves
+    sigma_d only in contact: tau_ext, unknown to the controller, enters sigma'' through d sigma/d q q'' (the thesis'
+    footnote to Sect. 8.6), so e = sigma_d - sigma obeys e'' + 20 e' + 100 e = -(d sigma/d q) tau_ext / M (the
+    scenario's check: 0.75 % of max |e|). At rest pressed on the obstacle that gives e = -(d sigma/d q) tau_ext /
+    (100 M), checked here with d sigma/d q by central differences of the stiffness (about -18 N m/rad^2 at
+    deflections 0.88 and -1.02 rad: nonzero because they are not symmetric). With reaction sigma_d is the drop."""
+    f = generated.load("vsa2")
+    r = vsa2_collision()["collision"]
+    np.testing.assert_array_equal(r["sigma_d"], thesis_tracking(f).reference(r.time)[:, 5])
+    c = r.info["contact"]
+    assert c["sigma_rel_error_before_contact_max"] < 0.005  # the 1 kHz sampled loop alone
+    assert 0.15 < c["sigma_rel_error_after_impact_max"] < 0.3 and 0.03 < c["sigma_rel_error_pressed_max"] < 0.06
+    assert c["sigma_error_vs_disturbed_loop_rel"] < 0.02
+    x, tau = r.states[-1].copy(), r.info["tau_ext"][-1]
+    assert tau < -0.05 and abs(x[3]) < 1e-6  # pressed, at rest
+    h = 1e-6
+    xp, xm = x.copy(), x.copy()
+    xp[0] += h
+    xm[0] -= h
+    dsigma_dq = (f.stiffness(xp) - f.stiffness(xm)) / (2 * h)
+    assert abs(dsigma_dq) > 10
+    e = r["sigma_d"][-1] - r["y_sigma"][-1]
+    assert e == pytest.approx(-dsigma_dq * tau / (100.0 * f.module.PARAMS["M"]), rel=1e-4)
+    react = vsa2_collision_reaction()["collision"]
+    td = react.info["contact"]["detected_at_s"]
+    k = int(np.searchsorted(react.time, td - 1e-9))
+    assert react["sigma_d"][k - 1] == r["sigma_d"][k - 1] and react["sigma_d"][-1] == 2.0  # the drop (Fig. 8.3)
+    assert react.info["contact"]["sigma_rel_error_final"] < 1e-5
+
+
+def test_vsa2_collision_bounces_several_times_and_exceeds_the_motor_limit():
+    """Sect. 8.6 without reaction: against the stiffer, lightly damped obstacle [A] the link hits it five times
+    (counted here from tau_ext) and ends pressed on it; its commanded torques exceed the motor limit [A] that the
+    collision-free motion at the same sampling respects."""
+    r = vsa2_collision_bounces()["collision"]
+    touching = r.info["tau_ext"] != 0
+    starts = np.flatnonzero(touching[1:] & ~touching[:-1])
+    assert len(starts) == r.info["contact"]["impacts"] >= 4 and touching[-1] and not touching[0]
+    assert np.all(np.diff(r.time[starts]) > 0.05)  # separate impacts, not chatter of one contact
+    assert r.info["contact"]["motor_torque_peak_over_limit"] > 1.05
+    assert np.abs(r.inputs).max() == pytest.approx(VSA2_MOTOR_LIMIT * r.info["contact"]["motor_torque_peak_over_limit"])
+    f, c = _tracking("vsa2")
+    free = simulate(f, 5.0, matched_state(c), c, mode="sampled", period=1e-3, substeps=10)
+    assert 0.9 * VSA2_MOTOR_LIMIT < np.abs(free.inputs).max() < VSA2_MOTOR_LIMIT
