@@ -57,7 +57,8 @@ def _collision(name: str, react: bool, obstacle_vsa2: tuple[float, float] = (10.
         r.references, r.reference_names = tracking.reference(r.time), f.module.REFERENCE
         if react and ctl.detected_at is not None:
             after = r.time >= ctl.detected_at
-            r.references[after, 5:8] = [smooth_drop(t, ctl.detected_at, ctl._sigma0, low, ctl.drop_time)
+            sigma0 = float(tracking.reference(ctl.detected_at)[5])  # as CollisionReaction drops it
+            r.references[after, 5:8] = [smooth_drop(t, ctl.detected_at, sigma0, low, ctl.drop_time)
                                         for t in r.time[after]]
         r.info["contact"].update(stiffness_excursion(f, r, tracking.gains[4:], check=not react and limit is None))
     return {"collision": r}
