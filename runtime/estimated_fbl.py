@@ -41,12 +41,14 @@ class EstimatedFBL:
     velocity damping `damping` (N m s/rad; the VSA-II motors have none), so that the device ends near
     rest, loaded away from the singular theta1 = theta2, and the estimator has seen the deflection range.
     Then (6.9) with the linear law (6.15) on the estimates, the references starting at the end of the
-    pre-charge. Run it with Sensors quantizing the encoders to counts_per_rev: the estimator reads the
-    measured positions and runs in RESIDUAL mode on the torque held over the last period."""
+    pre-charge. profile="step" is the thesis' own pre-charge instead: the opposite torques -+precharge_torque held
+    constant for `precharge` seconds (Sect. 9.9 prints +-1.2 N m for 0.1 s). Run it with Sensors quantizing the
+    encoders to counts_per_rev: the estimator reads the measured positions and runs in RESIDUAL mode on the
+    torque held over the last period."""
 
     def __init__(self, tracking: FeedbackLinearization, counts_per_rev: dict, *, precharge: float = 3.0,
                  precharge_torque: float = 0.36, damping: float = 0.1, settings: EstimatorSettings | None = None,
-                 det_min: float = 1e-6) -> None:
+                 det_min: float = 1e-6, profile: str = "sweep") -> None:
         fns = tracking.fns
         mod = fns.module
         if mod.TYPOLOGY != "antagonistic":
@@ -54,6 +56,10 @@ class EstimatedFBL:
         self.fns, self.tracking, self.params = fns, tracking, dict(mod.PARAMS)
         self.precharge, self.torque, self.damping = float(precharge), float(precharge_torque), float(damping)
         self.det_min = det_min
+        if profile not in ("sweep", "step"):
+            raise EstimatorError(f"{mod.MODEL}: EstimatedFBL pre-charge profile must be 'sweep' (up, down, up) or "
+                                 f"'step' (the thesis' constant torques), got {profile!r}")
+        self.profile = profile
         self.estimator = StiffnessEstimator(fns, counts_per_rev, settings or EstimatorSettings(n=6, hold=True),
                                             mode="residual")
         self.log: dict[str, list] = {}
@@ -70,7 +76,8 @@ class EstimatedFBL:
         on = t >= self.precharge
         det = float("nan")
         if not on:
-            w = (1 - math.cos(3 * math.pi * t / self.precharge)) / 2  # up, down and up: the RLS sees the range
+            w = 1.0 if self.profile == "step" else (1 - math.cos(3 * math.pi * t / self.precharge)) / 2  # sweep:
+            # up, down and up, so that the RLS sees the range
             self.u = self.torque * w * np.array([-1.0, 1.0]) - self.damping * xh[nq + 1:]
         else:
             zc, b, A = antagonistic_terms(xh, self.estimator.transmissions(), self.params)

@@ -19,7 +19,7 @@ from ..controllers import FeedbackLinearization, holding_torques
 from ..estimated_fbl import EstimatedFBL
 from ..references import Logistic, StiffWhenSlow
 from ..sensors import Sensors
-from ..simulate import simulate, with_unit
+from ..simulate import SimulationError, simulate, with_unit
 from ..stiffness_estimation import MODES, EstimatorSettings, StiffnessEstimator
 
 
@@ -146,6 +146,14 @@ class EstimationRun:
         X, P = self.record.states, self.positions
         return X[:, :1] - X[:, 1:1 + ntr], P[:, :1] - P[:, 1:1 + ntr]
 
+    def total_flexibility(self) -> dict:
+        """Fig. 9.3: the flexibility torques of the model's transmissions summed (the thesis' "total flexibility
+        torque of the VSA-II transmissions"): true, torque sensor, residual and RLS fit (RESIDUAL mode), each (N,)."""
+        rec = self.record
+        fit = self.fits.get("residual", next(iter(self.fits.values())))
+        return {"true": rec.flexibility.sum(1), "sensor": rec.sensed.sum(1), "residual": self.residual.sum(1),
+                "fit": fit.sum(1)}
+
     def numerical_velocity(self) -> np.ndarray:
         """Backward difference of the encoder readings, (z(k) - z(k-1))/T, 0 at k = 0: what the MKKF replaces
         (Fig. 9.6)."""
@@ -176,6 +184,10 @@ class EstimationRun:
         lo, hi = rec.stiffness[w].min(), rec.stiffness[w].max()
         out["stiffness_variation_percent"] = float(100 * (hi - lo) / lo)  # over the scoring window
         out["velocity_error_rms"] = float(np.sqrt(np.mean((self.velocity - rec.states[:, nq:]) ** 2)))
+        # Fig. 9.6: the backward difference of the encoders against the MKKF, rms error over all positions
+        numerical = float(np.sqrt(np.mean((self.numerical_velocity() - rec.states[:, nq:]) ** 2)))
+        out["numerical_velocity_error_rms"] = numerical
+        out["numerical_over_mkkf_velocity_error"] = numerical / out["velocity_error_rms"]
         # Fig. 9.7: the RLS fit f(phi_hat, alpha) is evaluated at the MKKF deflection, so it carries about sigma
         # times the deflection error, which the raw residual (from momenta and torques) does not; for the AwAS
         # (phi ~ 1e-3 rad, one 4096-count step 1.5e-3 rad) that makes the fit the worse of the two.
@@ -186,6 +198,10 @@ class EstimationRun:
             return float(np.sqrt(np.mean(e[w] ** 2)))
 
         out["fit_error_rms_Nm"] = rms(fit - rec.flexibility)
+        total = self.total_flexibility()  # Fig. 9.3: summed over the transmissions
+        out["total_fit_error_rms_Nm"] = rms(total["fit"] - total["true"])
+        out["total_residual_error_rms_Nm"] = rms(total["residual"] - total["true"])
+        out["total_sensor_error_rms_Nm"] = rms(total["sensor"] - total["true"])
         out["residual_error_rms_Nm"] = rms(self.residual - rec.flexibility)
         per_transmission = rec.stiffness[:, None] / ntr if ntr > 1 else rec.stiffness[:, None]
         out["fit_error_from_deflection_rms_Nm"] = rms(per_transmission * (phi_hat - phi))
@@ -202,6 +218,9 @@ class EstimationRun:
             cols[f"tau_e{i + 1}_sensor"] = rec.sensed[:, i]
             cols.update({f"tau_e{i + 1}_fit_{m}": fit[:, i] for m, fit in self.fits.items()})
             cols[f"phi{i + 1}"], cols[f"phi{i + 1}_mkkf"] = phi[:, i], phi_hat[:, i]
+        if rec.flexibility.shape[1] > 1:  # Fig. 9.3: the total over the transmissions
+            cols.update({("tau_e_total" if k == "true" else f"tau_e_total_{k}"): v
+                         for k, v in self.total_flexibility().items()})
         nq, numerical = rec.states.shape[1] // 2, self.numerical_velocity()
         for j, name in enumerate(self.positions_names):
             cols[f"d{name}"], cols[f"d{name}_mkkf"] = rec.states[:, nq + j], self.velocity[:, j]
@@ -215,7 +234,25 @@ class EstimationRun:
             from .figures import plot_estimation
 
             paths = plot_estimation(self, folder, title)
+            if rec.flexibility.shape[1] > 1:
+                paths += plot_total_flexibility(self, folder, title)
         return self.metrics(), paths
+
+
+def plot_total_flexibility(run: EstimationRun, folder: Path, title: str = "") -> list[Path]:
+    """Fig. 9.3: the total flexibility torque of the transmissions, true, torque sensor, residual and RLS fit
+    (the figure layer's helpers, so the same fonts and sizes)."""
+    from .figures import REFERENCE, _legend, axis_label, save, stacked
+
+    tot, t = run.total_flexibility(), run.record.time
+    fig, (a,) = stacked(1, title, height=2.4)
+    a.plot(t, tot["sensor"], color="0.75", linewidth=0.5, label="torque sensor")
+    a.plot(t, tot["residual"], linewidth=0.8, label="residual")
+    a.plot(t, tot["fit"], label="RLS fit")
+    a.plot(t, tot["true"], label="true", **REFERENCE)
+    a.set_ylabel(axis_label("total flexibility torque", "tau_e"))
+    _legend(a, ncol=2)
+    return save(fig, folder, "flexibility_total")
 
 
 def estimate(case: Case, rec: Record | None = None, modes=MODES) -> EstimationRun:
@@ -244,6 +281,81 @@ def awas_estimation() -> EstimationRun:
     """AwAS stiffness estimation, poor excitation (deflection ~ 1e-3 rad), r(0) = 70 mm, MODEL / SENSOR /
     RESIDUAL against the best constant (Figs. 9.5-9.8, Table 9.2)."""
     return estimate(_awas())
+
+
+def _vsa2_variant(preload: bool, amplitude: float, counts: int = 4096) -> Case:
+    """The VSA-II case with its excitation changed: pre-loaded (held at phi = +-0.8 rad) or from rest at 0, and
+    sinusoids of `amplitude` N m at the thesis frequencies, on `counts`-count encoders."""
+    base = _vsa2()
+    meas = replace(base.measurement, counts_per_rev=dict.fromkeys(base.measurement.counts_per_rev, counts))
+    x0 = base.x0 if preload else (0.0,) * 6
+    return replace(base, x0=x0, hold=preload, amplitudes=(amplitude, amplitude), measurement=meas)
+
+
+def _awas_printed() -> Case:
+    """The AwAS case with the printed u_c = 8 sin(0.2 pi t), read in N mm [T, unit A]."""
+    base = _awas()
+    return replace(base, amplitudes=(base.amplitudes[0], 8e-3))
+
+
+# Tables 9.1-9.2 as printed beside our excited cases; the VSA-II's two changes apart (pre-load, amplitude).
+PRINTED = {
+    "vsa2": {"printed (rest, 10 N mm, 4059 counts)": lambda: _vsa2_variant(False, 1e-2, 4059),
+             "rest, 10 N mm": lambda: _vsa2_variant(False, 1e-2),
+             "pre-load alone (+-0.8 rad, 10 N mm)": lambda: _vsa2_variant(True, 1e-2),
+             "amplitude alone (rest, 50 N mm)": lambda: _vsa2_variant(False, 5e-2),
+             "excited (pre-load + 50 N mm, the scenario)": _vsa2},
+    "awas": {"printed (u_c = 8 N mm)": _awas_printed, "excited (u_c = 12 N mm, the scenario)": _awas},
+}
+
+
+@dataclass
+class VariantsRun:
+    """Several cases estimated each: metrics per case (MSE, MSREP per mode and of the best constant, the
+    stiffness range), and per case the files of its EstimationRun in a subfolder."""
+
+    name: str
+    runs: dict  # label -> EstimationRun
+
+    def metrics(self) -> dict:
+        keep = ("msrep_percent", "mse", "stiffness_range", "stiffness_variation_percent", "deflection_max_rad",
+                "constant_over_residual_msrep")
+        return {"model": self.name, "cases": {k: {m: v for m, v in r.metrics().items() if any(x in m for x in keep)}
+                                              for k, r in self.runs.items()}}
+
+    def write(self, folder: Path, plots: bool, title: str) -> tuple[dict, list[Path]]:
+        paths = []
+        with open(folder / "variants.csv", "w", newline="") as fh:
+            w = csv.writer(fh)
+            modes = [*MODES, "constant"]
+            w.writerow(["case", *(f"{m} MSREP [%]" for m in modes), *(f"{m} MSREP from 0 [%]" for m in modes),
+                        "sigma min [N m/rad]", "sigma max [N m/rad]"])
+            for label, r in self.runs.items():
+                m = r.metrics()
+                w.writerow([label, *(m[f"{x}_msrep_percent"] for x in modes),
+                            *(m[f"{x}_msrep_percent_from_0"] for x in modes), *m["stiffness_range"]])
+        for i, (label, r) in enumerate(self.runs.items()):
+            sub = folder / f"case{i + 1}"
+            sub.mkdir(exist_ok=True)
+            paths += r.write(sub, plots, f"{title}: {label}")[1]
+        return self.metrics(), paths
+
+
+def as_printed(model: str) -> VariantsRun:
+    return VariantsRun(model, {label: estimate(make()) for label, make in track(list(PRINTED[model].items()),
+                                                                                 f"{model} as printed", unit="run")})
+
+
+def vsa2_estimation_printed() -> VariantsRun:
+    """Table 9.1 as printed (from rest, 10 N mm sinusoids, 4059 counts) beside the pre-load alone, the amplitude
+    alone and the excited scenario, MSREP per mode against the best constant."""
+    return as_printed("vsa2")
+
+
+def awas_estimation_printed() -> VariantsRun:
+    """Table 9.2 as printed (u_c = 8 sin(0.2 pi t) N mm) beside the excited scenario (12 N mm), MSREP per mode
+    against the best constant."""
+    return as_printed("awas")
 
 
 @dataclass
@@ -336,17 +448,27 @@ class ClosedLoopRun:
     sigma_hat: np.ndarray
     fbl_on: np.ndarray
     det_A: np.ndarray
+    info: dict = field(default_factory=dict)  # the pre-charge, and where a run stopped
 
     def metrics(self) -> dict:
         r, on = self.result, self.fbl_on
         sigma = r["y_sigma"]
         eq, es_ = (r["q"] - self.q_d)[on], ((sigma - self.sigma_d) / self.sigma_d)[on]
         est = ((self.sigma_hat - sigma) / sigma)[on]
-        return {"model": r.model, "fbl_start_s": float(r.time[on][0]), "q_error_max_rad": float(np.abs(eq).max()),
-                "q_error_final_rad": float(abs(eq[-1])), "sigma_rel_error_max": float(np.abs(es_).max()),
-                "sigma_rel_error_final": float(abs(es_[-1])), "estimate_rel_error_max": float(np.abs(est).max()),
-                "estimate_rel_error_final": float(abs(est[-1])), "det_A_min_abs": float(np.abs(self.det_A[on]).min()),
-                "torque_max_Nm": float(np.abs(r.inputs).max()), "wall_time_s": r.info["wall_time_s"]}
+        t, k0 = r.time[on], int(np.argmax(on))
+        x0 = r.states[k0]  # the state where feedback linearization takes over
+        out = {"model": r.model, "fbl_start_s": float(t[0]), "q_error_max_rad": float(np.abs(eq).max()),
+               "q_error_final_rad": float(abs(eq[-1])), "sigma_rel_error_max": float(np.abs(es_).max()),
+               "sigma_rel_error_max_at_s": float(t[np.argmax(np.abs(es_))]),
+               "sigma_rel_error_final": float(abs(es_[-1])), "sigma_rel_error_rms": float(np.sqrt(np.mean(es_**2))),
+               "estimate_rel_error_max": float(np.abs(est).max()),  # the transient peak of the estimate
+               "estimate_rel_error_max_at_s": float(t[np.argmax(np.abs(est))]),
+               "estimate_rel_error_final": float(abs(est[-1])), "det_A_min_abs": float(np.abs(self.det_A[on]).min()),
+               "precharge_end_deflection_rad": (x0[0] - x0[1:3]).tolist(),
+               "precharge_end_motor_velocity_rad_s": x0[4:6].tolist(),
+               "precharge_end_sigma_hat": float(self.sigma_hat[k0]), "precharge_end_sigma": float(sigma[k0]),
+               "torque_max_Nm": float(np.abs(r.inputs).max()), "wall_time_s": r.info["wall_time_s"]}
+        return {**out, **self.info}
 
     def write(self, folder: Path, plots: bool, title: str) -> tuple[dict, list[Path]]:
         self.result.to_csv(folder / "trajectory.csv", {"q_d": self.q_d, "sigma_d": self.sigma_d,
@@ -359,20 +481,49 @@ class ClosedLoopRun:
         return self.metrics(), paths
 
 
+def closed_loop(precharge: float = 3.0, torque: float = 0.36, damping: float = 0.1, profile: str = "sweep",
+                motion_time: float = 10.0) -> ClosedLoopRun:
+    """Sect. 9.9 on the VSA-II: a pre-charge (EstimatedFBL's profile, torque, damping and duration), then 90 deg
+    rest-to-rest in motion_time seconds (Logistic, b = 20 / motion_time: the thesis' b = 4 over 5 s) with
+    sigma_init = 3.5 N m/rad, on 4096-count encoders, the estimator in RESIDUAL mode."""
+    f = generated.load("vsa2")
+    q_d = Logistic(0.0, math.pi / 2, motion_time, 20.0 / motion_time)
+    sigma_d = StiffWhenSlow(q_d, sigma_init=3.5, c_sigma=0.5)
+    counts = dict.fromkeys(("q", "theta1", "theta2"), 4096)
+    c = EstimatedFBL(FeedbackLinearization(f, q_d, sigma_d), counts, precharge=precharge, precharge_torque=torque,
+                     damping=damping, profile=profile)
+    info = {"precharge": {"profile": profile, "torque_Nm": torque, "duration_s": precharge, "damping": damping},
+            "motion_time_s": motion_time, "completed": True}
+    try:
+        r = simulate(f, precharge + motion_time, np.zeros(6), c, mode="sampled", substeps=10,
+                     sensors=Sensors(counts_per_rev=counts))
+    except SimulationError as err:  # reported, with the samples before it (vsa2_estimated_fbl_printed)
+        r = err.result
+        info.update(completed=False, stopped_at_s=float(err.time), stopped_because=str(err)[:300])
+    log = {k: np.asarray(v) for k, v in c.log.items()}  # also where the run stopped
+    n = min(len(r.time), len(log["fbl_on"]))
+    if n < len(r.time):
+        r = replace(r, time=r.time[:n], states=r.states[:n], inputs=r.inputs[:n], outputs=r.outputs[:n],
+                    references=None if r.references is None else r.references[:n])
+    on = log["fbl_on"][:n].astype(bool)
+    tr = np.maximum(r.time - c.precharge, 0.0)
+    return ClosedLoopRun(r, q_d(tr), sigma_d(tr), log["sigma_hat"][:n], on, log["det_A"][:n], info)
+
+
 def vsa2_estimated_fbl() -> ClosedLoopRun:
     """VSA-II feedback linearization on the estimated flexibility torques and stiffnesses only (Sect. 9.9):
     pre-charge 3 s, then 90 deg rest-to-rest in 10 s with sigma_init = 3.5 N m/rad."""
-    f = generated.load("vsa2")
     # [A] The thesis' 5 s motion (Logistic b = 4) swings transmission 1 from 0 to 1.04 rad, next to the
     # four-bar stop, where the n = 6 fit is a few percent off and the loop goes unstable; over 10 s (b = 2)
     # it stays in the learned range. Pre-charge: +-0.36 N m swept over 3 s with 0.1 N m s/rad motor damping.
-    q_d = Logistic(0.0, math.pi / 2, 10.0, 2.0)
-    sigma_d = StiffWhenSlow(q_d, sigma_init=3.5, c_sigma=0.5)
-    counts = dict.fromkeys(("q", "theta1", "theta2"), 4096)
-    c = EstimatedFBL(FeedbackLinearization(f, q_d, sigma_d), counts, precharge=3.0)
-    r = simulate(f, 13.0, np.zeros(6), c, mode="sampled", substeps=10, sensors=Sensors(counts_per_rev=counts))
-    log = r.info["controller_log"]
-    n = len(r.time)
-    on = log["fbl_on"][:n].astype(bool)
-    tr = np.maximum(r.time - c.precharge, 0.0)
-    return ClosedLoopRun(r, q_d(tr), sigma_d(tr), log["sigma_hat"][:n], on, log["det_A"][:n])
+    return closed_loop()
+
+
+def vsa2_estimated_fbl_printed() -> ClosedLoopRun:
+    """Sect. 9.9 with the thesis' printed pre-charge (+-1.2 N m held for 0.1 s, undamped motors), otherwise as
+    vsa2_estimated_fbl: the loop diverges within 0.1 s of the start; the metrics say where and why."""
+    # [T] The pre-charge loads phi_i to +-0.807 rad (the nominal co-contraction) in 0.1 s but ends with the
+    # motors at 15.8 rad/s, and over those 100 samples the motor inertia torque (B theta'' ~ 1 N m) swamps the
+    # spring torque (0 to 0.22 N m): the residual is up to 0.84 N m off (the MKKF velocity lags the
+    # 160 rad/s^2 by 2 rad/s) and the RLS ends at sigma_hat = -0.34 N m/rad (true 1.39), so A is wrong.
+    return closed_loop(precharge=0.1, torque=1.2, damping=0.0, profile="step")
