@@ -50,9 +50,10 @@ class Case:
 
 
 def _vsa2() -> Case:
-    # Sect. 9.6: u_i = 10 sin(0.1 pi t), 10 sin(0.2 pi t) N mm from rest at 0, T = 1 ms, 4096 counts [A: printed
-    # 4059], K_I = 300, n = 4, P(0) = 1e6 I, c = 1e-5, alpha = 6, V_max = 1e-5; noise [A].
-    # [A] Excitation: at 10 N mm from phi = 0 the stiffness moves 1.1 % (0.2813-0.2844 N m/rad) and a constant
+    # Sect. 9.6 [T]: T = 1 ms, K_I = 300, n = 4, P(0) = 1e6 I, c = 1e-5, alpha = 6, V_max = 1e-5; noise [A].
+    # Encoders 4096 counts [O: printed 4059; vsa2_estimation_printed runs it, the same MSREP within 1.2 %].
+    # Excitation [O: printed u_i = 10 sin(0.1 pi t), 10 sin(0.2 pi t) N mm from rest at 0; run by
+    # vsa2_estimation_printed]: from phi = 0 it moves the stiffness 1.1 % (0.2813-0.2844 N m/rad) and a constant
     # beats every estimator, against the thesis' "significant" deformations. Here the motors start pre-loaded at
     # phi1 = -phi2 = 0.8 rad (the nominal co-contraction, 1.35 N m/rad) with the torques that hold it, plus
     # 50 N mm sinusoids at the thesis frequencies: sigma moves 0.99-1.78 N m/rad (80 %) over [5, 20] s,
@@ -64,11 +65,12 @@ def _vsa2() -> Case:
 
 def _awas() -> Case:
     # Sect. 9.6: u = 0.3 sin(0.2 pi t) N m, r(0) = 70 mm, theta_c encoder 1024 counts [T]; q and theta
-    # encoders 4096 [A]; K_I = 300, n = 6, m = 3; P(0), c as for the VSA-II [A]; g0 = 0 [A]. The printed
-    # u_c = 8 sin(0.2 pi t) N m would drive the lever out of its range within a second with the B_c, D_theta_c
-    # of parameters.md; read in N mm like the VSA-II torques [A], it moves r from 70 to 62 mm and sigma by
-    # only 26 %. [A] u_c = 12 N mm: r from 70 to 58 mm, sigma 115-165 N m/rad (44 %) over [5, 20] s, the
-    # deflection still of order 1e-3 rad (the poor excitation the section is about).
+    # encoders 4096 [A]; K_I = 300, n = 6, m = 3 [T]; P(0), c as for the VSA-II [A]; g0 = 0 [A].
+    # u_c = 12 sin(0.2 pi t) N mm [O: printed 8 sin(0.2 pi t) "N m"; awas_estimation_printed runs 8 N mm]: 8 N m
+    # would drive the lever out of its range within a second with the B_c, D_theta_c of parameters.md; read in
+    # N mm like the VSA-II torques [unit A], it moves r from 70 to 62 mm and sigma by only 26 %. 12 N mm: r from
+    # 70 to 58 mm, sigma 115-165 N m/rad (44 %) over [5, 20] s, the deflection still of order 1e-3 rad (the poor
+    # excitation the section is about).
     b = generated.load("awas").module.PARAMS["b"]
     enc = {"q": 4096, "theta": 4096, "theta_c": 1024}
     return Case("awas", 20.0, (0.0, 0.0, 0.03 / b, 0.0, 0.0, 0.0), (0.3, 12e-3), (0.2 * math.pi, 0.2 * math.pi),
@@ -184,10 +186,12 @@ class EstimationRun:
         lo, hi = rec.stiffness[w].min(), rec.stiffness[w].max()
         out["stiffness_variation_percent"] = float(100 * (hi - lo) / lo)  # over the scoring window
         out["velocity_error_rms"] = float(np.sqrt(np.mean((self.velocity - rec.states[:, nq:]) ** 2)))
-        # Fig. 9.6: the backward difference of the encoders against the MKKF, rms error over all positions
-        numerical = float(np.sqrt(np.mean((self.numerical_velocity() - rec.states[:, nq:]) ** 2)))
-        out["numerical_velocity_error_rms"] = numerical
-        out["numerical_over_mkkf_velocity_error"] = numerical / out["velocity_error_rms"]
+        # Fig. 9.6: the (first, principal) motor's velocity, backward difference of its encoder against the MKKF
+        true = rec.states[:, nq + 1]
+        mkkf = float(np.sqrt(np.mean((self.velocity[:, 1] - true) ** 2)))
+        numerical = float(np.sqrt(np.mean((self.numerical_velocity()[:, 1] - true) ** 2)))
+        out["motor_velocity_error_rms"], out["motor_numerical_velocity_error_rms"] = mkkf, numerical
+        out["numerical_over_mkkf_velocity_error"] = numerical / mkkf
         # Fig. 9.7: the RLS fit f(phi_hat, alpha) is evaluated at the MKKF deflection, so it carries about sigma
         # times the deflection error, which the raw residual (from momenta and torques) does not; for the AwAS
         # (phi ~ 1e-3 rad, one 4096-count step 1.5e-3 rad) that makes the fit the worse of the two.
@@ -515,7 +519,8 @@ def vsa2_estimated_fbl() -> ClosedLoopRun:
     pre-charge 3 s, then 90 deg rest-to-rest in 10 s with sigma_init = 3.5 N m/rad."""
     # [A] The thesis' 5 s motion (Logistic b = 4) swings transmission 1 from 0 to 1.04 rad, next to the
     # four-bar stop, where the n = 6 fit is a few percent off and the loop goes unstable; over 10 s (b = 2)
-    # it stays in the learned range. Pre-charge: +-0.36 N m swept over 3 s with 0.1 N m s/rad motor damping.
+    # it stays in the learned range. Pre-charge +-0.36 N m swept over 3 s with 0.1 N m s/rad motor damping
+    # [O: printed +-1.2 N m held for 0.1 s; vsa2_estimated_fbl_printed runs it, and it diverges (see there)].
     return closed_loop()
 
 

@@ -16,6 +16,9 @@ from runtime.estimation import (
     EstimatorError, FlexibilityResidual, KinematicKalmanFilter, OddPolynomial, RLS, SecondOrderResidual, Separable,
     mse_msrep,
 )
+from runtime.controllers import FeedbackLinearization
+from runtime.estimated_fbl import EstimatedFBL
+from runtime.references import Constant, Logistic
 from runtime.stiffness_estimation import EstimatorSettings, StiffnessEstimator
 
 
@@ -413,3 +416,76 @@ def test_each_block_refuses_a_non_finite_value_in_every_input(block, args, what)
             with pytest.raises(EstimatorError, match=rf"{type(b).__name__}: non-finite {re.escape(what)}"):
                 b.update(*bad)
             np.testing.assert_array_equal(b.update(*args), twin.update(*args))
+
+
+# ------------------------------------------------------------------ issue 26: the thesis as printed, beside ours
+
+
+def test_printed_precharge_loads_the_nominal_preload_and_the_loop_reports_where_it_diverges():
+    """Sect. 9.9 as printed: -+1.2 N m held for 0.1 s loads phi_i to +-0.807 rad, but leaves the motors at
+    15.8 rad/s and the estimator (100 samples of mostly motor-inertia torque) with sigma_hat < 0; the run stops
+    and the variant reports it instead of a traceback."""
+    run = es.vsa2_estimated_fbl_printed()
+    m = run.metrics()
+    pre = ~run.fbl_on
+    np.testing.assert_array_equal(run.result.inputs[pre], np.tile([-1.2, 1.2], (pre.sum(), 1)))  # held, not swept
+    assert m["fbl_start_s"] == pytest.approx(0.1)
+    np.testing.assert_allclose(m["precharge_end_deflection_rad"], [0.807, -0.807], atol=5e-3)
+    np.testing.assert_allclose(np.abs(m["precharge_end_motor_velocity_rad_s"]), 15.75, atol=0.1)
+    assert m["precharge_end_sigma_hat"] < 0 < m["precharge_end_sigma"]
+    assert m["completed"] is False and 0.1 < m["stopped_at_s"] < 0.2, m
+    f = generated.load("vsa2")
+    with pytest.raises(EstimatorError, match="profile must be 'sweep'.*'step'"):
+        tracking = FeedbackLinearization(f, Logistic(0.0, 1.0, 10.0, 2.0), Constant(3.5))
+        EstimatedFBL(tracking, dict.fromkeys(("q", "theta1", "theta2"), 4096), profile="ramp")
+
+
+@pytest.mark.slow
+def test_printed_vsa2_excitation_hardly_moves_sigma_and_a_constant_beats_the_estimators():
+    """Table 9.1 as printed (from rest, 10 N mm, 4059 counts): sigma moves about 1 %, every mode is far below the
+    thesis' 1 %, and the best constant is lower still; 4059 against 4096 counts changes RESIDUAL by < 5 %."""
+    runs = {k: es.estimate(make(), modes=("residual",)) for k, make in es.PRINTED["vsa2"].items() if "rest, 10" in k}
+    (printed, at_4096) = runs.values()
+    assert printed.case.measurement.counts_per_rev["q"] == 4059 and not printed.case.hold
+    m = printed.metrics()
+    assert m["stiffness_variation_percent"] < 2 and m["residual_msrep_percent"] < 0.05, m
+    assert m["constant_msrep_percent"] < m["residual_msrep_percent"], m
+    assert at_4096.scores()["residual"][1] == pytest.approx(m["residual_msrep_percent"], rel=0.05)
+
+
+@pytest.mark.slow
+def test_at_256_counts_sensor_and_residual_are_bounded_by_the_deflection_quantization(vsa2_run):
+    """Fig. 9.11, deviation 4: at 256 counts SENSOR is not better than RESIDUAL because both fit against the MKKF
+    deflection, 1/3 count (8.6e-3 rad) rms off; an exact torque (noise-free sensor) does no better, and MODEL,
+    whose torque is evaluated at that same deflection, is 5x better than both."""
+    rec = vsa2_run.record
+    base = vsa2_run.case
+    case = replace(base, measurement=replace(base.measurement, counts_per_rev=dict.fromkeys(("q", "theta1", "theta2"),
+                                                                                          256)))
+    coarse = es.measure("vsa2", (rec.time, rec.states, rec.inputs, rec.stiffness, rec.flexibility), case.measurement)
+    run = es.estimate(case, coarse)
+    s = {m: v[1] for m, v in run.scores().items()}
+    exact = es.estimate(case, replace(coarse, sensed=rec.flexibility), ("sensor",)).scores()["sensor"][1]
+    assert s["model"] * 5 < min(s["sensor"], s["residual"]), s
+    assert exact == pytest.approx(s["sensor"], rel=0.05), (exact, s)  # not the sensor noise
+    assert run.metrics()["deflection_error_rms_rad"] > 0.25 * 2 * math.pi / 256
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("which, ratio", [("vsa2_run", 40), ("awas_run", 12)])
+def test_fig_9_3_total_flexibility_and_fig_9_6_ratio(which, ratio, request, tmp_path):
+    """Fig. 9.3: the total flexibility torque is the sum over the transmissions, in the CSV for the VSA-II; Fig. 9.6:
+    the backward difference's rms error on the motor velocity is 52x (VSA-II) and 17x (AwAS) the MKKF's."""
+    run = request.getfixturevalue(which)
+    tot, rec = run.total_flexibility(), run.record
+    np.testing.assert_allclose(tot["true"], rec.flexibility.sum(1))
+    np.testing.assert_allclose(tot["residual"], run.residual.sum(1))
+    m = run.metrics()
+    true = rec.states[:, rec.states.shape[1] // 2 + 1]
+    numerical = np.sqrt(np.mean((run.numerical_velocity()[:, 1] - true) ** 2))
+    assert m["motor_numerical_velocity_error_rms"] == pytest.approx(numerical)
+    assert m["numerical_over_mkkf_velocity_error"] > ratio, m
+    if which == "vsa2_run":
+        run.write(tmp_path, False, "")
+        header = (tmp_path / "estimation.csv").read_text().splitlines()[0].split(",")
+        assert {"tau_e_total [N m]", "tau_e_total_fit [N m]", "tau_e_total_residual [N m]"} <= set(header)
