@@ -103,6 +103,11 @@ def test_every_scenario_runs(tmp_path):
             assert m["det_A_on_diagonal_max_abs"] <= 1e-12 * m["det_A_max_abs"] and (folder / "det_A.csv").exists()
         elif "alpha_roots_rad" in m:  # Fig. 7.1: the closed form of (7.36) equals Newton
             assert m["closed_form_vs_newton_max"] <= 1e-12 and (folder / "trig_equation.csv").exists(), (name, m)
+        elif "cases" in m:  # Tables 9.1-9.2 as printed beside ours: every case below the thesis' 1 %
+            assert all(c["residual_msrep_percent"] < 1.0 for c in m["cases"].values()), (name, m)
+            assert (folder / "variants.csv").exists() and (folder / "case1" / "estimation.csv").exists()
+        elif m.get("completed") is False:  # Sect. 9.9 with the printed pre-charge: diverges, reported where
+            assert name == "vsa2_estimated_fbl_printed" and m["stopped_at_s"] > m["fbl_start_s"], (name, m)
         elif "estimate_rel_error_final" in m:  # Sect. 9.9: closed on the estimates
             assert m["q_error_final_rad"] < 0.02 and m["estimate_rel_error_final"] < 0.05, (name, m)
         else:
