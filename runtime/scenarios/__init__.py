@@ -60,7 +60,7 @@ SCENARIOS: dict[str, Scenario] = {
         col.saft_elastic_collision_reaction, col.awas_collision, col.awas_collision_reaction,
         es.vsa2_estimation, es.awas_estimation, es.vsa2_estimated_fbl, es.vsa2_estimated_fbl_printed,
         es.vsa2_estimation_printed, es.awas_estimation_printed,
-        es.vsa2_encoder_sweep, es.awas_encoder_sweep, es.awas_stability_factor,
+        es.vsa2_encoder_sweep, es.awas_encoder_sweep, es.awas_stability_factor, es.vsa2_encoder_offsets,
         *arms.REPORTS, *panda.REPORTS, *mjs.SCENES,
     )
 }

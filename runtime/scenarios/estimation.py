@@ -32,6 +32,7 @@ class Measurement:
     torque_noise: float
     sensor_noise: float
     seed: int = 0
+    encoder_offset: float = 0.0  # the encoders' zero, in counts: where the floor steps fall (vsa2_encoder_offsets)
 
 
 @dataclass(frozen=True)
@@ -114,8 +115,11 @@ def measure(model: str, true_motion: tuple, meas: Measurement) -> Record:
     mod = generated.load(model).module
     time, X, U, sigma, flex = true_motion
     encoder = Sensors(counts_per_rev=meas.counts_per_rev).bind(mod.MODEL, mod.STATE)
+    nq = X.shape[1] // 2
+    shift = np.zeros(X.shape[1])  # the zero moved by encoder_offset counts: read x + shift, report it - shift
+    shift[:nq] = [meas.encoder_offset * 2 * math.pi / meas.counts_per_rev[n] for n in mod.STATE[:nq]]
     rng = np.random.default_rng(meas.seed)
-    return Record(time, X, U, sigma, flex, np.array([encoder(x)[:X.shape[1] // 2] for x in X]),
+    return Record(time, X, U, sigma, flex, np.array([encoder(x + shift)[:nq] - shift[:nq] for x in X]),
                   U + rng.normal(0.0, meas.torque_noise, U.shape),
                   flex + rng.normal(0.0, meas.sensor_noise, flex.shape))
 
@@ -407,6 +411,28 @@ def encoder_sweep(model: str, counts=(256, 1024, 4096, 16384)) -> SweepRun:
         rows[c] = {m: s[1] for m, s in run.scores().items()}  # with the constant baseline
         traces[c] = run.estimates["residual"]
     return SweepRun(model, rows, traces, run.record.time, run.record.stiffness)
+
+
+def encoder_offsets(model: str = "vsa2", counts: int = 256, offsets: int = 8) -> SweepRun:
+    """MSREP per mode at `counts` counts/rev for encoder zeros `offsets` fractions of a count apart, on one true
+    motion: how much of the mode ranking at a coarse resolution is where the floor steps fall (Fig. 9.11)."""
+    base = CASES[model]()
+    enc = {k: (counts if k != "theta_c" else v) for k, v in base.measurement.counts_per_rev.items()}
+    case = replace(base, measurement=replace(base.measurement, counts_per_rev=enc))
+    true_motion = motion(case)
+    rows, traces, run = {}, {}, None
+    for i in track(range(offsets), f"{model} encoder offsets", unit="run"):
+        off = i / offsets
+        run = estimate(case, measure(model, true_motion, replace(case.measurement, encoder_offset=off)))
+        rows[f"{off:g} count"] = {m: s[1] for m, s in run.scores().items()}
+        traces[f"{off:g} count"] = run.estimates["residual"]
+    return SweepRun(model, rows, traces, run.record.time, run.record.stiffness)
+
+
+def vsa2_encoder_offsets() -> SweepRun:
+    """VSA-II estimation MSREP per mode at 256 counts/rev for 8 encoder zeros 1/8 count apart: SENSOR and RESIDUAL
+    are at the same level, their order set by the quantization pattern (Fig. 9.11, 256 counts)."""
+    return encoder_offsets()
 
 
 def stability_factors(factors=(1e-6, 1e-5, 1e-4, 1e-3)) -> SweepRun:

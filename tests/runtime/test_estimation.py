@@ -489,3 +489,18 @@ def test_fig_9_3_total_flexibility_and_fig_9_6_ratio(which, ratio, request, tmp_
         run.write(tmp_path, False, "")
         header = (tmp_path / "estimation.csv").read_text().splitlines()[0].split(",")
         assert {"tau_e_total [N m]", "tau_e_total_fit [N m]", "tau_e_total_residual [N m]"} <= set(header)
+
+
+def test_encoder_offset_moves_where_the_floor_steps_fall():
+    """Measurement.encoder_offset (vsa2_encoder_offsets): the reading is floor((x + o) / d) d - o with o the offset
+    times one count d, per encoder; offset 0 is the plain floor."""
+    d = 2 * math.pi / 256
+    X = np.zeros((5, 6))
+    X[:, :3] = np.array([0.0, 0.3, 0.6, 0.9, 1.2])[:, None] * d * np.array([1.0, -2.0, 3.0])
+    true_motion = (np.arange(5) * 1e-3, X, np.zeros((5, 2)), np.zeros(5), np.zeros((5, 2)))
+    meas = es.Measurement(dict.fromkeys(("q", "theta1", "theta2"), 256), 0.0, 0.0)
+    plain = es.measure("vsa2", true_motion, meas).encoders
+    np.testing.assert_allclose(plain, np.floor(X[:, :3] / d) * d, atol=1e-12)
+    moved = es.measure("vsa2", true_motion, replace(meas, encoder_offset=0.5)).encoders
+    np.testing.assert_allclose(moved, np.floor(X[:, :3] / d + 0.5) * d - 0.5 * d, atol=1e-12)
+    assert not np.allclose(moved, plain)
