@@ -53,7 +53,10 @@ METRICS = {
 SIGMA_EVERY = 10  # the stiffness error of a tracking run on every 10th control instant: y = h(x) costs 1/3 of a run
 PLAIN_AXES = {"tracking": ("period",), "collision": ("obstacle_stiffness", "encoder_counts", "threshold_factor"),
               "estimation": ("encoder_counts", "torque_noise", "excitation", "replicate")}  # replicate: n noise seeds
-PREFIXES = {"tracking": ("plant.", "controller.", "x0.", "gains."), "collision": ("plant.",), "estimation": ()}
+PREFIXES = {"tracking": ("plant.", "controller.", "x0.", "gains."), "collision": ("plant.",),
+            "estimation": ("settings.",)}
+# estimation: the estimator settings an axis may set, settings.<field> of EstimatorSettings (Sect. 9.7's parameters)
+SETTINGS_AXES = ("K_I", "P0", "c", "V_a", "V_max", "V_min", "alpha")
 
 
 # [template] keys: (the expected form, its test). Poles are real (TOML has no complex numbers) and < 0.
@@ -167,9 +170,13 @@ def _check_sizes(where: str, spec: Spec, mod, max_memory_gib: float | None) -> N
 def _check_axis_values(where: str, spec: Spec) -> None:
     """Plain-axis values of the right type and range (before the sizes, which divide by the periods)."""
     for a in spec.axes:
-        if a.name not in AXIS_FORMS:
+        if a.name.startswith("settings."):  # the estimator's own checks, said for the spec
+            form, ok = (("a number in (0, 1]", lambda v: _finite(v) and 0 < v <= 1) if a.name == "settings.c"
+                        else _POS)
+        elif a.name not in AXIS_FORMS:
             continue
-        form, ok = AXIS_FORMS[a.name]
+        else:
+            form, ok = AXIS_FORMS[a.name]
         for v in a.bounds():
             if not ok(v):
                 raise SpecError(f"{where}: [space.axes] {a.name!r} takes values that must be {form}, got {v!r}")
@@ -216,13 +223,14 @@ def check(spec: Spec, max_memory_gib: float | None = None) -> Spec:
     if spec.kind in ("tracking", "collision") and not mod.REFERENCE:
         raise SpecError(f"{where}: model {spec.model} has no tracking controller (fbl_tracking); a {spec.kind} study "
                         "needs one")
-    names = {"plant.": mod.PARAMS, "controller.": mod.PARAMS, "x0.": mod.STATE, "gains.": mod.GAINS}
+    names = {"plant.": mod.PARAMS, "controller.": mod.PARAMS, "x0.": mod.STATE, "gains.": mod.GAINS,
+             "settings.": SETTINGS_AXES}
     for a in spec.axes:
         prefix = next((p for p in PREFIXES[spec.kind] if a.name.startswith(p)), None)
         if a.name in PLAIN_AXES[spec.kind]:
             ok = not a.relative
         elif prefix is not None:
-            ok = a.name[len(prefix):] in names[prefix] and (prefix not in ("x0.",) or not a.relative)
+            ok = a.name[len(prefix):] in names[prefix] and (prefix not in ("x0.", "settings.") or not a.relative)
         else:
             ok = False
         if not ok:
@@ -510,14 +518,17 @@ def _estimation(spec: Spec, cols: dict) -> dict:
         noise = float(cols.get("torque_noise", [t["torque_noise"]] * n)[i])
         try:
             case = _case(spec, scale)
-            enc = dict.fromkeys(case.measurement.counts_per_rev, counts)
+            enc = {k: (counts if k != "theta_c" else v) for k, v in case.measurement.counts_per_rev.items()}  # as
+            # encoder_sweep: the AwAS secondary-motor encoder keeps its 1024 counts
             sensor_noise = case.measurement.sensor_noise if t["sensor_noise"] is None else t["sensor_noise"]
             meas = replace(case.measurement, counts_per_rev=enc, torque_noise=noise, seed=int(cols["noise_seed"][i]),
                            sensor_noise=sensor_noise)
+            settings = replace(case.settings, **{k: float(cols[f"settings.{k}"][i]) for k in SETTINGS_AXES
+                                                 if f"settings.{k}" in cols})
             rec = es.measure(spec.model, _motion(spec_json, scale), meas)
             w = rec.time >= case.window
             for m in ("residual", "sensor"):
-                est = CStiffnessEstimator(f, enc, case.settings, mode=m).run(
+                est = CStiffnessEstimator(f, enc, settings, mode=m).run(
                     rec.encoders, rec.torques, rec.sensed if m == "sensor" else None)
                 res[f"{m}_mse"][i], res[f"{m}_msrep_percent"][i] = mse_msrep(rec.stiffness[w], est["stiffness"][w])
         except (ValueError, FloatingPointError, RuntimeError) as exc:
