@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import pytest
 
 from runtime import studies
 from runtime.studies import kernels, sampling
@@ -36,3 +37,21 @@ def test_estimation_samples_score_both_modes_and_noise_has_its_own_seed():
     assert out["sensor_msrep_percent"][0] != out["sensor_msrep_percent"][1]  # other noise, other score
     again = kernels.run_chunk(spec.as_dict(), cols)
     assert np.array_equal(again["sensor_msrep_percent"], out["sensor_msrep_percent"])
+
+
+def test_estimator_settings_axes_reach_the_estimator_and_bad_ones_are_refused():
+    """Sect. 9.7 studies: settings.<field> sets EstimatorSettings per sample: K_I changes the RESIDUAL score and
+    leaves SENSOR (which has no residual) exactly as it was; c outside (0, 1] and unknown fields are refused."""
+    spec = dataclasses.replace(studies.load("estimation_residual"), duration=8.0)
+    cols = {k: v[[0, 9]] for k, v in sampling.samples(spec).items()}  # K_I = 10 and 300, the same torque noise
+    assert cols["settings.K_I"].tolist() == [10.0, 300.0] and cols["torque_noise"][0] == cols["torque_noise"][1]
+    cols["noise_seed"] = np.array([1, 1])
+    out = kernels.run_chunk(spec.as_dict(), cols)
+    assert out["status"].tolist() == ["ok", "ok"], out["error"]
+    assert out["residual_msrep_percent"][0] > 2 * out["residual_msrep_percent"][1]  # K_I = 10 filters sigma away
+    assert out["sensor_msrep_percent"][0] == out["sensor_msrep_percent"][1]
+    base = open(studies.builtin()["estimation_rls"]).read()
+    with pytest.raises(studies.SpecError, match=r"'settings.c' takes values that must be a number in \(0, 1\]"):
+        studies.parse(base.replace("1e-3, 1e-2] }", "1e-3, 2.0] }"))
+    with pytest.raises(studies.SpecError, match=r"axis 'settings.n' is not an axis .*settings.<K_I\|P0\|c"):
+        studies.parse(base.replace('"settings.c"', '"settings.n"'))

@@ -32,7 +32,8 @@ def spec(axes='"plant.M" = { relative = [-0.2, 0.2] }', method="lhs", samples="s
 
 def test_the_built_in_studies_parse():
     specs = {name: studies.load(name) for name in studies.builtin()}
-    assert set(specs) == {"fbl_robustness", "collision_map", "estimation_noise"}
+    assert set(specs) == {"fbl_robustness", "collision_map", "estimation_noise", "estimation_rls", "estimation_mkkf",
+                          "estimation_residual"}
     assert specs["fbl_robustness"].samples == 10000 and specs["collision_map"].samples == 60
 
 
