@@ -504,3 +504,19 @@ def test_encoder_offset_moves_where_the_floor_steps_fall():
     moved = es.measure("vsa2", true_motion, replace(meas, encoder_offset=0.5)).encoders
     np.testing.assert_allclose(moved, np.floor(X[:, :3] / d + 0.5) * d - 0.5 * d, atol=1e-12)
     assert not np.allclose(moved, plain)
+
+
+@pytest.mark.parametrize("make", [es._vsa2, es._awas])
+def test_model_mode_in_c_equals_the_python_model_mode(make):
+    """estimate() runs MODEL as the C SENSOR mode fed the generated flexibility torque at the MKKF state; on 2 s of
+    the scenario record it equals the Python StiffnessEstimator's MODEL mode (9.31) to 1e-10."""
+    case = replace(make(), duration=2.0)
+    rec = es.record(case)
+    fast = es.estimate(case, rec, ("model", "residual"))
+    assert list(fast.estimates) == ["model", "residual"]
+    ref = StiffnessEstimator(generated.load(case.model), case.measurement.counts_per_rev, case.settings,
+                             mode="model", p=case.p or None).run(rec.encoders, rec.torques)
+    scale = np.abs(ref["stiffness"]).max()
+    np.testing.assert_allclose(fast.estimates["model"], ref["stiffness"], rtol=0, atol=1e-10 * scale)
+    np.testing.assert_allclose(fast.fits["model"], ref["transmissions"][:, :, 0], rtol=0, atol=1e-10 * scale)
+    assert not np.allclose(fast.estimates["model"], fast.estimates["residual"])
