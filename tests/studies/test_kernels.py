@@ -55,3 +55,23 @@ def test_estimator_settings_axes_reach_the_estimator_and_bad_ones_are_refused():
         studies.parse(base.replace("1e-3, 1e-2] }", "1e-3, 2.0] }"))
     with pytest.raises(studies.SpecError, match=r"axis 'settings.n' is not an axis .*settings.<K_I\|P0\|c"):
         studies.parse(base.replace('"settings.c"', '"settings.n"'))
+
+
+def test_awas_estimation_studies_keep_the_secondary_encoder_of_the_scenario(monkeypatch):
+    """encoder_counts sets q and the principal motors; the AwAS theta_c encoder keeps the scenario's 1024 counts
+    (as awas_encoder_sweep does), instead of taking the swept resolution."""
+    import runtime.c_estimator as ce
+
+    seen = []
+
+    class Spy(ce.CStiffnessEstimator):
+        def __init__(self, fns, counts, *args, **kw):
+            seen.append(dict(counts))
+            super().__init__(fns, counts, *args, **kw)
+
+    monkeypatch.setattr(ce, "CStiffnessEstimator", Spy)
+    spec = dataclasses.replace(studies.load("estimation_rls"), duration=6.0)
+    cols = {k: v[[0]] for k, v in sampling.samples(spec).items()}
+    out = kernels.run_chunk(spec.as_dict(), cols)
+    assert out["status"].tolist() == ["ok"], out["error"]
+    assert seen and all(c == {"q": 4096, "theta": 4096, "theta_c": 1024} for c in seen), seen
