@@ -19,7 +19,8 @@ from ..scenarios import figures  # noqa: E402
 # "-" for a pure number (a factor of a nominal value, a count of seeds)
 AXIS_UNITS = {"period": "s", "duration": "s", "obstacle_stiffness": "N m/rad", "encoder_counts": "counts/rev",
               "threshold_factor": "-", "torque_noise": "N m", "excitation": "-", "replicate": "-",
-              "sensor_noise": "N m"}
+              "sensor_noise": "N m", "settings.K_I": "1/s", "settings.P0": "-", "settings.c": "-",
+              "settings.alpha": "-"}
 
 
 def axis_label(name: str) -> str:
@@ -115,10 +116,10 @@ def _panels(result, x: str, y: str, panel: str, metrics: list[tuple[str, str, bo
     scale and one colour bar (log where asked: a log colour scale, labelled in the metric's own unit), and rows
     of metrics in the same unit (the MSREP of two modes) share one scale too, so that they compare by colour."""
     t = result.table
-    P = _col(t, panel)
+    P = _col(t, panel) if panel else np.zeros(t.num_rows)  # no panel axis: one column
     values = np.unique(P)
     title = (f"{result.spec.name}: the median of {', '.join(label for _, label, _ in metrics)} per cell over "
-             f"{x} x {y}, one column per {panel} ({', '.join(f'{v:g}' for v in values)})")
+             f"{x} x {y}" + (f", one column per {panel} ({', '.join(f'{v:g}' for v in values)})" if panel else ""))
     fig, ax = figures.figure(len(metrics), len(values), 2.6 * len(metrics), title, squeeze=False,
                              sharex=True, sharey=True, layout="constrained")  # room for the row colour bars
     unit = {m: (label.rpartition("[")[2], log) for m, label, log in metrics}  # rows of one unit: one scale
@@ -129,8 +130,9 @@ def _panels(result, x: str, y: str, panel: str, metrics: list[tuple[str, str, bo
         shared = [lab for m, lab, _ in metrics if unit[m] == unit[metric]]
         for c, v in enumerate(values):
             im = heat(ax[r, c], t, x, y, metric, P == v, log, norm)
-            ax[r, c].set_title(f"{panel} = {v:g}" if c == 0 or figures.width() > 5 else f"{v:g}",
-                               fontsize=figures.plt.rcParams["axes.titlesize"] - (figures.width() < 5))
+            if panel:
+                ax[r, c].set_title(f"{panel} = {v:g}" if c == 0 or figures.width() > 5 else f"{v:g}",
+                                   fontsize=figures.plt.rcParams["axes.titlesize"] - (figures.width() < 5))
             ax[r, c].set_xlabel("")  # the shared axes: x once below the panels, y on the first column
             if c:
                 ax[r, c].set_ylabel("")
@@ -154,6 +156,11 @@ def plot_study(result) -> list[Path]:
                         ("contact_torque_peak_Nm", "peak contact torque [N m]", False)], "collision_map")
     if kind == "estimation" and {"encoder_counts", "torque_noise", "excitation"} <= set(axes):
         return _panels(result, "torque_noise", "encoder_counts", "excitation",
+                       [("residual_msrep_percent", "RESIDUAL MSREP [%]", True),
+                        ("sensor_msrep_percent", "SENSOR MSREP [%]", True)], "estimation_msrep")
+    if kind == "estimation" and len(axes) in (2, 3):  # the Sect. 9.7 guideline sweeps: (y, x[, panel])
+        y, x, panel = (axes + [None])[:3] if len(axes) == 3 else (axes[1], axes[0], None)
+        return _panels(result, x, y, panel,
                        [("residual_msrep_percent", "RESIDUAL MSREP [%]", True),
                         ("sensor_msrep_percent", "SENSOR MSREP [%]", True)], "estimation_msrep")
     return []

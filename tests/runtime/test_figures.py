@@ -181,6 +181,25 @@ def test_study_heat_maps_share_one_colour_scale_and_name_their_units(tmp_path, m
     assert plots.axis_label("threshold_factor") == "threshold_factor [-]" and plots.axis_label("gain") == "gain"
 
 
+def test_guideline_study_maps_without_a_panel_axis(tmp_path):
+    """A Sect. 9.7 guideline sweep (two settings.* axes, no third to split panels by) gets its MSREP maps: one
+    column, the first axis along x, every axis named with its unit; before, plot_study drew nothing for it."""
+    import itertools
+    from types import SimpleNamespace as NS
+
+    import pyarrow as pa
+
+    from runtime.studies import plots
+
+    gain, noise = map(np.array, zip(*itertools.product([10.0, 100.0, 1000.0], [1e-4, 1e-2])))
+    table = pa.table({"settings.K_I": gain, "torque_noise": noise, "status": ["ok"] * len(gain),
+                      "residual_msrep_percent": 30 / gain + noise, "sensor_msrep_percent": 0.02 + noise})
+    spec = NS(name="estimation_residual", kind="estimation", axes=[NS(name="settings.K_I"), NS(name="torque_noise")])
+    paths = plots.plot_study(NS(table=table, folder=tmp_path, spec=spec))
+    assert [p.name for p in paths] == ["estimation_msrep.png", "estimation_msrep.txt"]
+    assert plots.axis_label("settings.K_I") == "settings.K_I [1/s]"
+
+
 def test_cli_format_and_size_options_and_their_errors(tmp_path, capsys):
     from runtime.__main__ import main
 
