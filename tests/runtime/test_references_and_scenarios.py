@@ -88,7 +88,7 @@ def test_every_scenario_runs(tmp_path):
             delay_max = 0.025 if m.get("encoders_counts_per_rev") else 0.02
             assert m["detection_delay_s"] is not None, (name, m)  # None: never detected
             assert m["contact_torque_peak_Nm"] > 0 and 0 <= m["detection_delay_s"] <= delay_max + 1e-9, (name, m)
-            if "qfrc_constraint_vs_jtf_max_Nm" in m:  # MuJoCo's contact: r = J^T f at rest (first order: lags in between)
+            if "qfrc_constraint_vs_jtf_max_Nm" in m:  # MuJoCo's contact: r = J^T f at rest (r lags in between)
                 assert m["qfrc_constraint_vs_jtf_max_Nm"] < 1e-9, (name, m)
                 assert m["residual_vs_contact_at_rest_max_Nm"] < 0.01 * m["contact_at_rest_max_Nm"], (name, m)
             if "contact_duration_s" in m:  # an arm: the reaction ended the contact
