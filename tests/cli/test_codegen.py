@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import filecmp
 import json
 import os
 import shutil
@@ -27,25 +26,6 @@ def test_check_passes_on_the_committed_tree():
     proc = codegen("check")
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "up to date" in proc.stdout
-
-
-@pytest.mark.slow  # two full generations at once, one per core: about 90 s
-def test_regeneration_is_byte_identical_across_hash_seeds(tmp_path):
-    """Generate from scratch in two processes with different PYTHONHASHSEED; both equal the commit."""
-    procs = {}
-    for seed in ("0", "4242"):
-        out = tmp_path / f"gen{seed}"
-        procs[seed] = (out, subprocess.Popen([sys.executable, str(ROOT / "codegen.py"), "generate", "--out", str(out)],
-                                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                             env={**os.environ, "PYTHONHASHSEED": seed}))
-    for seed, (out, proc) in procs.items():
-        _, err = proc.communicate(timeout=600)
-        assert proc.returncode == 0, err
-        cmp = filecmp.dircmp(ROOT / "generated", out, ignore=["__pycache__", "_build", pipeline.LOCK])
-        for name in MODELS:
-            sub = cmp.subdirs[name]
-            assert not sub.diff_files and not sub.left_only and not sub.right_only, (seed, name, sub.diff_files)
-        assert not cmp.diff_files, cmp.diff_files
 
 
 def test_no_change_generate_skips_everything(tmp_path):

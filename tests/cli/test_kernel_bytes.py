@@ -3,10 +3,11 @@
 Every model is regenerated (`codegen.py generate --force --out`, subprocesses in parallel) under OpenBLAS's
 Prescott kernels (SSE3, no FMA), its Haswell kernels (AVX2 + FMA), its SkylakeX kernels where the CPU has AVX-512,
 and with numpy's own SIMD dispatch switched off (NPY_DISABLE_CPU_FEATURES: its exp/log/sin loops round
-differently); every file equals the others' and the committed generated/ byte for byte. A canary in each
-environment shows that the switch took effect (a BLAS product or a numpy exp whose last bits differ), so the
-equality is not that of one kernel with itself. Before issue 23 the URDF lumping ran through BLAS and panda_saft
-differed in Izz_7 by one ulp between machines.
+differently), each with its own PYTHONHASHSEED (set and dict order must not reach the output: this is also the
+test of hash-seed independence); every file equals the others' and the committed generated/ byte for byte. A
+canary in each environment shows that the switch took effect (a BLAS product or a numpy exp whose last bits
+differ), so the equality is not that of one kernel with itself. Before issue 23 the URDF lumping ran through
+BLAS and panda_saft differed in Izz_7 by one ulp between machines.
 """
 
 from __future__ import annotations
@@ -51,11 +52,16 @@ def _environments() -> dict[str, dict[str, str]]:
     enabled = [f for f in __cpu_dispatch__ if __cpu_features__.get(f)]
     if enabled:  # numpy's own dispatch off (OpenBLAS left at its default for this CPU)
         envs["numpy-baseline"] = {"NPY_DISABLE_CPU_FEATURES": " ".join(__cpu_dispatch__)}
+    if len(envs) == 1:  # a CPU with one kernel: a second run all the same, for a second hash seed
+        envs["default"] = {}
+    for seed, extra in zip(("0", "4242", "1", "77"), envs.values()):
+        extra["PYTHONHASHSEED"] = seed
     return envs
 
 
 def _env(extra: dict[str, str]) -> dict[str, str]:
-    env = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_CORETYPE", "NPY_DISABLE_CPU_FEATURES")}
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("OPENBLAS_CORETYPE", "NPY_DISABLE_CPU_FEATURES", "PYTHONHASHSEED")}
     env.update(extra, PYTHONPATH=str(ROOT), OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
     return env
 
