@@ -116,6 +116,14 @@ class Spec:
     def model_exchange(self) -> bool:
         return not self.residual  # the residual is discrete (updated at each communication step)
 
+    @property
+    def directional(self) -> bool:
+        """fmi2GetDirectionalDerivative from the exact <m>_dynamics_tangent and <m>_outputs_jacobian: the plant
+        only (a closed loop's derivatives go through its controller, the residual's outputs through rho)."""
+        fns = self.module.FUNCTIONS
+        return (self.controller is None and not self.residual and "dynamics_tangent" in fns
+                and "outputs_jacobian" in fns)
+
     def block(self, name: str, vars_: list[Var]) -> None:
         self.offsets[name] = len(self.variables)
         self.variables.extend(vars_)
@@ -279,7 +287,8 @@ def model_description(spec: Spec, guid_text: str, version: str, sources: list[st
     desc = f"{mod.DESCRIPTION}: {kind}" + (", momentum residual" if spec.residual else "") + \
         " (generated C, compliant-codegen)"
     files = "".join(f'\n      <File name={quoteattr(s)}/>' for s in sources)
-    caps = 'needsExecutionTool="false" canNotUseMemoryManagementFunctions="true" canGetAndSetFMUstate="true"'
+    caps = 'needsExecutionTool="false" canNotUseMemoryManagementFunctions="true" canGetAndSetFMUstate="true"' + \
+        (' providesDirectionalDerivative="true"' if spec.directional else "")
     lines = ['<?xml version="1.0" encoding="UTF-8"?>',
              '<fmiModelDescription fmiVersion="2.0" modelName=' + quoteattr(ident) +
              f' guid="{guid_text}"\n  description={quoteattr(desc)}\n  generationTool='
@@ -329,11 +338,18 @@ def model_description(spec: Spec, guid_text: str, version: str, sources: list[st
     lines.append("  </ModelVariables>")
     outputs = [i + 1 for i, v in enumerate(spec.variables) if v.kind == "o"]
     derivs = [i + 1 for i, v in enumerate(spec.variables) if v.kind == "d"]
+    # With directional derivatives, the knowns each Output and Derivative depends on (FMI 2.0, 2.2.8): by the
+    # signatures, y = outputs(x, p) on all states, x' = dynamics(x, u, tau_ext, p) on all states and inputs (a
+    # superset of the structural dependencies, which FMI allows). InitialUnknowns: none given (on all knowns).
+    states = [i + 1 for i, v in enumerate(spec.variables) if v.kind == "x"]
+    inputs = [i + 1 for i, v in enumerate(spec.variables) if v.kind == "i"]
+    deps = {"Outputs": states, "Derivatives": sorted(states + inputs)} if spec.directional else {}
     lines.append("  <ModelStructure>")
     for tag, idx in (("Outputs", outputs), ("Derivatives", derivs), ("InitialUnknowns", sorted(outputs + derivs))):
         if idx:
+            on = f' dependencies="{" ".join(map(str, deps[tag]))}"' if tag in deps else ""
             lines.append(f"    <{tag}>")
-            lines += [f'      <Unknown index="{i}"/>' for i in idx]
+            lines += [f'      <Unknown index="{i}"{on}/>' for i in idx]
             lines.append(f"    </{tag}>")
     lines += ["  </ModelStructure>", "</fmiModelDescription>", ""]
     return "\n".join(lines)
@@ -352,11 +368,12 @@ def wrapper_context(spec: Spec, guid_text: str) -> dict:
     fns = mod.FUNCTIONS
     used = ["dynamics", "rk4", "outputs"] + ([spec.controller] if spec.controller else []) + \
         (["residual_update", "momentum"] if spec.residual else []) + \
-        (["range_margin"] if "range_margin" in fns else [])
+        (["range_margin"] if "range_margin" in fns else []) + \
+        (["dynamics_tangent", "outputs_jacobian"] if spec.directional else [])
     bounds = [(i, name, op) for i, name in enumerate(mod.PARAMS) if (op := mod.PARAM_BOUNDS.get(name))]
     ctx = {
         "m": mod.MODEL, "ident": spec.identifier, "guid": guid_text, "controller": spec.controller or "",
-        "residual": spec.residual, "me": spec.model_exchange, "o": spec.offsets,
+        "residual": spec.residual, "me": spec.model_exchange, "dd": spec.directional, "o": spec.offsets,
         "nx": len(mod.STATE), "nu": len(mod.INPUT), "ne": len(mod.EXTERNAL), "ny": spec.out_size("outputs"),
         "np": len(mod.PARAMS), "links": mod.LINKS,
         "nin": spec.offsets["ext"] - spec.offsets["in"],
@@ -368,6 +385,9 @@ def wrapper_context(spec: Spec, guid_text: str) -> dict:
         "range": [_c_string(r) for r in getattr(mod, "RANGE", ())] if "range_margin" in fns else [],
         "bound_text": _c_string(", ".join(f"{name} {op} 0" for _, name, op in bounds)),
     }
+    if spec.directional and spec.out_size("outputs_jacobian") != ctx["ny"] * ctx["nx"]:
+        raise ExportError(f"{mod.MODEL}_outputs_jacobian has {spec.out_size('outputs_jacobian')} values, not "
+                          f"ny nx = {ctx['ny'] * ctx['nx']} (dy/dx, row-major)")
     if spec.controller == "fbl_tracking":
         ctx["ngains"] = spec.size("fbl_tracking", "gains")
     if spec.controller == "gravity_cancellation":

@@ -167,6 +167,48 @@ def test_rebuilt_from_sources_gives_the_same_result(plant, tmp_path):
     assert np.abs(_states(a)[-1] - _states(a)[0]).max() > 1e-3
 
 
+def test_directional_derivatives_equal_the_generated_jacobians(plant, tracking):
+    """fmi2GetDirectionalDerivative of the vsa2 plant (ME and CS) at a state and input: the Jacobian of
+    (der(x), y) in (x, u), column by column, equals dynamics_jacobian and [outputs_jacobian | 0]; a combined
+    direction is J v; tau_ext as a known is refused (fmi2Error, logged). The closed loop provides none."""
+    from fmpy.fmi1 import FMICallException
+
+    md = read_model_description(str(plant))
+    assert md.modelExchange.providesDirectionalDerivative and md.coSimulation.providesDirectionalDerivative
+    assert not read_model_description(str(tracking)).coSimulation.providesDirectionalDerivative
+    ref = {v.name: v.valueReference for v in md.modelVariables}
+    states, inputs = [ref[s] for s in MOD.STATE], [ref[u] for u in MOD.INPUT]
+    derivs, outputs = [ref[f"der({s})"] for s in MOD.STATE], [ref[f"y_{y}"] for y in MOD.OUTPUT]
+    knowns = {ref[s] for s in (*MOD.STATE, *MOD.INPUT, *MOD.EXTERNAL)}
+    for unknown in md.derivatives + md.outputs:  # the ModelStructure's dependencies: states (and inputs)
+        deps = {v.valueReference for v in unknown.dependencies}
+        assert deps == (knowns if unknown.variable.name.startswith("der(") else set(states))
+    x = np.array(MOD.NOMINAL_STATE) + [0.3, 0.1, -0.05, 0.4, -0.2, 0.1]
+    u, tau_ext = np.array([0.03, -0.02]), 0.01
+    J = np.vstack([VSA2.dynamics_jacobian(x, u, tau_ext=tau_ext),
+                   np.hstack([VSA2.outputs_jacobian(x), np.zeros((len(MOD.OUTPUT), len(u)))])])
+    assert np.abs(J).max() > 1 and np.count_nonzero(J[:len(x), len(x):]) > 0  # not a trivial Jacobian
+    messages = []
+    unzipped = fmpy.extract(str(plant))
+    for kind in ("ModelExchange", "CoSimulation"):
+        fmu = fmpy.instantiate_fmu(unzipped, md, kind, logger=lambda e, n, st, c, m: messages.append(m.decode()))
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.setReal(states + inputs + [ref["tau_ext"]], [*x, *u, tau_ext])
+        fmu.exitInitializationMode()
+        got = np.array([fmu.getDirectionalDerivative(derivs + outputs, [k], [1.0])
+                        for k in states + inputs]).T
+        assert np.abs(got - J).max() <= 1e-12 * np.abs(J).max(), (kind, np.abs(got - J).max())
+        v = np.linspace(-1.0, 2.0, len(x) + len(u))
+        combined = fmu.getDirectionalDerivative(outputs[::-1] + derivs, states + inputs, list(v))
+        assert np.allclose(combined, np.concatenate([(J @ v)[len(x):][::-1], (J @ v)[:len(x)]]),
+                           rtol=1e-12, atol=1e-12)
+        with pytest.raises(FMICallException, match="fmi2GetDirectionalDerivative failed with status 3"):
+            fmu.getDirectionalDerivative(derivs, [states[0], ref["tau_ext"]], [1.0, 1.0])
+        fmu.freeInstance()
+    assert any("known tau_ext is refused: no derivative in the external inputs" in m for m in messages), messages
+
+
 # -------------------------------------------------------------------------------------------- closed loop
 
 
