@@ -315,6 +315,46 @@ def test_runtime_errors_name_the_function_status_and_time(plant):
                for m in messages), messages
 
 
+def test_memory_goes_through_the_environments_callbacks(plant, tmp_path):
+    """FMI 2.0 (2.1.5): the FMU allocates with the environment's allocateMemory and frees with its freeMemory (the
+    instance and a saved FMU state), not with the C library's behind the environment's back."""
+    import ctypes
+
+    from fmpy import extract
+    from fmpy.fmi2 import FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions
+
+    libc = ctypes.CDLL(None)
+    libc.calloc.restype, libc.calloc.argtypes = ctypes.c_void_p, [ctypes.c_size_t, ctypes.c_size_t]
+    libc.free.argtypes = [ctypes.c_void_p]
+    counts = {"allocate": 0, "free": 0}
+
+    def allocate(n, size):
+        counts["allocate"] += 1
+        return libc.calloc(n, size)
+
+    def release(ptr):
+        counts["free"] += 1
+        libc.free(ptr)
+
+    cb = fmi2CallbackFunctions()
+    cb.allocateMemory, cb.freeMemory = fmi2CallbackAllocateMemoryTYPE(allocate), fmi2CallbackFreeMemoryTYPE(release)
+    md = read_model_description(str(plant))
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(plant), str(tmp_path / "x")),
+                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName="memory")
+    fmu.instantiate(callbacks=cb)
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    state = fmu.getFMUstate()
+    fmu.doStep(0.0, 1e-3)
+    fmu.setFMUstate(state)
+    fmu.freeFMUstate(state)
+    assert counts == {"allocate": 2, "free": 1}
+    fmu.terminate()
+    fmu.freeInstance()
+    assert counts == {"allocate": 2, "free": 2}
+
+
 def test_model_exchange_closed_loop_evaluates_the_controller_continuously(tmp_path):
     """saft_elastic + pd_regulator in model exchange (constant set-point: fmpy holds ME inputs between
     communication points) against simulate's continuous mode with the same controller."""
