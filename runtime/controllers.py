@@ -26,6 +26,10 @@ def parameter_vector(fns, p) -> np.ndarray | None:
     return pv
 
 
+# The default closed-loop poles of the tracking error (6.15): the thesis' VSA-II poles (Sect. 6.6).
+POSITION_POLES, STIFFNESS_POLES = (-1.0, -1.0, -10.0, -10.0), (-10.0, -10.0)
+
+
 def poles_to_gains(poles: Sequence[complex]) -> np.ndarray:
     """Gains (k_0, ..., k_{r-1}) with s^r + k_{r-1} s^{r-1} + ... + k_0 = prod (s - pole) (6.15).
 
@@ -85,8 +89,8 @@ class FeedbackLinearization:
         position: Reference,
         stiffness: Reference | None = None,
         *,
-        position_poles: Sequence[complex] = (-1, -1, -10, -10),
-        stiffness_poles: Sequence[complex] = (-10, -10),
+        position_poles: Sequence[complex] = POSITION_POLES,
+        stiffness_poles: Sequence[complex] = STIFFNESS_POLES,
         position_gains: Sequence[float] | None = None,
         stiffness_gains: Sequence[float] | None = None,
         p=None,

@@ -19,7 +19,6 @@ MAX_STEP = 1e-3  # s, default fmu_max_step: the RK4 substep of a co-simulation s
 STEP = 1e-3  # s, the default experiment's communication step (the project's 1 kHz control period)
 PD_GAINS = (10.0, 1.0)  # [A] default K_P [N m/rad], K_D [N m s/rad] of pd_regulator (set yours)
 K_I = 100.0  # [A] default residual gain [1/s]
-POSITION_POLES, STIFFNESS_POLES = (-1.0, -1.0, -10.0, -10.0), (-10.0, -10.0)  # FeedbackLinearization's defaults
 
 
 class ExportError(Exception):
@@ -172,14 +171,13 @@ def _param_vars(mod) -> list[Var]:
 
 
 def _default_gain(name: str) -> float:
+    """k_q<i>[_j] / k_sigma<i>[_j] from the tracking controller's default poles (runtime.controllers)."""
+    from runtime.controllers import POSITION_POLES, STIFFNESS_POLES, poles_to_gains
+
     m = re.fullmatch(r"k_(q|sigma)(\d+)(_\d+)?", name)
     if not m:
         raise ExportError(f"gain {name!r}: no default known (k_q<i> or k_sigma<i> expected)")
-    poles = POSITION_POLES if m.group(1) == "q" else STIFFNESS_POLES
-    coeffs = [1.0]
-    for pole in poles:  # prod (s - pole): coefficients from s^r down
-        coeffs = [a - pole * b for a, b in zip(coeffs + [0.0], [0.0] + coeffs)]
-    return coeffs[1:][::-1][int(m.group(2))]  # (k_0, ..., k_{r-1}), as runtime.controllers.poles_to_gains
+    return float(poles_to_gains(POSITION_POLES if m.group(1) == "q" else STIFFNESS_POLES)[int(m.group(2))])
 
 
 def describe(model: str, controller: str | None = None, residual: bool = False) -> Spec:
