@@ -29,11 +29,6 @@ def _control():
     return control
 
 
-def _functions(model, backend: str = "c"):
-    """Loaded functions of a model name, a generated module or loaded functions (simulate() takes the same)."""
-    return _resolve(model, backend)
-
-
 def _params(fns, p) -> dict:
     """The parameters as a dict by name (the form python-control passes around): PARAMS overridden by p (None,
     a dict of some, or a full vector), checked by the model."""
@@ -52,7 +47,7 @@ def nonlinear_system(model, p=None, tau_ext=None, name: str | None = None, backe
     outfcn the generated outputs; states, inputs and outputs named as STATE, INPUT, OUTPUT; params the model's
     parameters by name (PARAMS overridden by p), which python-control's params= can override per call."""
     ct = _control()
-    fns = _functions(model, backend)
+    fns = _resolve(model, backend)
     mod = fns.module
     ext = _external(fns, tau_ext)
     fns.dynamics(np.array(mod.NOMINAL_STATE), np.zeros(len(mod.INPUT)), p=p, tau_ext=ext)  # refuse bad p, tau_ext now
@@ -75,7 +70,7 @@ def linearize(model, x0, u0, p=None, tau_ext=None, name: str | None = None, back
     A = df/dx, B = df/du (dynamics_jacobian), C = dy/dx (outputs_jacobian), D = 0; signals named as the
     model's. (x0, u0) need not be an equilibrium: the linearization is then that of the deviations."""
     ct = _control()
-    fns = _functions(model, backend)
+    fns = _resolve(model, backend)
     mod = fns.module
     nx = len(mod.STATE)
     J = fns.dynamics_jacobian(x0, u0, p=p, tau_ext=_external(fns, tau_ext))
@@ -90,7 +85,7 @@ def equilibrium_input(model, x, p=None, tau_ext=None, tol: float = 1e-9, backend
     u0 holds the springs' torques). The dynamics is affine in u, f = f(x, 0) + B u with B = df/du exact, so u0
     is the least-squares solution; refused (ModelInputError, naming the state entries) where no u makes x one:
     nonzero velocities, or a link torque that the motors cannot hold at rest at these positions."""
-    fns = _functions(model, backend)
+    fns = _resolve(model, backend)
     mod = fns.module
     x = np.asarray(x, dtype=float)
     nx, nu = len(mod.STATE), len(mod.INPUT)
