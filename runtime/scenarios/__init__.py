@@ -11,7 +11,6 @@ module of scenarios can call it when imported).
 from __future__ import annotations
 
 import json
-import math
 import tempfile
 import time
 from dataclasses import dataclass
@@ -99,23 +98,13 @@ def metrics(result: SimulationResult) -> dict:
 
 
 def runs_metrics(runs: dict[str, SimulationResult]) -> dict:
-    """Metrics of named runs: a collision (contact metrics), a PD regulation (convergence and V), or
-    loaded runs against their gravity-free twin (q and sigma errors)."""
+    """Metrics of named runs: a collision (contact metrics), or loaded runs against their gravity-free twin (q
+    and sigma errors). The PD regulator's runs are a PDComparison with its own metrics (gravity.py)."""
     out: dict = {}
     if "collision" in runs:
         r = runs["collision"]
         out.update(model=r.model, **r.info["contact"], torque_max_Nm=float(np.nanmax(np.abs(r.inputs))),
                    wall_time_s=r.info["wall_time_s"])
-        return out
-    if "pd" in runs:
-        r = runs["pd"]
-        e = np.abs(r["q"] - r.info["q_d"])
-        V = r.info["lyapunov"]
-        within = np.flatnonzero(e > math.radians(1.0))
-        out.update(model=r.model, q_error_final_rad=float(e[-1]), lyapunov_max_increase=float(np.diff(V).max()),
-                   lyapunov_initial=float(V[0]), lyapunov_final=float(V[-1]),
-                   settle_1deg_s=float(r.time[within[-1] + 1]) if within.size and within[-1] + 1 < len(r.time) else 0.0,
-                   torque_max_Nm=float(np.abs(r.inputs).max()), wall_time_s=r.info["wall_time_s"])
         return out
     free = runs["gravity_free"]
     out["model"] = free.model
