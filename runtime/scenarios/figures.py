@@ -415,26 +415,22 @@ def _collision(runs: dict, folder: Path, title: str) -> list[Path]:
 
 def plot_runs(runs: dict, folder: Path, title: str = "") -> list[Path]:
     """Several runs of one model on shared axes: a collision (see _collision); or loaded runs against their
-    gravity-free twin (q, |q - q_0| on a log scale, the first motor, sigma, torques: runs.*); or a PD regulation
-    (q and q_d, the torque, V on a log scale)."""
+    gravity-free twin (q, |q - q_0| on a log scale, the first motor, sigma, torques: runs.*). The PD regulator
+    comparison draws itself (gravity.PDComparison.plot)."""
     if "collision" in runs:
         return _collision(runs, folder, title)
     first = next(iter(runs.values()))
     free = runs.get("gravity_free")
     runs = {k: v for k, v in runs.items() if k != "gravity_free"} | ({"gravity_free": free} if free else {})
     vsa = "sigma" in first.output_names  # the twin is drawn last, its dashes on top of the runs that match it
-    lyap = "lyapunov" in first.info
-    n = 3 + (free is not None) + vsa + lyap
+    n = 3 + (free is not None) + vsa
     fig, axes = stacked(n, title)
     ax = iter(axes)
     styles = {"gravity_free": REFERENCE}
-    names = {"gravity_free": "gravity-free twin", "cancellation": "gravity cancellation", "g_only": "$g(q)$ only",
-             "pd": "PD with gravity cancellation"}
+    names = {"gravity_free": "gravity-free twin", "cancellation": "gravity cancellation", "g_only": "$g(q)$ only"}
     a = next(ax)
     for name, r in runs.items():
         a.plot(r.time, r["q"], label=names.get(name, name), **styles.get(name, {}))
-    if "q_d" in first.info:
-        a.axhline(first.info["q_d"], label="$q_d$", **MARKER)
     a.set_ylabel(axis_label("position $q$", "q"))
     _legend(a)
     if free is not None:
@@ -461,10 +457,6 @@ def plot_runs(runs: dict, folder: Path, title: str = "") -> list[Path]:
             a.plot(r.time, r.inputs[:, j], label=f"{latex(u)} ({names.get(name, name)})", **kw)
     a.set_ylabel(axis_label("motor torque", "tau"))
     _legend(a, ncol=2)
-    if lyap:
-        a = next(ax)
-        a.semilogy(first.time, first.info["lyapunov"], label="$V$")
-        a.set_ylabel(axis_label("Lyapunov $V$", unit="J"))
     return save(fig, folder, "runs")
 
 
