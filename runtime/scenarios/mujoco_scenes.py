@@ -26,7 +26,6 @@ from ..simulate import SimulationResult, simulate
 from . import arms, panda
 
 PERIOD = 1e-3  # [A] s, the control period and both RK4 steps
-K_P, K_D = 300.0, 40.0  # [A] the PD gains of panda_pd_pose
 TIP_RADIUS = 0.01  # [A] m, the sphere at the TCP that touches the table
 DROP, ABOVE = 0.08, 0.05  # [A] m, how far the set-point goes down, and the table's top below the sphere's bottom
 K_I = 100.0  # [A] 1/s, the residual gain (panda_contact's)
@@ -64,10 +63,9 @@ def panda_controllers(f):
     """(name, controller) of the agreement runs: gravity cancellation with panda_gravity_twin's u0, and the PD
     regulator to panda_pd_pose's q_d."""
     n = f.module.LINKS
-    w = 3.0 * np.arange(1, n + 1) / 7
-    q_d = panda.Q_START + np.array([0.4, 0.3, -0.3, 0.4, 0.3, -0.3, 0.4])
-    pd = np.concatenate([q_d, [K_P] * n, [K_D] * n])
-    return (("gravity_cancellation", GravityCancellation(f, lambda t: panda.TWIN_AMPLITUDE * np.sin(w * t))),
+    pd = np.concatenate([panda.Q_START + panda.POSE_STEP, [panda.K_P] * n, [panda.K_D] * n])
+    u0 = lambda t: panda.TWIN_AMPLITUDE * np.sin(panda.TWIN_RATES * t)  # noqa: E731
+    return (("gravity_cancellation", GravityCancellation(f, u0)),
             ("pd", lambda t, x: f.pd_regulator(x, pd)))
 
 
@@ -106,7 +104,7 @@ def contact_run(f, t_final: float = 2.0, spring: str = "callback"):
 
     def law(t, x):
         q_set = panda.Q_START + smooth_drop(t, 0.0, 0.0, 1.0, 1.0)[0] * (q_low - panda.Q_START)
-        return f.pd_regulator(x, np.concatenate([q_set, [K_P] * n, [K_D] * n]))
+        return f.pd_regulator(x, np.concatenate([q_set, [panda.K_P] * n, [panda.K_D] * n]))
 
     with MujocoPlant(f, period=PERIOD, table=table, tip_radius=TIP_RADIUS, table_xy=tcp[:2], spring=spring) as plant:
         run = simulate_mujoco(plant, t_final, x0, law, residual=K_I, contact=True)

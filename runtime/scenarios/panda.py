@@ -19,6 +19,9 @@ from . import arms
 
 Q_START = np.array([0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8])  # [A] a pose of the Panda's usual workspace
 TWIN_AMPLITUDE = np.array([5.0, 5, 5, 5, 0.5, 0.5, 0.5])  # [A] N m, open-loop u0 of the twin
+TWIN_RATES = 3.0 * np.arange(1, 8) / 7  # [A] rad/s, u0_i = a_i sin(3 i t / 7)
+POSE_STEP = np.array([0.4, 0.3, -0.3, 0.4, 0.3, -0.3, 0.4])  # [A] rad, panda_pd_pose's q_d - Q_START
+K_P, K_D = 300.0, 40.0  # [A] N m/rad, N m s/rad: the PD gains of every joint (panda_pd_pose, panda_contact)
 COUNTS = 2**18  # [A] counts per turn of every link and motor encoder of panda_contact
 VELOCITY, BANDWIDTH = "alpha-beta", 500.0  # [A] velocities from the encoders (Sensors), bandwidth in rad/s
 APPROACH = 1.0  # [A] s, the set-point's quintic way down in panda_contact
@@ -33,20 +36,19 @@ def panda_gravity_twin() -> dict:
     u0_i = a_i sin(3 i t / 7) [A: a = 5 N m on joints 1-4, 0.5 on 5-7], against its gravity-free twin, 2 s."""
     f = generated.load("panda_saft")
     x0 = arms.static_equilibrium(f, Q_START)
-    w = 3.0 * np.arange(1, 8) / 7
-    return arms.gravity_twin(f, x0, lambda t: TWIN_AMPLITUDE * np.sin(w * t), t_final=2.0, n_out=201)
+    return arms.gravity_twin(f, x0, lambda t: TWIN_AMPLITUDE * np.sin(TWIN_RATES * t), t_final=2.0, n_out=201)
 
 
 def panda_pd_pose() -> dict:
     """Panda to the pose of q_d = Q_START + (0.4, 0.3, -0.3, 0.4, 0.3, -0.3, 0.4) with the PD regulator and exact
     gravity cancellation, K_P = 300 N m/rad, K_D = 40 N m s/rad per joint [A], from rest at three poses, 3 s."""
     f = generated.load("panda_saft")
-    q_d = Q_START + np.array([0.4, 0.3, -0.3, 0.4, 0.3, -0.3, 0.4])
+    q_d = Q_START + POSE_STEP
     target = f.pose_panda_hand_tcp(np.concatenate([q_d, np.zeros(21)]))
     runs = {}
     for k, dq0 in enumerate((np.zeros(7), np.array([0.3, -0.2, 0.2, 0.3, -0.2, 0.2, -0.3]),
                              np.array([-0.3, 0.2, -0.2, -0.3, 0.2, -0.2, 0.3]))):
-        run = arms.pd_regulation(f, arms.static_equilibrium(f, Q_START + dq0), q_d, 300.0, 40.0, 3.0, n_out=301)
+        run = arms.pd_regulation(f, arms.static_equilibrium(f, Q_START + dq0), q_d, K_P, K_D, 3.0, n_out=301)
         poses = f.batch("pose_panda_hand_tcp", run.states)
         run.signals["tcp_position_error"] = np.linalg.norm(poses[:, :, 3] - target[:, 3], axis=1)
         run.info["tcp_position_error_final_m"] = float(run.signals["tcp_position_error"][-1])
@@ -86,7 +88,7 @@ def panda_contact(react: bool = True, K_I: float = 100.0, threshold: float = THR
 
     sensors = None if counts is None else arms.encoders(f, counts, velocity, bandwidth)
     run = arms._collision_run(f, None, contact, Q_START + joint_step(x0, -0.08), reaction if react else None, K_I,
-                              threshold, t_final, K_P=300.0, K_D=40.0, q0=Q_START, sensors=sensors,
+                              threshold, t_final, K_P=K_P, K_D=K_D, q0=Q_START, sensors=sensors,
                               approach=approach)
     # the joint torques of the contact, what r estimates, and the height of the hand
     run.signals["tau_ext"] = np.array([f.jacobian_panda_hand_tcp(x).T @ contact(x)[:6] for x in run.states])
