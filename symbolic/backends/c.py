@@ -9,6 +9,7 @@ import math
 from ..derive.common import MAX_SUBSTEPS
 from ..derive.gravity import NEWTON_ITERATIONS, NEWTON_TOL
 from ..models.base import TAGS, Model
+from .blocks import Blocked, Plan, lower_blocked, plan_blocks
 from .lowering import C_HELPERS, CPrinter, Lowered, array_name, bindings, by_name
 from .render import render
 
@@ -32,18 +33,30 @@ def _args(low: Lowered) -> list[dict]:
     return [{"array": array_name(a), "size": len(a.symbols), "doc": a.doc} for a in low.spec.args]
 
 
-def _expression(model: Model, low: Lowered, pr: CPrinter) -> dict:
-    """The data of a function computed from its CSE'd expressions (lowering.Lowered)."""
-    used = low.used_symbols()
+def _expression(model: Model, low: Lowered, pr: CPrinter, blocked: Blocked | None = None,
+                plan: Plan | None = None) -> dict:
+    """The data of a function computed from its CSE'd expressions (lowering.Lowered), or against the model's
+    shared blocks (blocked: its own assignments, the calls and the solves; symbolic.backends.blocks)."""
+    provided = frozenset(t for b in blocked.calls for t in plan.blocks[b].provided) if blocked else frozenset()
+    if blocked:
+        low = blocked.lowered
+        pr = CPrinter({s: f"ws.{s.name}" for b in blocked.calls for s in plan.blocks[b].defines})
+    used = low.used_symbols() | provided
     used_names = {s.name for s in used}
     unused = [array_name(a) for a in low.spec.args if not any(s in used for s in a.symbols)]
     if not any(p.name in used_names for p in model.params):
         unused.append("p")
-    binds = bindings(model, low)
-    steps = []
-    for kind, item in low.steps():
+    binds = bindings(model, low, provided)
+    steps, written = [], set()
+    for kind, item in (blocked.steps() if blocked else low.steps()):
         if kind == "let":
             steps.append({"kind": "let", "name": item[0].name, "expr": pr(item[1])})
+            continue
+        if kind == "call":
+            b = plan.blocks[item]
+            writes = [f"ws.{t.name} = {t.name};" for t in b.provided if t not in written]
+            written |= set(b.provided)
+            steps.append({"kind": "call", "writes": _pack(writes), "call": f"{model.name}_{b.name}(p, &ws);"})
             continue
         k, n = low.solves.index(item) + 1, item.n
         steps.append({
@@ -54,10 +67,37 @@ def _expression(model: Model, low: Lowered, pr: CPrinter) -> dict:
             "unknowns": [{"name": u.name, "index": i} for i, u in enumerate(item.unknowns) if u in used],
         })
     return {"unused": unused, "bindings": binds, "steps": steps, "checks": [pr(c) for c in low.checks],
-            "outputs": [pr(e) for e in low.outputs]}
+            "outputs": [pr(e) for e in low.outputs], "workspace": bool(blocked and blocked.calls)}
 
 
-def _function(model: Model, lowered: list[Lowered], low: Lowered, pr: CPrinter) -> dict:
+def _pack(statements: list[str], width: int = 116) -> list[str]:
+    """Short statements joined on lines of at most width characters."""
+    lines: list[str] = []
+    for st in statements:
+        if lines and len(lines[-1]) + 1 + len(st) <= width:
+            lines[-1] += " " + st
+        else:
+            lines.append(st)
+    return lines
+
+
+def _block(model: Model, plan: Plan, b, users: list[str]) -> dict:
+    """A shared block's static C function: its definitions, read and written through the workspace."""
+    index = {p.name: i for i, p in enumerate(model.params)}
+    names = {s: f"ws->{s.name}" for s in plan.owner if plan.owner[s] != b.index or s in b.exports}
+    names.update({s: f"ws->{s.name}" for s in b.provided})
+    free = {t for _, e in b.assignments for t in e.free_symbols}
+    names.update({t: f"p[{index[t.name]}]" for t in free if t.name in index})
+    pr = CPrinter(names)
+    uses_p = any(t.name in index for t in free)
+    steps = [{"lhs": names[s] if s in b.exports else f"const double {s.name}", "expr": pr(e)}
+             for s, e in b.assignments]
+    return {"fname": f"{model.name}_{b.name}", "uses_p": uses_p, "steps": steps,
+            "doc": f"{b.name}: {len(b.defines)} definitions of the arm's program, shared by {', '.join(users)}"}
+
+
+def _function(model: Model, lowered: list[Lowered], low: Lowered, pr: CPrinter, plan: Plan | None = None,
+              blocked: Blocked | None = None) -> dict:
     s, name = low.spec, model.name
     args = _args(low)
     arrays = [a["array"] for a in args]
@@ -78,7 +118,7 @@ def _function(model: Model, lowered: list[Lowered], low: Lowered, pr: CPrinter) 
     n_out = {"rk4": len(model.state), "cancellation": len(model.inputs)}.get(s.template, len(low.outputs))
     f["finite_out"] = [f"isfinite(out[{i}])" for i in range(n_out)]
     if s.template is None:
-        f.update(_expression(model, low, pr))
+        f.update(_expression(model, low, pr, blocked, plan))
     elif s.template == "rk4":
         f["ext"] = array_name(s.args[3])
     elif s.template == "jacobian":  # dynamics_tangent over the unit directions; its tangent solves' codes mapped
@@ -103,6 +143,9 @@ def context(model: Model, lowered: list[Lowered], banner: str, input_hash: str, 
     """Everything model.c.jinja and model.h.jinja render; b: the parameter bounds (params.bounds)."""
     pr = CPrinter()
     index = {p.name: i for i, p in enumerate(model.params)}
+    plan = plan_blocks([low.spec for low in lowered], {p.name for p in model.params})  # an arm's shared program, emitted once
+    blocked = {low.spec.name: lower_blocked(low.spec, plan) for low in lowered
+               if plan and low.spec.template is None}
     ctx = {
         "banner": banner.replace("#", "//"), "name": model.name, "NAME": model.name.upper(),
         "typology": model.typology, "description": model.description, "input_hash": input_hash,
@@ -117,7 +160,10 @@ def context(model: Model, lowered: list[Lowered], banner: str, input_hash: str, 
         "bounds": ", ".join(f"{n} {op} 0" for n, op in b.items()) or "none",
         "param_conds": [f"p[{index[n]}] {op} 0.0" for n, op in b.items()],
         "has_solves": any(low.solves for low in lowered),
-        "functions": [_function(model, lowered, low, pr) for low in lowered],
+        "functions": [_function(model, lowered, low, pr, plan, blocked.get(low.spec.name)) for low in lowered],
+        "blocks": [_block(model, plan, b, [n for n, bl in blocked.items() if b.index in bl.calls])
+                   for b in plan.blocks] if plan else [],
+        "workspace": [s.name for s in plan.fields()] if plan else [],
         "tracking": None,
         "rollout_head": f"int {model.name}_rollout(",
         "rollout_args": ROLLOUT_ARGS,

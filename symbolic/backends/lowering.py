@@ -37,12 +37,12 @@ def array_name(arg) -> str:
     return arg.name + "_in" if any(s.name == arg.name for s in arg.symbols) else arg.name
 
 
-def bindings(model, low: "Lowered") -> list[dict]:
+def bindings(model, low: "Lowered", extra: frozenset = frozenset()) -> list[dict]:
     """The variables a generated function binds from its arrays ({name, array, index}, arguments first: x0
     shares q and dq with x, the first binding wins; then the parameters it uses). A name bound twice (a
     parameter named like one of the function's argument symbols) or under the name of an array (an argument,
     p, out, a solve block) is refused: it would not compile in C, and would be the other variable in Python."""
-    used = low.used_symbols()
+    used = low.used_symbols() | extra  # extra: what the blocks it calls read (symbolic.backends.blocks)
     out, seen = [], set()
     for a in low.spec.args:
         for i, sym in enumerate(a.symbols):
@@ -356,9 +356,13 @@ class CPrinter(C99CodePrinter):
     an ulp or two for halves); sign and Heaviside call the NaN-preserving helpers sgn and hvs; numbers print
     as double literals (pi too: M_PI is not C99), and any node without a translation raises."""
 
-    def __init__(self):
+    def __init__(self, names: dict | None = None):
         super().__init__({"strict": True})
         self.math_macros = {}  # M_PI, M_PI_4, M_SQRT2 ... are POSIX, not C99: print the numbers
+        self.names = names or {}  # symbol -> C text (a workspace field, a parameter's p[i])
+
+    def _print_Symbol(self, e) -> str:
+        return self.names.get(e) or super()._print_Symbol(e)
 
     def __call__(self, e: sp.Expr) -> str:
         return self.doprint(e)
@@ -370,7 +374,7 @@ class CPrinter(C99CodePrinter):
         (whole, half, neg), b = low, e.base
         parts = []
         if whole:
-            parts.append("*".join([b.name] * whole) if isinstance(b, sp.Symbol) and whole <= 4
+            parts.append("*".join([self._print(b)] * whole) if isinstance(b, sp.Symbol) and whole <= 4
                          else f"p{whole}({self._print(b)})" if whole > 1 else self.parenthesize(b, PRECEDENCE["Mul"]))
         if half:
             parts.append(f"sqrt({self._print(b)})")

@@ -80,7 +80,14 @@ class ArmDerivation:
 
 def derive_arm(arm: Arm, program) -> ArmDerivation:
     """M(q) and the link terms are symbols of the straight-line program `program` (symbolic.spatial): the time
-    derivatives go through it in forward mode (Program.rate), so nothing expands M(q)."""
+    derivatives go through it in forward mode (Program.rate), so nothing expands M(q).
+
+    The derivatives are those of the recursive Newton-Euler program ID(q, dq, ddq) = M ddq + C dq + g (Buondonno
+    and De Luca, IROS 2015): the link equation is ID = s with s = -D_q dq - tau_e (+ a rigid joint's input), and
+        d/dt ID = J + M dddq,     J = ID's rate with ddq held,
+        d2/dt2 ID = R + M q^[4],  R = (J + M dddq)'s rate with dddq held,
+    so M dddq = s' - J and M q^[4] = s'' - R: first and second rates of an O(N) recursion, no dM/dt (whose
+    second rate through the composite-rigid-body program costs O(N^2) more)."""
     n = arm.links
     dddq = tuple(sp.Symbol(f"dddq_{i}") for i in range(1, n + 1))
     pos = [s for p in arm.motor_positions for s in p]
@@ -88,11 +95,10 @@ def derive_arm(arm: Arm, program) -> ArmDerivation:
     rates = {**dict(zip(arm.q, arm.dq)), **dict(zip(arm.dq, arm.ddq)), **dict(zip(arm.ddq, dddq)),
              **dict(zip(pos, vel)), **dict(zip(vel, arm.motor_accel))}
     M = arm.mass_matrix
-    Mdot = sp.Matrix(n, n, program.rate(list(M), {k: rates[k] for k in arm.q}, "Md"))
     motor = {*pos, *vel, *arm.inputs}
 
-    def d_dt(v: sp.Matrix, tag: str) -> sp.Matrix:
-        out = sp.Matrix(program.rate(list(v), rates, tag))
+    def d_dt(v, held, tag: str, parts=()) -> sp.Matrix:
+        out = sp.Matrix(program.rate(list(v), {k: r for k, r in rates.items() if k not in held}, tag, parts))
         # the inputs must stay outside the program's definitions: Gamma and the blocks are read off the top
         inside = {s for _, e in program.needed(out) for s in e.free_symbols} & motor
         if inside:
@@ -101,9 +107,16 @@ def derive_arm(arm: Arm, program) -> ArmDerivation:
                                   f"through tau_e")
         return out
 
-    r0 = arm.link_rhs().xreplace({s: 0 for s in (*arm.tau_ext_vector, *arm.wrench)})
-    r1 = d_dt(r0, "r1") - Mdot * sp.Matrix(arm.ddq)
-    r2 = d_dt(r1, "r2") - Mdot * sp.Matrix(dddq)
+    no_ext = {s: 0 for s in (*arm.tau_ext_vector, *arm.wrench)}
+    r0 = arm.link_rhs().xreplace(no_ext)
+    nle = arm.coriolis_dq + arm.gravity_vector if arm.nonlinear is None else arm.nonlinear
+    ident = sp.Matrix(arm.recursions.rnea(arm.dq, arm.ddq, True, "i"))  # M ddq + C dq + g
+    s0 = r0 + nle  # the link rows without the rigid-body terms
+    J = d_dt(ident, set(arm.ddq), "j")
+    K = d_dt(ident, set(arm.q) | set(arm.dq), "k")  # M dddq, the rate along ddq alone
+    r1 = sp.Matrix([time_derivative(e, rates) for e in s0]) - J
+    r2 = sp.Matrix([time_derivative(e, rates) for e in sp.Matrix([time_derivative(e, rates) for e in s0])]) \
+        - d_dt(J + K, set(dddq), "h", ("j", "k"))  # ID's own definitions: their j and k rates added
     vsa = tuple(i for i, outs in enumerate(arm.joint_outputs) if len(outs) > 1)
     sigma = tuple(arm.joint_outputs[i][1][1] for i in vsa)
     dsigma = tuple(time_derivative(s, rates) for s in sigma)

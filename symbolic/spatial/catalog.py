@@ -34,12 +34,12 @@ def panda_saft() -> Arm:
     """Franka Panda (7 revolute joints, panda_link0 -> panda_hand_tcp) with elastic joints."""
     act = {f"panda_joint{i}": _saft(1e4 if i <= 4 else 5e3, 0.5 if i <= 4 else 0.2) for i in range(1, 8)}
     return urdf_arm("panda_saft", URDF_DIR / "panda.urdf", "panda_link0", "panda_hand_tcp", act,
-                    frames=("panda_link4", "panda_hand_tcp"), q_range=(-1.5, 1.5), fbl=False,
+                    frames=("panda_link4", "panda_hand_tcp"), q_range=(-1.5, 1.5),
                     description="Franka Panda (example-robot-data URDF) with elastic joints (SAFT, tau_e = K phi)")
 
 
 def ur5_saft() -> Arm:
     """Universal Robots UR5 (6 revolute joints, base_link -> tool0) with elastic joints."""
     act = {"*": _saft(1e4, 0.5)}
-    return urdf_arm("ur5_saft", URDF_DIR / "ur5.urdf", "base_link", "tool0", act, frames=("tool0",), fbl=False,
+    return urdf_arm("ur5_saft", URDF_DIR / "ur5.urdf", "base_link", "tool0", act, frames=("tool0",),
                     description="UR5 (example-robot-data URDF) with elastic joints (SAFT, tau_e = K phi)")

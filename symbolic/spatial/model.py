@@ -190,6 +190,7 @@ def chain_arm(name: str, chain: Chain, inertia: list[Inertia], params: list[Para
     M = R.crba()
     cdq = sp.Matrix(R.rnea(dq, [0] * n, False, "c"))  # C(q, dq) dq
     g = sp.Matrix(R.rnea([0] * n, [0] * n, True, "g"))
+    nle = sp.Matrix(R.rnea(dq, [0] * n, True, "n"))  # C dq + g in one pass, for the link equation
     # U_g = g0 (height of the centres of mass - that height at q = 0): zero at q = 0, as for the 1-dof models
     at_zero = Recursions(chain, [0] * n, [0] * n, inertia, g0, Program("z_"))
     Ug = prog.let("Ug", g0 * (R.com_height() - at_zero.P.inline([at_zero.com_height()])[0]))
@@ -229,7 +230,7 @@ def chain_arm(name: str, chain: Chain, inertia: list[Inertia], params: list[Para
         kinetic=kinetic, potential=None if J.U_e is None else J.U_e + Ug, nominal_state=tuple(nominal), domain=domain,
         deflections=J.deflections, motors=J.motors, limits=tuple(J.limits), gravity=sp.S.Zero, links=n,
         joint_kinds=tuple(J.kinds), q=q, dq=dq, ddq=ddq, motor_positions=tuple(J.pos), motor_rates=tuple(J.vel),
-        joint_inputs=tuple(J.ins), mass_matrix=M, coriolis_dq=cdq, gravity_vector=g, link_friction=J.D_q,
+        joint_inputs=tuple(J.ins), mass_matrix=M, coriolis_dq=cdq, gravity_vector=g, nonlinear=nle, link_friction=J.D_q,
         link_torque=J.tau_e, motor_accel=sp.Matrix(J.accel), motor_inertia=tuple(J.B), coupled_motors=tuple(J.coupled),
         joint_stiffness=tuple(J.sig), joint_outputs=tuple(J.outs), joint_inverse=tuple(J.inv),
         tau_ext_vector=tuple(sp.Symbol(f"tau_ext_{i}") for i in range(1, n + 1)), link_input=J.link_in,

@@ -57,13 +57,17 @@ class Program:
             value[s] = e.xreplace(value)
         return [sp.sympify(e).xreplace(value) for e in exprs]
 
-    def rate(self, exprs, rates: dict[sp.Symbol, sp.Expr], tag: str) -> list[sp.Expr]:
+    def rate(self, exprs, rates: dict[sp.Symbol, sp.Expr], tag: str, parts: tuple[str, ...] = ()) -> list[sp.Expr]:
         """d/dt of the expressions by the chain rule through the program; rates[s] = ds/dt of the inputs.
         One derivative symbol per definition and tag ('<name>_<tag>'); definitions that do not depend on
-        the rates' symbols have rate zero."""
+        the rates' symbols have rate zero. parts: tags of earlier calls whose rate maps split `rates` into
+        disjoint pieces; a definition with a rate under every part gets their sum (the chain rule is linear in
+        the rates), so a second rate through a first one re-derives nothing."""
         for s, e in self.needed(exprs):
             if (tag, s) not in self._rates:
-                self._rates[(tag, s)] = self.let(f"{s.name[len(self.prefix):]}_{tag}", self._rate(e, rates, tag))
+                split = [self._rates.get((p, s)) for p in parts]
+                value = sp.Add(*split) if parts and all(r is not None for r in split) else self._rate(e, rates, tag)
+                self._rates[(tag, s)] = self.let(f"{s.name[len(self.prefix):]}_{tag}", value)
         return [self._rate(sp.sympify(e), rates, tag) for e in exprs]
 
     def _rate(self, e: sp.Expr, rates, tag: str) -> sp.Expr:

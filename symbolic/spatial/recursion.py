@@ -73,6 +73,8 @@ class Recursions:
         self.h = [P.vec(f"h{i + 1}_", b.m * b.c) for i, b in enumerate(inertia)]
         self.Io = [P.mat(f"Io{i + 1}_", b.Ic - b.m * skew(b.c) * skew(b.c)) for i, b in enumerate(inertia)]
         self._world = None
+        self._rnea: dict[str, tuple] = {}
+        self._w: dict[tuple, list[sp.Matrix]] = {}
 
     # --- kinematics -------------------------------------------------------------------------------------
     def world(self):
@@ -114,32 +116,46 @@ class Recursions:
 
     # --- dynamics ---------------------------------------------------------------------------------------
     def rnea(self, dq, ddq, gravity: bool, tag: str) -> list[sp.Expr]:
-        """tau = M(q) ddq + C(q, dq) dq + g(q) (with gravity) by Newton-Euler; zeros in dq, ddq are pruned."""
+        """tau = M(q) ddq + C(q, dq) dq + g(q) (with gravity) by Newton-Euler; zeros in dq, ddq are pruned.
+        One program per tag: a second call with the same tag and arguments returns the same symbols."""
+        key = (tuple(dq), tuple(ddq), gravity)
+        if tag in self._rnea:
+            if self._rnea[tag][0] != key:
+                raise ValueError(f"rnea tag {tag!r} is already used with other arguments")
+            return list(self._rnea[tag][1])
+        tau = self._newton_euler(dq, ddq, gravity, tag)
+        self._rnea[tag] = (key, tuple(tau))
+        return tau
+
+    def _newton_euler(self, dq, ddq, gravity: bool, tag: str) -> list[sp.Expr]:
         P, n = self.P, self.n
         w, dw = sp.zeros(3, 1), sp.zeros(3, 1)
         acc = sp.Matrix([0, 0, self.g0]) if gravity else sp.zeros(3, 1)  # base acceleration -g
+        ws = self.velocities(dq, tag)
+        shared = self._momenta(dq, tag)
         forces = []
         for i in range(n):
             E, p, a = self.E[i], self.p[i], self.axis[i]
             Et = E.T
+            w_new = ws[i]
+            # the parent's origin acceleration carried to this origin, parent axes (bound: cheap rates)
+            lin = sp.Matrix(P.vec(f"v{i + 1}{tag}_", acc + cross(dw, p) + cross(w, cross(w, p)))) \
+                if any(e != 0 for e in (*acc, *dw, *w)) else sp.zeros(3, 1)
             if self.chain.bodies[i].kind == "revolute":
-                acc_new = Et * (acc + cross(dw, p) + cross(w, cross(w, p)))
-                w_in = Et * w
-                w_new = w_in + a * dq[i]
-                dw_new = Et * dw + cross(w_in, a * dq[i]) + a * ddq[i]
+                acc_new = Et * lin
+                dw_new = Et * dw + cross(w_new, a * dq[i]) + a * ddq[i]  # (E^T w) x a dq = w_i x a dq
             else:
-                w_new = Et * w
                 dw_new = Et * dw
-                acc_new = Et * (acc + cross(dw, p) + cross(w, cross(w, p))) + 2 * cross(w_new, a * dq[i]) \
-                    + a * ddq[i]
-            w = sp.Matrix(P.vec(f"w{i + 1}{tag}_", w_new))
+                acc_new = Et * lin + 2 * cross(w_new, a * dq[i]) + a * ddq[i]
+            w = w_new
             dw = sp.Matrix(P.vec(f"dw{i + 1}{tag}_", dw_new))
             acc = sp.Matrix(P.vec(f"a{i + 1}{tag}_", acc_new))
             m, h, Io = self.inertia[i].m, sp.Matrix(self.h[i]), self.Io[i]
             # net force and moment about the body origin: f = m a + dw x h + w x (w x h), n = I_o dw + w x I_o w
             # + h x a
-            f = m * acc + cross(dw, h) + cross(w, cross(w, h))
-            nm = Io * dw + cross(w, Io * w) + cross(h, acc)
+            wh, Iw = shared[i]
+            f = m * acc + cross(dw, h) + cross(w, wh)
+            nm = Io * dw + cross(w, Iw) + cross(h, acc)
             forces.append((sp.Matrix(P.vec(f"f{i + 1}{tag}_", f)), sp.Matrix(P.vec(f"n{i + 1}{tag}_", nm))))
         tau = [None] * n
         F, N = sp.zeros(3, 1), sp.zeros(3, 1)
@@ -153,6 +169,32 @@ class Recursions:
             a = self.axis[i]
             tau[i] = P.let(f"tau{i + 1}{tag}", (a.T * (N if self.chain.bodies[i].kind == "revolute" else F))[0])
         return tau
+
+    def velocities(self, dq, tag: str) -> list[sp.Matrix]:
+        """Angular velocity of every body (body axes), bound once per dq: passes with the same dq share it."""
+        key = tuple(dq)
+        if key not in self._w:
+            w, ws = sp.zeros(3, 1), []
+            for i in range(self.n):
+                w = self.E[i].T * w
+                if self.chain.bodies[i].kind == "revolute":
+                    w = w + self.axis[i] * dq[i]
+                w = sp.Matrix(self.P.vec(f"w{i + 1}{tag}_", w))
+                ws.append(w)
+            self._w[key] = ws
+        return self._w[key]
+
+    def _momenta(self, dq, tag: str) -> list[tuple[sp.Matrix, sp.Matrix]]:
+        """w x h and I_o w per body, bound once per dq (their rates are then cheap: linear in w)."""
+        key = ("momenta", tuple(dq))
+        if key not in self._w:
+            out = []
+            for i, w in enumerate(self.velocities(dq, tag)):
+                h, Io = sp.Matrix(self.h[i]), self.Io[i]
+                out.append((sp.Matrix(self.P.vec(f"wh{i + 1}{tag}_", cross(w, h))),
+                            sp.Matrix(self.P.vec(f"Iw{i + 1}{tag}_", Io * w))))
+            self._w[key] = out
+        return self._w[key]
 
     def crba(self) -> sp.Matrix:
         """M(q) by composite rigid bodies: composite (m, h, I_o) from the tip, then each column's force up."""

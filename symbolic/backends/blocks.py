@@ -1,0 +1,250 @@
+"""Shared program blocks: an arm's straight-line program (symbolic.spatial.program) emitted once per model.
+
+Most functions of an arm need the same kinematics, composite-rigid-body and Newton-Euler definitions. Instead
+of writing them out again in every function, the definitions that two or more functions need are grouped by
+the set of functions that need them (definitions with the same set form one block), and each block becomes one
+static C function, computed by every function that needs it. Every definition a function calls for is one it
+needs: a block's users need all of it, because a definition that uses another is needed by every function the
+other is needed by (so the blocks a block reads are those of strictly more functions: no cycles).
+
+Blocks talk through a per-call workspace (a struct of doubles): the caller writes the values it provides (its
+arguments, a solve's unknowns, its own definitions), a block writes the definitions other code reads. CSE runs
+once per block, then per function over what remains (lowering.lower with the blocks' symbols as atoms).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import sympy as sp
+
+from ..derive.spec import FunctionSpec
+from .lowering import Lowered, LoweredSolve, needed_definitions, solve_ops, straight_line, TEMP_PREFIX
+
+
+@dataclass(frozen=True)
+class Block:
+    index: int
+    assignments: tuple[tuple[sp.Symbol, sp.Expr], ...]  # after CSE, in order; the definitions keep their symbols
+    defines: frozenset[sp.Symbol]  # the program definitions it computes
+    reads: tuple[int, ...]  # blocks whose definitions it uses, ascending
+    provided: tuple[sp.Symbol, ...]  # inputs its callers supply (not defined by any block)
+    exports: tuple[sp.Symbol, ...]  # its definitions read outside it
+
+    @property
+    def name(self) -> str:
+        return f"block{self.index}"
+
+
+@dataclass(frozen=True)
+class Plan:
+    blocks: tuple[Block, ...]
+    owner: dict  # definition symbol -> block index
+
+    def fields(self) -> list[sp.Symbol]:
+        """The workspace: every value written by one side and read by the other, in a fixed order."""
+        seen, out = set(), []
+        for b in self.blocks:
+            for s in (*b.provided, *b.exports):
+                if s not in seen:
+                    seen.add(s)
+                    out.append(s)
+        return out
+
+
+def _exprs(spec: FunctionSpec) -> list[sp.Expr]:
+    out = [*spec.out, *[c.expr for c in spec.checks]]
+    for sv in spec.solves:  # the lower triangle, as lowering.lower
+        n = sv.matrix.shape[0]
+        out += [sv.matrix[i, j] for i in range(n) for j in range(i + 1)] + list(sv.rhs)
+    return out
+
+
+def plan_blocks(specs: list[FunctionSpec], params: set[str]) -> Plan | None:
+    """The blocks of the definitions that two or more functions need (None: no definition is shared);
+    params: the model's parameter names (a block reads those from p itself)."""
+    specs = [s for s in specs if s.template is None]
+    needs, value, conflict = [], {}, set()
+    for s in specs:
+        defs = needed_definitions(s.program, _exprs(s))
+        for sym, e in defs:
+            if value.setdefault(sym, e) != e:
+                conflict.add(sym)  # one symbol, two definitions (a function's own program): stays local
+        needs.append(defs)
+        # a symbol that is a function's argument or a solve's unknown is not one value: never in a block
+        conflict |= {t for a in s.args for t in a.symbols} | {u for sv in s.solves for u in sv.unknowns}
+    users: dict[sp.Symbol, set[int]] = {}
+    order: dict[sp.Symbol, int] = {}
+    for k, defs in enumerate(needs):
+        for sym, _ in defs:
+            users.setdefault(sym, set()).add(k)
+            order.setdefault(sym, len(order))
+    shared = {s for s, u in users.items() if len(u) >= 2 and s not in conflict}
+    changed = True
+    while changed:  # a definition that uses a local one is local too
+        changed = False
+        for s in list(shared):
+            if any(t in value and t not in shared for t in value[s].free_symbols):
+                shared.discard(s)
+                changed = True
+    if not shared:
+        return None
+    groups: dict[frozenset, list[sp.Symbol]] = {}
+    for s in sorted(shared, key=order.__getitem__):
+        groups.setdefault(frozenset(users[s]), []).append(s)
+    # blocks in dependency order (a block reads only blocks of strictly more users), ties by program position
+    keys = sorted(groups, key=lambda g: (-len(g), order[groups[g][0]]))
+    owner = {s: i for i, g in enumerate(keys) for s in groups[g]}
+    reads = [sorted({owner[t] for s in groups[g] for t in value[s].free_symbols if t in shared} - {i})
+             for i, g in enumerate(keys)]
+    read_outside: set[sp.Symbol] = set()
+    for defs, s in zip(needs, specs):
+        for sym, e in defs:
+            if sym not in shared:
+                read_outside |= e.free_symbols & shared
+        for e in _exprs(s):
+            read_outside |= sp.sympify(e).free_symbols & shared
+    for i, g in enumerate(keys):
+        for s in groups[g]:
+            read_outside |= {t for t in value[s].free_symbols if t in shared and owner[t] != i}
+    blocks = []
+    for i, g in enumerate(keys):
+        defs = [(s, value[s]) for s in groups[g]]
+        repl, red = sp.cse([e for _, e in defs], symbols=sp.numbered_symbols(TEMP_PREFIX), optimizations=None,
+                           order="canonical")
+        assignments = straight_line(list(repl) + [(s, e) for (s, _), e in zip(defs, red)])
+        inner = {a for a, _ in assignments}
+        free = set().union(*[e.free_symbols for _, e in assignments]) - inner
+        provided = tuple(sorted((t for t in free if t not in shared and t.name not in params), key=lambda t: t.name))
+        exports = tuple(s for s in groups[g] if s in read_outside)
+        blocks.append(Block(i, tuple(assignments), frozenset(groups[g]), tuple(reads[i]), provided, exports))
+    return Plan(tuple(blocks), owner)
+
+
+@dataclass(frozen=True)
+class Blocked:
+    """A function lowered against the blocks: its own assignments (lowered.assignments), the solves, and the
+    order in which they, and the calls of the blocks it needs, run."""
+
+    lowered: Lowered
+    sequence: tuple  # ("let", (symbol, expr)), ("call", block index), ("solve", LoweredSolve)
+
+    def steps(self):
+        return iter(self.sequence)
+
+    @property
+    def calls(self) -> list[int]:
+        return [b for kind, b in self.sequence if kind == "call"]
+
+
+def lower_blocked(spec: FunctionSpec, plan: Plan) -> Blocked:
+    """CSE of what the function computes itself, the block definitions as atoms; then one schedule of its
+    assignments, the block calls and the solves (each after what it reads)."""
+    shared = set(plan.owner)
+    exprs = _exprs(spec)
+    nout = len(spec.out) + len(spec.checks)
+    local_program = tuple((s, e) for s, e in spec.program if s not in shared)
+    defs = needed_definitions(local_program, exprs)
+    # the blocks it calls: those its expressions and own definitions read, and what they read
+    direct = {plan.owner[t] for e in [*exprs, *[e for _, e in defs]] for t in sp.sympify(e).free_symbols
+              if t in shared}
+    calls, stack = set(), list(direct)
+    while stack:
+        b = stack.pop()
+        if b not in calls:
+            calls.add(b)
+            stack += plan.blocks[b].reads
+    # the provided values of those blocks may be the function's own definitions: they are needed too
+    extra = [t for b in calls for t in plan.blocks[b].provided]
+    defs = needed_definitions(local_program, [*exprs, *extra])
+    repl, red = sp.cse([e for _, e in defs] + exprs, symbols=sp.numbered_symbols(TEMP_PREFIX), optimizations=None,
+                       order="canonical")
+    repl = list(straight_line(list(repl) + [(s, e) for (s, _), e in zip(defs, red)])) if defs else list(repl)
+    red = red[len(defs):]
+    ops = sum(sp.count_ops(e) for _, e in repl) + sum(sp.count_ops(e) for e in red)
+
+    # levels: 0 = arguments and parameters, k = needs the unknowns of solve k
+    level: dict = {}
+    for k, sv in enumerate(spec.solves, 1):
+        level.update({u: k for u in sv.unknowns})
+    assigned = {s for s, _ in repl}
+    block_level: dict[int, int] = {}
+
+    def sym_level(t):
+        if t in shared:
+            return block_level[plan.owner[t]]
+        return level.get(t, 0)
+
+    # a topological order: each block after what it reads and the function's values it is provided with
+    order: list = []
+    placed: set = set()
+    value = dict(repl)
+
+    def visit(node):
+        stack = [(node, False)]
+        while stack:
+            n, ready = stack.pop()
+            if n in placed:
+                continue
+            if ready:
+                placed.add(n)
+                order.append(n)
+                kind, key = n
+                if kind == "b":
+                    b = plan.blocks[key]
+                    block_level[key] = max([block_level[j] for j in b.reads] +
+                                           [level.get(t, 0) for t in b.provided], default=0)
+                else:
+                    level[key] = max([sym_level(t) for t in value[key].free_symbols], default=0)
+                continue
+            stack.append((n, True))
+            kind, key = n
+            if kind == "b":
+                b = plan.blocks[key]
+                deps = [("b", j) for j in b.reads] + [("a", t) for t in b.provided if t in assigned]
+            else:
+                fs = value[key].free_symbols
+                deps = [("b", plan.owner[t]) for t in fs if t in shared] + [("a", t) for t in fs if t in assigned]
+            stack += [d for d in sorted(deps, key=str, reverse=True) if d not in placed]
+
+    for b in sorted(calls):
+        visit(("b", b))
+    for s, _ in repl:
+        visit(("a", s))
+    # stable by level: dependencies keep their order, and solve k goes after every level below k
+    ranked = sorted(order, key=lambda n: block_level[n[1]] if n[0] == "b" else level[n[1]])
+
+    def lev(e):
+        return max([sym_level(t) for t in sp.sympify(e).free_symbols], default=0)
+
+    solve_exprs = red[nout:]
+    pos, lowered_solves = 0, []
+    for k, sv in enumerate(spec.solves, 1):
+        n, m = sv.matrix.shape[0], sv.rhs.shape[1]
+        size = n * (n + 1) // 2
+        mat, rhs = tuple(solve_exprs[pos: pos + size]), tuple(solve_exprs[pos + size: pos + size + n * m])
+        pos += size + n * m
+        if any(lev(e) >= k for e in (*mat, *rhs)):
+            raise ValueError(f"function {spec.name}: solve {k} depends on its own or later unknowns")
+        lowered_solves.append((k, tuple(sv.unknowns), n, m, mat, rhs))
+    sequence, assignments = [], []
+    pending = list(lowered_solves)
+    for node in ranked:
+        kind, key = node
+        rank = block_level[key] if kind == "b" else level[key]
+        while pending and pending[0][0] <= rank:  # solve k before the first step that needs its unknowns
+            k, unknowns, n, m, mat, rhs = pending.pop(0)
+            sequence.append(("solve", LoweredSolve(len(assignments), unknowns, n, m, mat, rhs)))
+            ops += solve_ops(n, m)
+        if kind == "b":
+            sequence.append(("call", key))
+        else:
+            assignments.append((key, value[key]))
+            sequence.append(("let", (key, value[key])))
+    for k, unknowns, n, m, mat, rhs in pending:
+        sequence.append(("solve", LoweredSolve(len(assignments), unknowns, n, m, mat, rhs)))
+        ops += solve_ops(n, m)
+    solves = tuple(step for kind, step in sequence if kind == "solve")
+    low = Lowered(spec, tuple(assignments), tuple(red[: len(spec.out)]), tuple(red[len(spec.out):nout]), int(ops),
+                  solves)
+    return Blocked(low, tuple(sequence))
