@@ -1,5 +1,7 @@
 """Franka Panda scenarios (issue 15): the URDF arm with elastic joints (generated panda_saft) in 3D.
 
+- panda_fbl_tracking: feedback linearization per joint (q^[4] = v, 6.9 per joint) tracking the joint motion that
+  moves the hand along a smooth 3D curve (first-order inverse kinematics), from a matched state at rest;
 - panda_gravity_twin: dynamic gravity cancellation (7.60) against the gravity-free twin driven by the same u0;
 - panda_pd_pose: PD regulator with exact gravity cancellation (7.65-7.67) to a pose, V along the run;
 - panda_contact: the PD-held arm moves its hand down onto a compliant table; sampled at 1 kHz from link and motor
@@ -11,10 +13,14 @@ Built like runtime.scenarios.arms (whose runs, reports, CSV and figures they reu
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
+
 import numpy as np
 
 import generated
 
+from ..simulate import SimulationResult
 from . import arms
 
 Q_START = np.array([0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8])  # [A] a pose of the Panda's usual workspace
@@ -29,6 +35,52 @@ TABLE_K, TABLE_C = 5000.0, 1.0  # [A] N/m and s/m, the table of panda_contact (H
 # [A] N m, panda_contact's detection threshold: a margin over 3x the residual's noise floor before contact
 # (calibrate_threshold; README). 2^18 counts, 500 rad/s: floor 1.01 N m (0.84 before the fingers' 30 g), 3x: 3.02.
 THRESHOLD = 3.5
+TCP_AMPLITUDE = np.array([0.06, 0.08, 0.04])  # [A] m, panda_fbl_tracking's hand curve along base x, y, z
+TCP_RATES = np.array([1.5, 3.0, 2.0])  # [A] rad/s: dp_k(t) = a_k (1 - cos(w_k t))
+
+
+@dataclass(frozen=True)
+class TaskSineReference:
+    """q_d(t) = q0 + J^+(q0) dp(t), dp_k(t) = a_k (1 - cos(w_k t)) along base axis k: the joint motion that moves
+    the hand along a smooth 3D curve to first order (a Cartesian-looking joint reference), at rest at t = 0, every
+    derivative in closed form."""
+
+    q0: np.ndarray
+    J_pinv: np.ndarray  # (links, 3): the pseudo-inverse of the hand's linear Jacobian at q0
+    a: np.ndarray
+    w: np.ndarray
+
+    def hand_offset(self, t: float, order: int = 4) -> np.ndarray:
+        """(3, order + 1): dp and its derivatives."""
+        d = np.empty((3, order + 1))
+        d[:, 0] = self.a * (1.0 - np.cos(self.w * t))
+        for k in range(1, order + 1):
+            d[:, k] = -self.a * self.w**k * np.cos(self.w * t + k * math.pi / 2)
+        return d
+
+    def derivatives(self, t: float, order: int = 4) -> np.ndarray:
+        """(links, order + 1): q_d and its derivatives up to `order`, per joint."""
+        out = self.J_pinv @ self.hand_offset(t, order)
+        out[:, 0] += self.q0
+        return out
+
+
+def panda_fbl_tracking(t_final: float = 2.0) -> SimulationResult:
+    """Panda, elastic joints: fbl_tracking per joint (q^[4] = v, 6.15; poles (-5)^4 [A]) of the joint motion
+    q0 + J^+ dp(t) that moves the hand from q0 = Q_START by dp_k = a_k (1 - cos w_k t) (a = 6, 8, 4 cm, w = 1.5, 3,
+    2 rad/s [A]), from the state matched to the reference at rest, 2 s. Reports the joint tracking error (exact
+    feedback linearization: round-off) and how far the hand strays from p0 + dp(t) (the first-order kinematics)."""
+    f = generated.load("panda_saft")
+    n, nx = 7, len(f.module.STATE)
+    rest = np.concatenate([Q_START, np.zeros(nx - n)])
+    ref = TaskSineReference(Q_START, np.linalg.pinv(f.jacobian_panda_hand_tcp(rest)[:3]), TCP_AMPLITUDE, TCP_RATES)
+    run = arms.fbl_tracking(f, ref, t_final=t_final, n_out=201)
+    p0 = f.pose_panda_hand_tcp(rest)[:, 3]
+    hand = f.batch("pose_panda_hand_tcp", run.states)[:, :, 3]
+    run.signals["tcp_path_deviation"] = np.linalg.norm(
+        hand - p0 - np.array([ref.hand_offset(t, 0)[:, 0] for t in run.time]), axis=1)
+    run.info["tcp_path_deviation_max_m"] = float(run.signals["tcp_path_deviation"].max())
+    return run
 
 
 def panda_gravity_twin() -> dict:
@@ -98,4 +150,4 @@ def panda_contact(react: bool = True, K_I: float = 100.0, threshold: float = THR
 
 
 REPORTS = tuple(arms._report(kind, fn) for kind, fn in (
-    ("twin", panda_gravity_twin), ("pd", panda_pd_pose), ("collision", panda_contact)))
+    ("tracking", panda_fbl_tracking), ("twin", panda_gravity_twin), ("pd", panda_pd_pose), ("collision", panda_contact)))

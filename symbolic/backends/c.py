@@ -47,7 +47,7 @@ def _expression(model: Model, low: Lowered, pr: CPrinter, blocked: Blocked | Non
     if not any(p.name in used_names for p in model.params):
         unused.append("p")
     binds = bindings(model, low, provided)
-    steps, written = [], set()
+    steps, written, factored = [], set(), {}
     for kind, item in (blocked.steps() if blocked else low.steps()):
         if kind == "let":
             steps.append({"kind": "let", "name": item[0].name, "expr": pr(item[1])})
@@ -59,13 +59,16 @@ def _expression(model: Model, low: Lowered, pr: CPrinter, blocked: Blocked | Non
             steps.append({"kind": "call", "writes": _pack(writes), "call": f"{model.name}_{b.name}(p, &ws);"})
             continue
         k, n = low.solves.index(item) + 1, item.n
+        matrix = [pr(item.matrix[i * (i + 1) // 2 + j]) if j <= i else "0.0" for i in range(n) for j in range(n)]
         steps.append({
-            "kind": "solve", "k": k, "n": n, "m": item.k, "status": len(low.checks) + k,
-            "matrix": [pr(item.matrix[i * (i + 1) // 2 + j]) if j <= i else "0.0" for i in range(n) for j in range(n)],
+            "kind": "solve", "k": k, "n": n, "m": item.k, "status": len(low.checks) + k, "matrix": matrix,
+            # the same matrix as an earlier solve (M(q) for ddq and dddq): its Cholesky factor is reused
+            "reuse": factored.get(tuple(matrix)),
             "rhs": [pr(e) for e in item.rhs],
             # only the unknowns used later (a spatial arm's law may not need every ddq_i: no unused variables)
             "unknowns": [{"name": u.name, "index": i} for i, u in enumerate(item.unknowns) if u in used],
         })
+        factored.setdefault(tuple(matrix), k)
     return {"unused": unused, "bindings": binds, "steps": steps, "checks": [pr(c) for c in low.checks],
             "outputs": [pr(e) for e in low.outputs], "workspace": bool(blocked and blocked.calls)}
 

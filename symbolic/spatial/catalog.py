@@ -2,9 +2,9 @@
 
 Joint data [A]: the thesis has no data for these robots. Stiffness of the order of harmonic-drive joints
 (10^4 N m/rad on the four large joints, 5 10^3 on the wrist), motor inertias reflected through the gear of
-the order of 0.5 / 0.2 kg m^2, light motor and link damping. No feedback linearization (fbl=False): it would
-quadruple the emitted C (Panda: 26.6k lines, 39 s to compile at -O2 instead of about 10 s); urdf_arm(...,
-fbl=True) of the same URDF generates it (the Panda tracks to 1e-11).
+the order of 0.5 / 0.2 kg m^2, light motor and link damping. Every function is generated, feedback linearization
+included (q^[4] through the Newton-Euler rates and linear solves with M(q), symbolic.derive.arms); the C of each is
+compact: the shared program emitted once (symbolic.backends.blocks).
 """
 
 from __future__ import annotations

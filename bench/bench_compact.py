@@ -1,0 +1,218 @@
+"""Compact C for the arms (issue 25, section 1): the built-in Panda with every function, FBL included, beside
+the generator of a baseline commit (default BASELINE, the last one before the shared blocks), in one run.
+
+- C lines and the compile time (the runtime's flags, -O2) of: the baseline's committed panda_saft.c (no FBL),
+  the baseline generator's Panda with FBL (urdf_arm(..., fbl=True), emitted here into a temporary tree), and
+  today's generated/panda_saft/panda_saft.c (FBL included).
+- Raw C time per call of every function both have (a harness that includes the source and loops over the same
+  seeded states), medians of rounds, ratio today / baseline.
+- fbl from Python (the generated fast path) beside Pinocchio's aba from Python, on the same states.
+Goals: <= 12k lines, <= 10 s compile, fbl <= 0.6x aba, no function slower than the baseline's.
+Results in bench/results_compact.md. Usage: python bench/bench_compact.py [BASELINE_COMMIT]
+"""
+
+from __future__ import annotations
+
+import datetime
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests" / "spatial"))
+
+from symbolic.pipeline import median_us  # noqa: E402
+
+BASELINE = "223152c"  # main before the shared program blocks and the Newton-Euler FBL
+MODEL = "panda_saft"
+CFLAGS = ["-O2", "-std=c99", "-fPIC", "-fno-math-errno"]  # the runtime's, without -shared for the harness
+STATES, ROUNDS = 200, 7
+EMIT_FBL = """
+import sys, pathlib
+from symbolic.spatial import catalog
+from symbolic.pipeline import emit_model, generator_hash
+arm = catalog.panda_saft()
+arm.fbl = True
+for name, text in emit_model(arm, generator_hash()).items():
+    pathlib.Path(sys.argv[1], name).write_text(text)
+"""
+
+
+def _cc() -> str:
+    return os.environ.get("CC", "cc")
+
+
+def compile_seconds(src: Path) -> float:
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        subprocess.run([_cc(), *CFLAGS, "-shared", str(src), "-o", str(Path(tmp) / "lib.so"), "-lm"], check=True)
+        return time.perf_counter() - t0
+
+
+def baseline_sources(rev: str, work: Path) -> tuple[Path, Path]:
+    """(the baseline's committed C, the baseline generator's Panda with FBL), both under work/."""
+    committed = work / "committed" / f"{MODEL}.c"
+    committed.parent.mkdir()
+    committed.write_text(subprocess.run(["git", "show", f"{rev}:generated/{MODEL}/{MODEL}.c"], cwd=ROOT, check=True,
+                                        capture_output=True, text=True).stdout)
+    tree = work / "tree"
+    subprocess.run(["git", "worktree", "add", "--detach", "-q", str(tree), rev], cwd=ROOT, check=True)
+    try:
+        out = work / "fbl"
+        out.mkdir()
+        env = {**os.environ, "PYTHONPATH": str(tree)}
+        subprocess.run([sys.executable, "-c", EMIT_FBL, str(out)], cwd=tree, env=env, check=True)
+    finally:
+        subprocess.run(["git", "worktree", "remove", "--force", str(tree)], cwd=ROOT, check=True)
+    return committed, out / f"{MODEL}.c"
+
+
+def _arg_values(name: str, size: int, x: np.ndarray, links: int, rng) -> np.ndarray:
+    """Inputs that keep every function on its normal path (checks pass) at state x."""
+    if name in ("x", "x0"):
+        return x
+    if name == "guess" or name == "w":
+        return x[links:2 * links]
+    if name == "step":
+        return np.array([1e-3, 1.0])
+    if name == "pd":
+        return np.concatenate([rng.uniform(-0.5, 0.5, links), np.full(links, 100.0), np.full(links, 10.0)])
+    if name == "gains":
+        return np.full(size, 2.0)
+    if name == "obs":
+        return np.concatenate([np.zeros(links), [30.0, 1e-3]])
+    return rng.uniform(-0.1, 0.1, size)
+
+
+def harness(src: Path, functions: dict, states: np.ndarray, links: int, work: Path, tag: str) -> dict[str, float]:
+    """ns per call of each function, raw C: the source included in a loop over the states; median of rounds."""
+    rng = np.random.default_rng(3)
+    data, lines = [], []
+    for name, meta in functions.items():
+        arrays = []
+        for arg, size in meta["args"][:-1]:
+            vals = np.stack([_arg_values(arg, size, x, links, rng) for x in states])
+            arrays.append((arg, size, vals))
+        decl = []
+        for k, (arg, size, vals) in enumerate(arrays):
+            decl.append(f"static const double {name}_a{k}[] = {{{', '.join(repr(float(v)) for v in vals.ravel())}}};")
+        outsize = int(np.prod(meta["output"][1])) if meta["output"][1] else 1
+        extra = {"gravity_free_state": 2, "gravity_cancellation": None}.get(name)
+        data += decl
+        call_args = ", ".join(f"{name}_a{k} + {size} * i" for k, (_, size, _) in enumerate(arrays))
+        lines.append(f"""    {{
+        double out[{outsize + (extra or 0) + 64}]; int bad = 0; double best[{ROUNDS}];
+        for (int r = 0; r < {ROUNDS}; ++r) {{
+            const double t0 = now();
+            for (int i = 0; i < {len(states)}; ++i) bad += {MODEL}_{name}({call_args}, P, out) != 0;
+            best[r] = (now() - t0) / {len(states)} * 1e9;
+        }}
+        printf("%s %.1f %d\\n", "{name}", median(best, {ROUNDS}), bad);
+    }}""")
+    text = "\n".join([
+        "#define _POSIX_C_SOURCE 199309L", "#include <stdio.h>", "#include <stdlib.h>", "#include <time.h>",
+        f'#include "{src}"',
+        "static double now(void) { struct timespec t; clock_gettime(CLOCK_MONOTONIC, &t); "
+        "return t.tv_sec + 1e-9 * t.tv_nsec; }",
+        "static int cmp(const void *a, const void *b) { double d = *(const double *)a - *(const double *)b; "
+        "return (d > 0) - (d < 0); }",
+        "static double median(double *v, int n) { qsort(v, n, sizeof *v, cmp); return v[n / 2]; }",
+        f"#define P {MODEL}_nominal_params",
+        *data, "int main(void)", "{", *lines, "    return 0;", "}", ""])
+    c = work / f"harness_{tag}.c"
+    c.write_text(text)
+    exe = work / f"harness_{tag}"
+    subprocess.run([_cc(), *CFLAGS, f"-I{src.parent}", str(c), "-o", str(exe), "-lm"], check=True)
+    out = subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout
+    return {line.split()[0]: (float(line.split()[1]), int(line.split()[2])) for line in out.splitlines()}
+
+
+def python_calls() -> list[list[str]]:
+    import pinocchio as pin
+    from spatial_ref import pin_model, states
+
+    import generated
+
+    f = generated.load(MODEL)
+    model = pin_model(MODEL)
+    data = model.createData()
+    n = model.nq
+    half = len(f.module.STATE) // 2
+    xs = states(f, 200, seed=7)
+    q, dq = xs[:, :n], xs[:, half:half + n]
+    tau = -np.array([f.flexibility_torque(x) for x in xs]) - dq * 0.05
+    v = np.zeros(n)
+    ours = np.median([median_us(lambda x=x: f.fbl(x, v), 200) for x in xs[:20]])
+    aba = np.median([median_us(lambda a=a, b=b, c=c: pin.aba(model, data, a, b, c), 200)
+                     for a, b, c in zip(q[:20], dq[:20], tau[:20])])
+    dyn = np.median([median_us(lambda x=x: f.dynamics(x, np.zeros(n)), 200) for x in xs[:20]])
+    return [["fbl (ours, C fast path from Python)", f"{ours:.2f}", "aba (Pinocchio from Python)", f"{aba:.2f}",
+             f"{ours / aba:.2f}x"],
+            ["dynamics (ours)", f"{dyn:.2f}", "aba", f"{aba:.2f}", f"{dyn / aba:.2f}x"]]
+
+
+def main() -> None:
+    rev = sys.argv[1] if len(sys.argv) > 1 else BASELINE
+    stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    load0 = os.getloadavg()
+    import generated
+    from spatial_ref import states
+
+    f = generated.load(MODEL)
+    xs = states(f, STATES, seed=11)
+    links = f.module.LINKS
+    today = ROOT / "generated" / MODEL / f"{MODEL}.c"
+    functions = json.loads((ROOT / "generated" / MODEL / "manifest.json").read_text())["functions"]
+    with tempfile.TemporaryDirectory() as tmp:
+        work = Path(tmp)
+        committed, with_fbl = baseline_sources(rev, work)
+        sources = {"baseline, committed (no FBL)": committed, "baseline generator, FBL": with_fbl,
+                   "today (FBL)": today}
+        size = {k: (len(s.read_text().splitlines()), compile_seconds(s)) for k, s in sources.items()}
+        old_manifest = json.loads((with_fbl.parent / "manifest.json").read_text())["functions"]
+        common = {k: v for k, v in functions.items() if k in old_manifest and v["args"] == old_manifest[k]["args"]}
+        t_old = harness(with_fbl, common, xs, links, work, "old")
+        t_new = harness(today, common, xs, links, work, "new")
+    rows = [[k, str(t_old[k][0]), str(t_new[k][0]), f"{t_new[k][0] / t_old[k][0]:.2f}",
+             f"{t_old[k][1]}/{t_new[k][1]}"] for k in common]
+    slower = [r[0] for r in rows if float(r[3]) > 1.05]
+    try:
+        py = python_calls()
+    except ImportError as exc:
+        py = [[f"(skipped: {exc})", "", "", "", ""]]
+    load1 = os.getloadavg()
+    lines = [
+        "# Compact C for the arms: the built-in Panda (bench/bench_compact.py)", "",
+        f"- date: {stamp}; machine: {platform.machine()}, cpu_count={os.cpu_count()}, python "
+        f"{platform.python_version()}; load average before {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}, after "
+        f"{load1[0]:.2f} {load1[1]:.2f} {load1[2]:.2f}",
+        f"- baseline: commit {rev} (its committed C, and its generator with fbl=True)", "",
+        "| source | C lines | compile -O2 [s] |", "|---|---:|---:|",
+        *[f"| {k} | {n} | {s:.1f} |" for k, (n, s) in size.items()], "",
+        f"Raw C, ns per call (median of {ROUNDS} rounds over {STATES} seeded states; failed calls old/new):", "",
+        "| function | baseline [ns] | today [ns] | today / baseline | failed |", "|---|---:|---:|---:|---:|",
+        *["| " + " | ".join(r) + " |" for r in rows], "",
+        "From Python, us per call (median over 20 states of medians of 200 calls):", "",
+        "| ours | [us] | Pinocchio | [us] | ratio |", "|---|---:|---|---:|---:|",
+        *["| " + " | ".join(r) + " |" for r in py], "",
+        "Goals:",
+        f"- C lines <= 12000: {'met' if size['today (FBL)'][0] <= 12000 else 'NOT met'} ({size['today (FBL)'][0]})",
+        f"- compile <= 10 s: {'met' if size['today (FBL)'][1] <= 10 else 'NOT met'} ({size['today (FBL)'][1]:.1f} s "
+        f"at load {load0[0]:.1f})",
+        f"- no function slower than the baseline's (> 5 %): {'met' if not slower else 'NOT met: ' + ', '.join(slower)}",
+        f"- fbl <= 0.6x aba from Python: {py[0][4] if len(py[0]) > 4 else '-'}", "",
+    ]
+    (ROOT / "bench" / "results_compact.md").write_text("\n".join(lines))
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
