@@ -137,17 +137,17 @@ def harness(src: Path, functions: dict, states: np.ndarray, links: int, work: Pa
 
 def python_calls() -> list[list[str]]:
     import pinocchio as pin
-    from spatial_ref import pin_model, states
+    from spatial_ref import reference, states
 
     import generated
 
     f = generated.load(MODEL)
-    model = pin_model(MODEL)
-    data = model.createData()
+    ref = reference(MODEL)  # Pinocchio's model of the whole URDF, reduced to the chain
+    model, data = ref.model, ref.data
     n = model.nq
     half = len(f.module.STATE) // 2
     xs = states(f, 200, seed=7)
-    q, dq = xs[:, :n], xs[:, half:half + n]
+    q, dq = np.array([ref.q(a) for a in xs[:, :n]]), xs[:, half:half + n]
     tau = -np.array([f.flexibility_torque(x) for x in xs]) - dq * 0.05
     v = np.zeros(n)
     ours = np.median([median_us(lambda x=x: f.fbl(x, v), 200) for x in xs[:20]])

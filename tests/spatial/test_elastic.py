@@ -146,3 +146,34 @@ def test_pd_regulator_lyapunov_function_decreases_and_the_arm_reaches_the_pose(p
     assert np.all(np.diff(V) <= 1e-9 * V[0]), np.diff(V).max()
     err = np.abs(sol.y[:n] - q_d[:, None]).max(axis=0)
     assert err[-1] < 1e-2 * err[0], err[[0, -1]]
+
+
+def test_panda_fbl_tracks_the_cartesian_looking_reference_exactly(panda):
+    """The built-in Panda ships feedback linearization (Newton-Euler rates, symbolic.derive.arms): matched tracking
+    of the joint motion that moves the hand along a 3D curve stays at round-off over 2 s, with every joint moving,
+    and the hand stays within millimetres of the curve (first-order kinematics)."""
+    from runtime.scenarios import panda as scenes
+
+    run = scenes.panda_fbl_tracking()
+    assert run.info["max_error"] < 1e-8, run.info["max_error"]
+    from runtime.scenarios import arms
+
+    assert np.ptp(arms.joint_references(run), axis=0).max() > 0.05
+    assert run.info["tcp_path_deviation_max_m"] < 5e-3, run.info["tcp_path_deviation_max_m"]
+
+
+def test_panda_fbl_gives_the_commanded_fourth_derivative(panda):
+    """fbl(x, v) makes q^[4] = v: dddq of the linearizing coordinates differentiated along the closed-loop dynamics
+    (central differences) at states of a slow motion, against v (the Newton-Euler second rates and the solves)."""
+    n = 7
+    rng = np.random.default_rng(21)
+    dddq = [panda.module.COORDINATES.index(f"dddq_{i}") for i in range(1, n + 1)]
+    for k in range(4):
+        x = _rest(panda, Q_START + rng.uniform(-0.2, 0.2, n))
+        x[14:21] = rng.uniform(-0.3, 0.3, n)
+        x[21:] = x[14:21]
+        v = rng.uniform(-3, 3, n)
+        dx = panda.dynamics(x, panda.fbl(x, v))
+        h = 1e-6 / max(1.0, np.abs(dx).max())
+        q4 = (panda.linearizing_coordinates(x + h * dx) - panda.linearizing_coordinates(x - h * dx))[dddq] / (2 * h)
+        assert np.allclose(q4, v, rtol=1e-4, atol=1e-3), (q4, v)

@@ -1,0 +1,49 @@
+"""Compact C (symbolic.backends.blocks): an arm's shared program is emitted once per model, and the plan that
+groups it is consistent (every block is needed by every function that calls it, in dependency order)."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+from symbolic import models
+from symbolic.backends.blocks import lower_blocked, plan_blocks
+from symbolic.derive.functions import derivation_and_functions
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.mark.parametrize("name", ["arm2_elastic", "panda_saft"])
+def test_each_program_definition_is_written_once_in_the_models_c(name):
+    """Every definition of the arm's program (t_...) is assigned once in the committed C: shared ones in their
+    block, the others in the one function that needs them (the emission before blocks repeated each in every
+    function)."""
+    text = (ROOT / "generated" / name / f"{name}.c").read_text()
+    assigned = re.findall(r"^\s+(?:const double |ws->)(t_\w+) = ", text, flags=re.M)
+    repeated = {s for s in assigned if assigned.count(s) > 1}
+    assert assigned and not repeated, sorted(repeated)[:10]
+
+
+def test_the_plan_calls_what_each_function_needs_in_dependency_order():
+    arm = models.get("arm3_elastic")
+    _, specs = derivation_and_functions(arm)
+    plan = plan_blocks(specs, {p.name for p in arm.params})
+    assert plan is not None and len(plan.blocks) > 3
+    for b in plan.blocks:
+        assert all(j < b.index for j in b.reads)  # a block reads only blocks of strictly more users: earlier
+        assert not set(b.provided) & set(plan.owner)
+    users = {}
+    for s in specs:
+        if s.template is not None:
+            continue
+        blocked = lower_blocked(s, plan)
+        done: set[int] = set()
+        for kind, item in blocked.steps():
+            if kind == "call":
+                assert set(plan.blocks[item].reads) <= done, (s.name, item)
+                done.add(item)
+                users.setdefault(item, set()).add(s.name)
+    assert all(len(u) >= 2 for u in users.values())  # a block is shared, else it would be the function's own
+    assert set(users) == {b.index for b in plan.blocks}
