@@ -20,6 +20,7 @@ import numpy as np
 
 import generated
 
+from ..controllers import state_from_coordinates
 from ..simulate import SimulationResult
 from . import arms
 
@@ -35,7 +36,7 @@ TABLE_K, TABLE_C = 5000.0, 1.0  # [A] N/m and s/m, the table of panda_contact (H
 # [A] N m, panda_contact's detection threshold: a margin over 3x the residual's noise floor before contact
 # (calibrate_threshold; README). 2^18 counts, 500 rad/s: floor 1.01 N m (0.84 before the fingers' 30 g), 3x: 3.02.
 THRESHOLD = 3.5
-TCP_AMPLITUDE = np.array([0.06, 0.08, 0.04])  # [A] m, panda_fbl_tracking's hand curve along base x, y, z
+TCP_AMPLITUDE = np.array([0.04, 0.05, 0.03])  # [A] m, panda_fbl_tracking's hand curve along base x, y, z
 TCP_RATES = np.array([1.5, 3.0, 2.0])  # [A] rad/s: dp_k(t) = a_k (1 - cos(w_k t))
 
 
@@ -67,19 +68,24 @@ class TaskSineReference:
 
 def panda_fbl_tracking(t_final: float = 2.0) -> SimulationResult:
     """Panda, elastic joints: fbl_tracking per joint (q^[4] = v, 6.15; poles (-5)^4 [A]) of the joint motion
-    q0 + J^+ dp(t) that moves the hand from q0 = Q_START by dp_k = a_k (1 - cos w_k t) (a = 6, 8, 4 cm, w = 1.5, 3,
+    q0 + J^+ dp(t) that moves the hand from q0 = Q_START by dp_k = a_k (1 - cos w_k t) (a = 4, 5, 3 cm, w = 1.5, 3,
     2 rad/s [A]), from the state matched to the reference at rest, 2 s. Reports the joint tracking error (exact
     feedback linearization: round-off) and how far the hand strays from p0 + dp(t) (the first-order kinematics)."""
     f = generated.load("panda_saft")
     n, nx = 7, len(f.module.STATE)
     rest = np.concatenate([Q_START, np.zeros(nx - n)])
     ref = TaskSineReference(Q_START, np.linalg.pinv(f.jacobian_panda_hand_tcp(rest)[:3]), TCP_AMPLITUDE, TCP_RATES)
-    run = arms.fbl_tracking(f, ref, t_final=t_final, n_out=201)
+    # the matched state to 1e-9 relative: ddq and dddq carry the stiff springs' scale (K = 1e4 N m/rad)
+    z0 = ref.derivatives(0.0, 3).reshape(-1)
+    x0 = state_from_coordinates(f, z0, guess=np.concatenate([Q_START, arms.static_equilibrium(f, Q_START)[n:2 * n],
+                                                            np.zeros(nx - 2 * n)]), tol=1e-9)
+    run = arms.fbl_tracking(f, ref, t_final=t_final, x0=x0, n_out=201)
     p0 = f.pose_panda_hand_tcp(rest)[:, 3]
     hand = f.batch("pose_panda_hand_tcp", run.states)[:, :, 3]
     run.signals["tcp_path_deviation"] = np.linalg.norm(
         hand - p0 - np.array([ref.hand_offset(t, 0)[:, 0] for t in run.time]), axis=1)
     run.info["tcp_path_deviation_max_m"] = float(run.signals["tcp_path_deviation"].max())
+    run.info["tcp_travel_max_m"] = float(max(np.linalg.norm(ref.hand_offset(t, 0)[:, 0]) for t in run.time))
     return run
 
 
