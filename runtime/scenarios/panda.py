@@ -36,24 +36,25 @@ TABLE_K, TABLE_C = 5000.0, 1.0  # [A] N/m and s/m, the table of panda_contact (H
 # [A] N m, panda_contact's detection threshold: a margin over 3x the residual's noise floor before contact
 # (calibrate_threshold; README). 2^18 counts, 500 rad/s: floor 1.01 N m (0.84 before the fingers' 30 g), 3x: 3.02.
 THRESHOLD = 3.5
-TCP_AMPLITUDE = np.array([0.04, 0.05, 0.03])  # [A] m, panda_fbl_tracking's hand curve along base x, y, z
-TCP_RATES = np.array([1.5, 3.0, 2.0])  # [A] rad/s: dp_k(t) = a_k (1 - cos(w_k t))
+# [A] panda_fbl_tracking's hand motion: m along base x, y, z, then rad about base x, y, z (a turn of the hand)
+TCP_AMPLITUDE = np.array([0.04, 0.05, 0.03, 0.2, 0.2, 0.3])
+TCP_RATES = np.array([1.5, 3.0, 2.0, 1.0, 1.0, 2.5])  # [A] rad/s: dp_k(t) = a_k (1 - cos(w_k t))
 
 
 @dataclass(frozen=True)
 class TaskSineReference:
-    """q_d(t) = q0 + J^+(q0) dp(t), dp_k(t) = a_k (1 - cos(w_k t)) along base axis k: the joint motion that moves
-    the hand along a smooth 3D curve to first order (a Cartesian-looking joint reference), at rest at t = 0, every
-    derivative in closed form."""
+    """q_d(t) = q0 + J^+(q0) dp(t), dp_k(t) = a_k (1 - cos(w_k t)) along base axis k (3 translations, 3 rotations):
+    the joint motion that moves the hand along a smooth 3D curve to first order (a Cartesian-looking joint
+    reference), at rest at t = 0, every derivative in closed form."""
 
     q0: np.ndarray
-    J_pinv: np.ndarray  # (links, 3): the pseudo-inverse of the hand's linear Jacobian at q0
+    J_pinv: np.ndarray  # (links, 6): the pseudo-inverse of the hand's geometric Jacobian at q0
     a: np.ndarray
     w: np.ndarray
 
     def hand_offset(self, t: float, order: int = 4) -> np.ndarray:
-        """(3, order + 1): dp and its derivatives."""
-        d = np.empty((3, order + 1))
+        """(6, order + 1): dp and its derivatives."""
+        d = np.empty((6, order + 1))
         d[:, 0] = self.a * (1.0 - np.cos(self.w * t))
         for k in range(1, order + 1):
             d[:, k] = -self.a * self.w**k * np.cos(self.w * t + k * math.pi / 2)
@@ -68,13 +69,14 @@ class TaskSineReference:
 
 def panda_fbl_tracking(t_final: float = 2.0) -> SimulationResult:
     """Panda, elastic joints: fbl_tracking per joint (q^[4] = v, 6.15; poles (-5)^4 [A]) of the joint motion
-    q0 + J^+ dp(t) that moves the hand from q0 = Q_START by dp_k = a_k (1 - cos w_k t) (a = 4, 5, 3 cm, w = 1.5, 3,
-    2 rad/s [A]), from the state matched to the reference at rest, 2 s. Reports the joint tracking error (exact
-    feedback linearization: round-off) and how far the hand strays from p0 + dp(t) (the first-order kinematics)."""
+    q0 + J^+ dp(t) that moves the hand from q0 = Q_START by dp_k = a_k (1 - cos w_k t): 4, 5, 3 cm along the base
+    axes (w = 1.5, 3, 2 rad/s) and a turn of 0.4, 0.4, 0.6 rad about them (w = 1, 1, 2.5 rad/s) [A], from the state
+    matched to the reference at rest, 2 s. Reports the joint tracking error (exact feedback linearization:
+    round-off) and how far the hand strays from p0 + dp(t) (the first-order kinematics)."""
     f = generated.load("panda_saft")
     n, nx = 7, len(f.module.STATE)
     rest = np.concatenate([Q_START, np.zeros(nx - n)])
-    ref = TaskSineReference(Q_START, np.linalg.pinv(f.jacobian_panda_hand_tcp(rest)[:3]), TCP_AMPLITUDE, TCP_RATES)
+    ref = TaskSineReference(Q_START, np.linalg.pinv(f.jacobian_panda_hand_tcp(rest)), TCP_AMPLITUDE, TCP_RATES)
     # the matched state to 1e-9 relative: ddq and dddq carry the stiff springs' scale (K = 1e4 N m/rad)
     z0 = ref.derivatives(0.0, 3).reshape(-1)
     x0 = state_from_coordinates(f, z0, guess=np.concatenate([Q_START, arms.static_equilibrium(f, Q_START)[n:2 * n],
@@ -83,9 +85,9 @@ def panda_fbl_tracking(t_final: float = 2.0) -> SimulationResult:
     p0 = f.pose_panda_hand_tcp(rest)[:, 3]
     hand = f.batch("pose_panda_hand_tcp", run.states)[:, :, 3]
     run.signals["tcp_path_deviation"] = np.linalg.norm(
-        hand - p0 - np.array([ref.hand_offset(t, 0)[:, 0] for t in run.time]), axis=1)
+        hand - p0 - np.array([ref.hand_offset(t, 0)[:3, 0] for t in run.time]), axis=1)
     run.info["tcp_path_deviation_max_m"] = float(run.signals["tcp_path_deviation"].max())
-    run.info["tcp_travel_max_m"] = float(max(np.linalg.norm(ref.hand_offset(t, 0)[:, 0]) for t in run.time))
+    run.info["tcp_travel_max_m"] = float(max(np.linalg.norm(ref.hand_offset(t, 0)[:3, 0]) for t in run.time))
     return run
 
 

@@ -151,16 +151,16 @@ def test_pd_regulator_lyapunov_function_decreases_and_the_arm_reaches_the_pose(p
 def test_panda_fbl_tracks_the_cartesian_looking_reference_exactly(panda):
     """The built-in Panda ships feedback linearization (Newton-Euler rates, symbolic.derive.arms): matched tracking
     of the joint motion that moves the hand along a 3D curve stays at round-off over 2 s, with every joint moving,
-    and the hand stays near the curve (first-order kinematics: within 15 % of its travel)."""
+    and the hand stays near the curve (first-order kinematics: within 25 % of its travel)."""
     from runtime.scenarios import panda as scenes
 
     run = scenes.panda_fbl_tracking()
     assert run.info["max_error"] < 1e-8, run.info["max_error"]
     from runtime.scenarios import arms
 
-    assert np.ptp(arms.joint_references(run), axis=0).max() > 0.05
+    assert np.ptp(arms.joint_references(run), axis=0).min() > 0.1  # every joint moves
     assert run.info["tcp_travel_max_m"] > 0.05
-    assert run.info["tcp_path_deviation_max_m"] < 0.15 * run.info["tcp_travel_max_m"], run.info
+    assert run.info["tcp_path_deviation_max_m"] < 0.25 * run.info["tcp_travel_max_m"], run.info
 
 
 def test_panda_fbl_gives_the_commanded_fourth_derivative(panda):
