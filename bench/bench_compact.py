@@ -102,14 +102,13 @@ def harness(src: Path, functions: dict, states: np.ndarray, links: int, work: Pa
             vals = np.stack([_arg_values(arg, size, x, links, rng) for x in states])
             arrays.append((arg, size, vals))
         decl = []
-        for k, (arg, size, vals) in enumerate(arrays):
+        for k, (_, _, vals) in enumerate(arrays):
             decl.append(f"static const double {name}_a{k}[] = {{{', '.join(repr(float(v)) for v in vals.ravel())}}};")
         outsize = int(np.prod(meta["output"][1])) if meta["output"][1] else 1
-        extra = {"gravity_free_state": 2, "gravity_cancellation": None}.get(name)
         data += decl
         call_args = ", ".join(f"{name}_a{k} + {size} * i" for k, (_, size, _) in enumerate(arrays))
         lines.append(f"""    {{
-        double out[{outsize + (extra or 0) + 64}]; int bad = 0; double best[{ROUNDS}];
+        double out[{outsize + 64}]; int bad = 0; double best[{ROUNDS}];
         for (int r = 0; r < {ROUNDS}; ++r) {{
             const double t0 = now();
             for (int i = 0; i < {len(states)}; ++i) bad += {MODEL}_{name}({call_args}, P, out) != 0;

@@ -158,4 +158,5 @@ def panda_contact(react: bool = True, K_I: float = 100.0, threshold: float = THR
 
 
 REPORTS = tuple(arms._report(kind, fn) for kind, fn in (
-    ("tracking", panda_fbl_tracking), ("twin", panda_gravity_twin), ("pd", panda_pd_pose), ("collision", panda_contact)))
+    ("tracking", panda_fbl_tracking), ("twin", panda_gravity_twin), ("pd", panda_pd_pose),
+    ("collision", panda_contact)))

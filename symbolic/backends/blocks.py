@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import sympy as sp
 
 from ..derive.spec import FunctionSpec
-from .lowering import Lowered, LoweredSolve, needed_definitions, solve_ops, straight_line, TEMP_PREFIX
+from .lowering import TEMP_PREFIX, Lowered, LoweredSolve, needed_definitions, straight_line
 
 
 @dataclass(frozen=True)
@@ -144,24 +144,26 @@ def lower_blocked(spec: FunctionSpec, plan: Plan) -> Blocked:
     exprs = _exprs(spec)
     nout = len(spec.out) + len(spec.checks)
     local_program = tuple((s, e) for s, e in spec.program if s not in shared)
-    defs = needed_definitions(local_program, exprs)
-    # the blocks it calls: those its expressions and own definitions read, and what they read
-    direct = {plan.owner[t] for e in [*exprs, *[e for _, e in defs]] for t in sp.sympify(e).free_symbols
-              if t in shared}
-    calls, stack = set(), list(direct)
-    while stack:
-        b = stack.pop()
-        if b not in calls:
-            calls.add(b)
-            stack += plan.blocks[b].reads
-    # the provided values of those blocks may be the function's own definitions: they are needed too
-    extra = [t for b in calls for t in plan.blocks[b].provided]
-    defs = needed_definitions(local_program, [*exprs, *extra])
+    # the blocks it calls: those its expressions and own definitions read, and what they read; the values it
+    # provides them may be its own definitions, which may read further blocks: to a fixed point
+    extra: list = []
+    while True:
+        defs = needed_definitions(local_program, [*exprs, *extra])
+        calls, stack = set(), [plan.owner[t] for e in [*exprs, *[e for _, e in defs]]
+                               for t in sp.sympify(e).free_symbols if t in shared]
+        while stack:
+            b = stack.pop()
+            if b not in calls:
+                calls.add(b)
+                stack += plan.blocks[b].reads
+        more = sorted({t for b in calls for t in plan.blocks[b].provided}, key=lambda t: t.name)
+        if more == extra:
+            break
+        extra = more
     repl, red = sp.cse([e for _, e in defs] + exprs, symbols=sp.numbered_symbols(TEMP_PREFIX), optimizations=None,
                        order="canonical")
     repl = list(straight_line(list(repl) + [(s, e) for (s, _), e in zip(defs, red)])) if defs else list(repl)
     red = red[len(defs):]
-    ops = sum(sp.count_ops(e) for _, e in repl) + sum(sp.count_ops(e) for e in red)
 
     # levels: 0 = arguments and parameters, k = needs the unknowns of solve k
     level: dict = {}
@@ -229,22 +231,19 @@ def lower_blocked(spec: FunctionSpec, plan: Plan) -> Blocked:
         lowered_solves.append((k, tuple(sv.unknowns), n, m, mat, rhs))
     sequence, assignments = [], []
     pending = list(lowered_solves)
-    for node in ranked:
-        kind, key = node
-        rank = block_level[key] if kind == "b" else level[key]
-        while pending and pending[0][0] <= rank:  # solve k before the first step that needs its unknowns
-            k, unknowns, n, m, mat, rhs = pending.pop(0)
+    for node in [*ranked, None]:  # None: the solves nothing after them needs
+        rank = None if node is None else block_level[node[1]] if node[0] == "b" else level[node[1]]
+        while pending and (rank is None or pending[0][0] <= rank):  # solve k before the first step needing it
+            _, unknowns, n, m, mat, rhs = pending.pop(0)
             sequence.append(("solve", LoweredSolve(len(assignments), unknowns, n, m, mat, rhs)))
-            ops += solve_ops(n, m)
-        if kind == "b":
-            sequence.append(("call", key))
+        if node is None:
+            break
+        if node[0] == "b":
+            sequence.append(("call", node[1]))
         else:
-            assignments.append((key, value[key]))
-            sequence.append(("let", (key, value[key])))
-    for k, unknowns, n, m, mat, rhs in pending:
-        sequence.append(("solve", LoweredSolve(len(assignments), unknowns, n, m, mat, rhs)))
-        ops += solve_ops(n, m)
+            assignments.append((node[1], value[node[1]]))
+            sequence.append(("let", assignments[-1]))
     solves = tuple(step for kind, step in sequence if kind == "solve")
-    low = Lowered(spec, tuple(assignments), tuple(red[: len(spec.out)]), tuple(red[len(spec.out):nout]), int(ops),
-                  solves)
+    # ops: the whole function's are lowering.lower's (the manifest's), none here
+    low = Lowered(spec, tuple(assignments), tuple(red[: len(spec.out)]), tuple(red[len(spec.out):nout]), 0, solves)
     return Blocked(low, tuple(sequence))

@@ -146,7 +146,7 @@ def context(model: Model, lowered: list[Lowered], banner: str, input_hash: str, 
     """Everything model.c.jinja and model.h.jinja render; b: the parameter bounds (params.bounds)."""
     pr = CPrinter()
     index = {p.name: i for i, p in enumerate(model.params)}
-    plan = plan_blocks([low.spec for low in lowered], {p.name for p in model.params})  # an arm's shared program, emitted once
+    plan = plan_blocks([low.spec for low in lowered], set(index))  # an arm's shared program, emitted once
     blocked = {low.spec.name: lower_blocked(low.spec, plan) for low in lowered
                if plan and low.spec.template is None}
     ctx = {

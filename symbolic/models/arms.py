@@ -93,7 +93,8 @@ class Arm(Model):
     def link_rhs(self) -> sp.Matrix:
         """J^T F + tau_ext - C dq - g - D_q dq - tau_e (+ the rigid joints' inputs): M(q) ddq = ... (3.5, 3.12)."""
         nle = self.coriolis_dq + self.gravity_vector if self.nonlinear is None else self.nonlinear
-        rhs = sp.Matrix(self.tau_ext_vector) - nle - self.link_friction * sp.Matrix(self.dq) - self.link_torque + self.link_input
+        rhs = sp.Matrix(self.tau_ext_vector) - nle - self.link_friction * sp.Matrix(self.dq) - self.link_torque \
+            + self.link_input
         if self.wrench:
             R = self.recursions
             pos, _ = R.frame_pose(self.contact_frame)

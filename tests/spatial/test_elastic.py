@@ -169,7 +169,7 @@ def test_panda_fbl_gives_the_commanded_fourth_derivative(panda):
     n = 7
     rng = np.random.default_rng(21)
     dddq = [panda.module.COORDINATES.index(f"dddq_{i}") for i in range(1, n + 1)]
-    for k in range(4):
+    for _ in range(4):
         x = _rest(panda, Q_START + rng.uniform(-0.2, 0.2, n))
         x[14:21] = rng.uniform(-0.3, 0.3, n)
         x[21:] = x[14:21]
