@@ -17,10 +17,14 @@ The scenarios are in runtime/scenarios/collision.py.
 
 from __future__ import annotations
 
+import ctypes
 import math
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Sequence
 
 import numpy as np
+from generated._support import ModelInputError
 
 from .controllers import FeedbackLinearization, poles_to_gains
 from .simulate import Observer
@@ -264,3 +268,177 @@ def contact_metrics(obstacle: CompliantObstacle, result, detected_at: float | No
         after = t >= detected_at
         out["retreat_angle_rad"] = float(result.states[after, 0].max() - result.states[-1, 0])
     return out
+
+
+# ------------------------------------------------------------------------------------ the compiled loop
+
+LOOP_SOURCES = ("collision_loop.c",)
+LOOP_MAX = {"nx": 16, "nu": 8, "nref": 16}  # CL_MAX_* of collision_loop.c
+LOOP_FAILS = {1: "fbl_tracking", 2: "rk4", 3: "momentum", 4: "residual_update", 5: "the contact torque tau_ext"}
+
+
+class _LoopConfig(ctypes.Structure):  # cl_config of runtime/c/collision_loop.c
+    _fields_ = [("rk4", ctypes.c_void_p), ("track", ctypes.c_void_p), ("residual", ctypes.c_void_p),
+                ("momentum", ctypes.c_void_p), *[(k, ctypes.c_int) for k in ("nx", "nu", "nref", "ngains", "np",
+                                                                             "substeps", "velocity", "react", "drop")],
+                ("n", ctypes.c_long), *[(k, ctypes.c_double) for k in ("period", "K_I", "k_R", "stiffness_low",
+                                                                       "drop_time", "alpha", "beta")]]
+
+
+def loop_library():
+    """runtime/c/collision_loop.c, compiled into the cache of the generated models on first use."""
+    from generated._support import BuildError, CompilerNotFound, load_cached
+
+    try:
+        lib = load_cached("collision_loop", Path(__file__).resolve().parent / "c", LOOP_SOURCES,
+                          "the compiled collision loop")
+    except CompilerNotFound as exc:
+        raise BuildError(f"the compiled collision loop: {exc}; set $CC, or run the Python loop "
+                         "(simulate(mode='sampled') with a CollisionReaction)") from None
+    if not getattr(lib, "_configured", False):
+        lib.cl_sizeof.restype = ctypes.c_long
+        if lib.cl_sizeof() != ctypes.sizeof(_LoopConfig):
+            raise BuildError(f"the compiled collision loop: cl_config is {lib.cl_sizeof()} bytes in collision_loop.c "
+                             f"but {ctypes.sizeof(_LoopConfig)} in runtime/collision.py: update _LoopConfig")
+        lib.cl_runs.restype = ctypes.c_long
+        lib.cl_runs.argtypes = [ctypes.c_void_p, ctypes.c_long] + [ctypes.c_void_p] * 16
+        lib._configured = True
+    return lib
+
+
+def c_array(model: str, what: str, a, shape: tuple, dtype=np.float64, fix: str = "") -> np.ndarray:
+    """a as it goes to C: refused unless of this dtype, this shape (so this size) and C-contiguous."""
+    if not isinstance(a, np.ndarray) or a.dtype != dtype or a.shape != shape or not a.flags.c_contiguous:
+        got = (f"{a.dtype} {a.shape}{'' if a.flags.c_contiguous else ' not C-contiguous'}"
+               if isinstance(a, np.ndarray) else type(a).__name__)
+        raise ModelInputError(f"{model}: {what} must be a C-contiguous {np.dtype(dtype)} array of shape {shape}, "
+                              f"got {got}; {fix or 'pass np.ascontiguousarray(a, dtype=' + np.dtype(dtype).name + ')'}")
+    return a
+
+
+@dataclass
+class CollisionRuns:
+    """The compiled collision loop's rows: time (n + 1,), states (rows, n + 1, nx), inputs (rows, n + 1, nu; the
+    last row the input at the final sample, never applied), residual (rows, n + 1; r_k), detected_at (rows,; NaN:
+    none), errors (rows; "" where the row ran, else why it stopped; its arrays hold the samples before)."""
+
+    time: np.ndarray
+    states: np.ndarray
+    inputs: np.ndarray
+    residual: np.ndarray
+    detected_at: np.ndarray
+    errors: list
+
+
+def collision_runs(tracking: FeedbackLinearization, duration: float, *, K_I: float, thresholds, period: float = 1e-3,
+                   substeps: int = 1, p=None, counts=None, velocity_bandwidth: float | None = None, obstacles=None,
+                   react: bool = True, k_R: float = 50.0, reflex_poles: Sequence[complex] = (-110, -87, -23),
+                   stiffness_low: float | None = None, drop_time: float = 0.2) -> CollisionRuns:
+    """Rows of simulate(f, duration, matched_state(tracking), CollisionReaction(tracking, K_I, threshold_i,
+    period, react=..., ...), mode="sampled", period, substeps, tau_ext=obstacle_i, sensors=Sensors(counts_i,
+    velocity_bandwidth, period), p=p_i) in one C call: equal to that Python loop to rounding. Per row: thresholds
+    (rows,), p (rows, len(PARAMS)) or None (nominal), counts (rows, positions) of encoder counts per revolution
+    (0: that position read exactly) or None (no encoders), obstacles (rows, 3) = (position, stiffness, damping)
+    of a CompliantObstacle on side +1 (stiffness 0: none) or None. The controller uses tracking.p (or nominal)."""
+    from generated import _support
+
+    from .controllers import matched_state
+    from .sensors import _AlphaBeta
+    from .simulate import _grid
+
+    f, mod = tracking.fns, tracking.fns.module
+    name = mod.MODEL
+    thr = np.atleast_1d(np.asarray(thresholds, dtype=float))
+    if thr.ndim != 1 or not np.all(thr > 0):
+        raise ModelInputError(f"{name}: thresholds must be one detection threshold > 0 per row (N m; inf never "
+                              f"detects), got {np.asarray(thresholds).tolist()!r}")
+    rows = len(thr)
+    nx, nu, nref, npar, nq = len(mod.STATE), len(mod.INPUT), len(mod.REFERENCE), len(mod.PARAMS), len(mod.STATE) // 2
+    if nx > LOOP_MAX["nx"] or nu > LOOP_MAX["nu"] or not 5 <= nref <= LOOP_MAX["nref"] or \
+            len(mod.RELATIVE_DEGREES) > 2 or mod.FUNCTIONS["momentum"].shape != ():
+        raise ModelInputError(f"{name}: the compiled collision loop takes a 1-dof model with a tracking controller "
+                              f"(nx <= {LOOP_MAX['nx']}, a scalar momentum); run the Python loop for this one")
+    ctl = CollisionReaction(tracking, K_I=K_I, threshold=1.0, period=period, react=react, k_R=k_R,
+                            reflex_poles=reflex_poles, stiffness_low=stiffness_low, drop_time=drop_time)
+    times = _grid(mod, duration, period)
+    n = len(times) - 1
+    if not (isinstance(substeps, (int, np.integer)) and substeps >= 1):
+        raise ModelInputError(f"{name}: substeps must be an integer >= 1 (RK4 steps per period), got {substeps!r}")
+    P = np.tile(f.param_vector(), (rows, 1)) if p is None else np.ascontiguousarray(p, dtype=float)
+    for i, row in enumerate(P if P.shape == (rows, npar) else []):
+        if why := f.parameters.problem(row):
+            raise ModelInputError(f"{name}: p row {i}: {why}")
+    res = np.zeros((rows, nq))
+    if counts is not None:
+        C = np.asarray(counts)
+        if C.shape != (rows, nq) or not np.all((C == np.round(C)) & (C >= 0)):
+            raise ModelInputError(f"{name}: counts must be (rows, {nq}) = ({rows}, {nq}) integers >= 0, counts per "
+                                  f"revolution of the encoders on ({', '.join(mod.STATE[:nq])}) (0: none), got "
+                                  f"{C.shape}")
+        res = np.where(C > 0, 2 * math.pi / np.where(C > 0, C, 1), 0.0)
+    velocity = velocity_bandwidth is not None
+    ab = _AlphaBeta(float(velocity_bandwidth), float(period)) if velocity else None
+    if velocity and not velocity_bandwidth > 0:
+        raise ModelInputError(f"{name}: velocity_bandwidth must be > 0 rad/s (or None), got {velocity_bandwidth!r}")
+    obs = np.zeros((rows, 3)) if obstacles is None else np.ascontiguousarray(obstacles, dtype=float)
+    cfg = _LoopConfig(nx=nx, nu=nu, nref=nref, ngains=len(mod.GAINS), np=npar, substeps=int(substeps),
+                      velocity=int(velocity), react=int(bool(react)), drop=int(ctl.stiffness_low is not None), n=n,
+                      period=period, K_I=ctl.residual.K_I, k_R=ctl.k_R,
+                      stiffness_low=ctl.stiffness_low if ctl.stiffness_low is not None else 0.0,
+                      drop_time=ctl.drop_time, alpha=ab.alpha if ab else 0.0, beta=ab.beta if ab else 0.0)
+    model_lib = _support.load_library(mod)
+    for field_, fn in (("rk4", "rk4"), ("track", "fbl_tracking"), ("residual", "residual_update"),
+                       ("momentum", "momentum")):
+        setattr(cfg, field_, ctypes.cast(getattr(model_lib, f"{name}_{fn}"), ctypes.c_void_p).value)
+    x0 = np.tile(matched_state(tracking), (rows, 1))
+    pc = f.param_vector() if tracking.p is None else np.asarray(tracking.p, dtype=float)
+    fix = "build the rows with runtime.collision.collision_runs"
+    ins = [c_array(name, "times", times, (n + 1,), fix=fix),
+           c_array(name, "the reference table", np.ascontiguousarray(tracking.reference(times)), (n + 1, nref), fix=fix),
+           c_array(name, "gains", np.ascontiguousarray(tracking.gains, dtype=float), (len(mod.GAINS),), fix=fix),
+           c_array(name, "the reflex gains", np.ascontiguousarray(ctl.reflex_gains), (len(mod.GAINS),), fix=fix),
+           c_array(name, "pc (the controller's parameters)", np.ascontiguousarray(pc), (npar,), fix=fix),
+           c_array(name, "x0", x0, (rows, nx), fix=fix),
+           c_array(name, "p (one parameter row per run)", P, (rows, npar),
+                   fix=f"give p as (rows, {npar}) = ({rows}, {npar}) rows in PARAMS order ({', '.join(mod.PARAMS)})"),
+           c_array(name, "the encoder resolutions", np.ascontiguousarray(res), (rows, nq), fix=fix),
+           c_array(name, "obstacles", obs, (rows, 3),
+                   fix=f"give obstacles as (rows, 3) = ({rows}, 3) rows (position, stiffness, damping)"),
+           c_array(name, "thresholds", thr, (rows,), fix=fix)]
+    X = np.full((rows, n + 1, nx), np.nan)
+    U = np.full((rows, n + 1, nu), np.nan)
+    R = np.full((rows, n + 1), np.nan)
+    det = np.zeros(rows, dtype=np.int64)  # c_long: 64-bit on the supported (LP64) platforms
+    fail = np.zeros((rows, 2), dtype=np.int64)
+    status = np.zeros(rows, dtype=np.int32)
+    lib = loop_library()
+    if lib.cl_runs(ctypes.addressof(cfg), rows, *(a.ctypes.data for a in ins),
+                   *(a.ctypes.data for a in (X, U, R, det, fail, status))) < 0:
+        raise ModelInputError(f"{name}: the compiled collision loop refused the configuration (sizes nx {nx}, nu {nu}, "
+                              f"nref {nref}, n {n}, substeps {substeps}, period {period})")
+    errors = []
+    for i in range(rows):
+        if status[i]:
+            k, which = int(fail[i, 0]), LOOP_FAILS.get(int(fail[i, 1]), "?")
+            errors.append(f"{name}: simulation stopped at t = {times[k]:.6g} s, state "
+                          f"({', '.join(f'{s}={v:.6g}' for s, v in zip(mod.STATE, X[i, k]))}): {which} failed "
+                          f"(status {int(status[i])})")
+            X[i, k + 1:] = np.nan
+        else:
+            errors.append(_range_problem(f, times, X[i], P[i]))
+    return CollisionRuns(times, X, U, R, np.where(det >= 0, times[np.maximum(det, 0)], np.nan), errors)
+
+
+def _range_problem(f, times, X, p) -> str:
+    """"" if the run stays inside the mechanical range with finite outputs (simulate's check), else why not."""
+    mod = f.module
+    margins = f.batch("range_margin", X, p=p, threads=1) if "range_margin" in mod.FUNCTIONS else None
+    if margins is not None and not np.all(margins > 0):
+        k = int(np.flatnonzero(~np.all(margins > 0, axis=1))[0])
+        return (f"{mod.MODEL}: simulation left the mechanical range at t = {times[k]:.6g} s: "
+                f"{'; '.join(mod.RANGE[j] for j in np.flatnonzero(~(margins[k] > 0)))} violated")
+    try:
+        ok = np.all(np.isfinite(f.batch("outputs", X, p=p, threads=1)))
+    except mod.EvaluationError:
+        ok = False
+    return "" if ok else f"{mod.MODEL}: simulation stopped: outputs not finite"

@@ -427,53 +427,136 @@ def _collision_run(spec: Spec, t: dict, p: np.ndarray, counts: int, obstacle, th
 
 @functools.lru_cache(maxsize=64)
 def _calibration(spec_json: str, p: tuple, counts: int) -> float:
-    """max |r| of the collision-free run with these encoders and this plant (calibrate_threshold's base)."""
-    from .spec import Axis
-
-    d = json.loads(spec_json)
-    spec = Spec(**{**d, "axes": tuple(Axis(**a) for a in d["axes"])})
+    """max |r| of the collision-free run with these encoders and this plant (calibrate_threshold's base), by the
+    Python loop (the reference of _calibrations)."""
+    spec = _spec(json.loads(spec_json))
     t = _template(spec)
     _, ctl = _collision_run(spec, t, np.array(p), counts, None, 1e300, react=False)
     return float(np.abs(ctl.log["r"]).max())
 
 
+_CALIBRATED: dict = {}  # (spec_json, p, counts) -> max |r| of the collision-free run, per worker
+
+
+def _compiled_runs(spec: Spec, t: dict, P: np.ndarray, counts: np.ndarray, obstacles, thresholds, react: bool):
+    """Rows of _collision_run in one call of the compiled loop (runtime.collision.collision_runs)."""
+    from ..collision import collision_runs
+
+    f = _model(spec.model)
+    vsa = len(f.module.RELATIVE_DEGREES) > 1
+    nq = len(f.module.STATE) // 2
+    return collision_runs(_tracking_controller(f, t), spec.duration, K_I=t["K_I"], thresholds=thresholds,
+                          period=spec.period, substeps=spec.substeps, p=P,
+                          counts=np.repeat(np.asarray(counts, dtype=float)[:, None], nq, axis=1),
+                          velocity_bandwidth=t["velocity_bandwidth"], obstacles=obstacles, react=react,
+                          k_R=t["k_R"], reflex_poles=t["reflex_poles"],
+                          stiffness_low=t["stiffness_low"] if vsa else None)
+
+
+def _calibrations(spec: Spec, t: dict, P: np.ndarray, counts: np.ndarray) -> list:
+    """_calibration of each row (a float, or the error text of a failed run), the missing ones in one compiled
+    call; a worker keeps them (one per (encoders, plant))."""
+    spec_json = json.dumps({**spec.as_dict(), "source": ""}, sort_keys=True)
+    keys = [(spec_json, tuple(P[i]), int(counts[i])) for i in range(len(P))]
+    todo = list(dict.fromkeys(k for k in keys if k not in _CALIBRATED))
+    if todo:
+        if len(_CALIBRATED) > 4096:
+            _CALIBRATED.clear()
+        runs = _compiled_runs(spec, t, np.array([k[1] for k in todo]), np.array([k[2] for k in todo]), None,
+                              np.full(len(todo), 1e300), react=False)
+        for i, k in enumerate(todo):
+            _CALIBRATED[k] = runs.errors[i] or float(np.abs(runs.residual[i]).max())
+    return [_CALIBRATED[k] for k in keys]
+
+
+def _collision_inputs(spec: Spec, cols: dict):
+    f = _model(spec.model)
+    n = len(cols["sample"])
+    K = np.asarray(cols.get("obstacle_stiffness", [10.0] * n), dtype=float)
+    counts = np.asarray(cols.get("encoder_counts", [4096] * n)).astype(int)
+    factor = np.asarray(cols.get("threshold_factor", [3.0] * n), dtype=float)
+    return f, _template(spec), n, _params(f, spec, cols, "plant."), K, counts, factor
+
+
+def _collision_metrics(res: dict, i: int, obstacle, times, states, detected_at, threshold: float) -> None:
+    nq = states.shape[1] // 2
+    tau = obstacle.torque(states[:, 0], states[:, nq])
+    contact = np.flatnonzero(tau != 0)
+    start = float(times[contact[0]]) if contact.size else math.nan
+    det = detected_at
+    res["threshold"][i] = threshold
+    res["detected"][i] = float(det is not None)
+    res["contact_start_s"][i] = start
+    res["contact_torque_peak_Nm"][i] = float(np.abs(tau).max())
+    res["false_alarm"][i] = float(det is not None and (not contact.size or det < start))
+    res["detection_delay_s"][i] = det - start if det is not None and contact.size else math.nan
+
+
 def _collision(spec: Spec, cols: dict) -> dict:
+    """The chunk's collision runs in the compiled loop (runtime.collision.collision_runs), the calibrations of
+    its (encoders, plant) pairs first, in one more call; equal to _collision_python to rounding."""
+    from ..collision import CompliantObstacle, calibrate_threshold
+
+    f, t, n, P, K, counts, factor = _collision_inputs(spec, cols)
+    res = {m: np.full(n, np.nan) for m in METRICS["collision"]}
+    res["error"] = [""] * n
+    contact_at = float(_tracking_controller(f, t).references[0](t["contact_time"]))
+    obstacles, ok = {}, []
+    for i in range(n):
+        try:
+            if why := f.parameters.problem(P[i]):
+                raise ValueError(why)
+            obstacles[i] = CompliantObstacle(contact_at, K[i], t["damping_ratio"] * K[i])
+            ok.append(i)
+        except ValueError as exc:
+            res["error"][i] = " ".join(str(exc).split())
+    if not ok:
+        return res
+    base = dict(zip(ok, _calibrations(spec, t, P[ok], counts[ok])))
+    run = []
+    for i in ok:
+        if isinstance(base[i], str):
+            res["error"][i] = " ".join(base[i].split())
+        else:
+            run.append(i)
+    if not run:
+        return res
+    thresholds = [calibrate_threshold(np.array([base[i]]), factor[i]) for i in run]
+    ob = [[obstacles[i].position, obstacles[i].stiffness, obstacles[i].damping] for i in run]
+    runs = _compiled_runs(spec, t, P[run], counts[run], ob, thresholds, react=bool(t["react"]))
+    for r, i in enumerate(run):
+        if runs.errors[r]:
+            res["error"][i] = " ".join(runs.errors[r].split())
+            continue
+        det = runs.detected_at[r]
+        _collision_metrics(res, i, obstacles[i], runs.time, runs.states[r], None if math.isnan(det) else float(det),
+                           thresholds[r])
+    return res
+
+
+def _collision_python(spec: Spec, cols: dict) -> dict:
+    """_collision by the Python loop, one simulate(mode="sampled") per sample: the reference of the compiled
+    loop (tests/studies, bench/bench_loops.py)."""
     from ..collision import CompliantObstacle, calibrate_threshold
     from ..simulate import SimulationError
 
-    f = _model(spec.model)
-    t = _template(spec)
-    n = len(cols["sample"])
-    P = _params(f, spec, cols, "plant.")
+    f, t, n, P, K, counts, factor = _collision_inputs(spec, cols)
     res = {m: np.full(n, np.nan) for m in METRICS["collision"]}
     res["error"] = [""] * n
     spec_json = json.dumps({**spec.as_dict(), "source": ""}, sort_keys=True)
     contact_at = float(_tracking_controller(f, t).references[0](t["contact_time"]))
     for i in range(n):
-        K = float(cols.get("obstacle_stiffness", [10.0] * n)[i])
-        counts = int(cols.get("encoder_counts", [4096] * n)[i])
-        factor = float(cols.get("threshold_factor", [3.0] * n)[i])
         try:
             if why := f.parameters.problem(P[i]):
                 raise ValueError(why)
-            base = _calibration(spec_json, tuple(P[i]), counts)
-            threshold = calibrate_threshold(np.array([base]), factor)
-            obstacle = CompliantObstacle(contact_at, K, t["damping_ratio"] * K)
-            r, ctl = _collision_run(spec, t, P[i], counts, obstacle, threshold, react=bool(t["react"]))
+            base = _calibration(spec_json, tuple(P[i]), int(counts[i]))
+            threshold = calibrate_threshold(np.array([base]), factor[i])
+            obstacle = CompliantObstacle(contact_at, K[i], t["damping_ratio"] * K[i])
+            r, ctl = _collision_run(spec, t, P[i], int(counts[i]), obstacle, threshold, react=bool(t["react"]))
         except (SimulationError, ValueError, FloatingPointError) as exc:
             res["error"][i] = " ".join(str(exc).split())
             continue
-        nq = len(r.state_names) // 2
-        tau = obstacle.torque(r.states[:, 0], r.states[:, nq])
-        contact = np.flatnonzero(tau != 0)
-        start = float(r.time[contact[0]]) if contact.size else math.nan
-        det = ctl.detected_at
-        res["threshold"][i] = threshold
-        res["detected"][i] = float(det is not None)
-        res["contact_start_s"][i] = start
-        res["contact_torque_peak_Nm"][i] = float(np.abs(tau).max())
-        res["false_alarm"][i] = float(det is not None and (not contact.size or det < start))
-        res["detection_delay_s"][i] = det - start if det is not None and contact.size else math.nan
+        _collision_metrics(res, i, obstacle, r.time, r.states, ctl.detected_at, threshold)
     return res
 
 
