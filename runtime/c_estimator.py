@@ -18,6 +18,7 @@ library is checked before every load. One object per thread (it keeps preallocat
 from __future__ import annotations
 
 import ctypes
+import math
 from ctypes import c_double, c_int, c_long, c_void_p
 from pathlib import Path
 
@@ -615,3 +616,134 @@ class CStiffnessEstimator:
             err.step, err.result = k, {key: v[:k] for key, v in res.items()}
             raise err
         return res
+
+
+# ------------------------------------------------------------------------------------ the compiled loop
+
+LOOP_SOURCES = ("estimation_loop.c",)
+
+
+def loop_library() -> ctypes.CDLL:
+    """runtime/c/estimation_loop.c, compiled into the cache of the generated models on first use."""
+    try:
+        lib = load_cached("estimation_loop", SOURCE_DIR, LOOP_SOURCES, "the compiled estimation loop")
+    except CompilerNotFound as exc:
+        raise BuildError(f"the compiled estimation loop: {exc}; set $CC, or run the Python loop "
+                         "(runtime.scenarios.estimation.motion, measure and CStiffnessEstimator.run)") from None
+    if not getattr(lib, "_configured", False):
+        lib.el_plant.restype = c_int
+        lib.el_plant.argtypes = [c_void_p, c_int, c_int, c_long, c_void_p, c_double, c_int, c_void_p, c_void_p,
+                                 c_void_p]
+        lib.el_runs.restype = c_long
+        lib.el_runs.argtypes = [c_void_p, c_long, c_long, c_int, c_int, c_int] + [c_void_p] * 15
+        lib._configured = True
+    return lib
+
+
+def plant_run(fns, x0, inputs, period: float, substeps: int, p=None) -> np.ndarray:
+    """The states (N, nx) of simulate(fns, (N - 1) period, x0, u_k = inputs[k], mode="sampled", period,
+    substeps, p=p) in one C call: inputs (N, nu) are held over each period (the last row is never applied).
+    Raises EvaluationError (a failing rk4: its time and state) or ModelInputError."""
+    from generated import _support
+
+    from .collision import c_array
+
+    mod = fns.module
+    name, nx, nu = mod.MODEL, len(mod.STATE), len(mod.INPUT)
+    U = np.ascontiguousarray(inputs, dtype=float)
+    if U.ndim != 2 or U.shape[1] != nu or len(U) < 1:
+        raise mod.ModelInputError(f"{name}: inputs must be (N, {nu}) rows ({', '.join(mod.INPUT)}), got {U.shape}")
+    if not np.all(np.isfinite(U)):
+        k = int(np.flatnonzero(~np.all(np.isfinite(U), axis=1))[0])
+        raise mod.ModelInputError(f"{name}: inputs row {k} (t = {k * period:.6g} s) is not finite: "
+                                  f"{U[k].tolist()!r}; give finite torques [N m]")
+    if not (isinstance(substeps, (int, np.integer)) and substeps >= 1) or not period > 0:
+        raise mod.ModelInputError(f"{name}: period must be > 0 s and substeps an integer >= 1, got {period!r}, "
+                                  f"{substeps!r}")
+    pv = fns.param_vector() if p is None else fns.parameters.checked(p)
+    N = len(U)
+    X = np.full((N, nx), np.nan)
+    X[0] = np.asarray(x0, dtype=float)
+    fix = "call runtime.c_estimator.plant_run"
+    failed = c_long(-1)
+    status = loop_library().el_plant(ctypes.cast(getattr(_support.load_library(mod), f"{name}_rk4"), c_void_p).value,
+                                     nx, nu, N - 1, c_array(name, "inputs", U, (N, nu), fix=fix).ctypes.data,
+                                     period / substeps, int(substeps),
+                                     c_array(name, "p", np.ascontiguousarray(pv, dtype=float), (len(mod.PARAMS),),
+                                             fix=fix).ctypes.data,
+                                     c_array(name, "X", X, (N, nx), fix=fix).ctypes.data, ctypes.addressof(failed))
+    if status:
+        k = failed.value
+        raise mod.EvaluationError(f"{name}: simulation stopped at t = {k * period:.6g} s, state "
+                                  f"({', '.join(f'{s}={v:.6g}' for s, v in zip(mod.STATE, X[max(k, 0)]))}): rk4 "
+                                  f"failed (status {status})")
+    return X
+
+
+def estimation_runs(fns, motion: tuple, counts, settings, tau_noise, sensor_noise, shift=None) -> dict:
+    """Rows of the chapter-9 measurement and estimation along one true motion (time, states, inputs, stiffness,
+    flexibility torques: runtime.scenarios.estimation.motion) in one C call: per row, encoders of counts[i]
+    ({position: counts per revolution}; a position not named is read exactly), the commanded torques plus
+    tau_noise[i] (N, nu), the torque sensor flexibility + sensor_noise[i] (N, transmissions), the encoder zero
+    moved by shift[i] (nx / 2 angles, default 0), then CStiffnessEstimator(fns, counts[i], settings[i], mode).run
+    for mode "residual" and "sensor". Equal to measure() and the two run() calls to rounding. Returns
+    {"residual": (rows, N), "sensor": (rows, N), "errors": [per row, "" where both ran]}."""
+    from .collision import c_array
+
+    mod = fns.module
+    name = mod.MODEL
+    time, X, U, _, flex = motion
+    N, nx, nu, nq = len(time), len(mod.STATE), len(mod.INPUT), len(mod.STATE) // 2
+    rows = len(counts)
+    ntr = flex.shape[1] if np.ndim(flex) == 2 else 0
+    if len(settings) != rows:
+        raise EstimatorError(f"{name}: settings must hold one EstimatorSettings per row ({rows}), got {len(settings)}")
+    fix = "pass the motion of runtime.scenarios.estimation.motion"
+    X = c_array(name, "the motion's states", np.ascontiguousarray(X, dtype=float), (N, nx), fix=fix)
+    U = c_array(name, "the motion's inputs", np.ascontiguousarray(U, dtype=float), (N, nu), fix=fix)
+    flex = c_array(name, "the motion's flexibility torques", np.ascontiguousarray(flex, dtype=float), (N, ntr),
+                   fix=fix)
+    res = np.zeros((rows, nq))
+    for i, c in enumerate(counts):
+        if unknown := [k for k in c if k not in mod.STATE[:nq]]:
+            raise EstimatorError(f"{name}: counts row {i} names {', '.join(unknown)}, not a position "
+                                 f"({', '.join(mod.STATE[:nq])})")
+        res[i] = [2 * math.pi / c[s] if s in c else 0.0 for s in mod.STATE[:nq]]
+    sh = np.zeros((rows, nq)) if shift is None else np.ascontiguousarray(shift, dtype=float)
+    est = [(CStiffnessEstimator(fns, counts[i], settings[i], mode="residual"),
+            CStiffnessEstimator(fns, counts[i], settings[i], mode="sensor")) for i in range(rows)]
+    if est and est[0][0].n_transmissions != ntr:
+        raise EstimatorError(f"{name}: the motion has {ntr} flexibility torques, the estimator "
+                             f"{est[0][0].n_transmissions} transmissions")
+    ptr = (c_void_p * max(rows, 1))
+    residual = ptr(*[e[0]._ptr for e in est])
+    sensor = ptr(*[e[1]._ptr for e in est])
+    ins = [c_array(name, "the encoder resolutions", res, (rows, nq), fix="give counts as one dict per row"),
+           c_array(name, "shift", sh, (rows, nq), fix=f"give shift as (rows, {nq}) angles [rad]"),
+           c_array(name, "tau_noise", np.asarray(tau_noise, dtype=float), (rows, N, nu),
+                   fix=f"give tau_noise as a C-contiguous float64 (rows, N, {nu}) array"),
+           c_array(name, "sensor_noise", np.asarray(sensor_noise, dtype=float), (rows, N, ntr),
+                   fix=f"give sensor_noise as a C-contiguous float64 (rows, N, {ntr}) array")]
+    Z, TAU, TE = np.zeros((N, nq)), np.zeros((N, ntr)), np.zeros((N, ntr))
+    stiffness = np.full((rows, 2, N), np.nan)
+    status = np.zeros((rows, 2), dtype=np.int32)
+    done = np.zeros((rows, 2), dtype=np.int64)
+    lib = loop_library()
+    if lib.el_runs(ctypes.cast(load_library().est_run, c_void_p).value, rows, N, nx, nu, ntr, X.ctypes.data,
+                   U.ctypes.data, flex.ctypes.data, *(a.ctypes.data for a in ins), ctypes.addressof(residual),
+                   ctypes.addressof(sensor), Z.ctypes.data, TAU.ctypes.data, TE.ctypes.data, stiffness.ctypes.data,
+                   status.ctypes.data, done.ctypes.data) < 0:
+        raise EstimatorError(f"{name}: the compiled estimation loop refused the sizes (nx {nx}, nu {nu}, "
+                             f"transmissions {ntr}, N {N})")
+    errors = []
+    for i in range(rows):
+        why = ""
+        for m, mode in enumerate(("residual", "sensor")):
+            if status[i, m] and not why:
+                k = int(done[i, m])
+                z = np.floor((X[k, :nq] + sh[i]) / np.where(res[i] > 0, res[i], 1.0)) * res[i]
+                z = np.where(res[i] > 0, z, X[k, :nq] + sh[i]) - sh[i]
+                why = est[i][m]._input_error(int(status[i, m]), z, U[k, :ntr] + tau_noise[i][k, :ntr],
+                                             flex[k] + sensor_noise[i][k], where=f".run sample {k}")
+        errors.append(why)
+    return {"residual": stiffness[:, 0], "sensor": stiffness[:, 1], "errors": errors}

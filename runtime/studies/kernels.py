@@ -582,19 +582,34 @@ def _motion(spec_json: str, excitation: float):
     return es.motion(_case(_spec(json.loads(spec_json)), excitation))
 
 
-def _estimation(spec: Spec, cols: dict) -> dict:
-    from dataclasses import replace
+@functools.lru_cache(maxsize=16)
+def _compiled_motion(spec_json: str, excitation: float):
+    """_motion by the compiled plant loop (runtime.c_estimator.plant_run): the same motion to rounding."""
+    from ..c_estimator import plant_run
+    from ..collision import _range_problem
+    from ..controllers import holding_torques
 
-    from ..c_estimator import CStiffnessEstimator
-    from ..estimation import mse_msrep
-    from ..scenarios import estimation as es
+    case = _case(_spec(json.loads(spec_json)), excitation)
+    f, p = _model(case.model), case.p or None
+    times = np.arange(round(case.duration / case.settings.period) + 1) * case.settings.period
+    bias = holding_torques(f, np.asarray(case.x0, dtype=float), p=p) if case.hold else 0.0
+    U = bias + np.array(case.amplitudes) * np.sin(np.array(case.frequencies)[None, :] * times[:, None])
+    X = plant_run(f, case.x0, U, case.settings.period, case.substeps, p=p)
+    pv = f.param_vector(p)
+    if why := _range_problem(f, times, X, pv):
+        raise ValueError(why)
+    flex = f.batch("flexibility_torque", X, p=p)[:, :len(f.module.DEFLECTIONS)]
+    return times, X, U, f.batch("stiffness", X, p=p), flex
 
-    f = _model(spec.model)
+
+def _estimation_rows(spec: Spec, cols: dict):
+    """Per sample: (excitation, the case, its Measurement, its EstimatorSettings) as the chapter-9 scenario has
+    them, or the error of a sample that cannot be set up."""
+    from ..scenarios import estimation as es  # noqa: F401 - the scenario's cases (via _case)
+
     t = _template(spec)
     n = len(cols["sample"])
-    res = {m: np.full(n, np.nan) for m in METRICS["estimation"]}
-    res["error"] = [""] * n
-    spec_json = json.dumps(spec.as_dict(), sort_keys=True)
+    out = []
     for i in range(n):
         scale = float(cols.get("excitation", [t["excitation"]] * n)[i])
         counts = int(cols.get("encoder_counts", [t["encoder_counts"]] * n)[i])
@@ -608,10 +623,77 @@ def _estimation(spec: Spec, cols: dict) -> dict:
                            sensor_noise=sensor_noise)
             settings = replace(case.settings, **{k: float(cols[f"settings.{k}"][i]) for k in SETTINGS_AXES
                                                  if f"settings.{k}" in cols})
+            out.append((scale, case, meas, settings))
+        except (ValueError, FloatingPointError, RuntimeError) as exc:
+            out.append(" ".join(str(exc).split()))
+    return out
+
+
+def _estimation(spec: Spec, cols: dict) -> dict:
+    """The chunk's samples in the compiled loop: the motion of each excitation by the compiled plant (a worker
+    caches it), then per excitation one C call (runtime.c_estimator.estimation_runs) for the encoders, the
+    noise (drawn here from each sample's seed, as measure() draws it) and the C estimator in both modes; equal
+    to _estimation_python to rounding."""
+    from ..c_estimator import estimation_runs
+    from ..estimation import mse_msrep
+
+    f = _model(spec.model)
+    n = len(cols["sample"])
+    res = {m: np.full(n, np.nan) for m in METRICS["estimation"]}
+    res["error"] = [""] * n
+    spec_json = json.dumps(spec.as_dict(), sort_keys=True)
+    rows = _estimation_rows(spec, cols)
+    for i, r in enumerate(rows):
+        if isinstance(r, str):
+            res["error"][i] = r
+    for scale in dict.fromkeys(r[0] for r in rows if not isinstance(r, str)):
+        idx = [i for i, r in enumerate(rows) if not isinstance(r, str) and r[0] == scale]
+        try:
+            motion = _compiled_motion(spec_json, scale)
+            tau_noise, sensor_noise = [], []
+            for i in idx:  # measure()'s draws: the torque noise (9.29), then the sensor noise (9.30)
+                meas = rows[i][2]
+                rng = np.random.default_rng(meas.seed)
+                tau_noise.append(rng.normal(0.0, meas.torque_noise, motion[2].shape))
+                sensor_noise.append(rng.normal(0.0, meas.sensor_noise, motion[4].shape))
+            out = estimation_runs(f, motion, [rows[i][2].counts_per_rev for i in idx], [rows[i][3] for i in idx],
+                                  np.array(tau_noise), np.array(sensor_noise))
+        except (ValueError, FloatingPointError, RuntimeError) as exc:
+            for i in idx:
+                res["error"][i] = " ".join(str(exc).split())
+            continue
+        for r, i in enumerate(idx):
+            if out["errors"][r]:
+                res["error"][i] = " ".join(out["errors"][r].split())
+                continue
+            w = motion[0] >= rows[i][1].window
+            for m in ("residual", "sensor"):
+                res[f"{m}_mse"][i], res[f"{m}_msrep_percent"][i] = mse_msrep(motion[3][w], out[m][r][w])
+    return res
+
+
+def _estimation_python(spec: Spec, cols: dict) -> dict:
+    """_estimation by the Python loop (simulate, measure, CStiffnessEstimator.run per sample): the reference of
+    the compiled one (tests/studies, bench/bench_loops.py)."""
+    from ..c_estimator import CStiffnessEstimator
+    from ..estimation import mse_msrep
+    from ..scenarios import estimation as es
+
+    f = _model(spec.model)
+    n = len(cols["sample"])
+    res = {m: np.full(n, np.nan) for m in METRICS["estimation"]}
+    res["error"] = [""] * n
+    spec_json = json.dumps(spec.as_dict(), sort_keys=True)
+    for i, r in enumerate(_estimation_rows(spec, cols)):
+        if isinstance(r, str):
+            res["error"][i] = r
+            continue
+        scale, case, meas, settings = r
+        try:
             rec = es.measure(spec.model, _motion(spec_json, scale), meas)
             w = rec.time >= case.window
             for m in ("residual", "sensor"):
-                est = CStiffnessEstimator(f, enc, settings, mode=m).run(
+                est = CStiffnessEstimator(f, meas.counts_per_rev, settings, mode=m).run(
                     rec.encoders, rec.torques, rec.sensed if m == "sensor" else None)
                 res[f"{m}_mse"][i], res[f"{m}_msrep_percent"][i] = mse_msrep(rec.stiffness[w], est["stiffness"][w])
         except (ValueError, FloatingPointError, RuntimeError) as exc:

@@ -1,0 +1,79 @@
+/* The sampled estimation loop of the chapter-9 scenarios (runtime.scenarios.estimation) in C:
+ * el_plant: the plant under its excitation, x_{k+1} = rk4(x_k, u_k) with u_k held over the period (RK4
+ *   substeps of the generated rk4, in calls of at most 16 substeps, as simulate(mode="sampled"));
+ * el_runs: per row (a noise draw and an encoder resolution) the measurements along that motion, the encoders
+ *   (floor to the last count, the zero moved by a shift) and the noisy commanded torques (9.29) and torque
+ *   sensor (9.30), the noise drawn by the caller, then the C estimator (runtime/c/estimator.c, est_run) in
+ *   RESIDUAL and SENSOR modes over the whole record.
+ * The same operations in the same order as the Python loop (simulate, measure, CStiffnessEstimator.run), so
+ * the two agree to rounding. The model and the estimator are reached through function pointers: nothing
+ * here depends on one model. No allocation, no global state. */
+#include <math.h>
+#include <stddef.h>
+
+typedef int (*el_rk4)(const double *x, const double *u, const double *step, const double *tau_ext,
+                      const double *p, double *out);
+typedef int (*el_est_run)(void *st, long N, const double *Z, const double *TAU, const double *TAU_E,
+                          double *stiffness, double *trans, double *states, double *residuals, long *done);
+
+#define EL_MAX_NX 16
+
+/* X[(n + 1) nx] from X[0]; U[n nu] the held inputs; step = (h, substeps). Returns 0, or the status of the
+ * failing rk4 with *failed its period (X rows after it untouched). */
+int el_plant(void *rk4_fn, int nx, int nu, long n, const double *U, double h, int substeps, const double *p,
+             double *X, long *failed) {
+    el_rk4 rk4 = (el_rk4)rk4_fn;
+    double x[EL_MAX_NX], xn[EL_MAX_NX], zero = 0.0;
+    if (!rk4 || nx < 1 || nx > EL_MAX_NX || nu < 1 || n < 0 || substeps < 1 || !(h > 0)) return -100;
+    for (int i = 0; i < nx; i++) x[i] = X[i];
+    *failed = -1;
+    for (long k = 0; k < n; k++) {
+        for (int s = 0; s < substeps; s += 16) {
+            double st[2] = {h, (double)(substeps - s < 16 ? substeps - s : 16)};
+            int status = rk4(x, U + k * nu, st, &zero, p, xn);
+            if (status) {
+                *failed = k;
+                return status;
+            }
+            for (int i = 0; i < nx; i++) x[i] = xn[i];
+        }
+        for (int i = 0; i < nx; i++) X[(k + 1) * nx + i] = x[i];
+    }
+    return 0;
+}
+
+/* `rows` records along one motion: X[N nx] (positions in the first nch = nx / 2 columns), U[N nu], flex[N ntr]
+ * the true flexibility torques; per row res + nch i (0: read exactly), shift + nch i (the encoder zero),
+ * tau_noise + N nu i, sensor_noise + N ntr i, and the estimators residual[i], sensor[i] (est_state pointers,
+ * freshly initialised). Work arrays Z[N nch], TAU[N ntr], TE[N ntr]. Out: stiffness + 2 N i (RESIDUAL, then
+ * SENSOR), status[2 i + mode], done[2 i + mode] (the samples done before a failure). Returns the number of
+ * failed rows, or -1 for sizes out of range (nothing run). */
+long el_runs(void *est_run_fn, long rows, long N, int nx, int nu, int ntr, const double *X, const double *U,
+             const double *flex, const double *res, const double *shift, const double *tau_noise,
+             const double *sensor_noise, void **residual, void **sensor, double *Z, double *TAU, double *TE,
+             double *stiffness, int *status, long *done) {
+    el_est_run est_run = (el_est_run)est_run_fn;
+    int nch = nx / 2;
+    if (!est_run || rows < 0 || N < 0 || nx < 2 || nx > EL_MAX_NX || nu < 1 || ntr < 1 || ntr > nu) return -1;
+    long failed = 0;
+    for (long i = 0; i < rows; i++) {
+        const double *r = res + nch * i, *s = shift + nch * i, *tn = tau_noise + N * nu * i,
+                     *sn = sensor_noise + N * ntr * i;
+        for (long k = 0; k < N; k++) {
+            for (int j = 0; j < nch; j++) {
+                double y = X[k * nx + j] + s[j];
+                if (r[j] > 0) y = floor(y / r[j]) * r[j];
+                Z[k * nch + j] = y - s[j];
+            }
+            for (int j = 0; j < ntr; j++) {
+                TAU[k * ntr + j] = U[k * nu + j] + tn[k * nu + j];
+                TE[k * ntr + j] = flex[k * ntr + j] + sn[k * ntr + j];
+            }
+        }
+        status[2 * i] = est_run(residual[i], N, Z, TAU, NULL, stiffness + 2 * N * i, NULL, NULL, NULL, done + 2 * i);
+        status[2 * i + 1] = est_run(sensor[i], N, Z, TAU, TE, stiffness + 2 * N * i + N, NULL, NULL, NULL,
+                                    done + 2 * i + 1);
+        failed += status[2 * i] || status[2 * i + 1];
+    }
+    return failed;
+}
