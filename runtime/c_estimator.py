@@ -738,7 +738,7 @@ def estimation_runs(fns, motion: tuple, counts, settings, tau_noise, sensor_nois
     errors = []
     for i in range(rows):
         why = ""
-        for m, mode in enumerate(("residual", "sensor")):
+        for m in range(2):  # RESIDUAL, then SENSOR
             if status[i, m] and not why:
                 k = int(done[i, m])
                 z = np.floor((X[k, :nq] + sh[i]) / np.where(res[i] > 0, res[i], 1.0)) * res[i]

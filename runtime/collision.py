@@ -393,8 +393,9 @@ def collision_runs(tracking: FeedbackLinearization, duration: float, *, K_I: flo
     x0 = np.tile(matched_state(tracking), (rows, 1))
     pc = f.param_vector() if tracking.p is None else np.asarray(tracking.p, dtype=float)
     fix = "build the rows with runtime.collision.collision_runs"
+    table = np.ascontiguousarray(tracking.reference(times))
     ins = [c_array(name, "times", times, (n + 1,), fix=fix),
-           c_array(name, "the reference table", np.ascontiguousarray(tracking.reference(times)), (n + 1, nref), fix=fix),
+           c_array(name, "the reference table", table, (n + 1, nref), fix=fix),
            c_array(name, "gains", np.ascontiguousarray(tracking.gains, dtype=float), (len(mod.GAINS),), fix=fix),
            c_array(name, "the reflex gains", np.ascontiguousarray(ctl.reflex_gains), (len(mod.GAINS),), fix=fix),
            c_array(name, "pc (the controller's parameters)", np.ascontiguousarray(pc), (npar,), fix=fix),

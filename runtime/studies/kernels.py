@@ -24,7 +24,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from .spec import DEFAULT_MAX_MEMORY_GIB, MAX_CHUNKS, Spec, SpecError
+from .base import DEFAULT_MAX_MEMORY_GIB, MAX_CHUNKS, Axis, Spec, SpecError
 
 TEMPLATES = {
     "tracking": {"amplitude": math.pi / 2, "a": 10.0, "b": 4.0, "sigma_init": 3.5, "c_sigma": 0.5,
@@ -287,8 +287,6 @@ def run_chunk(spec_dict: dict, cols: dict) -> dict:
 
 
 def _spec(spec_dict: dict) -> Spec:
-    from .spec import Axis
-
     return Spec(**{**spec_dict, "axes": tuple(Axis(**a) for a in spec_dict["axes"])})
 
 

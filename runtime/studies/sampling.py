@@ -15,7 +15,7 @@ import warnings
 import numpy as np
 from scipy.stats import qmc
 
-from .spec import Spec
+from .base import Spec
 
 
 @functools.lru_cache(maxsize=2)
