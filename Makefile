@@ -41,6 +41,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_callpath.py
 	$(BIN)/python bench/bench_spatial.py
 	$(BIN)/python bench/bench_studies.py
+	$(BIN)/python bench/bench_loops.py
 	$(BIN)/python bench/bench_mujoco.py
 	$(BIN)/python bench/bench_fmu.py
 

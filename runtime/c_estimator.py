@@ -13,6 +13,9 @@ state exactly as it was (run() reports the failing sample with the rows before i
 The library is compiled on first use into the cache of the generated models (generated._support.build_dir()):
 its name carries the hash of estimator.c, estimator.h and the flags, and a .sha256 of the
 library is checked before every load. One object per thread (it keeps preallocated buffers).
+
+The compiled estimation loop (runtime/c/estimation_loop.c): plant_run, the plant under a tabulated excitation;
+estimation_runs, rows of encoders + noise + this estimator in both modes along one motion, in one C call.
 """
 
 from __future__ import annotations

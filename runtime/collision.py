@@ -12,6 +12,9 @@
 - CollisionReaction: feedback linearization that, once |r| exceeds the threshold, switches v1 to the
   reflex law v1 = -k_q3 q''' - k_q2 q'' - k_q1 q' + k_R r (8.7) and drops the stiffness reference
   smoothly (C^2) to a low value; the generated fbl_tracking evaluates both laws.
+- collision_runs: rows of that sampled loop (encoders, residual, detection, reaction, the plant with the
+  obstacle) in one C call (runtime/c/collision_loop.c, per-row plant parameters, encoders, obstacles and
+  thresholds), equal to simulate(mode="sampled") with Sensors and a CollisionReaction to rounding.
 The scenarios are in runtime/scenarios/collision.py.
 """
 

@@ -5,14 +5,17 @@ stops the others.
 - tracking: the feedback-linearizing tracking (6.9, 6.15) of a rest-to-rest motion (6.16), all samples of
   the chunk in one batched C rollout (ModelFunctions.rollouts, the plant's p and the controller's pc apart,
   one C call per control period in the chunk).
-- collision: there is no compiled collision rollout (the momentum residual, the obstacle and the reaction run
-  in Python around the generated functions, chapter 8), so each sample is one simulate(mode="sampled") run;
-  the collision-free calibration of the threshold depends only on the encoders and the plant, so a worker
-  computes it once per (encoders, plant) and reuses it.
+- collision: the chapter-8 loop (encoders with alpha-beta velocities, the discrete momentum residual, detection,
+  reaction, the plant with the obstacle's contact torque) for all samples of the chunk in one call of the
+  compiled loop (runtime.collision.collision_runs); the collision-free calibration of the threshold depends only
+  on the encoders and the plant, so a worker computes it once per (encoders, plant), in one more call.
 - estimation: the chapter-9 scenario's excitation (runtime.scenarios.estimation: the pre-loaded VSA-II, the AwAS
-  lever motion) scaled per sample, its true motion simulated once per excitation (a worker caches it), then per
-  sample the measurements (runtime.scenarios.estimation.measure: encoders and noise, its own noise seed) and the
-  C estimator (one C call over the whole record per mode, RESIDUAL and SENSOR), scored by MSREP (9.33).
+  lever motion) scaled per sample, its true motion by the compiled plant once per excitation (a worker caches
+  it), then all samples of that excitation in one C call (runtime.c_estimator.estimation_runs): the encoders,
+  the noise drawn here from each sample's seed as runtime.scenarios.estimation.measure draws it, and the C
+  estimator in RESIDUAL and SENSOR modes, scored by MSREP (9.33).
+The Python loops they replace stay as _collision_python and _estimation_python, their references (equal to
+1e-10: tests/studies/test_compiled_kernels.py; bench/bench_loops.py).
 """
 
 from __future__ import annotations
@@ -129,7 +132,8 @@ def model_identity(name: str) -> str:
 
 def memory(spec: Spec, mod) -> list[tuple[str, float, str]]:
     """About how many bytes the study needs at once, per part: (what, bytes, how to lower it). A worker holds one
-    chunk's rollout (tracking: every period of every sample in the chunk) or one run (collision, estimation);
+    chunk's rows (tracking and collision: every period of every sample in the chunk; estimation: the motion and
+    each sample's noise and estimates);
     the driver the sample design (a Latin hypercube is drawn whole) and the results table."""
     period = min([spec.period, *(a.bounds()[0] for a in spec.axes if a.name == "period")])
     steps = spec.duration / period + 1
@@ -139,9 +143,14 @@ def memory(spec: Spec, mod) -> list[tuple[str, float, str]]:
         worker = 8 * steps * (spec.chunk * (nx + nu + 2) + nref + 2 * nx + len(getattr(mod, "RANGE", ())) + 2)
         parts = [(f"one chunk of {spec.chunk} samples on a worker ({per})", worker,
                   "shorten duration, lengthen period or lower chunk")]
-    else:  # one simulate() run: states, inputs, outputs, references and the Python logs of each period
-        worker = steps * (8 * (3 * nx + 2 * nu + nref + 8) + 200)
-        parts = [(f"one {spec.kind} run on a worker ({per})", worker, "shorten duration or lengthen period")]
+    elif spec.kind == "collision":  # the compiled loop's rows: states, inputs, residual; the shared tables
+        worker = 8 * steps * (spec.chunk * (nx + nu + 1) + nref + 1 + 2 * nx)
+        parts = [(f"one chunk of {spec.chunk} samples on a worker ({per})", worker,
+                  "shorten duration, lengthen period or lower chunk")]
+    else:  # the cached motion (states, inputs, stiffness, flexibility, outputs); per row noise and 2 estimates
+        worker = 8 * steps * (3 * nx + 2 * nu + 4 + spec.chunk * (4 * nu + 2) + nx)  # noise: drawn, then stacked
+        parts = [(f"one chunk of {spec.chunk} samples on a worker ({per})", worker,
+                  "shorten duration, lengthen period or lower chunk")]
     d = len(spec.axes)
     if spec.method == "lhs":  # scipy draws the whole Latin hypercube: points, permutations, jitter
         parts.append((f"the Latin hypercube of {spec.samples} samples x {d} axes", 32.0 * spec.samples * d,

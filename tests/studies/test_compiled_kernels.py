@@ -94,3 +94,16 @@ def test_runtime_studies_has_no_import_cycle():
     for module in graph:
         if module != "__init__":
             visit(module, [module])
+
+
+def test_a_collision_chunk_is_sized_as_its_rows():
+    """The compiled loop holds every period of every sample of a chunk: a chunk too large for the memory limit is
+    refused before anything runs, with the fix."""
+    import pytest
+
+    big = COLLISION.replace("chunk = 8", "chunk = 5000").replace("duration = 1.0", "duration = 1000.0")
+    with pytest.raises(spec.SpecError, match=r"one chunk of 5000 samples on a worker \(duration = 1000 s at period "
+                                             r"0.001 s is 1e\+06 control periods\) needs about 3\d\d GiB, over the "
+                                             r"limit of 4 GiB; shorten duration, lengthen period or lower chunk"):
+        spec.parse(big)
+    assert spec.parse(COLLISION).chunk == 8
