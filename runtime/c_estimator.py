@@ -711,6 +711,8 @@ def estimation_runs(fns, motion: tuple, counts, settings, tau_noise, sensor_nois
         if unknown := [k for k in c if k not in mod.STATE[:nq]]:
             raise EstimatorError(f"{name}: counts row {i} names {', '.join(unknown)}, not a position "
                                  f"({', '.join(mod.STATE[:nq])})")
+        if bad := {k: v for k, v in c.items() if not (isinstance(v, (int, np.integer)) and v >= 1)}:
+            raise EstimatorError(f"{name}: counts row {i}: counts per revolution must be integers >= 1, got {bad!r}")
         res[i] = [2 * math.pi / c[s] if s in c else 0.0 for s in mod.STATE[:nq]]
     sh = np.zeros((rows, nq)) if shift is None else np.ascontiguousarray(shift, dtype=float)
     est = [(CStiffnessEstimator(fns, counts[i], settings[i], mode="residual"),
@@ -729,8 +731,8 @@ def estimation_runs(fns, motion: tuple, counts, settings, tau_noise, sensor_nois
                    fix=f"give sensor_noise as a C-contiguous float64 (rows, N, {ntr}) array")]
     Z, TAU, TE = np.zeros((N, nq)), np.zeros((N, ntr)), np.zeros((N, ntr))
     stiffness = np.full((rows, 2, N), np.nan)
-    status = np.zeros((rows, 2), dtype=np.int32)
-    done = np.zeros((rows, 2), dtype=np.int64)
+    status = np.zeros((rows, 2), dtype=np.dtype(c_int))
+    done = np.zeros((rows, 2), dtype=np.dtype(c_long))
     lib = loop_library()
     if lib.el_runs(ctypes.cast(load_library().est_run, c_void_p).value, rows, N, nx, nu, ntr, X.ctypes.data,
                    U.ctypes.data, flex.ctypes.data, *(a.ctypes.data for a in ins), ctypes.addressof(residual),

@@ -412,9 +412,9 @@ def collision_runs(tracking: FeedbackLinearization, duration: float, *, K_I: flo
     X = np.full((rows, n + 1, nx), np.nan)
     U = np.full((rows, n + 1, nu), np.nan)
     R = np.full((rows, n + 1), np.nan)
-    det = np.zeros(rows, dtype=np.int64)  # c_long: 64-bit on the supported (LP64) platforms
-    fail = np.zeros((rows, 2), dtype=np.int64)
-    status = np.zeros(rows, dtype=np.int32)
+    det = np.zeros(rows, dtype=np.dtype(ctypes.c_long))
+    fail = np.zeros((rows, 2), dtype=np.dtype(ctypes.c_long))
+    status = np.zeros(rows, dtype=np.dtype(ctypes.c_int))
     lib = loop_library()
     if lib.cl_runs(ctypes.addressof(cfg), rows, *(a.ctypes.data for a in ins),
                    *(a.ctypes.data for a in (X, U, R, det, fail, status))) < 0:

@@ -14,6 +14,7 @@ import pytest
 import generated
 from generated._support import ModelInputError
 from runtime.c_estimator import CStiffnessEstimator, estimation_runs, plant_run
+from runtime.estimation import EstimatorError
 from runtime.collision import CollisionReaction, CompliantObstacle, c_array, collision_runs
 from runtime.controllers import FeedbackLinearization, matched_state
 from runtime.references import Logistic, StiffWhenSlow
@@ -169,6 +170,9 @@ def test_estimation_arrays_and_failures():
     with pytest.raises(ModelInputError, match=r"vsa2: tau_noise must be a C-contiguous float64 array of shape "
                                               r"\(1, 201, 2\), got float64 \(1, 201, 3\); give tau_noise as"):
         estimation_runs(f, true, [enc], [case.settings], np.zeros((1, N, 3)), np.zeros((1, N, 2)))
+    with pytest.raises(EstimatorError, match=r"vsa2: counts row 0: counts per revolution must be integers >= 1, got "
+                                             r"\{'q': 0\}"):
+        estimation_runs(f, true, [{**enc, "q": 0}], [case.settings], np.zeros((1, N, 2)), np.zeros((1, N, 2)))
     noise = np.zeros((2, N, 2))
     noise[0, 50, 0] = np.inf  # a non-finite commanded torque: that row fails alone, at its sample
     out = estimation_runs(f, true, [enc, enc], [case.settings] * 2, noise, np.zeros((2, N, 2)))
