@@ -4,7 +4,7 @@ VENV    := .venv
 BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 
-.PHONY: demo test test-fast bench generate check build clean venv mutation
+.PHONY: demo test test-fast bench generate check build clean venv mutation docs
 
 # The exact versions tested are in constraints.txt; pyproject.toml states the supported ranges.
 $(STAMP): pyproject.toml constraints.txt
@@ -43,6 +43,11 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_studies.py
 	$(BIN)/python bench/bench_mujoco.py
 	$(BIN)/python bench/bench_fmu.py
+
+# The documentation site (docs/, mkdocs.yml) into site/, warnings as errors (mkdocs build --strict): a broken
+# link, a missing anchor or an API reference to a name the sources lack fails. The `docs` extra (also in `test`).
+docs: $(STAMP)
+	$(BIN)/python -m mkdocs build --strict
 
 generate: $(STAMP)
 	$(BIN)/python codegen.py generate

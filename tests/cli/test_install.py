@@ -45,10 +45,9 @@ USE = textwrap.dedent('''
 
 
 def _readme_section() -> tuple[list[str], list[str]]:
-    """The ```python and ```sh blocks of README's "Use it in your own project" (what the manual shows)."""
-    text = (ROOT / "README.md").read_text()
-    section = text[text.index("## Use it in your own project"):]
-    section = section[:section.index("\n## ", 3)]
+    """The ```python and ```sh blocks of the manual's "Use it in your own project" (docs/guide/own-project.md)."""
+    section = (ROOT / "docs" / "guide" / "own-project.md").read_text()
+    assert section.startswith("# Use it in your own project\n")
     return re.findall(r"```python\n(.*?)```", section, re.S), re.findall(r"```sh\n(.*?)```", section, re.S)
 
 
@@ -78,7 +77,7 @@ def _source_copy(dest: Path) -> Path:
 @pytest.fixture(scope="module")
 def installed(tmp_path_factory):
     """A wheel of the project, installed with the `codegen` and `plot` extras into a fresh venv (exact versions from
-    constraints.txt, so pip reuses what `make venv` fetched), as README's "Use it in your own project" says."""
+    constraints.txt, so pip reuses what `make venv` fetched), as the manual's "Use it in your own project" says."""
     tmp = tmp_path_factory.mktemp("install")
     src = _source_copy(tmp / "src")
     _run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(tmp / "dist"), str(src)], tmp)
@@ -121,7 +120,7 @@ def test_a_new_user_generates_imports_and_simulates_without_writing_site_package
     commands = [ln.split("#")[0].strip() for block in sh_blocks[1:] for ln in block.splitlines()]
     commands = [shlex.split(c) for c in commands if c]
     assert commands[0][:2] == ["codegen", "generate"], commands
-    for cmd in commands:  # the README's generate and check
+    for cmd in commands:  # the manual's generate and check
         _run([str(bin_ / cmd[0]), *cmd[1:]], work, env)
     index = (work / "my_controllers" / "__init__.py").read_text()
     assert "from my_controllers import saft_exp" in index

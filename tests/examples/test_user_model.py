@@ -1,4 +1,5 @@
-"""README "Define your own actuator": examples/my_models.py through the CLI into a package of one's own."""
+"""The manual's "Define your own actuator" (docs/guide/own-actuator.md): examples/my_models.py through the CLI into
+a package of one's own."""
 
 from __future__ import annotations
 
@@ -15,24 +16,25 @@ import pytest
 from conftest import ROOT
 
 MODELS_FILE = ROOT / "examples" / "my_models.py"
+PAGE = ROOT / "docs" / "guide" / "own-actuator.md"  # the manual's page (the README before issue 27)
 
 
 def _readme_command(prefix: str) -> list[str]:
-    """The README's command line that starts with `prefix` (so the manual shows what is tested)."""
-    lines = [ln.strip() for ln in (ROOT / "README.md").read_text().splitlines() if ln.strip().startswith(prefix)]
-    assert lines, f"README.md has no command starting with {prefix!r}"
+    """The manual's command line that starts with `prefix` (so the manual shows what is tested)."""
+    lines = [ln.strip() for ln in PAGE.read_text().splitlines() if ln.strip().startswith(prefix)]
+    assert lines, f"{PAGE.name} has no command starting with {prefix!r}"
     return shlex.split(lines[0])
 
 
 def test_readme_quotes_the_example_file():
     code = MODELS_FILE.read_text()
     body = code[code.index("import sympy"):].strip()
-    assert body in (ROOT / "README.md").read_text(), "README.md must quote examples/my_models.py verbatim"
+    assert body in PAGE.read_text(), f"{PAGE.name} must quote examples/my_models.py verbatim"
 
 
 @pytest.fixture(scope="module")
 def package(tmp_path_factory):
-    """Run the README's generate command, with --out redirected into a temporary directory."""
+    """Run the manual's generate command, with --out redirected into a temporary directory."""
     tmp = tmp_path_factory.mktemp("user")
     cmd = _readme_command(".venv/bin/python codegen.py generate --models-file")
     assert cmd[cmd.index("--models-file") + 1] == "examples/my_models.py"

@@ -1,4 +1,5 @@
-"""notebooks/: every notebook executes without error, and the committed ones carry no outputs."""
+"""notebooks/: every notebook (the derivation notebooks "under the hood" and the tutorials in notebooks/tutorials/)
+executes without error, and the committed ones carry no outputs."""
 
 from __future__ import annotations
 
@@ -10,13 +11,20 @@ from nbclient import NotebookClient
 
 from conftest import ROOT
 
-NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
+NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb")) + sorted((ROOT / "notebooks" / "tutorials").glob("*.ipynb"))
 # one per typology, and the multi-dof arm (issue 8)
 EXPECTED = {"saft.ipynb", "antagonistic_vsa.ipynb", "serial_vsa.ipynb", "arm.ipynb"}
+# the tutorials on the public API (issue 27)
+TUTORIALS = {"define_your_actuator.ipynb", "your_robot_from_urdf.ipynb", "study_over_your_model.ipynb",
+             "c_in_your_loop.ipynb"}
 
 
 def test_one_notebook_per_typology():
-    assert EXPECTED <= {p.name for p in NOTEBOOKS}
+    assert EXPECTED <= {p.name for p in NOTEBOOKS if p.parent.name == "notebooks"}
+
+
+def test_the_tutorials_are_there():
+    assert TUTORIALS <= {p.name for p in NOTEBOOKS if p.parent.name == "tutorials"}
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])

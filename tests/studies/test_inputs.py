@@ -62,7 +62,7 @@ def _tree(path):
 # ------------------------------------------------------------------------------------------- a user's own model
 @pytest.fixture(scope="module")
 def user_package(tmp_path_factory):
-    """A user package generated the README's way (codegen generate --models-file F --out P): userpkg.tiny."""
+    """A user package generated the manual's way (codegen generate --models-file F --out P): userpkg.tiny."""
     tmp = tmp_path_factory.mktemp("user")
     (tmp / "tiny_models.py").write_text(TINY)
     proc = subprocess.run([sys.executable, str(ROOT / "codegen.py"), "generate", "--models-file",
@@ -392,6 +392,6 @@ def test_a_changed_model_is_not_resumed(tmp_path, monkeypatch):
 
 
 def test_a_readme_spec_of_a_user_model_is_what_the_tests_run():
-    readme = (ROOT / "README.md").read_text()
+    readme = (ROOT / "docs" / "studies.md").read_text()  # the manual's Studies page (the README before issue 27)
     assert 'model = "my_controllers.saft_exp"' in readme and "PYTHONPATH" in readme
     assert "--max-memory" in readme
