@@ -47,7 +47,7 @@ bench: $(STAMP)
 # The documentation site (docs/, mkdocs.yml) into site/, warnings as errors (mkdocs build --strict): a broken
 # link, a missing anchor or an API reference to a name the sources lack fails. The `docs` extra (also in `test`).
 docs: $(STAMP)
-	$(BIN)/python -m mkdocs build --strict
+	NO_MKDOCS_2_WARNING=1 $(BIN)/python -m mkdocs build --strict
 
 generate: $(STAMP)
 	$(BIN)/python codegen.py generate
