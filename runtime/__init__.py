@@ -9,12 +9,12 @@ from .controllers import (
     FeedbackLinearization, GravityCancellation, PDGravityCancellation, matched_state, poles_to_gains,
     state_from_coordinates, stiffness_range,
 )
-from .references import Constant, Logistic, Reference, ReferenceError, StiffWhenSlow, UserReference
+from .references import Constant, Logistic, Reference, ReferenceInputError, StiffWhenSlow, UserReference
 from .sensors import Sensors
 from .simulate import SimulationError, SimulationResult, simulate
 
 __all__ = [
     "Constant", "FeedbackLinearization", "GravityCancellation", "Logistic", "PDGravityCancellation", "Reference",
-    "ReferenceError", "Sensors", "SimulationError", "SimulationResult", "StiffWhenSlow", "UserReference",
+    "ReferenceInputError", "Sensors", "SimulationError", "SimulationResult", "StiffWhenSlow", "UserReference",
     "matched_state", "poles_to_gains", "simulate", "state_from_coordinates", "stiffness_range",
 ]

@@ -9,7 +9,7 @@ from typing import Callable, Sequence
 import numpy as np
 from scipy import optimize
 
-from .references import Logistic, Reference, ReferenceError, StiffWhenSlow
+from .references import Logistic, Reference, ReferenceInputError, StiffWhenSlow
 
 
 def parameter_vector(fns, p) -> np.ndarray | None:
@@ -105,13 +105,13 @@ class FeedbackLinearization:
         gains = [kq]
         if len(degrees) > 1:
             if stiffness is None:
-                raise ReferenceError(f"{mod.MODEL} is a VSA: give a stiffness reference sigma_d (C^2) as well")
+                raise ReferenceInputError(f"{mod.MODEL} is a VSA: give a stiffness reference sigma_d (C^2) as well")
             stiffness.require(degrees[1], f"{mod.MODEL}: stiffness reference sigma_d")
             self.references.append(stiffness)
             ks = stiffness_gains if stiffness_gains is not None else poles_to_gains(stiffness_poles)
             gains.append(np.asarray(ks, float))
         elif stiffness is not None:
-            raise ReferenceError(
+            raise ReferenceInputError(
                 f"{mod.MODEL} is a SAFT: its stiffness is not controlled; drop the stiffness reference")
         for g, r, what in zip(gains, degrees, ("position", "stiffness")):
             if g.shape != (r,):
@@ -148,7 +148,7 @@ class FeedbackLinearization:
             bad = np.flatnonzero((sig <= lo) | (sig >= hi))
             if bad.size:
                 i = int(bad[0])
-                raise ReferenceError(
+                raise ReferenceInputError(
                     f"{self.model}: sigma_d({times[i]:.4g} s) = {sig[i]:.6g} N m/rad is outside the stiffness the "
                     f"device can reach, ({lo:.6g}, {hi:.6g}) N m/rad over its mechanical range; at the minimum "
                     f"an antagonistic device has theta1 = theta2, where A(x) is singular. Keep sigma_d inside."

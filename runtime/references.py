@@ -13,7 +13,7 @@ import numpy as np
 from numpy.polynomial import polynomial as P
 
 
-class ReferenceError(ValueError):
+class ReferenceInputError(ValueError):
     """A reference that cannot be tracked: not smooth enough, inconsistent derivatives, infeasible values."""
 
 
@@ -31,7 +31,7 @@ class Reference:
 
     def require(self, k: int, what: str) -> None:
         if self.order < k:
-            raise ReferenceError(
+            raise ReferenceInputError(
                 f"{what}: {self.name} has derivatives up to order {self.order}, but feedback linearization "
                 f"(6.15) needs them up to order {k}. Use a reference that is at least C^{k} with analytic "
                 f"derivatives (e.g. Logistic, or UserReference with {k + 1} functions)."
@@ -48,14 +48,14 @@ class Reference:
         D = self.derivatives(t, k)
         if not np.all(np.isfinite(D)):
             bad = int(np.flatnonzero(~np.all(np.isfinite(D), axis=0))[0])
-            raise ReferenceError(f"{what}: {self.name} is not finite at t = {t[bad]:.6g} s")
+            raise ReferenceInputError(f"{what}: {self.name} is not finite at t = {t[bad]:.6g} s")
         for j in range(k):
             fd = np.gradient(D[j], t)
             scale = np.abs(D[j + 1]).max() + np.abs(fd).max() + 1e-12
             err = np.abs(fd - D[j + 1])[2:-2]
             if err.max() > rtol * scale:
                 i = int(np.argmax(err)) + 2
-                raise ReferenceError(
+                raise ReferenceInputError(
                     f"{what}: derivative {j + 1} of {self.name} does not match the time derivative of derivative "
                     f"{j} near t = {t[i]:.6g} s (|difference| {err.max():.3g} vs scale {scale:.3g}): the reference "
                     f"is not C^{j + 1} there or its derivative is wrong. Feedback linearization needs a smooth "
@@ -116,7 +116,7 @@ class StiffWhenSlow(Reference):
 
     def derivatives(self, t, k: int) -> np.ndarray:
         if k > 2:
-            raise ReferenceError(f"{self.name}: derivatives above order 2 are not provided")
+            raise ReferenceInputError(f"{self.name}: derivatives above order 2 are not provided")
         _, w, w1, w2 = self.position.derivatives(t, 3)
         den = 1.0 + self.c * w
         s0 = self.sigma_init / den
@@ -130,7 +130,7 @@ class UserReference(Reference):
 
     def __init__(self, functions: Sequence[Callable], name: str = "UserReference") -> None:
         if not functions:
-            raise ReferenceError("UserReference needs at least the function r(t)")
+            raise ReferenceInputError("UserReference needs at least the function r(t)")
         self.functions, self.order, self.name = list(functions), len(functions) - 1, name
 
     def derivatives(self, t, k: int) -> np.ndarray:

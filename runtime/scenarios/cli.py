@@ -21,7 +21,7 @@ from generated._support import BuildError, CompilerNotFound
 from ..simulate import SimulationError
 from . import DEMO, FORMATS, SCENARIOS, run, writable_folder
 
-# The library's documented errors: SimulationError; ValueError (ModelInputError, ReferenceError, ...);
+# The library's documented errors: SimulationError; ValueError (ModelInputError, ReferenceInputError, ...);
 # FloatingPointError (EvaluationError, CheckError); the C build; OSError writing the outputs.
 REPORTED = (SimulationError, ValueError, FloatingPointError, BuildError, CompilerNotFound, OSError)
 COMMANDS = ("list", "run", "demo")

@@ -13,7 +13,7 @@ import pytest
 
 from conftest import ROOT
 from runtime import Logistic, StiffWhenSlow, scenarios
-from runtime.references import ReferenceError
+from runtime.references import ReferenceInputError
 
 
 def _fd(f, t, k, h=1e-4):
@@ -37,8 +37,18 @@ def test_stiff_when_slow():
     assert abs(s(2.5) - 3.5 / (1 + 0.5 * math.pi / 2)) < 1e-12  # about 1.96 N m/rad at peak speed
     for k in (1, 2):
         assert np.allclose(s.derivatives(t, k)[k], _fd(s, t, k), rtol=1e-6, atol=1e-6)
-    with pytest.raises(ReferenceError, match="above order 2"):
+    with pytest.raises(ReferenceInputError, match="above order 2"):
         s.derivatives(t, 3)
+
+
+def test_no_runtime_name_shadows_the_builtin_ReferenceError():
+    """The reference error is ReferenceInputError (a ValueError): nothing in runtime is called ReferenceError,
+    which would shadow Python's builtin of that name for `from runtime import *` and in except clauses."""
+    import runtime
+    from runtime import references
+
+    assert not hasattr(runtime, "ReferenceError") and not hasattr(references, "ReferenceError")
+    assert "ReferenceError" not in runtime.__all__ and issubclass(ReferenceInputError, ValueError)
 
 
 def test_scenarios_write_csv_plots_and_metrics(tmp_path):

@@ -13,7 +13,7 @@ import pytest
 import generated
 from conftest import ROOT
 from runtime import (
-    Constant, FeedbackLinearization, Logistic, ReferenceError, Sensors, SimulationError, StiffWhenSlow,
+    Constant, FeedbackLinearization, Logistic, ReferenceInputError, Sensors, SimulationError, StiffWhenSlow,
     UserReference, matched_state, simulate,
 )
 
@@ -53,7 +53,7 @@ def _dropping_stiffness(vsa2, end):
 def test_stiffness_below_the_minimum_is_rejected_before_the_run(vsa2):
     c = _dropping_stiffness(vsa2, 0.2)
     x0 = matched_state(c)
-    with pytest.raises(ReferenceError, match=r"sigma_d\(.* s\) = 0.2.* outside the stiffness the device can "
+    with pytest.raises(ReferenceInputError, match=r"sigma_d\(.* s\) = 0.2.* outside the stiffness the device can "
                                              r"reach, \(0.28125"):
         simulate(vsa2, 3.0, x0, c, mode="sampled")
 
@@ -74,10 +74,10 @@ def test_reference_not_smooth_enough_is_rejected(vsa2):
                            lambda t: np.where(t < T, -np.pi / (2 * T) * np.sin(np.pi * t / T), 0.0),
                            lambda t: np.where(t < T, -(np.pi / T) ** 2 / 2 * np.cos(np.pi * t / T), 0.0)])
     c = FeedbackLinearization(vsa2, Constant(0.0), blend)
-    with pytest.raises(ReferenceError, match=r"sigma_d: derivative 2 .* near t = (1.99|2)"):
+    with pytest.raises(ReferenceInputError, match=r"sigma_d: derivative 2 .* near t = (1.99|2)"):
         c.validate(np.linspace(0, 3, 3001))
     q_d = Logistic()
-    with pytest.raises(ReferenceError, match=r"derivatives up to order 2.*needs them up to order 4"):
+    with pytest.raises(ReferenceInputError, match=r"derivatives up to order 2.*needs them up to order 4"):
         FeedbackLinearization(vsa2, UserReference([np.sin, np.cos, lambda t: -np.sin(t)]), StiffWhenSlow(q_d, 3.5))
     # C^2 only: q_d = (t - 1)^3 for t > 1 (third derivative jumps at t = 1)
     kink = UserReference([
@@ -85,11 +85,11 @@ def test_reference_not_smooth_enough_is_rejected(vsa2):
         lambda t: np.where(t > 1, 6 * (t - 1), 0.0), lambda t: np.where(t > 1, 6.0, 0.0), lambda t: 0.0 * t,
     ])
     c = FeedbackLinearization(vsa2, kink, StiffWhenSlow(q_d, 3.5))
-    with pytest.raises(ReferenceError, match=r"derivative 3 .* near t = 1"):
+    with pytest.raises(ReferenceInputError, match=r"derivative 3 .* near t = 1"):
         simulate(vsa2, 2.0, matched_state(c), c)
-    with pytest.raises(ReferenceError, match="drop the stiffness reference"):
+    with pytest.raises(ReferenceInputError, match="drop the stiffness reference"):
         FeedbackLinearization(generated.load("saft_elastic"), q_d, StiffWhenSlow(q_d, 3.5))
-    with pytest.raises(ReferenceError, match="give a stiffness reference"):
+    with pytest.raises(ReferenceInputError, match="give a stiffness reference"):
         FeedbackLinearization(vsa2, q_d)
 
 

@@ -9,7 +9,7 @@ import pytest
 
 from generated import vsa2
 from runtime.controllers import FeedbackLinearization
-from runtime.references import Logistic, ReferenceError, StiffWhenSlow, UserReference
+from runtime.references import Logistic, ReferenceInputError, StiffWhenSlow, UserReference
 
 
 def test_a_passed_check_is_remembered_per_span_and_a_failed_one_is_not():
@@ -27,7 +27,7 @@ def test_a_passed_check_is_remembered_per_span_and_a_failed_one_is_not():
     assert len(calls) == 2
     bad = UserReference([np.sin, np.sin])  # wrong derivative
     for _ in range(2):
-        with pytest.raises(ReferenceError, match="does not match"):
+        with pytest.raises(ReferenceInputError, match="does not match"):
             bad.check_consistent(np.linspace(0, 1, 11), 1, "q_d")
 
 
@@ -36,5 +36,5 @@ def test_an_infeasible_stiffness_is_refused_on_every_call():
     q_d = Logistic(0.0, math.pi / 2, 10.0, 4.0)
     c = FeedbackLinearization(f, q_d, StiffWhenSlow(q_d, 1e4, 0.5))
     for _ in range(2):
-        with pytest.raises(ReferenceError, match="outside the stiffness the device can reach"):
+        with pytest.raises(ReferenceInputError, match="outside the stiffness the device can reach"):
             c.validate(np.linspace(0, 5, 5001))
