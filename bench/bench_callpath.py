@@ -189,10 +189,10 @@ def numba_fbl():
         import numba
     except ImportError as exc:
         return None, f"unavailable ({exc}; pip install -e '.[bench]')"
-    from symbolic import models
+    from symbolic import catalog
     from symbolic.derive.functions import model_functions
 
-    model = models.get("vsa2")
+    model = catalog.get("vsa2")
     spec = next(s for s in model_functions(model) if s.name == "fbl")
     if spec.solves:
         return None, "unavailable (fbl has nested solves: not lambdified as one expression)"

@@ -106,7 +106,7 @@ def main() -> None:
     emit()
 
     # --------------------------------------------------------------------------- 2. vsa2 fbl per call
-    from symbolic import models  # noqa: E402
+    from symbolic import catalog  # noqa: E402
     from symbolic.derive.functions import model_functions  # noqa: E402
 
     fc, fk = vsa2.load("c"), vsa2.load("casadi")
@@ -114,7 +114,7 @@ def main() -> None:
 
     F = cf.build()["fbl"]
     p = np.array(list(vsa2.PARAMS.values()))
-    model = models.get("vsa2")
+    model = catalog.get("vsa2")
     spec = [s for s in model_functions(model) if s.name == "fbl"][0]
     x_syms, v_syms = spec.args[0].symbols, spec.args[1].symbols
     p_syms = model.param_symbols

@@ -40,7 +40,7 @@ sys.path.insert(0, str(ROOT))
 import generated  # noqa: E402
 from report import emit, goal, lines  # noqa: E402
 from runtime import FeedbackLinearization, Logistic, StiffWhenSlow, matched_state, simulate  # noqa: E402
-from symbolic import models  # noqa: E402
+from symbolic import catalog  # noqa: E402
 from symbolic.derive.functions import model_functions  # noqa: E402
 
 T_FINAL, PERIOD, REPEATS, FAST_REPEATS, SLOW_REPEATS = 5.0, 1e-3, 7, 31, 3
@@ -120,7 +120,7 @@ except ValueError as exc:
 
 # ---------------------------------------------------- baselines: sympy.lambdify + scipy / plain numpy
 t0 = time.perf_counter()
-m = models.get("vsa2")
+m = catalog.get("vsa2")
 specs = {s.name: s for s in model_functions(m)}
 dyn, trk = specs["dynamics"], specs["fbl_tracking"]
 xs, us, (te,) = (a.symbols for a in dyn.args)

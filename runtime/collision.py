@@ -22,6 +22,7 @@ from typing import Sequence
 
 import numpy as np
 
+from ._compat import trapezoid
 from .controllers import FeedbackLinearization, poles_to_gains
 from .simulate import Observer
 
@@ -257,7 +258,7 @@ def contact_metrics(obstacle: CompliantObstacle, result, detected_at: float | No
     out = {"contact_start_s": float(t[contact[0]]) if contact.size else None,
            "contact_time_s": float(contact.size * np.mean(np.diff(t))),
            "contact_torque_peak_Nm": float(np.abs(tau).max()),
-           "contact_torque_integral_Nms": float(np.trapezoid(np.abs(tau), t)),
+           "contact_torque_integral_Nms": trapezoid(np.abs(tau), t),
            "detected_at_s": detected_at}
     if detected_at is not None and contact.size:
         out["detection_delay_s"] = detected_at - out["contact_start_s"]

@@ -15,17 +15,17 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from symbolic import models  # noqa: E402
+from symbolic import catalog  # noqa: E402
 from symbolic.derive.functions import model_functions  # noqa: E402
 
-MODELS = tuple(models.BUILTIN)
-ARMS = tuple(n for n in MODELS if models.get(n).typology == "arm")
+MODELS = tuple(catalog.BUILTIN)
+ARMS = tuple(n for n in MODELS if catalog.get(n).typology == "arm")
 ONE_DOF = tuple(n for n in MODELS if n not in ARMS)
 
 
 @lru_cache(maxsize=None)
 def specs(name: str):
-    return {s.name: s for s in model_functions(models.get(name))}
+    return {s.name: s for s in model_functions(catalog.get(name))}
 
 
 def reference(model, spec, arrays, p):

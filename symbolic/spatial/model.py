@@ -20,6 +20,7 @@ from typing import Mapping
 import numpy as np
 import sympy as sp
 
+from ..models import ACTUATORS
 from ..models.arms import Arm, check_mass_matrix, joint_parts, rigid_joint
 from ..models.base import Model, ModelDefinitionError, Parameter, derivative
 from .program import Program
@@ -62,8 +63,6 @@ def _frame_clash(arm: str, a: str, b: str, why: str) -> None:
 
 def _catalog_joint(arm: str, joint: str, entry) -> Model:
     """A 1-dof actuator model from an actuation entry: a Model, or {'model': catalog name, 'params': {...}}."""
-    from .. import models as catalog
-
     if isinstance(entry, Model):
         return entry
     if isinstance(entry, str):
@@ -76,7 +75,7 @@ def _catalog_joint(arm: str, joint: str, entry) -> Model:
         raise ModelDefinitionError(f"arm {arm!r}: actuation of joint {joint!r} has unknown keys {unknown}; the keys "
                                    f"are 'model' and 'params'")
     kind = entry["model"]
-    one_dof = {k: f for k, f in catalog.BUILTIN.items() if not k.startswith("arm")}
+    one_dof = dict(ACTUATORS)
     one_dof["rigid"] = rigid_joint  # no motor, no spring: the input is the link torque
     if kind not in one_dof:
         raise ModelDefinitionError(f"arm {arm!r}: joint {joint!r} names the actuator {kind!r}; the 1-dof models "

@@ -7,7 +7,7 @@ import pytest
 
 from conftest import call_single, gen_module, random_args, reference, rel_err, specs
 from generated._support import CheckError
-from symbolic import models
+from symbolic import catalog
 
 N = 120
 TOL = 1e-10
@@ -23,7 +23,7 @@ def _perturbed(mod, seed):
 def test_every_function_matches_sympy(model_name, backend):
     mod = gen_module(model_name)
     fns = mod.load(backend)
-    model = models.get(model_name)
+    model = catalog.get(model_name)
     assert set(mod.FUNCTIONS) == set(specs(model_name))
     for k, (fname, spec) in enumerate(specs(model_name).items()):
         if spec.template:  # rk4: checked against a numpy RK4 below

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import generated
-from symbolic import models, pipeline
+from symbolic import catalog, pipeline
 from symbolic.models.arms import arm
 
 PAIRS = {  # arm function -> 1-dof function, both with the same argument layout for N = 1
@@ -23,7 +23,7 @@ PAIRS = {  # arm function -> 1-dof function, both with the same argument layout 
 
 def one_link(name: str):
     """The 1-dof model's link as a rod about its joint: I + m d^2 = M, the same m, d, g0."""
-    joint = models.get(name)
+    joint = catalog.get(name)
     P = {p.name: p.value for p in joint.params}
     link = {"m": P["m"], "l": 2 * P["d"], "d": P["d"], "I": P["M"] - P["m"] * P["d"] ** 2}
     return arm(f"one_{name}", links=[link], joints=[joint])
@@ -88,7 +88,7 @@ def test_one_link_elastic_arm_dynamics_are_the_hand_written_saft_equations(pkg):
     """The comparison above takes the motor rows of both sides from the same joint model; here they are
     written out: M q'' = -D_q dq - K (q - theta) - m g0 d sin q + tau_ext, B theta'' = K (q - theta) -
     D_theta dtheta + tau (3.2)-(3.3), with M = I + m d^2 of the rod."""
-    P = {p.name: p.value for p in models.get("saft_elastic").params}
+    P = {p.name: p.value for p in catalog.get("saft_elastic").params}
     f = pkg["saft_elastic"]
     rng = np.random.default_rng(13)
     for x in generated.load("saft_elastic").module.sample_states(10, seed=14):

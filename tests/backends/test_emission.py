@@ -14,7 +14,7 @@ import pytest
 import sympy as sp
 
 from conftest import MODELS, ROOT, specs
-from symbolic import models, pipeline
+from symbolic import catalog, pipeline
 from symbolic.backends import render
 from symbolic.backends.casadi_py import emit_casadi_module
 from symbolic.backends.lowering import CasadiPrinter, CPrinter, UnsupportedExpression, lower
@@ -26,7 +26,7 @@ DOUBLED = re.compile(r"\b([A-Za-z]+) \1\b")
 
 @lru_cache(maxsize=None)
 def emitted(name: str) -> dict[str, str]:
-    return pipeline.emit_model(models.get(name), pipeline.generator_hash())
+    return pipeline.emit_model(catalog.get(name), pipeline.generator_hash())
 
 
 def docstrings(text: str) -> list[str]:
@@ -90,7 +90,7 @@ def test_saft_elastic_renders_and_reads_well():
     name = "saft_elastic"
     files = emitted(name)
     check_text(name, files)
-    assert files == pipeline.emit_model(models.get(name), pipeline.generator_hash()), "emission is not deterministic"
+    assert files == pipeline.emit_model(catalog.get(name), pipeline.generator_hash()), "emission is not deterministic"
 
 
 @pytest.mark.slow
@@ -103,7 +103,7 @@ def test_every_model_renders_and_reads_well(name):
 
 @pytest.mark.parametrize("name", ["saft_elastic", "arm2_elastic"])
 def test_header_documents_units_and_provenance(name):
-    model = models.get(name)
+    model = catalog.get(name)
     header = emitted(name)[f"{name}.h"]
     n = len(model.state) // 2
     for i, s in enumerate(model.state_names()):
@@ -146,7 +146,7 @@ def test_casadi_printer_lowers_half_integer_powers():
 def test_casadi_code_generator_emits_no_pow_for_vsa2_fbl(tmp_path):
     """vsa2's fbl has x^(-3/2) terms: SX x**1.5 is a CONSTPOW node that casadi.CodeGenerator prints as pow()."""
     ca = pytest.importorskip("casadi")
-    model = models.get("vsa2")
+    model = catalog.get("vsa2")
     low = lower(specs("vsa2")["fbl"])
     assert any(isinstance(e, sp.Pow) and not e.exp.is_Integer
                for a in low.assignments for e in sp.preorder_traversal(a[1])), "fbl has no fractional power"

@@ -1,7 +1,7 @@
 """Issue 14, as a new user: the wheel installed into a fresh venv gives a `codegen` command that generates a
 user model into the user's directory; the built-in models load through C with their libraries in the per-user
 cache; nothing under site-packages changes after installation, nor survives uninstallation; and the dependency
-ranges resolve together with older numpy and scipy.
+ranges install and run with their oldest numpy (1.26), scipy and casadi.
 
 Slow: both build or resolve through pip (PyPI as configured on this machine), a few minutes in all.
 """
@@ -149,15 +149,32 @@ def test_a_new_user_generates_imports_and_simulates_without_writing_site_package
     assert not left, f"uninstalling left {left[:10]}"
 
 
-def test_the_ranges_resolve_with_an_older_numpy_and_scipy(tmp_path):
-    """`pip install --dry-run` of the project with numpy and scipy older than the tested pins (the issue's
-    `pip install . "numpy<2.4"` was unresolvable): the oldest supported ones, numpy 2.0 and scipy 1.13."""
-    older = ["numpy<2.1", "scipy<1.14"]
-    proc = subprocess.run([sys.executable, "-m", "pip", "install", "--dry-run", "--ignore-installed", "-q",
-                           "--report", str(tmp_path / "report.json"), str(ROOT), *older],
-                          cwd=tmp_path, capture_output=True, text=True, timeout=900)
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    chosen = {item["metadata"]["name"].lower(): item["metadata"]["version"]
-              for item in json.loads((tmp_path / "report.json").read_text())["install"]}
-    assert chosen["numpy"].startswith("2.0.") and chosen["scipy"].startswith("1.13."), chosen
-    assert "compliant-codegen" in chosen and "casadi" in chosen and "matplotlib" not in chosen, chosen
+#: The oldest minor release of each runtime range in pyproject.toml (numpy 1.26: ROS 2 Jazzy's).
+OLDEST = ["numpy<1.27", "scipy<1.14", "casadi<3.7", "platformdirs<4"]
+
+OLDEST_USE = textwrap.dedent('''
+    import casadi, numpy, scipy
+    from runtime import scenarios
+    import generated
+
+    print(numpy.__version__, scipy.__version__, casadi.__version__)
+    _, m, _ = scenarios.run("saft_elastic_collision_reaction", "out", plots=False)  # C, simulate, residual, metrics
+    assert 0.01 < m["contact_torque_integral_Nms"] < 0.03 and m["detected_at_s"] is not None, m
+    k = generated.load("vsa2", "casadi")
+    print(float(k.fbl(numpy.array(generated.vsa2.NOMINAL_STATE), [0.1, 0.0])[0]))
+''')
+
+
+def test_the_oldest_numpy_scipy_and_casadi_of_the_ranges_install_and_run_the_runtime(tmp_path):
+    """The project installed (no extras) with the oldest releases of its ranges, numpy 1.26 (ROS 2 Jazzy's) and
+    scipy 1.13, runs a scenario through the C backend (simulation, collision residual, the contact metrics whose
+    integral was numpy 2's np.trapezoid) and a casadi function. Before issue 27 numpy>=2.0 refused numpy 1.26."""
+    _run([sys.executable, "-m", "venv", str(tmp_path / "venv")], tmp_path)
+    bin_ = tmp_path / "venv" / "bin"
+    src = _source_copy(tmp_path / "src")
+    _run([str(bin_ / "pip"), "install", "-q", str(src), *OLDEST], tmp_path)
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("COMPLIANT_", "PYTHON", "VIRTUAL_ENV"))}
+    env.update(XDG_CACHE_HOME=str(tmp_path / "cache"), HOME=str(tmp_path))
+    used = _run([str(bin_ / "python"), "-c", OLDEST_USE], tmp_path, env).stdout.split()
+    assert used[0].startswith("1.26.") and used[1].startswith("1.13.") and used[2].startswith("3.6."), used
+    assert float(used[3]) == float(used[3]), used  # a number, not nan

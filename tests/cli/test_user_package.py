@@ -19,7 +19,8 @@ from conftest import ROOT
 
 MODEL = '''saft({name!r}, params=dict(P, K={k}), potential=K * PHI**2 / 2)'''
 HEAD = '''import sympy as sp
-from symbolic.models import BUILTIN, PHI, saft
+from symbolic.catalog import BUILTIN
+from symbolic.models import PHI, saft
 
 K = sp.Symbol("K")
 P = {"M": 8.333e-3, "B": 0.05, "D_q": 1e-4, "D_theta": 1e-3, "K": 0.1, "m": 0.1, "d": 0.25, "g0": 9.81}

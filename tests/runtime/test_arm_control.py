@@ -13,7 +13,7 @@ from planar_lagrange import lagrange
 from runtime.scenarios import arms as sc
 from runtime.controllers import poles_to_gains
 from runtime.simulate import simulate
-from symbolic import models
+from symbolic import catalog
 
 
 @pytest.fixture(scope="module")
@@ -62,7 +62,7 @@ def _tau_g_760(a, x, p):
 @pytest.mark.parametrize("name", ["arm2_elastic", "arm3_elastic"])
 def test_cancellation_law_equals_760_for_elastic_arms(name):
     f = generated.load(name)
-    a = models.get(name)
+    a = catalog.get(name)
     rng = np.random.default_rng(2)
     for x in f.module.sample_states(5, seed=8):
         u0 = rng.uniform(-0.1, 0.1, a.links)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import generated
-from symbolic import models, pipeline
+from symbolic import catalog, pipeline
 from symbolic.spatial.model import urdf_arm
 from spatial_ref import flat
 
@@ -24,7 +24,7 @@ PAIRS = {  # functions with the same arguments and meaning in both paths for N =
 def pendulum(name: str):
     """The 1-dof model's link as a URDF body on a joint about y: centre of mass d below the joint (q = 0 hangs
     down), inertia I = M - m d^2 about it, so that M is the inertia about the joint; the same m, d, g0."""
-    joint = models.get(name)
+    joint = catalog.get(name)
     P = {p.name: p.value for p in joint.params}
     inertia = P["M"] - P["m"] * P["d"] ** 2
     urdf = f"""<robot name="pendulum"><link name="base"/>

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import sympy as sp
 
-from symbolic import models
+from symbolic import catalog, models
 from symbolic.derive.control import fbl_law
 from symbolic.derive.lie import derive
 from symbolic.models.base import sample_states
@@ -126,10 +126,10 @@ def _lie(model, e, field):
 
 def test_linearizing_coordinates_are_output_derivatives():
     """z = (q, dq, ddq, dddq, sigma, dsigma): each is the Lie derivative of the previous along f."""
-    for name in models.BUILTIN:
-        if models.get(name).typology == "arm":  # nested evaluation: tests/symbolic/test_arm_model.py
+    for name in catalog.BUILTIN:
+        if catalog.get(name).typology == "arm":  # nested evaluation: tests/symbolic/test_arm_model.py
             continue
-        m = models.get(name)
+        m = catalog.get(name)
         d = derive(m)
         assert d.coordinates[0] == q and d.coordinates[1] == dq
         assert d.coordinate_names[:4] == ("q", "dq", "ddq", "dddq")
@@ -151,7 +151,7 @@ def test_linearizing_coordinates_are_output_derivatives():
 def test_fbl_law_makes_b_plus_A_u_equal_v():
     """u = A^-1 (v - b) (6.3, 6.9, 6.12) for a one-input and a two-input model."""
     for name in ("saft_cubic", "avsa_cubic"):
-        m = models.get(name)
+        m = catalog.get(name)
         d = derive(m)
         v = sp.symbols(f"v0:{len(m.inputs)}")
         u, _ = fbl_law(d, v)

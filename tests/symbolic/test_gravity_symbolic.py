@@ -7,7 +7,7 @@ import pytest
 import sympy as sp
 from scipy import optimize
 
-from symbolic import models
+from symbolic import catalog, models
 from symbolic.derive import gravity
 
 
@@ -30,7 +30,7 @@ def test_generic_construction_equals_7_47_for_the_elastic_saft():
 
 def test_position_and_velocity_equations_split_as_in_chapter_7():
     for name in ("avsa_cubic", "vsa2", "awas"):
-        g = gravity.build(models.get(name))
+        g = gravity.build(catalog.get(name))
         assert len(g.w) == len(g.v) == 2
         assert not (g.F.free_symbols & set(g.v))  # (7.33), (7.46): positions only
         assert g.rates.shape == (2, 1)
@@ -106,7 +106,7 @@ def test_cancellation_law_matches_the_hand_derived_form_where_A_varies(name, sta
     """u = A(x)^-1 (A0(x0) u0 + b0(x0) - b(x)) (7.12, 7.32): with the gravity-loaded (b, A) at x and the
     gravity-free twin's (b0, A0) at x0, both hand-derived, the generated law must make the loaded model's
     y^[r] equal the twin's. For cubic springs A depends on the deflections, so A(x) != A0(x0) here."""
-    m = models.get(name)
+    m = catalog.get(name)
     g = gravity.build(m)
     v, laws = _cubic(m)
     u0 = np.array([0.03, -0.02][:len(m.inputs)])
@@ -133,8 +133,8 @@ def test_cancellation_law_matches_the_hand_derived_form_where_A_varies(name, sta
 def test_cubic_antagonistic_closed_form_only_for_identical_cubic_springs_and_it_zeroes_7_33():
     """(7.36) in closed form is derived for avsa_cubic only, and its positions make the position equations F of
     (7.33) vanish at seeded states (sympy evaluation, independent of the emitted code)."""
-    assert gravity.cubic_antagonistic_positions(gravity.build(models.get("vsa2"))) is None
-    m = models.get("avsa_cubic")
+    assert gravity.cubic_antagonistic_positions(gravity.build(catalog.get("vsa2"))) is None
+    m = catalog.get("avsa_cubic")
     g = gravity.build(m)
     w, checks = gravity.cubic_antagonistic_positions(g)
     assert len(checks) == 4
