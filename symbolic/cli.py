@@ -20,12 +20,14 @@ installed: generating them there without --out is refused).
 
 Errors (a model that cannot be derived, a models file that fails, an output directory that is not the
 generator's, a compiler that fails) print one line on stderr and exit 1; --debug shows the traceback.
+Progress goes to stderr (-q: warnings only; -v: each function's op count and timings); results to stdout.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib.util
+import logging
 import sys
 from pathlib import Path
 
@@ -76,30 +78,34 @@ def _chosen(args) -> list | None:
     if not args.models_file:
         return names or None
     models = _user_models(args.models_file)
+    from symbolic.catalog import did_you_mean
+
     unknown = sorted(set(names) - {m.name for m in models})
     if unknown:
-        raise ModelsFileError(f"{args.models_file} defines no model {unknown[0]!r}; its models: "
-                              f"{', '.join(m.name for m in models)}")
+        have = [m.name for m in models]
+        raise ModelsFileError(f"{args.models_file} defines no model {unknown[0]!r}{did_you_mean(unknown[0], have)}; "
+                              f"its models: {', '.join(have)}")
     return [m for m in models if m.name in names] if names else models
 
 
 def _out(args, writing: bool = False) -> Path:
     """--out, else: ./generated for user models; the built-in package to read, or to write in a checkout."""
     from symbolic import pipeline
+    from symbolic.pipeline import paths
 
     if args.out:
         return Path(args.out)
     if writing or args.models_file:
         return pipeline.default_out(user_models=bool(args.models_file))
-    return pipeline.DEFAULT_OUT
+    return paths.DEFAULT_OUT
 
 
 def cmd_list(args) -> int:
-    from symbolic import models, pipeline
+    from symbolic import catalog, pipeline
 
     gen_hash = pipeline.generator_hash()
     out = _out(args)
-    chosen = _chosen(args) or [factory() for factory in models.BUILTIN.values()]
+    chosen = _chosen(args) or [factory() for factory in catalog.BUILTIN.values()]
     rows = []
     for m in chosen:
         problems = pipeline.model_problems(out, m, gen_hash)
@@ -129,9 +135,10 @@ def _shadow_warning(out: Path) -> None:
     from symbolic import pipeline
 
     if pipeline.shadows_builtin(out):
-        print(f"{PROG} generate: note: {out} is named like the built-in package `generated`: Python started in "
-              f"{Path(out).resolve().parent} imports it instead of the built-in models (`python -m runtime run` "
-              f"there then lacks them); name it otherwise (--out my_controllers) to keep both", file=sys.stderr)
+        pipeline.log.warning(
+            f"{PROG} generate: note: {out} is named like the built-in package `generated`: Python started in "
+            f"{Path(out).resolve().parent} imports it instead of the built-in models (`python -m runtime run` "
+            f"there then lacks them); name it otherwise (--out my_controllers) to keep both")
 
 
 def cmd_generate(args) -> int:
@@ -213,10 +220,43 @@ def _is_expected(exc: BaseException) -> bool:
     return any(c.__name__ in names and c.__module__.endswith("_support") for c in type(exc).__mro__)
 
 
+#: --out, for the command that writes a package and for those that read one.
+OUT_HELP = {
+    "generate": "the package folder to write, named like a Python module (e.g. my_controllers): "
+                "`import my_controllers` from the folder that holds it. Default: the built-in package "
+                "(generated/ of a checkout); with --models-file, ./generated",
+    "read": "the generated package folder to use (default: the built-in package; with --models-file, ./generated)",
+}
+
+
+def _verbosity(p: argparse.ArgumentParser, default=False) -> None:
+    """-v / -q: the level of the library's messages on stderr (results stay on stdout)."""
+    help_v, help_q = "also the details (each function's op count and timings)", "only warnings and errors"
+    if default is argparse.SUPPRESS:
+        help_v = help_q = argparse.SUPPRESS
+    p.add_argument("-v", "--verbose", action="store_true", default=default, help=help_v)
+    p.add_argument("-q", "--quiet", action="store_true", default=default, help=help_q)
+
+
+def configure_logging(verbose: bool = False, quiet: bool = False) -> None:
+    """The records of the `symbolic` logger (symbolic.pipeline.report.log) as plain lines on stderr: INFO and up
+    by default, DEBUG with -v, WARNING and up with -q. The command's results stay on stdout."""
+    log = logging.getLogger("symbolic")
+    for old in [h for h in log.handlers if getattr(h, "codegen_cli", False)]:
+        log.removeHandler(old)
+    handler = logging.StreamHandler()  # sys.stderr as it is when a record is written
+    handler.setFormatter(logging.Formatter("%(message)s"))
+    handler.codegen_cli = True
+    log.addHandler(handler)
+    log.setLevel(logging.DEBUG if verbose else logging.WARNING if quiet else logging.INFO)
+    log.propagate = False
+
+
 def parser(prog: str = PROG) -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog=prog, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--version", action="version", version=f"%(prog)s (compliant-codegen) {version()}")
     p.add_argument("--debug", action="store_true", help="show the traceback of an error")
+    _verbosity(p)
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     sub.add_parser("list", help="list the models and their status").set_defaults(fn=cmd_list)
     g = sub.add_parser("generate", help="derive and emit models (default: all built-ins)")
@@ -235,12 +275,13 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
     k.set_defaults(fn=cmd_clean)
     for command in (g, b, s):
         command.add_argument("model", nargs="*", help="model names (default: all)")
-    for command in sub.choices.values():
-        command.add_argument("--models-file", help="a Python file defining MODELS = [...] (user models)")
-        command.add_argument("--out", help="the generated package directory (default: the built-in package; "
-                             "./generated with --models-file, or to generate where the built-ins are installed)")
-        # --debug after the command too
+    for name, command in sub.choices.items():
+        command.add_argument("--models-file", metavar="FILE",
+                             help="a Python file defining MODELS = [...] (your models; default: the built-in ones)")
+        command.add_argument("--out", metavar="DIR", help=OUT_HELP["generate" if name == "generate" else "read"])
+        # --debug, -v and -q after the command too
         command.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
+        _verbosity(command, argparse.SUPPRESS)
     from symbolic.export.fmu import CONTROLLERS
 
     e = sub.add_parser("export", help="export a built-in model's generated C as an FMU (FMI 2.0)")
@@ -252,12 +293,14 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
     e.add_argument("--residual", action="store_true", help="add the discrete momentum residual output (the FMU is "
                    "then co-simulation only)")
     e.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
+    _verbosity(e, argparse.SUPPRESS)
     e.set_defaults(fn=cmd_export)
     return p
 
 
 def main(argv: list[str] | None = None, prog: str = PROG) -> int:
     args = parser(prog).parse_args(argv)
+    configure_logging(verbose=args.verbose, quiet=args.quiet)
     try:
         if args.command != "export":  # the export compiles generated C: no derivation
             import sympy  # noqa: F401

@@ -18,6 +18,7 @@ from pathlib import Path
 import generated
 from generated._support import BuildError, CompilerNotFound
 
+from ..cli_logging import announcing_first_compiles, configure_logging
 from ..simulate import SimulationError
 from . import DEMO, FORMATS, SCENARIOS, run, writable_folder
 
@@ -65,7 +66,7 @@ def _lacking(exc: KeyError) -> str | None:
 
 
 def _unknown(names: list[str]) -> str:
-    close = [m for n in names for m in difflib.get_close_matches(n, SCENARIOS, n=1)]
+    close = [m for n in names for m in difflib.get_close_matches(n, list(SCENARIOS), n=1)]
     hint = f" (did you mean {', '.join(close)}?)" if close else ""
     return (f"unknown scenario {', '.join(map(repr, names))}{hint}; `python -m runtime list` shows the "
             f"{len(SCENARIOS)} scenarios")
@@ -82,10 +83,14 @@ def _formats(text: str) -> tuple[str, ...]:
 
 def add_commands(sub) -> None:
     """Add list, run and demo to the subparsers of the `python -m runtime` parser."""
-    sub.add_parser("list", help="list the scenarios")
+    ls = sub.add_parser("list", help="list the scenarios")
     r = sub.add_parser("run", help="run scenarios")
-    r.add_argument("names", nargs="+")
+    r.add_argument("names", nargs="+", metavar="NAME", help="scenario names (python -m runtime list)")
     d = sub.add_parser("demo", help=f"run the demo scenarios ({', '.join(DEMO)})")
+    for p in (ls, r, d):
+        p.add_argument("-v", "--verbose", action="store_true", help="also the library's details on stderr")
+        p.add_argument("-q", "--quiet", action="store_true", help="only warnings and errors on stderr, no progress "
+                       "bars")
     for p in (r, d):
         p.add_argument("--out", default="out", help="output directory (default: out/)")
         p.add_argument("--no-plots", action="store_true")
@@ -98,6 +103,7 @@ def add_commands(sub) -> None:
 
 def dispatch(args) -> int:
     """Run the command parsed by add_commands' parsers; the exit status."""
+    configure_logging(verbose=args.verbose, quiet=args.quiet)
     if args.command == "list":
         width = max(map(len, SCENARIOS))  # the longest name sets the column
         for name, s in SCENARIOS.items():
@@ -119,7 +125,8 @@ def dispatch(args) -> int:
         set_size(args.size)
     for name in names:
         try:
-            _, m, folder = run(name, args.out, plots=not args.no_plots)
+            with announcing_first_compiles():
+                _, m, folder = run(name, args.out, plots=not args.no_plots)
         except REPORTED as exc:
             return error(name, exc, args.debug)
         except KeyError as exc:  # the imported `generated` lacks the scenario's model (one shadowing the built-ins)

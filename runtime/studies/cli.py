@@ -1,7 +1,7 @@
 """python -m runtime sweep SPEC [--out DIR] [--scheduler synchronous|local|tcp://host:port] [--workers N] [--fresh]
-[--max-memory GIB] [--no-plots] [--list] [--debug]
+[--max-memory GIB] [--no-plots] [--list] [--debug] [-v | -q]
 
-SPEC: a TOML file (runtime/studies/spec.py describes the format) or a built-in study (--list). Runs the study on
+SPEC: a study's TOML file (the README's "Studies" describes the format) or a built-in study (--list). Runs the study on
 Dask (default: a LocalCluster with one worker process per core), writes one Parquet file per chunk into --out
 (default studies/<name>) as chunks finish, and at the end table.parquet, summary.json and the summary plots. A
 rerun resumes; Ctrl-C stops it (the finished chunks stay). Exit status 0, or 1 with a one-line message: a spec
@@ -12,11 +12,45 @@ written: a sample's failure is a result, all of them failing says the spec is wr
 from __future__ import annotations
 
 import argparse
+import difflib
+import re
 import sys
 import traceback
+from pathlib import Path
 
+from ..cli_logging import configure_logging
 from . import builtin, load, run
 from .spec import SpecError
+
+
+def describe(path: Path, width: int = 100) -> str:
+    """The first sentence of a study file's opening comment, at most `width` characters."""
+    lines = []
+    for line in path.read_text().splitlines():
+        if not line.startswith("#"):
+            break
+        lines.append(line.lstrip("#").strip())
+    text = " ".join(lines)
+    end = re.search(r"(?<!Sect)(?<!Fig)(?<!Eq)(?<!e\.g)\. ", text)  # not the dot of an abbreviation
+    text = text if end is None else text[:end.start() + 1]
+    return text if len(text) <= width else text[:width - 3].rstrip() + "..."
+
+
+def listing() -> list[str]:
+    """One line per built-in study: its name and what it sweeps."""
+    studies = builtin()
+    width = max(map(len, studies))
+    return [f"{name:{width}}  {describe(path)}" for name, path in studies.items()]
+
+
+def unknown_study(spec: str) -> str | None:
+    """The message for SPEC that is neither a file nor a built-in study (with the closest name), else None."""
+    if Path(spec).suffix or Path(spec).exists() or spec in builtin():
+        return None
+    close = difflib.get_close_matches(spec, list(builtin()), n=1)
+    hint = f" (did you mean {close[0]}?)" if close else ""
+    return (f"sweep: study {spec!r}: no such file and no built-in study of that name{hint}; "
+            f"`python -m runtime sweep --list` shows the {len(builtin())} built-in studies")
 
 
 def main(argv=None) -> int:
@@ -34,11 +68,20 @@ def main(argv=None) -> int:
     parser.add_argument("--no-plots", action="store_true")
     parser.add_argument("--list", action="store_true", help="list the built-in studies")
     parser.add_argument("--debug", action="store_true", help="show the traceback of an error")
+    parser.add_argument("-v", "--verbose", action="store_true", help="also the library's details on stderr")
+    parser.add_argument("-q", "--quiet", action="store_true", help="only warnings and errors on stderr, no progress "
+                        "bars")
     args = parser.parse_args(argv)
+    configure_logging(verbose=args.verbose, quiet=args.quiet)
     if args.list or not args.spec:
-        for name, path in builtin().items():
-            print(f"{name:18} {path}")
+        if not args.list:
+            print("sweep: give a study (a TOML file or a built-in name); the built-in studies:", file=sys.stderr)
+        print("\n".join(listing()), file=sys.stdout if args.list else sys.stderr)
         return 0 if args.list else 1
+    message = unknown_study(args.spec)
+    if message:
+        print(message, file=sys.stderr)
+        return 1
     try:
         spec = load(args.spec, max_memory_gib=args.max_memory)
         result = run(spec, args.out, scheduler=args.scheduler, workers=args.workers, fresh=args.fresh,

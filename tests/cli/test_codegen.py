@@ -55,7 +55,7 @@ def test_hand_edit_is_stale_and_regenerated(tmp_path):
 
 
 def test_generator_change_marks_every_model_stale(tmp_path, monkeypatch):
-    monkeypatch.setattr(pipeline, "GENERATOR_VERSION", "9.9.9")
+    monkeypatch.setattr(pipeline.hashing, "GENERATOR_VERSION", "9.9.9")
     problems = pipeline.check(ROOT / "generated")
     assert {p.split(":")[0] for p in problems} >= set(MODELS)
     assert all("inputs changed (the generator's sources" in p for p in problems if not p.startswith("package"))
@@ -82,7 +82,7 @@ def test_interrupted_generate_leaves_the_old_directory(tmp_path, monkeypatch):
                     raise KeyboardInterrupt  # as if Ctrl-C arrived while writing files
                 yield item
 
-    monkeypatch.setattr(pipeline, "emit_model", lambda *a, **k: Interrupting(real(*a, **k)))
+    monkeypatch.setattr(pipeline.regenerate, "emit_model", lambda *a, **k: Interrupting(real(*a, **k)))
     with pytest.raises(KeyboardInterrupt):
         pipeline.generate(["awas"], out_dir=out, force=True, progress=lambda s: None)
     assert {p.name: p.read_bytes() for p in (out / "awas").iterdir()} == before
@@ -245,7 +245,8 @@ def test_an_installed_package_is_never_written(tmp_path, monkeypatch):
     assert "clean --cache" in said[0]
     assert _tree(out) == before and (out / "vsa2" / "__pycache__").is_dir()
     assert not (out / pipeline.LOCK).exists()
-    monkeypatch.setattr(pipeline, "DEFAULT_OUT", out)  # as if installed: built-ins refused, user models ./generated
+    monkeypatch.setattr(pipeline.paths, "DEFAULT_OUT", out)  # as if installed: built-ins refused, user models go to
+    # ./generated
     monkeypatch.chdir(tmp_path)
     with pytest.raises(pipeline.OutputError, match="installed, generated already"):
         pipeline.default_out()

@@ -9,7 +9,6 @@ Slow: both build or resolve through pip (PyPI as configured on this machine), a 
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 import shutil
 import subprocess

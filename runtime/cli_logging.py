@@ -1,0 +1,81 @@
+"""What the runtime's CLIs (python -m runtime, python -m runtime sweep) say on stderr: the `runtime` logger's
+records at the level -v / -q choose, and the note before a long first compile. A large generated model (the URDF
+arms: 13k to 16k lines of C) takes tens of seconds to compile the first time it is loaded through C, and without a
+word that looks like a hang. The note says what is compiled, into where, about how long such a compile takes, and
+how to build ahead."""
+
+from __future__ import annotations
+
+import contextlib
+import importlib
+import logging
+from pathlib import Path
+
+log = logging.getLogger("runtime")
+
+LARGE_LINES = 10_000  # lines of generated C from which the first compile is announced
+#: Measured first compiles (gcc -O2, one core of a 2-core development machine): vsa2 2,540 lines 2.9 s,
+#: arm3_elastic 5,391 lines 5.2 s, panda_saft 15,587 lines 41 s; the time grows faster than the length.
+SECONDS_PER_LINE = 41.0 / 15_587
+
+
+def first_compile_notice(module) -> str | None:
+    """The note for a generated model module whose C library is not in the build cache yet and whose C source is
+    large (LARGE_LINES); None where it is built already, small, or not a generated model."""
+    support = getattr(module, "_support", None)
+    if support is None or not hasattr(support, "library_path"):
+        return None
+    try:
+        lib = support.library_path(module)
+        source = Path(module.__file__).parent / f"{module.MODEL}.c"
+        if lib.exists():
+            return None
+        lines = source.read_bytes().count(b"\n")
+    except (OSError, AttributeError):
+        return None
+    if lines < LARGE_LINES:
+        return None
+    package = module.__name__.rpartition(".")[0]
+    ahead = f"codegen build {module.MODEL}" if package == "generated" else \
+        f"codegen build --out {Path(module.__file__).parent.parent} {module.MODEL}"
+    return (f"{module.MODEL}: compiling its generated C ({source.name}, {lines:,} lines) into {lib.parent} once; a "
+            f"compile of this size takes about {lines * SECONDS_PER_LINE:.0f} s (later runs load the cached library). "
+            f"Build ahead with: {ahead}")
+
+
+@contextlib.contextmanager
+def announcing_first_compiles():
+    """For the body, generated.load(model) (through C) logs first_compile_notice before a long first compile."""
+    import generated
+
+    real = generated.load
+
+    def load(model: str, backend: str = "c", build_dir=None):
+        if backend == "c" and build_dir is None and model in generated.MODELS:
+            note = first_compile_notice(importlib.import_module(f"generated.{model}"))
+            if note:
+                log.info(note)
+        return real(model, backend, build_dir)
+
+    generated.load = load
+    try:
+        yield
+    finally:
+        generated.load = real
+
+
+def configure_logging(verbose: bool = False, quiet: bool = False) -> None:
+    """The CLI's handler: the `runtime` logger's records as plain lines on stderr, INFO and up by default, DEBUG
+    with -v, WARNING and up with -q (which also silences the progress bars). Results stay on stdout."""
+    import os
+
+    for old in [h for h in log.handlers if getattr(h, "runtime_cli", False)]:
+        log.removeHandler(old)
+    handler = logging.StreamHandler()
+    handler.setFormatter(logging.Formatter("%(message)s"))
+    handler.runtime_cli = True
+    log.addHandler(handler)
+    log.setLevel(logging.DEBUG if verbose else logging.WARNING if quiet else logging.INFO)
+    log.propagate = False
+    if quiet:
+        os.environ["COMPLIANT_PROGRESS"] = "0"  # runtime.progress: no bars (the Dask workers inherit it)

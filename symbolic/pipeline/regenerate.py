@@ -1,0 +1,201 @@
+"""generate and check: regenerate the stale models of a package (each written whole, under the lock), and
+say why a package is stale (the input hash, hand edits, missing files, models that left the package)."""
+
+from __future__ import annotations
+
+import difflib
+import hashlib
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable
+
+from .. import catalog
+from ..models.base import Model, ModelDefinitionError, check_model_name
+from . import paths
+from .atomic import recover, replace_dir, write_atomic
+from .emit import emit_model, index_files
+from .hashing import changed_inputs, generator_hash, input_hash, model_fingerprint
+from .identity import BUILTIN_IDENTITY, PackageIdentity, package_identity
+from .locking import locked
+from .outdir import check_model_dirs, check_out_dir, check_target, index_command, present_models, read_manifest
+from .paths import OutputError
+from .report import Progress, info
+
+
+def model_problems(out_dir: Path, model: Model, gen_hash: str) -> list[str]:
+    """Why a generated model directory is stale; empty if it is fresh."""
+    man = read_manifest(out_dir, model.name)
+    if man is None:
+        return [f"{model.name}: not generated (no {out_dir.name}/{model.name}/manifest.json)"]
+    h, inputs = input_hash(model, gen_hash)
+    out = []
+    if man.get("input_hash") != h:
+        changed = changed_inputs(man.get("inputs", {}), inputs)
+        out.append(f"{model.name}: inputs changed ({', '.join(changed) or 'hash'})")
+    for fname, digest in man.get("files", {}).items():
+        path = out_dir / model.name / fname
+        if not path.exists():
+            out.append(f"{model.name}: {fname} is missing")
+        elif hashlib.sha256(path.read_bytes()).hexdigest() != digest:
+            out.append(f"{model.name}: {fname} was edited by hand (content differs from the manifest)")
+    return out
+
+
+@dataclass
+class Result:
+    model: str
+    action: str  # "generated" | "fresh"
+    seconds: float
+
+
+def _is_builtin(model: Model) -> bool:
+    """A built-in model, unchanged (a Model object equal to the catalog's counts as one)."""
+    factory = catalog.BUILTIN.get(model.name)
+    return factory is not None and model_fingerprint(model) == model_fingerprint(factory())
+
+
+def _target(models, chosen: list[Model], out_dir: Path | None,
+            models_file: str | Path | None) -> tuple[Path, PackageIdentity]:
+    """The output directory and the identity of the package to write: built-in models keep the built-in
+    banner (byte-identical wherever they are written); any user model makes a user package, which needs a
+    directory the user names and records its own import path and regeneration command."""
+    user = models is not None and not all(_is_builtin(m) for m in chosen)
+    if out_dir is None:
+        if user:
+            raise OutputError(
+                f"user models ({', '.join(m.name for m in chosen if not _is_builtin(m))}) go into their own "
+                f"package: pass out_dir= (the codegen command uses --out DIR, default ./generated)"
+            )
+        out_dir = paths.DEFAULT_OUT
+    out_dir = Path(out_dir)
+    return out_dir, package_identity(out_dir, models_file) if user else BUILTIN_IDENTITY
+
+
+def generate(
+    models: Iterable[str | Model] | None = None,
+    out_dir: Path | None = None,
+    force: bool = False,
+    progress: Progress = info,
+    models_file: str | Path | None = None,
+    whole: bool | None = None,
+) -> list[Result]:
+    """Generate the given models (default: all built-ins) into out_dir, skipping fresh ones. out_dir defaults to
+    the built-in package for built-in models and is required for user models; models_file (where the user
+    models come from) goes into the regeneration command of the files' banners. whole (default: models is
+    None) says that the models are the whole package (all of the catalog, or all of a MODELS): the models
+    generated there before that are not among them are removed, as check reports them."""
+    chosen = _resolve(models)
+    out_dir, identity = _target(models, chosen, out_dir, models_file)
+    check_target(out_dir, not identity.builtin)
+    check_out_dir(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with locked(out_dir, progress):
+        return _generate(chosen, _whole(models, whole), out_dir, force, progress, identity)
+
+
+def _generate(chosen: list[Model], whole: str | None, out_dir: Path, force: bool, progress: Progress,
+              identity: PackageIdentity) -> list[Result]:
+    check_out_dir(out_dir)  # again under the lock: another run may have changed it
+    check_model_dirs(out_dir, [m.name for m in chosen])
+    recover(out_dir)
+    extra = _not_chosen(out_dir, chosen) if whole else []
+    made_by = index_command(out_dir)
+    if extra and made_by not in (None, identity.command):  # before anything is written
+        raise OutputError(
+            f"{out_dir} holds {', '.join(extra)}, not in {whole} of this run, and was generated by another "
+            f"command ({made_by}): refusing to remove them; one package per models file: remove them by hand "
+            f"(rm -r {out_dir / extra[0]}) or generate into another --out"
+        )
+    gen_hash = generator_hash()
+    results = []
+    for model in chosen:
+        t0 = time.perf_counter()
+        if not force and not model_problems(out_dir, model, gen_hash):
+            results.append(Result(model.name, "fresh", time.perf_counter() - t0))
+            progress(f"{model.name}: up to date, skipped")
+            continue
+        progress(f"{model.name}: generating")
+        files = emit_model(model, gen_hash, progress, identity)
+        replace_dir(out_dir, model.name, files)
+        results.append(Result(model.name, "generated", time.perf_counter() - t0))
+        progress(f"{model.name}: wrote {len(files)} files in {results[-1].seconds:.2f} s")
+    for name in extra:  # models that left the catalog, or the MODELS of a user package
+        shutil.rmtree(out_dir / name)
+        progress(f"{name}: not in {whole} any more, removed")
+    for fname, text in index_files(out_dir, gen_hash, identity).items():
+        path = out_dir / fname
+        if not path.exists() or path.read_text() != text:
+            write_atomic(path, text)
+    return results
+
+
+def check(out_dir: Path | None = None, models: Iterable[str | Model] | None = None, full: bool = False,
+          models_file: str | Path | None = None, whole: bool | None = None) -> list[str]:
+    """Problems that make out_dir stale (empty list: fresh). full=True also regenerates into a temp dir
+    and compares bytes, which catches a non-deterministic generator. whole (default: models is None): the
+    models are the whole package, and a model generated there but not among them is a problem (generate with
+    the same arguments removes it)."""
+    chosen = _resolve(models)
+    out_dir, identity = _target(models, chosen, out_dir, models_file)
+    if not out_dir.is_dir():
+        return [f"{m.name}: not generated ({out_dir} does not exist)" for m in chosen]
+    with locked(out_dir, shared=True):  # not in the middle of another run's directory swap
+        return _check(out_dir, chosen, _whole(models, whole), full, identity)
+
+
+def _check(out_dir: Path, chosen: list[Model], whole: str | None, full: bool,
+           identity: PackageIdentity) -> list[str]:
+    gen_hash = generator_hash()
+    problems = [p for m in chosen for p in model_problems(out_dir, m, gen_hash)]
+    if whole:
+        problems += [f"{n}: generated but not in {whole}" for n in _not_chosen(out_dir, chosen)]
+    for fname, text in index_files(out_dir, gen_hash, identity).items():
+        path = out_dir / fname
+        if not path.exists() or path.read_text() != text:
+            problems.append(f"package: {out_dir.name}/{fname} is missing or out of date")
+    if full and not problems:
+        for model in chosen:
+            for fname, text in emit_model(model, gen_hash, identity=identity).items():
+                path = out_dir / model.name / fname
+                have = path.read_text() if path.exists() else ""
+                if have != text:
+                    diff = "".join(list(difflib.unified_diff(
+                        have.splitlines(True), text.splitlines(True), f"committed/{fname}", f"regenerated/{fname}"
+                    ))[:20])
+                    problems.append(f"{model.name}: regenerating {fname} gives different bytes:\n{diff}")
+    return problems
+
+
+def _whole(models, whole: bool | None) -> str | None:
+    """What the whole package is, for messages (the catalog where models is None, else the MODELS given), or
+    None where the models are not the whole package. whole: None means models is None."""
+    if not (models is None if whole is None else whole):
+        return None
+    return "the model catalog" if models is None else "MODELS"
+
+
+def _not_chosen(out_dir: Path, chosen: list[Model]) -> list[str]:
+    """The models generated in out_dir that are not among those chosen."""
+    names = {m.name for m in chosen}
+    return [n for n in present_models(out_dir) if n not in names]
+
+
+def _resolve(models: Iterable[str | Model] | None) -> list[Model]:
+    """The models to generate or check: valid names, each once."""
+    if models is None:
+        return [factory() for factory in catalog.BUILTIN.values()]
+    chosen = [m if isinstance(m, Model) else catalog.get(m) for m in models]
+    seen: dict[str, str] = {}
+    for m in chosen:
+        check_model_name(m.name)  # again: a name set after construction
+        twin = seen.get(m.name.casefold())
+        if twin is not None:
+            same = "is given twice" if twin == m.name else f"and {twin!r} differ only in case"
+            raise ModelDefinitionError(
+                f"model {m.name!r} {same}: the second would overwrite the first in the same directory (on a "
+                f"case-insensitive file system too); give each model its own name"
+            )
+        seen[m.name.casefold()] = m.name
+    return chosen
