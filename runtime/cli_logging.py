@@ -7,6 +7,7 @@ how to build ahead."""
 from __future__ import annotations
 
 import contextlib
+import os
 import importlib
 import logging
 from pathlib import Path
@@ -65,16 +66,20 @@ def announcing_first_compiles():
 
 
 def configure_logging(verbose: bool = False, quiet: bool = False) -> None:
-    """The CLI's handler: the `runtime` logger's records as plain lines on stderr, INFO and up by default, DEBUG
-    with -v, WARNING and up with -q (which also silences the progress bars). Results stay on stdout."""
-    import os
+    """The CLI's handlers of the `runtime` logger: its messages as plain lines, INFO (and DEBUG with -v) on stdout
+    beside the results, warnings on stderr (errors stay one line there); -q keeps only the warnings, and stops
+    the progress bars."""
+    import sys
 
     for old in [h for h in log.handlers if getattr(h, "runtime_cli", False)]:
         log.removeHandler(old)
-    handler = logging.StreamHandler()
-    handler.setFormatter(logging.Formatter("%(message)s"))
-    handler.runtime_cli = True
-    log.addHandler(handler)
+    out, err = logging.StreamHandler(sys.stdout), logging.StreamHandler(sys.stderr)
+    out.addFilter(lambda record: record.levelno < logging.WARNING)
+    err.setLevel(logging.WARNING)
+    for handler in (out, err):
+        handler.setFormatter(logging.Formatter("%(message)s"))
+        handler.runtime_cli = True
+        log.addHandler(handler)
     log.setLevel(logging.DEBUG if verbose else logging.WARNING if quiet else logging.INFO)
     log.propagate = False
     if quiet:

@@ -239,15 +239,20 @@ def _verbosity(p: argparse.ArgumentParser, default=False) -> None:
 
 
 def configure_logging(verbose: bool = False, quiet: bool = False) -> None:
-    """The records of the `symbolic` logger (symbolic.pipeline.report.log) as plain lines on stderr: INFO and up
-    by default, DEBUG with -v, WARNING and up with -q. The command's results stay on stdout."""
+    """The CLI's handlers of the `symbolic` logger: its messages as plain lines, INFO (and DEBUG with -v) on stdout
+    beside the results, warnings on stderr (errors stay one line there); -q keeps only the warnings."""
+    import sys
+
     log = logging.getLogger("symbolic")
     for old in [h for h in log.handlers if getattr(h, "codegen_cli", False)]:
         log.removeHandler(old)
-    handler = logging.StreamHandler()  # sys.stderr as it is when a record is written
-    handler.setFormatter(logging.Formatter("%(message)s"))
-    handler.codegen_cli = True
-    log.addHandler(handler)
+    out, err = logging.StreamHandler(sys.stdout), logging.StreamHandler(sys.stderr)
+    out.addFilter(lambda record: record.levelno < logging.WARNING)
+    err.setLevel(logging.WARNING)
+    for handler in (out, err):
+        handler.setFormatter(logging.Formatter("%(message)s"))
+        handler.codegen_cli = True
+        log.addHandler(handler)
     log.setLevel(logging.DEBUG if verbose else logging.WARNING if quiet else logging.INFO)
     log.propagate = False
 
