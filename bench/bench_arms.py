@@ -1,6 +1,6 @@
 """Scaling of N-link elastic arms: codegen time, op counts after CSE and C call time vs N.
 
-For N = 1..N_MAX (default 6) the arm of N uniform rods with elastic joints (symbolic.models.elastic_arm) is
+For N = 1..N_MAX (default 6) the arm of N uniform rods with elastic joints (symbolic.spatial.planar.elastic_arm) is
 derived and generated into a temporary package (every function: dynamics, gravity cancellation, PD,
 residual, FBL), compiled, and each function timed from Python through the C fast path at seeded states.
 The op counts include the flops of the emitted Cholesky solves with M(q) (never an expanded M^-1).
@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from symbolic import pipeline  # noqa: E402
-from symbolic.models.arms import elastic_arm  # noqa: E402
+from symbolic.spatial.planar import elastic_arm  # noqa: E402
 
 GOAL_S = 300.0
 ROWS = {  # table row -> the functions whose ops are summed (what one controller call evaluates)

@@ -1,14 +1,15 @@
-"""The built-in models by name: the 1-dof actuators and analytic arms of symbolic.models, then the URDF arms of
-symbolic.spatial.catalog. It sits above both packages, so that neither imports the other's catalog (spatial builds
-on models; models knows nothing of spatial)."""
+"""The built-in models by name: the 1-dof actuators of symbolic.models, the planar arms of symbolic.spatial.planar,
+then the URDF arms of symbolic.spatial.catalog. It sits above both packages: spatial builds on models, and models
+knows nothing of spatial."""
 
 from __future__ import annotations
 
 import difflib
 from typing import Callable
 
-from .models import ACTUATORS, Model, ModelDefinitionError, arm2_elastic, arm2_vsa2, arm3_elastic
+from .models import ACTUATORS, Model, ModelDefinitionError
 from .spatial.catalog import panda_saft, ur5_saft
+from .spatial.planar import arm2_elastic, arm2_vsa2, arm3_elastic
 
 #: Built-in models by name, in catalog order.
 BUILTIN: dict[str, Callable[[], Model]] = {

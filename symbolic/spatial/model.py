@@ -3,7 +3,7 @@
 
 The link side comes from the chain: a URDF's (symbolic.spatial.urdf), with each moving body's lumped inertia as
 model parameters (m_i, c{x,y,z}_i, I{xx,..}_i: a payload is a parameter change, not a regeneration), or the
-planar arms' (symbolic.models.arms.planar_chain, with m_i, l_i, d_i, I_i). The actuator side comes from 1-dof
+planar arms' (symbolic.spatial.planar.planar_chain, with m_i, l_i, d_i, I_i). The actuator side comes from 1-dof
 catalog models per joint, renamed with the joint index (symbolic.models.arms.joint_parts). M(q), C(q, dq) dq
 and g(q) are symbols of a straight-line program built by the recursions (symbolic.spatial.recursion), never
 expanded.

@@ -12,7 +12,7 @@ import pytest
 from conftest import call_single, random_args, reference, rel_err
 from symbolic import models, pipeline
 from symbolic.derive.functions import model_functions
-from symbolic.models.arms import arm
+from symbolic.spatial.planar import arm
 
 CHECKED = ("dynamics", "linearizing_coordinates", "decoupling_matrix", "drift", "fbl", "gravity_free_newton",
            "gravity_free_rates", "gravity_cancellation_law", "momentum_rate", "residual_update", "energy")

@@ -11,7 +11,7 @@ import pytest
 
 import generated
 from symbolic import catalog, pipeline
-from symbolic.models.arms import arm
+from symbolic.spatial.planar import arm
 
 PAIRS = {  # arm function -> 1-dof function, both with the same argument layout for N = 1
     "saft_elastic": ("dynamics", "linearizing_coordinates", "decoupling_matrix", "drift", "fbl", "gravity_free_state",

@@ -23,7 +23,7 @@ from symbolic.backends.lowering import lower
 from symbolic.backends.params import bounds
 from symbolic.derive.functions import derivation_and_functions
 from symbolic.models import PHI, TAU, Parameter
-from symbolic.models.arms import arm
+from symbolic.spatial.planar import arm
 from symbolic.models.base import ModelDefinitionError
 
 X = np.array(vsa2.NOMINAL_STATE)

@@ -11,9 +11,11 @@ from symbolic import models
 from symbolic.models import ModelDefinitionError
 from planar_lagrange import lagrange
 from symbolic.derive.functions import model_functions
-from symbolic.models.arms import arm, elastic_arm, rigid_joint
+from symbolic.models.arms import rigid_joint
+from symbolic.spatial import planar
+from symbolic.spatial.planar import arm, elastic_arm
 
-ARMS = [models.arm2_elastic, models.arm3_elastic, models.arm2_vsa2]
+ARMS = [planar.arm2_elastic, planar.arm3_elastic, planar.arm2_vsa2]
 
 
 def _numeric(a, expr_matrix, rng, n=20):

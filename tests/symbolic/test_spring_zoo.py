@@ -17,6 +17,7 @@ from scipy.integrate import quad
 from scipy.optimize import brentq
 
 from symbolic import models, pipeline
+from symbolic.spatial import planar
 from symbolic.models import PHI, THETA_C
 from symbolic.models.base import COMPLEX_PARTS, antiderivative
 
@@ -332,7 +333,7 @@ def test_an_arm_of_exponential_springs_generates_in_both_backends(tmp_path, monk
     monkeypatch.setenv("COMPLIANT_BUILD_DIR", str(tmp_path / "build"))
     P = {**SAFT_P, "K": 50.0}  # stiff enough to hold the links: K/a (exp(a phi) - 1) > -K/a for any gravity torque
     joint = models.saft("j_exp", params=P, tau_e=EXP)
-    arm = models.arm("arm2_exp", links=[{"m": 1.0, "l": 0.3, "d": 0.15, "I": 0.01},
+    arm = planar.arm("arm2_exp", links=[{"m": 1.0, "l": 0.3, "d": 0.15, "I": 0.01},
                                         {"m": 0.5, "l": 0.3, "d": 0.15, "I": 0.005}], joints=[joint, joint])
     pipeline.generate([arm], out_dir=tmp_path / "exp_arm_pkg", progress=lambda _: None)
     monkeypatch.syspath_prepend(str(tmp_path))
