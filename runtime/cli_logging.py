@@ -52,6 +52,7 @@ def announcing_first_compiles():
     real = generated.load
 
     def load(model: str, backend: str = "c", build_dir=None):
+        log.debug(f"loading {model} ({backend})")
         if backend == "c" and build_dir is None and model in generated.MODELS:
             note = first_compile_notice(importlib.import_module(f"generated.{model}"))
             if note:

@@ -47,6 +47,21 @@ def version() -> str:
         return "0.1.0 (not installed)"
 
 
+#: The `codegen` extra: derivation (sympy; mpmath, its dependency, reads URDF numbers exactly) and the templates.
+CODEGEN_PACKAGES = ("sympy", "mpmath", "jinja2")
+
+
+def missing_codegen_packages() -> list[str]:
+    """The packages of the `codegen` extra that cannot be imported."""
+    missing = []
+    for name in CODEGEN_PACKAGES:
+        try:
+            importlib.import_module(name)
+        except ImportError:
+            missing.append(name)
+    return missing
+
+
 def _user_models(path: str) -> list:
     from symbolic.models import Model, ModelDefinitionError
 
@@ -306,11 +321,10 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None, prog: str = PROG) -> int:
     args = parser(prog).parse_args(argv)
     configure_logging(verbose=args.verbose, quiet=args.quiet)
-    try:
-        if args.command != "export":  # the export compiles generated C: no derivation
-            import sympy  # noqa: F401
-    except ImportError:
-        print(f"{prog}: the code generator needs sympy: pip install 'compliant-codegen[codegen]'", file=sys.stderr)
+    missing = [] if args.command == "export" else missing_codegen_packages()  # export compiles C: no derivation
+    if missing:
+        print(f"{prog}: the code generator needs {' and '.join(missing)} (not installed): "
+              f"pip install 'compliant-codegen[codegen]'", file=sys.stderr)
         return 1
     try:
         return args.fn(args)

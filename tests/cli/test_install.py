@@ -100,6 +100,7 @@ def test_a_new_user_generates_imports_and_simulates_without_writing_site_package
     assert (site / "generated" / "vsa2" / "vsa2.c").exists() and (site / "symbolic" / "cli.py").exists()
     # issue 15: the built-in arms' URDFs (and licenses) are package data, read from the installed package
     assert (site / "symbolic" / "spatial" / "data" / "LICENSE.panda").exists()
+    assert all((site / top / "py.typed").exists() for top in ("symbolic", "runtime", "generated"))  # PEP 561
     chain = _run([str(bin_ / "python"), "-c", "from symbolic.spatial.catalog import URDF_DIR\n"
                   "from symbolic.spatial.urdf import load_chain\n"
                   "print(URDF_DIR, len(load_chain(URDF_DIR / 'panda.urdf', 'panda_link0', 'panda_hand_tcp').bodies))"],

@@ -149,3 +149,15 @@ def test_a_large_first_compile_is_announced(tmp_path, monkeypatch):
     assert note is not None and "panda_saft.c" in note and str(tmp_path / "cache") in note, note
     assert "lines" in note and "takes about" in note and "codegen build panda_saft" in note, note
     assert first_compile_notice(importlib.import_module("generated.vsa2")) is None
+
+
+@pytest.mark.parametrize("package", ["jinja2", "sympy"])
+def test_a_missing_codegen_package_names_it_and_the_extra(package, monkeypatch, capsys):
+    """Without jinja2 (before, only sympy was checked: a traceback from the templates) or sympy, `codegen` says
+    which package is missing and the extra to install, in one line."""
+    from symbolic import cli
+
+    monkeypatch.setitem(sys.modules, package, None)  # import raises ImportError
+    assert cli.main(["list"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and package in err and "compliant-codegen[codegen]" in err, err
