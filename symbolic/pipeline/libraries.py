@@ -22,6 +22,10 @@ from .report import Progress, info
 from .tables import table
 from .timing import median_us
 
+#: A first compile's duration per line of generated C (gcc -O2, one core of a 2-core development machine:
+#: panda_saft's 15,587 lines took 41 s, vsa2's 2,540 lines 2.9 s); runtime/cli_logging.py says the same.
+SECONDS_PER_LINE = 41.0 / 15_587
+
 
 def import_package(out_dir: Path | None = None):
     """The generated package in out_dir, imported (default: the built-in `generated`). A user package is
@@ -56,7 +60,8 @@ def build(models: Iterable[str] | None = None, progress: Progress = info,
         lib = module._support.library_path(module)
         if not lib.exists():  # a first compile: the URDF arms' take tens of seconds
             lines = (Path(module.__file__).parent / f"{name}.c").read_bytes().count(b"\n")
-            progress(f"{name}: compiling {lines:,} lines of generated C into {lib.parent} ...")
+            progress(f"{name}: compiling {lines:,} lines of generated C into {lib.parent} (about "
+                     f"{max(1, round(lines * SECONDS_PER_LINE))} s) ...")
         t0 = time.perf_counter()
         module._support.load_library(module)
         out[name] = module._support.library_path(module)
