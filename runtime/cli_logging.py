@@ -15,9 +15,13 @@ from pathlib import Path
 log = logging.getLogger("runtime")
 
 LARGE_LINES = 10_000  # lines of generated C from which the first compile is announced
-#: Measured first compiles (gcc -O2, one core of a 2-core development machine): vsa2 2,540 lines 2.9 s,
-#: arm3_elastic 5,391 lines 5.2 s, panda_saft 15,587 lines 41 s; the time grows faster than the length.
-SECONDS_PER_LINE = 41.0 / 15_587
+
+
+def compile_seconds(lines: int) -> float:
+    """About how long a first compile of this many lines of generated C takes (gcc -O2, one core of a 2-core
+    development machine: panda_saft 15,587 lines 41 s, arm3_elastic 5,391 lines 5.2 s, vsa2 2,540 lines 2.9 s;
+    the power law through the largest and the smallest; symbolic.pipeline.libraries says the same)."""
+    return 41.0 * (lines / 15_587) ** 1.46
 
 
 def first_compile_notice(module) -> str | None:
@@ -40,7 +44,7 @@ def first_compile_notice(module) -> str | None:
     ahead = f"codegen build {module.MODEL}" if package == "generated" else \
         f"codegen build --out {Path(module.__file__).parent.parent} {module.MODEL}"
     return (f"{module.MODEL}: compiling its generated C ({source.name}, {lines:,} lines) into {lib.parent} once; a "
-            f"compile of this size takes about {lines * SECONDS_PER_LINE:.0f} s (later runs load the cached library). "
+            f"compile of this size takes about {compile_seconds(lines):.0f} s (later runs load the cached library). "
             f"Build ahead with: {ahead}")
 
 
