@@ -283,7 +283,7 @@ def test_derivation_errors_are_one_line(tiny, error):
                "UnsupportedExpression": lowering.UnsupportedExpression}}["{error}"]
         def fail(*a, **k):
             raise cls("model 'tiny': cannot be derived")
-        pipeline.emit_model = fail
+        pipeline.regenerate.emit_model = fail
         sys.exit(codegen.main(sys.argv[2:]))
     ''')
     proc = run("-c", code, str(ROOT), *gen_args(models, out))
