@@ -161,3 +161,24 @@ def test_a_missing_codegen_package_names_it_and_the_extra(package, monkeypatch, 
     assert cli.main(["list"]) == 1
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and package in err and "compliant-codegen[codegen]" in err, err
+
+
+def test_runtime_run_announces_the_first_compile_of_a_large_model(tmp_path, monkeypatch, caplog):
+    """Through generated.load inside announcing_first_compiles (what `python -m runtime run` wraps each scenario
+    in): the note comes once, before the compile, and not for the library then cached. vsa2 stands in for a large
+    model (the threshold lowered), so that the test compiles 3 s of C, not 40."""
+    import logging
+
+    import generated
+    from runtime import cli_logging
+
+    monkeypatch.setenv("COMPLIANT_BUILD_DIR", str(tmp_path / "cache"))
+    monkeypatch.setattr(cli_logging, "LARGE_LINES", 1000)
+    monkeypatch.setattr(cli_logging.log, "propagate", True)  # to caplog, whatever a CLI run here configured
+    real = generated.load
+    with caplog.at_level(logging.INFO, logger="runtime"), cli_logging.announcing_first_compiles():
+        generated.load("vsa2", build_dir=None)
+        generated.load("vsa2")
+    assert generated.load is real
+    notes = [r.getMessage() for r in caplog.records if "compiling its generated C" in r.getMessage()]
+    assert len(notes) == 1 and notes[0].startswith("vsa2: ") and "codegen build vsa2" in notes[0], notes
