@@ -157,6 +157,11 @@ def test_a_missing_codegen_package_names_it_and_the_extra(package, monkeypatch, 
     which package is missing and the extra to install, in one line."""
     from symbolic import cli
 
+    import logging
+
+    log = logging.getLogger("symbolic")
+    for attr in ("handlers", "propagate", "level"):  # main() configures the CLI's handlers: undone after the test
+        monkeypatch.setattr(log, attr, list(log.handlers) if attr == "handlers" else getattr(log, attr))
     monkeypatch.setitem(sys.modules, package, None)  # import raises ImportError
     assert cli.main(["list"]) == 1
     err = capsys.readouterr().err.strip()
