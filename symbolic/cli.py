@@ -20,7 +20,7 @@ installed: generating them there without --out is refused).
 
 Errors (a model that cannot be derived, a models file that fails, an output directory that is not the
 generator's, a compiler that fails) print one line on stderr and exit 1; --debug shows the traceback.
-Progress goes to stderr (-q: warnings only; -v: each function's op count and timings); results to stdout.
+Messages go to stdout beside the results, warnings to stderr (-q: warnings only; -v: each function's op counts).
 """
 
 from __future__ import annotations
