@@ -3,7 +3,7 @@
 
 The link side comes from the chain: a URDF's (symbolic.spatial.urdf), with each moving body's lumped inertia as
 model parameters (m_i, c{x,y,z}_i, I{xx,..}_i: a payload is a parameter change, not a regeneration), or the
-planar arms' (symbolic.models.arms.planar_chain, with m_i, l_i, d_i, I_i). The actuator side comes from 1-dof
+planar arms' (symbolic.spatial.planar.planar_chain, with m_i, l_i, d_i, I_i). The actuator side comes from 1-dof
 catalog models per joint, renamed with the joint index (symbolic.models.arms.joint_parts). M(q), C(q, dq) dq
 and g(q) are symbols of a straight-line program built by the recursions (symbolic.spatial.recursion), never
 expanded.
@@ -20,6 +20,7 @@ from typing import Mapping
 import numpy as np
 import sympy as sp
 
+from ..models import ACTUATORS
 from ..models.arms import Arm, check_mass_matrix, joint_parts, rigid_joint
 from ..models.base import Model, ModelDefinitionError, Parameter, derivative
 from .program import Program
@@ -62,8 +63,6 @@ def _frame_clash(arm: str, a: str, b: str, why: str) -> None:
 
 def _catalog_joint(arm: str, joint: str, entry) -> Model:
     """A 1-dof actuator model from an actuation entry: a Model, or {'model': catalog name, 'params': {...}}."""
-    from .. import models as catalog
-
     if isinstance(entry, Model):
         return entry
     if isinstance(entry, str):
@@ -76,7 +75,7 @@ def _catalog_joint(arm: str, joint: str, entry) -> Model:
         raise ModelDefinitionError(f"arm {arm!r}: actuation of joint {joint!r} has unknown keys {unknown}; the keys "
                                    f"are 'model' and 'params'")
     kind = entry["model"]
-    one_dof = {k: f for k, f in catalog.BUILTIN.items() if not k.startswith("arm")}
+    one_dof = dict(ACTUATORS)
     one_dof["rigid"] = rigid_joint  # no motor, no spring: the input is the link torque
     if kind not in one_dof:
         raise ModelDefinitionError(f"arm {arm!r}: joint {joint!r} names the actuator {kind!r}; the 1-dof models "
