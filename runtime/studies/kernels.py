@@ -5,14 +5,17 @@ stops the others.
 - tracking: the feedback-linearizing tracking (6.9, 6.15) of a rest-to-rest motion (6.16), all samples of
   the chunk in one batched C rollout (ModelFunctions.rollouts, the plant's p and the controller's pc apart,
   one C call per control period in the chunk).
-- collision: there is no compiled collision rollout (the momentum residual, the obstacle and the reaction run
-  in Python around the generated functions, chapter 8), so each sample is one simulate(mode="sampled") run;
-  the collision-free calibration of the threshold depends only on the encoders and the plant, so a worker
-  computes it once per (encoders, plant) and reuses it.
+- collision: the chapter-8 loop (encoders with alpha-beta velocities, the discrete momentum residual, detection,
+  reaction, the plant with the obstacle's contact torque) for all samples of the chunk in one call of the
+  compiled loop (runtime.collision.collision_runs); the collision-free calibration of the threshold depends only
+  on the encoders and the plant, so a worker computes it once per (encoders, plant), in one more call.
 - estimation: the chapter-9 scenario's excitation (runtime.scenarios.estimation: the pre-loaded VSA-II, the AwAS
-  lever motion) scaled per sample, its true motion simulated once per excitation (a worker caches it), then per
-  sample the measurements (runtime.scenarios.estimation.measure: encoders and noise, its own noise seed) and the
-  C estimator (one C call over the whole record per mode, RESIDUAL and SENSOR), scored by MSREP (9.33).
+  lever motion) scaled per sample, its true motion by the compiled plant once per excitation (a worker caches
+  it), then all samples of that excitation in one C call (runtime.c_estimator.estimation_runs): the encoders,
+  the noise drawn here from each sample's seed as runtime.scenarios.estimation.measure draws it, and the C
+  estimator in RESIDUAL and SENSOR modes, scored by MSREP (9.33).
+The Python loops they replace stay as _collision_python and _estimation_python, their references (equal to
+1e-10: tests/studies/test_compiled_kernels.py; bench/bench_loops.py).
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from .spec import DEFAULT_MAX_MEMORY_GIB, MAX_CHUNKS, Spec, SpecError
+from .base import DEFAULT_MAX_MEMORY_GIB, MAX_CHUNKS, Axis, Spec, SpecError
 
 TEMPLATES = {
     "tracking": {"amplitude": math.pi / 2, "a": 10.0, "b": 4.0, "sigma_init": 3.5, "c_sigma": 0.5,
@@ -129,7 +132,8 @@ def model_identity(name: str) -> str:
 
 def memory(spec: Spec, mod) -> list[tuple[str, float, str]]:
     """About how many bytes the study needs at once, per part: (what, bytes, how to lower it). A worker holds one
-    chunk's rollout (tracking: every period of every sample in the chunk) or one run (collision, estimation);
+    chunk's rows (tracking and collision: every period of every sample in the chunk; estimation: the motion and
+    each sample's noise and estimates);
     the driver the sample design (a Latin hypercube is drawn whole) and the results table."""
     period = min([spec.period, *(a.bounds()[0] for a in spec.axes if a.name == "period")])
     steps = spec.duration / period + 1
@@ -139,9 +143,14 @@ def memory(spec: Spec, mod) -> list[tuple[str, float, str]]:
         worker = 8 * steps * (spec.chunk * (nx + nu + 2) + nref + 2 * nx + len(getattr(mod, "RANGE", ())) + 2)
         parts = [(f"one chunk of {spec.chunk} samples on a worker ({per})", worker,
                   "shorten duration, lengthen period or lower chunk")]
-    else:  # one simulate() run: states, inputs, outputs, references and the Python logs of each period
-        worker = steps * (8 * (3 * nx + 2 * nu + nref + 8) + 200)
-        parts = [(f"one {spec.kind} run on a worker ({per})", worker, "shorten duration or lengthen period")]
+    elif spec.kind == "collision":  # the compiled loop's rows: states, inputs, residual; the shared tables
+        worker = 8 * steps * (spec.chunk * (nx + nu + 1) + nref + 1 + 2 * nx)
+        parts = [(f"one chunk of {spec.chunk} samples on a worker ({per})", worker,
+                  "shorten duration, lengthen period or lower chunk")]
+    else:  # the cached motion (states, inputs, stiffness, flexibility, outputs); per row noise and 2 estimates
+        worker = 8 * steps * (3 * nx + 2 * nu + 4 + spec.chunk * (4 * nu + 2) + nx)  # noise: drawn, then stacked
+        parts = [(f"one chunk of {spec.chunk} samples on a worker ({per})", worker,
+                  "shorten duration, lengthen period or lower chunk")]
     d = len(spec.axes)
     if spec.method == "lhs":  # scipy draws the whole Latin hypercube: points, permutations, jitter
         parts.append((f"the Latin hypercube of {spec.samples} samples x {d} axes", 32.0 * spec.samples * d,
@@ -287,8 +296,6 @@ def run_chunk(spec_dict: dict, cols: dict) -> dict:
 
 
 def _spec(spec_dict: dict) -> Spec:
-    from .spec import Axis
-
     return Spec(**{**spec_dict, "axes": tuple(Axis(**a) for a in spec_dict["axes"])})
 
 
@@ -427,53 +434,136 @@ def _collision_run(spec: Spec, t: dict, p: np.ndarray, counts: int, obstacle, th
 
 @functools.lru_cache(maxsize=64)
 def _calibration(spec_json: str, p: tuple, counts: int) -> float:
-    """max |r| of the collision-free run with these encoders and this plant (calibrate_threshold's base)."""
-    from .spec import Axis
-
-    d = json.loads(spec_json)
-    spec = Spec(**{**d, "axes": tuple(Axis(**a) for a in d["axes"])})
+    """max |r| of the collision-free run with these encoders and this plant (calibrate_threshold's base), by the
+    Python loop (the reference of _calibrations)."""
+    spec = _spec(json.loads(spec_json))
     t = _template(spec)
     _, ctl = _collision_run(spec, t, np.array(p), counts, None, 1e300, react=False)
     return float(np.abs(ctl.log["r"]).max())
 
 
+_CALIBRATED: dict = {}  # (spec_json, p, counts) -> max |r| of the collision-free run, per worker
+
+
+def _compiled_runs(spec: Spec, t: dict, P: np.ndarray, counts: np.ndarray, obstacles, thresholds, react: bool):
+    """Rows of _collision_run in one call of the compiled loop (runtime.collision.collision_runs)."""
+    from ..collision import collision_runs
+
+    f = _model(spec.model)
+    vsa = len(f.module.RELATIVE_DEGREES) > 1
+    nq = len(f.module.STATE) // 2
+    return collision_runs(_tracking_controller(f, t), spec.duration, K_I=t["K_I"], thresholds=thresholds,
+                          period=spec.period, substeps=spec.substeps, p=P,
+                          counts=np.repeat(np.asarray(counts, dtype=float)[:, None], nq, axis=1),
+                          velocity_bandwidth=t["velocity_bandwidth"], obstacles=obstacles, react=react,
+                          k_R=t["k_R"], reflex_poles=t["reflex_poles"],
+                          stiffness_low=t["stiffness_low"] if vsa else None)
+
+
+def _calibrations(spec: Spec, t: dict, P: np.ndarray, counts: np.ndarray) -> list:
+    """_calibration of each row (a float, or the error text of a failed run), the missing ones in one compiled
+    call; a worker keeps them (one per (encoders, plant))."""
+    spec_json = json.dumps({**spec.as_dict(), "source": ""}, sort_keys=True)
+    keys = [(spec_json, tuple(P[i]), int(counts[i])) for i in range(len(P))]
+    todo = list(dict.fromkeys(k for k in keys if k not in _CALIBRATED))
+    if todo:
+        if len(_CALIBRATED) > 4096:
+            _CALIBRATED.clear()
+        runs = _compiled_runs(spec, t, np.array([k[1] for k in todo]), np.array([k[2] for k in todo]), None,
+                              np.full(len(todo), 1e300), react=False)
+        for i, k in enumerate(todo):
+            _CALIBRATED[k] = runs.errors[i] or float(np.abs(runs.residual[i]).max())
+    return [_CALIBRATED[k] for k in keys]
+
+
+def _collision_inputs(spec: Spec, cols: dict):
+    f = _model(spec.model)
+    n = len(cols["sample"])
+    K = np.asarray(cols.get("obstacle_stiffness", [10.0] * n), dtype=float)
+    counts = np.asarray(cols.get("encoder_counts", [4096] * n)).astype(int)
+    factor = np.asarray(cols.get("threshold_factor", [3.0] * n), dtype=float)
+    return f, _template(spec), n, _params(f, spec, cols, "plant."), K, counts, factor
+
+
+def _collision_metrics(res: dict, i: int, obstacle, times, states, detected_at, threshold: float) -> None:
+    nq = states.shape[1] // 2
+    tau = obstacle.torque(states[:, 0], states[:, nq])
+    contact = np.flatnonzero(tau != 0)
+    start = float(times[contact[0]]) if contact.size else math.nan
+    det = detected_at
+    res["threshold"][i] = threshold
+    res["detected"][i] = float(det is not None)
+    res["contact_start_s"][i] = start
+    res["contact_torque_peak_Nm"][i] = float(np.abs(tau).max())
+    res["false_alarm"][i] = float(det is not None and (not contact.size or det < start))
+    res["detection_delay_s"][i] = det - start if det is not None and contact.size else math.nan
+
+
 def _collision(spec: Spec, cols: dict) -> dict:
+    """The chunk's collision runs in the compiled loop (runtime.collision.collision_runs), the calibrations of
+    its (encoders, plant) pairs first, in one more call; equal to _collision_python to rounding."""
+    from ..collision import CompliantObstacle, calibrate_threshold
+
+    f, t, n, P, K, counts, factor = _collision_inputs(spec, cols)
+    res = {m: np.full(n, np.nan) for m in METRICS["collision"]}
+    res["error"] = [""] * n
+    contact_at = float(_tracking_controller(f, t).references[0](t["contact_time"]))
+    obstacles, ok = {}, []
+    for i in range(n):
+        try:
+            if why := f.parameters.problem(P[i]):
+                raise ValueError(why)
+            obstacles[i] = CompliantObstacle(contact_at, K[i], t["damping_ratio"] * K[i])
+            ok.append(i)
+        except ValueError as exc:
+            res["error"][i] = " ".join(str(exc).split())
+    if not ok:
+        return res
+    base = dict(zip(ok, _calibrations(spec, t, P[ok], counts[ok])))
+    run = []
+    for i in ok:
+        if isinstance(base[i], str):
+            res["error"][i] = " ".join(base[i].split())
+        else:
+            run.append(i)
+    if not run:
+        return res
+    thresholds = [calibrate_threshold(np.array([base[i]]), factor[i]) for i in run]
+    ob = [[obstacles[i].position, obstacles[i].stiffness, obstacles[i].damping] for i in run]
+    runs = _compiled_runs(spec, t, P[run], counts[run], ob, thresholds, react=bool(t["react"]))
+    for r, i in enumerate(run):
+        if runs.errors[r]:
+            res["error"][i] = " ".join(runs.errors[r].split())
+            continue
+        det = runs.detected_at[r]
+        _collision_metrics(res, i, obstacles[i], runs.time, runs.states[r], None if math.isnan(det) else float(det),
+                           thresholds[r])
+    return res
+
+
+def _collision_python(spec: Spec, cols: dict) -> dict:
+    """_collision by the Python loop, one simulate(mode="sampled") per sample: the reference of the compiled
+    loop (tests/studies, bench/bench_loops.py)."""
     from ..collision import CompliantObstacle, calibrate_threshold
     from ..simulate import SimulationError
 
-    f = _model(spec.model)
-    t = _template(spec)
-    n = len(cols["sample"])
-    P = _params(f, spec, cols, "plant.")
+    f, t, n, P, K, counts, factor = _collision_inputs(spec, cols)
     res = {m: np.full(n, np.nan) for m in METRICS["collision"]}
     res["error"] = [""] * n
     spec_json = json.dumps({**spec.as_dict(), "source": ""}, sort_keys=True)
     contact_at = float(_tracking_controller(f, t).references[0](t["contact_time"]))
     for i in range(n):
-        K = float(cols.get("obstacle_stiffness", [10.0] * n)[i])
-        counts = int(cols.get("encoder_counts", [4096] * n)[i])
-        factor = float(cols.get("threshold_factor", [3.0] * n)[i])
         try:
             if why := f.parameters.problem(P[i]):
                 raise ValueError(why)
-            base = _calibration(spec_json, tuple(P[i]), counts)
-            threshold = calibrate_threshold(np.array([base]), factor)
-            obstacle = CompliantObstacle(contact_at, K, t["damping_ratio"] * K)
-            r, ctl = _collision_run(spec, t, P[i], counts, obstacle, threshold, react=bool(t["react"]))
+            base = _calibration(spec_json, tuple(P[i]), int(counts[i]))
+            threshold = calibrate_threshold(np.array([base]), factor[i])
+            obstacle = CompliantObstacle(contact_at, K[i], t["damping_ratio"] * K[i])
+            r, ctl = _collision_run(spec, t, P[i], int(counts[i]), obstacle, threshold, react=bool(t["react"]))
         except (SimulationError, ValueError, FloatingPointError) as exc:
             res["error"][i] = " ".join(str(exc).split())
             continue
-        nq = len(r.state_names) // 2
-        tau = obstacle.torque(r.states[:, 0], r.states[:, nq])
-        contact = np.flatnonzero(tau != 0)
-        start = float(r.time[contact[0]]) if contact.size else math.nan
-        det = ctl.detected_at
-        res["threshold"][i] = threshold
-        res["detected"][i] = float(det is not None)
-        res["contact_start_s"][i] = start
-        res["contact_torque_peak_Nm"][i] = float(np.abs(tau).max())
-        res["false_alarm"][i] = float(det is not None and (not contact.size or det < start))
-        res["detection_delay_s"][i] = det - start if det is not None and contact.size else math.nan
+        _collision_metrics(res, i, obstacle, r.time, r.states, ctl.detected_at, threshold)
     return res
 
 
@@ -499,19 +589,34 @@ def _motion(spec_json: str, excitation: float):
     return es.motion(_case(_spec(json.loads(spec_json)), excitation))
 
 
-def _estimation(spec: Spec, cols: dict) -> dict:
-    from dataclasses import replace
+@functools.lru_cache(maxsize=16)
+def _compiled_motion(spec_json: str, excitation: float):
+    """_motion by the compiled plant loop (runtime.c_estimator.plant_run): the same motion to rounding."""
+    from ..c_estimator import plant_run
+    from ..collision import _range_problem
+    from ..controllers import holding_torques
 
-    from ..c_estimator import CStiffnessEstimator
-    from ..estimation import mse_msrep
-    from ..scenarios import estimation as es
+    case = _case(_spec(json.loads(spec_json)), excitation)
+    f, p = _model(case.model), case.p or None
+    times = np.arange(round(case.duration / case.settings.period) + 1) * case.settings.period
+    bias = holding_torques(f, np.asarray(case.x0, dtype=float), p=p) if case.hold else 0.0
+    U = bias + np.array(case.amplitudes) * np.sin(np.array(case.frequencies)[None, :] * times[:, None])
+    X = plant_run(f, case.x0, U, case.settings.period, case.substeps, p=p)
+    pv = f.param_vector(p)
+    if why := _range_problem(f, times, X, pv):
+        raise ValueError(why)
+    flex = f.batch("flexibility_torque", X, p=p)[:, :len(f.module.DEFLECTIONS)]
+    return times, X, U, f.batch("stiffness", X, p=p), flex
 
-    f = _model(spec.model)
+
+def _estimation_rows(spec: Spec, cols: dict):
+    """Per sample: (excitation, the case, its Measurement, its EstimatorSettings) as the chapter-9 scenario has
+    them, or the error of a sample that cannot be set up."""
+    from ..scenarios import estimation as es  # noqa: F401 - the scenario's cases (via _case)
+
     t = _template(spec)
     n = len(cols["sample"])
-    res = {m: np.full(n, np.nan) for m in METRICS["estimation"]}
-    res["error"] = [""] * n
-    spec_json = json.dumps(spec.as_dict(), sort_keys=True)
+    out = []
     for i in range(n):
         scale = float(cols.get("excitation", [t["excitation"]] * n)[i])
         counts = int(cols.get("encoder_counts", [t["encoder_counts"]] * n)[i])
@@ -525,10 +630,77 @@ def _estimation(spec: Spec, cols: dict) -> dict:
                            sensor_noise=sensor_noise)
             settings = replace(case.settings, **{k: float(cols[f"settings.{k}"][i]) for k in SETTINGS_AXES
                                                  if f"settings.{k}" in cols})
+            out.append((scale, case, meas, settings))
+        except (ValueError, FloatingPointError, RuntimeError) as exc:
+            out.append(" ".join(str(exc).split()))
+    return out
+
+
+def _estimation(spec: Spec, cols: dict) -> dict:
+    """The chunk's samples in the compiled loop: the motion of each excitation by the compiled plant (a worker
+    caches it), then per excitation one C call (runtime.c_estimator.estimation_runs) for the encoders, the
+    noise (drawn here from each sample's seed, as measure() draws it) and the C estimator in both modes; equal
+    to _estimation_python to rounding."""
+    from ..c_estimator import estimation_runs
+    from ..estimation import mse_msrep
+
+    f = _model(spec.model)
+    n = len(cols["sample"])
+    res = {m: np.full(n, np.nan) for m in METRICS["estimation"]}
+    res["error"] = [""] * n
+    spec_json = json.dumps(spec.as_dict(), sort_keys=True)
+    rows = _estimation_rows(spec, cols)
+    for i, r in enumerate(rows):
+        if isinstance(r, str):
+            res["error"][i] = r
+    for scale in dict.fromkeys(r[0] for r in rows if not isinstance(r, str)):
+        idx = [i for i, r in enumerate(rows) if not isinstance(r, str) and r[0] == scale]
+        try:
+            motion = _compiled_motion(spec_json, scale)
+            tau_noise, sensor_noise = [], []
+            for i in idx:  # measure()'s draws: the torque noise (9.29), then the sensor noise (9.30)
+                meas = rows[i][2]
+                rng = np.random.default_rng(meas.seed)
+                tau_noise.append(rng.normal(0.0, meas.torque_noise, motion[2].shape))
+                sensor_noise.append(rng.normal(0.0, meas.sensor_noise, motion[4].shape))
+            out = estimation_runs(f, motion, [rows[i][2].counts_per_rev for i in idx], [rows[i][3] for i in idx],
+                                  np.array(tau_noise), np.array(sensor_noise))
+        except (ValueError, FloatingPointError, RuntimeError) as exc:
+            for i in idx:
+                res["error"][i] = " ".join(str(exc).split())
+            continue
+        for r, i in enumerate(idx):
+            if out["errors"][r]:
+                res["error"][i] = " ".join(out["errors"][r].split())
+                continue
+            w = motion[0] >= rows[i][1].window
+            for m in ("residual", "sensor"):
+                res[f"{m}_mse"][i], res[f"{m}_msrep_percent"][i] = mse_msrep(motion[3][w], out[m][r][w])
+    return res
+
+
+def _estimation_python(spec: Spec, cols: dict) -> dict:
+    """_estimation by the Python loop (simulate, measure, CStiffnessEstimator.run per sample): the reference of
+    the compiled one (tests/studies, bench/bench_loops.py)."""
+    from ..c_estimator import CStiffnessEstimator
+    from ..estimation import mse_msrep
+    from ..scenarios import estimation as es
+
+    f = _model(spec.model)
+    n = len(cols["sample"])
+    res = {m: np.full(n, np.nan) for m in METRICS["estimation"]}
+    res["error"] = [""] * n
+    spec_json = json.dumps(spec.as_dict(), sort_keys=True)
+    for i, r in enumerate(_estimation_rows(spec, cols)):
+        if isinstance(r, str):
+            res["error"][i] = r
+            continue
+        scale, case, meas, settings = r
+        try:
             rec = es.measure(spec.model, _motion(spec_json, scale), meas)
             w = rec.time >= case.window
             for m in ("residual", "sensor"):
-                est = CStiffnessEstimator(f, enc, settings, mode=m).run(
+                est = CStiffnessEstimator(f, meas.counts_per_rev, settings, mode=m).run(
                     rec.encoders, rec.torques, rec.sensed if m == "sensor" else None)
                 res[f"{m}_mse"][i], res[f"{m}_msrep_percent"][i] = mse_msrep(rec.stiffness[w], est["stiffness"][w])
         except (ValueError, FloatingPointError, RuntimeError) as exc:

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from symbolic import models
+from symbolic import catalog
 from symbolic.backends.blocks import lower_blocked, plan_blocks
 from symbolic.derive.functions import derivation_and_functions
 
@@ -21,7 +21,7 @@ def test_each_shared_program_definition_is_written_once_in_the_models_c(name):
     committed C, in its block (the emission before blocks wrote each in every function that needed it). Only
     definitions that read a value bound differently per function (the twin's state: an argument of the law, computed
     in the PD regulator) are written once per such function, and they are few."""
-    arm = models.get(name)
+    arm = catalog.get(name)
     _, specs = derivation_and_functions(arm)
     plan = plan_blocks(specs, {p.name for p in arm.params})
     text = (ROOT / "generated" / name / f"{name}.c").read_text()
@@ -33,7 +33,7 @@ def test_each_shared_program_definition_is_written_once_in_the_models_c(name):
 
 
 def test_the_plan_calls_what_each_function_needs_in_dependency_order():
-    arm = models.get("arm3_elastic")
+    arm = catalog.get("arm3_elastic")
     _, specs = derivation_and_functions(arm)
     plan = plan_blocks(specs, {p.name for p in arm.params})
     assert plan is not None and len(plan.blocks) > 3
