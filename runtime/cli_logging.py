@@ -14,7 +14,7 @@ from pathlib import Path
 
 log = logging.getLogger("runtime")
 
-LARGE_LINES = 10_000  # lines of generated C from which the first compile is announced
+LARGE_LINES = 5_000  # lines of generated C from which the first compile is announced (the URDF arms)
 
 
 def compile_seconds(lines: int) -> float:
@@ -33,7 +33,7 @@ def first_compile_notice(module) -> str | None:
     try:
         lib = support.library_path(module)
         source = Path(module.__file__).parent / f"{module.MODEL}.c"
-        if lib.exists():
+        if lib.exists() or lib.name in getattr(support, "_LOADED", {}):  # built, or loaded in this process
             return None
         lines = source.read_bytes().count(b"\n")
     except (OSError, AttributeError):

@@ -138,17 +138,33 @@ def test_generate_messages_follow_v_and_q(tmp_path):
 
 
 def test_a_large_first_compile_is_announced(tmp_path, monkeypatch):
-    """panda_saft's first C compile (tens of seconds) is announced with what, where, how long and how to build
+    """panda_saft's first C compile (seconds) is announced with what, where, how long and how to build
     ahead; a small model's is not, nor a built library's."""
     import importlib
 
     from runtime.cli_logging import first_compile_notice
 
     monkeypatch.setenv("COMPLIANT_BUILD_DIR", str(tmp_path / "cache"))
-    note = first_compile_notice(importlib.import_module("generated.panda_saft"))
+    panda = importlib.import_module("generated.panda_saft")
+    monkeypatch.setattr(panda._support, "_LOADED", {})  # as in a fresh process
+    note = first_compile_notice(panda)
     assert note is not None and "panda_saft.c" in note and str(tmp_path / "cache") in note, note
     assert "lines" in note and "takes about" in note and "codegen build panda_saft" in note, note
     assert first_compile_notice(importlib.import_module("generated.vsa2")) is None
+
+
+def test_no_compile_note_for_a_library_loaded_in_this_process(tmp_path, monkeypatch):
+    """A model whose library this process has loaded compiles nothing on its next load, whatever the build
+    directory now: no note (before, a second load into another cache announced a compile that never came)."""
+    import importlib
+
+    import generated
+    from runtime import cli_logging
+
+    generated.load("vsa2")
+    monkeypatch.setenv("COMPLIANT_BUILD_DIR", str(tmp_path / "cache"))
+    monkeypatch.setattr(cli_logging, "LARGE_LINES", 1000)
+    assert cli_logging.first_compile_notice(importlib.import_module("generated.vsa2")) is None
 
 
 @pytest.mark.parametrize("package", ["jinja2", "sympy"])
@@ -179,6 +195,7 @@ def test_runtime_run_announces_the_first_compile_of_a_large_model(tmp_path, monk
 
     monkeypatch.setenv("COMPLIANT_BUILD_DIR", str(tmp_path / "cache"))
     monkeypatch.setattr(cli_logging, "LARGE_LINES", 1000)
+    monkeypatch.setattr(generated._support, "_LOADED", {})  # as in a fresh process: vsa2 not loaded yet
     monkeypatch.setattr(cli_logging.log, "propagate", True)  # to caplog, whatever a CLI run here configured
     real = generated.load
     with caplog.at_level(logging.INFO, logger="runtime"), cli_logging.announcing_first_compiles():

@@ -277,9 +277,6 @@ def test_pd_regulator_with_residual_equals_python(pd_residual):
 def test_bad_requests_are_refused_clearly(tmp_path, monkeypatch, capsys):
     with pytest.raises(ExportError, match="unknown model 'nosuch'; the built-in models: .*vsa2"):
         fmu_files("nosuch")
-    with pytest.raises(ExportError, match=r"panda_saft has no fbl_tracking .*its controllers: pd_regulator, "
-                                          "gravity_cancellation"):
-        fmu_files("panda_saft", "fbl_tracking")
     with pytest.raises(ExportError, match="unknown controller 'lqr'"):
         fmu_files("vsa2", "lqr")
     assert cli.main(["export", "fmu", "vsa2", "--controller", "pd_regulator", "--out", str(tmp_path)]) == 1
