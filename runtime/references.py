@@ -51,7 +51,9 @@ class Reference:
             raise ReferenceInputError(f"{what}: {self.name} is not finite at t = {t[bad]:.6g} s")
         for j in range(k):
             fd = np.gradient(D[j], t)
-            scale = np.abs(D[j + 1]).max() + np.abs(fd).max() + 1e-12
+            # a floor above the differences' round-off (eps |D_j| / dt), so that a constant passes
+            noise = 1e3 * np.finfo(float).eps * np.abs(D[j]).max() / (t[1] - t[0])
+            scale = np.abs(D[j + 1]).max() + np.abs(fd).max() + noise + 1e-12
             err = np.abs(fd - D[j + 1])[2:-2]
             if err.max() > rtol * scale:
                 i = int(np.argmax(err)) + 2

@@ -144,3 +144,18 @@ def test_cli_lists_and_runs(tmp_path):
     assert "q_error_final_rad" in run.stdout and (tmp_path / "saft_cubic_tracking" / "metrics.json").exists()
     bad = subprocess.run([sys.executable, "-m", "runtime", "run", "nope"], cwd=ROOT, capture_output=True, text=True)
     assert bad.returncode == 1 and "unknown scenario" in bad.stderr
+
+
+def test_feedback_linearization_holds_a_constant_set_point():
+    """A constant reference passes the consistency check (its finite differences are round-off of the set-point's
+    size, not zero, on the check's grid): before, Constant(0.5) was refused by simulate in every mode."""
+    import generated
+    from runtime.controllers import FeedbackLinearization
+    from runtime.references import Constant
+    from runtime.simulate import simulate
+
+    f = generated.load("saft_elastic")
+    for mode in ("continuous", "sampled"):
+        r = simulate(f, x0=np.array(f.module.NOMINAL_STATE), controller=FeedbackLinearization(f, Constant(0.5)),
+                     t_final=10.0, mode=mode)
+        assert abs(r.states[-1, 0] - 0.5) < 0.01, (mode, r.states[-1])  # from q = 0
