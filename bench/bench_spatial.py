@@ -47,7 +47,7 @@ def scale(n_max: int) -> list[list[str]]:
         tip = "panda_hand_tcp" if n == 7 else f"panda_link{n}"
         act = {f"panda_joint{i}": _saft(1e4 if i <= 4 else 5e3, 0.5 if i <= 4 else 0.2) for i in range(1, n + 1)}
         t0 = time.perf_counter()
-        arm = urdf_arm(f"panda{n}", URDF_DIR / "panda.urdf", "panda_link0", tip, act, fbl=False)  # as panda_saft
+        arm = urdf_arm(f"panda{n}", URDF_DIR / "panda.urdf", "panda_link0", tip, act)  # as panda_saft
         files = pipeline.emit_model(arm, gen_hash)
         seconds = time.perf_counter() - t0
         import json
@@ -71,17 +71,17 @@ def compile_time() -> float:
 
 def calls() -> list[list[str]]:
     import pinocchio as pin
-    from spatial_ref import pin_model, states
+    from spatial_ref import reference, states
 
     import generated
 
     f = generated.load("panda_saft")
-    model = pin_model("panda_saft")
-    data = model.createData()
+    ref = reference("panda_saft")  # Pinocchio's model of the whole URDF, reduced to the chain
+    model, data = ref.model, ref.data
     n = model.nq
     half = len(f.module.STATE) // 2
     xs = states(f, 1000, seed=7)
-    q, dq = xs[:, :n], xs[:, half:half + n]
+    q, dq = np.array([ref.q(a) for a in xs[:, :n]]), xs[:, half:half + n]
     u = np.zeros((len(xs), n))
     tau = -np.array([f.flexibility_torque(x) for x in xs]) - dq * 0.05
     ext = np.zeros((len(xs), 13))

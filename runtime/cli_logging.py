@@ -1,6 +1,6 @@
 """What the runtime's CLIs (python -m runtime, python -m runtime sweep) say on stderr: the `runtime` logger's
 records at the level -v / -q choose, and the note before a long first compile. A large generated model (the URDF
-arms: 13k to 16k lines of C) takes tens of seconds to compile the first time it is loaded through C, and without a
+arms: 8k to 10k lines of C) takes seconds to compile the first time it is loaded through C, and without a
 word that looks like a hang. The note says what is compiled, into where, about how long such a compile takes, and
 how to build ahead."""
 
@@ -15,13 +15,6 @@ from pathlib import Path
 log = logging.getLogger("runtime")
 
 LARGE_LINES = 5_000  # lines of generated C from which the first compile is announced (the URDF arms)
-
-
-def compile_seconds(lines: int) -> float:
-    """About how long a first compile of this many lines of generated C takes (gcc -O2, one core of a 2-core
-    development machine: panda_saft 15,587 lines 41 s, arm3_elastic 5,391 lines 5.2 s, vsa2 2,540 lines 2.9 s;
-    the power law through the largest and the smallest; symbolic.pipeline.libraries says the same)."""
-    return 41.0 * (lines / 15_587) ** 1.46
 
 
 def first_compile_notice(module) -> str | None:
@@ -44,8 +37,8 @@ def first_compile_notice(module) -> str | None:
     ahead = f"codegen build {module.MODEL}" if package == "generated" else \
         f"codegen build --out {Path(module.__file__).parent.parent} {module.MODEL}"
     return (f"{module.MODEL}: compiling its generated C ({source.name}, {lines:,} lines) into {lib.parent} once; a "
-            f"compile of this size takes about {compile_seconds(lines):.0f} s (later runs load the cached library). "
-            f"Build ahead with: {ahead}")
+            f"compile of this size takes about {support.compile_seconds(lines):.0f} s (later runs load the cached "
+            f"library). Build ahead with: {ahead}")
 
 
 @contextlib.contextmanager

@@ -23,14 +23,6 @@ from .tables import table
 from .timing import median_us
 
 
-
-def compile_seconds(lines: int) -> float:
-    """About how long a first compile of this many lines of generated C takes (gcc -O2, one core of a 2-core
-    development machine: panda_saft 15,587 lines 41 s, arm3_elastic 5,391 lines 5.2 s, vsa2 2,540 lines 2.9 s;
-    the power law through the largest and the smallest); runtime/cli_logging.py says the same."""
-    return 41.0 * (lines / 15_587) ** 1.46
-
-
 def import_package(out_dir: Path | None = None):
     """The generated package in out_dir, imported (default: the built-in `generated`). A user package is
     imported under its own name with its parent folder on sys.path, as its users would import it."""
@@ -65,7 +57,7 @@ def build(models: Iterable[str] | None = None, progress: Progress = info,
         if not lib.exists():  # a first compile: the URDF arms' take tens of seconds
             lines = (Path(module.__file__).parent / f"{name}.c").read_bytes().count(b"\n")
             progress(f"{name}: compiling {lines:,} lines of generated C into {lib.parent} (about "
-                     f"{max(1, round(compile_seconds(lines)))} s) ...")
+                     f"{max(1, round(module._support.compile_seconds(lines)))} s) ...")
         t0 = time.perf_counter()
         module._support.load_library(module)
         out[name] = module._support.library_path(module)

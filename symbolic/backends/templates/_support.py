@@ -531,6 +531,13 @@ def _intact(lib: Path) -> bool:
         return False
 
 
+def compile_seconds(lines: int) -> float:
+    """About how long a first compile of this many lines of generated C takes (cc -O2, one core of a 2-core
+    development machine, quiet: panda_saft 9,575 lines 5.5 s, arm2_vsa2 4,737 lines 2.7 s, vsa2 2,540 lines
+    1.3 s; roughly linear). What codegen build and python -m runtime announce before a first compile."""
+    return 1.3 * (lines / 2_540) ** 1.08
+
+
 def cached_library_path(stem: str, src_dir: Path, sources: tuple[str, ...], flags: tuple[str, ...] = CFLAGS,
                         build_dir: str | os.PathLike | None = None) -> Path:
     """Where the library compiled from src_dir/sources lives: the first cache directory holding an intact
