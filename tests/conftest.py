@@ -61,12 +61,19 @@ def reference(model, spec, arrays, p):
 
 def _lambdified(e, syms, cols, n: int) -> np.ndarray:
     """e at the rows of cols, lambdify over the symbols it uses only (a spatial arm binds thousands)."""
-    import sympy as sp
-
     free = e.free_symbols
     used = [(s, c) for s, c in zip(syms, cols) if s in free]
-    f = sp.lambdify([s for s, _ in used], e, modules="numpy")
+    f = _lambdify(tuple(s for s, _ in used), e)
     return np.broadcast_to(f(*[c for _, c in used]), (n,)).astype(float)
+
+
+@lru_cache(maxsize=None)
+def _lambdify(args: tuple, e):
+    """sympy.lambdify(args, e) with numpy, once per process: printing the expression is nearly all of a
+    reference's cost, and every expression is evaluated at two parameter sets and for both backends."""
+    import sympy as sp
+
+    return sp.lambdify(list(args), e, modules="numpy")
 
 
 class _Program:
