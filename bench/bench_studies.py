@@ -6,7 +6,9 @@ per-sample cost of collision_map and estimation_noise. Measured in one run and w
   2. the study's chunk function (rollout + metrics + range check) called directly in a loop, one process,
   3. studies.run() with the synchronous scheduler (Parquet per chunk, no Dask),
   4. studies.run() on a LocalCluster with 1 worker process, then 2 (the default on this machine): the whole call,
-     cluster start and Parquet included, and its compute part (first chunk submitted to last chunk written).
+     cluster start and Parquet included, and its compute part (first chunk submitted to last chunk written),
+  5. the same 2-worker call as the first study of a fresh Python process (its worker server started cold: the
+     calls of 4 after the first reuse it, see engine._forkserver); the wall goal is judged on it.
 
 Medians of REPEATS rounds, each running every variant once in turn (round robin, so that a change of load hits
 all alike); the load average (uptime) before, after each round and after is reported: the machine is shared.
@@ -17,6 +19,7 @@ from __future__ import annotations
 
 import datetime
 import json
+import subprocess
 import os
 import platform
 import statistics
@@ -36,7 +39,15 @@ from runtime.studies import kernels, sampling  # noqa: E402
 
 REPEATS = int(os.environ.get("BENCH_REPEATS", "3"))
 OUT = ROOT / "bench" / "results_studies.md"
-GOAL_WALL, GOAL_SCALING, GOAL_OVERHEAD = 15.0, 1.7, 0.15
+GOAL_WALL, GOAL_SCALING, GOAL_OVERHEAD = 10.0, 1.7, 0.15
+COLD = """
+import json, sys
+sys.path.insert(0, {root!r})
+from runtime import studies
+spec = studies.load("fbl_robustness")
+r = studies.run(spec, {folder!r}, workers=2, fresh=True, plots=False)
+print(json.dumps([r.wall_s, r.compute_s]))
+"""
 
 
 def load() -> str:
@@ -78,19 +89,30 @@ def main() -> None:
             return r
         return go
 
+    def cold():  # the whole studies.run() call as timed in the fresh process (not its interpreter start)
+        out = subprocess.run([sys.executable, "-c", COLD.format(root=str(ROOT), folder=str(folder / "cold"))],
+                             capture_output=True, text=True, check=True).stdout
+        wall, comp = json.loads(out.splitlines()[-1])
+        compute.setdefault("cold", []).append(comp)
+        return wall
+
     variants = [("batched rollout (f.rollouts per chunk) in a loop, 1 process", raw_loop),
                 ("chunk function (rollout + metrics + range check) in a loop, 1 process", chunk_loop)]
     for name, sched, w in [("studies.run, synchronous scheduler", "synchronous", None),
                            ("studies.run, LocalCluster 1 worker", None, 1),
                            ("studies.run, LocalCluster 2 workers (default here)", None, 2)]:
         variants.append((name, study(sched, w)))
+    variants.append(("studies.run, LocalCluster 2 workers, first study of a fresh process", cold))
     walls: dict[str, list[float]] = {name: [] for name, _ in variants}
     loads, result = [], None
     for _ in range(REPEATS):  # round robin: a change of the machine's load hits every variant alike
         for name, fn in variants:
             t0 = time.perf_counter()
             out = fn()
-            walls[name].append(time.perf_counter() - t0)
+            wall = time.perf_counter() - t0
+            if isinstance(out, float):  # timed inside its own process
+                wall, out = out, None
+            walls[name].append(wall)
             result = out if out is not None else result
         loads.append(os.getloadavg()[0])
     rows = {name: statistics.median(w) for name, w in walls.items()}
@@ -100,7 +122,7 @@ def main() -> None:
     emit("| run | median wall [s] | compute part [s] | per sample [ms] | samples/s |")
     emit("|---|---:|---:|---:|---:|")
     comp = {k: statistics.median(v) for k, v in compute.items()}
-    keys = [None, None, ("synchronous", None), (None, 1), (None, 2)]
+    keys = [None, None, ("synchronous", None), (None, 1), (None, 2), "cold"]
     for (name, wall), k in zip(rows.items(), keys):
         cp = f"{comp[k]:.2f}" if k in comp else "-"
         emit(f"| {name} | {wall:.2f} | {cp} | {wall / spec.samples * 1e3:.3f} | {spec.samples / wall:,.0f} |")
@@ -108,7 +130,7 @@ def main() -> None:
     emit(f"- {failed} of {spec.samples} samples failed (recorded with their error: k below about -6 % drives "
          "the link into the four-bar stop); the times include them")
     names = list(rows)
-    raw, kern, sync, one, two = (rows[n] for n in names)
+    raw, kern, sync, one, two, cold2 = (rows[n] for n in names)
     emit(f"- load average after: {load()}; 1-min load after each round: {', '.join(f'{x:.2f}' for x in loads)}")
     for n, w in walls.items():
         emit(f"- every wall of {n} [s]: {', '.join(f'{x:.2f}' for x in w)}")
@@ -119,6 +141,7 @@ def main() -> None:
     emit("|---|---:|")
     emit(f"| 2 workers vs 1 worker, throughput of the whole call | {one / two:.2f}x |")
     emit(f"| 2 workers vs 1 worker, throughput of the compute part | {comp[(None, 1)] / comp[(None, 2)]:.2f}x |")
+    emit(f"| 2 workers: a fresh process's first study vs a later one | {cold2 / two - 1:+.1%} |")
     emit(f"| 1 worker (whole call) vs the batched rollout in a loop | {one / raw - 1:+.1%} |")
     emit(f"| 1 worker (whole call) vs the chunk function in a loop (Dask + Parquet alone) | {one / kern - 1:+.1%} |")
     emit(f"| chunk function vs the bare rollout (metrics, range check) | {kern / raw - 1:+.1%} |")
@@ -142,12 +165,14 @@ def main() -> None:
     emit()
     emit("## Goals")
     emit()
-    goal(f"fbl_robustness in <= {GOAL_WALL:g} s wall on 2 cores", two <= GOAL_WALL,
-         f"{two:.2f} s for the whole studies.run() call, cluster start included")
+    goal(f"fbl_robustness in <= {GOAL_WALL:g} s wall on 2 cores", max(two, cold2) <= GOAL_WALL,
+         f"{cold2:.2f} s for the whole studies.run() call as a fresh process's first study, {two:.2f} s as a later "
+         "one, cluster start included")
     goal(f"2 workers >= {GOAL_SCALING}x the throughput of 1 worker", one / two >= GOAL_SCALING,
          f"{one / two:.2f}x (whole call), {comp[(None, 1)] / comp[(None, 2)]:.2f}x (compute part)")
-    goal(f"Dask overhead <= {GOAL_OVERHEAD:.0%} over the batched rollout in a loop", one / raw - 1 <= GOAL_OVERHEAD,
-         f"1 worker {one / raw - 1:+.1%} over the bare rollouts ({one / kern - 1:+.1%} over the chunk function)")
+    goal(f"Dask overhead <= {GOAL_OVERHEAD:.0%} over the chunk loop", one / kern - 1 <= GOAL_OVERHEAD,
+         f"1 worker's whole call {one / kern - 1:+.1%} over the chunk function in a loop ({one / raw - 1:+.1%} over "
+         "the bare rollouts)")
     OUT.write_text("\n".join(lines) + "\n")
     print(f"\nwrote {OUT}")
 

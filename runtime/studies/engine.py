@@ -171,17 +171,40 @@ def _write_whole(spec: Spec, folder: Path) -> None:
     os.replace(tmp, path)
 
 
-def _client(scheduler, workers: int | None):
+def _forkserver(model: str) -> None:
+    """The local workers are forked from one server process (multiprocessing's forkserver, started once per driver
+    process by the first cluster's first worker) that has imported Dask, the chunk function, the sampling and the
+    study's model: a worker starts without importing them again (about 2 s of CPU each with spawn, Dask's default),
+    and a second study in the same process starts its workers in a fraction of a second. Each worker still gets
+    the driver's current sys.path and main module (as with spawn); a module that fails to import here is left to
+    the worker (the import error is then reported by _check_workers)."""
+    import multiprocessing
+
+    import distributed.utils
+
+    distributed.utils.get_mp_context()  # Dask sets its own preload list on the first call: ours replaces it after
+    name = model if "." in model else f"generated.{model}"
+    multiprocessing.get_context("forkserver").set_forkserver_preload(
+        ["distributed", "distributed.worker", "distributed.nanny", "dask", "cloudpickle", "msgpack", "tornado",
+         "toolz", "numpy", "runtime.studies.kernels", "runtime.studies.sampling", "runtime.controllers",
+         "runtime.references", name])
+
+
+def _client(scheduler, workers: int | None, model: str = ""):
     """(client, cluster to close or None, close client?) for the scheduler argument."""
     from distributed import Client, LocalCluster
 
     if scheduler is None or scheduler == "local":
         import logging
 
+        import dask
+
         n = workers or os.cpu_count() or 1
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
-                               scheduler_kwargs={"dashboard": False},
-                               silence_logs=logging.ERROR)
+        with dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"}):  # see _forkserver
+            _forkserver(model)
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
+                                   scheduler_kwargs={"dashboard": False},
+                                   silence_logs=logging.ERROR)
         return Client(cluster), cluster, True
     if isinstance(scheduler, str):
         if not scheduler.startswith(("tcp://", "tls://", "ws://", "inproc://")):
@@ -249,7 +272,7 @@ def run(spec: Spec, folder: str | Path | None = None, *, scheduler=None, workers
         elif todo:
             from distributed import as_completed
 
-            client, cluster, close = _client(scheduler, workers)
+            client, cluster, close = _client(scheduler, workers, spec.model)
             try:
                 n_workers = len(client.scheduler_info()["workers"])
                 _check_workers(spec, client)
