@@ -6,7 +6,8 @@ per-sample cost of collision_map and estimation_noise. Measured in one run and w
   2. the study's chunk function (rollout + metrics + range check) called directly in a loop, one process,
   3. studies.run() with the synchronous scheduler (Parquet per chunk, no Dask),
   4. studies.run() on a LocalCluster with 1 worker process, then 2 (the default on this machine): the whole call,
-     cluster start and Parquet included, and its compute part (first chunk submitted to last chunk written),
+     cluster start and Parquet included, and its compute part (first chunk started, here while the cluster starts
+     or on it, to last chunk written),
   5. the same 2-worker call as the first study of a fresh Python process (its worker server started cold: the
      calls of 4 after the first reuse it, see engine._forkserver); the wall goal is judged on it.
 

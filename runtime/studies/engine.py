@@ -1,6 +1,7 @@
 """Run a study on Dask: one task per chunk, each chunk written as Parquet into the study folder as it finishes.
 
-scheduler: None (a LocalCluster with one single-threaded worker process per core, or `workers`), "synchronous"
+scheduler: None (a LocalCluster with one single-threaded worker process per core, or `workers`, forked from a
+preloaded server process; this process computes chunks while the cluster starts), "synchronous"
 (every chunk in this process, in order: for debugging), "tcp://host:port" (an existing Dask cluster whose workers
 have the project installed), or a distributed.Client. The folder holds study.json (the spec and its digest),
 chunks/chunk-NNNNN.parquet and, at the end, table.parquet (every sample, ordered by sample) and summary.json.
@@ -41,7 +42,7 @@ class StudyResult:
     failed_chunks: dict  # chunk index -> error of a chunk that could not be computed (rerun to retry)
     wall_s: float
     workers: int
-    compute_s: float = 0.0  # from the first chunk sent to the last one written (no cluster start, no reading back)
+    compute_s: float = 0.0  # from the first chunk started (here or sent) to the last one written (no reading back)
     rows: int = 0  # samples in the table
     failed_samples: int = 0
     first_error: str = ""  # the error of the first failed sample
@@ -218,6 +219,34 @@ def _client(scheduler, workers: int | None, model: str = ""):
     return scheduler, None, False  # a distributed.Client
 
 
+def _start_computing(spec_dict: dict, todo: list[int], workers: int | None, model: str, done: Callable):
+    """_client for a LocalCluster of this machine, started in a thread while this process computes chunks of todo
+    (removed from it, handed to done) in order: the cores would otherwise wait the cluster's start (its worker
+    processes starting and importing, 1-3 s). A chunk that raises here is left in todo, to be computed and reported
+    by the cluster as any other. Ctrl-C waits for the start, then closes the cluster."""
+    import concurrent.futures
+
+    pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="study-cluster-start")
+    starting = pool.submit(_client, None, workers, model)
+    pool.shutdown(wait=False)
+    try:
+        while todo and not starting.done():
+            i = todo.pop(0)
+            try:
+                cols = run_chunk_at(spec_dict, i)
+            except Exception:  # noqa: BLE001 - the cluster computes it again and reports its error
+                todo.insert(0, i)
+                break
+            done(i, cols)
+        return starting.result()
+    except BaseException:
+        if not starting.cancelled() and starting.exception() is None:
+            client, cluster, _ = starting.result()
+            client.close()
+            cluster.close()
+        raise
+
+
 def _check_workers(spec: Spec, client) -> None:
     """Every worker imports the spec's model, the same version (input hash) as the driver."""
     for addr, have in client.run(model_identity, spec.model).items():
@@ -272,11 +301,15 @@ def run(spec: Spec, folder: str | Path | None = None, *, scheduler=None, workers
         elif todo:
             from distributed import as_completed
 
-            client, cluster, close = _client(scheduler, workers, spec.model)
+            if scheduler is None or scheduler == "local":
+                client, cluster, close = _start_computing(spec_dict, todo, workers, spec.model, done)
+            else:
+                client, cluster, close = _client(scheduler, workers, spec.model)
             try:
                 n_workers = len(client.scheduler_info()["workers"])
                 _check_workers(spec, client)
-                t_first = time.perf_counter()
+                if not computed:  # else the compute part began with this process's first chunk
+                    t_first = time.perf_counter()
                 pending, futures = iter(todo), {}
                 window = max(4 * n_workers, 8)  # chunks in flight: every worker busy, the driver holding few
 

@@ -91,6 +91,39 @@ def test_synchronous_and_cluster_give_the_same_table_with_failures_per_sample(tm
     assert same_table(pq.read_table(tmp_path / "sync" / "table.parquet"), sync.table)
 
 
+def test_the_default_cluster_computes_here_while_it_starts_and_gives_the_same_table(tmp_path, small, monkeypatch):
+    """scheduler=None: this process computes chunks while the LocalCluster (forked workers) starts, the cluster the
+    rest; the table is the synchronous run's, every sample once. The start is held until two chunks are done here,
+    and each chunk done here takes 0.5 s more, so that both parts compute some chunks."""
+    import inspect
+    import threading
+
+    from runtime.studies import engine
+
+    spec = studies.load(small(samples=48, chunk=2))
+    sync = studies.run(spec, tmp_path / "sync", scheduler="synchronous", plots=False)
+    started, where = threading.Event(), []
+    real = engine._client
+
+    def held_client(*args):
+        assert started.wait(60)
+        return real(*args)
+
+    def on_chunk(i):
+        here = any(f.function == "_start_computing" for f in inspect.stack())
+        where.append(here)
+        if sum(where) >= 2:
+            started.set()
+        if here:
+            time.sleep(0.5)
+
+    monkeypatch.setattr(engine, "_client", held_client)
+    r = studies.run(spec, tmp_path / "local", workers=1, plots=False, on_chunk=on_chunk)
+    assert r.workers == 1 and not r.failed_chunks and sorted(r.computed) == list(range(spec.n_chunks))
+    assert any(where) and not all(where), where  # some chunks here, some on the cluster
+    assert same_table(r.table, sync.table) and _samples(r).tolist() == list(range(spec.samples))
+
+
 def test_a_worker_killed_mid_study_leaves_every_sample_exactly_once(tmp_path, client, small):
     client.wait_for_workers(2, timeout=60)
     spec = studies.load(small(samples=600, chunk=20, duration=5.0))

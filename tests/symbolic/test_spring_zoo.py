@@ -7,6 +7,7 @@ All models share one generated package (one generate call, one module-scoped fix
 
 from __future__ import annotations
 
+import functools
 import importlib
 import sys
 
@@ -55,7 +56,10 @@ def _kw(law):
     return {"potential": law[1]} if isinstance(law, tuple) else {"tau_e": law}
 
 
-def _build():
+@functools.lru_cache(maxsize=None)
+def zoo_models() -> dict:
+    """Every zoo model, built on first use (the antiderivatives take tens of seconds: not at collection, which
+    every pytest-xdist worker does)."""
     out = {}
     for name, law in SAFTS.items():
         out[f"saft_{name}"] = models.saft(f"saft_{name}", params=SAFT_P, **_kw(law))
@@ -66,6 +70,7 @@ def _build():
         out[f"avsa_{name}"] = models.antagonistic(f"avsa_{name}", params=AVSA_P, preload=0.4, **kw)
     for name, law in SERIAL.items():
         out[f"serial_{name}"] = models.serial(f"serial_{name}", params=SERIAL_P, **_kw(law))
+    assert list(out) == NAMES, (list(out), NAMES)  # the names the tests are parametrized with
     return out
 
 
@@ -76,7 +81,7 @@ def _laws(name):
     return [law if isinstance(law, tuple) else ("tau_e", law) for law in laws[kind]()]
 
 
-MODELS = _build()
+NAMES = [f"saft_{n}" for n in SAFTS] + [f"avsa_{n}" for n in ANTAGONISTIC] + [f"serial_{n}" for n in SERIAL]
 PKG = "spring_zoo_pkg"
 
 
@@ -87,10 +92,10 @@ def zoo(tmp_path_factory):
     messages = []
     mp = pytest.MonkeyPatch()
     mp.setenv("COMPLIANT_BUILD_DIR", str(tmp / "build"))
-    pipeline.generate(list(MODELS.values()), out_dir=tmp / PKG, progress=messages.append)
+    pipeline.generate(list(zoo_models().values()), out_dir=tmp / PKG, progress=messages.append)
     sys.path.insert(0, str(tmp))
     try:
-        mods = {n: importlib.import_module(f"{PKG}.{n}") for n in MODELS}
+        mods = {n: importlib.import_module(f"{PKG}.{n}") for n in zoo_models()}
         yield {n: (m.load("c"), m.load("casadi")) for n, m in mods.items()}, messages
     finally:
         sys.path.remove(str(tmp))
@@ -157,7 +162,7 @@ def test_every_spring_generates_in_both_backends_and_they_agree(zoo):
 def test_no_complex_parts_and_no_case_split_on_parameters():
     """The energy is integrated over the reals: no re/im/arg, and a Piecewise only where the user's law has
     cases in phi (Piecewise, Max, Abs), never one on a parameter (a != 0 for exp(a phi))."""
-    for name, model in MODELS.items():
+    for name, model in zoo_models().items():
         U = model.potential
         assert (U is None) == (name in NO_ENERGY), name
         if U is None:
@@ -189,7 +194,7 @@ def test_margins_of_exponential_laws_are_real():
         assert not margin.has(*COMPLEX_PARTS), margin
         sub = {q: 0.3, th: -0.1, K: 1.0, a: 2.0, M: 0.5, B: 0.25}
         assert float(margin.subs(sub)) > 0
-    _, step, _ = newton_step(build(MODELS["saft_exp"]))
+    _, step, _ = newton_step(build(zoo_models()["saft_exp"]))
     assert not step.has(*COMPLEX_PARTS), step
 
 
@@ -261,7 +266,7 @@ def test_smooth_potential_written_with_abs_has_its_stiffness_at_zero(zoo):
             x = np.zeros(len(f.module.STATE))
             assert f.stiffness(x) == pytest.approx(P["K"] * P["a"] ** 2, rel=1e-14), name
             assert abs(f.decoupling_matrix(x).ravel()[0]) > 0
-    model = MODELS["saft_abs_potential"]
+    model = zoo_models()["saft_abs_potential"]
     assert not model.stiffness.has(sp.sign), model.stiffness
 
 
@@ -300,7 +305,7 @@ def _reference(c_fns):
     return q_d, StiffWhenSlow(q_d, sigma0 * (1 + c_sigma * dq), c_sigma)
 
 
-@pytest.mark.parametrize("name", sorted(MODELS))
+@pytest.mark.parametrize("name", sorted(NAMES))
 def test_feedback_linearization_tracks_a_matched_reference(zoo, name):
     from runtime import FeedbackLinearization, matched_state, simulate
 
