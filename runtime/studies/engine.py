@@ -221,7 +221,7 @@ def _client(scheduler, workers: int | None, model: str = ""):
 
 def _start_computing(spec_dict: dict, todo: list[int], workers: int | None, model: str, done: Callable):
     """_client for a LocalCluster of this machine, started in a thread while this process computes chunks of todo
-    (removed from it, handed to done) in order: the cores would otherwise wait the cluster's start (its worker
+    (removed from it, handed to done) in order: the cores would otherwise wait for the cluster's start (its worker
     processes starting and importing, 1-3 s). A chunk that raises here is left in todo, to be computed and reported
     by the cluster as any other. Ctrl-C waits for the start, then closes the cluster."""
     import concurrent.futures
