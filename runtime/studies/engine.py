@@ -197,12 +197,15 @@ def _client(scheduler, workers: int | None, model: str = ""):
 
     if scheduler is None or scheduler == "local":
         import logging
+        import multiprocessing
 
         import dask
 
         n = workers or os.cpu_count() or 1
-        with dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"}):  # see _forkserver
-            _forkserver(model)
+        method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+        with dask.config.set({"distributed.worker.multiprocessing-method": method}):  # see _forkserver
+            if method == "forkserver":
+                _forkserver(model)
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
                                    scheduler_kwargs={"dashboard": False},
                                    silence_logs=logging.ERROR)
