@@ -1,6 +1,7 @@
 """Run a study on Dask: one task per chunk, each chunk written as Parquet into the study folder as it finishes.
 
-scheduler: None (a LocalCluster with one single-threaded worker process per core, or `workers`), "synchronous"
+scheduler: None (a LocalCluster with one single-threaded worker process per core, or `workers`, forked from a
+preloaded server process; this process computes chunks while the cluster starts), "synchronous"
 (every chunk in this process, in order: for debugging), "tcp://host:port" (an existing Dask cluster whose workers
 have the project installed), or a distributed.Client. The folder holds study.json (the spec and its digest),
 chunks/chunk-NNNNN.parquet and, at the end, table.parquet (every sample, ordered by sample) and summary.json.
@@ -41,7 +42,7 @@ class StudyResult:
     failed_chunks: dict  # chunk index -> error of a chunk that could not be computed (rerun to retry)
     wall_s: float
     workers: int
-    compute_s: float = 0.0  # from the first chunk sent to the last one written (no cluster start, no reading back)
+    compute_s: float = 0.0  # from the first chunk started (here or sent) to the last one written (no reading back)
     rows: int = 0  # samples in the table
     failed_samples: int = 0
     first_error: str = ""  # the error of the first failed sample
@@ -171,17 +172,43 @@ def _write_whole(spec: Spec, folder: Path) -> None:
     os.replace(tmp, path)
 
 
-def _client(scheduler, workers: int | None):
+def _forkserver(model: str) -> None:
+    """The local workers are forked from one server process (multiprocessing's forkserver, started once per driver
+    process by the first cluster's first worker) that has imported Dask, the chunk function, the sampling and the
+    study's model: a worker starts without importing them again (about 2 s of CPU each with spawn, Dask's default),
+    and a second study in the same process starts its workers in a fraction of a second. Each worker still gets
+    the driver's current sys.path and main module (as with spawn); a module that fails to import here is left to
+    the worker (the import error is then reported by _check_workers)."""
+    import multiprocessing
+
+    import distributed.utils
+
+    distributed.utils.get_mp_context()  # Dask sets its own preload list on the first call: ours replaces it after
+    name = model if "." in model else f"generated.{model}"
+    multiprocessing.get_context("forkserver").set_forkserver_preload(
+        ["distributed", "distributed.worker", "distributed.nanny", "dask", "cloudpickle", "msgpack", "tornado",
+         "toolz", "numpy", "runtime.studies.kernels", "runtime.studies.sampling", "runtime.controllers",
+         "runtime.references", name])
+
+
+def _client(scheduler, workers: int | None, model: str = ""):
     """(client, cluster to close or None, close client?) for the scheduler argument."""
     from distributed import Client, LocalCluster
 
     if scheduler is None or scheduler == "local":
         import logging
+        import multiprocessing
+
+        import dask
 
         n = workers or os.cpu_count() or 1
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
-                               scheduler_kwargs={"dashboard": False},
-                               silence_logs=logging.ERROR)
+        method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+        with dask.config.set({"distributed.worker.multiprocessing-method": method}):  # see _forkserver
+            if method == "forkserver":
+                _forkserver(model)
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
+                                   scheduler_kwargs={"dashboard": False},
+                                   silence_logs=logging.ERROR)
         return Client(cluster), cluster, True
     if isinstance(scheduler, str):
         if not scheduler.startswith(("tcp://", "tls://", "ws://", "inproc://")):
@@ -193,6 +220,34 @@ def _client(scheduler, workers: int | None):
             raise SpecError(f"--scheduler {scheduler}: no Dask scheduler answers there ({exc}); start one "
                             "(dask scheduler; dask worker ADDRESS on each machine) or leave --scheduler out") from None
     return scheduler, None, False  # a distributed.Client
+
+
+def _start_computing(spec_dict: dict, todo: list[int], workers: int | None, model: str, done: Callable):
+    """_client for a LocalCluster of this machine, started in a thread while this process computes chunks of todo
+    (removed from it, handed to done) in order: the cores would otherwise wait for the cluster's start (its worker
+    processes starting and importing, 1-3 s). A chunk that raises here is left in todo, to be computed and reported
+    by the cluster as any other. Ctrl-C waits for the start, then closes the cluster."""
+    import concurrent.futures
+
+    pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="study-cluster-start")
+    starting = pool.submit(_client, None, workers, model)
+    pool.shutdown(wait=False)
+    try:
+        while todo and not starting.done():
+            i = todo.pop(0)
+            try:
+                cols = run_chunk_at(spec_dict, i)
+            except Exception:  # noqa: BLE001 - the cluster computes it again and reports its error
+                todo.insert(0, i)
+                break
+            done(i, cols)
+        return starting.result()
+    except BaseException:
+        if not starting.cancelled() and starting.exception() is None:
+            client, cluster, _ = starting.result()
+            client.close()
+            cluster.close()
+        raise
 
 
 def _check_workers(spec: Spec, client) -> None:
@@ -249,11 +304,15 @@ def run(spec: Spec, folder: str | Path | None = None, *, scheduler=None, workers
         elif todo:
             from distributed import as_completed
 
-            client, cluster, close = _client(scheduler, workers)
+            if scheduler is None or scheduler == "local":
+                client, cluster, close = _start_computing(spec_dict, todo, workers, spec.model, done)
+            else:
+                client, cluster, close = _client(scheduler, workers, spec.model)
             try:
                 n_workers = len(client.scheduler_info()["workers"])
                 _check_workers(spec, client)
-                t_first = time.perf_counter()
+                if not computed:  # else the compute part began with this process's first chunk
+                    t_first = time.perf_counter()
                 pending, futures = iter(todo), {}
                 window = max(4 * n_workers, 8)  # chunks in flight: every worker busy, the driver holding few
 
