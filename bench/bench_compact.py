@@ -61,8 +61,10 @@ def baseline_sources(rev: str, work: Path) -> tuple[Path, Path]:
     """(the baseline's committed C, the baseline generator's Panda with FBL), both under work/."""
     committed = work / "committed" / f"{MODEL}.c"
     committed.parent.mkdir()
-    committed.write_text(subprocess.run(["git", "show", f"{rev}:generated/{MODEL}/{MODEL}.c"], cwd=ROOT, check=True,
-                                        capture_output=True, text=True).stdout)
+    for ext in ("c", "h"):
+        committed.with_suffix(f".{ext}").write_text(subprocess.run(
+            ["git", "show", f"{rev}:generated/{MODEL}/{MODEL}.{ext}"], cwd=ROOT, check=True, capture_output=True,
+            text=True).stdout)
     tree = work / "tree"
     subprocess.run(["git", "worktree", "add", "--detach", "-q", str(tree), rev], cwd=ROOT, check=True)
     try:
@@ -92,8 +94,9 @@ def _arg_values(name: str, size: int, x: np.ndarray, links: int, rng) -> np.ndar
     return rng.uniform(-0.1, 0.1, size)
 
 
-def harness(src: Path, functions: dict, states: np.ndarray, links: int, work: Path, tag: str) -> dict[str, float]:
-    """ns per call of each function, raw C: the source included in a loop over the states; median of rounds."""
+def harness(src: Path, functions: dict, states: np.ndarray, links: int, work: Path, tag: str) -> Path:
+    """The executable timing each function, raw C: the source included in a loop over the states; it prints the
+    median of rounds, ns per call, and the failed calls."""
     rng = np.random.default_rng(3)
     data, lines = [], []
     for name, meta in functions.items():
@@ -130,8 +133,24 @@ def harness(src: Path, functions: dict, states: np.ndarray, links: int, work: Pa
     c.write_text(text)
     exe = work / f"harness_{tag}"
     subprocess.run([_cc(), *CFLAGS, f"-I{src.parent}", str(c), "-o", str(exe), "-lm"], check=True)
+    return exe
+
+
+def run_harness(exe: Path) -> dict[str, tuple[float, int]]:
     out = subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout
     return {line.split()[0]: (float(line.split()[1]), int(line.split()[2])) for line in out.splitlines()}
+
+
+def alternate(exes: list[Path], runs: int = 3) -> list[dict[str, tuple[float, int]]]:
+    """The harnesses run in turn, `runs` times each; per function the fastest of its runs (the machine's noise
+    is mostly other work, which only slows)."""
+    best: list[dict] = [{} for _ in exes]
+    for _ in range(runs):
+        for k, exe in enumerate(exes):
+            for name, (ns, bad) in run_harness(exe).items():
+                if name not in best[k] or ns < best[k][name][0]:
+                    best[k][name] = (ns, bad)
+    return best
 
 
 def python_calls() -> list[list[str]]:
@@ -178,8 +197,8 @@ def main() -> None:
         size = {k: (len(s.read_text().splitlines()), compile_seconds(s)) for k, s in sources.items()}
         old_manifest = json.loads((with_fbl.parent / "manifest.json").read_text())["functions"]
         common = {k: v for k, v in functions.items() if k in old_manifest and v["args"] == old_manifest[k]["args"]}
-        t_old = harness(with_fbl, common, xs, links, work, "old")
-        t_new = harness(today, common, xs, links, work, "new")
+        t_old, t_new = alternate([harness(with_fbl, common, xs, links, work, "old"),
+                                  harness(today, common, xs, links, work, "new")])
     rows = [[k, str(t_old[k][0]), str(t_new[k][0]), f"{t_new[k][0] / t_old[k][0]:.2f}",
              f"{t_old[k][1]}/{t_new[k][1]}"] for k in common]
     slower = [r[0] for r in rows if float(r[3]) > 1.05]
@@ -196,7 +215,9 @@ def main() -> None:
         f"- baseline: commit {rev} (its committed C, and its generator with fbl=True)", "",
         "| source | C lines | compile -O2 [s] |", "|---|---:|---:|",
         *[f"| {k} | {n} | {s:.1f} |" for k, (n, s) in size.items()], "",
-        f"Raw C, ns per call (median of {ROUNDS} rounds over {STATES} seeded states; failed calls old/new):", "",
+        f"Raw C, ns per call (median of {ROUNDS} rounds over {STATES} seeded states, the fastest of 3 alternating "
+        f"runs; failed calls old/new). The functions without program blocks (outputs, stiffness, "
+        f"flexibility_torque: the same code in both) show the noise:", "",
         "| function | baseline [ns] | today [ns] | today / baseline | failed |", "|---|---:|---:|---:|---:|",
         *["| " + " | ".join(r) + " |" for r in rows], "",
         "From Python, us per call (median over 20 states of medians of 200 calls):", "",

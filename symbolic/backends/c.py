@@ -84,6 +84,22 @@ def _pack(statements: list[str], width: int = 116) -> list[str]:
     return lines
 
 
+INLINE_BUDGET = 4000  # assignments the compiler may copy into callers (block size x callers), cheapest first
+
+
+def _blocks(model: Model, plan: Plan, blocked: dict[str, Blocked]) -> list[dict]:
+    """Every block's C; the small ones always inlined into their callers (registers instead of the workspace
+    for what they compute, CSE across them), within INLINE_BUDGET so that the compile stays short."""
+    users = {b.index: [n for n, bl in blocked.items() if b.index in bl.calls] for b in plan.blocks}
+    cost = {b.index: len(b.assignments) * len(users[b.index]) for b in plan.blocks}
+    inline, spent = set(), 0
+    for k in sorted(cost, key=lambda k: (cost[k], k)):
+        if spent + cost[k] <= INLINE_BUDGET:
+            inline.add(k)
+            spent += cost[k]
+    return [{**_block(model, plan, b, users[b.index]), "inline": b.index in inline} for b in plan.blocks]
+
+
 def _block(model: Model, plan: Plan, b, users: list[str]) -> dict:
     """A shared block's static C function: its definitions, read and written through the workspace."""
     index = {p.name: i for i, p in enumerate(model.params)}
@@ -164,8 +180,7 @@ def context(model: Model, lowered: list[Lowered], banner: str, input_hash: str, 
         "param_conds": [f"p[{index[n]}] {op} 0.0" for n, op in b.items()],
         "has_solves": any(low.solves for low in lowered),
         "functions": [_function(model, lowered, low, pr, plan, blocked.get(low.spec.name)) for low in lowered],
-        "blocks": [_block(model, plan, b, [n for n, bl in blocked.items() if b.index in bl.calls])
-                   for b in plan.blocks] if plan else [],
+        "blocks": _blocks(model, plan, blocked) if plan else [],
         "workspace": [s.name for s in plan.fields()] if plan else [],
         "tracking": None,
         "rollout_head": f"int {model.name}_rollout(",
