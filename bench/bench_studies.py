@@ -152,10 +152,11 @@ def main() -> None:
     emit()
     emit("| study | per sample [s] | what a sample runs |")
     emit("|---|---:|---|")
-    for name, k, what in [("collision_map", [0, 1, 2], "simulate(mode='sampled'), 3.5 s, 10 RK4 substeps, obstacle, "
-                           "momentum residual and reaction in Python (the calibration run of its encoders counted)"),
-                          ("estimation_noise", [0, 1, 2], "encoders + noise on a cached 20 s recording, the C "
-                           "estimator in RESIDUAL and SENSOR mode (the recording counted)")]:
+    rows = [("collision_map", [0, 1, 2], "the compiled collision loop (runtime/c/collision_loop.c), 3.5 s, 10 RK4 "
+             "substeps, obstacle, residual, detection and reaction in C (the calibration counted)"),
+            ("estimation_noise", [0, 1, 2], "the compiled estimation loop (runtime/c/estimation_loop.c): encoders + "
+             "noise, the C estimator in RESIDUAL and SENSOR mode (the recording counted)")]
+    for name, k, what in rows:
         s = studies.load(name)
         cols = {key: v[k] for key, v in sampling.samples(s).items()}
         kernels._calibration.cache_clear()
