@@ -1,6 +1,6 @@
 """A user-defined actuator: a SAFT with an exponential (progressive) spring.
 
-Generate its controllers into a package of your own (README, "Define your own actuator"):
+Generate its controllers into a package of your own (docs/guide/own-actuator.md):
     .venv/bin/python codegen.py generate --models-file examples/my_models.py --out my_controllers
 """
 

@@ -1,7 +1,7 @@
 """python -m runtime sweep SPEC [--out DIR] [--scheduler synchronous|local|tcp://host:port] [--workers N] [--fresh]
 [--max-memory GIB] [--no-plots] [--list] [--debug] [-v | -q]
 
-SPEC: a study's TOML file (the README's "Studies" describes the format) or a built-in study (--list). Runs the study on
+SPEC: a study's TOML file (docs/studies.md describes the format) or a built-in study (--list). Runs the study on
 Dask (default: a LocalCluster with one worker process per core), writes one Parquet file per chunk into --out
 (default studies/<name>) as chunks finish, and at the end table.parquet, summary.json and the summary plots. A
 rerun resumes; Ctrl-C stops it (the finished chunks stay). Exit status 0, or 1 with a one-line message: a spec
