@@ -5,6 +5,7 @@ file names, one line per study) and the note before a long first compile."""
 from __future__ import annotations
 
 import ast
+import os
 import subprocess
 import sys
 import tomllib
@@ -184,23 +185,25 @@ def test_a_missing_codegen_package_names_it_and_the_extra(package, monkeypatch, 
     assert len(err.splitlines()) == 1 and package in err and "compliant-codegen[codegen]" in err, err
 
 
-def test_runtime_run_announces_the_first_compile_of_a_large_model(tmp_path, monkeypatch, caplog):
+def test_runtime_run_announces_the_first_compile_of_a_large_model(tmp_path):
     """Through generated.load inside announcing_first_compiles (what `python -m runtime run` wraps each scenario
     in): the note comes once, before the compile, and not for the library then cached. vsa2 stands in for a large
-    model (the threshold lowered), so that the test compiles 3 s of C, not 40."""
-    import logging
-
-    import generated
-    from runtime import cli_logging
-
-    monkeypatch.setenv("COMPLIANT_BUILD_DIR", str(tmp_path / "cache"))
-    monkeypatch.setattr(cli_logging, "LARGE_LINES", 1000)
-    monkeypatch.setattr(generated._support, "_LOADED", {})  # as in a fresh process: vsa2 not loaded yet
-    monkeypatch.setattr(cli_logging.log, "propagate", True)  # to caplog, whatever a CLI run here configured
-    real = generated.load
-    with caplog.at_level(logging.INFO, logger="runtime"), cli_logging.announcing_first_compiles():
-        generated.load("vsa2", build_dir=None)
-        generated.load("vsa2")
-    assert generated.load is real
-    notes = [r.getMessage() for r in caplog.records if "compiling its generated C" in r.getMessage()]
-    assert len(notes) == 1 and notes[0].startswith("vsa2: ") and "codegen build vsa2" in notes[0], notes
+    model (the threshold lowered), so that the test compiles 1 s of C; in a fresh process, so that no library is
+    loaded yet whatever ran before in this one."""
+    code = """
+import logging, sys
+import generated
+from runtime import cli_logging
+cli_logging.LARGE_LINES = 1000
+logging.basicConfig(stream=sys.stdout, level=logging.INFO, format="%(message)s")
+real = generated.load
+with cli_logging.announcing_first_compiles():
+    generated.load("vsa2", build_dir=None)
+    generated.load("vsa2")
+assert generated.load is real
+"""
+    env = {**os.environ, "COMPLIANT_BUILD_DIR": str(tmp_path / "cache"), "PYTHONPATH": str(ROOT)}
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    notes = [line for line in out.stdout.splitlines() if "compiling its generated C" in line]
+    assert len(notes) == 1 and notes[0].startswith("vsa2: ") and "codegen build vsa2" in notes[0], out.stdout
