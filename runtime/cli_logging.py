@@ -64,21 +64,10 @@ def announcing_first_compiles():
 
 
 def configure_logging(verbose: bool = False, quiet: bool = False) -> None:
-    """The CLI's handlers of the `runtime` logger: its messages as plain lines, INFO (and DEBUG with -v) on stdout
-    beside the results, warnings on stderr (errors stay one line there); -q keeps only the warnings, and stops
-    the progress bars."""
-    import sys
+    """The CLI's handlers of the `runtime` logger (generated._support.cli_handlers); -q also stops the progress
+    bars."""
+    from generated import _support
 
-    for old in [h for h in log.handlers if getattr(h, "runtime_cli", False)]:
-        log.removeHandler(old)
-    out, err = logging.StreamHandler(sys.stdout), logging.StreamHandler(sys.stderr)
-    out.addFilter(lambda record: record.levelno < logging.WARNING)
-    err.setLevel(logging.WARNING)
-    for handler in (out, err):
-        handler.setFormatter(logging.Formatter("%(message)s"))
-        handler.runtime_cli = True
-        log.addHandler(handler)
-    log.setLevel(logging.DEBUG if verbose else logging.WARNING if quiet else logging.INFO)
-    log.propagate = False
+    _support.cli_handlers(log, verbose, quiet)
     if quiet:
         os.environ["COMPLIANT_PROGRESS"] = "0"  # runtime.progress: no bars (the Dask workers inherit it)

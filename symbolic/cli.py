@@ -254,22 +254,10 @@ def _verbosity(p: argparse.ArgumentParser, default=False) -> None:
 
 
 def configure_logging(verbose: bool = False, quiet: bool = False) -> None:
-    """The CLI's handlers of the `symbolic` logger: its messages as plain lines, INFO (and DEBUG with -v) on stdout
-    beside the results, warnings on stderr (errors stay one line there); -q keeps only the warnings."""
-    import sys
+    """The CLI's handlers of the `symbolic` logger (the runtime support's cli_handlers, as the runtime's CLIs)."""
+    from symbolic import pipeline
 
-    log = logging.getLogger("symbolic")
-    for old in [h for h in log.handlers if getattr(h, "codegen_cli", False)]:
-        log.removeHandler(old)
-    out, err = logging.StreamHandler(sys.stdout), logging.StreamHandler(sys.stderr)
-    out.addFilter(lambda record: record.levelno < logging.WARNING)
-    err.setLevel(logging.WARNING)
-    for handler in (out, err):
-        handler.setFormatter(logging.Formatter("%(message)s"))
-        handler.codegen_cli = True
-        log.addHandler(handler)
-    log.setLevel(logging.DEBUG if verbose else logging.WARNING if quiet else logging.INFO)
-    log.propagate = False
+    pipeline.runtime_support().cli_handlers(logging.getLogger("symbolic"), verbose, quiet)
 
 
 def parser(prog: str = PROG) -> argparse.ArgumentParser:

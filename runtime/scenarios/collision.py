@@ -25,8 +25,8 @@ def _collision(name: str, react: bool, obstacle_vsa2: tuple[float, float] = (10.
     the poles divided by 5 are feasible. Sampled at 1 kHz with 10 plant substeps.
 
     The AwAS runs at 10 kHz: at 1 kHz its sampled feedback linearization is 0.65 rad off the reference
-    (docs/guide/collision.md). Its transmission (about 150 N m/rad) pushes a soft obstacle aside, so the obstacle is a stiff
-    1000 N m/rad surface, and the motors saturate at (5, 0.5) N m [A]; the post-impact stiffness is 50 N m/rad.
+    (docs/guide/collision.md). Its transmission (about 150 N m/rad) pushes a soft obstacle aside, so the obstacle is
+    a stiff 1000 N m/rad surface, and the motors saturate at (5, 0.5) N m [A]; the post-impact stiffness is 50 N m/rad.
     """
     f = generated.load(name)
     tracking = thesis_tracking(f)

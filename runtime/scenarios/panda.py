@@ -34,7 +34,8 @@ VELOCITY, BANDWIDTH = "alpha-beta", 500.0  # [A] velocities from the encoders (S
 APPROACH = 1.0  # [A] s, the set-point's quintic way down in panda_contact
 TABLE_K, TABLE_C = 5000.0, 1.0  # [A] N/m and s/m, the table of panda_contact (Hunt-Crossley)
 # [A] N m, panda_contact's detection threshold: a margin over 3x the residual's noise floor before contact
-# (calibrate_threshold; docs/guide/urdf-arms.md). 2^18 counts, 500 rad/s: floor 1.01 N m (0.84 before the fingers' 30 g), 3x: 3.02.
+# (calibrate_threshold; docs/guide/urdf-arms.md). 2^18 counts, 500 rad/s: floor 1.01 N m (0.84 before the fingers'
+# 30 g), 3x: 3.02.
 THRESHOLD = 3.5
 # [A] panda_fbl_tracking's hand motion: m along base x, y, z, then rad about base x, y, z (a turn of the hand)
 TCP_AMPLITUDE = np.array([0.04, 0.05, 0.03, 0.2, 0.2, 0.3])

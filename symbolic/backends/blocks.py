@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import sympy as sp
 
 from ..derive.spec import FunctionSpec
-from .lowering import TEMP_PREFIX, Lowered, LoweredSolve, needed_definitions, straight_line
+from .lowering import TEMP_PREFIX, Lowered, LoweredSolve, needed_definitions, straight_line, topological
 
 
 @dataclass(frozen=True)
@@ -178,41 +178,26 @@ def lower_blocked(spec: FunctionSpec, plan: Plan) -> Blocked:
         return level.get(t, 0)
 
     # a topological order: each block after what it reads and the function's values it is provided with
-    order: list = []
-    placed: set = set()
     value = dict(repl)
 
-    def visit(node):
-        stack = [(node, False)]
-        while stack:
-            n, ready = stack.pop()
-            if n in placed:
-                continue
-            if ready:
-                placed.add(n)
-                order.append(n)
-                kind, key = n
-                if kind == "b":
-                    b = plan.blocks[key]
-                    block_level[key] = max([block_level[j] for j in b.reads] +
-                                           [level.get(t, 0) for t in b.provided], default=0)
-                else:
-                    level[key] = max([sym_level(t) for t in value[key].free_symbols], default=0)
-                continue
-            stack.append((n, True))
-            kind, key = n
-            if kind == "b":
-                b = plan.blocks[key]
-                deps = [("b", j) for j in b.reads] + [("a", t) for t in b.provided if t in assigned]
-            else:
-                fs = value[key].free_symbols
-                deps = [("b", plan.owner[t]) for t in fs if t in shared] + [("a", t) for t in fs if t in assigned]
-            stack += [d for d in sorted(deps, key=str, reverse=True) if d not in placed]
+    def deps(node):
+        kind, key = node
+        if kind == "b":
+            b = plan.blocks[key]
+            out = [("b", j) for j in b.reads] + [("a", t) for t in b.provided if t in assigned]
+        else:
+            fs = value[key].free_symbols
+            out = [("b", plan.owner[t]) for t in fs if t in shared] + [("a", t) for t in fs if t in assigned]
+        return sorted(out, key=str)
 
-    for b in sorted(calls):
-        visit(("b", b))
-    for s, _ in repl:
-        visit(("a", s))
+    order = topological([("b", b) for b in sorted(calls)] + [("a", s) for s, _ in repl], deps)
+    for kind, key in order:  # levels, each node after its dependencies
+        if kind == "b":
+            b = plan.blocks[key]
+            block_level[key] = max([block_level[j] for j in b.reads] + [level.get(t, 0) for t in b.provided],
+                                   default=0)
+        else:
+            level[key] = max([sym_level(t) for t in value[key].free_symbols], default=0)
     # stable by level: dependencies keep their order, and solve k goes after every level below k
     ranked = sorted(order, key=lambda n: block_level[n[1]] if n[0] == "b" else level[n[1]])
 

@@ -160,25 +160,31 @@ def needed_definitions(program, exprs) -> list[tuple[sp.Symbol, sp.Expr]]:
     return [(s, e) for s, e in program if s in seen]
 
 
+def topological(roots, deps) -> list:
+    """The nodes reachable from roots, each after those deps(node) lists (depth first, in the given orders)."""
+    done: set = set()
+    out = []
+    for root in roots:
+        stack = [(root, False)]
+        while stack:
+            n, ready = stack.pop()
+            if n in done:
+                continue
+            if ready:
+                done.add(n)
+                out.append(n)
+                continue
+            stack.append((n, True))
+            stack += [(d, False) for d in reversed(deps(n)) if d not in done]
+    return out
+
+
 def straight_line(assignments) -> tuple[tuple[sp.Symbol, sp.Expr], ...]:
     """The assignments ordered so that each follows those it uses (depth first, in the given order)."""
     defs = dict(assignments)
-    done: set[sp.Symbol] = set()
-    out = []
-    for root, _ in assignments:
-        stack = [(root, False)]
-        while stack:
-            s, ready = stack.pop()
-            if s in done:
-                continue
-            if ready:
-                done.add(s)
-                out.append((s, defs[s]))
-                continue
-            stack.append((s, True))
-            stack += [(t, False) for t in sorted(defs[s].free_symbols, key=lambda x: x.name, reverse=True)
-                      if t in defs and t not in done]
-    return tuple(out)
+    order = topological([s for s, _ in assignments],
+                        lambda s: [t for t in sorted(defs[s].free_symbols, key=lambda x: x.name) if t in defs])
+    return tuple((s, defs[s]) for s in order)
 
 
 def _schedule(spec: FunctionSpec, repl, solve_exprs):

@@ -531,6 +531,26 @@ def _intact(lib: Path) -> bool:
         return False
 
 
+def cli_handlers(log, verbose: bool = False, quiet: bool = False) -> None:
+    """A CLI's handlers of a library logger (codegen's `symbolic`, the runtime's `runtime`): its messages as plain
+    lines, INFO (and DEBUG with -v) on stdout beside the results, warnings on stderr (errors stay one line there);
+    -q keeps only the warnings. Replaces the handlers an earlier call added."""
+    import logging
+    import sys
+
+    for old in [h for h in log.handlers if getattr(h, "compliant_cli", False)]:
+        log.removeHandler(old)
+    out, err = logging.StreamHandler(sys.stdout), logging.StreamHandler(sys.stderr)
+    out.addFilter(lambda record: record.levelno < logging.WARNING)
+    err.setLevel(logging.WARNING)
+    for handler in (out, err):
+        handler.setFormatter(logging.Formatter("%(message)s"))
+        handler.compliant_cli = True
+        log.addHandler(handler)
+    log.setLevel(logging.DEBUG if verbose else logging.WARNING if quiet else logging.INFO)
+    log.propagate = False
+
+
 def compile_seconds(lines: int) -> float:
     """About how long a first compile of this many lines of generated C takes (cc -O2, one core of a 2-core
     development machine, quiet: panda_saft 9,575 lines 5.5 s, arm2_vsa2 4,737 lines 2.7 s, vsa2 2,540 lines
