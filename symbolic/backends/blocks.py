@@ -19,7 +19,8 @@ from dataclasses import dataclass
 import sympy as sp
 
 from ..derive.spec import FunctionSpec
-from .lowering import TEMP_PREFIX, Lowered, LoweredSolve, needed_definitions, straight_line, topological
+from .lowering import (TEMP_PREFIX, Lowered, LoweredSolve, needed_definitions, split_solves, straight_line,
+                       topological)
 
 
 @dataclass(frozen=True)
@@ -204,18 +205,8 @@ def lower_blocked(spec: FunctionSpec, plan: Plan) -> Blocked:
     def lev(e):
         return max([sym_level(t) for t in sp.sympify(e).free_symbols], default=0)
 
-    solve_exprs = red[nout:]
-    pos, lowered_solves = 0, []
-    for k, sv in enumerate(spec.solves, 1):
-        n, m = sv.matrix.shape[0], sv.rhs.shape[1]
-        size = n * (n + 1) // 2
-        mat, rhs = tuple(solve_exprs[pos: pos + size]), tuple(solve_exprs[pos + size: pos + size + n * m])
-        pos += size + n * m
-        if any(lev(e) >= k for e in (*mat, *rhs)):
-            raise ValueError(f"function {spec.name}: solve {k} depends on its own or later unknowns")
-        lowered_solves.append((k, tuple(sv.unknowns), n, m, mat, rhs))
     sequence, assignments = [], []
-    pending = list(lowered_solves)
+    pending = split_solves(spec, red[nout:], lev)
     for node in [*ranked, None]:  # None: the solves nothing after them needs
         rank = None if node is None else block_level[node[1]] if node[0] == "b" else level[node[1]]
         while pending and (rank is None or pending[0][0] <= rank):  # solve k before the first step needing it

@@ -199,7 +199,15 @@ def _schedule(spec: FunctionSpec, repl, solve_exprs):
     for sym, e in repl:
         level[sym] = lev(e)
     ordered = sorted(repl, key=lambda a: level[a[0]])  # stable: dependencies keep their order
-    solves, pos = [], 0
+    solves = [LoweredSolve(sum(1 for a in ordered if level[a[0]] < k), unknowns, n, m, mat, rhs)
+              for k, unknowns, n, m, mat, rhs in split_solves(spec, solve_exprs, lev)]
+    return tuple(ordered), tuple(solves)
+
+
+def split_solves(spec: FunctionSpec, solve_exprs, lev) -> list[tuple]:
+    """(k, unknowns, n, m, lower triangle, rhs) of each solve of spec from its CSE'd expressions, in order;
+    lev(e): the last solve an expression needs (a solve may need only earlier ones)."""
+    out, pos = [], 0
     for k, sv in enumerate(spec.solves, 1):
         n, m = sv.matrix.shape[0], sv.rhs.shape[1]
         size = n * (n + 1) // 2
@@ -207,9 +215,8 @@ def _schedule(spec: FunctionSpec, repl, solve_exprs):
         pos += size + n * m
         if any(lev(e) >= k for e in (*mat, *rhs)):
             raise UnsupportedExpression(f"function {spec.name}: solve {k} depends on its own or later unknowns")
-        after = sum(1 for a in ordered if level[a[0]] < k)
-        solves.append(LoweredSolve(after, tuple(sv.unknowns), n, m, mat, rhs))
-    return tuple(ordered), tuple(solves)
+        out.append((k, tuple(sv.unknowns), n, m, mat, rhs))
+    return out
 
 
 class Printer:
