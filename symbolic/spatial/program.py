@@ -17,17 +17,23 @@ class Program:
     def __init__(self, prefix: str = "t_"):
         self.prefix = prefix
         self.defs: dict[sp.Symbol, sp.Expr] = {}
+        self._bound: dict[sp.Expr, sp.Symbol] = {}  # expression -> the symbol bound to it
         self._rates: dict[tuple[str, sp.Symbol], sp.Expr] = {}
 
     def let(self, name: str, expr) -> sp.Expr:
-        """A symbol bound to expr (atoms are returned as they are: nothing to share)."""
+        """A symbol bound to expr (atoms are returned as they are: nothing to share). An expression already bound
+        returns its symbol: each value is defined once, however many recursions or rates ask for it (two rate
+        tags of the same definition often agree: d sin(q)/dt is cos(q) dq under both)."""
         expr = sp.sympify(expr)
         if expr.is_Atom:
             return expr
+        if expr in self._bound:
+            return self._bound[expr]
         s = sp.Symbol(self.prefix + name)
         if s in self.defs:
             raise ValueError(f"intermediate symbol {s.name} is defined twice")
         self.defs[s] = expr
+        self._bound[expr] = s
         return s
 
     def vec(self, name: str, exprs) -> list[sp.Expr]:

@@ -73,8 +73,6 @@ class Recursions:
         self.h = [P.vec(f"h{i + 1}_", b.m * b.c) for i, b in enumerate(inertia)]
         self.Io = [P.mat(f"Io{i + 1}_", b.Ic - b.m * skew(b.c) * skew(b.c)) for i, b in enumerate(inertia)]
         self._world = None
-        self._rnea: dict[str, tuple] = {}
-        self._w: dict[tuple, list[sp.Matrix]] = {}
 
     # --- kinematics -------------------------------------------------------------------------------------
     def world(self):
@@ -116,28 +114,18 @@ class Recursions:
 
     # --- dynamics ---------------------------------------------------------------------------------------
     def rnea(self, dq, ddq, gravity: bool, tag: str) -> list[sp.Expr]:
-        """tau = M(q) ddq + C(q, dq) dq + g(q) (with gravity) by Newton-Euler; zeros in dq, ddq are pruned.
-        One program per tag: a second call with the same tag and arguments returns the same symbols."""
-        key = (tuple(dq), tuple(ddq), gravity)
-        if tag in self._rnea:
-            if self._rnea[tag][0] != key:
-                raise ValueError(f"rnea tag {tag!r} is already used with other arguments")
-            return list(self._rnea[tag][1])
-        tau = self._newton_euler(dq, ddq, gravity, tag)
-        self._rnea[tag] = (key, tuple(tau))
-        return tau
-
-    def _newton_euler(self, dq, ddq, gravity: bool, tag: str) -> list[sp.Expr]:
+        """tau = M(q) ddq + C(q, dq) dq + g(q) (with gravity) by Newton-Euler; zeros in dq, ddq are pruned. The
+        program binds each expression once (Program.let), so passes with the same dq share their velocities and
+        momenta, and a second call with the same arguments returns the same symbols."""
         P, n = self.P, self.n
         w, dw = sp.zeros(3, 1), sp.zeros(3, 1)
         acc = sp.Matrix([0, 0, self.g0]) if gravity else sp.zeros(3, 1)  # base acceleration -g
-        ws = self.velocities(dq, tag)
-        shared = self._momenta(dq, tag)
         forces = []
         for i in range(n):
             E, p, a = self.E[i], self.p[i], self.axis[i]
             Et = E.T
-            w_new = ws[i]
+            w_new = sp.Matrix(P.vec(f"w{i + 1}{tag}_", Et * w + (a * dq[i] if self.chain.bodies[i].kind == "revolute"
+                                                                   else sp.zeros(3, 1))))
             # the parent's origin acceleration carried to this origin, parent axes (bound: cheap rates)
             lin = sp.Matrix(P.vec(f"v{i + 1}{tag}_", acc + cross(dw, p) + cross(w, cross(w, p)))) \
                 if any(e != 0 for e in (*acc, *dw, *w)) else sp.zeros(3, 1)
@@ -153,7 +141,8 @@ class Recursions:
             m, h, Io = self.inertia[i].m, sp.Matrix(self.h[i]), self.Io[i]
             # net force and moment about the body origin: f = m a + dw x h + w x (w x h), n = I_o dw + w x I_o w
             # + h x a
-            wh, Iw = shared[i]
+            # w x h and I_o w bound: their rates are then cheap (linear in w)
+            wh, Iw = sp.Matrix(P.vec(f"wh{i + 1}{tag}_", cross(w, h))), sp.Matrix(P.vec(f"Iw{i + 1}{tag}_", Io * w))
             f = m * acc + cross(dw, h) + cross(w, wh)
             nm = Io * dw + cross(w, Iw) + cross(h, acc)
             forces.append((sp.Matrix(P.vec(f"f{i + 1}{tag}_", f)), sp.Matrix(P.vec(f"n{i + 1}{tag}_", nm))))
@@ -169,32 +158,6 @@ class Recursions:
             a = self.axis[i]
             tau[i] = P.let(f"tau{i + 1}{tag}", (a.T * (N if self.chain.bodies[i].kind == "revolute" else F))[0])
         return tau
-
-    def velocities(self, dq, tag: str) -> list[sp.Matrix]:
-        """Angular velocity of every body (body axes), bound once per dq: passes with the same dq share it."""
-        key = tuple(dq)
-        if key not in self._w:
-            w, ws = sp.zeros(3, 1), []
-            for i in range(self.n):
-                w = self.E[i].T * w
-                if self.chain.bodies[i].kind == "revolute":
-                    w = w + self.axis[i] * dq[i]
-                w = sp.Matrix(self.P.vec(f"w{i + 1}{tag}_", w))
-                ws.append(w)
-            self._w[key] = ws
-        return self._w[key]
-
-    def _momenta(self, dq, tag: str) -> list[tuple[sp.Matrix, sp.Matrix]]:
-        """w x h and I_o w per body, bound once per dq (their rates are then cheap: linear in w)."""
-        key = ("momenta", tuple(dq))
-        if key not in self._w:
-            out = []
-            for i, w in enumerate(self.velocities(dq, tag)):
-                h, Io = sp.Matrix(self.h[i]), self.Io[i]
-                out.append((sp.Matrix(self.P.vec(f"wh{i + 1}{tag}_", cross(w, h))),
-                            sp.Matrix(self.P.vec(f"Iw{i + 1}{tag}_", Io * w))))
-            self._w[key] = out
-        return self._w[key]
 
     def crba(self) -> sp.Matrix:
         """M(q) by composite rigid bodies: composite (m, h, I_o) from the tip, then each column's force up."""
