@@ -109,9 +109,8 @@ def derive_arm(arm: Arm, program) -> ArmDerivation:
 
     no_ext = {s: 0 for s in (*arm.tau_ext_vector, *arm.wrench)}
     r0 = arm.link_rhs().xreplace(no_ext)
-    nle = arm.coriolis_dq + arm.gravity_vector if arm.nonlinear is None else arm.nonlinear
     ident = sp.Matrix(arm.recursions.rnea(arm.dq, arm.ddq, True, "i"))  # M ddq + C dq + g
-    s0 = r0 + nle  # the link rows without the rigid-body terms
+    s0 = r0 + arm.nonlinear  # the link rows without the rigid-body terms
     J = d_dt(ident, set(arm.ddq), "j")
     K = d_dt(ident, set(arm.q) | set(arm.dq), "k")  # M dddq, the rate along ddq alone
     r1 = sp.Matrix([time_derivative(e, rates) for e in s0]) - J

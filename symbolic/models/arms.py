@@ -48,7 +48,7 @@ class Arm(Model):
     mass_matrix: Any = None  # M(q), n x n
     coriolis_dq: Any = None  # C(q, dq) dq, n x 1
     gravity_vector: Any = None  # g(q), n x 1
-    nonlinear: Any = None  # C(q, dq) dq + g(q) by one Newton-Euler pass, n x 1 (None: the sum of the two above)
+    nonlinear: Any = None  # C(q, dq) dq + g(q) by one Newton-Euler pass, n x 1
     link_friction: Any = None  # diagonal D_q
     link_torque: Any = None  # tau_e per joint, on the link
     motor_accel: Any = None  # motor rows of x', with u
@@ -78,9 +78,8 @@ class Arm(Model):
 
     def link_rhs(self) -> sp.Matrix:
         """J^T F + tau_ext - C dq - g - D_q dq - tau_e (+ the rigid joints' inputs): M(q) ddq = ... (3.5, 3.12)."""
-        nle = self.coriolis_dq + self.gravity_vector if self.nonlinear is None else self.nonlinear
-        rhs = sp.Matrix(self.tau_ext_vector) - nle - self.link_friction * sp.Matrix(self.dq) - self.link_torque \
-            + self.link_input
+        rhs = sp.Matrix(self.tau_ext_vector) - self.nonlinear - self.link_friction * sp.Matrix(self.dq) \
+            - self.link_torque + self.link_input
         if self.wrench:
             R = self.recursions
             pos, _ = R.frame_pose(self.contact_frame)

@@ -61,7 +61,7 @@ def _derive_functions(arm: Arm) -> tuple[Derivation, list[FunctionSpec]]:
              "(3.5-3.6, 3.12, 3.15)", (X, U, T), "dx", dx, (len(arm.state),), "state derivative", solves=(dyn_solve,)),
         spec("mass_matrix", "link inertia matrix M(q) (composite rigid bodies)", (X,), "M", M, (n, n),
              "M(q), row-major"),
-        spec("nonlinear_effects", "C(q, dq) dq + g(q) (Newton-Euler)", (X,), "h", cdq + g, (n,), "[N m]"),
+        spec("nonlinear_effects", "C(q, dq) dq + g(q) (Newton-Euler)", (X,), "h", arm.nonlinear, (n,), "[N m]"),
         spec("coriolis_dq", "C(q, dq) dq (Newton-Euler without gravity)", (X,), "c", cdq, (n,), "[N m]"),
         spec("gravity_torque", "gravity torque vector g(q) = dU_g/dq (Newton-Euler)", (X,), "g", g, (n,),
              "g(q) [N m]"),
