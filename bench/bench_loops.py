@@ -6,7 +6,10 @@ runtime/c/estimation_loop.c), on the built-in studies' own samples, in one run.
      the kernel on the first SAMPLES samples of chunk 0 (one encoder resolution: one calibration run, counted in
      the per-sample cost as the study pays it), both caches of calibrations cleared every round;
   2. estimation_noise (vsa2, 20 s at 1 kHz): the kernel on the first SAMPLES samples of chunk 0 (one excitation)
-     with the motion cached, as a worker has it; the motion itself (once per excitation and worker) apart.
+     with the motion cached, as a worker has it; the motion itself (once per excitation and worker) apart. The
+     Python loop calls today's C estimator (the study's kernel before the compiled loop, but with a faster
+     estimator.c), so the kernel of the issue's baseline commit BASELINE (its pow()-based estimator.c) is timed
+     too, in a subprocess from a worktree of that commit: the goal is judged against it.
 Medians of ROUNDS rounds, each running both paths in turn (round robin: a change of the shared machine's load
 hits both alike); the load average before, after each round and at the end is printed. The metrics of the two
 paths are compared (max |difference|). No asserts: the goals are reported as met or NOT met. Written to
@@ -20,7 +23,9 @@ import json
 import os
 import platform
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -34,6 +39,18 @@ from runtime.studies import kernels, sampling, spec  # noqa: E402
 
 OUT = ROOT / "bench" / "results_loops.md"
 SAMPLES, ROUNDS, GOAL = 5, 3, 20.0
+BASELINE = "223152c"  # main when the speed issue was filed
+BASELINE_RUN = """
+import json, sys, time
+from runtime.studies import kernels, sampling, spec
+est = spec.load("estimation_noise")
+cols = {k: v[:%d] for k, v in sampling.chunk(est, 0).items()}
+kernels._estimation(est, {k: v[:1] for k, v in cols.items()})  # libraries built, the motion cached
+t0 = time.perf_counter()
+out = kernels._estimation(est, cols)
+metrics = {m: list(out[m]) for m in kernels.METRICS["estimation"]}
+print(json.dumps({"seconds": time.perf_counter() - t0, "metrics": metrics, "error": out["error"]}))
+""" % SAMPLES
 
 
 def load() -> str:
@@ -46,9 +63,24 @@ def timed(fn) -> tuple[float, dict]:
     return time.perf_counter() - t0, out
 
 
-def diff(a: dict, b: dict, metrics) -> float:
+def diff(a: dict, b: dict, metrics, relative: bool = False) -> float:
+    """max |a - b| over the metrics (relative: / max(|b|, 1e-300)); the error texts must agree."""
     assert a["error"] == b["error"], (a["error"], b["error"])
-    return max(float(np.nanmax(np.abs(np.asarray(a[m]) - np.asarray(b[m])), initial=0.0)) for m in metrics)
+    worst = 0.0
+    for m in metrics:
+        x, y = np.asarray(a[m], dtype=float), np.asarray(b[m], dtype=float)
+        d = np.abs(x - y) / (np.maximum(np.abs(y), 1e-300) if relative else 1.0)
+        worst = max(worst, float(np.nanmax(d, initial=0.0)))
+    return worst
+
+
+def baseline_estimation(tree: Path) -> tuple[float, dict]:
+    """(seconds, result) of the baseline commit's estimation kernel on the samples, in a fresh process."""
+    env = {**os.environ, "PYTHONPATH": str(tree)}
+    proc = subprocess.run([sys.executable, "-c", BASELINE_RUN], cwd=tree, env=env, check=True, capture_output=True,
+                          text=True)
+    out = json.loads(proc.stdout.splitlines()[-1])
+    return out["seconds"], {**{m: np.array(v, dtype=float) for m, v in out["metrics"].items()}, "error": out["error"]}
 
 
 def main() -> None:
@@ -71,48 +103,70 @@ def main() -> None:
     kernels._collision(col, {k: v[:1] for k, v in ccols.items()})
     kernels._estimation(est, {k: v[:1] for k, v in ecols.items()})
     kernels._estimation_python(est, {k: v[:1] for k, v in ecols.items()})
-    times = {k: [] for k in ("col_py", "col_c", "est_py", "est_c", "mot_py", "mot_c")}
-    loads, d_col, d_est = [], 0.0, 0.0
-    for _ in range(ROUNDS):
-        clear()
-        t, a = timed(lambda: kernels._collision_python(col, ccols))
-        times["col_py"].append(t / SAMPLES)
-        clear()
-        t, b = timed(lambda: kernels._collision(col, ccols))
-        times["col_c"].append(t / SAMPLES)
-        d_col = max(d_col, diff(a, b, kernels.METRICS["collision"]))
-        t, a = timed(lambda: kernels._estimation_python(est, ecols))
-        times["est_py"].append(t / SAMPLES)
-        t, b = timed(lambda: kernels._estimation(est, ecols))
-        times["est_c"].append(t / SAMPLES)
-        d_est = max(d_est, diff(a, b, kernels.METRICS["estimation"]))
-        kernels._motion.cache_clear()
-        kernels._compiled_motion.cache_clear()
-        times["mot_py"].append(timed(lambda: kernels._motion(ejson, scale))[0])
-        times["mot_c"].append(timed(lambda: kernels._compiled_motion(ejson, scale))[0])
-        loads.append(load())
+    times = {k: [] for k in ("col_py", "col_c", "est_base", "est_py", "est_c", "mot_py", "mot_c")}
+    loads, d = [], {"col": 0.0, "est": 0.0, "base": 0.0}
+    with tempfile.TemporaryDirectory(prefix="bench-loops-") as work:
+        tree = Path(work) / "baseline"
+        subprocess.run(["git", "worktree", "add", "--detach", "-q", str(tree), BASELINE], cwd=ROOT, check=True)
+        try:
+            baseline_estimation(tree)  # its libraries built outside the timing
+            for _ in range(ROUNDS):  # round robin: a change of the machine's load hits every path alike
+                t, base = baseline_estimation(tree)
+                times["est_base"].append(t / SAMPLES)
+                clear()
+                t, a = timed(lambda: kernels._collision_python(col, ccols))
+                times["col_py"].append(t / SAMPLES)
+                clear()
+                t, b = timed(lambda: kernels._collision(col, ccols))
+                times["col_c"].append(t / SAMPLES)
+                d["col"] = max(d["col"], diff(a, b, kernels.METRICS["collision"]))
+                t, a = timed(lambda: kernels._estimation_python(est, ecols))
+                times["est_py"].append(t / SAMPLES)
+                t, b = timed(lambda: kernels._estimation(est, ecols))
+                times["est_c"].append(t / SAMPLES)
+                d["est"] = max(d["est"], diff(a, b, kernels.METRICS["estimation"]))
+                d["base"] = max(d["base"], diff(base, b, kernels.METRICS["estimation"], relative=True))
+                kernels._motion.cache_clear()
+                kernels._compiled_motion.cache_clear()
+                times["mot_py"].append(timed(lambda: kernels._motion(ejson, scale))[0])
+                times["mot_c"].append(timed(lambda: kernels._compiled_motion(ejson, scale))[0])
+                loads.append(load())
+        finally:
+            subprocess.run(["git", "worktree", "remove", "--force", str(tree)], cwd=ROOT, check=True)
+    report(times, loads, d)
+
+
+def report(times: dict, loads: list, d: dict) -> None:
     med = {k: statistics.median(v) for k, v in times.items()}
     emit(f"- load average after each round: {'; '.join(loads)}")
     emit(f"- {SAMPLES} samples per path and round, medians of {ROUNDS} rounds; per sample = the kernel's wall / "
-         f"{SAMPLES}")
+         f"{SAMPLES}; baseline: commit {BASELINE}'s kernel (the Python loop with its C estimator), in a subprocess")
     emit()
-    emit("| study | Python loop per sample [ms] | compiled loop per sample [ms] | ratio | max metric difference |")
-    emit("|---|---:|---:|---:|---:|")
-    emit(f"| collision_map (incl. 1 calibration run per {SAMPLES} samples) | {med['col_py'] * 1e3:.1f} | "
-         f"{med['col_c'] * 1e3:.2f} | {med['col_py'] / med['col_c']:.1f}x | {d_col:.1e} |")
-    emit(f"| estimation_noise (motion cached) | {med['est_py'] * 1e3:.1f} | {med['est_c'] * 1e3:.2f} | "
-         f"{med['est_py'] / med['est_c']:.1f}x | {d_est:.1e} |")
-    emit(f"| estimation_noise motion (once per excitation and worker, for information) | {med['mot_py'] * 1e3:.0f} "
-         f"| {med['mot_c'] * 1e3:.0f} | {med['mot_py'] / med['mot_c']:.1f}x | |")
+    emit("| study | baseline per sample [ms] | Python loop per sample [ms] | compiled loop per sample [ms] | "
+         "compiled vs baseline | compiled vs Python loop | max metric difference |")
+    emit("|---|---:|---:|---:|---:|---:|---:|")
+    emit(f"| collision_map (incl. 1 calibration run per {SAMPLES} samples) | = Python loop | {med['col_py'] * 1e3:.1f} "
+         f"| {med['col_c'] * 1e3:.2f} | | {med['col_py'] / med['col_c']:.1f}x | {d['col']:.1e} |")
+    emit(f"| estimation_noise (motion cached) | {med['est_base'] * 1e3:.1f} | {med['est_py'] * 1e3:.1f} | "
+         f"{med['est_c'] * 1e3:.2f} | {med['est_base'] / med['est_c']:.1f}x | {med['est_py'] / med['est_c']:.1f}x | "
+         f"{d['est']:.1e} (vs the baseline, relative: {d['base']:.1e}) |")
+    emit(f"| estimation_noise motion (once per excitation and worker, for information) | | "
+         f"{med['mot_py'] * 1e3:.0f} | {med['mot_c'] * 1e3:.0f} | | {med['mot_py'] / med['mot_c']:.1f}x | |")
+    emit()
+    emit("- collision: the baseline's kernel is the Python loop of today (runtime/collision.py unchanged since).")
+    emit("- estimation: the compiled sample is encoders + noise + one est_run_pair pass over 20,001 samples (both "
+         "modes, the filters, residuals and RLS gains shared); the Python loop is measure() + two est_run calls of "
+         "today's estimator; the baseline's estimator used pow() for the powers, today's repeated products "
+         "(hence the relative metric difference against it).")
     emit()
     emit("## Goals")
     emit()
     goal(f"collision_map per-sample cost >= {GOAL:g}x lower", med["col_py"] / med["col_c"] >= GOAL,
          f"{med['col_py'] / med['col_c']:.1f}x: {med['col_py'] * 1e3:.0f} ms -> {med['col_c'] * 1e3:.1f} ms")
-    goal(f"estimation_noise per-sample cost >= {GOAL:g}x lower", med["est_py"] / med["est_c"] >= GOAL,
-         f"{med['est_py'] / med['est_c']:.1f}x: {med['est_py'] * 1e3:.0f} ms -> {med['est_c'] * 1e3:.1f} ms; the "
-         "compiled sample is the C estimator's two passes over 20,001 samples (est_run, RESIDUAL and SENSOR) plus "
-         "the noise draws, so more needs a faster estimator.c")
+    goal(f"estimation_noise per-sample cost >= {GOAL:g}x lower than the baseline",
+         med["est_base"] / med["est_c"] >= GOAL,
+         f"{med['est_base'] / med['est_c']:.1f}x: {med['est_base'] * 1e3:.0f} ms -> {med['est_c'] * 1e3:.1f} ms "
+         f"({med['est_py'] / med['est_c']:.1f}x against today's Python loop, {med['est_py'] * 1e3:.0f} ms)")
     emit(f"- load average at the end: {load()}")
     OUT.write_text("\n".join(lines) + "\n")
     print(f"\nwrote {OUT}")

@@ -277,6 +277,12 @@ class RLS:
         return self.alpha
 
 
+def powers(x: float, count: int) -> np.ndarray:
+    """(1, x, x^2, ..., x^(count-1)) as the products x^(e-1) x, in order (runtime/c/estimator.c does the same):
+    within e - 1 roundings of x^e, and in C about 15 times cheaper than pow()."""
+    return np.multiply.accumulate(np.concatenate(([1.0], np.full(count - 1, float(x)))))
+
+
 class OddPolynomial:
     """tau_e = sum_{h=1..n} alpha_h phi^(2h-1) (9.14) with the stiffness and its derivatives in phi
     (9.15)-(9.16), (9.35)-(9.38)."""
@@ -290,18 +296,17 @@ class OddPolynomial:
         self.size = n
 
     def regressor(self, phi: float) -> np.ndarray:
-        return phi ** self.p.astype(float)
+        return powers(phi, 2 * self.n)[self.p]
 
     def derivatives(self, alpha, phi: float) -> np.ndarray:
         """(tau_e, sigma, d sigma/d phi, d^2 sigma/d phi^2) at phi."""
-        p, a = self.p, np.asarray(alpha, dtype=float)
+        p, a, pw = self.p, np.asarray(alpha, dtype=float), powers(phi, 2 * self.n)
         out = np.zeros(4)
         for k in range(4):
             coef = np.ones(self.n)
             for j in range(k):
                 coef = coef * (p - j)
-            powers = p - k
-            terms = np.where(coef != 0, coef * np.power(phi, np.maximum(powers, 0).astype(float)), 0.0)
+            terms = np.where(coef != 0, coef * pw[np.maximum(p - k, 0)], 0.0)
             out[k] = float(a @ terms)
         return out
 
@@ -319,7 +324,7 @@ class Separable:
         self.size = n * m
 
     def _l(self, theta_c: float) -> np.ndarray:
-        return theta_c ** np.arange(self.m, dtype=float)
+        return powers(theta_c, self.m)
 
     def regressor(self, theta_c: float, phi: float) -> np.ndarray:
         return np.kron(self._l(theta_c), self.odd.regressor(phi))

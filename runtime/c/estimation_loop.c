@@ -3,8 +3,9 @@
  *   substeps of the generated rk4, in calls of at most 16 substeps, as simulate(mode="sampled"));
  * el_runs: per row (a noise draw and an encoder resolution) the measurements along that motion, the encoders
  *   (floor to the last count, the zero moved by a shift) and the noisy commanded torques (9.29) and torque
- *   sensor (9.30), the noise drawn by the caller, then the C estimator (runtime/c/estimator.c, est_run) in
- *   RESIDUAL and SENSOR modes over the whole record.
+ *   sensor (9.30), the noise drawn by the caller, then the C estimator (runtime/c/estimator.c) in RESIDUAL and
+ *   SENSOR modes over the whole record, in one pass (est_run_pair: the filters, residuals and RLS gains, the
+ *   same in both modes, computed once).
  * The same operations in the same order as the Python loop (simulate, measure, CStiffnessEstimator.run), so
  * the two agree to rounding. The model and the estimator are reached through function pointers: nothing
  * here depends on one model. No allocation, no global state. */
@@ -13,8 +14,8 @@
 
 typedef int (*el_rk4)(const double *x, const double *u, const double *step, const double *tau_ext,
                       const double *p, double *out);
-typedef int (*el_est_run)(void *st, long N, const double *Z, const double *TAU, const double *TAU_E,
-                          double *stiffness, double *trans, double *states, double *residuals, long *done);
+typedef int (*el_est_run_pair)(void *res, void *sen, long N, const double *Z, const double *TAU, const double *TAU_E,
+                               double *stiffness_res, double *stiffness_sen, int *status, long *done);
 
 #define EL_MAX_NX 16
 
@@ -48,13 +49,13 @@ int el_plant(void *rk4_fn, int nx, int nu, long n, const double *U, double h, in
  * freshly initialised). Work arrays Z[N nch], TAU[N ntr], TE[N ntr]. Out: stiffness + 2 N i (RESIDUAL, then
  * SENSOR), status[2 i + mode], done[2 i + mode] (the samples done before a failure). Returns the number of
  * failed rows, or -1 for sizes out of range (nothing run). */
-long el_runs(void *est_run_fn, long rows, long N, int nx, int nu, int ntr, const double *X, const double *U,
+long el_runs(void *est_run_pair_fn, long rows, long N, int nx, int nu, int ntr, const double *X, const double *U,
              const double *flex, const double *res, const double *shift, const double *tau_noise,
              const double *sensor_noise, void **residual, void **sensor, double *Z, double *TAU, double *TE,
              double *stiffness, int *status, long *done) {
-    el_est_run est_run = (el_est_run)est_run_fn;
+    el_est_run_pair est_run_pair = (el_est_run_pair)est_run_pair_fn;
     int nch = nx / 2;
-    if (!est_run || rows < 0 || N < 0 || nx < 2 || nx > EL_MAX_NX || nu < 1 || ntr < 1 || ntr > nu) return -1;
+    if (!est_run_pair || rows < 0 || N < 0 || nx < 2 || nx > EL_MAX_NX || nu < 1 || ntr < 1 || ntr > nu) return -1;
     long failed = 0;
     for (long i = 0; i < rows; i++) {
         const double *r = res + nch * i, *s = shift + nch * i, *tn = tau_noise + N * nu * i,
@@ -70,9 +71,8 @@ long el_runs(void *est_run_fn, long rows, long N, int nx, int nu, int ntr, const
                 TE[k * ntr + j] = flex[k * ntr + j] + sn[k * ntr + j];
             }
         }
-        status[2 * i] = est_run(residual[i], N, Z, TAU, NULL, stiffness + 2 * N * i, NULL, NULL, NULL, done + 2 * i);
-        status[2 * i + 1] = est_run(sensor[i], N, Z, TAU, TE, stiffness + 2 * N * i + N, NULL, NULL, NULL,
-                                    done + 2 * i + 1);
+        est_run_pair(residual[i], sensor[i], N, Z, TAU, TE, stiffness + 2 * N * i, stiffness + 2 * N * i + N,
+                     status + 2 * i, done + 2 * i);
         failed += status[2 * i] || status[2 * i + 1];
     }
     return failed;

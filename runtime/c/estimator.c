@@ -1,16 +1,27 @@
 /* Real-time stiffness estimator of chapter 9; see estimator.h. The arithmetic follows
- * runtime/estimation.py operation by operation (same association, pow() for the powers), so that the
- * two agree to rounding. */
+ * runtime/estimation.py operation by operation (same association, the powers as repeated products), so
+ * that the two agree to rounding. */
 #include "estimator.h"
 
 #include <math.h>
 #include <stddef.h>
+#include <string.h>
 
 #if defined(__clang__)
 #pragma STDC FP_CONTRACT OFF /* no fused multiply-add: keep the rounding of the Python reference */
 #endif
 
 #define EST_PI 3.14159265358979323846
+
+#if defined(__GNUC__) || defined(__clang__)
+#define ALWAYS_INLINE inline __attribute__((always_inline))
+#else
+#define ALWAYS_INLINE inline
+#endif
+
+static void copy(const double *from, int count, double *to) {
+    for (int i = 0; i < count; i++) to[i] = from[i];
+}
 
 static int pos_finite(double v) { return isfinite(v) && v > 0; }
 
@@ -107,20 +118,23 @@ void est_mkkf_reset(est_mkkf *f, double position, double velocity) {
     f->p22 = f->V_max / pow(f->T, 2);
 }
 
-double est_mkkf_variance(const est_mkkf *f, double speed) {
+/* static: an exported function is not inlined in a -fPIC library (it could be interposed) */
+static ALWAYS_INLINE double mkkf_variance(const est_mkkf *f, double speed) {
     double s = (fabs(speed) / f->w_s - 1.0) * f->alpha; /* (9.8) */
     double e = exp(s < 700.0 ? s : 700.0);
     return (f->V_max - f->V_min) / (1.0 + e) + f->V_min;
 }
 
+double est_mkkf_variance(const est_mkkf *f, double speed) { return mkkf_variance(f, speed); }
+
 /* one predict + correct from (x, v, p11, p12, p22) = s[0..4] into s (no checks) */
-static void mkkf_step(const est_mkkf *f, double *s, double z) {
+static ALWAYS_INLINE void mkkf_step(const est_mkkf *f, double *s, double z) {
     double T = f->T;
     double x = s[0] + T * s[1], v = s[1];
     double p11 = s[2] + 2 * T * s[3] + T * T * s[4] + f->q11;
     double p12 = s[3] + T * s[4] + f->q12;
     double p22 = s[4] + f->q22;
-    double den = p11 + est_mkkf_variance(f, v);
+    double den = p11 + mkkf_variance(f, v);
     double k1 = p11 / den, k2 = p12 / den;
     double e = z - x;
     s[0] = x + k1 * e;
@@ -297,86 +311,101 @@ void est_rls_reset(est_rls *r) {
     r->a = 1.0;
 }
 
-/* One RLS update, computed before it is committed: the new alpha, a and the vectors of the new P. */
+/* One RLS update, computed before it is committed, in two parts: the gain, which depends on P and the
+ * regressor only (so two RLS with the same P fed the same regressors share it: est_run_pair), and the new
+ * parameters, which depend on the measurement too. */
 typedef struct {
-    double PF[EST_MAX_PARAMS], K[EST_MAX_PARAMS], alpha[EST_MAX_PARAMS], a;
-} rls_next;
+    double PF[EST_MAX_PARAMS], K[EST_MAX_PARAMS], a; /* P F, the gain K = P F / (1 + F' P F), a(k) (9.28) */
+    double P[EST_MAX_PARAMS * EST_MAX_PARAMS];        /* the new P, its entries (i, j >= i) */
+} rls_gain;
 
-/* entry (i, j) of the new P = P - a K PF', symmetrized; the same value in rls_prepare and rls_commit */
-static double rls_p(const est_rls *r, const rls_next *x, int i, int j) {
-    int n = r->n;
-    double pij = r->P[i * n + j] - x->a * (x->K[i] * x->PF[j]);
-    double pji = r->P[j * n + i] - x->a * (x->K[j] * x->PF[i]);
-    return (pij + pji) / 2;
-}
-
-/* the update into x, r untouched: 1 if the new alpha, a and every entry of the new P are finite */
-static int rls_prepare(const est_rls *r, const double *F, double y, rls_next *x) {
-    int n = r->n;
-    const double *P = r->P, *al = r->alpha;
+/* the gain into g, r untouched: 1 if a and every entry of the new P are finite */
+static ALWAYS_INLINE int rls_gain_n(const est_rls *r, const double *F, rls_gain *g, int n) {
+    const double *P = r->P;
+    double *PF = g->PF, *K = g->K;
     for (int i = 0; i < n; i++) {
         double s = 0.0;
         for (int j = 0; j < n; j++) s += P[i * n + j] * F[j];
-        x->PF[i] = s;
+        PF[i] = s;
     }
-    double rho = 0.0, Fa = 0.0;
-    for (int i = 0; i < n; i++) rho += F[i] * x->PF[i];
-    for (int i = 0; i < n; i++) Fa += F[i] * al[i];
-    double eps = y - Fa;
-    double g = 1.0 + rho;
-    for (int i = 0; i < n; i++) x->K[i] = x->PF[i] / g;
-    x->a = r->use_factor ? r->factor : (r->c + r->c * rho) / (1.0 + r->c * rho); /* (9.28) */
-    for (int i = 0; i < n; i++) x->alpha[i] = al[i] + x->a * x->K[i] * eps;
-    if (!isfinite(x->a) || !all_finite(x->alpha, n)) return 0;
-    for (int i = 0; i < n; i++)
-        for (int j = i; j < n; j++)
-            if (!isfinite(rls_p(r, x, i, j))) return 0;
-    return 1;
+    double rho = 0.0;
+    for (int i = 0; i < n; i++) rho += F[i] * PF[i];
+    double den = 1.0 + rho;
+    for (int i = 0; i < n; i++) K[i] = PF[i] / den;
+    double a = r->use_factor ? r->factor : (r->c + r->c * rho) / (1.0 + r->c * rho); /* (9.28) */
+    int finite = isfinite(a) != 0;
+    for (int i = 0; i < n; i++) /* P - a K PF', symmetrized */
+        for (int j = i; j < n; j++) {
+            double pij = P[i * n + j] - a * (K[i] * PF[j]);
+            double pji = P[j * n + i] - a * (K[j] * PF[i]);
+            double p = (pij + pji) / 2;
+            g->P[i * n + j] = p;
+            finite &= isfinite(p) != 0;
+        }
+    g->a = a;
+    return finite;
 }
 
-static void rls_commit(est_rls *r, const rls_next *x) {
-    int n = r->n;
-    for (int i = 0; i < n; i++) /* in place: entry (i, j), j >= i, reads only entries not yet written */
-        for (int j = i; j < n; j++) {
-            double p = rls_p(r, x, i, j);
-            r->P[i * n + j] = r->P[j * n + i] = p;
-        }
-    for (int i = 0; i < n; i++) r->alpha[i] = x->alpha[i];
-    r->a = x->a;
+/* the new parameters alpha + a K (y - F' alpha) (9.11) into alpha: 1 if finite */
+static ALWAYS_INLINE int rls_alpha_n(const est_rls *r, const double *F, double y, const rls_gain *g, double *alpha,
+                                     int n) {
+    int finite = 1;
+    const double *al = r->alpha;
+    double Fa = 0.0;
+    for (int i = 0; i < n; i++) Fa += F[i] * al[i];
+    double eps = y - Fa;
+    for (int i = 0; i < n; i++) {
+        alpha[i] = al[i] + g->a * g->K[i] * eps;
+        finite &= isfinite(alpha[i]) != 0;
+    }
+    return finite;
+}
+
+static ALWAYS_INLINE void rls_commit_n(est_rls *r, const rls_gain *g, const double *alpha, int n) {
+    for (int i = 0; i < n; i++)
+        for (int j = i; j < n; j++) r->P[i * n + j] = r->P[j * n + i] = g->P[i * n + j];
+    copy(alpha, n, r->alpha);
+    r->a = g->a;
+}
+
+/* 1 if a and b compute the same gain from the same regressor: the same settings and bitwise the same P */
+static int same_gain(const est_rls *a, const est_rls *b) {
+    return a->n == b->n && a->use_factor == b->use_factor && a->c == b->c && a->factor == b->factor &&
+           memcmp(a->P, b->P, (size_t)a->n * (size_t)a->n * sizeof a->P[0]) == 0;
 }
 
 int est_rls_update(est_rls *r, const double *F, double y) {
     if (!r || !F) return EST_ERR_NULL;
     if (!all_finite(F, r->n)) return EST_ERR_Z;
     if (!isfinite(y)) return EST_ERR_SENSOR;
-    rls_next x;
-    if (!rls_prepare(r, F, y, &x)) return EST_ERR_NONFINITE_RLS;
-    rls_commit(r, &x);
+    rls_gain g;
+    double alpha[EST_MAX_PARAMS];
+    if (!(rls_gain_n(r, F, &g, r->n) & rls_alpha_n(r, F, y, &g, alpha, r->n))) return EST_ERR_NONFINITE_RLS;
+    rls_commit_n(r, &g, alpha, r->n);
     return EST_OK;
 }
 
 /* ------------------------------------------------------------------------------------------ bases */
 
-/* pw[e] = pow(x, e), e < count; pow(x, 0) = 1 and pow(x, 1) = x exactly (C99 F.9.4.4) */
-static void powers(double x, int count, double *pw) {
+/* pw[e] = x^e, e < count, as the products pw[e - 1] x (runtime.estimation.powers): within e - 1 roundings
+ * of x^e, and about 15 times cheaper than pow() */
+static ALWAYS_INLINE void powers(double x, int count, double *pw) {
     if (count > 0) pw[0] = 1.0;
-    if (count > 1) pw[1] = x;
-    for (int e = 2; e < count; e++) pw[e] = pow(x, (double)e);
+    for (int e = 1; e < count; e++) pw[e] = pw[e - 1] * x;
 }
 
 /* (tau_e, sigma, dsigma, d2sigma) of sum_h alpha_h phi^(2h+1), from pw[e] = phi^e, e < 2n */
-static void odd_derivatives_pw(int n, const double *alpha, const double *pw, double out[4]) {
-    for (int k = 0; k < 4; k++) {
-        double s = 0.0;
-        for (int h = 0; h < n; h++) {
-            int p = 2 * h + 1;
-            double coef = 1.0;
-            for (int j = 0; j < k; j++) coef = coef * (double)(p - j);
-            double term = coef != 0 ? coef * pw[p - k > 0 ? p - k : 0] : 0.0;
-            s += alpha[h] * term;
-        }
-        out[k] = s;
+static ALWAYS_INLINE void odd_derivatives_pw(int n, const double *alpha, const double *pw, double out[4]) {
+    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+    for (int h = 0; h < n; h++) { /* d^k/dphi^k phi^p = p (p - 1) ... (p - k + 1) phi^(p - k), 0 for k > p */
+        int p = 2 * h + 1;
+        double a = alpha[h], c1 = (double)p, c2 = c1 * (double)(p - 1), c3 = c2 * (double)(p - 2);
+        s0 += a * pw[p];
+        s1 += a * (c1 * pw[p - 1]);
+        s2 += a * (p > 1 ? c2 * pw[p - 2] : 0.0);
+        s3 += a * (p > 1 ? c3 * pw[p - 3] : 0.0);
     }
+    out[0] = s0, out[1] = s1, out[2] = s2, out[3] = s3;
 }
 
 /* the sizes n, m of a basis: n m is never formed before n <= EST_MAX_PARAMS / m (no int overflow) */
@@ -395,15 +424,12 @@ static int basis_check(int n, int m, const void *in, const void *out, double the
     return EST_OK;
 }
 
-static void copy(const double *from, int count, double *to) {
-    for (int i = 0; i < count; i++) to[i] = from[i];
-}
-
 int est_odd_regressor(int n, double phi, double *F) {
     int status = basis_check(n, 1, F, F, 0.0, phi);
     if (status) return status;
-    double f[EST_MAX_PARAMS];
-    for (int h = 0; h < n; h++) f[h] = pow(phi, (double)(2 * h + 1));
+    double f[EST_MAX_PARAMS], pw[2 * EST_MAX_PARAMS];
+    powers(phi, 2 * n, pw);
+    for (int h = 0; h < n; h++) f[h] = pw[2 * h + 1];
     if (!all_finite(f, n)) return EST_ERR_NONFINITE_REGRESSOR;
     copy(f, n, F);
     return EST_OK;
@@ -423,11 +449,11 @@ int est_odd_derivatives(int n, const double *alpha, double phi, double out[4]) {
 int est_separable_regressor(int n, int m, double theta_c, double phi, double *F) {
     int status = basis_check(n, m, F, F, theta_c, phi);
     if (status) return status;
-    double f[EST_MAX_PARAMS];
-    for (int i = 0; i < m; i++) {
-        double l = pow(theta_c, (double)i);
-        for (int j = 0; j < n; j++) f[i * n + j] = l * pow(phi, (double)(2 * j + 1));
-    }
+    double f[EST_MAX_PARAMS], pw[2 * EST_MAX_PARAMS], lc[EST_MAX_PARAMS];
+    powers(phi, 2 * n, pw);
+    powers(theta_c, m, lc);
+    for (int i = 0; i < m; i++)
+        for (int j = 0; j < n; j++) f[i * n + j] = lc[i] * pw[2 * j + 1];
     if (!all_finite(f, n * m)) return EST_ERR_NONFINITE_REGRESSOR;
     copy(f, n * m, F);
     return EST_OK;
@@ -516,16 +542,22 @@ static void refresh_powers(est_state *st) {
     if (c->serial) powers(st->pos[c->theta_c], c->m, st->lc);
 }
 
-static void transmission_pw(const est_config *c, const double *alpha, const double *lc, const double *pw,
-                            double out[4]);
+/* The update's helpers take n (odd powers, cfg.n) and size (parameters of one RLS) as arguments: est_update
+ * and est_run_pair inline them twice, once with the constants n = size = 4 (not serial, the chapter-9 VSA-II
+ * setting: the loops unroll, a quarter fewer instructions) and once with the configuration's values. */
 
-/* st->trans and st->sigma from the parameters and power tables given; 1 if all finite */
-static int outputs_from(const est_state *st, const double *const alpha[EST_MAX_TRANSMISSIONS], const double *lc,
-                        double (*pw)[2 * EST_MAX_PARAMS], double (*trans)[4], double *sigma) {
+/* (tau_e, sigma, dsigma, d2sigma) of each transmission into trans and their sigma sum, from the parameters and
+ * power tables given; 1 if all finite */
+static ALWAYS_INLINE int outputs_from(const est_state *st, const double *const alpha[EST_MAX_TRANSMISSIONS],
+                                      const double *lc, const double (*pw)[2 * EST_MAX_PARAMS], double (*trans)[4],
+                                      double *sigma, int n) {
     const est_config *c = &st->cfg;
     double s = 0.0;
     for (int i = 0; i < c->n_transmissions; i++) {
-        transmission_pw(c, alpha[c->serial ? 0 : i], lc, pw[i], trans[i]);
+        if (c->serial)
+            separable_derivatives_pw(n, c->m, alpha[0], lc, pw[i], trans[i]);
+        else
+            odd_derivatives_pw(n, alpha[i], pw[i], trans[i]);
         if (!all_finite(trans[i], 4)) return 0;
         s += trans[i][1];
     }
@@ -535,7 +567,7 @@ static int outputs_from(const est_state *st, const double *const alpha[EST_MAX_T
 
 static void refresh_outputs(est_state *st) {
     const double *alpha[EST_MAX_TRANSMISSIONS] = {st->rls[0].alpha, st->rls[1].alpha};
-    outputs_from(st, alpha, st->lc, st->pw, st->trans, &st->sigma);
+    outputs_from(st, alpha, st->lc, (const double (*)[2 * EST_MAX_PARAMS])st->pw, st->trans, &st->sigma, st->cfg.n);
 }
 
 int est_init(est_state *st, const est_config *cfg) {
@@ -572,29 +604,36 @@ void est_reset(est_state *st) {
     refresh_outputs(st);
 }
 
-/* (tau_e, sigma, dsigma, d2sigma) of transmission i from the parameters and power tables given */
-static void transmission_pw(const est_config *c, const double *alpha, const double *lc, const double *pw,
-                            double out[4]) {
-    if (c->serial)
-        separable_derivatives_pw(c->n, c->m, alpha, lc, pw, out);
-    else
-        odd_derivatives_pw(c->n, alpha, pw, out);
+/* The part of an update that depends only on the readings and the filter and residual states (9.3),
+ * (9.6)-(9.8), (9.14)/(9.23): the same for two estimators of one configuration fed the same readings
+ * (est_run_pair computes it once for both). */
+typedef struct {
+    double kf[EST_MAX_CHANNELS][5], res[EST_MAX_TRANSMISSIONS][3];
+    double pw[EST_MAX_TRANSMISSIONS][2 * EST_MAX_PARAMS], lc[EST_MAX_PARAMS], F[EST_MAX_TRANSMISSIONS][EST_MAX_PARAMS];
+} update_front;
+
+/* the RLS on the residual or the sensor (9.11), (9.26)-(9.28), (9.31) and the outputs (9.15)-(9.16), (9.22) */
+typedef struct {
+    rls_gain gain[EST_MAX_TRANSMISSIONS];
+    double alpha[EST_MAX_TRANSMISSIONS][EST_MAX_PARAMS], trans[EST_MAX_TRANSMISSIONS][4], sigma;
+} update_back;
+
+static int inputs_check(const est_config *c, const double *z, const double *tau, const double *tau_e_sensor) {
+    if (!all_finite(z, c->n_channels)) return EST_ERR_Z;
+    if (!all_finite(tau, c->n_transmissions)) return EST_ERR_TAU;
+    if (tau_e_sensor && !all_finite(tau_e_sensor, c->n_transmissions)) return EST_ERR_SENSOR;
+    return EST_OK;
 }
 
-int est_update(est_state *st, const double *z, const double *tau, const double *tau_e_sensor) {
-    if (!st || !z || !tau) return EST_ERR_NULL;
+/* the new filter, residual, power tables and regressor into fr, each checked finite: a finite but absurd
+ * reading (say 1e40 rad) is refused here */
+static ALWAYS_INLINE int front_step(const est_state *st, const double *z, const double *tau, update_front *fr, int n,
+                                    int size) {
     const est_config *c = &st->cfg;
-    int nch = c->n_channels, ntr = c->n_transmissions, n = c->n, size = st->size;
-    /* 1. every input, before anything changes */
-    if (!all_finite(z, nch)) return EST_ERR_Z;
-    if (!all_finite(tau, ntr)) return EST_ERR_TAU;
-    if (tau_e_sensor && !all_finite(tau_e_sensor, ntr)) return EST_ERR_SENSOR;
-    /* 2. the new filter (9.6)-(9.8), residual (9.3), power tables, RLS (9.11), (9.26)-(9.28) and outputs, in
-     * locals, each checked finite: a finite but absurd reading (say 1e40 rad) is refused here */
-    double kf[EST_MAX_CHANNELS][5];
+    int nch = c->n_channels, ntr = c->n_transmissions;
     for (int i = 0; i < nch; i++) {
         const est_mkkf *f = &st->kf[i];
-        double *s = kf[i];
+        double *s = fr->kf[i];
         if (st->started) {
             s[0] = f->x, s[1] = f->v, s[2] = f->p11, s[3] = f->p12, s[4] = f->p22;
         } else { /* the first reading starts the filter: x = z, dx = 0 */
@@ -603,52 +642,86 @@ int est_update(est_state *st, const double *z, const double *tau, const double *
         mkkf_step(f, s, z[i]);
         if (!all_finite(s, 5)) return EST_ERR_NONFINITE_FILTER;
     }
-    double res[EST_MAX_TRANSMISSIONS][3];
     for (int i = 0; i < ntr; i++) {
-        residual1_step(&st->res[i], tau[i], kf[c->motor[i]][0], kf[c->motor[i]][1], res[i]);
-        if (!all_finite(res[i], 3)) return EST_ERR_NONFINITE_RESIDUAL;
+        residual1_step(&st->res[i], tau[i], fr->kf[c->motor[i]][0], fr->kf[c->motor[i]][1], fr->res[i]);
+        if (!all_finite(fr->res[i], 3)) return EST_ERR_NONFINITE_RESIDUAL;
     }
-    double pw[EST_MAX_TRANSMISSIONS][2 * EST_MAX_PARAMS], lc[EST_MAX_PARAMS], F[EST_MAX_TRANSMISSIONS][EST_MAX_PARAMS];
     for (int i = 0; i < ntr; i++) {
-        powers(kf[0][0] - kf[c->motor[i]][0], 2 * n, pw[i]);
-        if (!all_finite(pw[i], 2 * n)) return EST_ERR_NONFINITE_REGRESSOR;
+        powers(fr->kf[0][0] - fr->kf[c->motor[i]][0], 2 * n, fr->pw[i]);
+        if (!all_finite(fr->pw[i], 2 * n)) return EST_ERR_NONFINITE_REGRESSOR;
     }
     if (c->serial) {
-        powers(kf[c->theta_c][0], c->m, lc);
-        if (!all_finite(lc, c->m)) return EST_ERR_NONFINITE_REGRESSOR;
+        powers(fr->kf[c->theta_c][0], c->m, fr->lc);
+        if (!all_finite(fr->lc, c->m)) return EST_ERR_NONFINITE_REGRESSOR;
         for (int i = 0; i < c->m; i++)
-            for (int j = 0; j < n; j++) F[0][i * n + j] = lc[i] * pw[0][2 * j + 1]; /* (9.23) */
+            for (int j = 0; j < n; j++) fr->F[0][i * n + j] = fr->lc[i] * fr->pw[0][2 * j + 1]; /* (9.23) */
     } else {
         for (int i = 0; i < ntr; i++)
-            for (int j = 0; j < n; j++) F[i][j] = pw[i][2 * j + 1]; /* (9.14) */
+            for (int j = 0; j < n; j++) fr->F[i][j] = fr->pw[i][2 * j + 1]; /* (9.14) */
     }
     for (int i = 0; i < st->n_rls; i++)
-        if (!all_finite(F[i], size)) return EST_ERR_NONFINITE_REGRESSOR;
-    rls_next next[EST_MAX_TRANSMISSIONS]; /* the RLS on the residual or the sensor (9.31) */
-    for (int i = 0; i < st->n_rls; i++)
-        if (!rls_prepare(&st->rls[i], F[i], tau_e_sensor ? tau_e_sensor[i] : res[i][2], &next[i]))
-            return EST_ERR_NONFINITE_RLS;
-    const double *alpha[EST_MAX_TRANSMISSIONS] = {next[0].alpha, next[1].alpha};
-    double trans[EST_MAX_TRANSMISSIONS][4], sigma;
-    if (!outputs_from(st, alpha, lc, pw, trans, &sigma)) return EST_ERR_NONFINITE_OUTPUT;
-    /* 3. commit */
-    for (int i = 0; i < nch; i++) {
+        if (!all_finite(fr->F[i], size)) return EST_ERR_NONFINITE_REGRESSOR;
+    return EST_OK;
+}
+
+/* gain: the gains of another estimator with the same RLS covariances (est_run_pair), or NULL: computed here
+ * into bk->gain */
+static ALWAYS_INLINE int back_step(const est_state *st, const update_front *fr, const double *tau_e_sensor,
+                                   const rls_gain *gain, update_back *bk, int n, int size) {
+    for (int i = 0; i < st->n_rls; i++) {
+        const est_rls *r = &st->rls[i];
+        int ok = gain ? 1 : rls_gain_n(r, fr->F[i], &bk->gain[i], size);
+        ok &= rls_alpha_n(r, fr->F[i], tau_e_sensor ? tau_e_sensor[i] : fr->res[i][2], gain ? &gain[i] : &bk->gain[i],
+                          bk->alpha[i], size);
+        if (!ok) return EST_ERR_NONFINITE_RLS;
+    }
+    const double *alpha[EST_MAX_TRANSMISSIONS] = {bk->alpha[0], bk->alpha[1]};
+    if (!outputs_from(st, alpha, fr->lc, fr->pw, bk->trans, &bk->sigma, n)) return EST_ERR_NONFINITE_OUTPUT;
+    return EST_OK;
+}
+
+static ALWAYS_INLINE void commit(est_state *st, const update_front *fr, const double *tau, const rls_gain *gain,
+                                 const update_back *bk, int n, int size) {
+    const est_config *c = &st->cfg;
+    for (int i = 0; i < c->n_channels; i++) {
         est_mkkf *f = &st->kf[i];
-        const double *s = kf[i];
+        const double *s = fr->kf[i];
         f->x = s[0], f->v = s[1], f->p11 = s[2], f->p12 = s[3], f->p22 = s[4];
         st->pos[i] = s[0], st->vel[i] = s[1];
     }
-    for (int i = 0; i < ntr; i++) {
-        residual1_commit(&st->res[i], tau[i], res[i]);
-        st->residual[i] = res[i][2];
-        copy(pw[i], 2 * n, st->pw[i]);
+    for (int i = 0; i < c->n_transmissions; i++) {
+        residual1_commit(&st->res[i], tau[i], fr->res[i]);
+        st->residual[i] = fr->res[i][2];
+        copy(fr->pw[i], 2 * n, st->pw[i]);
+        copy(bk->trans[i], 4, st->trans[i]);
     }
-    if (c->serial) copy(lc, c->m, st->lc);
-    for (int i = 0; i < st->n_rls; i++) rls_commit(&st->rls[i], &next[i]);
-    for (int i = 0; i < ntr; i++) copy(trans[i], 4, st->trans[i]);
-    st->sigma = sigma;
+    if (c->serial) copy(fr->lc, c->m, st->lc);
+    for (int i = 0; i < st->n_rls; i++) rls_commit_n(&st->rls[i], &gain[i], bk->alpha[i], size);
+    st->sigma = bk->sigma;
     st->started = 1;
-    return EST_OK;
+}
+
+static ALWAYS_INLINE int update_n(est_state *st, const double *z, const double *tau, const double *tau_e_sensor,
+                                  int n, int size) {
+    update_front fr;
+    update_back bk;
+    int status = inputs_check(&st->cfg, z, tau, tau_e_sensor); /* every input, before anything changes */
+    if (!status) status = front_step(st, z, tau, &fr, n, size);
+    if (!status) status = back_step(st, &fr, tau_e_sensor, NULL, &bk, n, size);
+    if (!status) commit(st, &fr, tau, bk.gain, &bk, n, size);
+    return status;
+}
+
+static int common_case(const est_state *st) { return !st->cfg.serial && st->cfg.n == 4; }
+
+static int update(est_state *st, const double *z, const double *tau, const double *tau_e_sensor) {
+    if (!st || !z || !tau) return EST_ERR_NULL;
+    return common_case(st) ? update_n(st, z, tau, tau_e_sensor, 4, 4)
+                           : update_n(st, z, tau, tau_e_sensor, st->cfg.n, st->size);
+}
+
+int est_update(est_state *st, const double *z, const double *tau, const double *tau_e_sensor) {
+    return update(st, z, tau, tau_e_sensor);
 }
 
 int est_n_channels(const est_state *st) { return st->cfg.n_channels; }
@@ -715,7 +788,7 @@ int est_run(est_state *st, long N, const double *Z, const double *TAU, const dou
     if (N < 0) return EST_ERR_SAMPLES;
     int nch = st->cfg.n_channels, ntr = st->cfg.n_transmissions;
     for (long k = 0; k < N; k++) {
-        int status = est_update(st, Z + k * nch, TAU + k * ntr, TAU_E ? TAU_E + k * ntr : NULL);
+        int status = update(st, Z + k * nch, TAU + k * ntr, TAU_E ? TAU_E + k * ntr : NULL);
         if (status) return status;
         stiffness[k] = st->sigma;
         if (trans)
@@ -727,6 +800,58 @@ int est_run(est_state *st, long N, const double *Z, const double *TAU, const dou
         if (done) *done = k + 1;
     }
     return EST_OK;
+}
+
+/* 1 if a and b would compute the same update_front and RLS gains from the same readings: the same channels,
+ * transmissions and basis, and bitwise the same filters, residuals and RLS covariances */
+static int same_front(const est_state *a, const est_state *b) {
+    const est_config *ca = &a->cfg, *cb = &b->cfg;
+    if (ca->n_channels != cb->n_channels || ca->n_transmissions != cb->n_transmissions || ca->n != cb->n ||
+        ca->serial != cb->serial || a->started != b->started || a->n_rls != b->n_rls || a->size != b->size)
+        return 0;
+    if (ca->serial && (ca->m != cb->m || ca->theta_c != cb->theta_c)) return 0;
+    for (int i = 0; i < ca->n_transmissions; i++)
+        if (ca->motor[i] != cb->motor[i] || memcmp(&a->res[i], &b->res[i], sizeof a->res[i])) return 0;
+    for (int i = 0; i < a->n_rls; i++)
+        if (!same_gain(&a->rls[i], &b->rls[i])) return 0;
+    return memcmp(a->kf, b->kf, (size_t)ca->n_channels * sizeof a->kf[0]) == 0;
+}
+
+/* the shared pass of est_run_pair: returns the number of samples done, up to the first where either fails */
+static ALWAYS_INLINE long pair_n(est_state *res, est_state *sen, long N, const double *Z, const double *TAU,
+                                 const double *TAU_E, double *stiffness_res, double *stiffness_sen, int n, int size) {
+    int nch = res->cfg.n_channels, ntr = res->cfg.n_transmissions;
+    update_front fr;
+    update_back br, bs;
+    long k = 0;
+    for (; k < N; k++) {
+        const double *z = Z + k * nch, *tau = TAU + k * ntr, *te = TAU_E + k * ntr;
+        if (inputs_check(&res->cfg, z, tau, te) || front_step(res, z, tau, &fr, n, size) ||
+            back_step(res, &fr, NULL, NULL, &br, n, size) || back_step(sen, &fr, te, br.gain, &bs, n, size))
+            break;
+        commit(res, &fr, tau, br.gain, &br, n, size);
+        commit(sen, &fr, tau, br.gain, &bs, n, size);
+        stiffness_res[k] = res->sigma;
+        stiffness_sen[k] = sen->sigma;
+    }
+    return k;
+}
+
+int est_run_pair(est_state *res, est_state *sen, long N, const double *Z, const double *TAU, const double *TAU_E,
+                 double *stiffness_res, double *stiffness_sen, int status[2], long done[2]) {
+    if (!status || !done) return EST_ERR_NULL;
+    long k = 0;
+    if (res && sen && res != sen && N > 0 && Z && TAU && TAU_E && stiffness_res && stiffness_sen &&
+        same_front(res, sen))
+        k = common_case(res) ? pair_n(res, sen, N, Z, TAU, TAU_E, stiffness_res, stiffness_sen, 4, 4)
+                             : pair_n(res, sen, N, Z, TAU, TAU_E, stiffness_res, stiffness_sen, res->cfg.n, res->size);
+    int nch = res ? res->cfg.n_channels : 0, ntr = res ? res->cfg.n_transmissions : 0;
+    status[0] = est_run(res, N - k, k ? Z + k * nch : Z, k ? TAU + k * ntr : TAU, NULL,
+                        stiffness_res ? stiffness_res + k : NULL, NULL, NULL, NULL, &done[0]);
+    status[1] = est_run(sen, N - k, k ? Z + k * nch : Z, k ? TAU + k * ntr : TAU, k ? TAU_E + k * ntr : TAU_E,
+                        stiffness_sen ? stiffness_sen + k : NULL, NULL, NULL, NULL, &done[1]);
+    done[0] += k, done[1] += k;
+    return status[0] ? status[0] : status[1];
 }
 
 long est_sizeof(int which) {

@@ -149,7 +149,7 @@ int est_rls_update(est_rls *r, const double *F, double y);
 
 /* Bases. Odd polynomial (9.14): F = (phi, phi^3, ..., phi^(2n-1)); separable (9.23): F[i n + j] =
  * theta_c^i phi^(2j+1), i < m, j < n. derivatives -> out = (tau_e, sigma, dsigma/dphi, d2sigma/dphi2)
- * (9.15)-(9.16), (9.22), (9.24), (9.35)-(9.38). Powers are pow(phi, k) (no repeated products).
+ * (9.15)-(9.16), (9.22), (9.24), (9.35)-(9.38). Powers are repeated products, phi^k = phi^(k-1) phi.
  * 0, or EST_ERR_N / EST_ERR_M / EST_ERR_PARAMS (n, n m <= EST_MAX_PARAMS) / EST_ERR_NULL, EST_ERR_Z (phi or
  * theta_c not finite), EST_ERR_NONFINITE_REGRESSOR / EST_ERR_NONFINITE_OUTPUT (a result overflows); on any
  * failure F / out is left untouched. */
@@ -253,6 +253,16 @@ int est_update_packed_sensor(est_state *st, double *io);
  * EST_ERR_SAMPLES. */
 int est_run(est_state *st, long N, const double *Z, const double *TAU, const double *TAU_E, double *stiffness,
             double *trans, double *states, double *residuals, long *done);
+
+/* est_run(res, N, Z, TAU, NULL, stiffness_res, ...) and est_run(sen, N, Z, TAU, TAU_E, stiffness_sen, ...)
+ * (RESIDUAL and SENSOR mode over one record) in one pass, with the same results, statuses (status[0], [1])
+ * and done counts (done[0], [1]) as those two calls: where the two estimators have the same channels,
+ * transmissions and basis and bitwise the same filter and residual states (as two estimators of one
+ * configuration after the same readings), the filters, residuals and regressors (9.3), (9.6)-(9.8),
+ * (9.14)/(9.23) are computed once per sample for both, up to the first sample where either fails, from where
+ * (and otherwise from the start) the two runs go on one after the other. Returns status[0], else status[1]. */
+int est_run_pair(est_state *res, est_state *sen, long N, const double *Z, const double *TAU, const double *TAU_E,
+                 double *stiffness_res, double *stiffness_sen, int status[2], long done[2]);
 
 /* sizeof of the structs, for bindings that allocate them as opaque buffers */
 long est_sizeof(int which); /* 0 est_state, 1 est_config, 2 est_mkkf, 3 est_residual1, 4 est_residual2,

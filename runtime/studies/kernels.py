@@ -657,14 +657,17 @@ def _estimation(spec: Spec, cols: dict) -> dict:
         idx = [i for i, r in enumerate(rows) if not isinstance(r, str) and r[0] == scale]
         try:
             motion = _compiled_motion(spec_json, scale)
-            tau_noise, sensor_noise = [], []
-            for i in idx:  # measure()'s draws: the torque noise (9.29), then the sensor noise (9.30)
+            tau_noise = np.empty((len(idx), *motion[2].shape))
+            sensor_noise = np.empty((len(idx), *motion[4].shape))
+            for r, i in enumerate(idx):  # measure()'s draws: the torque noise (9.29), then the sensor noise (9.30)
                 meas = rows[i][2]
                 rng = np.random.default_rng(meas.seed)
-                tau_noise.append(rng.normal(0.0, meas.torque_noise, motion[2].shape))
-                sensor_noise.append(rng.normal(0.0, meas.sensor_noise, motion[4].shape))
+                for z, sd in ((tau_noise[r], meas.torque_noise), (sensor_noise[r], meas.sensor_noise)):
+                    rng.standard_normal(out=z)  # = rng.normal(0.0, sd, shape) = 0.0 + sd z bit for bit, in place
+                    z *= sd
+                    z += 0.0
             out = estimation_runs(f, motion, [rows[i][2].counts_per_rev for i in idx], [rows[i][3] for i in idx],
-                                  np.array(tau_noise), np.array(sensor_noise))
+                                  tau_noise, sensor_noise)
         except (ValueError, FloatingPointError, RuntimeError) as exc:
             for i in idx:
                 res["error"][i] = " ".join(str(exc).split())

@@ -541,3 +541,57 @@ def test_rls_is_batch_least_squares_and_its_factor_meets_9_27(impl):
     np.testing.assert_allclose(plain.alpha, np.linalg.solve(info, Fs.T @ ys), rtol=1e-10)
     np.testing.assert_allclose(plain.P, np.linalg.inv(info), rtol=1e-9)
     assert plain.a == 1.0
+
+
+def _run_pair(res, sen, Z, TAU, TAU_E):
+    """est_run_pair(res, sen, ...) -> (stiffness (2, N), status (2,), done (2,))."""
+    N = len(Z)
+    Z, TAU, TAU_E = (np.ascontiguousarray(a, dtype=float) for a in (Z, TAU, TAU_E))
+    out = np.full((2, N), np.nan)
+    status = np.zeros(2, dtype=np.dtype(ce.c_int))
+    done = np.zeros(2, dtype=np.dtype(ce.c_long))
+    rc = res.lib.est_run_pair(res._ptr, sen._ptr, N, Z.ctypes.data, TAU.ctypes.data, TAU_E.ctypes.data,
+                              out[0].ctypes.data, out[1].ctypes.data, status.ctypes.data, done.ctypes.data)
+    assert rc == (status[0] or status[1])
+    for e in (res, sen):  # the wrappers' getters read est_outputs, as after their own run()
+        e.lib.est_outputs(e._ptr, e._out.ctypes.data)
+    return out, status, done
+
+
+@pytest.mark.parametrize("name, n", [("vsa2", 4), ("vsa2", 6), ("awas", 6)])  # the n = 4 instance, the general one
+@pytest.mark.parametrize("case", ["clean", "bad reading", "bad sensor", "one ahead", "diverged"])
+def test_run_pair_equals_two_runs(name, n, case):
+    """est_run_pair (RESIDUAL and SENSOR over one record, filters, residuals and RLS gains shared) gives bit for bit
+    the stiffness, statuses, sample counts and final states of two est_run calls, also where one or both fail
+    part way and where the two states differ at the start (then it runs them one after the other)."""
+    fns, counts, settings, p, Z, TAU, TAU_E, _ = recording(name)
+    settings = dataclasses.replace(settings, n=n)
+    ntr = TAU_E.shape[1]
+    Z, TAU, TAU_E = Z[:1500].copy(), np.ascontiguousarray(TAU[:1500, :ntr]), TAU_E[:1500].copy()
+    if case == "bad reading":
+        Z[700, 0] = np.nan  # both fail at 700
+    elif case == "bad sensor":
+        TAU_E[900, 0] = np.inf  # only the sensor run fails; the residual run goes on alone to the end
+    est = [ce.CStiffnessEstimator(fns, counts, settings, mode=m, p=p) for m in ("residual", "sensor") * 2]
+    if case == "one ahead":  # the sensor estimator has seen one sample more
+        for e in (est[1], est[3]):
+            e.update(Z[0], TAU[0], TAU_E[0])
+    elif case == "diverged":  # both have seen one sample, not the same one
+        for i, e in enumerate(est):
+            e.update(Z[0] + (i % 2) * 1e-3, TAU[0], TAU_E[0] if i % 2 else None)
+    got, status, done = _run_pair(est[0], est[1], Z, TAU, TAU_E)
+    for i, te in ((0, None), (1, TAU_E)):
+        ref = est[2 + i]
+        try:
+            want = ref.run(Z, TAU, te)["stiffness"]
+            want_done, failed = len(Z), False
+        except ce.EstimatorError as exc:
+            want, want_done, failed = exc.result["stiffness"], exc.step, True
+        assert bool(status[i]) == failed and done[i] == want_done
+        assert np.array_equal(got[i][:want_done], want[:want_done]) and np.all(np.isnan(got[i][want_done:]))
+        assert est[i].stiffness == ref.stiffness and np.array_equal(est[i].transmissions(), ref.transmissions())
+        assert np.array_equal(est[i].state, ref.state) and np.array_equal(est[i].residual, ref.residual)
+        assert all(np.array_equal(a, b) for a, b in zip(est[i].alpha, ref.alpha))
+    assert (status.tolist(), done.tolist()) == {
+        "clean": ([0, 0], [1500, 1500]), "one ahead": ([0, 0], [1500, 1500]), "diverged": ([0, 0], [1500, 1500]),
+        "bad reading": ([1, 1], [700, 700]), "bad sensor": ([0, 3], [1500, 900])}[case]  # EST_ERR_Z, EST_ERR_SENSOR

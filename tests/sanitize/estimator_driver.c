@@ -35,6 +35,27 @@ static int failures = 0;
 static const double HUGE_VALUES[] = {1e300, -1e40, 1e40, -1.7e308, 1e200};
 
 static est_state st, st2; /* static: about 35 kB each */
+static est_state pair_res, pair_sen, one_res, one_sen;
+
+/* est_run_pair from st's state (its sensor twin `ahead` samples later) equals two est_run calls: outputs,
+ * statuses, counts and final states (N <= 16) */
+static void pair_equals_two_runs(long N, const double *Z, const double *TAU, const double *TE, int ahead) {
+    double pr[2][16], one[2][16];
+    int ps[2] = {-1, -1};
+    long pd[2] = {-1, -1}, d0 = -1, d1 = -1;
+    for (int k = 0; k < 16; k++) pr[0][k] = pr[1][k] = one[0][k] = one[1][k] = -7.0;
+    memcpy(&pair_res, &st, sizeof st);
+    memcpy(&pair_sen, &st, sizeof st);
+    for (int k = 0; k < ahead; k++) est_update(&pair_sen, Z, TAU, TE);
+    memcpy(&one_res, &pair_res, sizeof st);
+    memcpy(&one_sen, &pair_sen, sizeof st);
+    int s = est_run_pair(&pair_res, &pair_sen, N, Z, TAU, TE, pr[0], pr[1], ps, pd);
+    int s0 = est_run(&one_res, N, Z, TAU, NULL, one[0], NULL, NULL, NULL, &d0);
+    int s1 = est_run(&one_sen, N, Z, TAU, TE, one[1], NULL, NULL, NULL, &d1);
+    CHECK(ps[0] == s0 && ps[1] == s1 && s == (s0 ? s0 : s1) && pd[0] == d0 && pd[1] == d1);
+    CHECK(memcmp(pr, one, sizeof pr) == 0);
+    CHECK(memcmp(&pair_res, &one_res, sizeof st) == 0 && memcmp(&pair_sen, &one_sen, sizeof st) == 0);
+}
 
 static void building_blocks(void) {
     est_mkkf f;
@@ -300,13 +321,30 @@ static void exercise(const est_config *c) {
     }
     long done = -1;
     CHECK(est_run(&st, 4, Z, TAU, NULL, stiff, trans, states, res, &done) == EST_OK && done == 4);
+    pair_equals_two_runs(N, Z, TAU, TE, 0);
+    pair_equals_two_runs(N, Z, TAU, TE, 1); /* different states: run one after the other */
+    TE[5 * ntr] = INFINITY;                 /* the sensor run alone fails at 5 */
+    pair_equals_two_runs(N, Z, TAU, TE, 0);
+    TE[5 * ntr] = 0.05;
+    int ps[2];
+    long pd[2];
+    CHECK(est_run_pair(&st, &st2, 1, Z, TAU, TE, stiff, stiff, NULL, pd) == EST_ERR_NULL);
+    CHECK(est_run_pair(&st, &st2, 1, Z, TAU, TE, stiff, stiff, ps, NULL) == EST_ERR_NULL);
+    CHECK(est_run_pair(NULL, NULL, 1, Z, TAU, TE, stiff, stiff, ps, pd) == EST_ERR_NULL && ps[1] == EST_ERR_NULL);
+    CHECK(est_run_pair(&st, &st2, -5, Z, TAU, TE, stiff, stiff, ps, pd) == EST_ERR_SAMPLES && ps[1] == EST_ERR_SAMPLES);
+    CHECK(est_run_pair(&st, &st2, LONG_MAX, NULL, NULL, NULL, NULL, NULL, ps, pd) == EST_ERR_NULL);
+    memcpy(&st2, &st, sizeof st);
+    CHECK(est_run_pair(&st, &st, 3, Z, TAU, TE, stiff, stiff + 3, ps, pd) == EST_OK && pd[0] == 3 && pd[1] == 3);
+    memcpy(&st, &st2, sizeof st);
     Z[7 * nch + nch - 1] = -1.7e308; /* the filter's velocity overflows on any channel */
+    pair_equals_two_runs(N, Z, TAU, TE, 0);
     memcpy(&st2, &st, sizeof st);
     s = est_run(&st, N, Z, TAU, TE, stiff, NULL, NULL, NULL, &done);
     CHECK(s == EST_ERR_NONFINITE_FILTER && done == 7);
     CHECK(isfinite(stiff[6]) && stiff[7] == -7.0 && stiff[N - 1] == -7.0);
     Z[3 * nch] = NAN;
     CHECK(est_run(&st, N, Z, TAU, NULL, stiff, trans, states, res, &done) == EST_ERR_Z && done == 3);
+    pair_equals_two_runs(N, Z, TAU, TE, 0);
     CHECK(est_run(&st, -5, Z, TAU, NULL, stiff, NULL, NULL, NULL, &done) == EST_ERR_SAMPLES && done == 0);
     CHECK(est_run(&st, LONG_MIN, NULL, NULL, NULL, NULL, NULL, NULL, NULL, NULL) == EST_ERR_SAMPLES);
     CHECK(est_run(&st, 0, NULL, NULL, NULL, NULL, NULL, NULL, NULL, &done) == EST_OK && done == 0);

@@ -624,18 +624,18 @@ _LOADED: dict[str, ctypes.CDLL] = {}
 
 
 def load_cached(stem: str, src_dir: Path, sources: tuple[str, ...], what: str, rebuild: bool = False,
-                build_dir: str | os.PathLike | None = None) -> ctypes.CDLL:
+                build_dir: str | os.PathLike | None = None, flags: tuple[str, ...] = CFLAGS) -> ctypes.CDLL:
     """Load the cached library (built if needed; build_dir: the cache directory, see cache_dirs); one that the
     loader rejects although its checksum matches (a corrupt file with a matching sidecar) is rebuilt once, then
     refused with a BuildError."""
-    name = _library_name(stem, src_dir, sources)
+    name = _library_name(stem, src_dir, sources, flags)
     if name in _LOADED and not rebuild:
         return _LOADED[name]
-    lib = cached_library(stem, src_dir, sources, what, rebuild, build_dir=build_dir)
+    lib = cached_library(stem, src_dir, sources, what, rebuild, flags, build_dir)
     try:
         handle = ctypes.CDLL(str(lib))
     except OSError:
-        lib = cached_library(stem, src_dir, sources, what, rebuild=True, build_dir=build_dir)
+        lib = cached_library(stem, src_dir, sources, what, True, flags, build_dir)
         try:
             handle = ctypes.CDLL(str(lib))
         except OSError as exc:
