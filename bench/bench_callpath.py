@@ -6,7 +6,8 @@ Measures, in one run (`make bench`, or `python bench/bench_callpath.py`), and wr
      raw C (a small C harness calling vsa2_fbl in a loop), and the same expressions (sympy, cse) in numba.njit,
   2. arm2_elastic `mass_matrix` and `dynamics` per call vs Pinocchio's `crba` and `aba` on the same states,
      after checking that both give the same M(q) and link accelerations,
-  3. batched `fbl` over 200,000 sampled states on 1 and 2 threads,
+  3. batched `fbl` over 200,000 sampled states on 1 and 2 threads, and (3b) its SIMD lanes against the loop of
+     single calls (the same source built without them),
   4. raw C per call of vsa2_fbl beside the figure recorded before the fast path.
 Medians throughout. No asserts: each goal is reported as met or NOT met; numba or Pinocchio missing (the
 `bench` extra: pip install -e ".[bench]") makes its rows "unavailable", not a failure.
@@ -422,6 +423,7 @@ def main() -> None:
     speedup = rates[2] / rates[1]
     goals.append(goal("2 threads vs 1", speedup >= GOAL_THREADS, f"{speedup:.2f}x vs {GOAL_THREADS}x"))
     emit()
+    lanes_section(X, V, goals)
 
     # ------------------------------------------------------------------------------------- 4. raw C
     emit("## 4. Raw C per call of `vsa2_fbl` (C loop, library flags without -shared; median of 15 x ~0.1 s)")
@@ -445,6 +447,61 @@ def main() -> None:
     out = ROOT / "bench" / "results_callpath.md"
     out.write_text("\n".join(lines) + "\n")
     print(f"\nwrote {out}")
+
+
+def lanes_section(X: np.ndarray, V: np.ndarray, goals: list) -> None:
+    """3b. The batch in SIMD lanes against the loop of single calls: the same C entry point vsa2_fbl_batch of the
+    library the runtime builds (model_flags: lanes where libmvec and AVX2 are there) and of the same source built
+    with CFLAGS alone, both through ctypes, single thread, interleaved."""
+    import ctypes
+
+    src_dir, sources = support._model_sources(vsa2)
+    libs = {"lanes": support.load_library(vsa2),
+            "loop of single calls": ctypes.CDLL(str(support.cached_library(
+                "vsa2", src_dir, sources, "vsa2 without lanes", flags=support.CFLAGS)))}
+    n = len(X)
+    p = np.ascontiguousarray(vsa2.load("c").param_vector())
+    outs = {k: np.empty((n, 2)) for k in libs}
+    status = np.empty(n, dtype=np.intc)
+
+    def run(k):
+        fn = libs[k].vsa2_fbl_batch
+        fn(ctypes.c_long(n), *[a.ctypes.data_as(ctypes.c_void_p) for a in (X, V, p, outs[k], status)])
+
+    times = {k: [] for k in libs}
+    for _ in range(7):
+        for k in libs:
+            t0 = time.perf_counter()
+            run(k)
+            times[k].append(time.perf_counter() - t0)
+    rate = {k: n / statistics.median(v) for k, v in times.items()}
+    ref, got = outs["loop of single calls"], outs["lanes"]
+    d = np.abs(got - ref)
+    normwise = float((d.max(axis=0) / np.abs(ref).max(axis=0)).max())
+    per_row = float((d.max(axis=1) / np.abs(ref).max(axis=1)).max())
+    active = bool(libs["lanes"].vsa2_lanes())
+    emit(f"## 3b. SIMD lanes: `vsa2_fbl_batch` over the same {n:,} states, one thread, C entry point through ctypes "
+         "(median of 7, interleaved)")
+    emit()
+    emit(f"- lanes active here: {active} (flags {' '.join(support.model_flags())}; AVX2, libmvec)")
+    emit()
+    emit("| batch | states/s | time per state [ns] | vs the loop of single calls |")
+    emit("|---|---:|---:|---|")
+    for k, r in rate.items():
+        emit(f"| {k} | {r / 1e6:.2f} M | {1e9 / r:.1f} | {r / rate['loop of single calls']:.2f}x |")
+    emit()
+    emit(f"- lanes vs the loop of single calls: max |difference| relative to each output's largest magnitude "
+         f"{normwise:.1e}; per row, relative to the row's largest output, {per_row:.1e} (libmvec's sin, cos, asin "
+         "within 4 ulp of libm's)")
+    emit("- the issue's baseline: single-thread batch('fbl') 7.6 M states/s (bench/results_callpath.md before "
+         "the lanes); the extension's f.batch (section 3, 1 thread) runs the lanes")
+    emit()
+    ratio = rate["lanes"] / rate["loop of single calls"]
+    goals.append(goal("batch('fbl') in SIMD lanes >= 2x the loop of single calls, equal to 1e-14", ratio >= 2.0
+                      and normwise <= 1e-14, f"{ratio:.2f}x ({rate['lanes'] / 1e6:.2f} M vs "
+                      f"{rate['loop of single calls'] / 1e6:.2f} M states/s), normwise {normwise:.1e}, per row "
+                      f"{per_row:.1e}"))
+    emit()
 
 
 def _ok(f, x, v) -> bool:

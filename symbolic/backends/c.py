@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 from ..derive.common import MAX_SUBSTEPS
 from ..derive.gravity import NEWTON_ITERATIONS, NEWTON_TOL
@@ -73,6 +74,38 @@ def _expression(model: Model, low: Lowered, pr: CPrinter, blocked: Blocked | Non
             "outputs": [pr(e) for e in low.outputs], "workspace": bool(blocked and blocked.calls)}
 
 
+# libm functions with vector variants in glibc's libmvec (all since glibc 2.35), called by the lanes under the
+# names the template declares (cm_v<name>, `omp declare simd`, asm label <name>: the scalar code keeps GCC's
+# sin/cos -> sincos fusion)
+LANE_CALLS = {"sin": 1, "cos": 1, "tan": 1, "asin": 1, "acos": 1, "atan": 1, "atan2": 2, "exp": 1, "log": 1,
+              "sinh": 1, "cosh": 1, "tanh": 1, "pow": 2}
+_LANE_CALL = re.compile(r"\b(" + "|".join(LANE_CALLS) + r")\(")
+LANE_ROWS = 8  # rows per vectorized step: two AVX2 vectors of 4 doubles, one of 8 int statuses (GCC's vector
+# mode for the mixed loop; 4 would leave it too few iterations to vectorize)
+LANE_MAX_VALUES = 96  # inputs + outputs per row held in the lanes' SoA block (64 rows): about 48 kB of stack
+
+
+def _lane_text(text: str) -> str:
+    return _LANE_CALL.sub(r"cm_v\1(", text)
+
+
+def _lanes(f: dict) -> dict | None:
+    """The lanes' version of an expression function (model.c.jinja, {name}_lane): the same statements on one row's
+    scalars, its vector libm calls renamed; None where the function has blocks, solves or too many values."""
+    steps = f.get("steps")
+    if f["template"] is not None or f["workspace"] or any(st["kind"] != "let" for st in steps):
+        return None
+    size = {a["array"]: a["size"] for a in f["args"]}
+    inputs = [{**b, "size": size[b["array"]]} for b in f["bindings"] if b["array"] != "p"]
+    if not inputs or not f["outputs"] or len(inputs) + len(f["outputs"]) > LANE_MAX_VALUES:
+        return None
+    return {"inputs": inputs, "params": [b for b in f["bindings"] if b["array"] == "p"],
+            "params_c": [f"double {b['name']}" for b in inputs] + ["const double *restrict p", "double *restrict out"],
+            "call": [f"in[{j}][l]" for j in range(len(inputs))] + ["p", "&o[0][l]"],
+            "steps": [{"name": st["name"], "expr": _lane_text(st["expr"])} for st in steps],
+            "checks": [_lane_text(c) for c in f["checks"]], "outputs": [_lane_text(e) for e in f["outputs"]]}
+
+
 def _pack(statements: list[str], width: int = 116) -> list[str]:
     """Short statements joined on lines of at most width characters."""
     lines: list[str] = []
@@ -133,11 +166,13 @@ def _function(model: Model, lowered: list[Lowered], low: Lowered, pr: CPrinter, 
                                                                           "double *restrict out"],
         "call": arrays + ["p", "out"],
         "rows": [f"{a['array']} + {a['size']} * i" for a in args] + ["p", f"out + {_size(s.shape)} * i"],
+        "lanes": None,
     }
     n_out = {"rk4": len(model.state), "cancellation": len(model.inputs)}.get(s.template, len(low.outputs))
     f["finite_out"] = [f"isfinite(out[{i}])" for i in range(n_out)]
     if s.template is None:
         f.update(_expression(model, low, pr, blocked, plan))
+        f["lanes"] = _lanes(f)
     elif s.template == "rk4":
         f["ext"] = array_name(s.args[3])
     elif s.template == "jacobian":  # dynamics_tangent over the unit directions; its tangent solves' codes mapped
@@ -169,6 +204,7 @@ def context(model: Model, lowered: list[Lowered], banner: str, input_hash: str, 
         "banner": banner.replace("#", "//"), "name": model.name, "NAME": model.name.upper(),
         "typology": model.typology, "description": model.description, "input_hash": input_hash,
         "abi_version": ABI_VERSION, "helpers": C_HELPERS, "max_substeps": MAX_SUBSTEPS,
+        "lane_calls": LANE_CALLS, "lane_rows": LANE_ROWS,
         "newton_iterations": NEWTON_ITERATIONS, "newton_tol": repr(NEWTON_TOL),
         "state": [{"index": i, "name": n, "unit": u}
                   for i, (n, u) in enumerate(zip(model.state_names(), state_units(model)))],

@@ -66,7 +66,9 @@ def test_c_and_casadi_agree_bitwise_close(model_name):
             a, b = np.array([o[0] for o in ok]), np.array([o[1] for o in ok])
             assert rel_err(a, b) <= 1e-12, fname
             continue
-        a, b = c.batch(fname, *arrays).reshape(50, -1), k.batch(fname, *arrays).reshape(50, -1)
+        # C's single calls: its batches may run in SIMD lanes with libmvec (tests/generated/test_lanes.py)
+        a = np.array([call_single(c, spec, [x[i] for x in arrays]) for i in range(50)])
+        b = k.batch(fname, *arrays).reshape(50, -1)
         assert rel_err(a, b) <= 1e-13, fname
 
 

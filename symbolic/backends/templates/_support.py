@@ -13,6 +13,7 @@ any real dtype), and the C functions check finiteness and parameter ranges thems
 from __future__ import annotations
 
 import ctypes
+import functools
 import hashlib
 import os
 import shutil
@@ -584,7 +585,8 @@ def _compile(lib: Path, lock, src_dir: Path, sources: tuple[str, ...], what: str
         cmd = [find_compiler(), *flags, "-I", str(src_dir), str(src_dir / sources[0]), "-o"]
         with tempfile.TemporaryDirectory(dir=lib.parent, prefix=".tmp-") as tmp:
             out = Path(tmp) / lib.name
-            proc = subprocess.run([*cmd, str(out), "-lm"], capture_output=True, text=True)
+            libs = ["-lm", "-lmvec"] if LANE_FLAGS[-1] in flags else ["-lm"]
+            proc = subprocess.run([*cmd, str(out), *libs], capture_output=True, text=True)
             if proc.returncode != 0:
                 raise BuildError(f"{what}: compiling {src_dir / sources[0]} failed:\n  {' '.join(cmd)} ...\n"
                                  f"{proc.stderr.strip()}")
@@ -644,13 +646,36 @@ def load_cached(stem: str, src_dir: Path, sources: tuple[str, ...], what: str, r
     return handle
 
 
+@functools.cache
+def model_flags() -> tuple[str, ...]:
+    """The flags of a model's library: CFLAGS, and where glibc's vector math library can be linked (x86-64
+    Linux, glibc >= 2.35, libmvec found) and $COMPLIANT_NO_LANES is not set, -fopenmp-simd -DCM_LANES_OK, with
+    which the generated batches run in SIMD lanes on a CPU with AVX2 (model.c.jinja); _compile links -lmvec then.
+    Read once per process."""
+    import ctypes.util
+    import platform
+
+    libc, version = platform.libc_ver()
+    try:
+        new = tuple(int(v) for v in version.split(".")[:2]) >= (2, 35)
+    except ValueError:
+        new = False
+    ok = platform.system() == "Linux" and platform.machine() == "x86_64" and libc == "glibc" and new
+    ok = ok and os.environ.get(NO_LANES_ENV, "") in ("", "0")
+    return CFLAGS + (LANE_FLAGS if ok and ctypes.util.find_library("mvec") else ())
+
+
+LANE_FLAGS = ("-fopenmp-simd", "-DCM_LANES_OK")
+NO_LANES_ENV = "COMPLIANT_NO_LANES"  # set to 1: batches as the loop of single calls (bit for bit those calls)
+
+
 def _model_sources(module) -> tuple[Path, tuple[str, str]]:
     return Path(module.__file__).parent, (f"{module.MODEL}.c", f"{module.MODEL}.h")
 
 
 def library_path(module) -> Path:
     """Where the compiled library of this model's current C source lives (built or not)."""
-    return cached_library_path(module.MODEL, *_model_sources(module))
+    return cached_library_path(module.MODEL, *_model_sources(module), model_flags())
 
 
 EXTENSION_ENV = "COMPLIANT_NO_EXTENSION"  # set to 1: call C through ctypes only
@@ -696,7 +721,8 @@ def extension():
 
 def load_library(module, rebuild: bool = False, build_dir: str | os.PathLike | None = None) -> ctypes.CDLL:
     """The model's compiled library: found in the cache if intact, else (re)built, then verified."""
-    handle = load_cached(module.MODEL, *_model_sources(module), f"model {module.MODEL}", rebuild, build_dir)
+    handle = load_cached(module.MODEL, *_model_sources(module), f"model {module.MODEL}", rebuild, build_dir,
+                         model_flags())
     getter = getattr(handle, f"{module.MODEL}_input_hash")
     getter.restype = ctypes.c_char_p
     if getter().decode() != module.INPUT_HASH:
@@ -769,8 +795,10 @@ class ModelFunctions:
         self.model = module.MODEL
         self.parameters = Parameters(module)
         self.backend = backend
+        self.lanes = False  # the C batches of the expression functions run in SIMD lanes (model_flags, AVX2)
         if backend == "c":
             lib = load_library(module, build_dir=build_dir)
+            self.lanes = bool(getattr(lib, f"{module.MODEL}_lanes")())
             fns = {n: _CFunction(self, s, lib) for n, s in module.FUNCTIONS.items()}
             if module.REFERENCE:  # models with a tracking controller have the C rollout
                 self._rollout_fn = getattr(lib, f"{module.MODEL}_rollout")
