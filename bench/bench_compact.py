@@ -34,6 +34,8 @@ from symbolic.pipeline import median_us  # noqa: E402
 BASELINE = "223152c"  # main before the shared program blocks and the Newton-Euler FBL
 MODEL = "panda_saft"
 CFLAGS = ["-O2", "-std=c99", "-fPIC", "-fno-math-errno"]  # the runtime's, without -shared for the harness
+# the compile times use the flags the runtime builds a model with (model_flags: with the SIMD lanes where
+# libmvec is there), the timing harness plain CFLAGS (single calls only)
 STATES, ROUNDS = 200, 7
 EMIT_FBL = """
 import sys, pathlib
@@ -51,9 +53,13 @@ def _cc() -> str:
 
 
 def compile_seconds(src: Path) -> float:
+    from generated._support import LANE_FLAGS, model_flags
+
+    flags = model_flags()
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        subprocess.run([_cc(), *CFLAGS, "-shared", str(src), "-o", str(Path(tmp) / "lib.so"), "-lm"], check=True)
+        subprocess.run([_cc(), *flags, str(src), "-o", str(Path(tmp) / "lib.so"), "-lm",
+                        *(["-lmvec"] if LANE_FLAGS[-1] in flags else [])], check=True)
         return time.perf_counter() - t0
 
 
@@ -207,12 +213,15 @@ def main() -> None:
     except ImportError as exc:
         py = [[f"(skipped: {exc})", "", "", "", ""]]
     load1 = os.getloadavg()
+    from generated._support import model_flags
+
     lines = [
         "# Compact C for the arms: the built-in Panda (bench/bench_compact.py)", "",
         f"- date: {stamp}; machine: {platform.machine()}, cpu_count={os.cpu_count()}, python "
         f"{platform.python_version()}; load average before {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}, after "
         f"{load1[0]:.2f} {load1[1]:.2f} {load1[2]:.2f}",
         f"- baseline: commit {rev} (its committed C, and its generator with fbl=True)", "",
+        f"- compile flags (the runtime's model_flags): {' '.join(model_flags())}", "",
         "| source | C lines | compile -O2 [s] |", "|---|---:|---:|",
         *[f"| {k} | {n} | {s:.1f} |" for k, (n, s) in size.items()], "",
         f"Raw C, ns per call (median of {ROUNDS} rounds over {STATES} seeded states, the fastest of 3 alternating "

@@ -2,11 +2,12 @@
 
 Every model is regenerated (`codegen.py generate --force --out`, subprocesses in parallel) under OpenBLAS's
 Prescott kernels (SSE3, no FMA) with numpy's own SIMD dispatch switched off (NPY_DISABLE_CPU_FEATURES: its
-exp/log/sin loops round differently), its Haswell kernels (AVX2 + FMA) and its SkylakeX kernels where the CPU has
-AVX-512, both with numpy's SIMD on, each with its own PYTHONHASHSEED (set and dict order must not reach the output:
+exp/log/sin loops round differently), and under its widest kernels the CPU has, SkylakeX (AVX-512 + FMA) or else
+Haswell (AVX2 + FMA), with numpy's SIMD on (a third generation under Haswell beside SkylakeX took a minute of the
+suite's time and varied no switch that these two do not), each with its own PYTHONHASHSEED (set and dict order must not reach the output:
 this is also the test of hash-seed independence); every file equals the others' and the committed generated/ byte
-for byte. Each switch is varied against an environment without it (numpy baseline / SIMD: the first against the
-others; Prescott / Haswell / SkylakeX BLAS), one generation fewer than one environment per switch. A canary in
+for byte. Each switch is varied against an environment without it (numpy baseline / SIMD, Prescott / FMA BLAS: the
+first against the second), one generation fewer than one environment per switch. A canary in
 each environment shows that the switch took effect (a BLAS product or a numpy exp whose last bits differ), so the
 equality is not that of one kernel with itself. Before issue 23 the URDF lumping ran through
 BLAS and panda_saft differed in Izz_7 by one ulp between machines.
@@ -50,10 +51,10 @@ def _environments() -> dict[str, dict[str, str]]:
     enabled = [f for f in __cpu_dispatch__ if __cpu_features__.get(f)]
     if enabled:  # numpy's own dispatch off too: the environments below keep it on, so each switch is varied
         envs["prescott"]["NPY_DISABLE_CPU_FEATURES"] = " ".join(__cpu_dispatch__)
-    if "avx2" in flags and "fma" in flags:
-        envs["haswell"] = {"OPENBLAS_CORETYPE": "Haswell"}
     if "avx512f" in flags:
         envs["skylakex"] = {"OPENBLAS_CORETYPE": "SkylakeX"}
+    elif "avx2" in flags and "fma" in flags:
+        envs["haswell"] = {"OPENBLAS_CORETYPE": "Haswell"}
     if len(envs) == 1:  # a CPU with one kernel: a second run with the defaults (numpy's SIMD on, if any), for a
         envs["default"] = {}  # second hash seed
     for seed, extra in zip(("0", "4242", "1", "77"), envs.values()):
@@ -82,8 +83,9 @@ def test_generated_bytes_are_the_same_under_every_kernel(tmp_path):
     envs = _environments()
     canary = {name: subprocess.run([sys.executable, "-c", CANARY], env=_env(extra), capture_output=True, text=True,
                                    check=True).stdout.split() for name, extra in envs.items()}
-    if "haswell" in envs:  # the BLAS switch is real: FMA kernels round the product differently
-        assert canary["prescott"][0] != canary["haswell"][0], canary
+    fma = next((name for name in ("skylakex", "haswell") if name in envs), None)
+    if fma:  # the BLAS switch is real: FMA kernels round the product differently
+        assert canary["prescott"][0] != canary[fma][0], canary
     if "NPY_DISABLE_CPU_FEATURES" in envs["prescott"]:  # numpy's SIMD exp rounds differently from its baseline loop
         simd = next(name for name in envs if name != "prescott")
         assert canary["prescott"][1] != canary[simd][1], canary
