@@ -82,7 +82,7 @@ LANE_CALLS = {"sin": 1, "cos": 1, "tan": 1, "asin": 1, "acos": 1, "atan": 1, "at
 _LANE_CALL = re.compile(r"\b(" + "|".join(LANE_CALLS) + r")\(")
 LANE_ROWS = 8  # rows per vectorized step: two AVX2 vectors of 4 doubles, one of 8 int statuses (GCC's vector
 # mode for the mixed loop; 4 would leave it too few iterations to vectorize)
-LANE_MAX_VALUES = 96  # inputs + outputs per row held in the lanes' SoA block (64 rows): about 48 kB of stack
+LANE_MAX_VALUES = 96  # inputs + outputs per row held in the lanes' SoA block (32 rows): at most 24 kB of stack
 
 
 def _lane_text(text: str) -> str:
