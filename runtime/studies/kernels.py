@@ -361,9 +361,11 @@ def _tracking(spec: Spec, cols: dict) -> dict:
                 j = mod.GAINS.index(key[6:])
                 G[:, j] = G[:, j] * (1.0 + v[rows]) if key in _relative(spec) else v[rows]
         ok = []
+        bad = ~(f.parameters.valid_rows(P[rows]) & f.parameters.valid_rows(PC[rows]))  # problem() only there
+        ranged = "range_margin" in mod.FUNCTIONS
         for r, i in enumerate(rows):  # a sample with bad parameters or x0 fails alone, before the C call
-            why = f.parameters.problem(P[i]) or f.parameters.problem(PC[i])
-            if not why and "range_margin" in mod.FUNCTIONS and not np.all(f.range_margin(X0[r], p=P[i]) > 0):
+            why = (f.parameters.problem(P[i]) or f.parameters.problem(PC[i])) if bad[r] else None
+            if not why and ranged and not np.all(f.range_margin(X0[r], p=P[i]) > 0):
                 why = f"x0 is outside the mechanical range: {dict(zip(mod.STATE, X0[r].round(6)))}"
             if why:
                 res["error"][i] = why
@@ -373,28 +375,36 @@ def _tracking(spec: Spec, cols: dict) -> dict:
             continue
         ok = np.array(ok)
         idx = rows[ok]
-        roll = f.rollouts(X0[ok], table[:-1], G[ok], [period / spec.substeps, spec.substeps], umax=umax,
-                          p=P[idx], pc=PC[idx], threads=1)
-        Xs, Us = roll.states, roll.inputs
-        err = Xs[:, :, 0] - table[None, :, 0]
-        for m, v in (("q_error_max", np.abs(err).max(axis=1)), ("q_error_rms", np.sqrt(np.mean(err**2, axis=1))),
-                     ("q_error_final", np.abs(err[:, -1])), ("torque_max", np.abs(Us).max(axis=(1, 2))),
-                     ("saturated_periods", np.count_nonzero(roll.saturated, axis=1))):
+        sigma = "sigma_error_max" in want and "sigma_d" in mod.REFERENCE  # on every SIGMA_EVERY-th instant
+        roll = f.rollouts_summary(X0[ok], table[:-1], G[ok], [period / spec.substeps, spec.substeps], umax=umax,
+                                  p=P[idx], pc=PC[idx], every=SIGMA_EVERY, threads=1)
+        err = roll.positions[:, :, 0] - table[None, :, 0]
+        e2 = np.square(err)
+        np.abs(err, out=err)
+        for m, v in (("q_error_max", err.max(axis=1)), ("q_error_rms", np.sqrt(np.mean(e2, axis=1))),
+                     ("q_error_final", err[:, -1]), ("torque_max", roll.input_max),
+                     ("saturated_periods", roll.saturated_periods)):
             res[m][idx] = v
         for r, i in enumerate(idx):
             if roll.errors[r]:
                 res["error"][i] = " ".join(roll.errors[r].split())
                 continue
             # a run must stay inside the mechanical range (a stop) with finite outputs
-            margins = f.batch("range_margin", Xs[r], p=P[i], threads=1) if "range_margin" in mod.FUNCTIONS else None
-            if margins is not None and not np.all(margins > 0):
-                k = int(np.flatnonzero(~np.all(margins > 0, axis=1))[0])
+            inside = not ranged or roll.range_step[r] < 0
+            if (ranged and roll.range_failed[r] >= 0) or (inside and sigma and roll.outputs_failed[r] >= 0):
+                # a margin or an output not finite: f.batch refuses the chunk, as on the run's every state
+                Xs = f.rollouts(X0[ok[r]], table[:-1], G[ok[r]], [period / spec.substeps, spec.substeps],
+                                umax=umax, p=P[i], pc=PC[i], threads=1).states[0]
+                if ranged:
+                    f.batch("range_margin", Xs, p=P[i], threads=1)
+                f.batch("outputs", Xs[::SIGMA_EVERY], p=P[i], threads=1)
+            if not inside:
+                k = int(roll.range_step[r])
                 res["error"][i] = (f"left the mechanical range at t = {k * period:.6g} s: "
-                                   f"{'; '.join(mod.RANGE[j] for j in np.flatnonzero(~(margins[k] > 0)))}")
-            elif "sigma_error_max" in want and "sigma_d" in mod.REFERENCE:  # on every SIGMA_EVERY-th sample
-                sigma = f.batch("outputs", Xs[r, ::SIGMA_EVERY], p=P[i], threads=1)[:, 1]
+                                   f"{'; '.join(mod.RANGE[j] for j in np.flatnonzero(~(roll.range_margins[r] > 0)))}")
+            elif sigma:
                 sd = table[::SIGMA_EVERY, mod.REFERENCE.index("sigma_d")]
-                res["sigma_error_max"][i] = np.abs((sigma - sd) / sd).max()
+                res["sigma_error_max"][i] = np.abs((roll.outputs[r, :, 1] - sd) / sd).max()
         for i in idx:
             if res["error"][i]:
                 for m in METRICS["tracking"]:

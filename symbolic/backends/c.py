@@ -13,13 +13,18 @@ from .blocks import Blocked, Plan, lower_blocked, plan_blocks
 from .lowering import C_HELPERS, CPrinter, Lowered, array_name, bindings, by_name
 from .render import render
 
-ABI_VERSION = 3  # 2: status -2 (non-finite input) and -3 (parameter out of range); 3: rollout pc, rollouts
+ABI_VERSION = 4  # 2: status -2 (non-finite input) and -3 (parameter out of range); 3: rollout pc, rollouts;
+# 4: rollouts_summary
 ROLLOUT_ARGS = ("long n", "const double *x0", "const double *ref", "const double *gains", "const double *step",
                 "const double *umax", "const double *p", "const double *pc", "double *X", "double *U",
                 "int *saturated", "long *fail")
 ROLLOUTS_ARGS = ("long rows", "long n", "const double *x0", "const double *ref", "const double *gains",
                  "const double *step", "const double *umax", "const double *p", "const double *pc", "double *X",
                  "double *U", "int *saturated", "long *fail", "int *status")
+SUMMARY_ARGS = ("long rows", "long n", "long every", "const double *x0", "const double *ref", "const double *gains",
+                "const double *step", "const double *umax", "const double *p", "const double *pc", "double *Q",
+                "double *Y", "double *D", "long *I", "int *status")
+SUMMARY_LONGS = 6  # I per row: fail[2], saturated periods, first failed outputs, first instant out of range, failed margin
 ANGLE, RATE, TORQUE = "rad", "rad/s", "N m"  # every joint and motor is revolute
 
 
@@ -187,12 +192,17 @@ def context(model: Model, lowered: list[Lowered], banner: str, input_hash: str, 
         "rollout_args": ROLLOUT_ARGS,
         "rollouts_head": f"long {model.name}_rollouts(",
         "rollouts_args": ROLLOUTS_ARGS,
+        "summary_head": f"long {model.name}_rollouts_summary(",
+        "summary_args": SUMMARY_ARGS,
+        "summary_longs": SUMMARY_LONGS,
     }
     ctx["tables"] = tables(model)
     if has_tracking(lowered):
         tracking = by_name(lowered, "fbl_tracking")
         ctx["tracking"] = {"nref": len(tracking.spec.args[1].symbols), "ngain": len(tracking.spec.args[2].symbols),
-                           "next": len(by_name(lowered, "rk4").spec.args[3].symbols)}
+                           "next": len(by_name(lowered, "rk4").spec.args[3].symbols),
+                           "ny": len(by_name(lowered, "outputs").outputs),
+                           "nrange": next((len(low.outputs) for low in lowered if low.spec.name == "range_margin"), 0)}
     return ctx
 
 

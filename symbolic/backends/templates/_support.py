@@ -70,6 +70,24 @@ class Rollouts:
     errors: tuple = ()  # (N,) why row i failed, as rollout() would raise it; "" where it succeeded
 
 
+@dataclass(frozen=True)
+class RolloutSummary:
+    """N rollouts from rollouts_summary(): what a study's metrics need, without every state and input. Row i
+    failed where status[i] != 0 (as in rollouts(): its arrays NaN after period step[i])."""
+
+    positions: "np.ndarray"  # (N, n + 1, LINKS) the link positions at every instant
+    outputs: "np.ndarray"  # (N, n // every + 1, ny) the outputs y = h(x) at instants 0, every, 2 every, ...
+    input_max: "np.ndarray"  # (N,) max |u| over the periods and inputs (after the limit)
+    saturated_periods: "np.ndarray"  # (N,) periods with a clipped input
+    range_step: "np.ndarray"  # (N,) the first instant outside the mechanical range (a margin not > 0), -1: none
+    range_margins: "np.ndarray"  # (N, len(RANGE)) range_margin at range_step (NaN where none)
+    range_failed: "np.ndarray"  # (N,) the first instant whose range_margin failed (not finite), -1: none
+    outputs_failed: "np.ndarray"  # (N,) the first recorded instant whose outputs failed, -1: none
+    status: "np.ndarray"  # (N,) 0, or the C status of the failing controller or plant call
+    step: "np.ndarray"  # (N,) the failing control period, -1 where the row succeeded
+    errors: tuple = ()  # (N,) why row i failed, as rollout() would raise it; "" where it succeeded
+
+
 class CompilerNotFound(RuntimeError):
     pass
 
@@ -233,6 +251,17 @@ class Parameters:
             if op and not (v > 0.0 if op == ">" else v >= 0.0 if op == ">=" else v != 0.0):
                 return f"parameter {name!r} [{unit}] = {float(v)!r} must be {op} 0 ({BOUND_RULES[op]})"
         return None
+
+    def valid_rows(self, R: np.ndarray) -> np.ndarray:
+        """(N,) bool: problem(R[i]) is None, for the rows of R (N, len(names)) at once."""
+        R = np.asarray(R, dtype=float)
+        ok = np.all(np.isfinite(R), axis=1)
+        for name, op in self.bounds.items():
+            if not op:
+                continue
+            v = R[:, self.index[name]]
+            ok &= (v > 0.0) if op == ">" else (v >= 0.0) if op == ">=" else (v != 0.0)
+        return ok
 
     def checked(self, p=None) -> np.ndarray:
         """vector(p), refused with ModelInputError unless finite and in range."""
@@ -779,6 +808,9 @@ class ModelFunctions:
                 self._rollouts_fn = getattr(lib, f"{module.MODEL}_rollouts")
                 self._rollouts_fn.restype = ctypes.c_long
                 self._rollouts_fn.argtypes = [ctypes.c_long, ctypes.c_long] + [ctypes.c_void_p] * 12
+                self._summary_fn = getattr(lib, f"{module.MODEL}_rollouts_summary")
+                self._summary_fn.restype = ctypes.c_long
+                self._summary_fn.argtypes = [ctypes.c_long] * 3 + [ctypes.c_void_p] * 12
         else:
             import importlib
 
@@ -810,11 +842,12 @@ class ModelFunctions:
                 raise EvaluationError(f"{label}: {what} is not finite: {arr}")
         return ref, step, umax
 
-    def _rollout_error(self, k: int, stage: int, status: int, X, U, ref, gains, step, p, pc) -> EvaluationError:
-        """The error of a rollout stopped in period k by the controller (stage 0) or the plant (stage 1)."""
+    def _rollout_error(self, k: int, stage: int, status: int, x, u, ref, gains, step, p, pc) -> EvaluationError:
+        """The error of a rollout stopped in period k (state x, input u) by the controller (stage 0) or the plant
+        (stage 1)."""
         mod = self.module
         func = self._functions["rk4" if stage else "fbl_tracking"]
-        args = [X[k], U[k], step, np.zeros(mod.LINKS)] if stage else [X[k], ref[k], gains]
+        args = [x, u, step, np.zeros(mod.LINKS)] if stage else [x, ref[k], gains]
         err = func.failure(status, args, p if stage else pc, None)
         return type(err)(f"{self.model}.rollout: period {k} ({'plant' if stage else 'controller'}): {err}")
 
@@ -846,23 +879,15 @@ class ModelFunctions:
         result = Rollout(X, U, sat)
         if status:
             k = int(fail[0])
-            err = self._rollout_error(k, int(fail[1]), status, X, U, ref, gains, step, p, pc if pc is not None else p)
+            err = self._rollout_error(k, int(fail[1]), status, X[k], U[k], ref, gains, step, p,
+                                      pc if pc is not None else p)
             raise RolloutError(str(err), k, result, int(status))
         return result
 
-    def rollouts(self, x0, ref, gains, step, umax=None, p=None, pc=None, threads: int | None = None) -> Rollouts:
-        """rollout() from N initial states, gains and/or parameter sets: one C call per thread over a block of
-        rows (the GIL released; `threads` default: one per core, at most one per row). x0: (N, nx) or one
-        state; gains: (N, len(GAINS)) or one set; p (the plant) and pc (the controller, default: p): None,
-        one parameter set (dict or vector) for all rows, or (N, len(PARAMS)) rows. ref, step and umax are
-        shared. A failing row does not stop the others: see Rollouts.status and .errors; row i equals
-        rollout() with row i's arguments."""
-        import concurrent.futures
-
-        mod, label = self.module, f"{self.model}.rollouts"
-        threads = thread_count(label, threads)
-        ref, step, umax = self._rollout_shared(label, ref, step, umax)
-        nx, nu, npar, ngain = len(mod.STATE), len(mod.INPUT), len(self.parameters.names), len(mod.GAINS)
+    def _rollout_rows(self, label: str, x0, gains, p, pc) -> tuple:
+        """(x0, gains, P, PC) of rollouts(), each (N, size) contiguous, checked (a bad parameter row refused)."""
+        mod = self.module
+        nx, npar, ngain = len(mod.STATE), len(self.parameters.names), len(mod.GAINS)
         x0 = np.atleast_2d(_real_array(label, "x0", x0))
         gains = np.atleast_2d(_real_array(label, "gains", gains))
 
@@ -881,14 +906,49 @@ class ModelFunctions:
                 f"parameter set or (N, {npar}) rows; got x0 {x0.shape}, gains {gains.shape}, p {P.shape}, pc "
                 f"{PC.shape}")
         for what, R in [("p", P)] + ([("pc", PC)] if pc is not None else []):
-            for i, row in enumerate(R):
-                if why := self.parameters.problem(row):
+            for i in np.flatnonzero(~self.parameters.valid_rows(R)):  # problem() only where a row is refused
+                if why := self.parameters.problem(R[i]):
                     raise ModelInputError(f"{label}: {what} row {i}: {why}")
 
         def rows(a):
             return np.ascontiguousarray(np.broadcast_to(a, (n_rows, a.shape[1])), dtype=float)
 
-        x0, gains, P, PC = rows(x0), rows(gains), rows(P), rows(PC)
+        return rows(x0), rows(gains), rows(P), rows(PC)
+
+    def _rollout_text(self, label: str, i: int, k: int, stage: int, status: int, x, u, ref, x0, gains, step, p,
+                      pc) -> str:
+        """Why row i of rollouts() / rollouts_summary() failed in period k (state x, input u there)."""
+        if not (np.all(np.isfinite(x0)) and np.all(np.isfinite(gains))):
+            return f"{label}: row {i}: x0 or gains not finite: x0 {x0}, gains {gains}"
+        return str(self._rollout_error(k, stage, status, x, u, ref, gains, step, p, pc))
+
+    @staticmethod
+    def _blocks(n_rows: int, threads: int | None, run) -> None:
+        """run(range) over n_rows split in blocks, one thread each (threads None: one per core)."""
+        import concurrent.futures
+
+        workers = max(1, min(os.cpu_count() or 1, n_rows, 64)) if threads is None else min(threads, n_rows)
+        bounds = np.linspace(0, n_rows, workers + 1).astype(int)
+        blocks = [range(a, b) for a, b in zip(bounds[:-1], bounds[1:])]
+        if workers == 1:
+            run(blocks[0])
+        else:
+            with concurrent.futures.ThreadPoolExecutor(workers) as pool:
+                list(pool.map(run, blocks))
+
+    def rollouts(self, x0, ref, gains, step, umax=None, p=None, pc=None, threads: int | None = None) -> Rollouts:
+        """rollout() from N initial states, gains and/or parameter sets: one C call per thread over a block of
+        rows (the GIL released; `threads` default: one per core, at most one per row). x0: (N, nx) or one
+        state; gains: (N, len(GAINS)) or one set; p (the plant) and pc (the controller, default: p): None,
+        one parameter set (dict or vector) for all rows, or (N, len(PARAMS)) rows. ref, step and umax are
+        shared. A failing row does not stop the others: see Rollouts.status and .errors; row i equals
+        rollout() with row i's arguments."""
+        mod, label = self.module, f"{self.model}.rollouts"
+        threads = thread_count(label, threads)
+        ref, step, umax = self._rollout_shared(label, ref, step, umax)
+        x0, gains, P, PC = self._rollout_rows(label, x0, gains, p, pc)
+        nx, nu, npar, ngain, n_rows = len(mod.STATE), len(mod.INPUT), len(self.parameters.names), len(mod.GAINS), \
+            x0.shape[0]
         n = ref.shape[0]
         X = np.full((n_rows, n + 1, nx), np.nan)
         U = np.full((n_rows, n, nu), np.nan)
@@ -904,25 +964,56 @@ class ModelFunctions:
                               sat.ctypes.data + 4 * n * i, fail.ctypes.data + fail.itemsize * 2 * i,
                               status.ctypes.data + 4 * i)
 
-        workers = max(1, min(os.cpu_count() or 1, n_rows, 64)) if threads is None else min(threads, n_rows)
-        bounds = np.linspace(0, n_rows, workers + 1).astype(int)
-        blocks = [range(a, b) for a, b in zip(bounds[:-1], bounds[1:])]
-        if workers == 1:
-            run(blocks[0])
-        else:
-            with concurrent.futures.ThreadPoolExecutor(workers) as pool:
-                list(pool.map(run, blocks))
+        self._blocks(n_rows, threads, run)
         fail_step, errors = np.full(n_rows, -1), [""] * n_rows
         for i in np.flatnonzero(status):
             k, stage = int(fail[i, 0]), int(fail[i, 1])
             fail_step[i] = k
-            if not (np.all(np.isfinite(x0[i])) and np.all(np.isfinite(gains[i]))):
-                errors[i] = f"{label}: row {i}: x0 or gains not finite: x0 {x0[i]}, gains {gains[i]}"
-            else:
-                errors[i] = str(self._rollout_error(k, stage, int(status[i]), X[i], U[i], ref, gains[i], step,
-                                                    P[i], PC[i]))
+            errors[i] = self._rollout_text(label, i, k, stage, int(status[i]), X[i, k], U[i, k], ref, x0[i],
+                                           gains[i], step, P[i], PC[i])
             X[i, k + 1:], U[i, k + stage:], sat[i, k + stage:] = np.nan, np.nan, 0  # nothing after the failure
         return Rollouts(X, U, sat, status, fail_step, tuple(errors))
+
+    def rollouts_summary(self, x0, ref, gains, step, umax=None, p=None, pc=None, every: int = 1,
+                         threads: int | None = None) -> RolloutSummary:
+        """rollouts() keeping per row only what a study's metrics need (RolloutSummary): the link positions at
+        every instant, the outputs y = h(x) at every `every`-th instant, max |u|, the periods with a clipped
+        input and, where the model has a mechanical range (range_margin), the first instant outside it; the
+        same runs (same arguments, bit for bit the same values), without the (N, n + 1, nx) states in memory."""
+        mod, label = self.module, f"{self.model}.rollouts_summary"
+        threads = thread_count(label, threads)
+        if not (isinstance(every, (int, np.integer)) and not isinstance(every, (bool, np.bool_)) and every >= 1):
+            raise ModelInputError(f"{label}: every must be an integer >= 1, got {_show(every)}")
+        ref, step, umax = self._rollout_shared(label, ref, step, umax)
+        x0, gains, P, PC = self._rollout_rows(label, x0, gains, p, pc)
+        nx, nu, npar, ngain, n_rows = len(mod.STATE), len(mod.INPUT), len(self.parameters.names), len(mod.GAINS), \
+            x0.shape[0]
+        links, ny, nr = mod.LINKS, len(mod.OUTPUT), len(getattr(mod, "RANGE", ()))
+        n, every = ref.shape[0], int(every)
+        nd, ni = 1 + nx + nu + nr, 6
+        Q = np.empty((n_rows, n + 1, links))
+        Y = np.empty((n_rows, n // every + 1, ny))
+        D, I = np.empty((n_rows, nd)), np.empty((n_rows, ni), dtype=np.int_)
+        status = np.zeros(n_rows, dtype=np.int32)
+
+        def run(block: range) -> None:
+            i, d = block.start, 8  # byte offsets of row i
+            self._summary_fn(len(block), n, every, x0.ctypes.data + d * nx * i, ref.ctypes.data,
+                             gains.ctypes.data + d * ngain * i, step.ctypes.data, umax.ctypes.data,
+                             P.ctypes.data + d * npar * i, PC.ctypes.data + d * npar * i,
+                             Q.ctypes.data + d * (n + 1) * links * i, Y.ctypes.data + d * (n // every + 1) * ny * i,
+                             D.ctypes.data + d * nd * i, I.ctypes.data + I.itemsize * ni * i,
+                             status.ctypes.data + 4 * i)
+
+        self._blocks(n_rows, threads, run)
+        fail_step, errors = np.full(n_rows, -1), [""] * n_rows
+        for i in np.flatnonzero(status):
+            k, stage = int(I[i, 0]), int(I[i, 1])
+            fail_step[i] = k
+            errors[i] = self._rollout_text(label, i, k, stage, int(status[i]), D[i, 1:1 + nx],
+                                           D[i, 1 + nx:1 + nx + nu], ref, x0[i], gains[i], step, P[i], PC[i])
+        return RolloutSummary(Q, Y, D[:, 0].copy(), I[:, 2].copy(), I[:, 4].copy(), D[:, 1 + nx + nu:].copy(),
+                              I[:, 5].copy(), I[:, 3].copy(), status, fail_step, tuple(errors))
 
     def newton_parts(self, name: str, args: tuple, p, guess) -> tuple:
         """gravity_free_state / gravity_cancellation: call from guess, else from this thread's previous solution
