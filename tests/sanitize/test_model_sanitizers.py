@@ -101,18 +101,30 @@ def driver(mod) -> str:
                   f"        double X[4 * {nx}], U[3 * {nu}]; int sat[3], st = 7; long fail[2];"]
         roll = f"{m}_rollout({{n}}, x0, ref, gains, step, umax, pnom, pnom, X, U, sat, fail)"
         rolls = f"{m}_rollouts(1, {{n}}, x0, ref, gains, step, umax, pnom, pnom, X, U, sat, fail, &st)"
+        summ = f"{m}_rollouts_summary(1, {{n}}, {{e}}, x0, ref, gains, step, umax, pnom, pnom, Q, Y, D, I, &st)"
         lines += [f'        expect("rollout nominal", {roll.format(n=3)}, -1, {kr}, 99);',
                   f'        expect("rollout n=0", {roll.format(n=0)}, 0, 0, 0);',
                   f'        expect("rollouts one row", (int){rolls.format(n=3)}, 0, 1, 99);',
                   '        expect("rollouts row status", st, -1, ' + str(kr) + ', 99);',
+                  f"        double Q[4 * {mod.LINKS}], Y[4 * {len(mod.OUTPUT)}], "
+                  f"D[{1 + nx + nu + len(getattr(mod, 'RANGE', ()))}]; long I[6];",
+                  f'        expect("rollouts_summary one row", (int){summ.format(n=3, e=1)}, 0, 1, 99);',
+                  '        expect("rollouts_summary row status", st, -1, ' + str(kr) + ', 99);',
+                  f'        expect("rollouts_summary every 2", (int){summ.format(n=3, e=2)}, 0, 1, 99);',
+                  f'        expect("rollouts_summary every 0", (int){summ.format(n=3, e=0)}, 0, 1, 99);',
+                  f'        expect("rollouts_summary n=0", (int){summ.format(n=0, e=1)}, 0, 0, 0);',
                   "        step[0] = 0.0;", f'        expect("rollout zero step", {roll.format(n=3)}, -1, {kr}, 99);',
                   "        step[0] = 1e-3; step[1] = 1e9;",
                   f'        expect("rollout huge substeps", {roll.format(n=3)}, -1, {kr}, 99);',
                   "        step[1] = 2.0; ref[1] = NAN;",
                   f'        expect("rollout nan ref", {roll.format(n=3)}, 0, 0, -2);',
                   '        expect("rollout nan ref period", (int)fail[0], 0, 0, 0);',
+                  f'        expect("rollouts_summary nan ref", (int){summ.format(n=3, e=1)}, 0, 0, 1);',
+                  '        expect("rollouts_summary nan ref status", st, 0, 0, -2);',
                   "        ref[1] = 0.0; x0[0] = INFINITY;",
-                  f'        expect("rollout inf x0", {roll.format(n=3)}, 0, 0, -2);', "    }"]
+                  f'        expect("rollout inf x0", {roll.format(n=3)}, 0, 0, -2);',
+                  f'        expect("rollouts_summary inf x0", (int){summ.format(n=3, e=1)}, 0, 0, 1);',
+                  '        expect("rollouts_summary inf x0 status", st, 0, 0, -2);', "    }"]
     lines += ["    return bad;", "}", ""]
     return "\n".join(lines)
 

@@ -1,0 +1,164 @@
+"""The tracking chunk on rollouts_summary() (issue 25): the C rollout keeping only what the metrics need gives
+the values of rollouts() and the batched range_margin / outputs on its every state, bit for bit, and the
+chunk's metrics and errors equal those of the former full-state code (kept here as the reference)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+import generated
+from generated._support import ModelInputError
+from runtime import studies
+from runtime.studies import kernels, sampling
+
+
+def _loop(model: str, template: dict, duration: float = 1.0, period: float = 1e-3):
+    return kernels._tracking_loop(model, json.dumps({**kernels.TEMPLATES["tracking"], **template}, sort_keys=True),
+                                  duration, period)
+
+
+def _check_equal(f, every, X0, table, gains, step, P, PC, umax=None):
+    full = f.rollouts(X0, table[:-1], gains, step, umax=umax, p=P, pc=PC, threads=1)
+    s = f.rollouts_summary(X0, table[:-1], gains, step, umax=umax, p=P, pc=PC, every=every, threads=2)
+    mod = f.module
+    assert np.array_equal(s.status, full.status) and np.array_equal(s.step, full.step)
+    assert s.errors == full.errors
+    assert np.array_equal(s.positions, full.states[:, :, :mod.LINKS], equal_nan=True)
+    for i in range(len(X0)):
+        Y = np.full((len(full.states[i, ::every]), len(mod.OUTPUT)), np.nan)
+        good = np.flatnonzero(np.all(np.isfinite(full.states[i, ::every]), axis=1))
+        Y[good] = f.batch("outputs", full.states[i, ::every][good], p=P[i])
+        assert np.array_equal(s.outputs[i], Y, equal_nan=True)
+        assert s.outputs_failed[i] == -1
+        if full.status[i]:
+            continue
+        assert s.input_max[i] == np.abs(full.inputs[i]).max()
+        assert s.saturated_periods[i] == np.count_nonzero(full.saturated[i])
+        if "range_margin" in mod.FUNCTIONS:
+            m = f.batch("range_margin", full.states[i], p=P[i])
+            out = np.flatnonzero(~np.all(m > 0, axis=1))
+            assert s.range_step[i] == (out[0] if out.size else -1) and s.range_failed[i] == -1
+            assert np.array_equal(s.range_margins[i], m[out[0]] if out.size else np.full(len(mod.RANGE), np.nan),
+                                  equal_nan=True)
+    return s
+
+
+def test_vsa2_summary_equals_rollouts_with_failures_and_saturation():
+    f = generated.load("vsa2")
+    c, x0, table = _loop("vsa2", {})
+    rng = np.random.default_rng(3)
+    n = 12
+    P = np.tile(f.param_vector(), (n, 1))
+    P[:, list(f.module.PARAMS).index("k")] *= 1 + rng.uniform(-0.5, 0.2, n)  # soft springs fail in rk4
+    X0 = np.tile(x0, (n, 1))
+    X0[3, 1] = X0[3, 2] = 0.8  # the decoupling matrix singular: the controller fails in period 0
+    s = _check_equal(f, 10, X0, table, c.gains, [1e-3, 1], P, f.param_vector(), umax=[0.6, 0.6])
+    assert 0 < np.count_nonzero(s.status) < n and s.status[3] != 0 and s.step[3] == 0
+    assert np.any(s.saturated_periods[s.status == 0] > 0)
+
+
+def test_awas_summary_finds_the_first_instant_out_of_the_range():
+    f = generated.load("awas")
+    c, x0, table = _loop("awas", {})
+    rng = np.random.default_rng(1)
+    n = 64
+    P = np.tile(f.param_vector(), (n, 1)) * (1 + rng.uniform(-0.3, 0.3, (n, len(f.module.PARAMS))))
+    X0 = np.tile(x0, (n, 1)) + rng.uniform(-0.02, 0.02, (n, len(x0)))
+    s = _check_equal(f, 7, X0, table, c.gains, [1e-3, 1], P, f.param_vector())
+    assert np.count_nonzero((s.range_step > 0) & (s.status == 0)) >= 2  # runs that leave the range later on
+
+
+def test_summary_refuses_bad_arguments():
+    f = generated.load("vsa2")
+    c, x0, table = _loop("vsa2", {})
+    with pytest.raises(ModelInputError, match=r"vsa2\.rollouts_summary: every must be an integer >= 1"):
+        f.rollouts_summary(x0, table[:-1], c.gains, [1e-3, 1], every=0)
+    P = np.tile(f.param_vector(), (3, 1))
+    P[2, list(f.module.PARAMS).index("M")] = -1.0
+    with pytest.raises(ModelInputError, match=r"vsa2\.rollouts_summary: p row 2: parameter 'M'"):
+        f.rollouts_summary(x0, table[:-1], c.gains, [1e-3, 1], p=P)
+
+
+def test_valid_rows_agrees_with_problem():
+    f = generated.load("awas")
+    pars = f.parameters
+    R = np.tile(pars.nominal, (4 * len(pars.names) + 1, 1))
+    for j in range(len(pars.names)):
+        for r, v in enumerate((np.nan, np.inf, 0.0, -1.0)):
+            R[1 + 4 * j + r, j] = v
+    assert pars.valid_rows(R).tolist() == [pars.problem(row) is None for row in R]
+    assert not pars.valid_rows(R).all() and pars.valid_rows(R[:1]).all()
+
+
+def _reference_tracking(spec, cols):
+    """The tracking chunk as computed before rollouts_summary: every state of rollouts(), then range_margin and
+    outputs batched over them (issue 25's baseline)."""
+    f = kernels._model(spec.model)
+    mod, t = f.module, kernels._template(spec)
+    n = len(cols["sample"])
+    P, PC = kernels._params(f, spec, cols, "plant."), kernels._params(f, spec, cols, "controller.")
+    res = {m: np.full(n, np.nan) for m in kernels.METRICS["tracking"]}
+    res["error"] = [""] * n
+    umax = np.full(len(mod.INPUT), float(t["torque_limit"]))
+    c, x_ref, table = kernels._tracking_loop(spec.model, json.dumps(t, sort_keys=True), spec.duration, spec.period)
+    rows = np.arange(n)
+    X0 = np.tile(x_ref, (n, 1))
+    ok = []
+    for i in rows:
+        why = f.parameters.problem(P[i]) or f.parameters.problem(PC[i])
+        if not why and "range_margin" in mod.FUNCTIONS and not np.all(f.range_margin(X0[i], p=P[i]) > 0):
+            why = "x0"
+        if why:
+            res["error"][i] = why
+        else:
+            ok.append(i)
+    idx = np.array(ok)
+    roll = f.rollouts(X0[idx], table[:-1], c.gains, [spec.period / spec.substeps, spec.substeps], umax=umax,
+                      p=P[idx], pc=PC[idx], threads=1)
+    Xs, Us = roll.states, roll.inputs
+    err = Xs[:, :, 0] - table[None, :, 0]
+    for m, v in (("q_error_max", np.abs(err).max(axis=1)), ("q_error_rms", np.sqrt(np.mean(err**2, axis=1))),
+                 ("q_error_final", np.abs(err[:, -1])), ("torque_max", np.abs(Us).max(axis=(1, 2))),
+                 ("saturated_periods", np.count_nonzero(roll.saturated, axis=1))):
+        res[m][idx] = v
+    for r, i in enumerate(idx):
+        if roll.errors[r]:
+            res["error"][i] = " ".join(roll.errors[r].split())
+            continue
+        margins = f.batch("range_margin", Xs[r], p=P[i], threads=1) if "range_margin" in mod.FUNCTIONS else None
+        if margins is not None and not np.all(margins > 0):
+            k = int(np.flatnonzero(~np.all(margins > 0, axis=1))[0])
+            res["error"][i] = (f"left the mechanical range at t = {k * spec.period:.6g} s: "
+                               f"{'; '.join(mod.RANGE[j] for j in np.flatnonzero(~(margins[k] > 0)))}")
+        elif "sigma_d" in mod.REFERENCE:
+            sigma = f.batch("outputs", Xs[r, ::kernels.SIGMA_EVERY], p=P[i], threads=1)[:, 1]
+            sd = table[::kernels.SIGMA_EVERY, mod.REFERENCE.index("sigma_d")]
+            res["sigma_error_max"][i] = np.abs((sigma - sd) / sd).max()
+    for i in idx:
+        if res["error"][i]:
+            for m in kernels.METRICS["tracking"]:
+                res[m][i] = np.nan
+    return res
+
+
+@pytest.mark.parametrize("model, chunk", [("vsa2", 3), ("awas", 0)])
+def test_tracking_chunk_equals_the_full_state_reference(model, chunk):
+    spec = dataclasses.replace(studies.load("fbl_robustness"), samples=96, chunk=24, duration=2.0)
+    if model == "awas":  # its own plant parameters, perturbed enough to leave the lever's range
+        axes = tuple(dataclasses.replace(a, name=n, lo=-0.5, hi=0.5)
+                     for a, n in zip(spec.axes, ("plant.M", "plant.B", "plant.k_s", "plant.D_q")))
+        spec = dataclasses.replace(spec, model="awas", axes=axes, template={}, model_hash="")
+    spec = kernels.check(spec)
+    cols = sampling.chunk(spec, chunk)
+    got, want = kernels._tracking(spec, cols), _reference_tracking(spec, cols)
+    assert got["error"] == want["error"]
+    for m in kernels.METRICS["tracking"]:
+        assert np.array_equal(got[m], want[m], equal_nan=True), m
+    failed = sum(bool(e) for e in got["error"])
+    assert 0 < failed < len(cols["sample"])
+    if model == "awas":
+        assert any(e.startswith("left the mechanical range") for e in got["error"])
