@@ -1,7 +1,8 @@
 """Run a study on Dask: one task per chunk, each chunk written as Parquet into the study folder as it finishes.
 
-scheduler: None (a LocalCluster with one single-threaded worker process per core, or `workers`, forked from a
-preloaded server process; this process computes chunks while the cluster starts), "synchronous"
+scheduler: None (a LocalCluster with one single-threaded worker process per core, or `workers`, forked from this
+process on Linux, else from a preloaded server process; this process computes chunks while the cluster starts, and
+the cluster takes over as soon as it is up), "synchronous"
 (every chunk in this process, in order: for debugging), "tcp://host:port" (an existing Dask cluster whose workers
 have the project installed), or a distributed.Client. The folder holds study.json (the spec and its digest),
 chunks/chunk-NNNNN.parquet and, at the end, table.parquet (every sample, ordered by sample) and summary.json.
@@ -172,6 +173,20 @@ def _write_whole(spec: Spec, folder: Path) -> None:
     os.replace(tmp, path)
 
 
+def _start_method() -> str:
+    """How the local workers start: "fork" on Linux (a worker is a copy of this process, which has imported Dask,
+    the chunk function and the model and loaded its library: it starts in about 0.1 s, where a cold forkserver
+    spends 1.5-3 s of a core importing them while this process computes; Dask starts the child from a thread of
+    its own that holds no lock of ours), else "forkserver" where there is one (see _forkserver), else "spawn"."""
+    import multiprocessing
+    import sys
+
+    methods = multiprocessing.get_all_start_methods()
+    if sys.platform.startswith("linux") and "fork" in methods:
+        return "fork"
+    return "forkserver" if "forkserver" in methods else "spawn"
+
+
 def _forkserver(model: str) -> None:
     """The local workers are forked from one server process (multiprocessing's forkserver, started once per driver
     process by the first cluster's first worker) that has imported Dask, the chunk function, the sampling and the
@@ -197,13 +212,12 @@ def _client(scheduler, workers: int | None, model: str = ""):
 
     if scheduler is None or scheduler == "local":
         import logging
-        import multiprocessing
 
         import dask
 
         n = workers or os.cpu_count() or 1
-        method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
-        with dask.config.set({"distributed.worker.multiprocessing-method": method}):  # see _forkserver
+        method = _start_method()
+        with dask.config.set({"distributed.worker.multiprocessing-method": method}):
             if method == "forkserver":
                 _forkserver(model)
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
@@ -224,30 +238,42 @@ def _client(scheduler, workers: int | None, model: str = ""):
 
 def _start_computing(spec_dict: dict, todo: list[int], workers: int | None, model: str, done: Callable):
     """_client for a LocalCluster of this machine, started in a thread while this process computes chunks of todo
-    (removed from it, handed to done) in order: the cores would otherwise wait for the cluster's start (its worker
-    processes starting and importing, 1-3 s). A chunk that raises here is left in todo, to be computed and reported
-    by the cluster as any other. Ctrl-C waits for the start, then closes the cluster."""
+    (removed from it, handed to done) in order, each in a thread of its own: the cores would otherwise wait for the
+    cluster's start (its worker processes starting, 0.1-3 s). Returns (client, cluster, close, running): running is
+    None, or (i, future) of the chunk still computing here when the cluster came up (the cluster takes the others
+    at once; run() hands it to done when it ends). A chunk that raises here is put back in todo, to be computed and
+    reported by the cluster as any other. Ctrl-C waits for the start, then closes the cluster."""
     import concurrent.futures
 
     pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="study-cluster-start")
     starting = pool.submit(_client, None, workers, model)
     pool.shutdown(wait=False)
+    here = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="study-chunk-here")
+    running = None
     try:
         while todo and not starting.done():
             i = todo.pop(0)
-            try:
-                cols = run_chunk_at(spec_dict, i)
-            except Exception:  # noqa: BLE001 - the cluster computes it again and reports its error
+            fut = here.submit(run_chunk_at, spec_dict, i)
+            concurrent.futures.wait([fut, starting], return_when=concurrent.futures.FIRST_COMPLETED)
+            if not fut.done():  # the cluster is up: it computes the rest while this chunk ends here
+                running = (i, fut)
+                break
+            if fut.exception() is not None:  # the cluster computes it again and reports its error
                 todo.insert(0, i)
                 break
-            done(i, cols)
-        return starting.result()
+            done(i, fut.result())
+        client, cluster, close = starting.result()
+        return client, cluster, close, running
     except BaseException:
+        if running is not None:
+            running[1].cancel()
         if not starting.cancelled() and starting.exception() is None:
             client, cluster, _ = starting.result()
             client.close()
             cluster.close()
         raise
+    finally:
+        here.shutdown(wait=False)
 
 
 def _check_workers(spec: Spec, client) -> None:
@@ -304,20 +330,21 @@ def run(spec: Spec, folder: str | Path | None = None, *, scheduler=None, workers
         elif todo:
             from distributed import as_completed
 
+            running = None
             if scheduler is None or scheduler == "local":
-                client, cluster, close = _start_computing(spec_dict, todo, workers, spec.model, done)
+                client, cluster, close, running = _start_computing(spec_dict, todo, workers, spec.model, done)
             else:
                 client, cluster, close = _client(scheduler, workers, spec.model)
             try:
                 n_workers = len(client.scheduler_info()["workers"])
                 _check_workers(spec, client)
-                if not computed:  # else the compute part began with this process's first chunk
+                if not computed and running is None:  # else the compute part began with this process's first chunk
                     t_first = time.perf_counter()
-                pending, futures = iter(todo), {}
+                pending, futures = list(todo), {}
                 window = max(4 * n_workers, 8)  # chunks in flight: every worker busy, the driver holding few
 
                 def submit() -> None:
-                    i = next(pending, None)
+                    i = pending.pop(0) if pending else None
                     if i is not None:
                         fut = client.submit(run_chunk_at, spec_dict, i, key=f"{spec.name}-{spec.digest()}-{i}",
                                             retries=1)
@@ -327,6 +354,15 @@ def run(spec: Spec, folder: str | Path | None = None, *, scheduler=None, workers
                 queue = as_completed()
                 for _ in range(window):
                     submit()
+                if running is not None:  # the chunk still computing here when the cluster came up
+                    i, fut = running
+                    running = None
+                    if fut.exception() is None:
+                        done(i, fut.result())
+                    else:  # the cluster computes it again and reports its error
+                        pending.append(i)
+                        if len(futures) < window:
+                            submit()
                 for fut in queue:
                     i = futures.pop(fut)
                     if fut.status == "error":
