@@ -236,6 +236,11 @@ def _client(scheduler, workers: int | None, model: str = ""):
     return scheduler, None, False  # a distributed.Client
 
 
+def _chunk_here(spec_dict: dict, i: int) -> dict:
+    """A chunk computed by this process while the cluster starts (the cluster's tasks call run_chunk_at)."""
+    return run_chunk_at(spec_dict, i)
+
+
 def _start_computing(spec_dict: dict, todo: list[int], workers: int | None, model: str, done: Callable):
     """_client for a LocalCluster of this machine, started in a thread while this process computes chunks of todo
     (removed from it, handed to done) in order, each in a thread of its own: the cores would otherwise wait for the
@@ -253,7 +258,7 @@ def _start_computing(spec_dict: dict, todo: list[int], workers: int | None, mode
     try:
         while todo and not starting.done():
             i = todo.pop(0)
-            fut = here.submit(run_chunk_at, spec_dict, i)
+            fut = here.submit(_chunk_here, spec_dict, i)
             concurrent.futures.wait([fut, starting], return_when=concurrent.futures.FIRST_COMPLETED)
             if not fut.done():  # the cluster is up: it computes the rest while this chunk ends here
                 running = (i, fut)

@@ -124,6 +124,43 @@ def test_the_default_cluster_computes_here_while_it_starts_and_gives_the_same_ta
     assert same_table(r.table, sync.table) and _samples(r).tolist() == list(range(spec.samples))
 
 
+@pytest.mark.parametrize("fails_here", [False, True])
+def test_the_cluster_takes_over_while_a_chunk_still_computes_here(tmp_path, small, monkeypatch, fails_here):
+    """The cluster comes up while this process computes a chunk: the cluster takes the other chunks at once, the
+    chunk here is written when it ends (or, where it raises here, computed again by the cluster), every chunk
+    exactly once and the table the synchronous run's."""
+    import threading
+
+    from runtime.studies import engine
+
+    spec = studies.load(small(samples=24, chunk=2))
+    sync = studies.run(spec, tmp_path / "sync", scheduler="synchronous", plots=False)
+    computing, up, here = threading.Event(), threading.Event(), []
+    real_client, real_chunk = engine._client, engine._chunk_here
+
+    def held_client(*args):
+        assert computing.wait(60)
+        out = real_client(*args)
+        up.set()
+        return out
+
+    def slow_chunk(spec_dict, i):  # this process's chunks only: the cluster's tasks call run_chunk_at
+        here.append(i)
+        computing.set()
+        assert up.wait(60)  # the cluster is up before this chunk ends
+        time.sleep(0.3)
+        if fails_here:
+            raise RuntimeError("failed here")
+        return real_chunk(spec_dict, i)
+
+    monkeypatch.setattr(engine, "_client", held_client)
+    monkeypatch.setattr(engine, "_chunk_here", slow_chunk)
+    r = studies.run(spec, tmp_path / "local", workers=1, plots=False)
+    assert here == [0]  # one chunk here, running when the cluster came up
+    assert not r.failed_chunks and sorted(r.computed) == list(range(spec.n_chunks))  # each chunk written once
+    assert same_table(r.table, sync.table) and _samples(r).tolist() == list(range(spec.samples))
+
+
 def test_a_worker_killed_mid_study_leaves_every_sample_exactly_once(tmp_path, client, small):
     client.wait_for_workers(2, timeout=60)
     spec = studies.load(small(samples=600, chunk=20, duration=5.0))
