@@ -2,8 +2,11 @@
 closed-loop runs of the VSA-II 5 s tracking at 1 kHz, plant M, B, k, D_q perturbed by up to +-20 %), and the
 per-sample cost of collision_map and estimation_noise. Measured in one run and written to bench/results_studies.md:
 
-  1. the batched C rollout (f.rollouts, one call per chunk of 250 rows, one thread) called directly in a loop,
-  2. the study's chunk function (rollout + metrics + range check) called directly in a loop, one process,
+  1. the batched C rollout (f.rollouts, every state, one call per chunk of 250 rows, one thread) in a loop, and
+     rollouts_summary (what the chunk function runs: only what the metrics need, range and outputs in C),
+  2. the study's chunk function (rollout + metrics + range check) called directly in a loop, one process, and
+     the same loop in 2 independent processes at once (half the chunks each, no Dask): the machine's own
+     ceiling for 2 workers (2 vCPUs that share a physical core, or another tenant, scale below 2x),
   3. studies.run() with the synchronous scheduler (Parquet per chunk, no Dask),
   4. studies.run() on a LocalCluster with 1 worker process, then 2 (the default on this machine): the whole call,
      cluster start and Parquet included, and its compute part (first chunk started, here while the cluster starts
@@ -41,6 +44,22 @@ from runtime.studies import kernels, sampling  # noqa: E402
 REPEATS = int(os.environ.get("BENCH_REPEATS", "3"))
 OUT = ROOT / "bench" / "results_studies.md"
 GOAL_WALL, GOAL_SCALING, GOAL_OVERHEAD = 10.0, 1.7, 0.15
+PAIR = """
+import json, sys, time
+sys.path.insert(0, {root!r})
+from runtime import studies
+from runtime.studies import kernels, sampling
+spec = studies.load("fbl_robustness")
+d = spec.as_dict()
+todo = range({part}, spec.n_chunks, 2)
+kernels.run_chunk_at(d, todo[0])  # warm: the first chunk's setup is not the loop's
+print("ready", flush=True)
+sys.stdin.readline()
+t0 = time.perf_counter()
+for i in todo:
+    kernels.run_chunk_at(d, i)
+print(json.dumps(time.perf_counter() - t0), flush=True)
+"""
 COLD = """
 import json, sys
 sys.path.insert(0, {root!r})
@@ -75,6 +94,28 @@ def main() -> None:
             P = kernels._params(f, spec, p, "plant.")
             f.rollouts(x0, table[:-1], c.gains, step, p=P, pc=f.param_vector(), threads=1)
 
+    def summary_loop():
+        for p in parts:
+            P = kernels._params(f, spec, p, "plant.")
+            f.rollouts_summary(x0, table[:-1], c.gains, step, p=P, pc=f.param_vector(), every=kernels.SIGMA_EVERY,
+                               threads=1)
+
+    def pair():  # 2 processes, each the chunk loop over every other chunk, started together once both are ready
+        procs = [subprocess.Popen([sys.executable, "-c", PAIR.format(root=str(ROOT), part=k)], stdin=subprocess.PIPE,
+                                  stdout=subprocess.PIPE, text=True) for k in (0, 1)]
+        for pr in procs:
+            assert pr.stdout.readline().strip() == "ready"
+        t0 = time.perf_counter()
+        for pr in procs:
+            pr.stdin.write("go\n")
+            pr.stdin.flush()
+        for pr in procs:
+            pr.stdout.readline()
+        wall = time.perf_counter() - t0
+        for pr in procs:
+            pr.wait()
+        return wall
+
     def chunk_loop():
         for p in parts:
             kernels.run_chunk(spec.as_dict(), p)
@@ -97,8 +138,10 @@ def main() -> None:
         compute.setdefault("cold", []).append(comp)
         return wall
 
-    variants = [("batched rollout (f.rollouts per chunk) in a loop, 1 process", raw_loop),
-                ("chunk function (rollout + metrics + range check) in a loop, 1 process", chunk_loop)]
+    variants = [("batched rollout (f.rollouts per chunk, every state) in a loop, 1 process", raw_loop),
+                ("rollouts_summary per chunk (what the chunk runs) in a loop, 1 process", summary_loop),
+                ("chunk function (rollout + metrics + range check) in a loop, 1 process", chunk_loop),
+                ("chunk function in a loop, 2 independent processes at once (half each, no Dask)", pair)]
     for name, sched, w in [("studies.run, synchronous scheduler", "synchronous", None),
                            ("studies.run, LocalCluster 1 worker", None, 1),
                            ("studies.run, LocalCluster 2 workers (default here)", None, 2)]:
@@ -123,7 +166,7 @@ def main() -> None:
     emit("| run | median wall [s] | compute part [s] | per sample [ms] | samples/s |")
     emit("|---|---:|---:|---:|---:|")
     comp = {k: statistics.median(v) for k, v in compute.items()}
-    keys = [None, None, ("synchronous", None), (None, 1), (None, 2), "cold"]
+    keys = [None, None, None, None, ("synchronous", None), (None, 1), (None, 2), "cold"]
     for (name, wall), k in zip(rows.items(), keys):
         cp = f"{comp[k]:.2f}" if k in comp else "-"
         emit(f"| {name} | {wall:.2f} | {cp} | {wall / spec.samples * 1e3:.3f} | {spec.samples / wall:,.0f} |")
@@ -131,7 +174,7 @@ def main() -> None:
     emit(f"- {failed} of {spec.samples} samples failed (recorded with their error: k below about -6 % drives "
          "the link into the four-bar stop); the times include them")
     names = list(rows)
-    raw, kern, sync, one, two, cold2 = (rows[n] for n in names)
+    raw, summ, kern, pair2, sync, one, two, cold2 = (rows[n] for n in names)
     emit(f"- load average after: {load()}; 1-min load after each round: {', '.join(f'{x:.2f}' for x in loads)}")
     for n, w in walls.items():
         emit(f"- every wall of {n} [s]: {', '.join(f'{x:.2f}' for x in w)}")
@@ -141,11 +184,14 @@ def main() -> None:
     emit("| comparison | ratio |")
     emit("|---|---:|")
     emit(f"| 2 workers vs 1 worker, throughput of the whole call | {one / two:.2f}x |")
+    emit(f"| 2 independent processes vs 1, the chunk loop (the ceiling for 2 workers) | {kern / pair2:.2f}x |")
     emit(f"| 2 workers vs 1 worker, throughput of the compute part | {comp[(None, 1)] / comp[(None, 2)]:.2f}x |")
     emit(f"| 2 workers: a fresh process's first study vs a later one | {cold2 / two - 1:+.1%} |")
     emit(f"| 1 worker (whole call) vs the batched rollout in a loop | {one / raw - 1:+.1%} |")
     emit(f"| 1 worker (whole call) vs the chunk function in a loop (Dask + Parquet alone) | {one / kern - 1:+.1%} |")
     emit(f"| chunk function vs the bare rollout (metrics, range check) | {kern / raw - 1:+.1%} |")
+    emit(f"| chunk function vs rollouts_summary (the Python part of a chunk) | {kern / summ - 1:+.1%} |")
+    emit(f"| rollouts_summary vs f.rollouts (every state) | {summ / raw - 1:+.1%} |")
     emit(f"| synchronous run vs the chunk function in a loop (Parquet, sampling) | {sync / kern - 1:+.1%} |")
     emit()
     emit("## Per-sample cost of the other built-in studies (one process, chunk function, a few samples)")
@@ -171,7 +217,8 @@ def main() -> None:
          f"{cold2:.2f} s for the whole studies.run() call as a fresh process's first study, {two:.2f} s as a later "
          "one, cluster start included")
     goal(f"2 workers >= {GOAL_SCALING}x the throughput of 1 worker", one / two >= GOAL_SCALING,
-         f"{one / two:.2f}x (whole call), {comp[(None, 1)] / comp[(None, 2)]:.2f}x (compute part)")
+         f"{one / two:.2f}x (whole call), {comp[(None, 1)] / comp[(None, 2)]:.2f}x (compute part); 2 independent "
+         f"processes without Dask: {kern / pair2:.2f}x")
     goal(f"Dask overhead <= {GOAL_OVERHEAD:.0%} over the chunk loop", one / kern - 1 <= GOAL_OVERHEAD,
          f"1 worker's whole call {one / kern - 1:+.1%} over the chunk function in a loop ({one / raw - 1:+.1%} over "
          "the bare rollouts)")

@@ -24,7 +24,7 @@ ROLLOUTS_ARGS = ("long rows", "long n", "const double *x0", "const double *ref",
 SUMMARY_ARGS = ("long rows", "long n", "long every", "const double *x0", "const double *ref", "const double *gains",
                 "const double *step", "const double *umax", "const double *p", "const double *pc", "double *Q",
                 "double *Y", "double *D", "long *I", "int *status")
-SUMMARY_LONGS = 6  # I per row: fail[2], saturated periods, first failed outputs, first instant out of range, failed margin
+SUMMARY_LONGS = 6  # I per row: fail[2], clipped periods, first failed outputs, first out of range, failed margin
 ANGLE, RATE, TORQUE = "rad", "rad/s", "N m"  # every joint and motor is revolute
 
 

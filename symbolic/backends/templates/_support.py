@@ -993,7 +993,7 @@ class ModelFunctions:
         nd, ni = 1 + nx + nu + nr, 6
         Q = np.empty((n_rows, n + 1, links))
         Y = np.empty((n_rows, n // every + 1, ny))
-        D, I = np.empty((n_rows, nd)), np.empty((n_rows, ni), dtype=np.int_)
+        D, L = np.empty((n_rows, nd)), np.empty((n_rows, ni), dtype=np.int_)
         status = np.zeros(n_rows, dtype=np.int32)
 
         def run(block: range) -> None:
@@ -1002,18 +1002,18 @@ class ModelFunctions:
                              gains.ctypes.data + d * ngain * i, step.ctypes.data, umax.ctypes.data,
                              P.ctypes.data + d * npar * i, PC.ctypes.data + d * npar * i,
                              Q.ctypes.data + d * (n + 1) * links * i, Y.ctypes.data + d * (n // every + 1) * ny * i,
-                             D.ctypes.data + d * nd * i, I.ctypes.data + I.itemsize * ni * i,
+                             D.ctypes.data + d * nd * i, L.ctypes.data + L.itemsize * ni * i,
                              status.ctypes.data + 4 * i)
 
         self._blocks(n_rows, threads, run)
         fail_step, errors = np.full(n_rows, -1), [""] * n_rows
         for i in np.flatnonzero(status):
-            k, stage = int(I[i, 0]), int(I[i, 1])
+            k, stage = int(L[i, 0]), int(L[i, 1])
             fail_step[i] = k
             errors[i] = self._rollout_text(label, i, k, stage, int(status[i]), D[i, 1:1 + nx],
                                            D[i, 1 + nx:1 + nx + nu], ref, x0[i], gains[i], step, P[i], PC[i])
-        return RolloutSummary(Q, Y, D[:, 0].copy(), I[:, 2].copy(), I[:, 4].copy(), D[:, 1 + nx + nu:].copy(),
-                              I[:, 5].copy(), I[:, 3].copy(), status, fail_step, tuple(errors))
+        return RolloutSummary(Q, Y, D[:, 0].copy(), L[:, 2].copy(), L[:, 4].copy(), D[:, 1 + nx + nu:].copy(),
+                              L[:, 5].copy(), L[:, 3].copy(), status, fail_step, tuple(errors))
 
     def newton_parts(self, name: str, args: tuple, p, guess) -> tuple:
         """gravity_free_state / gravity_cancellation: call from guess, else from this thread's previous solution
