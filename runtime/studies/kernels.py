@@ -397,7 +397,8 @@ def _tracking(spec: Spec, cols: dict) -> dict:
                                 umax=umax, p=P[i], pc=PC[i], threads=1).states[0]
                 if ranged:
                     f.batch("range_margin", Xs, p=P[i], threads=1)
-                f.batch("outputs", Xs[::SIGMA_EVERY], p=P[i], threads=1)
+                if inside and sigma:
+                    f.batch("outputs", Xs[::SIGMA_EVERY], p=P[i], threads=1)
             if not inside:
                 k = int(roll.range_step[r])
                 res["error"][i] = (f"left the mechanical range at t = {k * period:.6g} s: "

@@ -162,3 +162,32 @@ def test_tracking_chunk_equals_the_full_state_reference(model, chunk):
     assert 0 < failed < len(cols["sample"])
     if model == "awas":
         assert any(e.startswith("left the mechanical range") for e in got["error"])
+
+
+def test_a_failed_margin_or_output_is_checked_on_the_run_s_every_state(monkeypatch):
+    """range_failed / outputs_failed (a margin or an output not finite: f.batch refuses those) send the row to the
+    full-state check of before: here they are set on states that pass it, so the chunk is the same."""
+    spec = dataclasses.replace(studies.load("fbl_robustness"), samples=48, chunk=12, duration=1.0)
+    spec = kernels.check(spec)
+    cols = sampling.chunk(spec, 1)
+    want = kernels._tracking(spec, cols)
+    f = kernels._model(spec.model)
+    real, calls = f.rollouts_summary, []
+
+    def marked(*args, **kwargs):
+        s = real(*args, **kwargs)
+        ok = np.flatnonzero(s.status == 0)[:2]
+        rf, of = s.range_failed.copy(), s.outputs_failed.copy()
+        rf[ok[0]], of[ok[1]] = 3, 20
+        calls.append(ok)
+        return dataclasses.replace(s, range_failed=rf, outputs_failed=of)
+
+    batches = []
+    real_batch = f.batch
+    monkeypatch.setattr(f, "rollouts_summary", marked)
+    monkeypatch.setattr(f, "batch", lambda name, *a, **k: (batches.append(name), real_batch(name, *a, **k))[1])
+    got = kernels._tracking(spec, cols)
+    assert calls and batches == ["range_margin", "outputs"] * 2  # as before: the range, then the outputs
+    assert got["error"] == want["error"]
+    for m in kernels.METRICS["tracking"]:
+        assert np.array_equal(got[m], want[m], equal_nan=True), m
