@@ -173,6 +173,16 @@ def _write_whole(spec: Spec, folder: Path) -> None:
     os.replace(tmp, path)
 
 
+# The local cluster's periodic work, made rarer: its scheduler and nannies run in this process and its workers
+# beside the chunks, on the same cores (2 vCPUs may even share one core: any thread on one slows the other). Dask's
+# defaults: the event-loop health check every 20 ms in every server, the worker's profiler every 10 ms, the
+# nanny's memory check every 100 ms, the system monitor every 500 ms, work stealing (equal chunks, queued on the
+# scheduler: nothing to steal).
+QUIET = {"distributed.admin.tick.interval": "500ms", "distributed.worker.profile.enabled": False,
+         "distributed.worker.memory.monitor-interval": "1s", "distributed.admin.system-monitor.interval": "2s",
+         "distributed.scheduler.work-stealing": False}
+
+
 def _start_method() -> str:
     """How the local workers start: "fork" on Linux (a worker is a copy of this process, which has imported Dask,
     the chunk function and the model and loaded its library: it starts in about 0.1 s, where a cold forkserver
@@ -217,7 +227,7 @@ def _client(scheduler, workers: int | None, model: str = ""):
 
         n = workers or os.cpu_count() or 1
         method = _start_method()
-        with dask.config.set({"distributed.worker.multiprocessing-method": method}):
+        with dask.config.set({"distributed.worker.multiprocessing-method": method, **QUIET}):
             if method == "forkserver":
                 _forkserver(model)
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
