@@ -201,6 +201,7 @@ def context(model: Model, lowered: list[Lowered], banner: str, input_hash: str, 
         tracking = by_name(lowered, "fbl_tracking")
         ctx["tracking"] = {"nref": len(tracking.spec.args[1].symbols), "ngain": len(tracking.spec.args[2].symbols),
                            "next": len(by_name(lowered, "rk4").spec.args[3].symbols),
+                           "links": getattr(model, "links", 1),  # LINKS: the link positions recorded per instant
                            "ny": len(by_name(lowered, "outputs").outputs),
                            "nrange": next((len(low.outputs) for low in lowered if low.spec.name == "range_margin"), 0)}
     return ctx

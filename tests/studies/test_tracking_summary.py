@@ -191,3 +191,17 @@ def test_a_failed_margin_or_output_is_checked_on_the_run_s_every_state(monkeypat
     assert got["error"] == want["error"]
     for m in kernels.METRICS["tracking"]:
         assert np.array_equal(got[m], want[m], equal_nan=True), m
+
+
+def test_an_arm_with_motor_side_external_torques_records_its_link_positions_only():
+    """ur5_saft: 12 external torques (links and motors) but 6 links: the summary records the 6 link positions per
+    instant (it wrote 12 into a buffer of 6 before: a stack overflow under AddressSanitizer)."""
+    f = generated.load("ur5_saft")
+    mod = f.module
+    assert len(mod.EXTERNAL) != mod.LINKS
+    X0 = np.tile(mod.NOMINAL_STATE, (3, 1))
+    X0[:, :mod.LINKS] += np.linspace(0.0, 0.02, 3)[:, None]
+    table = np.zeros((31, len(mod.REFERENCE)))
+    P = np.tile(f.param_vector(), (3, 1))
+    s = _check_equal(f, 4, X0, table, np.ones(len(mod.GAINS)), [1e-3, 1], P, P)
+    assert s.positions.shape == (3, 31, mod.LINKS) and s.outputs.shape == (3, 30 // 4 + 1, len(mod.OUTPUT))
