@@ -4,12 +4,12 @@ Every model is regenerated (`codegen.py generate --force --out`, subprocesses in
 Prescott kernels (SSE3, no FMA) with numpy's own SIMD dispatch switched off (NPY_DISABLE_CPU_FEATURES: its
 exp/log/sin loops round differently), and under its widest kernels the CPU has, SkylakeX (AVX-512 + FMA) or else
 Haswell (AVX2 + FMA), with numpy's SIMD on (a third generation under Haswell beside SkylakeX took a minute of the
-suite's time and varied no switch that these two do not), each with its own PYTHONHASHSEED (set and dict order must not reach the output:
-this is also the test of hash-seed independence); every file equals the others' and the committed generated/ byte
-for byte. Each switch is varied against an environment without it (numpy baseline / SIMD, Prescott / FMA BLAS: the
-first against the second), one generation fewer than one environment per switch. A canary in
-each environment shows that the switch took effect (a BLAS product or a numpy exp whose last bits differ), so the
-equality is not that of one kernel with itself. Before issue 23 the URDF lumping ran through
+suite's time and varied no switch that these two do not), each with its own PYTHONHASHSEED (set and dict order
+must not reach the output: this is also the test of hash-seed independence); every file equals the others' and
+the committed generated/ byte for byte. Each switch is varied against an environment without it (numpy baseline /
+SIMD, Prescott / FMA BLAS: the first against the second), one generation fewer than one environment per switch.
+A canary in each environment shows that the switch took effect (a BLAS product or a numpy exp whose last bits
+differ), so the equality is not that of one kernel with itself. Before issue 23 the URDF lumping ran through
 BLAS and panda_saft differed in Izz_7 by one ulp between machines.
 """
 
