@@ -184,17 +184,37 @@ QUIET = {"distributed.admin.tick.interval": "500ms", "distributed.worker.profile
 
 
 def _start_method() -> str:
-    """How the local workers start: "fork" on Linux (a worker is a copy of this process, which has imported Dask,
-    the chunk function and the model and loaded its library: it starts in about 0.1 s, where a cold forkserver
-    spends 1.5-3 s of a core importing them while this process computes; Dask starts the child from a thread of
-    its own that holds no lock of ours), else "forkserver" where there is one (see _forkserver), else "spawn"."""
+    """How the local workers start: "fork" on Linux with Python < 3.12 (a worker is a copy of this process, which
+    has imported Dask, the chunk function and the model and loaded its library: it starts in about 0.1 s, where a
+    cold forkserver spends 1.5-3 s of a core importing them while this process computes; Dask forks from a thread
+    of its own while a chunk computes here, so every module a chunk imports is imported first, by
+    _import_chunk_modules, and no import lock is held at the fork), else "forkserver" where there is one (see
+    _forkserver; Python 3.12 deprecates fork in a process with threads), else "spawn"."""
     import multiprocessing
     import sys
 
     methods = multiprocessing.get_all_start_methods()
-    if sys.platform.startswith("linux") and "fork" in methods:
+    if sys.platform.startswith("linux") and "fork" in methods and sys.version_info < (3, 12):
         return "fork"
     return "forkserver" if "forkserver" in methods else "spawn"
+
+
+# what the chunk functions (kernels) and the writing of a chunk import on first use (tests/studies check the list
+# against kernels.py)
+CHUNK_MODULES = ("runtime.c_estimator", "runtime.collision", "runtime.controllers", "runtime.estimation",
+                 "runtime.references", "runtime.scenarios", "runtime.scenarios.estimation", "runtime.sensors",
+                 "runtime.simulate",
+                 "runtime.studies.sampling", "dataclasses", "pyarrow", "pyarrow.parquet")
+
+
+def _import_chunk_modules(model: str) -> None:
+    """Every module a chunk imports on first use, and the study's model, imported by this thread before a chunk
+    computes in another one and Dask forks the workers from a third: a child forked while a thread held a
+    module's import lock would wait on it forever."""
+    import importlib
+
+    for name in (*CHUNK_MODULES, model if "." in model else f"generated.{model}"):
+        importlib.import_module(name)
 
 
 def _forkserver(model: str) -> None:
@@ -260,6 +280,7 @@ def _start_computing(spec_dict: dict, todo: list[int], workers: int | None, mode
     reported by the cluster as any other. Ctrl-C waits for the start, then closes the cluster."""
     import concurrent.futures
 
+    _import_chunk_modules(model)
     pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="study-cluster-start")
     starting = pool.submit(_client, None, workers, model)
     pool.shutdown(wait=False)

@@ -216,3 +216,30 @@ def test_a_folder_of_another_spec_is_refused(tmp_path, small):
     with pytest.raises(studies.SpecError, match="holds the results of another spec.*--fresh"):
         studies.run(b, tmp_path / "s", scheduler="synchronous", plots=False)
     assert studies.run(b, tmp_path / "s", scheduler="synchronous", plots=False, fresh=True).table.num_rows == 8
+
+
+def test_every_module_a_chunk_imports_is_imported_before_the_workers_fork():
+    """engine._import_chunk_modules covers every lazy import of the chunk functions (runtime/studies/kernels.py)
+    and of the chunk writer: a worker forked while another thread of the driver held a module's import lock would
+    wait on it forever."""
+    import re
+    from pathlib import Path
+
+    from runtime.studies import engine
+
+    root = Path(engine.__file__).resolve().parent
+    lazy = set()
+    for path, package in ((root / "kernels.py", "runtime.studies"), (root / "engine.py", "runtime.studies")):
+        for dots, name, what in re.findall(r"^[ \t]+from (\.*)([\w.]*) import (\w+)", path.read_text(), flags=re.M):
+            if dots == "..":
+                lazy.add(f"runtime.{name}" if name else "runtime")
+            elif dots == ".":
+                lazy.add(f"{package}.{name or what}")
+            elif name.split(".")[0] not in ("distributed", "dask", "concurrent"):
+                lazy.add(name)
+        for name in re.findall(r"^[ \t]+import ([\w.]+)", path.read_text(), flags=re.M):
+            if name.split(".")[0] not in ("distributed", "dask", "concurrent", "importlib", "logging",
+                                          "multiprocessing", "sys", "generated", "re"):
+                lazy.add(name)
+    lazy.discard("runtime.studies.plots")  # the plots are drawn after the cluster has closed
+    assert lazy <= set(engine.CHUNK_MODULES), sorted(lazy - set(engine.CHUNK_MODULES))
