@@ -14,7 +14,8 @@ from pathlib import Path
 
 log = logging.getLogger("runtime")
 
-LARGE_LINES = 5_000  # lines of generated C from which the first compile is announced (the URDF arms)
+LARGE_LINES = 7_000  # lines of generated C from which the first compile is announced: the URDF arms (7.8k-9.3k
+# lines, 7-9 s), not the 1-dof models and planar arms (2.8k-5.6k lines with their SIMD lanes, 1-4 s)
 
 
 def first_compile_notice(module) -> str | None:
