@@ -545,12 +545,21 @@ def _write_atomic(path: Path, text: str) -> None:
 
 def _library_name(stem: str, src_dir: Path, sources: tuple[str, ...], flags: tuple[str, ...] = CFLAGS) -> str:
     """The file name hashes the sources and the flags (not the compiler: a valid library stays valid when
-    $CC changes, and loading never needs a compiler)."""
-    h = hashlib.sha256()
-    for f in sources:
-        h.update((src_dir / f).read_bytes())
-    h.update(" ".join(flags).encode())
-    return f"{stem}-{h.hexdigest()[:20]}.so"
+    $CC changes, and loading never needs a compiler). Remembered per source files' (size, mtime, inode): a
+    loop creating many estimators or models does not read and hash them each time."""
+    stats = tuple((lambda st: (st.st_size, st.st_mtime_ns, st.st_ino))((src_dir / f).stat()) for f in sources)
+    key = (stem, str(src_dir), sources, flags, stats)
+    name = _NAMES.get(key)
+    if name is None:
+        h = hashlib.sha256()
+        for f in sources:
+            h.update((src_dir / f).read_bytes())
+        h.update(" ".join(flags).encode())
+        name = _NAMES[key] = f"{stem}-{h.hexdigest()[:20]}.so"
+    return name
+
+
+_NAMES: dict[tuple, str] = {}
 
 
 def _intact(lib: Path) -> bool:
