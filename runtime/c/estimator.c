@@ -316,8 +316,15 @@ void est_rls_reset(est_rls *r) {
  * parameters, which depend on the measurement too. */
 typedef struct {
     double PF[EST_MAX_PARAMS], K[EST_MAX_PARAMS], a; /* P F, the gain K = P F / (1 + F' P F), a(k) (9.28) */
-    double P[EST_MAX_PARAMS * EST_MAX_PARAMS];        /* the new P, its entries (i, j >= i) */
 } rls_gain;
+
+/* entry (i, j) of the new P = P - a K PF', symmetrized; the same value in rls_gain_n and rls_commit_n (not
+ * stored between them: n^2 doubles would take 8 kB of stack per RLS) */
+static ALWAYS_INLINE double rls_p(const double *P, const rls_gain *g, int i, int j, int n) {
+    double pij = P[i * n + j] - g->a * (g->K[i] * g->PF[j]);
+    double pji = P[j * n + i] - g->a * (g->K[j] * g->PF[i]);
+    return (pij + pji) / 2;
+}
 
 /* the gain into g, r untouched: 1 if a and every entry of the new P are finite */
 static ALWAYS_INLINE int rls_gain_n(const est_rls *r, const double *F, rls_gain *g, int n) {
@@ -332,17 +339,10 @@ static ALWAYS_INLINE int rls_gain_n(const est_rls *r, const double *F, rls_gain 
     for (int i = 0; i < n; i++) rho += F[i] * PF[i];
     double den = 1.0 + rho;
     for (int i = 0; i < n; i++) K[i] = PF[i] / den;
-    double a = r->use_factor ? r->factor : (r->c + r->c * rho) / (1.0 + r->c * rho); /* (9.28) */
-    int finite = isfinite(a) != 0;
-    for (int i = 0; i < n; i++) /* P - a K PF', symmetrized */
-        for (int j = i; j < n; j++) {
-            double pij = P[i * n + j] - a * (K[i] * PF[j]);
-            double pji = P[j * n + i] - a * (K[j] * PF[i]);
-            double p = (pij + pji) / 2;
-            g->P[i * n + j] = p;
-            finite &= isfinite(p) != 0;
-        }
-    g->a = a;
+    g->a = r->use_factor ? r->factor : (r->c + r->c * rho) / (1.0 + r->c * rho); /* (9.28) */
+    int finite = isfinite(g->a) != 0;
+    for (int i = 0; i < n; i++)
+        for (int j = i; j < n; j++) finite &= isfinite(rls_p(P, g, i, j, n)) != 0;
     return finite;
 }
 
@@ -362,8 +362,8 @@ static ALWAYS_INLINE int rls_alpha_n(const est_rls *r, const double *F, double y
 }
 
 static ALWAYS_INLINE void rls_commit_n(est_rls *r, const rls_gain *g, const double *alpha, int n) {
-    for (int i = 0; i < n; i++)
-        for (int j = i; j < n; j++) r->P[i * n + j] = r->P[j * n + i] = g->P[i * n + j];
+    for (int i = 0; i < n; i++) /* in place: entry (i, j), j >= i, reads only entries not yet written */
+        for (int j = i; j < n; j++) r->P[i * n + j] = r->P[j * n + i] = rls_p(r->P, g, i, j, n);
     copy(alpha, n, r->alpha);
     r->a = g->a;
 }
@@ -807,7 +807,7 @@ int est_run(est_state *st, long N, const double *Z, const double *TAU, const dou
 static int same_front(const est_state *a, const est_state *b) {
     const est_config *ca = &a->cfg, *cb = &b->cfg;
     if (ca->n_channels != cb->n_channels || ca->n_transmissions != cb->n_transmissions || ca->n != cb->n ||
-        ca->serial != cb->serial || a->started != b->started || a->n_rls != b->n_rls || a->size != b->size)
+        ca->serial != cb->serial || a->started != b->started) /* n_rls and size follow from these and m */
         return 0;
     if (ca->serial && (ca->m != cb->m || ca->theta_c != cb->theta_c)) return 0;
     for (int i = 0; i < ca->n_transmissions; i++)

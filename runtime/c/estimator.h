@@ -209,7 +209,7 @@ int est_init(est_state *st, const est_config *cfg); /* checks cfg, then reset */
 void est_reset(est_state *st);
 /* one sample; 0 or EST_ERR_* with the state left exactly as it was: every input is checked first, then the
  * new filter, residual, regressor, RLS and outputs are computed into temporaries and committed only if every
- * one is finite (EST_ERR_NONFINITE_*), so after EST_OK every getter below is finite. Uses about 3 kB of stack. */
+ * one is finite (EST_ERR_NONFINITE_*), so after EST_OK every getter below is finite. Uses about 4 kB of stack. */
 int est_update(est_state *st, const double *z, const double *tau, const double *tau_e_sensor);
 
 /* getters, from the current estimate */
