@@ -53,13 +53,13 @@ def _cc() -> str:
 
 
 def compile_seconds(src: Path) -> float:
-    from generated._support import LANE_FLAGS, model_flags
+    from generated._support import link_libraries, model_flags
 
     flags = model_flags()
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        subprocess.run([_cc(), *flags, str(src), "-o", str(Path(tmp) / "lib.so"), "-lm",
-                        *(["-lmvec"] if LANE_FLAGS[-1] in flags else [])], check=True)
+        subprocess.run([_cc(), *flags, str(src), "-o", str(Path(tmp) / "lib.so"), *link_libraries(flags)],
+                       check=True)
         return time.perf_counter() - t0
 
 

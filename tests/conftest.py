@@ -143,6 +143,17 @@ def call_single(fns, spec, row_args, p=None):
     return np.ravel(fn(*plain, p=p, **kw))
 
 
+def cpu_flags() -> set[str]:
+    """The CPU's feature flags (/proc/cpuinfo; empty where there is none)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("flags"):
+                return set(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    return set()
+
+
 def rel_err(a: np.ndarray, b: np.ndarray) -> float:
     """max |a - b| relative to the largest |b| of the output (per row for batches)."""
     a, b = np.atleast_2d(a), np.atleast_2d(b)

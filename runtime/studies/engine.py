@@ -199,12 +199,17 @@ def _start_method() -> str:
     return "forkserver" if "forkserver" in methods else "spawn"
 
 
-# what the chunk functions (kernels) and the writing of a chunk import on first use (tests/studies check the list
-# against kernels.py)
-CHUNK_MODULES = ("runtime.c_estimator", "runtime.collision", "runtime.controllers", "runtime.estimation",
-                 "runtime.references", "runtime.scenarios", "runtime.scenarios.estimation", "runtime.sensors",
-                 "runtime.simulate",
-                 "runtime.studies.sampling", "dataclasses", "pyarrow", "pyarrow.parquet")
+# what the chunk functions import on first use (a worker needs them), and with the writing of a chunk (the driver
+# does that) what a chunk imports (tests/studies check the list against kernels.py and engine.py)
+KERNEL_MODULES = ("runtime.studies.kernels", "runtime.studies.sampling", "runtime.c_estimator", "runtime.collision",
+                  "runtime.controllers", "runtime.estimation", "runtime.references", "runtime.scenarios",
+                  "runtime.scenarios.estimation", "runtime.sensors", "runtime.simulate", "dataclasses")
+CHUNK_MODULES = (*KERNEL_MODULES, "pyarrow", "pyarrow.parquet")
+
+
+def _model_module(model: str) -> str:
+    """The module of a study's model: a built-in's under generated, a user's by its dotted name."""
+    return model if "." in model else f"generated.{model}"
 
 
 def _import_chunk_modules(model: str) -> None:
@@ -213,7 +218,7 @@ def _import_chunk_modules(model: str) -> None:
     module's import lock would wait on it forever."""
     import importlib
 
-    for name in (*CHUNK_MODULES, model if "." in model else f"generated.{model}"):
+    for name in (*CHUNK_MODULES, _model_module(model)):
         importlib.import_module(name)
 
 
@@ -229,11 +234,9 @@ def _forkserver(model: str) -> None:
     import distributed.utils
 
     distributed.utils.get_mp_context()  # Dask sets its own preload list on the first call: ours replaces it after
-    name = model if "." in model else f"generated.{model}"
     multiprocessing.get_context("forkserver").set_forkserver_preload(
         ["distributed", "distributed.worker", "distributed.nanny", "dask", "cloudpickle", "msgpack", "tornado",
-         "toolz", "numpy", "runtime.studies.kernels", "runtime.studies.sampling", "runtime.controllers",
-         "runtime.references", name])
+         "toolz", "numpy", *KERNEL_MODULES, _model_module(model)])
 
 
 def _client(scheduler, workers: int | None, model: str = ""):

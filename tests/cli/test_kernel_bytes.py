@@ -23,6 +23,8 @@ from pathlib import Path
 
 import pytest
 
+from conftest import cpu_flags
+
 ROOT = Path(__file__).resolve().parents[2]
 SKIP_PARTS = {"__pycache__", "_build"}  # caches and build outputs, not generated text
 
@@ -33,20 +35,10 @@ print(hashlib.sha256((a @ a @ a).tobytes()).hexdigest(), hashlib.sha256(np.exp(a
 """
 
 
-def _cpu_flags() -> set[str]:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("flags"):
-                return set(line.split(":", 1)[1].split())
-    except OSError:
-        pass
-    return set()
-
-
 def _environments() -> dict[str, dict[str, str]]:
     from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
 
-    flags = _cpu_flags()
+    flags = cpu_flags()
     envs = {"prescott": {"OPENBLAS_CORETYPE": "Prescott"}}
     enabled = [f for f in __cpu_dispatch__ if __cpu_features__.get(f)]
     if enabled:  # numpy's own dispatch off too: the environments below keep it on, so each switch is varied

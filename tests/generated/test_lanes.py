@@ -13,19 +13,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import gen_module, random_args, rel_err, specs
+from conftest import cpu_flags, gen_module, random_args, rel_err, specs
 from generated import _support
 
 MODELS = ("saft_elastic", "saft_cubic", "vsa2", "avsa_cubic", "awas", "arm2_elastic")
 TOL = 1e-12  # per row, relative to the row's largest output: libmvec is within 4 ulp of libm
-
-
-def _cpu_has_avx2() -> bool:
-    try:
-        lines = Path("/proc/cpuinfo").read_text().splitlines()
-    except OSError:
-        return False
-    return any(line.startswith("flags") and " avx2" in line for line in lines)
 
 
 def lane_functions(mod) -> list[str]:
@@ -58,10 +50,10 @@ def c_batch(lib, mod, fname, arrays, size):
 def test_lanes_are_on_where_the_machine_has_them():
     f = gen_module("vsa2").load("c")
     libc, version = platform.libc_ver()
-    expected = (_support.LANE_FLAGS[-1] in _support.model_flags()) and _cpu_has_avx2()
+    expected = (_support.LANE_FLAGS[-1] in _support.model_flags()) and ("avx2" in cpu_flags())
     assert f.lanes == expected, (platform.machine(), libc, version, _support.model_flags())
     if platform.machine() == "x86_64" and libc == "glibc" and tuple(map(int, version.split(".")[:2])) >= (2, 35):
-        assert f.lanes == _cpu_has_avx2()  # here (and on CI) the flags are set: only the CPU decides
+        assert f.lanes == ("avx2" in cpu_flags())  # here (and on CI) the flags are set: only the CPU decides
     assert "fbl" in lane_functions(gen_module("vsa2"))
 
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from generated._support import LANE_FLAGS, example_arguments, find_compiler, model_flags
+from generated._support import LANE_FLAGS, example_arguments, find_compiler, link_libraries, model_flags
 
 from conftest import MODELS, ROOT
 
@@ -140,10 +140,10 @@ def test_every_entry_point_runs_clean_under_sanitizers(model, tmp_path_factory):
     work = tmp_path_factory.mktemp(model)
     (work / "driver.c").write_text(driver(mod))
     exe = work / "driver"
-    lanes = [f for f in model_flags() if f in LANE_FLAGS]  # the SIMD batches too, where the runtime builds them
+    lanes = tuple(f for f in model_flags() if f in LANE_FLAGS)  # the SIMD batches too, where the runtime builds them
     build = subprocess.run([find_compiler(), "-std=c99", *SANITIZE, *lanes, "-I", str(src_dir),
-                            str(src_dir / f"{model}.c"), str(work / "driver.c"), "-o", str(exe), "-lm",
-                            *(["-lmvec"] if lanes else [])], capture_output=True, text=True)
+                            str(src_dir / f"{model}.c"), str(work / "driver.c"), "-o", str(exe),
+                            *link_libraries(lanes)], capture_output=True, text=True)
     assert build.returncode == 0, build.stderr
     run = subprocess.run([str(exe)], capture_output=True, text=True, timeout=120,
                          env={"ASAN_OPTIONS": "detect_leaks=1:abort_on_error=0", "UBSAN_OPTIONS": "print_stacktrace=1"})

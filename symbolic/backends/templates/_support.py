@@ -547,8 +547,8 @@ def _library_name(stem: str, src_dir: Path, sources: tuple[str, ...], flags: tup
     """The file name hashes the sources and the flags (not the compiler: a valid library stays valid when
     $CC changes, and loading never needs a compiler). Remembered per source files' (size, mtime, inode): a
     loop creating many estimators or models does not read and hash them each time."""
-    stats = tuple((lambda st: (st.st_size, st.st_mtime_ns, st.st_ino))((src_dir / f).stat()) for f in sources)
-    key = (stem, str(src_dir), sources, flags, stats)
+    stats = [(src_dir / f).stat() for f in sources]
+    key = (stem, str(src_dir), sources, flags, tuple((st.st_size, st.st_mtime_ns, st.st_ino) for st in stats))
     name = _NAMES.get(key)
     if name is None:
         h = hashlib.sha256()
@@ -623,8 +623,7 @@ def _compile(lib: Path, lock, src_dir: Path, sources: tuple[str, ...], what: str
         cmd = [find_compiler(), *flags, "-I", str(src_dir), str(src_dir / sources[0]), "-o"]
         with tempfile.TemporaryDirectory(dir=lib.parent, prefix=".tmp-") as tmp:
             out = Path(tmp) / lib.name
-            libs = ["-lm", "-lmvec"] if LANE_FLAGS[-1] in flags else ["-lm"]
-            proc = subprocess.run([*cmd, str(out), *libs], capture_output=True, text=True)
+            proc = subprocess.run([*cmd, str(out), *link_libraries(flags)], capture_output=True, text=True)
             if proc.returncode != 0:
                 raise BuildError(f"{what}: compiling {src_dir / sources[0]} failed:\n  {' '.join(cmd)} ...\n"
                                  f"{proc.stderr.strip()}")
@@ -704,6 +703,11 @@ def model_flags() -> tuple[str, ...]:
 
 
 LANE_FLAGS = ("-fopenmp-simd", "-DCM_LANES_OK")
+
+
+def link_libraries(flags: tuple[str, ...]) -> list[str]:
+    """What a library compiled with flags links: libm, and libmvec with the SIMD lanes (LANE_FLAGS)."""
+    return ["-lm", "-lmvec"] if LANE_FLAGS[-1] in flags else ["-lm"]
 NO_LANES_ENV = "COMPLIANT_NO_LANES"  # set to 1: batches as the loop of single calls (bit for bit those calls)
 
 
