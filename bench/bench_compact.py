@@ -30,6 +30,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests" / "spatial"))
 
 from symbolic.pipeline import median_us  # noqa: E402
+from report import worktree  # noqa: E402
 
 BASELINE = "223152c"  # main before the shared program blocks and the Newton-Euler FBL
 MODEL = "panda_saft"
@@ -71,15 +72,11 @@ def baseline_sources(rev: str, work: Path) -> tuple[Path, Path]:
         committed.with_suffix(f".{ext}").write_text(subprocess.run(
             ["git", "show", f"{rev}:generated/{MODEL}/{MODEL}.{ext}"], cwd=ROOT, check=True, capture_output=True,
             text=True).stdout)
-    tree = work / "tree"
-    subprocess.run(["git", "worktree", "add", "--detach", "-q", str(tree), rev], cwd=ROOT, check=True)
-    try:
-        out = work / "fbl"
-        out.mkdir()
+    out = work / "fbl"
+    out.mkdir()
+    with worktree(rev) as tree:
         env = {**os.environ, "PYTHONPATH": str(tree)}
         subprocess.run([sys.executable, "-c", EMIT_FBL, str(out)], cwd=tree, env=env, check=True)
-    finally:
-        subprocess.run(["git", "worktree", "remove", "--force", str(tree)], cwd=ROOT, check=True)
     return committed, out / f"{MODEL}.c"
 
 

@@ -25,7 +25,6 @@ import platform
 import statistics
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -34,7 +33,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from report import emit, goal, lines  # noqa: E402
+from report import emit, goal, lines, worktree  # noqa: E402
 from runtime.studies import kernels, sampling, spec  # noqa: E402
 
 OUT = ROOT / "bench" / "results_loops.md"
@@ -105,34 +104,29 @@ def main() -> None:
     kernels._estimation_python(est, {k: v[:1] for k, v in ecols.items()})
     times = {k: [] for k in ("col_py", "col_c", "est_base", "est_py", "est_c", "mot_py", "mot_c")}
     loads, d = [], {"col": 0.0, "est": 0.0, "base": 0.0}
-    with tempfile.TemporaryDirectory(prefix="bench-loops-") as work:
-        tree = Path(work) / "baseline"
-        subprocess.run(["git", "worktree", "add", "--detach", "-q", str(tree), BASELINE], cwd=ROOT, check=True)
-        try:
-            baseline_estimation(tree)  # its libraries built outside the timing
-            for _ in range(ROUNDS):  # round robin: a change of the machine's load hits every path alike
-                t, base = baseline_estimation(tree)
-                times["est_base"].append(t / SAMPLES)
-                clear()
-                t, a = timed(lambda: kernels._collision_python(col, ccols))
-                times["col_py"].append(t / SAMPLES)
-                clear()
-                t, b = timed(lambda: kernels._collision(col, ccols))
-                times["col_c"].append(t / SAMPLES)
-                d["col"] = max(d["col"], diff(a, b, kernels.METRICS["collision"]))
-                t, a = timed(lambda: kernels._estimation_python(est, ecols))
-                times["est_py"].append(t / SAMPLES)
-                t, b = timed(lambda: kernels._estimation(est, ecols))
-                times["est_c"].append(t / SAMPLES)
-                d["est"] = max(d["est"], diff(a, b, kernels.METRICS["estimation"]))
-                d["base"] = max(d["base"], diff(base, b, kernels.METRICS["estimation"], relative=True))
-                kernels._motion.cache_clear()
-                kernels._compiled_motion.cache_clear()
-                times["mot_py"].append(timed(lambda: kernels._motion(ejson, scale))[0])
-                times["mot_c"].append(timed(lambda: kernels._compiled_motion(ejson, scale))[0])
-                loads.append(load())
-        finally:
-            subprocess.run(["git", "worktree", "remove", "--force", str(tree)], cwd=ROOT, check=True)
+    with worktree(BASELINE) as tree:
+        baseline_estimation(tree)  # its libraries built outside the timing
+        for _ in range(ROUNDS):  # round robin: a change of the machine's load hits every path alike
+            t, base = baseline_estimation(tree)
+            times["est_base"].append(t / SAMPLES)
+            clear()
+            t, a = timed(lambda: kernels._collision_python(col, ccols))
+            times["col_py"].append(t / SAMPLES)
+            clear()
+            t, b = timed(lambda: kernels._collision(col, ccols))
+            times["col_c"].append(t / SAMPLES)
+            d["col"] = max(d["col"], diff(a, b, kernels.METRICS["collision"]))
+            t, a = timed(lambda: kernels._estimation_python(est, ecols))
+            times["est_py"].append(t / SAMPLES)
+            t, b = timed(lambda: kernels._estimation(est, ecols))
+            times["est_c"].append(t / SAMPLES)
+            d["est"] = max(d["est"], diff(a, b, kernels.METRICS["estimation"]))
+            d["base"] = max(d["base"], diff(base, b, kernels.METRICS["estimation"], relative=True))
+            kernels._motion.cache_clear()
+            kernels._compiled_motion.cache_clear()
+            times["mot_py"].append(timed(lambda: kernels._motion(ejson, scale))[0])
+            times["mot_c"].append(timed(lambda: kernels._compiled_motion(ejson, scale))[0])
+            loads.append(load())
     report(times, loads, d)
 
 

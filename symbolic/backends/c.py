@@ -97,8 +97,8 @@ def _lane_text(text: str) -> str:
 def _lanes(f: dict) -> dict | None:
     """The lanes' version of an expression function (model.c.jinja, {name}_lane): the same statements on one row's
     scalars, its vector libm calls renamed; None where the function has blocks, solves or too many values."""
-    steps = f.get("steps")
-    if f["template"] is not None or f["workspace"] or any(st["kind"] != "let" for st in steps):
+    steps = f["steps"]  # of an expression function (no template)
+    if f["workspace"] or any(st["kind"] != "let" for st in steps):
         return None
     size = {a["array"]: a["size"] for a in f["args"]}
     inputs = [{**b, "size": size[b["array"]]} for b in f["bindings"] if b["array"] != "p"]
