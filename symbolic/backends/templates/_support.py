@@ -591,10 +591,11 @@ def cli_handlers(log, verbose: bool = False, quiet: bool = False) -> None:
 
 
 def compile_seconds(lines: int) -> float:
-    """About how long a first compile of this many lines of generated C takes (cc -O2, one core of a 2-core
-    development machine, quiet: panda_saft 9,575 lines 5.5 s, arm2_vsa2 4,737 lines 2.7 s, vsa2 2,540 lines
-    1.3 s; roughly linear). What codegen build and python -m runtime announce before a first compile."""
-    return 1.3 * (lines / 2_540) ** 1.08
+    """About how long a first compile of this many lines of generated C takes (cc -O2 with the SIMD lanes'
+    flags, one core of a 2-core development machine: panda_saft 9,348 lines 7.7 s, vsa2 5,508 lines 3.6 s,
+    saft_elastic 2,817 lines 1.7 s; the power law through the first two). What codegen build and python -m
+    runtime announce before a first compile."""
+    return 3.6 * (lines / 5_508) ** 1.44
 
 
 def cached_library_path(stem: str, src_dir: Path, sources: tuple[str, ...], flags: tuple[str, ...] = CFLAGS,
