@@ -148,10 +148,11 @@ def report(times: dict, loads: list, d: dict) -> None:
          f"{med['mot_py'] * 1e3:.0f} | {med['mot_c'] * 1e3:.0f} | | {med['mot_py'] / med['mot_c']:.1f}x | |")
     emit()
     emit("- collision: the baseline's kernel is the Python loop of today (runtime/collision.py unchanged since).")
-    emit("- estimation: the compiled sample is encoders + noise + one est_run_pair pass over 20,001 samples (both "
-         "modes, the filters, residuals and RLS gains shared); the Python loop is measure() + two est_run calls of "
-         "today's estimator; the baseline's estimator used pow() for the powers, today's repeated products "
-         "(hence the relative metric difference against it).")
+    emit("- estimation: the compiled sample is encoders + noise + its share of one est_run_group pass over 20,001 "
+         "samples (both modes and the rows of one encoder resolution: 3 + 2 of the 5 samples; the filters, "
+         "regressors and RLS gains computed once per sample for all of them); the Python loop is measure() + "
+         "two est_run calls of today's estimator; the baseline's estimator used pow() for the powers, today's "
+         "repeated products (hence the relative metric difference against it).")
     emit()
     emit("## Goals")
     emit()

@@ -57,7 +57,7 @@ class _Config(ctypes.Structure):
 
 class _Mkkf(ctypes.Structure):
     _fields_ = [(n, c_double) for n in ("T", "w_s", "V_max", "V_min", "alpha", "q11", "q12", "q22",
-                                        "x", "v", "p11", "p12", "p22")]
+                                        "s_sat", "x", "v", "p11", "p12", "p22")]
 
 
 class _Residual1(ctypes.Structure):
@@ -119,6 +119,7 @@ _SIGNATURES = {  # name: (restype, argtypes)
     "est_update_packed_sensor": (_I, [_P, _P]),
     "est_run": (_I, [_P, c_long, _P, _P, _P, _P, _P, _P, _P, _P]),
     "est_run_pair": (_I, [_P, _P, c_long, _P, _P, _P, _P, _P, _P, _P]),
+    "est_run_group": (_I, [_P, _P, _I, c_long, _P, _P, _P, _P, _P, _P]),
 }
 # the io buffer of est_update_packed: z, tau, tau_e_sensor, then the outputs (EST_IO_* of estimator.h)
 IO_Z, IO_TAU, IO_SENSOR = 0, MAX_CHANNELS, 2 * MAX_CHANNELS
@@ -733,12 +734,12 @@ def estimation_runs(fns, motion: tuple, counts, settings, tau_noise, sensor_nois
                    fix=f"give tau_noise as a C-contiguous float64 (rows, N, {nu}) array"),
            c_array(name, "sensor_noise", np.asarray(sensor_noise, dtype=float), (rows, N, ntr),
                    fix=f"give sensor_noise as a C-contiguous float64 (rows, N, {ntr}) array")]
-    Z, TAU, TE = np.zeros((N, nq)), np.zeros((N, ntr)), np.zeros((N, ntr))
+    Z, TAU, TE = np.zeros((N, nq)), np.zeros((rows, N, ntr)), np.zeros((rows, N, ntr))
     stiffness = np.full((rows, 2, N), np.nan)
     status = np.zeros((rows, 2), dtype=np.dtype(c_int))
     done = np.zeros((rows, 2), dtype=np.dtype(c_long))
     lib = loop_library()
-    if lib.el_runs(ctypes.cast(load_library().est_run_pair, c_void_p).value, rows, N, nx, nu, ntr, X.ctypes.data,
+    if lib.el_runs(ctypes.cast(load_library().est_run_group, c_void_p).value, rows, N, nx, nu, ntr, X.ctypes.data,
                    U.ctypes.data, flex.ctypes.data, *(a.ctypes.data for a in ins), ctypes.addressof(residual),
                    ctypes.addressof(sensor), Z.ctypes.data, TAU.ctypes.data, TE.ctypes.data, stiffness.ctypes.data,
                    status.ctypes.data, done.ctypes.data) < 0:

@@ -4,18 +4,20 @@
  * el_runs: per row (a noise draw and an encoder resolution) the measurements along that motion, the encoders
  *   (floor to the last count, the zero moved by a shift) and the noisy commanded torques (9.29) and torque
  *   sensor (9.30), the noise drawn by the caller, then the C estimator (runtime/c/estimator.c) in RESIDUAL and
- *   SENSOR modes over the whole record, in one pass (est_run_pair: the filters, residuals and RLS gains, the
- *   same in both modes, computed once).
+ *   SENSOR modes over the whole record, in one pass (est_run_group: the filters, regressors and RLS gains, the
+ *   same for every row of one encoder resolution and both modes, computed once per sample; the residuals once
+ *   per row).
  * The same operations in the same order as the Python loop (simulate, measure, CStiffnessEstimator.run), so
  * the two agree to rounding. The model and the estimator are reached through function pointers: nothing
  * here depends on one model. No allocation, no global state. */
 #include <math.h>
 #include <stddef.h>
+#include <string.h>
 
 typedef int (*el_rk4)(const double *x, const double *u, const double *step, const double *tau_ext,
                       const double *p, double *out);
-typedef int (*el_est_run_pair)(void *res, void *sen, long N, const double *Z, const double *TAU, const double *TAU_E,
-                               double *stiffness_res, double *stiffness_sen, int *status, long *done);
+typedef int (*el_est_run_group)(void *const *res, void *const *sen, int m, long N, const double *Z,
+                                const double *TAU, const double *TAU_E, double *stiffness, int *status, long *done);
 
 #define EL_MAX_NX 16
 
@@ -46,34 +48,41 @@ int el_plant(void *rk4_fn, int nx, int nu, long n, const double *U, double h, in
 /* `rows` records along one motion: X[N nx] (positions in the first nch = nx / 2 columns), U[N nu], flex[N ntr]
  * the true flexibility torques; per row res + nch i (0: read exactly), shift + nch i (the encoder zero),
  * tau_noise + N nu i, sensor_noise + N ntr i, and the estimators residual[i], sensor[i] (est_state pointers,
- * freshly initialised). Work arrays Z[N nch], TAU[N ntr], TE[N ntr]. Out: stiffness + 2 N i (RESIDUAL, then
- * SENSOR), status[2 i + mode], done[2 i + mode] (the samples done before a failure). Returns the number of
- * failed rows, or -1 for sizes out of range (nothing run). */
-long el_runs(void *est_run_pair_fn, long rows, long N, int nx, int nu, int ntr, const double *X, const double *U,
+ * freshly initialised). Work arrays Z[N nch], TAU[rows N ntr], TE[rows N ntr]. Consecutive rows with the same
+ * encoders (res and shift) read one Z and go to est_run_group together. Out:
+ * stiffness + 2 N i (RESIDUAL, then SENSOR), status[2 i + mode], done[2 i + mode] (the samples done before a
+ * failure). Returns the number of failed rows, or -1 for sizes out of range (nothing run). */
+long el_runs(void *est_run_group_fn, long rows, long N, int nx, int nu, int ntr, const double *X, const double *U,
              const double *flex, const double *res, const double *shift, const double *tau_noise,
              const double *sensor_noise, void **residual, void **sensor, double *Z, double *TAU, double *TE,
              double *stiffness, int *status, long *done) {
-    el_est_run_pair est_run_pair = (el_est_run_pair)est_run_pair_fn;
+    el_est_run_group est_run_group = (el_est_run_group)est_run_group_fn;
     int nch = nx / 2;
-    if (!est_run_pair || rows < 0 || N < 0 || nx < 2 || nx > EL_MAX_NX || nu < 1 || ntr < 1 || ntr > nu) return -1;
+    if (!est_run_group || rows < 0 || N < 0 || nx < 2 || nx > EL_MAX_NX || nu < 1 || ntr < 1 || ntr > nu) return -1;
     long failed = 0;
-    for (long i = 0; i < rows; i++) {
-        const double *r = res + nch * i, *s = shift + nch * i, *tn = tau_noise + N * nu * i,
-                     *sn = sensor_noise + N * ntr * i;
-        for (long k = 0; k < N; k++) {
+    for (long i0 = 0, m; i0 < rows; i0 += m) {
+        const double *r = res + nch * i0, *s = shift + nch * i0;
+        for (m = 1; i0 + m < rows; m++)
+            if (memcmp(r, res + nch * (i0 + m), nch * sizeof *r) || memcmp(s, shift + nch * (i0 + m), nch * sizeof *s))
+                break;
+        for (long k = 0; k < N; k++)
             for (int j = 0; j < nch; j++) {
                 double y = X[k * nx + j] + s[j];
                 if (r[j] > 0) y = floor(y / r[j]) * r[j];
                 Z[k * nch + j] = y - s[j];
             }
-            for (int j = 0; j < ntr; j++) {
-                TAU[k * ntr + j] = U[k * nu + j] + tn[k * nu + j];
-                TE[k * ntr + j] = flex[k * ntr + j] + sn[k * ntr + j];
-            }
+        for (long i = i0; i < i0 + m; i++) {
+            const double *tn = tau_noise + N * nu * i, *sn = sensor_noise + N * ntr * i;
+            double *tau = TAU + N * ntr * i, *te = TE + N * ntr * i;
+            for (long k = 0; k < N; k++)
+                for (int j = 0; j < ntr; j++) {
+                    tau[k * ntr + j] = U[k * nu + j] + tn[k * nu + j];
+                    te[k * ntr + j] = flex[k * ntr + j] + sn[k * ntr + j];
+                }
         }
-        est_run_pair(residual[i], sensor[i], N, Z, TAU, TE, stiffness + 2 * N * i, stiffness + 2 * N * i + N,
-                     status + 2 * i, done + 2 * i);
-        failed += status[2 * i] || status[2 * i + 1];
+        est_run_group(residual + i0, sensor + i0, (int)m, N, Z, TAU + N * ntr * i0, TE + N * ntr * i0,
+                      stiffness + 2 * N * i0, status + 2 * i0, done + 2 * i0);
+        for (long i = i0; i < i0 + m; i++) failed += status[2 * i] || status[2 * i + 1];
     }
     return failed;
 }

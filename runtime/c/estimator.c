@@ -81,6 +81,7 @@ const char *est_strerror(int status) {
     case EST_ERR_K_2: return "K_2 must be a finite number > 0";
     case EST_ERR_NULL: return "a required pointer is NULL";
     case EST_ERR_SAMPLES: return "the number of samples N must be >= 0";
+    case EST_ERR_GROUP: return "the number of rows m of est_run_group must be >= 0";
     default: return "unknown estimator status";
     }
 }
@@ -106,6 +107,10 @@ int est_mkkf_init(est_mkkf *f, double period, double counts_per_rev, double V_a,
     f->q11 = V_a * pow(T, 4) / 4;           /* Q = V_a G G^T, G = (T^2/2, T) */
     f->q12 = V_a * pow(T, 3) / 2;
     f->q22 = V_a * pow(T, 2);
+    /* R = d/(1 + e) + V_min rounds to V_min once d/(1 + e) < ulp(V_min)/2; from s_sat on it is below ulp/(4 e),
+     * whatever the rounding of exp. Past the clamp at 700 of mkkf_variance the bound would not hold: never. */
+    double ulp = nextafter(V_min, INFINITY) - V_min, s_sat = log(4 * (V_max - V_min) / ulp) + 1;
+    f->s_sat = s_sat <= 700.0 ? s_sat : INFINITY;
     est_mkkf_reset(f, 0.0, 0.0);
     return EST_OK;
 }
@@ -121,6 +126,7 @@ void est_mkkf_reset(est_mkkf *f, double position, double velocity) {
 /* static: an exported function is not inlined in a -fPIC library (it could be interposed) */
 static ALWAYS_INLINE double mkkf_variance(const est_mkkf *f, double speed) {
     double s = (fabs(speed) / f->w_s - 1.0) * f->alpha; /* (9.8) */
+    if (s > f->s_sat) return f->V_min;
     double e = exp(s < 700.0 ? s : 700.0);
     return (f->V_max - f->V_min) / (1.0 + e) + f->V_min;
 }
@@ -625,13 +631,9 @@ static int inputs_check(const est_config *c, const double *z, const double *tau,
     return EST_OK;
 }
 
-/* the new filter, residual, power tables and regressor into fr, each checked finite: a finite but absurd
- * reading (say 1e40 rad) is refused here */
-static ALWAYS_INLINE int front_step(const est_state *st, const double *z, const double *tau, update_front *fr, int n,
-                                    int size) {
-    const est_config *c = &st->cfg;
-    int nch = c->n_channels, ntr = c->n_transmissions;
-    for (int i = 0; i < nch; i++) {
+/* the new filters into fr, checked finite: a finite but absurd reading (say 1e40 rad) is refused here */
+static ALWAYS_INLINE int filters_step(const est_state *st, const double *z, update_front *fr) {
+    for (int i = 0; i < st->cfg.n_channels; i++) {
         const est_mkkf *f = &st->kf[i];
         double *s = fr->kf[i];
         if (st->started) {
@@ -642,10 +644,23 @@ static ALWAYS_INLINE int front_step(const est_state *st, const double *z, const 
         mkkf_step(f, s, z[i]);
         if (!all_finite(s, 5)) return EST_ERR_NONFINITE_FILTER;
     }
-    for (int i = 0; i < ntr; i++) {
+    return EST_OK;
+}
+
+/* the new residuals from the torques and the new filters in fr */
+static ALWAYS_INLINE int residuals_step(const est_state *st, const double *tau, update_front *fr) {
+    const est_config *c = &st->cfg;
+    for (int i = 0; i < c->n_transmissions; i++) {
         residual1_step(&st->res[i], tau[i], fr->kf[c->motor[i]][0], fr->kf[c->motor[i]][1], fr->res[i]);
         if (!all_finite(fr->res[i], 3)) return EST_ERR_NONFINITE_RESIDUAL;
     }
+    return EST_OK;
+}
+
+/* the power tables and the regressor from the new filters in fr */
+static ALWAYS_INLINE int regressor_step(const est_state *st, update_front *fr, int n, int size) {
+    const est_config *c = &st->cfg;
+    int ntr = c->n_transmissions;
     for (int i = 0; i < ntr; i++) {
         powers(fr->kf[0][0] - fr->kf[c->motor[i]][0], 2 * n, fr->pw[i]);
         if (!all_finite(fr->pw[i], 2 * n)) return EST_ERR_NONFINITE_REGRESSOR;
@@ -664,8 +679,17 @@ static ALWAYS_INLINE int front_step(const est_state *st, const double *z, const 
     return EST_OK;
 }
 
-/* gain: the gains of another estimator with the same RLS covariances (est_run_pair), or NULL: computed here
- * into bk->gain */
+/* the new filters, residuals, power tables and regressor into fr, each checked finite, in that order */
+static ALWAYS_INLINE int front_step(const est_state *st, const double *z, const double *tau, update_front *fr, int n,
+                                    int size) {
+    int status = filters_step(st, z, fr);
+    if (!status) status = residuals_step(st, tau, fr);
+    if (!status) status = regressor_step(st, fr, n, size);
+    return status;
+}
+
+/* gain: the gains of the RLS covariances this estimator shares with others (est_run_group), or NULL: computed
+ * here into bk->gain */
 static ALWAYS_INLINE int back_step(const est_state *st, const update_front *fr, const double *tau_e_sensor,
                                    const rls_gain *gain, update_back *bk, int n, int size) {
     for (int i = 0; i < st->n_rls; i++) {
@@ -802,49 +826,87 @@ int est_run(est_state *st, long N, const double *Z, const double *TAU, const dou
     return EST_OK;
 }
 
-/* 1 if a and b would compute the same update_front and RLS gains from the same readings: the same channels,
- * transmissions and basis, and bitwise the same filters, residuals and RLS covariances */
-static int same_front(const est_state *a, const est_state *b) {
+/* 1 if a and b would compute the same filters, regressors and RLS gains from the same readings: the same
+ * channels, transmissions and basis, and bitwise the same filters and RLS covariances */
+static int same_filters(const est_state *a, const est_state *b) {
     const est_config *ca = &a->cfg, *cb = &b->cfg;
     if (ca->n_channels != cb->n_channels || ca->n_transmissions != cb->n_transmissions || ca->n != cb->n ||
         ca->serial != cb->serial || a->started != b->started) /* n_rls and size follow from these and m */
         return 0;
     if (ca->serial && (ca->m != cb->m || ca->theta_c != cb->theta_c)) return 0;
     for (int i = 0; i < ca->n_transmissions; i++)
-        if (ca->motor[i] != cb->motor[i] || memcmp(&a->res[i], &b->res[i], sizeof a->res[i])) return 0;
+        if (ca->motor[i] != cb->motor[i]) return 0;
     for (int i = 0; i < a->n_rls; i++)
         if (!same_gain(&a->rls[i], &b->rls[i])) return 0;
     return memcmp(a->kf, b->kf, (size_t)ca->n_channels * sizeof a->kf[0]) == 0;
 }
 
-/* the shared pass of est_run_pair: returns the number of samples done, up to the first where either fails */
-static ALWAYS_INLINE long pair_n(est_state *res, est_state *sen, long N, const double *Z, const double *TAU,
-                                 const double *TAU_E, double *stiffness_res, double *stiffness_sen, int n, int size) {
-    int nch = res->cfg.n_channels, ntr = res->cfg.n_transmissions;
+/* ... and the same residuals from the same torques (a RESIDUAL and a SENSOR estimator fed the same record) */
+static int same_front(const est_state *a, const est_state *b) {
+    if (!same_filters(a, b)) return 0;
+    for (int i = 0; i < a->cfg.n_transmissions; i++)
+        if (memcmp(&a->res[i], &b->res[i], sizeof a->res[i])) return 0;
+    return 1;
+}
+
+/* 1 if the m pairs can share one pass: 2 m distinct estimators, each pair the same front, every pair the
+ * filters and covariances of the first */
+static int group_ok(est_state *const *res, est_state *const *sen, int m) {
+    for (int r = 0; r < m; r++) {
+        if (!res[r] || !sen[r] || !same_front(res[r], sen[r]) || (r && !same_filters(res[0], res[r]))) return 0;
+        for (int q = 0; q <= r; q++)
+            if (res[q] == sen[r] || sen[q] == res[r] || (q < r && (res[q] == res[r] || sen[q] == sen[r]))) return 0;
+    }
+    return 1;
+}
+
+/* The shared pass: per sample the filters, regressors and RLS gains once (from res[0]; every estimator holds
+ * the same), then per row its residuals, the RLS updates of its two estimators and their commits. Stops at the
+ * first row and sample where anything fails; kd[r]: the samples row r has done (the rows before the failing
+ * one are a sample ahead). */
+static ALWAYS_INLINE void group_n(est_state *const *res, est_state *const *sen, int m, long N, const double *Z,
+                                  const double *const *TAU, const double *const *TAU_E, double *const *out_res,
+                                  double *const *out_sen, long *kd, int n, int size) {
+    const est_state *lead = res[0];
+    int nch = lead->cfg.n_channels, ntr = lead->cfg.n_transmissions;
     update_front fr;
     update_back br, bs;
-    long k = 0;
-    for (; k < N; k++) {
-        const double *z = Z + k * nch, *tau = TAU + k * ntr, *te = TAU_E + k * ntr;
-        if (inputs_check(&res->cfg, z, tau, te) || front_step(res, z, tau, &fr, n, size) ||
-            back_step(res, &fr, NULL, NULL, &br, n, size) || back_step(sen, &fr, te, br.gain, &bs, n, size))
-            break;
-        commit(res, &fr, tau, br.gain, &br, n, size);
-        commit(sen, &fr, tau, br.gain, &bs, n, size);
-        stiffness_res[k] = res->sigma;
-        stiffness_sen[k] = sen->sigma;
+    rls_gain gain[EST_MAX_TRANSMISSIONS];
+    for (int r = 0; r < m; r++) kd[r] = 0;
+    for (long k = 0; k < N; k++) {
+        const double *z = Z + k * nch;
+        if (!all_finite(z, nch) || filters_step(lead, z, &fr) || regressor_step(lead, &fr, n, size)) return;
+        for (int i = 0; i < lead->n_rls; i++)
+            if (!rls_gain_n(&lead->rls[i], fr.F[i], &gain[i], size)) return;
+        for (int r = 0; r < m; r++) {
+            const double *tau = TAU[r] + k * ntr, *te = TAU_E[r] + k * ntr;
+            if (!all_finite(tau, ntr) || !all_finite(te, ntr) || residuals_step(res[r], tau, &fr) ||
+                back_step(res[r], &fr, NULL, gain, &br, n, size) || back_step(sen[r], &fr, te, gain, &bs, n, size))
+                return;
+            commit(res[r], &fr, tau, gain, &br, n, size);
+            commit(sen[r], &fr, tau, gain, &bs, n, size);
+            out_res[r][k] = res[r]->sigma;
+            out_sen[r][k] = sen[r]->sigma;
+            kd[r] = k + 1;
+        }
     }
-    return k;
+}
+
+static void group(est_state *const *res, est_state *const *sen, int m, long N, const double *Z,
+                  const double *const *TAU, const double *const *TAU_E, double *const *out_res, double *const *out_sen,
+                  long *kd) {
+    if (common_case(res[0]))
+        group_n(res, sen, m, N, Z, TAU, TAU_E, out_res, out_sen, kd, 4, 4);
+    else
+        group_n(res, sen, m, N, Z, TAU, TAU_E, out_res, out_sen, kd, res[0]->cfg.n, res[0]->size);
 }
 
 int est_run_pair(est_state *res, est_state *sen, long N, const double *Z, const double *TAU, const double *TAU_E,
                  double *stiffness_res, double *stiffness_sen, int status[2], long done[2]) {
     if (!status || !done) return EST_ERR_NULL;
     long k = 0;
-    if (res && sen && res != sen && N > 0 && Z && TAU && TAU_E && stiffness_res && stiffness_sen &&
-        same_front(res, sen))
-        k = common_case(res) ? pair_n(res, sen, N, Z, TAU, TAU_E, stiffness_res, stiffness_sen, 4, 4)
-                             : pair_n(res, sen, N, Z, TAU, TAU_E, stiffness_res, stiffness_sen, res->cfg.n, res->size);
+    if (N > 0 && Z && TAU && TAU_E && stiffness_res && stiffness_sen && group_ok(&res, &sen, 1))
+        group(&res, &sen, 1, N, Z, &TAU, &TAU_E, &stiffness_res, &stiffness_sen, &k);
     int nch = res ? res->cfg.n_channels : 0, ntr = res ? res->cfg.n_transmissions : 0;
     status[0] = est_run(res, N - k, k ? Z + k * nch : Z, k ? TAU + k * ntr : TAU, NULL,
                         stiffness_res ? stiffness_res + k : NULL, NULL, NULL, NULL, &done[0]);
@@ -852,6 +914,45 @@ int est_run_pair(est_state *res, est_state *sen, long N, const double *Z, const 
                         stiffness_sen ? stiffness_sen + k : NULL, NULL, NULL, NULL, &done[1]);
     done[0] += k, done[1] += k;
     return status[0] ? status[0] : status[1];
+}
+
+int est_run_group(est_state *const *res, est_state *const *sen, int m, long N, const double *Z, const double *TAU,
+                  const double *TAU_E, double *stiffness, int *status, long *done) {
+    if (!status || !done || (m > 0 && (!res || !sen))) return EST_ERR_NULL;
+    if (m < 0) return EST_ERR_GROUP;
+    if (m > EST_MAX_GROUP) { /* in passes of EST_MAX_GROUP rows */
+        int first = EST_OK;
+        for (int r0 = 0; r0 < m; r0 += EST_MAX_GROUP) {
+            long off = (long)r0 * N;
+            int nt = res[0] ? res[0]->cfg.n_transmissions : 0, st = est_run_group(
+                res + r0, sen + r0, m - r0 < EST_MAX_GROUP ? m - r0 : EST_MAX_GROUP, N, Z, TAU ? TAU + off * nt : NULL,
+                TAU_E ? TAU_E + off * nt : NULL, stiffness ? stiffness + 2 * off : NULL, status + 2 * r0, done + 2 * r0);
+            if (!first) first = st;
+        }
+        return first;
+    }
+    const double *tau[EST_MAX_GROUP], *te[EST_MAX_GROUP];
+    double *out_res[EST_MAX_GROUP], *out_sen[EST_MAX_GROUP];
+    long kd[EST_MAX_GROUP] = {0};
+    int ntr = m && res[0] ? res[0]->cfg.n_transmissions : 0, nch = m && res[0] ? res[0]->cfg.n_channels : 0;
+    if (m > 0 && N > 0 && Z && TAU && TAU_E && stiffness && group_ok(res, sen, m)) {
+        for (int r = 0; r < m; r++) {
+            tau[r] = TAU + r * N * ntr, te[r] = TAU_E + r * N * ntr;
+            out_res[r] = stiffness + 2 * N * r, out_sen[r] = stiffness + 2 * N * r + N;
+        }
+        group(res, sen, m, N, Z, tau, te, out_res, out_sen, kd);
+    }
+    int first = EST_OK;
+    for (int r = 0; r < m; r++) { /* every row from where the shared pass left it: all of it if none ran */
+        long k = kd[r];
+        int st = est_run_pair(res[r], sen[r], N - k, Z ? Z + k * nch : NULL,
+                              TAU ? TAU + (r * N + k) * ntr : NULL, TAU_E ? TAU_E + (r * N + k) * ntr : NULL,
+                              stiffness ? stiffness + 2 * N * r + k : NULL,
+                              stiffness ? stiffness + 2 * N * r + N + k : NULL, status + 2 * r, done + 2 * r);
+        done[2 * r] += k, done[2 * r + 1] += k;
+        if (!first) first = st;
+    }
+    return first;
 }
 
 long est_sizeof(int which) {

@@ -40,6 +40,7 @@ extern "C" {
 #define EST_MAX_CHANNELS 4      /* encoder channels (link + motors) */
 #define EST_MAX_TRANSMISSIONS 2 /* transmissions, each with a residual and (non-serial) an RLS */
 #define EST_MAX_PARAMS 32       /* parameters of one RLS: n (odd polynomial) or n m (separable) */
+#define EST_MAX_GROUP 64        /* rows of one shared pass of est_run_group (more go in further passes) */
 
 /* status codes: 0 is success; est_strerror() gives the message with the valid range */
 enum {
@@ -80,7 +81,8 @@ enum {
     EST_ERR_K_1,
     EST_ERR_K_2,
     EST_ERR_NULL,   /* a NULL pointer where an object or array is required */
-    EST_ERR_SAMPLES /* est_run: N < 0 */
+    EST_ERR_SAMPLES, /* est_run: N < 0 */
+    EST_ERR_GROUP    /* est_run_group: m < 0 */
 };
 
 const char *est_strerror(int status);
@@ -92,6 +94,7 @@ const char *est_strerror(int status);
  * R = (V_max - V_min) / (1 + exp((|dx|/w_s - 1) alpha)) + V_min at the predicted speed, w_s = (2 pi/N)/T. */
 typedef struct {
     double T, w_s, V_max, V_min, alpha, q11, q12, q22; /* parameters */
+    double s_sat; /* from this exponent of (9.8) on, R rounds to V_min (exp skipped, same bits) */
     double x, v, p11, p12, p22;                        /* estimate and covariance */
 } est_mkkf;
 
@@ -263,6 +266,18 @@ int est_run(est_state *st, long N, const double *Z, const double *TAU, const dou
  * (and otherwise from the start) the two runs go on one after the other. Returns status[0], else status[1]. */
 int est_run_pair(est_state *res, est_state *sen, long N, const double *Z, const double *TAU, const double *TAU_E,
                  double *stiffness_res, double *stiffness_sen, int status[2], long done[2]);
+
+/* m rows of est_run_pair over one encoder record Z (N x n_channels), row r with its own torques TAU + r N ntr
+ * and torque-sensor readings TAU_E + r N ntr (ntr = n_transmissions): stiffness + 2 N r (RESIDUAL) and
+ * + 2 N r + N (SENSOR), status[2 r + mode], done[2 r + mode], the same as m est_run_pair calls. Where the 2 m
+ * estimators are distinct, each pair shares its front as est_run_pair needs, and all have bitwise the same
+ * filters and RLS covariances (rows of one configuration and encoder record that differ in their torques and
+ * noise), the filters, regressors and RLS gains, functions of Z alone, are computed once per sample for all
+ * rows, up to the first failure, from where (and otherwise from the start) each row goes on by est_run_pair.
+ * m >= 0 (else EST_ERR_GROUP, nothing written), in passes of EST_MAX_GROUP rows. Returns the first non-zero
+ * row status, else 0. */
+int est_run_group(est_state *const *res, est_state *const *sen, int m, long N, const double *Z, const double *TAU,
+                  const double *TAU_E, double *stiffness, int *status, long *done);
 
 /* sizeof of the structs, for bindings that allocate them as opaque buffers */
 long est_sizeof(int which); /* 0 est_state, 1 est_config, 2 est_mkkf, 3 est_residual1, 4 est_residual2,

@@ -8,8 +8,9 @@ suite's time and varied no switch that these two do not), each with its own PYTH
 must not reach the output: this is also the test of hash-seed independence); every file equals the others' and
 the committed generated/ byte for byte. Each switch is varied against an environment without it (numpy baseline /
 SIMD, Prescott / FMA BLAS: the first against the second), one generation fewer than one environment per switch.
-A canary in each environment shows that the switch took effect (a BLAS product or a numpy exp whose last bits
-differ), so the equality is not that of one kernel with itself. Before issue 23 the URDF lumping ran through
+A canary in each environment shows that the switch took effect (a BLAS product, or numpy's exp, log1p and sin
+in float64 and float32, whose last bits differ: numpy has SIMD float64 loops with AVX-512, float32 ones with AVX2
+too), so the equality is not that of one kernel with itself. Before issue 23 the URDF lumping ran through
 BLAS and panda_saft differed in Izz_7 by one ulp between machines.
 """
 
@@ -31,7 +32,9 @@ SKIP_PARTS = {"__pycache__", "_build"}  # caches and build outputs, not generate
 CANARY = """
 import hashlib, numpy as np
 a = np.random.default_rng(0).standard_normal((64, 64))
-print(hashlib.sha256((a @ a @ a).tobytes()).hexdigest(), hashlib.sha256(np.exp(a * 3).tobytes()).hexdigest())
+f = (a * 3).astype(np.float32)  # numpy's SIMD exp, log and sin: float64 with AVX-512 only, float32 with AVX2 too
+print(hashlib.sha256((a @ a @ a).tobytes()).hexdigest(),
+      hashlib.sha256(b"".join(u(x).tobytes() for u in (np.exp, np.log1p, np.sin) for x in (a * 3, f))).hexdigest())
 """
 
 
@@ -78,7 +81,8 @@ def test_generated_bytes_are_the_same_under_every_kernel(tmp_path):
     fma = next((name for name in ("skylakex", "haswell") if name in envs), None)
     if fma:  # the BLAS switch is real: FMA kernels round the product differently
         assert canary["prescott"][0] != canary[fma][0], canary
-    if "NPY_DISABLE_CPU_FEATURES" in envs["prescott"]:  # numpy's SIMD exp rounds differently from its baseline loop
+    if "NPY_DISABLE_CPU_FEATURES" in envs["prescott"] and {"avx2", "avx512f"} & cpu_flags():  # numpy's SIMD
+        # math rounds differently from its baseline loops (a CPU with only SSE4 dispatch targets has none)
         simd = next(name for name in envs if name != "prescott")
         assert canary["prescott"][1] != canary[simd][1], canary
     runs = {}

@@ -57,6 +57,22 @@ def test_kalman_filter_matches_python():
     close(c.variance(s), py.variance(s))
 
 
+
+@pytest.mark.parametrize("V_max, V_min", [(1e-5, 1e-7), (1.0, 2.0**-20), (3e-7, 3e-7), (1e300, 1e-300)])
+def test_kalman_variance_bit_for_bit_across_its_saturation(V_max, V_min):
+    """The C filter skips exp where (9.8) rounds to V_min (s_sat): the same bits as the full formula on both
+    sides of the threshold (dense speeds around it), for equal, wide and tiny V ranges."""
+    counts, alpha = [4096.0, 2.0**16], 6.0
+    kw = dict(V_a=10.0, V_max=V_max, V_min=V_min, alpha=alpha)
+    py, c = KinematicKalmanFilter(1e-3, counts, **kw), ce.CKalmanFilter(1e-3, counts, **kw)
+    w_s = 2 * math.pi / np.array(counts) / 1e-3
+    s_sat = min(math.log(4 * (V_max - V_min) / math.ulp(V_min)) + 1, 800.0) if V_max > V_min else 0.0
+    ratios = np.concatenate([np.linspace(0, 2 + s_sat / alpha * 1.2, 4001), [1e3, 1e300, np.inf]])
+    for r in ratios:
+        for sign in (1, -1):
+            a, b = c.variance(sign * r * w_s), py.variance(sign * r * w_s)
+            assert a.tobytes() == b.tobytes(), (r, a, b)
+
 @pytest.mark.parametrize("hold", [False, True])
 def test_flexibility_residual_matches_python(hold):
     rng = np.random.default_rng(2)
@@ -595,3 +611,79 @@ def test_run_pair_equals_two_runs(name, n, case):
     assert (status.tolist(), done.tolist()) == {
         "clean": ([0, 0], [1500, 1500]), "one ahead": ([0, 0], [1500, 1500]), "diverged": ([0, 0], [1500, 1500]),
         "bad reading": ([1, 1], [700, 700]), "bad sensor": ([0, 3], [1500, 900])}[case]  # EST_ERR_Z, EST_ERR_SENSOR
+
+
+@pytest.mark.parametrize("name, n", [("vsa2", 4), ("vsa2", 6), ("awas", 6)])
+@pytest.mark.parametrize("case", ["clean", "bad torque", "bad sensor", "bad reading", "a row apart", "many rows"])
+def test_run_group_equals_pair_calls(name, n, case):
+    """est_run_group (rows of one encoder record with their own torque and sensor noise: filters, regressors and
+    RLS gains shared across the rows) gives bit for bit the stiffness, statuses, sample counts and final states
+    of one est_run_pair per row: where one row fails part way (the others go on), where every row fails at a bad
+    reading, where a row's settings differ (no sharing), and past EST_MAX_GROUP rows (further passes)."""
+    fns, counts, settings, p, Z, TAU, TAU_E, _ = recording(name)
+    settings = dataclasses.replace(settings, n=n)
+    ntr = TAU_E.shape[1]
+    (m, N), at = ((67, 60), slice(1500, 1560)) if case == "many rows" else ((4, 1200), slice(0, 1200))  # in motion
+    rng = np.random.default_rng(5)
+    Z = Z[at].copy()
+    T = np.ascontiguousarray(TAU[None, at, :ntr] + 1e-3 * rng.normal(size=(m, N, ntr)))
+    TE = np.ascontiguousarray(TAU_E[None, at] + 1e-3 * rng.normal(size=(m, N, ntr)))
+    if case == "bad torque":
+        T[2, 500, 0] = np.nan  # row 2 fails at 500 in both modes; rows 0, 1 and 3 go on to the end
+    elif case == "bad sensor":
+        TE[1, 300, -1] = np.inf  # row 1's sensor run fails at 300
+    elif case == "bad reading":
+        Z[400, 1] = np.inf  # every row fails at 400
+    row_settings = [dataclasses.replace(settings, c=1e-3) if case == "a row apart" and r == 1 else settings
+                    for r in range(m)]
+    est = [[ce.CStiffnessEstimator(fns, counts, row_settings[r], mode=mode, p=p) for mode in ("residual", "sensor")]
+           for r in range(m)]
+    ref = [[ce.CStiffnessEstimator(fns, counts, row_settings[r], mode=mode, p=p) for mode in ("residual", "sensor")]
+           for r in range(m)]
+    ptr = ce.c_void_p * m
+    out = np.full((m, 2, N), np.nan)
+    status = np.zeros((m, 2), dtype=np.dtype(ce.c_int))
+    done = np.zeros((m, 2), dtype=np.dtype(ce.c_long))
+    lib = est[0][0].lib
+    rc = lib.est_run_group(ptr(*[e[0]._ptr for e in est]), ptr(*[e[1]._ptr for e in est]), m, N, Z.ctypes.data,
+                           T.ctypes.data, TE.ctypes.data, out.ctypes.data, status.ctypes.data, done.ctypes.data)
+    assert rc == next((int(s) for s in status.ravel() if s), 0)
+    for r in range(m):
+        want, want_status, want_done = _run_pair(ref[r][0], ref[r][1], Z, T[r], TE[r])
+        assert status[r].tolist() == want_status.tolist() and done[r].tolist() == want_done.tolist()
+        assert out[r].tobytes() == want.tobytes()
+        for e, w in zip(est[r], ref[r]):
+            e.lib.est_outputs(e._ptr, e._out.ctypes.data)
+            assert e.stiffness == w.stiffness and np.array_equal(e.transmissions(), w.transmissions())
+            assert np.array_equal(e.state, w.state) and np.array_equal(e.residual, w.residual)
+            assert all(np.array_equal(a, b) for a, b in zip(e.alpha, w.alpha))
+    failed = {"bad torque": [2], "bad sensor": [1], "bad reading": list(range(m))}.get(case, [])
+    assert [r for r in range(m) if status[r].any()] == failed
+    assert np.all(done[[r for r in range(m) if r not in failed]] == N)
+
+
+def test_run_group_refuses_what_it_cannot_share():
+    """Two rows naming the same estimator, or a row whose residual and sensor estimators differ, are not run in
+    one shared pass (each row then goes on by est_run_pair, which runs a state given twice in turn); m < 0 is
+    EST_ERR_GROUP."""
+    fns, counts, settings, p, Z, TAU, TAU_E, _ = recording("vsa2")
+    ntr, N, at = TAU_E.shape[1], 200, slice(1500, 1700)  # in motion
+    Z, T = Z[at].copy(), np.ascontiguousarray(np.stack([TAU[at, :ntr]] * 2))
+    TE = np.ascontiguousarray(np.stack([TAU_E[at]] * 2))
+    modes = ("residual", "sensor", "sensor")
+    a, b, c = (ce.CStiffnessEstimator(fns, counts, settings, mode=mode, p=p) for mode in modes)
+    ra, rb, rc_ = (ce.CStiffnessEstimator(fns, counts, settings, mode=mode, p=p) for mode in modes)
+    ptr = ce.c_void_p * 2
+    out = np.full((2, 2, N), np.nan)
+    status = np.zeros((2, 2), dtype=np.dtype(ce.c_int))
+    done = np.zeros((2, 2), dtype=np.dtype(ce.c_long))
+    rc = a.lib.est_run_group(ptr(a._ptr, a._ptr), ptr(b._ptr, c._ptr), 2, N, Z.ctypes.data, T.ctypes.data,
+                             TE.ctypes.data, out.ctypes.data, status.ctypes.data, done.ctypes.data)
+    assert rc == 0 and np.all(done == N)
+    want0, _, _ = _run_pair(ra, rb, Z, T[0], TE[0])  # what it must equal: the rows in turn, the shared state twice
+    want1, _, _ = _run_pair(ra, rc_, Z, T[1], TE[1])
+    assert out[0].tobytes() == want0.tobytes() and out[1].tobytes() == want1.tobytes()
+    assert np.count_nonzero(want0) > N and not np.array_equal(want0, want1)  # a test that can fail
+    assert a.lib.est_run_group(ptr(a._ptr, a._ptr), ptr(b._ptr, c._ptr), -1, N, Z.ctypes.data, T.ctypes.data,
+                               TE.ctypes.data, out.ctypes.data, status.ctypes.data, done.ctypes.data) == 35
+    assert ce.strerror(35) == "the number of rows m of est_run_group must be >= 0"  # EST_ERR_GROUP

@@ -57,6 +57,35 @@ static void pair_equals_two_runs(long N, const double *Z, const double *TAU, con
     CHECK(memcmp(&pair_res, &one_res, sizeof st) == 0 && memcmp(&pair_sen, &one_sen, sizeof st) == 0);
 }
 
+/* est_run_group of m rows from st's state (row r's torques and sensor readings TAU, TE + 1e-3 r) equals one
+ * est_run_pair per row: outputs, statuses, counts and final states (N <= 16, m <= GROUP_ROWS) */
+enum { GROUP_ROWS = EST_MAX_GROUP + 2 }; /* past one shared pass */
+static est_state grp[2][GROUP_ROWS], ref[2][GROUP_ROWS];
+static void group_equals_pairs(int m, long N, const double *Z, const double *TAU, const double *TE) {
+    int ntr = st.cfg.n_transmissions, gs[2 * GROUP_ROWS], rs[2];
+    long gd[2 * GROUP_ROWS], rd[2];
+    static double T[GROUP_ROWS * 16 * EST_MAX_TRANSMISSIONS], S[GROUP_ROWS * 16 * EST_MAX_TRANSMISSIONS];
+    static double out[GROUP_ROWS * 2 * 16], want[2][16];
+    est_state *res[GROUP_ROWS], *sen[GROUP_ROWS];
+    for (int r = 0; r < m; r++) {
+        for (long k = 0; k < N * ntr; k++) T[r * N * ntr + k] = TAU[k] + 1e-3 * r, S[r * N * ntr + k] = TE[k] + 1e-3 * r;
+        for (int i = 0; i < 2; i++) memcpy(&grp[i][r], &st, sizeof st), memcpy(&ref[i][r], &st, sizeof st);
+        res[r] = &grp[0][r], sen[r] = &grp[1][r];
+    }
+    for (int k = 0; k < m * 2 * 16; k++) out[k] = -7.0;
+    int s = est_run_group(res, sen, m, N, Z, T, S, out, gs, gd), first = EST_OK;
+    for (int r = 0; r < m; r++) {
+        for (int k = 0; k < 16; k++) want[0][k] = want[1][k] = -7.0;
+        int sr = est_run_pair(&ref[0][r], &ref[1][r], N, Z, T + r * N * ntr, S + r * N * ntr, want[0], want[1], rs, rd);
+        if (!first) first = sr;
+        CHECK(gs[2 * r] == rs[0] && gs[2 * r + 1] == rs[1] && gd[2 * r] == rd[0] && gd[2 * r + 1] == rd[1]);
+        CHECK(memcmp(out + 2 * N * r, want[0], N * sizeof(double)) == 0);
+        CHECK(memcmp(out + 2 * N * r + N, want[1], N * sizeof(double)) == 0);
+        CHECK(memcmp(&grp[0][r], &ref[0][r], sizeof st) == 0 && memcmp(&grp[1][r], &ref[1][r], sizeof st) == 0);
+    }
+    CHECK(s == first);
+}
+
 static void building_blocks(void) {
     est_mkkf f;
     CHECK(est_mkkf_init(NULL, 1e-3, 4096, 10, 1e-5, 1e-7, 6) == EST_ERR_NULL);
@@ -325,7 +354,13 @@ static void exercise(const est_config *c) {
     pair_equals_two_runs(N, Z, TAU, TE, 1); /* different states: run one after the other */
     TE[5 * ntr] = INFINITY;                 /* the sensor run alone fails at 5 */
     pair_equals_two_runs(N, Z, TAU, TE, 0);
+    group_equals_pairs(3, N, Z, TAU, TE); /* every sensor run fails at 5, the residual runs go on */
     TE[5 * ntr] = 0.05;
+    group_equals_pairs(3, N, Z, TAU, TE);
+    group_equals_pairs(GROUP_ROWS, N, Z, TAU, TE);
+    TAU[4 * ntr] = NAN; /* every row's torque is NaN at 4 */
+    group_equals_pairs(3, N, Z, TAU, TE);
+    TAU[4 * ntr] = tau[0];
     int ps[2];
     long pd[2];
     CHECK(est_run_pair(&st, &st2, 1, Z, TAU, TE, stiff, stiff, NULL, pd) == EST_ERR_NULL);
@@ -333,6 +368,14 @@ static void exercise(const est_config *c) {
     CHECK(est_run_pair(NULL, NULL, 1, Z, TAU, TE, stiff, stiff, ps, pd) == EST_ERR_NULL && ps[1] == EST_ERR_NULL);
     CHECK(est_run_pair(&st, &st2, -5, Z, TAU, TE, stiff, stiff, ps, pd) == EST_ERR_SAMPLES && ps[1] == EST_ERR_SAMPLES);
     CHECK(est_run_pair(&st, &st2, LONG_MAX, NULL, NULL, NULL, NULL, NULL, ps, pd) == EST_ERR_NULL);
+    est_state *rows[2] = {&st, &st2};
+    int gs[4];
+    long gd[4];
+    CHECK(est_run_group(rows, rows, 1, 1, Z, TAU, TE, stiff, NULL, gd) == EST_ERR_NULL);
+    CHECK(est_run_group(NULL, NULL, 2, 1, Z, TAU, TE, stiff, gs, gd) == EST_ERR_NULL);
+    CHECK(est_run_group(rows, rows, -1, 1, Z, TAU, TE, stiff, gs, gd) == EST_ERR_GROUP);
+    CHECK(est_run_group(rows, rows, 0, 1, Z, TAU, TE, stiff, gs, gd) == EST_OK);
+    CHECK(est_run_group(rows, rows + 1, 1, LONG_MAX, NULL, NULL, NULL, NULL, gs, gd) == EST_ERR_NULL);
     memcpy(&st2, &st, sizeof st);
     CHECK(est_run_pair(&st, &st, 3, Z, TAU, TE, stiff, stiff + 3, ps, pd) == EST_OK && pd[0] == 3 && pd[1] == 3);
     memcpy(&st, &st2, sizeof st);
