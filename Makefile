@@ -27,7 +27,7 @@ demo: $(STAMP)
 WORKERS ?= 2
 test: $(STAMP)
 	$(BIN)/python codegen.py check
-	$(BIN)/python -m pytest -q -n $(WORKERS) --dist loadfile --no-loadscope-reorder --durations=20
+	$(BIN)/python -m pytest -q -n $(WORKERS) --dist loadfile --durations=20
 
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest -q -m "not slow"

@@ -23,27 +23,6 @@ ARMS = tuple(n for n in MODELS if catalog.get(n).typology == "arm")
 ONE_DOF = tuple(n for n in MODELS if n not in ARMS)
 
 
-# `make test` runs pytest-xdist with --dist loadfile --no-loadscope-reorder: files go to the workers in collection
-# order, so the longest go first and the two workers end together (xdist's default order, by the number of tests,
-# put test_kernel_bytes and test_install, one or two long tests each, last: one worker ran them alone for minutes).
-# Worker-seconds per file, 2 cores, 2026-12 (junit times): 184, 129, 112, 105, 99, 94, 80, 71, 71, 69, 63, 58, 52.
-LONGEST_FIRST = ("spatial/test_robot_zoo.py", "backends/test_agreement.py", "symbolic/test_spring_zoo.py",
-                 "cli/test_kernel_bytes.py", "cli/test_install.py", "cli/test_codegen.py",
-                 "runtime/test_references_and_scenarios.py", "runtime/test_collision.py",
-                 "sanitize/test_model_sanitizers.py", "notebooks/test_notebooks.py", "cli/test_user_package.py",
-                 "backends/test_emission.py", "cli/test_cli_reliability.py")
-
-
-def pytest_collection_modifyitems(config, items):
-    if missing := [f for f in LONGEST_FIRST if not (ROOT / "tests" / f).is_file()]:
-        raise pytest.UsageError(f"tests/conftest.py LONGEST_FIRST names files that do not exist: {missing}; "
-                                "update the list (the suite's order on 2 workers)")
-    rank = {f: i for i, f in enumerate(LONGEST_FIRST)}
-    tests = ROOT / "tests"
-    items.sort(key=lambda item: rank.get(item.path.relative_to(tests).as_posix(), len(rank))
-               if item.path.is_relative_to(tests) else len(rank))  # stable: the rest in collection order
-
-
 @lru_cache(maxsize=None)
 def specs(name: str):
     return {s.name: s for s in model_functions(catalog.get(name))}
