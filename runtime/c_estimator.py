@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from generated._support import CFLAGS, BuildError, CompilerNotFound, cached_library_path, load_cached
+from generated._support import CFLAGS, BuildError, CompilerNotFound, cached_library_path, load_cached, optimized
 
 from .estimation import EstimatorError
 from .stiffness_estimation import EstimatorSettings, check_model
@@ -36,7 +36,7 @@ SOURCE_DIR = Path(__file__).resolve().parent / "c"
 SOURCES = ("estimator.c", "estimator.h")
 # -O3: its small loops (the n = 4 instance, est_update) unroll and vectorize, 30 % faster than -O2 with the same
 # results (no fast-math: the rounding is the same); portable, unlike -march=native
-FLAGS = tuple("-O3" if f == "-O2" else f for f in CFLAGS)
+FLAGS = optimized(CFLAGS)
 MAX_CHANNELS, MAX_TRANSMISSIONS, MAX_PARAMS = 4, 2, 32  # EST_MAX_* of estimator.h (sizes checked at load)
 ERR_Z, ERR_TAU, ERR_SENSOR = 1, 2, 3  # a non-finite input (EST_ERR_* of estimator.h)
 # a non-finite result from finite inputs (EST_ERR_NONFINITE_*): the block that refused the update

@@ -684,12 +684,24 @@ def load_cached(stem: str, src_dir: Path, sources: tuple[str, ...], what: str, r
     return handle
 
 
-@functools.cache
-def model_flags() -> tuple[str, ...]:
+def model_flags(module=None) -> tuple[str, ...]:
     """The flags of a model's library: CFLAGS, and where glibc's vector math library can be linked (x86-64
     Linux, glibc >= 2.35, libmvec found) and $COMPLIANT_NO_LANES is not set, -fopenmp-simd -DCM_LANES_OK, with
     which the generated batches run in SIMD lanes on a CPU with AVX2 (model.c.jinja); _compile links -lmvec then.
-    Read once per process."""
+    A one-joint model (module.LINKS == 1) is compiled at -O3: its rollouts run about 12 % faster (vsa2's
+    fbl_robustness chunk, the same bits); the arms keep -O2 (the Panda's fbl is 5 % slower at -O3)."""
+    flags = _platform_flags()
+    return optimized(flags) if getattr(module, "LINKS", 0) == 1 else flags
+
+
+def optimized(flags: tuple[str, ...]) -> tuple[str, ...]:
+    """flags at -O3 instead of -O2 (no fast-math: the same rounding)."""
+    return tuple("-O3" if f == "-O2" else f for f in flags)
+
+
+@functools.cache
+def _platform_flags() -> tuple[str, ...]:
+    """CFLAGS and the lanes' flags where this platform has them (model_flags); read once per process."""
     import ctypes.util
     import platform
 
@@ -718,7 +730,7 @@ def _model_sources(module) -> tuple[Path, tuple[str, str]]:
 
 def library_path(module) -> Path:
     """Where the compiled library of this model's current C source lives (built or not)."""
-    return cached_library_path(module.MODEL, *_model_sources(module), model_flags())
+    return cached_library_path(module.MODEL, *_model_sources(module), model_flags(module))
 
 
 EXTENSION_ENV = "COMPLIANT_NO_EXTENSION"  # set to 1: call C through ctypes only
@@ -765,7 +777,7 @@ def extension():
 def load_library(module, rebuild: bool = False, build_dir: str | os.PathLike | None = None) -> ctypes.CDLL:
     """The model's compiled library: found in the cache if intact, else (re)built, then verified."""
     handle = load_cached(module.MODEL, *_model_sources(module), f"model {module.MODEL}", rebuild, build_dir,
-                         model_flags())
+                         model_flags(module))
     getter = getattr(handle, f"{module.MODEL}_input_hash")
     getter.restype = ctypes.c_char_p
     if getter().decode() != module.INPUT_HASH:
