@@ -131,3 +131,17 @@ def test_load_takes_the_cache_directory_as_an_argument(tmp_path, monkeypatch):
     monkeypatch.setattr(_support, "_LOADED", {})
     assert _value(generated.load("saft_elastic", "c", build_dir=tmp_path / "mine")) == expected
     assert len(list((tmp_path / "mine").glob("saft_elastic-*.so"))) == 1
+
+
+def test_one_joint_models_build_at_O3_and_arms_at_O2():
+    """model_flags(module): -O3 for a one-joint model (its rollouts, the same bits), -O2 for an arm; the library
+    the module loads is the one built with its own flags (the cache name hashes them)."""
+    from generated import panda_saft, vsa2  # the modules only: nothing compiled
+
+    assert "-O3" in _support.model_flags(vsa2) and "-O2" not in _support.model_flags(vsa2)
+    assert "-O2" in _support.model_flags(panda_saft) and "-O3" not in _support.model_flags(panda_saft)
+    assert _support.model_flags() == _support.model_flags(panda_saft)
+    src = Path(vsa2.__file__).parent, ("vsa2.c", "vsa2.h")
+    assert _support.library_path(vsa2) == _support.cached_library_path(
+        "vsa2", *src, _support.optimized(_support.model_flags()))
+    assert _support.library_path(vsa2) != _support.cached_library_path("vsa2", *src, _support.model_flags())
