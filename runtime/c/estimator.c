@@ -920,13 +920,14 @@ int est_run_group(est_state *const *res, est_state *const *sen, int m, long N, c
                   const double *TAU_E, double *stiffness, int *status, long *done) {
     if (!status || !done || (m > 0 && (!res || !sen))) return EST_ERR_NULL;
     if (m < 0) return EST_ERR_GROUP;
+    int ntr = m && res[0] ? res[0]->cfg.n_transmissions : 0, nch = m && res[0] ? res[0]->cfg.n_channels : 0;
     if (m > EST_MAX_GROUP) { /* in passes of EST_MAX_GROUP rows */
         int first = EST_OK;
         for (int r0 = 0; r0 < m; r0 += EST_MAX_GROUP) {
             long off = (long)r0 * N;
-            int nt = res[0] ? res[0]->cfg.n_transmissions : 0, st = est_run_group(
-                res + r0, sen + r0, m - r0 < EST_MAX_GROUP ? m - r0 : EST_MAX_GROUP, N, Z, TAU ? TAU + off * nt : NULL,
-                TAU_E ? TAU_E + off * nt : NULL, stiffness ? stiffness + 2 * off : NULL, status + 2 * r0, done + 2 * r0);
+            int st = est_run_group(res + r0, sen + r0, m - r0 < EST_MAX_GROUP ? m - r0 : EST_MAX_GROUP, N, Z,
+                                   TAU ? TAU + off * ntr : NULL, TAU_E ? TAU_E + off * ntr : NULL,
+                                   stiffness ? stiffness + 2 * off : NULL, status + 2 * r0, done + 2 * r0);
             if (!first) first = st;
         }
         return first;
@@ -934,7 +935,6 @@ int est_run_group(est_state *const *res, est_state *const *sen, int m, long N, c
     const double *tau[EST_MAX_GROUP], *te[EST_MAX_GROUP];
     double *out_res[EST_MAX_GROUP], *out_sen[EST_MAX_GROUP];
     long kd[EST_MAX_GROUP] = {0};
-    int ntr = m && res[0] ? res[0]->cfg.n_transmissions : 0, nch = m && res[0] ? res[0]->cfg.n_channels : 0;
     if (m > 0 && N > 0 && Z && TAU && TAU_E && stiffness && group_ok(res, sen, m)) {
         for (int r = 0; r < m; r++) {
             tau[r] = TAU + r * N * ntr, te[r] = TAU_E + r * N * ntr;
