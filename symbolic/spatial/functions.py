@@ -32,54 +32,89 @@ def arm_functions(arm: Arm) -> tuple[Derivation, list[FunctionSpec]]:
     """The derivation and the function specs of the arm, derived once (the derivation extends its program)."""
     if arm.derived is None:
         arm.derived = _derive_functions(arm)
+    if arm.derived == "rigid body":
+        raise ValueError(f"arm {arm.name!r}: rigid_body_functions derived it; build it again for arm_functions")
     d, specs = arm.derived
     return d, list(specs)
 
 
-def _derive_functions(arm: Arm) -> tuple[Derivation, list[FunctionSpec]]:
-    P, R = arm.program, arm.recursions
-    n = arm.links
-    M, g, cdq = arm.mass_matrix, arm.gravity_vector, arm.coriolis_dq
-    dq = sp.Matrix(arm.dq)
+def rigid_body_functions(arm: Arm) -> list[FunctionSpec]:
+    """Only the rigid-body terms (M, C dq + g, C dq, g, inverse dynamics) and the frames' poses and Jacobians, the
+    specs arm_functions derives for them, in a fraction of its time (the robot zoo compares these with
+    Pinocchio). Once per arm, instead of arm_functions: its program then lacks what the others add."""
+    if arm.derived is not None:
+        raise ValueError(f"arm {arm.name!r} is derived already; build it again for rigid_body_functions")
+    arm.derived = "rigid body"
+    spec, X, _, _ = _spec_kit(arm)
+    specs = _rigid_body_specs(arm, spec, X) + _frame_specs(arm, spec, X)
+    program = tuple(arm.program.defs.items())
+    return [replace(s, program=program + s.program) for s in specs]
+
+
+def _spec_kit(arm: Arm):
+    """spec(...) -> FunctionSpec, and the arguments x, u, tau_ext of the arm's functions."""
     X = Arg("x", arm.state, f"state ({', '.join(arm.state_names())})")
     U = Arg("u", arm.inputs, f"motor torques ({', '.join(s.name for s in arm.inputs)}) [N m]")
     T = Arg("tau_ext", (*arm.wrench, *arm.tau_ext_vector),
             f"external wrench (force [N], moment [N m], base axes) at frame {arm.contact_frame!r}, then link-side "
             f"torque per joint [N m]" if arm.wrench else "link-side external torque per joint [N m]")
-    A = Arg("a", arm.ddq, "link accelerations ddq [rad/s^2 or m/s^2]")
 
     def spec(name, doc, args, out_name, out, shape, out_doc, checks=(), solves=(), **kw):
         return FunctionSpec(name, doc, args, out_name, sp.Matrix(out), shape, out_doc, tuple(checks),
                             solves=tuple(solves), **kw)
 
-    motor_rates = [s for v in arm.motor_rates for s in v]
-    dx = sp.Matrix([*arm.dq, *motor_rates, *arm.ddq, *arm.motor_accel])
-    dyn_solve = Solve(arm.ddq, M, arm.link_rhs(), SOLVE_MESSAGE)
-    tau_id = R.rnea(arm.dq, arm.ddq, True, "i")
-    specs = [
-        spec("dynamics", "x' of the arm: M(q) ddq = J^T F + tau_ext - C dq - g - D_q dq - tau_e, motor equations "
-             "(3.5-3.6, 3.12, 3.15)", (X, U, T), "dx", dx, (len(arm.state),), "state derivative", solves=(dyn_solve,)),
-        spec("mass_matrix", "link inertia matrix M(q) (composite rigid bodies)", (X,), "M", M, (n, n),
+    return spec, X, U, T
+
+
+def _rigid_body_specs(arm: Arm, spec, X: Arg) -> list[FunctionSpec]:
+    n = arm.links
+    A = Arg("a", arm.ddq, "link accelerations ddq [rad/s^2 or m/s^2]")
+    tau_id = arm.recursions.rnea(arm.dq, arm.ddq, True, "i")
+    return [
+        spec("mass_matrix", "link inertia matrix M(q) (composite rigid bodies)", (X,), "M", arm.mass_matrix, (n, n),
              "M(q), row-major"),
         spec("nonlinear_effects", "C(q, dq) dq + g(q) (Newton-Euler)", (X,), "h", arm.nonlinear, (n,), "[N m]"),
-        spec("coriolis_dq", "C(q, dq) dq (Newton-Euler without gravity)", (X,), "c", cdq, (n,), "[N m]"),
-        spec("gravity_torque", "gravity torque vector g(q) = dU_g/dq (Newton-Euler)", (X,), "g", g, (n,),
-             "g(q) [N m]"),
+        spec("coriolis_dq", "C(q, dq) dq (Newton-Euler without gravity)", (X,), "c", arm.coriolis_dq, (n,),
+             "[N m]"),
+        spec("gravity_torque", "gravity torque vector g(q) = dU_g/dq (Newton-Euler)", (X,), "g", arm.gravity_vector,
+             (n,), "g(q) [N m]"),
         spec("inverse_dynamics", "link torques M(q) ddq + C(q, dq) dq + g(q) (recursive Newton-Euler)", (X, A),
              "tau", tau_id, (n,), "[N m]"),
     ]
+
+
+def _frame_specs(arm: Arm, spec, X: Arg) -> list[FunctionSpec]:
+    out = []
+    for f in arm.frame_names:
+        pos, rot = arm.recursions.frame_pose(f)
+        J = arm.recursions.frame_jacobian(f, pos)
+        out.append(spec(f"pose_{_ident(f)}", f"pose of frame {f!r} in the base frame: [R | p]", (X,), "T",
+                        rot.row_join(pos), (3, 4), "rotation (3x3) then position [m], row-major 3x4"))
+        out.append(spec(f"jacobian_{_ident(f)}", f"geometric Jacobian of frame {f!r}: linear velocity of its origin, "
+                        f"then angular velocity, base axes", (X,), "J", J, (6, arm.links), "6 x N, row-major"))
+    return out
+
+
+def _derive_functions(arm: Arm) -> tuple[Derivation, list[FunctionSpec]]:
+    P = arm.program
+    n = arm.links
+    M, cdq = arm.mass_matrix, arm.coriolis_dq
+    dq = sp.Matrix(arm.dq)
+    spec, X, U, T = _spec_kit(arm)
+
+    motor_rates = [s for v in arm.motor_rates for s in v]
+    dx = sp.Matrix([*arm.dq, *motor_rates, *arm.ddq, *arm.motor_accel])
+    dyn_solve = Solve(arm.ddq, M, arm.link_rhs(), SOLVE_MESSAGE)
+    specs = [spec("dynamics", "x' of the arm: M(q) ddq = J^T F + tau_ext - C dq - g - D_q dq - tau_e, motor "
+                  "equations (3.5-3.6, 3.12, 3.15)", (X, U, T), "dx", dx, (len(arm.state),), "state derivative",
+                  solves=(dyn_solve,))]
+    specs += _rigid_body_specs(arm, spec, X)
     # C(q, dq) by the Christoffel symbols of dM/dq_k, each dM/dq_k a forward-mode program of the CRBA (O(N^3))
     partials = [sp.Matrix(n, n, P.rate(list(M), {qk: sp.S.One}, f"pq{k + 1}")) for k, qk in enumerate(arm.q)]
     specs.append(spec("coriolis_matrix", "Coriolis and centrifugal factor C(q, dq) (Christoffel symbols of dM/dq)",
                       (X,), "C", christoffel(M, arm.q, arm.dq, partials), (n, n),
                       "C(q, dq), row-major; dM/dt - 2C is skew-symmetric and C dq = coriolis_dq"))
-    for f in arm.frame_names:
-        pos, rot = R.frame_pose(f)
-        J = R.frame_jacobian(f, pos)
-        specs.append(spec(f"pose_{_ident(f)}", f"pose of frame {f!r} in the base frame: [R | p]", (X,), "T",
-                          rot.row_join(pos), (3, 4), "rotation (3x3) then position [m], row-major 3x4"))
-        specs.append(spec(f"jacobian_{_ident(f)}", f"geometric Jacobian of frame {f!r}: linear velocity of its origin, "
-                          f"then angular velocity, base axes", (X,), "J", J, (6, n), "6 x N, row-major"))
+    specs += _frame_specs(arm, spec, X)
     specs += [
         spec("outputs", "outputs y = h(x): joint positions, then the stiffness of each VSA joint", (X,), "y",
              [h for _, h in arm.outputs], (len(arm.outputs),), f"outputs ({', '.join(o for o, _ in arm.outputs)})"),

@@ -8,11 +8,12 @@ link renamed for Pinocchio only), reduced by buildReducedModel with every joint 
 value (0 unless given, a <mimic> joint following the joint it mimics; the same values go to urdf_arm(locked=)):
 never a model cut by our own rules, so a body the chain carries and our parser dropped shows as a mismatch.
 Pinocchio's continuous joints are (cos, sin) pairs in its q; we compare in joint angles. Our side is the generated
-code: the arm's function specs (symbolic.spatial.functions), lowered and emitted by the casadi backend as in
-`codegen generate` (only the functions compared, no C compiled: test_the_zoo_evaluates_the_generated_casadi_code
-checks that text equals the committed package's), executed and called. A chain whose base is not the URDF root
-sits in Pinocchio's world at the constant pose T0 of its base link: poses are compared as T0^-1 T, Jacobians
-(LOCAL_WORLD_ALIGNED) rotated to base axes, and Pinocchio's gravity is -g0 along the base's z (our convention).
+code: the arm's function specs (symbolic.spatial.functions.rigid_body_functions: only those compared), lowered and
+emitted by the casadi backend as in `codegen generate` (only the functions compared, no C compiled:
+test_the_zoo_evaluates_the_generated_casadi_code checks that text equals the committed package's), executed and
+called. A chain whose base is not the URDF root sits in Pinocchio's world at the constant pose T0 of its base link:
+poses are compared as T0^-1 T, Jacobians (LOCAL_WORLD_ALIGNED) rotated to base axes, and Pinocchio's gravity is -g0
+along the base's z (our convention).
 
 The negative control: one mass 1e-6 off (relative, on our side) fails the same comparison, for every robot.
 """
@@ -31,7 +32,7 @@ import pytest
 from symbolic.backends.casadi_py import emit_casadi_module
 from symbolic.backends.lowering import lower
 from symbolic.spatial.catalog import _saft
-from symbolic.spatial.functions import _ident, arm_functions
+from symbolic.spatial.functions import _ident, rigid_body_functions
 from symbolic.spatial.model import urdf_arm
 
 pin = pytest.importorskip("pinocchio")
@@ -227,7 +228,7 @@ def ours(name: str) -> Ours:
     arm = urdf_arm(f"zoo_{name}", ZOO / case.file, case.base, case.tip, SAFT, frames=(case.mid, case.tip),
                    fbl=False, **kw)
     wanted = {*TERMS, *(f"{k}_{_ident(f)}" for f in (case.mid, case.tip) for k in ("pose", "jacobian"))}
-    specs = [s for s in arm_functions(arm)[1] if s.name in wanted]
+    specs = [s for s in rigid_body_functions(arm) if s.name in wanted]
     assert len(specs) == len(wanted)
     text = emit_casadi_module(arm, [lower(s) for s in specs], "# the robot zoo")
     namespace: dict = {}
@@ -306,13 +307,14 @@ def _function_text(text: str, fname: str) -> str:
 
 
 def test_the_zoo_evaluates_the_generated_casadi_code():
-    """What the zoo calls is what `codegen generate` writes: the built-in ur5_saft's compared functions, emitted
-    the zoo's way, have the text of the committed generated/ur5_saft/casadi_functions.py."""
+    """What the zoo calls is what `codegen generate` writes: the built-in ur5_saft's compared functions, derived
+    and emitted the zoo's way (rigid_body_functions, not the whole arm_functions), have the text of the committed
+    generated/ur5_saft/casadi_functions.py."""
     from symbolic.spatial.catalog import ur5_saft
 
     arm = ur5_saft()
     committed = (Path(__file__).resolve().parents[2] / "generated" / "ur5_saft" / "casadi_functions.py").read_text()
     names = (*TERMS, "pose_tool0", "jacobian_tool0")
-    text = emit_casadi_module(arm, [lower(s) for s in arm_functions(arm)[1] if s.name in names], "# zoo")
+    text = emit_casadi_module(arm, [lower(s) for s in rigid_body_functions(arm) if s.name in names], "# zoo")
     for fname in names:
         assert _function_text(text, fname) == _function_text(committed, fname), fname
