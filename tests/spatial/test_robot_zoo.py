@@ -32,7 +32,7 @@ import pytest
 from symbolic.backends.casadi_py import emit_casadi_module
 from symbolic.backends.lowering import lower
 from symbolic.spatial.catalog import _saft
-from symbolic.spatial.functions import _ident, rigid_body_functions
+from symbolic.spatial.functions import _ident, arm_functions, rigid_body_functions
 from symbolic.spatial.model import urdf_arm
 
 pin = pytest.importorskip("pinocchio")
@@ -318,3 +318,18 @@ def test_the_zoo_evaluates_the_generated_casadi_code():
     text = emit_casadi_module(arm, [lower(s) for s in rigid_body_functions(arm) if s.name in names], "# zoo")
     for fname in names:
         assert _function_text(text, fname) == _function_text(committed, fname), fname
+
+
+def test_rigid_body_functions_and_arm_functions_are_one_derivation_each_per_arm():
+    """rigid_body_functions derives a part of the program: the same arm cannot then be derived whole (its program
+    would hold the frames before the Coriolis partials), nor the other way round; both errors name the arm."""
+    from symbolic import catalog
+
+    arm = catalog.get("arm2_elastic")
+    assert [s.name for s in rigid_body_functions(arm)][:5] == list(TERMS[:2]) + ["coriolis_dq", *TERMS[2:]]
+    with pytest.raises(ValueError, match="arm2_elastic.*rigid_body_functions"):
+        arm_functions(arm)
+    whole = catalog.get("arm2_elastic")
+    arm_functions(whole)
+    with pytest.raises(ValueError, match="arm2_elastic.*derived already"):
+        rigid_body_functions(whole)
