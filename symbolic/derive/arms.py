@@ -31,8 +31,16 @@ def time_derivative(e: sp.Expr, rates: dict[sp.Symbol, sp.Expr]) -> sp.Expr:
 
 
 def _min(exprs):
+    """min of the expressions; unevaluated: sympy's pairwise comparison of large arguments (a VSA arm's margins)
+    takes seconds and proves nothing (the arguments are sorted all the same)."""
     exprs = list(exprs)
-    return exprs[0] if len(exprs) == 1 else sp.Min(*exprs)
+    return exprs[0] if len(exprs) == 1 else sp.Min(*exprs, evaluate=False)
+
+
+def _max(exprs):
+    """max of the expressions, unevaluated as _min."""
+    exprs = list(exprs)
+    return exprs[0] if len(exprs) == 1 else sp.Max(*exprs, evaluate=False)
 
 
 def needed_solves(solves: tuple[Solve, ...], exprs, program) -> tuple[Solve, ...]:

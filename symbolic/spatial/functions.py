@@ -14,7 +14,7 @@ from dataclasses import replace
 
 import sympy as sp
 
-from ..derive.arms import SOLVE_MESSAGE, _min, _observer_specs, derive_arm, fbl_specs, twin_symbols
+from ..derive.arms import SOLVE_MESSAGE, _max, _min, _observer_specs, derive_arm, fbl_specs, twin_symbols
 from ..derive.common import common_specs
 from ..derive.control import explicit_solve
 from ..derive.gravity import NEWTON_ITERATIONS
@@ -180,7 +180,7 @@ def _cancellation_specs(arm: Arm, X: Arg, spec) -> list[FunctionSpec]:
     free = spec("gravity_free_state", "gravity-free state x0 with the same link motion, in closed form (7.10-7.11, "
                 "7.60)", (X, guess), "x0", [*x0_of_x, 0, 0], (N2 + 2,),
                 f"gravity-free state ({', '.join(s.name for s in x0)}), then (iterations, last Newton step)",
-                (Check(arm.joint_stiffness[0] if n == 1 else sp.Min(*arm.joint_stiffness),
+                (Check(_min(arm.joint_stiffness),
                        "a joint stiffness is <= 0 at this state: its spring cannot be inverted (7.10)"),),
                 parts=parts)
 
@@ -200,7 +200,7 @@ def _cancellation_specs(arm: Arm, X: Arg, spec) -> list[FunctionSpec]:
         b = derivative(a, arm.inputs[i])  # 1/B: theta'' = a0 + b u (the motor equation)
         u.append((ddTheta[i] - a.xreplace(zero)) / b)
         margins.append(real_abs(b))
-    law_check = Check(margins[0] if n == 1 else sp.Min(*margins), "a motor inertia is zero: the law has no solution")
+    law_check = Check(_min(margins), "a motor inertia is zero: the law has no solution")
     law = spec("gravity_cancellation_law", "u making the loaded arm's motors follow theta(t) = q - tau_e^-1(tau_e(x0) "
                "- g(q)) of the twin at x0 under u0 (7.21, 7.60)", (X, X0, U0), "u", u, (n,), "motor torques [N m]",
                (law_check,), solves=(solve,))
@@ -280,9 +280,8 @@ def _newton_cancellation_specs(arm: Arm, X: Arg, spec, law: bool = True) -> list
     parts = (("x0", N2), ("iterations", 1), ("step", 1))
     specs = [
         spec("gravity_free_newton", "one Newton step on the position equations of the gravity-free state, per joint",
-             (X, W), "w_next", [*[e for nx, _ in newton for e in nx], steps[0] if len(steps) == 1 else
-                                sp.Max(*steps)], (len(w) + 1,), "next positions, then the step size",
-             newton_checks[:1]),
+             (X, W), "w_next", [*[e for nx, _ in newton for e in nx], _max(steps)], (len(w) + 1,),
+             "next positions, then the step size", newton_checks[:1]),
         spec("gravity_free_rates", "gravity-free state from its motor positions: rates from (7.23) per joint",
              (X, W), "x0", x0_rates, (N2,), "gravity-free state", (rate_check, *range_checks)),
     ]
