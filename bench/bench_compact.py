@@ -4,8 +4,9 @@ the generator of a baseline commit (default BASELINE, the last one before the sh
 - C lines and the compile time (the runtime's flags, -O2) of: the baseline's committed panda_saft.c (no FBL),
   the baseline generator's Panda with FBL (urdf_arm(..., fbl=True), emitted here into a temporary tree), and
   today's generated/panda_saft/panda_saft.c (FBL included).
-- Raw C time per call of every function both have (a harness that includes the source and loops over the same
-  seeded states), medians of rounds, ratio today / baseline.
+- Raw C time per call of every function both have: one harness dlopens both libraries and alternates their rounds
+  over the same seeded states (so a busy machine slows both alike), the fastest round of each, ratio today /
+  baseline. (Two harnesses run one after the other gave 2x for identical code on a shared 2-core machine.)
 - fbl from Python (the generated fast path) beside Pinocchio's aba from Python, on the same states.
 Goals: <= 12k lines, <= 10 s compile, fbl <= 0.6x aba, no function slower than the baseline's.
 Results in bench/results_compact.md. Usage: python bench/bench_compact.py [BASELINE_COMMIT]
@@ -34,10 +35,10 @@ from report import worktree  # noqa: E402
 
 BASELINE = "223152c"  # main before the shared program blocks and the Newton-Euler FBL
 MODEL = "panda_saft"
-CFLAGS = ["-O2", "-std=c99", "-fPIC", "-fno-math-errno"]  # the runtime's, without -shared for the harness
+CFLAGS = ["-O2", "-std=c99", "-fPIC", "-fno-math-errno"]  # the runtime's (both timed libraries built alike)
 # the compile times use the flags the runtime builds a model with (model_flags: with the SIMD lanes where
-# libmvec is there), the timing harness plain CFLAGS (single calls only)
-STATES, ROUNDS = 200, 7
+# libmvec is there), the timed libraries plain CFLAGS (single calls only)
+STATES, ROUNDS = 200, 61
 EMIT_FBL = """
 import sys, pathlib
 from symbolic.spatial import catalog
@@ -97,63 +98,68 @@ def _arg_values(name: str, size: int, x: np.ndarray, links: int, rng) -> np.ndar
     return rng.uniform(-0.1, 0.1, size)
 
 
-def harness(src: Path, functions: dict, states: np.ndarray, links: int, work: Path, tag: str) -> Path:
-    """The executable timing each function, raw C: the source included in a loop over the states; it prints the
-    median of rounds, ns per call, and the failed calls."""
+def _library(src: Path, work: Path, tag: str) -> Path:
+    lib = work / f"lib_{tag}.so"
+    subprocess.run([_cc(), *CFLAGS, "-shared", f"-I{src.parent}", str(src), "-o", str(lib), "-lm"], check=True)
+    return lib
+
+
+def harness(sources: dict[str, Path], functions: dict, states: np.ndarray, links: int,
+            work: Path) -> tuple[Path, list[str]]:
+    """The executable timing each function of both libraries (dlopen'ed, the baseline's and today's, compiled
+    with the same flags), raw C, over the same states. Rounds of the two alternate (one round: every state once,
+    the baseline's then today's); per function it prints the fastest round of each, ns per call, and the failed
+    calls. Interleaving puts both under the same load (this machine's other work only slows a round)."""
     rng = np.random.default_rng(3)
+    libs = {tag: _library(src, work, tag) for tag, src in sources.items()}
     data, lines = [], []
     for name, meta in functions.items():
         arrays = []
         for arg, size in meta["args"][:-1]:
             vals = np.stack([_arg_values(arg, size, x, links, rng) for x in states])
             arrays.append((arg, size, vals))
-        decl = []
         for k, (_, _, vals) in enumerate(arrays):
-            decl.append(f"static const double {name}_a{k}[] = {{{', '.join(repr(float(v)) for v in vals.ravel())}}};")
+            data.append(f"static const double {name}_a{k}[] = {{{', '.join(repr(float(v)) for v in vals.ravel())}}};")
         outsize = int(np.prod(meta["output"][1])) if meta["output"][1] else 1
-        data += decl
+        fn_type = f"int (*)({', '.join(['const double *'] * (len(arrays) + 1))}, double *)"
         call_args = ", ".join(f"{name}_a{k} + {size} * i" for k, (_, size, _) in enumerate(arrays))
         lines.append(f"""    {{
-        double out[{outsize + 64}]; int bad = 0; double best[{ROUNDS}];
-        for (int r = 0; r < {ROUNDS}; ++r) {{
-            const double t0 = now();
-            for (int i = 0; i < {len(states)}; ++i) bad += {MODEL}_{name}({call_args}, P, out) != 0;
-            best[r] = (now() - t0) / {len(states)} * 1e9;
-        }}
-        printf("%s %.1f %d\\n", "{name}", median(best, {ROUNDS}), bad);
+        double out[{outsize + 64}]; int bad[2] = {{0, 0}}; double best[2] = {{1e300, 1e300}};
+        int (*f[2])({', '.join(['const double *'] * (len(arrays) + 1))}, double *);
+        for (int k = 0; k < 2; ++k) f[k] = ({fn_type})sym(k, "{MODEL}_{name}");
+        for (int r = 0; r < ROUNDS; ++r)
+            for (int k = 0; k < 2; ++k) {{
+                const double t0 = now();
+                for (int i = 0; i < {len(states)}; ++i) bad[k] += f[k]({call_args}, P[k], out) != 0;
+                const double t = (now() - t0) / {len(states)} * 1e9;
+                if (t < best[k]) best[k] = t;
+            }}
+        printf("%s %.1f %.1f %d %d\\n", "{name}", best[0], best[1], bad[0] / ROUNDS, bad[1] / ROUNDS);
     }}""")
     text = "\n".join([
-        "#define _POSIX_C_SOURCE 199309L", "#include <stdio.h>", "#include <stdlib.h>", "#include <time.h>",
-        f'#include "{src}"',
+        "#define _POSIX_C_SOURCE 199309L", "#include <dlfcn.h>", "#include <stdio.h>", "#include <stdlib.h>",
+        "#include <time.h>", f"#define ROUNDS {ROUNDS}",
         "static double now(void) { struct timespec t; clock_gettime(CLOCK_MONOTONIC, &t); "
         "return t.tv_sec + 1e-9 * t.tv_nsec; }",
-        "static int cmp(const void *a, const void *b) { double d = *(const double *)a - *(const double *)b; "
-        "return (d > 0) - (d < 0); }",
-        "static double median(double *v, int n) { qsort(v, n, sizeof *v, cmp); return v[n / 2]; }",
-        f"#define P {MODEL}_nominal_params",
-        *data, "int main(void)", "{", *lines, "    return 0;", "}", ""])
-    c = work / f"harness_{tag}.c"
+        "static void *lib[2];",
+        "static void *sym(int k, const char *name) { void *s = dlsym(lib[k], name); "
+        "if (!s) { fprintf(stderr, \"%s: %s\\n\", name, dlerror()); exit(1); } return s; }",
+        *data, "int main(int argc, char **argv)", "{",
+        "    if (argc != 3) return 2;",
+        "    for (int k = 0; k < 2; ++k) if (!(lib[k] = dlopen(argv[1 + k], RTLD_NOW | RTLD_LOCAL))) "
+        "{ fprintf(stderr, \"%s\\n\", dlerror()); return 1; }",
+        f"    const double *P[2] = {{sym(0, \"{MODEL}_nominal_params\"), sym(1, \"{MODEL}_nominal_params\")}};",
+        *lines, "    return 0;", "}", ""])
+    c = work / "harness.c"
     c.write_text(text)
-    exe = work / f"harness_{tag}"
-    subprocess.run([_cc(), *CFLAGS, f"-I{src.parent}", str(c), "-o", str(exe), "-lm"], check=True)
-    return exe
+    exe = work / "harness"
+    subprocess.run([_cc(), *CFLAGS, str(c), "-o", str(exe), "-ldl"], check=True)
+    return exe, [str(libs[tag]) for tag in sources]
 
 
-def run_harness(exe: Path) -> dict[str, tuple[float, int]]:
-    out = subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout
-    return {line.split()[0]: (float(line.split()[1]), int(line.split()[2])) for line in out.splitlines()}
-
-
-def alternate(exes: list[Path], runs: int = 3) -> list[dict[str, tuple[float, int]]]:
-    """The harnesses run in turn, `runs` times each; per function the fastest of its runs (the machine's noise
-    is mostly other work, which only slows)."""
-    best: list[dict] = [{} for _ in exes]
-    for _ in range(runs):
-        for k, exe in enumerate(exes):
-            for name, (ns, bad) in run_harness(exe).items():
-                if name not in best[k] or ns < best[k][name][0]:
-                    best[k][name] = (ns, bad)
-    return best
+def run_harness(exe: Path, libs: list[str]) -> dict[str, tuple[float, float, int, int]]:
+    out = subprocess.run([str(exe), *libs], check=True, capture_output=True, text=True).stdout
+    return {w[0]: (float(w[1]), float(w[2]), int(w[3]), int(w[4])) for w in (ln.split() for ln in out.splitlines())}
 
 
 def python_calls() -> list[list[str]]:
@@ -200,10 +206,9 @@ def main() -> None:
         size = {k: (len(s.read_text().splitlines()), compile_seconds(s)) for k, s in sources.items()}
         old_manifest = json.loads((with_fbl.parent / "manifest.json").read_text())["functions"]
         common = {k: v for k, v in functions.items() if k in old_manifest and v["args"] == old_manifest[k]["args"]}
-        t_old, t_new = alternate([harness(with_fbl, common, xs, links, work, "old"),
-                                  harness(today, common, xs, links, work, "new")])
-    rows = [[k, str(t_old[k][0]), str(t_new[k][0]), f"{t_new[k][0] / t_old[k][0]:.2f}",
-             f"{t_old[k][1]}/{t_new[k][1]}"] for k in common]
+        t = run_harness(*harness({"old": with_fbl, "new": today}, common, xs, links, work))
+    rows = [[k, f"{t[k][0]:.1f}", f"{t[k][1]:.1f}", f"{t[k][1] / t[k][0]:.2f}", f"{t[k][2]}/{t[k][3]}"]
+            for k in common]
     slower = [r[0] for r in rows if float(r[3]) > 1.05]
     try:
         py = python_calls()
@@ -221,9 +226,9 @@ def main() -> None:
         f"- compile flags (the runtime's model_flags): {' '.join(model_flags())}", "",
         "| source | C lines | compile -O2 [s] |", "|---|---:|---:|",
         *[f"| {k} | {n} | {s:.1f} |" for k, (n, s) in size.items()], "",
-        f"Raw C, ns per call (median of {ROUNDS} rounds over {STATES} seeded states, the fastest of 3 alternating "
-        f"runs; failed calls old/new). The functions without program blocks (outputs, stiffness, "
-        f"flexibility_torque: the same code in both) show the noise:", "",
+        f"Raw C, ns per call: the fastest of {ROUNDS} rounds over {STATES} seeded states, the two libraries' rounds "
+        f"alternating in one process (failed calls per round old/new). The functions without program blocks "
+        f"(outputs, stiffness, flexibility_torque: the same code in both) show the noise:", "",
         "| function | baseline [ns] | today [ns] | today / baseline | failed |", "|---|---:|---:|---:|---:|",
         *["| " + " | ".join(r) + " |" for r in rows], "",
         "From Python, us per call (median over 20 states of medians of 200 calls):", "",
