@@ -122,16 +122,12 @@ def _pack(statements: list[str], width: int = 116) -> list[str]:
     return lines
 
 
-FLAT_MAX_OPS = 400  # an arm's function this small is written out whole (bench_compact: g(q) and the Newton step
-# were 8-11 % slower through the blocks' workspace); the larger ones share the blocks
 INLINE_BUDGET = 4000  # assignments the compiler may copy into callers (block size x callers), cheapest first
 
 
-def _blocks(model: Model, plan: Plan, blocked: dict[str, Blocked], flat: set[str]) -> list[dict]:
-    """Every block a function calls (those only the flat functions needed are not emitted), its C; the small ones
-    always inlined into their callers (registers instead of the workspace for what they compute, CSE across them),
-    within INLINE_BUDGET so that the compile stays short (the budget counts the flat functions' calls as well, so
-    that writing one out whole changes no other function's code)."""
+def _blocks(model: Model, plan: Plan, blocked: dict[str, Blocked]) -> list[dict]:
+    """Every block's C; the small ones always inlined into their callers (registers instead of the workspace
+    for what they compute, CSE across them), within INLINE_BUDGET so that the compile stays short."""
     users = {b.index: [n for n, bl in blocked.items() if b.index in bl.calls] for b in plan.blocks}
     cost = {b.index: len(b.assignments) * len(users[b.index]) for b in plan.blocks}
     inline, spent = set(), 0
@@ -139,9 +135,7 @@ def _blocks(model: Model, plan: Plan, blocked: dict[str, Blocked], flat: set[str
         if spent + cost[k] <= INLINE_BUDGET:
             inline.add(k)
             spent += cost[k]
-    callers = {k: [n for n in u if n not in flat] for k, u in users.items()}
-    return [{**_block(model, plan, b, callers[b.index]), "inline": b.index in inline} for b in plan.blocks
-            if callers[b.index]]
+    return [{**_block(model, plan, b, users[b.index]), "inline": b.index in inline} for b in plan.blocks]
 
 
 def _block(model: Model, plan: Plan, b, users: list[str]) -> dict:
@@ -160,7 +154,7 @@ def _block(model: Model, plan: Plan, b, users: list[str]) -> dict:
 
 
 def _function(model: Model, lowered: list[Lowered], low: Lowered, pr: CPrinter, plan: Plan | None = None,
-              blocked: Blocked | None = None, flat: bool = False) -> dict:
+              blocked: Blocked | None = None) -> dict:
     s, name = low.spec, model.name
     args = _args(low)
     arrays = [a["array"] for a in args]
@@ -183,7 +177,7 @@ def _function(model: Model, lowered: list[Lowered], low: Lowered, pr: CPrinter, 
     f["finite_out"] = [f"isfinite(out[{i}])" for i in range(n_out)]
     if s.template is None:
         f.update(_expression(model, low, pr, blocked, plan))
-        f["lanes"] = None if flat else _lanes(f)  # an arm's flat function keeps the scalar batch, as through blocks
+        f["lanes"] = _lanes(f)
     elif s.template == "rk4":
         f["ext"] = array_name(s.args[3])
     elif s.template == "jacobian":  # dynamics_tangent over the unit directions; its tangent solves' codes mapped
@@ -211,8 +205,6 @@ def context(model: Model, lowered: list[Lowered], banner: str, input_hash: str, 
     plan = plan_blocks([low.spec for low in lowered], set(index))  # an arm's shared program, emitted once
     blocked = {low.spec.name: lower_blocked(low.spec, plan) for low in lowered
                if plan and low.spec.template is None}
-    ops = {low.spec.name: low.ops for low in lowered}
-    flat = {n for n, b in blocked.items() if b.calls and ops[n] <= FLAT_MAX_OPS}  # their own CSE, no lanes
     ctx = {
         "banner": banner.replace("#", "//"), "name": model.name, "NAME": model.name.upper(),
         "typology": model.typology, "description": model.description, "input_hash": input_hash,
@@ -228,9 +220,8 @@ def context(model: Model, lowered: list[Lowered], banner: str, input_hash: str, 
         "bounds": ", ".join(f"{n} {op} 0" for n, op in b.items()) or "none",
         "param_conds": [f"p[{index[n]}] {op} 0.0" for n, op in b.items()],
         "has_solves": any(low.solves for low in lowered),
-        "functions": [_function(model, lowered, low, pr, plan, None if low.spec.name in flat else
-                                blocked.get(low.spec.name), low.spec.name in flat) for low in lowered],
-        "blocks": _blocks(model, plan, blocked, flat) if plan else [],
+        "functions": [_function(model, lowered, low, pr, plan, blocked.get(low.spec.name)) for low in lowered],
+        "blocks": _blocks(model, plan, blocked) if plan else [],
         "workspace": [s.name for s in plan.fields()] if plan else [],
         "tracking": None,
         "rollout_head": f"int {model.name}_rollout(",
