@@ -35,7 +35,9 @@ from report import worktree  # noqa: E402
 
 BASELINE = "223152c"  # main before the shared program blocks and the Newton-Euler FBL
 MODEL = "panda_saft"
-CFLAGS = ["-O2", "-std=c99", "-fPIC", "-fno-math-errno"]  # the runtime's (both timed libraries built alike)
+# the timed libraries: the runtime's flags, functions and loops aligned to cache lines in both (without, identical
+# code measured 0.93-1.07 of itself with the rest of the file changed)
+CFLAGS = ["-O2", "-std=c99", "-fPIC", "-fno-math-errno", "-falign-functions=64", "-falign-loops=64"]
 # the compile times use the flags the runtime builds a model with (model_flags: with the SIMD lanes where
 # libmvec is there), the timed libraries plain CFLAGS (single calls only)
 STATES, ROUNDS = 200, 61
