@@ -113,7 +113,7 @@ def harness(sources: dict[str, Path], functions: dict, states: np.ndarray, links
     the baseline's then today's); per function it prints the fastest round of each, ns per call, and the failed
     calls. Interleaving puts both under the same load (this machine's other work only slows a round)."""
     rng = np.random.default_rng(3)
-    libs = {tag: _library(src, work, tag) for tag, src in sources.items()}
+    libs = [str(_library(src, work, tag)) for tag, src in sources.items()]
     data, lines = [], []
     for name, meta in functions.items():
         arrays = []
@@ -123,12 +123,12 @@ def harness(sources: dict[str, Path], functions: dict, states: np.ndarray, links
         for k, (_, _, vals) in enumerate(arrays):
             data.append(f"static const double {name}_a{k}[] = {{{', '.join(repr(float(v)) for v in vals.ravel())}}};")
         outsize = int(np.prod(meta["output"][1])) if meta["output"][1] else 1
-        fn_type = f"int (*)({', '.join(['const double *'] * (len(arrays) + 1))}, double *)"
+        params = ", ".join(["const double *"] * (len(arrays) + 1) + ["double *"])  # the arrays, p, out
         call_args = ", ".join(f"{name}_a{k} + {size} * i" for k, (_, size, _) in enumerate(arrays))
         lines.append(f"""    {{
         double out[{outsize + 64}]; int bad[2] = {{0, 0}}; double best[2] = {{1e300, 1e300}};
-        int (*f[2])({', '.join(['const double *'] * (len(arrays) + 1))}, double *);
-        for (int k = 0; k < 2; ++k) f[k] = ({fn_type})sym(k, "{MODEL}_{name}");
+        int (*f[2])({params});
+        for (int k = 0; k < 2; ++k) f[k] = (int (*)({params}))sym(k, "{MODEL}_{name}");
         for (int r = 0; r < ROUNDS; ++r)
             for (int k = 0; k < 2; ++k) {{
                 const double t0 = now();
@@ -156,7 +156,7 @@ def harness(sources: dict[str, Path], functions: dict, states: np.ndarray, links
     c.write_text(text)
     exe = work / "harness"
     subprocess.run([_cc(), *CFLAGS, str(c), "-o", str(exe), "-ldl"], check=True)
-    return exe, [str(libs[tag]) for tag in sources]
+    return exe, libs
 
 
 def run_harness(exe: Path, libs: list[str]) -> dict[str, tuple[float, float, int, int]]:
