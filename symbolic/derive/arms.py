@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import sympy as sp
 
 from ..models.arms import Arm
-from ..models.base import derivative, jacobian
+from ..models.base import derivative, jacobian, min_of
 from .control import explicit_solve
 from .lie import Derivation, DerivationError, check_regular_at_nominal
 from .spec import Arg, Check, FunctionSpec, Solve
@@ -28,19 +28,6 @@ SOLVE_MESSAGE = "the mass matrix M(q) is not positive definite (numerically): a 
 def time_derivative(e: sp.Expr, rates: dict[sp.Symbol, sp.Expr]) -> sp.Expr:
     """d/dt e by the chain rule, rates[s] = ds/dt."""
     return sp.Add(*[derivative(e, s) * r for s, r in rates.items() if r != 0 and e.has(s)])
-
-
-def _min(exprs):
-    """min of the expressions; unevaluated: sympy's pairwise comparison of large arguments (a VSA arm's margins)
-    takes seconds and proves nothing (the arguments are sorted all the same)."""
-    exprs = list(exprs)
-    return exprs[0] if len(exprs) == 1 else sp.Min(*exprs, evaluate=False)
-
-
-def _max(exprs):
-    """max of the expressions, unevaluated as _min."""
-    exprs = list(exprs)
-    return exprs[0] if len(exprs) == 1 else sp.Max(*exprs, evaluate=False)
 
 
 def needed_solves(solves: tuple[Solve, ...], exprs, program) -> tuple[Solve, ...]:
@@ -160,7 +147,7 @@ def _law(targets: list[sp.Matrix], blocks) -> tuple[sp.Matrix, sp.Expr]:
         sol, margin = explicit_solve(A, t - c)
         u += list(sol)
         margins.append(margin)
-    return sp.Matrix(u), _min(margins)
+    return sp.Matrix(u), min_of(margins)
 
 
 def _targets(d: ArmDerivation, Mq4: sp.Matrix, vsigma) -> list[sp.Matrix]:

@@ -16,7 +16,7 @@ from dataclasses import dataclass, replace
 
 import sympy as sp
 
-from ..models.base import PHI, TAU, Model, antiderivative, derivative, jacobian, real_abs
+from ..models.base import PHI, TAU, Model, antiderivative, derivative, jacobian, max_of, real_abs
 from .control import explicit_solve
 from .lie import Derivation, DerivationError, derive
 from .spec import Arg, Check, FunctionSpec
@@ -89,7 +89,7 @@ def newton_step(g: GravityFree) -> tuple[sp.Matrix, sp.Expr, sp.Expr]:
     """w - J^-1 F(w), the step size max |J^-1 F| (real_abs: no exp(re(...))), and the regularity margin of J."""
     J = jacobian(g.F, g.w)
     delta, margin = explicit_solve(J, g.F)
-    step = real_abs(delta[0]) if len(g.w) == 1 else sp.Max(*[real_abs(e) for e in delta])
+    step = max_of([real_abs(e) for e in delta])
     return sp.Matrix(g.w) - delta, step, margin
 
 

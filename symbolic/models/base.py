@@ -270,6 +270,21 @@ def real_form(expr):
     return expr.xreplace(real).xreplace({v: k for k, v in real.items()})
 
 
+def min_of(exprs):
+    """The min of the expressions, unevaluated: sympy's pairwise comparison of large arguments (a VSA arm's
+    margins) takes seconds and proves nothing (the arguments are sorted all the same)."""
+    return _unevaluated(sp.Min, list(exprs))
+
+
+def max_of(exprs):
+    """The max of the expressions, unevaluated (min_of)."""
+    return _unevaluated(sp.Max, list(exprs))
+
+
+def _unevaluated(f, exprs: list):
+    return exprs[0] if len(exprs) == 1 else f(*exprs, evaluate=False)
+
+
 def real_abs(expr):
     """|expr| of a real expression: never exp(re(...)) (real_form of sympy's Abs)."""
     return real_form(sp.Abs(expr))

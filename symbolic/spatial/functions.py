@@ -14,13 +14,13 @@ from dataclasses import replace
 
 import sympy as sp
 
-from ..derive.arms import SOLVE_MESSAGE, _max, _min, _observer_specs, derive_arm, fbl_specs, twin_symbols
+from ..derive.arms import SOLVE_MESSAGE, _observer_specs, derive_arm, fbl_specs, twin_symbols
 from ..derive.common import common_specs
 from ..derive.control import explicit_solve
 from ..derive.gravity import NEWTON_ITERATIONS
 from ..derive.lie import Derivation
 from ..models.arms import Arm, christoffel
-from ..models.base import TAU, derivative, jacobian, real_abs
+from ..models.base import TAU, derivative, jacobian, max_of, min_of, real_abs
 from .model import frame_ident
 from ..derive.spec import Arg, Check, FunctionSpec, Solve
 
@@ -180,7 +180,7 @@ def _cancellation_specs(arm: Arm, X: Arg, spec) -> list[FunctionSpec]:
     free = spec("gravity_free_state", "gravity-free state x0 with the same link motion, in closed form (7.10-7.11, "
                 "7.60)", (X, guess), "x0", [*x0_of_x, 0, 0], (N2 + 2,),
                 f"gravity-free state ({', '.join(s.name for s in x0)}), then (iterations, last Newton step)",
-                (Check(_min(arm.joint_stiffness),
+                (Check(min_of(arm.joint_stiffness),
                        "a joint stiffness is <= 0 at this state: its spring cannot be inverted (7.10)"),),
                 parts=parts)
 
@@ -200,7 +200,7 @@ def _cancellation_specs(arm: Arm, X: Arg, spec) -> list[FunctionSpec]:
         b = derivative(a, arm.inputs[i])  # 1/B: theta'' = a0 + b u (the motor equation)
         u.append((ddTheta[i] - a.xreplace(zero)) / b)
         margins.append(real_abs(b))
-    law_check = Check(_min(margins), "a motor inertia is zero: the law has no solution")
+    law_check = Check(min_of(margins), "a motor inertia is zero: the law has no solution")
     law = spec("gravity_cancellation_law", "u making the loaded arm's motors follow theta(t) = q - tau_e^-1(tau_e(x0) "
                "- g(q)) of the twin at x0 under u0 (7.21, 7.60)", (X, X0, U0), "u", u, (n,), "motor torques [N m]",
                (law_check,), solves=(solve,))
@@ -268,9 +268,9 @@ def _newton_cancellation_specs(arm: Arm, X: Arg, spec, law: bool = True) -> list
     to_x0 = dict(zip(arm.state, x0_rates))
     range_checks = tuple(Check(e.xreplace(to_x0), f"no gravity-free state inside the mechanical range: it would "
                                f"violate {t}") for t, e in arm.limits)
-    rate_check = Check(_min(rate_margins), "the gravity-free state's rate equations are singular (7.23)")
+    rate_check = Check(min_of(rate_margins), "the gravity-free state's rate equations are singular (7.23)")
     newton_checks = (
-        Check(_min(jac_margins), "the Jacobian of the gravity-free position equations (7.21, 7.33) of a joint is "
+        Check(min_of(jac_margins), "the Jacobian of the gravity-free position equations (7.21, 7.33) of a joint is "
               "singular: Newton cannot continue, and there may be no gravity-free state here"),
         Check(sp.S.One, f"Newton's method did not converge in {NEWTON_ITERATIONS} iterations: there may be no "
               "gravity-free state with the same link motion"),
@@ -280,7 +280,7 @@ def _newton_cancellation_specs(arm: Arm, X: Arg, spec, law: bool = True) -> list
     parts = (("x0", N2), ("iterations", 1), ("step", 1))
     specs = [
         spec("gravity_free_newton", "one Newton step on the position equations of the gravity-free state, per joint",
-             (X, W), "w_next", [*[e for nx, _ in newton for e in nx], _max(steps)], (len(w) + 1,),
+             (X, W), "w_next", [*[e for nx, _ in newton for e in nx], max_of(steps)], (len(w) + 1,),
              "next positions, then the step size", newton_checks[:1]),
         spec("gravity_free_rates", "gravity-free state from its motor positions: rates from (7.23) per joint",
              (X, W), "x0", x0_rates, (N2,), "gravity-free state", (rate_check, *range_checks)),
@@ -321,7 +321,7 @@ def _newton_cancellation_specs(arm: Arm, X: Arg, spec, law: bool = True) -> list
     law = spec("gravity_cancellation_law", "u keeping each joint's gravity-free relations (7.21, 7.33) along the "
                "motion of the loaded arm and of the twin at x0 under u0: d^2F_i/dt^2 = 0", (X, Arg("x0", x0,
                "gravity-free state"), U0), "u", u, (len(arm.inputs),), "motor torques [N m]",
-               (Check(_min(margins), "a joint's decoupling block is singular (or numerically so) at this state"),),
+               (Check(min_of(margins), "a joint's decoupling block is singular (or numerically so) at this state"),),
                solves=(solve,))
     specs.append(law)
     nu = len(arm.inputs)
