@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ctypes
 import importlib
 import logging
 import sys
@@ -172,6 +173,28 @@ def model_name(request):
 
 def gen_module(name: str):
     return importlib.import_module(f"generated.{name}")
+
+
+def scalar_library(mod) -> ctypes.CDLL:
+    """The model's library without lanes (CFLAGS only): every batch the loop of single calls, rollouts_summary
+    the loop of single rollouts."""
+    from generated import _support
+
+    src_dir, sources = _support._model_sources(mod)
+    return ctypes.CDLL(str(_support.cached_library(mod.MODEL, src_dir, sources, "scalar reference",
+                                                   flags=_support.CFLAGS)))
+
+
+def scalar_summary(f):
+    """A binding of f's model whose rollouts_summary runs the library without lanes: bit for bit the runs of
+    rollouts() (the lanes' summary is within ulps of it: tests/studies/test_tracking_summary.py)."""
+    from generated._support import ModelFunctions
+
+    g = ModelFunctions(f.module, "c")
+    fn = getattr(scalar_library(f.module), f"{f.model}_rollouts_summary")
+    fn.restype, fn.argtypes = g._summary_fn.restype, g._summary_fn.argtypes
+    g._summary_fn = fn
+    return g
 
 
 @contextmanager

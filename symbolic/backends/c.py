@@ -105,10 +105,36 @@ def _lanes(f: dict) -> dict | None:
     if not inputs or not f["outputs"] or len(inputs) + len(f["outputs"]) > LANE_MAX_VALUES:
         return None
     return {"inputs": inputs, "params": [b for b in f["bindings"] if b["array"] == "p"],
-            "params_c": [f"double {b['name']}" for b in inputs] + ["const double *restrict p", "double *restrict out"],
-            "call": [f"in[{j}][l]" for j in range(len(inputs))] + ["p", "&o[0][l]"],
+            "params_c": [f"double {b['name']}" for b in inputs] + ["const double *restrict p", "long ps",
+                                                                    "double *restrict out"],
+            "call": [f"in[{j}][l]" for j in range(len(inputs))] + ["p", "1", "&o[0][l]"],
             "steps": [{"name": st["name"], "expr": _lane_text(st["expr"])} for st in steps],
             "checks": [_lane_text(c) for c in f["checks"]], "outputs": [_lane_text(e) for e in f["outputs"]]}
+
+
+def _summary_lanes(functions: list[dict], block: str) -> dict | None:
+    """The lane calls of rollouts_summary in lanes (model.c.jinja, summary_lanes), each argument list on SoA
+    blocks of rows (a row per column l, block columns): the controller, the plant's dynamics at the four RK4
+    stages, the outputs and the range margins; None unless each of them has lanes."""
+    fns = {f["name"]: f for f in functions}
+
+    def args(name: str, sources: tuple, p: str, dest: str) -> list[str] | None:
+        f = fns.get(name)
+        if f is None or f["lanes"] is None:
+            return None
+        src = {a["array"]: s for a, s in zip(f["args"], sources)}  # by position: x, then ref / u, gains / ext
+        return [f"{src[b['array']]}[{b['index']}][l]" if src[b["array"]] else "0.0" for b in f["lanes"]["inputs"]] \
+            + [f"&{p}[0][l]", block, f"&{dest}[0][l]"]
+
+    calls = {"fbl_tracking": args("fbl_tracking", ("X", "RK", "G"), "PC", "UO"),
+             "dynamics": [args("dynamics", (x, "U", None), "P", k)
+                          for x, k in (("XC", "K1"), ("XS", "K2"), ("XS", "K3"), ("XS", "K4"))],
+             "outputs": args("outputs", ("X",), "P", "O"),
+             "range_margin": args("range_margin", ("X",), "P", "RM")}
+    needed = [calls["fbl_tracking"], calls["dynamics"][0], calls["outputs"]]
+    if any(c is None for c in needed) or ("range_margin" in fns and calls["range_margin"] is None):
+        return None
+    return calls
 
 
 def _pack(statements: list[str], width: int = 116) -> list[str]:
@@ -239,7 +265,8 @@ def context(model: Model, lowered: list[Lowered], banner: str, input_hash: str, 
                            "next": len(by_name(lowered, "rk4").spec.args[3].symbols),
                            "links": getattr(model, "links", 1),  # LINKS: the link positions recorded per instant
                            "ny": len(by_name(lowered, "outputs").outputs),
-                           "nrange": next((len(low.outputs) for low in lowered if low.spec.name == "range_margin"), 0)}
+                           "nrange": next((len(low.outputs) for low in lowered if low.spec.name == "range_margin"), 0),
+                           "lanes": _summary_lanes(ctx["functions"], f"{model.name.upper()}_LANE_BLOCK")}
     return ctx
 
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import cpu_flags, gen_module, random_args, rel_err, specs
+from conftest import cpu_flags, gen_module, random_args, rel_err, scalar_library, specs
 from generated import _support
 
 MODELS = ("saft_elastic", "saft_cubic", "vsa2", "avsa_cubic", "awas", "arm2_elastic")
@@ -24,13 +24,6 @@ def lane_functions(mod) -> list[str]:
     """The functions whose batch has lanes in the generated C."""
     src = (Path(mod.__file__).parent / f"{mod.MODEL}.c").read_text()
     return re.findall(r"static int (\w+)_lanes\(long n", src)
-
-
-def scalar_library(mod) -> ctypes.CDLL:
-    """The model's library without lanes (CFLAGS only): every batch the loop of single calls."""
-    src_dir, sources = _support._model_sources(mod)
-    return ctypes.CDLL(str(_support.cached_library(mod.MODEL, src_dir, sources, "scalar reference",
-                                                   flags=_support.CFLAGS)))
 
 
 def c_batch(lib, mod, fname, arrays, size):

@@ -113,6 +113,17 @@ def driver(mod) -> str:
                   f'        expect("rollouts_summary every 2", (int){summ.format(n=3, e=2)}, 0, 1, 99);',
                   f'        expect("rollouts_summary every 0", (int){summ.format(n=3, e=0)}, 0, 1, 99);',
                   f'        expect("rollouts_summary n=0", (int){summ.format(n=0, e=1)}, 0, 0, 0);',
+                  # 11 rows (the lanes refilled, a last group with free lanes), row 4 not finite: -2 alone
+                  f"        double x11[11 * {nx}], g11[11 * {ng}], p11[11 * {len(mod.PARAMS)}], "
+                  f"Q11[11 * 4 * {mod.LINKS}], Y11[11 * 4 * {len(mod.OUTPUT)}], "
+                  f"D11[11 * {1 + nx + nu + len(getattr(mod, 'RANGE', ()))}]; long I11[11 * 6]; int st11[11];",
+                  f"        for (int i = 0; i < 11; ++i) {{ memcpy(x11 + {nx} * i, x0, sizeof x0); "
+                  f"memcpy(g11 + {ng} * i, gains, sizeof gains); memcpy(p11 + {len(mod.PARAMS)} * i, pnom, "
+                  "sizeof pnom); }",
+                  f"        x11[4 * {nx}] = INFINITY;",
+                  f"        expect(\"rollouts_summary 11 rows\", (int){m}_rollouts_summary(11, 3, 2, x11, ref, g11, "
+                  "step, umax, p11, p11, Q11, Y11, D11, I11, st11), 1, 11, 99);",
+                  '        expect("rollouts_summary 11 rows, row 4", st11[4], 0, 0, -2);',
                   "        step[0] = 0.0;", f'        expect("rollout zero step", {roll.format(n=3)}, -1, {kr}, 99);',
                   "        step[0] = 1e-3; step[1] = 1e9;",
                   f'        expect("rollout huge substeps", {roll.format(n=3)}, -1, {kr}, 99);',

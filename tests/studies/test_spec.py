@@ -8,6 +8,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from conftest import scalar_summary
 from runtime import studies
 from runtime.__main__ import main
 from runtime.studies import kernels, sampling
@@ -81,16 +82,19 @@ def test_a_sample_does_not_depend_on_the_chunking():
     assert np.array_equal(np.concatenate([t["q_error_max"] for t in ta]), tb["q_error_max"])
 
 
-def test_mismatch_and_period_axes_run_as_the_single_rollout_does():
-    """A chunk with two periods runs one batched call per period; each sample equals its own compiled simulate()."""
+def test_mismatch_and_period_axes_run_as_the_single_rollout_does(monkeypatch):
+    """A chunk with two periods runs one batched call per period; each sample equals its own compiled simulate()
+    (bit for bit with the summary on the loop of single rollouts; in SIMD lanes within ulps:
+    tests/studies/test_tracking_summary.py)."""
     from runtime.controllers import thesis_tracking
     from runtime.simulate import simulate
 
     s = spec(axes='"period" = { values = [1e-3, 5e-4] }\n"plant.M" = { values = [0.09, 0.11] }', method="grid",
              samples="", extra="metrics = [\"q_error_max\"]")
     cols = sampling.samples(s)
-    out = kernels.run_chunk(s.as_dict(), cols)
     f = kernels._model("vsa2")
+    monkeypatch.setattr(f, "rollouts_summary", scalar_summary(f).rollouts_summary)
+    out = kernels.run_chunk(s.as_dict(), cols)
     for i in range(4):
         c, x0, table = kernels._tracking_loop("vsa2", __import__("json").dumps(kernels._template(s), sort_keys=True),
                                               s.duration, float(cols["period"][i]))

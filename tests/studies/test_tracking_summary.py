@@ -1,7 +1,10 @@
-"""The tracking chunk on rollouts_summary() (issue 25): the C rollout keeping only what the metrics need gives
-the values of rollouts() and of range_margin / outputs on its every state (single calls), bit for bit, and the
-chunk's metrics and errors equal those of the former full-state code (kept here as the reference, with single
-calls where it batched: a batch may now run in SIMD lanes, within ulps)."""
+"""The tracking chunk on rollouts_summary() (issue 25): the C rollout keeping only what the metrics need gives,
+on the loop of single rollouts (the library without lanes), the values of rollouts() and of range_margin /
+outputs on its every state (single calls), bit for bit, and the chunk's metrics and errors equal those of the
+former full-state code (kept here as the reference, with single calls where it batched: a batch may now run in
+SIMD lanes, within ulps). Where the model's summary runs in SIMD lanes (a one-joint model, AVX2), its values are
+within ulps of that loop's on every run that ends, its statuses and instants the same, and a row's values do not
+depend on the rows beside it."""
 
 from __future__ import annotations
 
@@ -12,6 +15,7 @@ import numpy as np
 import pytest
 
 import generated
+from conftest import scalar_summary
 from generated._support import ModelInputError
 from runtime import studies
 from runtime.studies import kernels, sampling
@@ -29,9 +33,45 @@ def singles(f, name: str, X, p) -> np.ndarray:
     return np.array([fn(x, p=p) for x in X]).reshape(len(X), -1)
 
 
+LANES_TOL = 1e-11  # per run that ends, relative to the largest magnitude of each field: libmvec within 4 ulp of
+# libm, over 1000 closed-loop periods
+
+
+def lanes_summary(f) -> bool:
+    """Whether f's rollouts_summary runs in SIMD lanes (the C defines summary_lanes and the CPU has AVX2)."""
+    from pathlib import Path
+    return f.lanes and "summary_lanes(" in (Path(f.module.__file__).parent / f"{f.model}.c").read_text()
+
+
+def _check_lanes(f, s, every, X0, table, gains, step, P, PC, umax=None):
+    """f's summary (in lanes where it has them) against s, the loop of single rollouts' on the same runs."""
+    got = f.rollouts_summary(X0, table[:-1], gains, step, umax=umax, p=P, pc=PC, every=every, threads=2)
+    for name in ("status", "step", "saturated_periods", "range_step", "range_failed", "outputs_failed"):
+        assert np.array_equal(getattr(got, name), getattr(s, name)), name
+    ok = s.status == 0
+    for name in ("positions", "outputs", "input_max", "range_margins"):
+        a, b = getattr(got, name), getattr(s, name)
+        assert np.array_equal(np.isnan(a), np.isnan(b)), name
+        fin = np.isfinite(b) & ok.reshape((-1,) + (1,) * (b.ndim - 1))
+        if fin.any():
+            err = np.abs(a[fin] - b[fin]).max() / np.abs(b[fin]).max()
+            assert err <= LANES_TOL, (name, err)
+    for e, want in zip(got.errors, s.errors):  # the failing period's state printed: ulps of a diverging run
+        assert e.split(" at x = ")[0] == want.split(" at x = ")[0]
+    single = [f.rollouts_summary(X0[i:i + 1], table[:-1], gains[i:i + 1] if np.ndim(gains) == 2 else gains, step,
+                                 umax=umax, p=P[i:i + 1], pc=PC if np.ndim(PC) == 1 else PC[i:i + 1], every=every)
+              for i in range(0, len(X0), 5)]
+    for one, i in zip(single, range(0, len(X0), 5)):  # a row alone in its lanes: bit for bit its value among all
+        assert np.array_equal(one.positions[0], got.positions[i], equal_nan=True)
+        assert np.array_equal(one.outputs[0], got.outputs[i], equal_nan=True)
+        assert one.status[0] == got.status[i] and one.errors[0].replace("row 0:", f"row {i}:") == got.errors[i]
+    return got
+
+
 def _check_equal(f, every, X0, table, gains, step, P, PC, umax=None):
     full = f.rollouts(X0, table[:-1], gains, step, umax=umax, p=P, pc=PC, threads=1)
-    s = f.rollouts_summary(X0, table[:-1], gains, step, umax=umax, p=P, pc=PC, every=every, threads=2)
+    s = scalar_summary(f).rollouts_summary(X0, table[:-1], gains, step, umax=umax, p=P, pc=PC, every=every,
+                                           threads=2)
     mod = f.module
     assert np.array_equal(s.status, full.status) and np.array_equal(s.step, full.step)
     assert s.errors == full.errors
@@ -52,6 +92,7 @@ def _check_equal(f, every, X0, table, gains, step, P, PC, umax=None):
             assert s.range_step[i] == (out[0] if out.size else -1) and s.range_failed[i] == -1
             assert np.array_equal(s.range_margins[i], m[out[0]] if out.size else np.full(len(mod.RANGE), np.nan),
                                   equal_nan=True)
+    _check_lanes(f, s, every, X0, table, gains, step, P, PC, umax)
     return s
 
 
@@ -67,6 +108,32 @@ def test_vsa2_summary_equals_rollouts_with_failures_and_saturation():
     s = _check_equal(f, 10, X0, table, c.gains, [1e-3, 1], P, f.param_vector(), umax=[0.6, 0.6])
     assert 0 < np.count_nonzero(s.status) < n and s.status[3] != 0 and s.step[3] == 0
     assert np.any(s.saturated_periods[s.status == 0] > 0)
+    assert lanes_summary(f) == f.lanes  # one joint: its summary has lanes, where the batches run in them
+
+
+def test_lanes_summary_refills_its_lanes_over_many_rows_and_bad_arguments():
+    """37 rows (lanes refilled as rows end: failing early, in the middle, at the end, or before instant 0 with a
+    non-finite state; a last group with free lanes), a NaN reference row part way, an invalid step:
+    the same as the loop of single rollouts."""
+    f = generated.load("vsa2")
+    c, x0, table = _loop("vsa2", {}, duration=0.4)
+    rng = np.random.default_rng(11)
+    n = 37
+    P = np.tile(f.param_vector(), (n, 1))
+    P[:, list(f.module.PARAMS).index("k")] *= 1 + rng.uniform(-0.6, 0.2, n)
+    X0 = np.tile(x0, (n, 1))
+    X0[5, 0] = np.inf  # -2 before instant 0
+    X0[6, 1] = X0[6, 2] = 0.8  # the decoupling matrix singular: the controller fails in period 0
+    scalar = scalar_summary(f)
+    for every, ref, step in ((3, table, [1e-3, 1]), (1, table, [5e-4, 2]), (4, table, [0.0, 1])):
+        s = scalar.rollouts_summary(X0, ref[:-1], c.gains, step, p=P, pc=f.param_vector(), every=every)
+        assert s.status[5] == -2 and s.status[6] != 0
+        _check_lanes(f, s, every, X0, ref, c.gains, step, P, f.param_vector())
+    bad = table.copy()
+    bad[200, 0] = np.nan  # period 200's reference row: every row still running stops there with -2
+    s = scalar.rollouts_summary(X0, bad[:-1], c.gains, [1e-3, 1], p=P, pc=f.param_vector(), every=2)
+    assert np.count_nonzero((s.status == -2) & (s.step == 200)) >= 10
+    _check_lanes(f, s, 2, X0, bad, c.gains, [1e-3, 1], P, f.param_vector())
 
 
 def test_awas_summary_finds_the_first_instant_out_of_the_range():
@@ -154,7 +221,7 @@ def _reference_tracking(spec, cols):
 
 
 @pytest.mark.parametrize("model, chunk", [("vsa2", 3), ("awas", 0)])
-def test_tracking_chunk_equals_the_full_state_reference(model, chunk):
+def test_tracking_chunk_equals_the_full_state_reference(model, chunk, monkeypatch):
     spec = dataclasses.replace(studies.load("fbl_robustness"), samples=96, chunk=24, duration=2.0)
     if model == "awas":  # its own plant parameters, perturbed enough to leave the lever's range
         axes = tuple(dataclasses.replace(a, name=n, lo=-0.5, hi=0.5)
@@ -162,10 +229,17 @@ def test_tracking_chunk_equals_the_full_state_reference(model, chunk):
         spec = dataclasses.replace(spec, model="awas", axes=axes, template={}, model_hash="")
     spec = kernels.check(spec)
     cols = sampling.chunk(spec, chunk)
+    f = kernels._model(spec.model)
+    lanes = kernels._tracking(spec, cols)
+    monkeypatch.setattr(f, "rollouts_summary", scalar_summary(f).rollouts_summary)  # bit for bit: no lanes
     got, want = kernels._tracking(spec, cols), _reference_tracking(spec, cols)
     assert got["error"] == want["error"]
     for m in kernels.METRICS["tracking"]:
         assert np.array_equal(got[m], want[m], equal_nan=True), m
+        assert np.array_equal(np.isnan(lanes[m]), np.isnan(got[m])), m  # in lanes: within ulps
+        ok = np.isfinite(got[m])
+        assert np.all(np.abs(lanes[m][ok] - got[m][ok]) <= LANES_TOL * np.abs(got[m][ok]).max()), m
+    assert [e.split(" at x = ")[0] for e in lanes["error"]] == [e.split(" at x = ")[0] for e in got["error"]]
     failed = sum(bool(e) for e in got["error"])
     assert 0 < failed < len(cols["sample"])
     if model == "awas":
@@ -178,9 +252,10 @@ def test_a_failed_margin_or_output_is_checked_on_the_run_s_every_state(monkeypat
     spec = dataclasses.replace(studies.load("fbl_robustness"), samples=48, chunk=12, duration=1.0)
     spec = kernels.check(spec)
     cols = sampling.chunk(spec, 1)
-    want = kernels._tracking(spec, cols)
     f = kernels._model(spec.model)
-    real, calls = f.rollouts_summary, []
+    real, calls = scalar_summary(f).rollouts_summary, []  # bit for bit the full-state check's rollouts()
+    monkeypatch.setattr(f, "rollouts_summary", real)
+    want = kernels._tracking(spec, cols)
 
     def marked(*args, **kwargs):
         s = real(*args, **kwargs)

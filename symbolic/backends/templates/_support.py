@@ -1033,7 +1033,11 @@ class ModelFunctions:
         """rollouts() keeping per row only what a study's metrics need (RolloutSummary): the link positions at
         every instant, the outputs y = h(x) at every `every`-th instant, max |u|, the periods with a clipped
         input and, where the model has a mechanical range (range_margin), the first instant outside it; the
-        same runs (same arguments, bit for bit the same values), without the (N, n + 1, nx) states in memory."""
+        same runs without the (N, n + 1, nx) states in memory. Where the batches run in SIMD lanes (self.lanes)
+        and the model has one joint, the rows run 8 at a time in them (libm through libmvec): the values within
+        ulps of rollouts()', the statuses and instants the same but where a run ends within ulps of a failure,
+        a row's values independent of the rows beside it and of threads; elsewhere, and with
+        $COMPLIANT_NO_LANES=1, the loop of single rollouts, bit for bit rollouts()' values."""
         mod, label = self.module, f"{self.model}.rollouts_summary"
         threads = thread_count(label, threads)
         if not (isinstance(every, (int, np.integer)) and not isinstance(every, (bool, np.bool_)) and every >= 1):
