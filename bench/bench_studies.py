@@ -3,7 +3,9 @@ closed-loop runs of the VSA-II 5 s tracking at 1 kHz, plant M, B, k, D_q perturb
 per-sample cost of collision_map and estimation_noise. Measured in one run and written to bench/results_studies.md:
 
   1. the batched C rollout (f.rollouts, every state, one call per chunk of 250 rows, one thread) in a loop, and
-     rollouts_summary (what the chunk function runs: only what the metrics need, range and outputs in C),
+     rollouts_summary (what the chunk function runs: only what the metrics need, range and outputs in C; 8 rows
+     at a time in SIMD lanes where the machine has them), and the same summary without the lanes (the library of
+     the same source built without CM_LANES_OK: the loop of single rollouts, what the chunk ran before them),
   2. the study's chunk function (rollout + metrics + range check) called directly in a loop, one process, and
      the same loop in 2 independent processes at once (half the chunks each, no Dask): the machine's own
      ceiling for 2 workers (2 vCPUs that share a physical core, or another tenant, scale below 2x),
@@ -21,6 +23,7 @@ No asserts: each goal is reported as met or NOT met.
 
 from __future__ import annotations
 
+import ctypes
 import datetime
 import json
 import subprocess
@@ -38,6 +41,7 @@ sys.path.insert(0, str(ROOT))
 
 from report import emit, goal, lines  # noqa: E402
 
+from generated import _support  # noqa: E402
 from runtime import studies  # noqa: E402
 from runtime.studies import kernels, sampling  # noqa: E402
 
@@ -100,6 +104,21 @@ def main() -> None:
             f.rollouts_summary(x0, table[:-1], c.gains, step, p=P, pc=f.param_vector(), every=kernels.SIGMA_EVERY,
                                threads=1)
 
+    # the same summary on the loop of single rollouts: the library of the same source without the SIMD lanes, at the
+    # runtime's flags otherwise (-O3 for a one-joint model): what the chunk ran before the lanes
+    scalar = _support.ModelFunctions(f.module, "c")
+    lib = ctypes.CDLL(str(_support.cached_library(f.model, *_support._model_sources(f.module), "without lanes",
+                                                  flags=_support.optimized(_support.CFLAGS))))
+    fn = getattr(lib, f"{f.model}_rollouts_summary")
+    fn.restype, fn.argtypes = scalar._summary_fn.restype, scalar._summary_fn.argtypes
+    scalar._summary_fn = fn
+
+    def scalar_loop():
+        for p in parts:
+            P = kernels._params(f, spec, p, "plant.")
+            scalar.rollouts_summary(x0, table[:-1], c.gains, step, p=P, pc=f.param_vector(),
+                                    every=kernels.SIGMA_EVERY, threads=1)
+
     def pair():  # 2 processes, each the chunk loop over every other chunk, started together once both are ready
         procs = [subprocess.Popen([sys.executable, "-c", PAIR.format(root=str(ROOT), part=k)], stdin=subprocess.PIPE,
                                   stdout=subprocess.PIPE, text=True) for k in (0, 1)]
@@ -140,6 +159,7 @@ def main() -> None:
 
     variants = [("batched rollout (f.rollouts per chunk, every state) in a loop, 1 process", raw_loop),
                 ("rollouts_summary per chunk (what the chunk runs) in a loop, 1 process", summary_loop),
+                ("the same without SIMD lanes (the loop of single rollouts), 1 process", scalar_loop),
                 ("chunk function (rollout + metrics + range check) in a loop, 1 process", chunk_loop),
                 ("chunk function in a loop, 2 independent processes at once (half each, no Dask)", pair)]
     for name, sched, w in [("studies.run, synchronous scheduler", "synchronous", None),
@@ -166,7 +186,7 @@ def main() -> None:
     emit("| run | median wall [s] | compute part [s] | per sample [ms] | samples/s |")
     emit("|---|---:|---:|---:|---:|")
     comp = {k: statistics.median(v) for k, v in compute.items()}
-    keys = [None, None, None, None, ("synchronous", None), (None, 1), (None, 2), "cold"]
+    keys = [None, None, None, None, None, ("synchronous", None), (None, 1), (None, 2), "cold"]
     for (name, wall), k in zip(rows.items(), keys):
         cp = f"{comp[k]:.2f}" if k in comp else "-"
         emit(f"| {name} | {wall:.2f} | {cp} | {wall / spec.samples * 1e3:.3f} | {spec.samples / wall:,.0f} |")
@@ -174,7 +194,7 @@ def main() -> None:
     emit(f"- {failed} of {spec.samples} samples failed (recorded with their error: k below about -6 % drives "
          "the link into the four-bar stop); the times include them")
     names = list(rows)
-    raw, summ, kern, pair2, sync, one, two, cold2 = (rows[n] for n in names)
+    raw, summ, nolanes, kern, pair2, sync, one, two, cold2 = (rows[n] for n in names)
     emit(f"- load average after: {load()}; 1-min load after each round: {', '.join(f'{x:.2f}' for x in loads)}")
     for n, w in walls.items():
         emit(f"- every wall of {n} [s]: {', '.join(f'{x:.2f}' for x in w)}")
@@ -192,6 +212,7 @@ def main() -> None:
     emit(f"| chunk function vs the bare rollout (metrics, range check) | {kern / raw - 1:+.1%} |")
     emit(f"| chunk function vs rollouts_summary (the Python part of a chunk) | {kern / summ - 1:+.1%} |")
     emit(f"| rollouts_summary vs f.rollouts (every state) | {summ / raw - 1:+.1%} |")
+    emit(f"| rollouts_summary in SIMD lanes vs without (the loop of single rollouts) | {nolanes / summ:.2f}x |")
     emit(f"| synchronous run vs the chunk function in a loop (Parquet, sampling) | {sync / kern - 1:+.1%} |")
     emit()
     emit("## Per-sample cost of the other built-in studies (one process, chunk function, a few samples)")
