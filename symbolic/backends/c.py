@@ -114,7 +114,7 @@ def _lanes(f: dict) -> dict | None:
 
 def _summary_lanes(functions: list[dict], block: str) -> dict | None:
     """The lane calls of rollouts_summary in lanes (model.c.jinja, summary_lanes), each argument list on SoA
-    blocks of rows (a row per column l, block columns): the controller, the plant's dynamics at the four RK4
+    blocks of rows (a row per column l, block: their number of columns): the controller, the plant's dynamics at the four RK4
     stages, the outputs and the range margins; None unless each of them has lanes."""
     fns = {f["name"]: f for f in functions}
 
@@ -266,7 +266,7 @@ def context(model: Model, lowered: list[Lowered], banner: str, input_hash: str, 
                            "links": getattr(model, "links", 1),  # LINKS: the link positions recorded per instant
                            "ny": len(by_name(lowered, "outputs").outputs),
                            "nrange": next((len(low.outputs) for low in lowered if low.spec.name == "range_margin"), 0),
-                           "lanes": _summary_lanes(ctx["functions"], f"{model.name.upper()}_LANE_BLOCK")}
+                           "lanes": _summary_lanes(ctx["functions"], "LB")}
     return ctx
 
 
