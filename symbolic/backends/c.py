@@ -114,8 +114,8 @@ def _lanes(f: dict) -> dict | None:
 
 def _summary_lanes(functions: list[dict], block: str) -> dict | None:
     """The lane calls of rollouts_summary in lanes (model.c.jinja, summary_lanes), each argument list on SoA
-    blocks of rows (a row per column l, block: their number of columns): the controller, the plant's dynamics at the four RK4
-    stages, the outputs and the range margins; None unless each of them has lanes."""
+    blocks of rows (a row per column l; block: the number of columns): the controller, the plant's dynamics at
+    the four RK4 stages, the outputs and the range margins; None unless each of them has lanes."""
     fns = {f["name"]: f for f in functions}
 
     def args(name: str, sources: tuple, p: str, dest: str) -> list[str] | None:
