@@ -149,6 +149,10 @@ def _pack(statements: list[str], width: int = 116) -> list[str]:
 
 
 INLINE_BUDGET = 4000  # assignments the compiler may copy into callers (block size x callers), cheapest first
+FLATTEN_BUDGET = 250  # a function computing at most this many assignments, its blocks' included, has every block
+# inlined into it (GCC's flatten): the short ones paid for the calls (bench_compact, the Panda against the last C
+# without blocks: gravity_torque 1.09 -> 0.98, gravity_free_newton 1.12 -> 0.99; at 400, energy and
+# inverse_dynamics were 9-17 % slower flattened, and the compile 37 % longer)
 
 
 def _blocks(model: Model, plan: Plan, blocked: dict[str, Blocked]) -> list[dict]:
@@ -162,6 +166,13 @@ def _blocks(model: Model, plan: Plan, blocked: dict[str, Blocked]) -> list[dict]
             inline.add(k)
             spent += cost[k]
     return [{**_block(model, plan, b, users[b.index]), "inline": b.index in inline} for b in plan.blocks]
+
+
+def _flat(plan: Plan, blocked: dict[str, Blocked]) -> set[str]:
+    """The functions whose blocks are all inlined into them (FLATTEN_BUDGET)."""
+    size = {b.index: len(b.assignments) for b in plan.blocks}
+    return {name for name, bl in blocked.items()
+            if bl.calls and len(bl.lowered.assignments) + sum(size[k] for k in set(bl.calls)) <= FLATTEN_BUDGET}
 
 
 def _block(model: Model, plan: Plan, b, users: list[str]) -> dict:
@@ -247,6 +258,7 @@ def context(model: Model, lowered: list[Lowered], banner: str, input_hash: str, 
         "param_conds": [f"p[{index[n]}] {op} 0.0" for n, op in b.items()],
         "has_solves": any(low.solves for low in lowered),
         "functions": [_function(model, lowered, low, pr, plan, blocked.get(low.spec.name)) for low in lowered],
+        "flat": _flat(plan, blocked) if plan else set(),
         "blocks": _blocks(model, plan, blocked) if plan else [],
         "workspace": [s.name for s in plan.fields()] if plan else [],
         "tracking": None,
