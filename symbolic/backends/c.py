@@ -149,10 +149,11 @@ def _pack(statements: list[str], width: int = 116) -> list[str]:
 
 
 INLINE_BUDGET = 4000  # assignments the compiler may copy into callers (block size x callers), cheapest first
-FLATTEN_BUDGET = 250  # a function computing at most this many assignments, its blocks' included, has every block
-# inlined into it (GCC's flatten): the short ones paid for the calls (bench_compact, the Panda against the last C
-# without blocks: gravity_torque 1.09 -> 0.98, gravity_free_newton 1.12 -> 0.99; at 400, energy and
-# inverse_dynamics were 9-17 % slower flattened, and the compile 37 % longer)
+FLATTEN_BUDGET = 550  # a function computing at most this many assignments, its blocks' included, has every block
+# inlined into it (GCC's flatten): the short ones paid for the calls. bench_compact, the Panda against the last C
+# without blocks (223152c): at 250, gravity_torque 1.09 -> 0.98 and gravity_free_newton 1.12 -> 0.99; at 550,
+# lyapunov (541) 1.10 -> 1.01 too, the compile unchanged (9.7-10.5 s on B); dynamics (560) and the longer functions
+# keep their calls
 
 
 def _blocks(model: Model, plan: Plan, blocked: dict[str, Blocked]) -> list[dict]:
