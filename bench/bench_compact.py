@@ -188,6 +188,20 @@ def python_calls() -> list[list[str]]:
             ["dynamics (ours)", f"{dyn:.2f}", "aba", f"{aba:.2f}", f"{dyn / aba:.2f}x"]]
 
 
+def same_code(old: Path, new: Path, names) -> set[str]:
+    """The functions whose C is the same text in both sources: their static <name>_impl, calling no block and no
+    other function (whose code may differ)."""
+    import re
+
+    def body(text: str, name: str) -> str | None:
+        m = re.search(rf"^static int {name}_impl\(.*?^}}$", text, re.S | re.M)
+        return m.group(0) if m else None
+
+    a, b = old.read_text(), new.read_text()
+    return {n for n in names if (x := body(a, n)) is not None and x == body(b, n)
+            and not re.search(r"_block\d+\(|_impl\(", x.split("{", 1)[1])}
+
+
 def main() -> None:
     rev = sys.argv[1] if len(sys.argv) > 1 else BASELINE
     stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
@@ -209,9 +223,11 @@ def main() -> None:
         old_manifest = json.loads((with_fbl.parent / "manifest.json").read_text())["functions"]
         common = {k: v for k, v in functions.items() if k in old_manifest and v["args"] == old_manifest[k]["args"]}
         t = run_harness(*harness({"old": with_fbl, "new": today}, common, xs, links, work))
+        same = same_code(with_fbl, today, common)  # the noise: the same C in both, its ratio only the machine's
     rows = [[k, f"{t[k][0]:.1f}", f"{t[k][1]:.1f}", f"{t[k][1] / t[k][0]:.2f}", f"{t[k][2]}/{t[k][3]}"]
             for k in common]
-    slower = [r[0] for r in rows if float(r[3]) > 1.05]
+    slower = [r[0] for r in rows if float(r[3]) > 1.05 and r[0] not in same]
+    noise = max((abs(float(r[3]) - 1.0) for r in rows if r[0] in same), default=0.0)
     try:
         py = python_calls()
     except ImportError as exc:
@@ -229,8 +245,8 @@ def main() -> None:
         "| source | C lines | compile -O2 [s] |", "|---|---:|---:|",
         *[f"| {k} | {n} | {s:.1f} |" for k, (n, s) in size.items()], "",
         f"Raw C, ns per call: the fastest of {ROUNDS} rounds over {STATES} seeded states, the two libraries' rounds "
-        f"alternating in one process (failed calls per round old/new). The functions without program blocks "
-        f"(outputs, stiffness, flexibility_torque: the same code in both) show the noise:", "",
+        f"alternating in one process (failed calls per round old/new). The functions whose C is the same in both "
+        f"({', '.join(sorted(same))}) show the noise: up to {noise:.0%} here.", "",
         "| function | baseline [ns] | today [ns] | today / baseline | failed |", "|---|---:|---:|---:|---:|",
         *["| " + " | ".join(r) + " |" for r in rows], "",
         "From Python, us per call (median over 20 states of medians of 200 calls):", "",
@@ -240,7 +256,8 @@ def main() -> None:
         f"- C lines <= 12000: {'met' if size['today (FBL)'][0] <= 12000 else 'NOT met'} ({size['today (FBL)'][0]})",
         f"- compile <= 10 s: {'met' if size['today (FBL)'][1] <= 10 else 'NOT met'} ({size['today (FBL)'][1]:.1f} s "
         f"at load {load0[0]:.1f})",
-        f"- no function slower than the baseline's (> 5 %): {'met' if not slower else 'NOT met: ' + ', '.join(slower)}",
+        f"- no function slower than the baseline's (> 5 %; of those whose C changed): "
+        f"{'met' if not slower else 'NOT met: ' + ', '.join(slower)}",
         f"- fbl <= 0.6x aba from Python: {py[0][4] if len(py[0]) > 4 else '-'}", "",
     ]
     (ROOT / "bench" / "results_compact.md").write_text("\n".join(lines))
