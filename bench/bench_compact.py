@@ -18,6 +18,7 @@ import datetime
 import json
 import os
 import platform
+import re
 import subprocess
 import sys
 import tempfile
@@ -191,8 +192,6 @@ def python_calls() -> list[list[str]]:
 def same_code(old: Path, new: Path, names) -> set[str]:
     """The functions whose C is the same text in both sources: their static <name>_impl, calling no block and no
     other function (whose code may differ)."""
-    import re
-
     def body(text: str, name: str) -> str | None:
         m = re.search(rf"^static int {name}_impl\(.*?^}}$", text, re.S | re.M)
         return m.group(0) if m else None

@@ -23,7 +23,6 @@ No asserts: each goal is reported as met or NOT met.
 
 from __future__ import annotations
 
-import ctypes
 import datetime
 import json
 import subprocess
@@ -106,12 +105,7 @@ def main() -> None:
 
     # the same summary on the loop of single rollouts: the library of the same source without the SIMD lanes, at the
     # runtime's flags otherwise (-O3 for a one-joint model): what the chunk ran before the lanes
-    scalar = _support.ModelFunctions(f.module, "c")
-    lib = ctypes.CDLL(str(_support.cached_library(f.model, *_support._model_sources(f.module), "without lanes",
-                                                  flags=_support.optimized(_support.CFLAGS))))
-    fn = getattr(lib, f"{f.model}_rollouts_summary")
-    fn.restype, fn.argtypes = scalar._summary_fn.restype, scalar._summary_fn.argtypes
-    scalar._summary_fn = fn
+    scalar = _support.ModelFunctions(f.module, "c", lanes=False)
 
     def scalar_loop():
         for p in parts:

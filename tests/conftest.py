@@ -176,25 +176,19 @@ def gen_module(name: str):
 
 
 def scalar_library(mod) -> ctypes.CDLL:
-    """The model's library without lanes (CFLAGS only): every batch the loop of single calls, rollouts_summary
-    the loop of single rollouts."""
+    """The model's library without lanes: every batch the loop of single calls, rollouts_summary the loop of
+    single rollouts."""
     from generated import _support
 
-    src_dir, sources = _support._model_sources(mod)
-    return ctypes.CDLL(str(_support.cached_library(mod.MODEL, src_dir, sources, "scalar reference",
-                                                   flags=_support.CFLAGS)))
+    return _support.load_library(mod, lanes=False)
 
 
 def scalar_summary(f):
-    """A binding of f's model whose rollouts_summary runs the library without lanes: bit for bit the runs of
-    rollouts() (the lanes' summary is within ulps of it: tests/studies/test_tracking_summary.py)."""
+    """A binding of f's model on its library without lanes: rollouts_summary bit for bit the runs of rollouts()
+    (the lanes' summary is within ulps of it: tests/studies/test_tracking_summary.py)."""
     from generated._support import ModelFunctions
 
-    g = ModelFunctions(f.module, "c")
-    fn = getattr(scalar_library(f.module), f"{f.model}_rollouts_summary")
-    fn.restype, fn.argtypes = g._summary_fn.restype, g._summary_fn.argtypes
-    g._summary_fn = fn
-    return g
+    return ModelFunctions(f.module, "c", lanes=False)
 
 
 @contextmanager

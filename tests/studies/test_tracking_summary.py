@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -39,7 +40,6 @@ LANES_TOL = 1e-11  # per run that ends, relative to the largest magnitude of eac
 
 def lanes_summary(f) -> bool:
     """Whether f's rollouts_summary runs in SIMD lanes (the C defines summary_lanes and the CPU has AVX2)."""
-    from pathlib import Path
     return f.lanes and "summary_lanes(" in (Path(f.module.__file__).parent / f"{f.model}.c").read_text()
 
 

@@ -684,13 +684,14 @@ def load_cached(stem: str, src_dir: Path, sources: tuple[str, ...], what: str, r
     return handle
 
 
-def model_flags(module=None) -> tuple[str, ...]:
+def model_flags(module=None, lanes: bool = True) -> tuple[str, ...]:
     """The flags of a model's library: CFLAGS, and where glibc's vector math library can be linked (x86-64
-    Linux, glibc >= 2.35, libmvec found) and $COMPLIANT_NO_LANES is not set, -fopenmp-simd -DCM_LANES_OK, with
-    which the generated batches run in SIMD lanes on a CPU with AVX2 (model.c.jinja); _compile links -lmvec then.
+    Linux, glibc >= 2.35, libmvec found), $COMPLIANT_NO_LANES is not set and lanes is true, -fopenmp-simd
+    -DCM_LANES_OK, with which the generated batches run in SIMD lanes on a CPU with AVX2 (model.c.jinja);
+    _compile links -lmvec then.
     A one-joint model (module.LINKS == 1) is compiled at -O3: its rollouts run about 12 % faster (vsa2's
     fbl_robustness chunk, the same bits); the arms keep -O2 (the Panda's fbl is 5 % slower at -O3)."""
-    flags = _platform_flags()
+    flags = _platform_flags() if lanes else tuple(f for f in _platform_flags() if f not in LANE_FLAGS)
     return optimized(flags) if getattr(module, "LINKS", 0) == 1 else flags
 
 
@@ -774,10 +775,12 @@ def extension():
     return module
 
 
-def load_library(module, rebuild: bool = False, build_dir: str | os.PathLike | None = None) -> ctypes.CDLL:
-    """The model's compiled library: found in the cache if intact, else (re)built, then verified."""
+def load_library(module, rebuild: bool = False, build_dir: str | os.PathLike | None = None,
+                 lanes: bool = True) -> ctypes.CDLL:
+    """The model's compiled library: found in the cache if intact, else (re)built, then verified; lanes=False:
+    built without the SIMD lanes (model_flags), every batch and rollouts_summary the loop of single calls."""
     handle = load_cached(module.MODEL, *_model_sources(module), f"model {module.MODEL}", rebuild, build_dir,
-                         model_flags(module))
+                         model_flags(module, lanes))
     getter = getattr(handle, f"{module.MODEL}_input_hash")
     getter.restype = ctypes.c_char_p
     if getter().decode() != module.INPUT_HASH:
@@ -845,14 +848,14 @@ class _CasadiFunction(_Function):
 class ModelFunctions:
     """Numeric callables of one generated model; obtain with `<model>.load(backend)`."""
 
-    def __init__(self, module, backend: str, build_dir: str | os.PathLike | None = None) -> None:
+    def __init__(self, module, backend: str, build_dir: str | os.PathLike | None = None, lanes: bool = True) -> None:
         self.module = module
         self.model = module.MODEL
         self.parameters = Parameters(module)
         self.backend = backend
         self.lanes = False  # the C batches of the expression functions run in SIMD lanes (model_flags, AVX2)
-        if backend == "c":
-            lib = load_library(module, build_dir=build_dir)
+        if backend == "c":  # lanes=False: a library without them (the bit-for-bit references of tests and benches)
+            lib = load_library(module, build_dir=build_dir, lanes=lanes)
             self.lanes = bool(getattr(lib, f"{module.MODEL}_lanes")())
             fns = {n: _CFunction(self, s, lib) for n, s in module.FUNCTIONS.items()}
             if module.REFERENCE:  # models with a tracking controller have the C rollout
