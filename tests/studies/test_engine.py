@@ -183,7 +183,8 @@ def test_a_worker_killed_mid_study_leaves_every_sample_exactly_once(tmp_path, cl
 
 
 def test_an_interrupted_driver_is_resumed_without_recomputing_finished_chunks(tmp_path, client, small):
-    spec_path = small(samples=600, chunk=10, duration=5.0)
+    # 20 s per sample: in SIMD lanes 5 s took the whole study 0.3 s, and it could end before the interrupt arrived
+    spec_path = small(samples=600, chunk=10, duration=20.0)
     out = tmp_path / "study"
     env = {**os.environ, "COMPLIANT_PROGRESS": "0"}
     proc = subprocess.Popen([sys.executable, "-m", "runtime", "sweep", str(spec_path), "--out", str(out),
