@@ -19,8 +19,8 @@ from dataclasses import dataclass
 import sympy as sp
 
 from ..derive.spec import FunctionSpec
-from .lowering import (TEMP_PREFIX, Lowered, LoweredSolve, needed_definitions, split_solves, straight_line,
-                       topological)
+from .lowering import (TEMP_PREFIX, Lowered, LoweredSolve, check_names, lower, needed_definitions, solve_ops,
+                       split_solves, straight_line, topological)
 
 
 @dataclass(frozen=True)
@@ -31,6 +31,7 @@ class Block:
     reads: tuple[int, ...]  # blocks whose definitions it uses, ascending
     provided: tuple[sp.Symbol, ...]  # inputs its callers supply (not defined by any block)
     exports: tuple[sp.Symbol, ...]  # its definitions read outside it
+    ops: int  # sympy count_ops of its assignments
 
     @property
     def name(self) -> str:
@@ -118,7 +119,8 @@ def plan_blocks(specs: list[FunctionSpec], params: set[str]) -> Plan | None:
         free = set().union(*[e.free_symbols for _, e in assignments]) - inner
         provided = tuple(sorted((t for t in free if t not in shared and t.name not in params), key=lambda t: t.name))
         exports = tuple(s for s in groups[g] if s in read_outside)
-        blocks.append(Block(i, tuple(assignments), frozenset(groups[g]), tuple(reads[i]), provided, exports))
+        ops = sum(sp.count_ops(e) for _, e in assignments)
+        blocks.append(Block(i, tuple(assignments), frozenset(groups[g]), tuple(reads[i]), provided, exports, ops))
     return Plan(tuple(blocks), owner)
 
 
@@ -220,6 +222,57 @@ def lower_blocked(spec: FunctionSpec, plan: Plan) -> Blocked:
             assignments.append((node[1], value[node[1]]))
             sequence.append(("let", assignments[-1]))
     solves = tuple(step for kind, step in sequence if kind == "solve")
-    # ops: the whole function's are lowering.lower's (the manifest's), none here
-    low = Lowered(spec, tuple(assignments), tuple(red[: len(spec.out)]), tuple(red[len(spec.out):nout]), 0, solves)
+    # ops: its own; inline() adds those of the blocks it calls (the manifest's count)
+    ops = sum(sp.count_ops(e) for e in [*[e for _, e in assignments], *red]) + sum(solve_ops(s.n, s.k) for s in solves)
+    low = Lowered(spec, tuple(assignments), tuple(red[: len(spec.out)]), tuple(red[len(spec.out):nout]), int(ops),
+                  solves)
     return Blocked(low, tuple(sequence))
+
+
+def inline(blocked: Blocked, plan: Plan) -> Lowered:
+    """The function as one straight-line program: each block's assignments where the function calls it, the CSE
+    temporaries renumbered in order (a block's and the function's own were numbered apart). The C's statements
+    in the C's order, for the backends without blocks (casadi, the parameter bounds) and the op count."""
+    low = blocked.lowered
+    fresh = sp.numbered_symbols(TEMP_PREFIX)
+    own: dict = {}
+    program = {s for s, _ in low.spec.program}
+    assignments, solves = [], []
+    for kind, item in blocked.steps():
+        if kind == "call":
+            b = plan.blocks[item]
+            local = {s: next(fresh) for s, _ in b.assignments if s not in b.defines}
+            assignments += [(local.get(s, s), e.xreplace(local)) for s, e in b.assignments]
+        elif kind == "let":
+            sym, e = item
+            e = e.xreplace(own)
+            if sym not in program:
+                own[sym] = next(fresh)
+            assignments.append((own.get(sym, sym), e))
+        else:
+            solves.append(LoweredSolve(len(assignments), item.unknowns, item.n, item.k,
+                                       tuple(e.xreplace(own) for e in item.matrix),
+                                       tuple(e.xreplace(own) for e in item.rhs)))
+    ops = low.ops + sum(plan.blocks[b].ops for b in blocked.calls)
+    return Lowered(low.spec, tuple(assignments), tuple(e.xreplace(own) for e in low.outputs),
+                   tuple(e.xreplace(own) for e in low.checks), ops, tuple(solves))
+
+
+@dataclass(frozen=True)
+class Lowering:
+    """A model's functions after CSE: each one whole (lowered, in order) and, for an arm with shared blocks, the
+    plan and each expression function against it (blocked, by name; what the C is written from)."""
+
+    lowered: list[Lowered]
+    plan: Plan | None
+    blocked: dict[str, Blocked]
+
+
+def lower_all(specs: list[FunctionSpec], params: set[str]) -> Lowering:
+    """CSE of every function of a model: against its shared blocks where it has some (then each whole function is
+    inline()'s of its blocked form: no second CSE of the whole program), else one CSE per function (lower)."""
+    for spec in specs:
+        check_names(spec)
+    plan = plan_blocks(specs, params)
+    blocked = {s.name: lower_blocked(s, plan) for s in specs if plan and s.template is None}
+    return Lowering([inline(blocked[s.name], plan) if s.name in blocked else lower(s) for s in specs], plan, blocked)

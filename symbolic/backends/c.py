@@ -10,7 +10,7 @@ import re
 from ..derive.common import MAX_SUBSTEPS
 from ..derive.gravity import NEWTON_ITERATIONS, NEWTON_TOL
 from ..models.base import TAGS, Model
-from .blocks import Blocked, Plan, lower_blocked, plan_blocks
+from .blocks import Blocked, Lowering, Plan
 from .lowering import C_HELPERS, CPrinter, Lowered, array_name, bindings, by_name
 from .render import render
 
@@ -236,13 +236,11 @@ def _size(shape) -> int:
     return size
 
 
-def context(model: Model, lowered: list[Lowered], banner: str, input_hash: str, b: dict[str, str]) -> dict:
+def context(model: Model, lowering: Lowering, banner: str, input_hash: str, b: dict[str, str]) -> dict:
     """Everything model.c.jinja and model.h.jinja render; b: the parameter bounds (params.bounds)."""
     pr = CPrinter()
     index = {p.name: i for i, p in enumerate(model.params)}
-    plan = plan_blocks([low.spec for low in lowered], set(index))  # an arm's shared program, emitted once
-    blocked = {low.spec.name: lower_blocked(low.spec, plan) for low in lowered
-               if plan and low.spec.template is None}
+    lowered, plan, blocked = lowering.lowered, lowering.plan, lowering.blocked  # an arm's shared program: once
     ctx = {
         "banner": banner.replace("#", "//"), "name": model.name, "NAME": model.name.upper(),
         "typology": model.typology, "description": model.description, "input_hash": input_hash,
@@ -312,9 +310,9 @@ def tables(model: Model) -> list[dict]:
     ]
 
 
-def emit_c(model: Model, lowered: list[Lowered], banner: str, input_hash: str, b: dict[str, str]) -> tuple[str, str]:
+def emit_c(model: Model, lowering: Lowering, banner: str, input_hash: str, b: dict[str, str]) -> tuple[str, str]:
     """(source, header): one context, printed once, for both."""
-    ctx = context(model, lowered, banner, input_hash, b)
+    ctx = context(model, lowering, banner, input_hash, b)
     return render("model.c.jinja", **ctx), render("model.h.jinja", **ctx)
 
 

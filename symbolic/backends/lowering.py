@@ -117,13 +117,18 @@ def by_name(lowered: list[Lowered], name: str) -> Lowered:
     return next(low for low in lowered if low.spec.name == name)
 
 
-def lower(spec: FunctionSpec) -> Lowered:
+def check_names(spec: FunctionSpec) -> None:
+    """Refuse argument symbols that generated code uses itself, and an output named like an input."""
     for arg in spec.args:
         for s in arg.symbols:
             if s.name in RESERVED or s.name.startswith(TEMP_PREFIX):
                 raise UnsupportedExpression(f"function {spec.name}: symbol name {s.name!r} is reserved; rename it")
     if spec.out_name in [a.name for a in spec.args] + ["p"]:
         raise UnsupportedExpression(f"function {spec.name}: output name {spec.out_name!r} repeats an input name")
+
+
+def lower(spec: FunctionSpec) -> Lowered:
+    check_names(spec)
     if spec.template is not None:  # emitted by each backend's template, not from expressions
         return Lowered(spec, (), (), (), 0)
     outs = list(spec.out)  # Matrix iteration is row-major

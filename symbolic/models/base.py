@@ -7,6 +7,7 @@ potential energy; everything downstream (symbolic.derive, the backends) only see
 
 from __future__ import annotations
 
+import functools
 import keyword
 import re
 from dataclasses import dataclass, field
@@ -326,6 +327,7 @@ def jacobian(rows, wrt) -> sp.Matrix:
     return sp.Matrix([[derivative(e, s) for s in wrt] for e in rows])
 
 
+@functools.lru_cache(maxsize=256)  # an antagonistic pair of one law integrates it once (a failed try: seconds)
 def antiderivative(expr: sp.Expr, var: sp.Symbol) -> sp.Expr | None:
     """int_0^var expr in closed form over the reals, or None where there is none the backends can print.
 

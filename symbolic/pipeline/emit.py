@@ -10,7 +10,8 @@ from typing import Iterable
 
 from ..backends.c import emit_c
 from ..backends.casadi_py import emit_casadi_module
-from ..backends.lowering import UnsupportedExpression, lower
+from ..backends.blocks import Lowering, lower_all
+from ..backends.lowering import UnsupportedExpression
 from ..backends.params import bounds
 from ..backends.python_module import emit_wrapper
 from ..backends.render import render
@@ -25,11 +26,12 @@ from .paths import CALLPATH_TEMPLATE, SUPPORT_TEMPLATE
 from .report import Progress, log
 
 
-def _emit_files(model: Model, d, lowered, mark: str, h: str) -> dict[str, str]:
+def _emit_files(model: Model, d, lowering: Lowering, mark: str, h: str) -> dict[str, str]:
+    lowered = lowering.lowered
     b = bounds(model, lowered)  # the nominal values obey them, else refused
     if isinstance(model, Arm):
         check_mass_matrix(model)  # the nominal link parameters keep M(q) positive definite
-    source, header = emit_c(model, lowered, mark, h, b)
+    source, header = emit_c(model, lowering, mark, h, b)
     return {
         "__init__.py": emit_wrapper(model, d, lowered, mark, h, b),
         "casadi_functions.py": emit_casadi_module(model, lowered, mark),
@@ -49,18 +51,17 @@ def emit_model(model: Model, gen_hash: str, progress: Progress = lambda s: None,
                  f"print (sympy cannot integrate tau_e, or g(q), over the reals, or only with functions such as "
                  f"polylog or erf, as for log(1 + exp(a phi))); pass potential=U_e(phi) instead of tau_e= "
                  f"(gravity=: a g with a closed-form integral) to get it")
-    lowered = []
-    for spec in specs:
-        t = time.perf_counter()
-        try:
-            lowered.append(lower(spec))
-        except UnsupportedExpression as exc:  # names the function; add the model
-            raise UnsupportedExpression(f"model {model.name!r}: {exc}") from None
-        log.debug(f"  {model.name}.{spec.name}: {lowered[-1].ops} ops after CSE ({time.perf_counter() - t:.2f} s)")
+    t = time.perf_counter()
+    try:
+        lowering = lower_all(specs, {p.name for p in model.params})
+    except UnsupportedExpression as exc:  # names the function; add the model
+        raise UnsupportedExpression(f"model {model.name!r}: {exc}") from None
+    lowered = lowering.lowered
+    log.debug(f"  {model.name}: {sum(low.ops for low in lowered)} ops after CSE ({time.perf_counter() - t:.2f} s)")
     h, inputs = input_hash(model, gen_hash)
     mark = banner(f"from model '{model.name}'", gen_hash, identity.command)
     try:
-        files = _emit_files(model, d, lowered, mark, h)
+        files = _emit_files(model, d, lowering, mark, h)
     except UnsupportedExpression as exc:
         raise UnsupportedExpression(f"model {model.name!r}: {exc}") from None
     manifest = {

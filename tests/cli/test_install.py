@@ -74,13 +74,19 @@ def _source_copy(dest: Path) -> Path:
 
 
 @pytest.fixture(scope="module")
-def installed(tmp_path_factory):
-    """A wheel of the project, installed with the `codegen` and `plot` extras into a fresh venv (exact versions from
-    constraints.txt, so pip reuses what `make venv` fetched), as the manual's "Use it in your own project" says."""
-    tmp = tmp_path_factory.mktemp("install")
+def wheel(tmp_path_factory) -> Path:
+    """The project's wheel, built once from a copy of the working tree as a fresh clone has it."""
+    tmp = tmp_path_factory.mktemp("wheel")
     src = _source_copy(tmp / "src")
     _run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(tmp / "dist"), str(src)], tmp)
-    wheel = next((tmp / "dist").glob("compliant_codegen-*.whl"))
+    return next((tmp / "dist").glob("compliant_codegen-*.whl"))
+
+
+@pytest.fixture(scope="module")
+def installed(tmp_path_factory, wheel):
+    """The wheel, installed with the `codegen` and `plot` extras into a fresh venv (exact versions from
+    constraints.txt, so pip reuses what `make venv` fetched), as the manual's "Use it in your own project" says."""
+    tmp = tmp_path_factory.mktemp("install")
     _run([sys.executable, "-m", "venv", str(tmp / "venv")], tmp)
     bin_ = tmp / "venv" / "bin"
     _run([str(bin_ / "pip"), "install", "-q", "-c", str(ROOT / "constraints.txt"), f"{wheel}[codegen,plot]"], tmp)
@@ -164,14 +170,14 @@ OLDEST_USE = textwrap.dedent('''
 ''')
 
 
-def test_the_oldest_numpy_scipy_and_casadi_of_the_ranges_install_and_run_the_runtime(tmp_path):
+def test_the_oldest_numpy_scipy_and_casadi_of_the_ranges_install_and_run_the_runtime(tmp_path, wheel):
     """The project installed (no extras) with the oldest releases of its ranges, numpy 1.26 (ROS 2 Jazzy's) and
     scipy 1.13, runs a scenario through the C backend (simulation, collision residual, the contact metrics whose
-    integral was numpy 2's np.trapezoid) and a casadi function. Before issue 27 numpy>=2.0 refused numpy 1.26."""
+    integral was numpy 2's np.trapezoid) and a casadi function. Before issue 27 numpy>=2.0 refused numpy 1.26.
+    (--no-compile: what runs compiles its own bytecode; this venv is not checked for writes.)"""
     _run([sys.executable, "-m", "venv", str(tmp_path / "venv")], tmp_path)
     bin_ = tmp_path / "venv" / "bin"
-    src = _source_copy(tmp_path / "src")
-    _run([str(bin_ / "pip"), "install", "-q", str(src), *OLDEST], tmp_path)
+    _run([str(bin_ / "pip"), "install", "-q", "--no-compile", str(wheel), *OLDEST], tmp_path)
     env = {k: v for k, v in os.environ.items() if not k.startswith(("COMPLIANT_", "PYTHON", "VIRTUAL_ENV"))}
     env.update(XDG_CACHE_HOME=str(tmp_path / "cache"), HOME=str(tmp_path))
     used = _run([str(bin_ / "python"), "-c", OLDEST_USE], tmp_path, env).stdout.split()
