@@ -30,7 +30,7 @@ import numpy as np
 import pytest
 
 from symbolic.backends.casadi_py import emit_casadi_module
-from symbolic.backends.lowering import lower
+from symbolic.backends.blocks import lower_all
 from symbolic.spatial.catalog import _saft
 from symbolic.spatial.functions import _ident, arm_functions, rigid_body_functions
 from symbolic.spatial.model import urdf_arm
@@ -230,11 +230,13 @@ def ours(name: str) -> Ours:
     wanted = {*TERMS, *(f"{k}_{_ident(f)}" for f in (case.mid, case.tip) for k in ("pose", "jacobian"))}
     specs = [s for s in rigid_body_functions(arm) if s.name in wanted]
     assert len(specs) == len(wanted)
-    text = emit_casadi_module(arm, [lower(s) for s in specs], "# the robot zoo")
-    namespace: dict = {}
-    exec(compile(text, f"<zoo {name} casadi_functions.py>", "exec"), namespace)
-    fns = namespace["build"]()
+    fns = _built(emit_casadi_module(arm, _lowered(arm, specs), "# the robot zoo"), f"<zoo {name} casadi_functions.py>")
     return Ours(arm, fns, np.array([p.value for p in arm.params]), time.perf_counter() - t0)
+
+
+def _lowered(arm, specs) -> list:
+    """The specs lowered as `codegen generate` lowers an arm's (against the blocks they share)."""
+    return lower_all(specs, {p.name for p in arm.params}).lowered
 
 
 def call(fn, *args) -> np.ndarray:
@@ -301,23 +303,34 @@ def test_zoo_negative_control_one_mass_off_fails(name):
     assert worst[f"pose {ZOO_CASES[name].tip}"] < TOL  # a mass changes no kinematics: it is the mass that fails
 
 
-def _function_text(text: str, fname: str) -> str:
-    start = text.index(f"\ndef _{fname}(")
-    return text[start:text.index("\ndef ", start + 1)]
+def _built(text: str, where: str) -> dict:
+    namespace: dict = {}
+    exec(compile(text, where, "exec"), namespace)
+    return namespace["build"]()
 
 
 def test_the_zoo_evaluates_the_generated_casadi_code():
-    """What the zoo calls is what `codegen generate` writes: the built-in ur5_saft's compared functions, derived
-    and emitted the zoo's way (rigid_body_functions, not the whole arm_functions), have the text of the committed
-    generated/ur5_saft/casadi_functions.py."""
+    """What the zoo calls computes what `codegen generate` writes: the built-in ur5_saft's compared functions,
+    derived and emitted the zoo's way (rigid_body_functions, not the whole arm_functions, lowered by the same
+    lower_all), equal those of the committed generated/ur5_saft/casadi_functions.py at random states to 1e-13
+    (the statements are grouped otherwise: the shared blocks are planned over the functions derived)."""
     from symbolic.spatial.catalog import ur5_saft
 
     arm = ur5_saft()
     committed = (Path(__file__).resolve().parents[2] / "generated" / "ur5_saft" / "casadi_functions.py").read_text()
     names = (*TERMS, "pose_tool0", "jacobian_tool0")
-    text = emit_casadi_module(arm, [lower(s) for s in rigid_body_functions(arm) if s.name in names], "# zoo")
-    for fname in names:
-        assert _function_text(text, fname) == _function_text(committed, fname), fname
+    specs = [s for s in rigid_body_functions(arm) if s.name in names]
+    zoo = _built(emit_casadi_module(arm, _lowered(arm, specs), "# zoo"), "<zoo ur5>")
+    gen = _built(committed, "<generated ur5_saft>")
+    p = np.array([q.value for q in arm.params])
+    rng = np.random.default_rng(5)
+    n = arm.links
+    for _ in range(20):
+        x = rng.uniform(-2, 2, 4 * n)
+        for fname in names:
+            args = (x, rng.uniform(-5, 5, n), p) if fname == "inverse_dynamics" else (x, p)
+            want = call(gen[fname], *args)
+            assert np.max(np.abs(call(zoo[fname], *args) - want)) <= 1e-13 * max(1.0, np.max(np.abs(want))), fname
 
 
 def test_rigid_body_functions_and_arm_functions_are_one_derivation_each_per_arm():
