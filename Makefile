@@ -22,11 +22,13 @@ demo: $(STAMP)
 	$(BIN)/python codegen.py summary
 	$(BIN)/python -m runtime demo --out out
 
-# Everything CI runs: the generated code is fresh, then the whole test suite (slow tests included), in
-# WORKERS processes (pytest-xdist; a test file stays on one worker, so module fixtures are built once).
+# Everything CI runs: the generated code is fresh, the built-in libraries compiled (one compiler per core; else
+# both workers would wait on each other's compiles while collecting), then the whole test suite (slow tests
+# included), in WORKERS processes (pytest-xdist; a test file stays on one worker, so module fixtures are built once).
 WORKERS ?= 2
 test: $(STAMP)
 	$(BIN)/python codegen.py check
+	$(BIN)/python codegen.py build -q
 	$(BIN)/python -m pytest -q -n $(WORKERS) --dist loadfile --durations=20
 
 test-fast: $(STAMP)

@@ -57,7 +57,9 @@ def emit_model(model: Model, gen_hash: str, progress: Progress = lambda s: None,
     except UnsupportedExpression as exc:  # names the function; add the model
         raise UnsupportedExpression(f"model {model.name!r}: {exc}") from None
     lowered = lowering.lowered
-    log.debug(f"  {model.name}: {sum(low.ops for low in lowered)} ops after CSE ({time.perf_counter() - t:.2f} s)")
+    for low in lowered:
+        log.debug(f"  {model.name}.{low.spec.name}: {low.ops} ops after CSE")
+    log.debug(f"  {model.name}: lowered in {time.perf_counter() - t:.2f} s")
     h, inputs = input_hash(model, gen_hash)
     mark = banner(f"from model '{model.name}'", gen_hash, identity.command)
     try:

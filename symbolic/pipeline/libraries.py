@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
+import os
 import shutil
 import sys
 import time
@@ -48,20 +49,30 @@ def import_package(out_dir: Path | None = None):
 def build(models: Iterable[str] | None = None, progress: Progress = info,
           out_dir: Path | None = None) -> dict[str, Path]:
     """Compile the C library of each model of a generated package (default: the built-in one) into its build
-    cache (cached by source hash)."""
+    cache (cached by source hash), one compiler per core at a time, the largest sources first."""
+    from concurrent.futures import ThreadPoolExecutor
+
     gen = import_package(out_dir)
-    out = {}
-    for name in _generated_names(gen, models):
-        module = importlib.import_module(f"{gen.__name__}.{name}")
-        lib = module._support.library_path(module)
+    modules = {name: importlib.import_module(f"{gen.__name__}.{name}") for name in _generated_names(gen, models)}
+    lines = {name: (Path(m.__file__).parent / f"{name}.c").read_bytes().count(b"\n") for name, m in modules.items()}
+    for name, m in modules.items():
+        lib = m._support.library_path(m)
         if not lib.exists():  # a first compile: the URDF arms' take tens of seconds
-            lines = (Path(module.__file__).parent / f"{name}.c").read_bytes().count(b"\n")
-            progress(f"{name}: compiling {lines:,} lines of generated C into {lib.parent} (about "
-                     f"{max(1, round(module._support.compile_seconds(lines)))} s) ...")
+            progress(f"{name}: compiling {lines[name]:,} lines of generated C into {lib.parent} (about "
+                     f"{max(1, round(m._support.compile_seconds(lines[name])))} s) ...")
+
+    def one(name: str) -> float:
         t0 = time.perf_counter()
-        module._support.load_library(module)
-        out[name] = module._support.library_path(module)
-        progress(f"{name}: {out[name]} ({time.perf_counter() - t0:.2f} s)")
+        modules[name]._support.load_library(modules[name])
+        return time.perf_counter() - t0
+
+    order = sorted(modules, key=lambda n: -lines[n])
+    with ThreadPoolExecutor(max(1, min(len(order), os.cpu_count() or 1))) as pool:  # each compile: a process
+        seconds = dict(zip(order, pool.map(one, order)))
+    out = {}
+    for name, m in modules.items():
+        out[name] = m._support.library_path(m)
+        progress(f"{name}: {out[name]} ({seconds[name]:.2f} s)")
     return out
 
 
