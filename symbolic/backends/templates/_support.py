@@ -685,7 +685,8 @@ def load_cached(stem: str, src_dir: Path, sources: tuple[str, ...], what: str, r
 
 
 def model_flags(module=None, lanes: bool = True) -> tuple[str, ...]:
-    """The flags of a model's library: CFLAGS, and where glibc's vector math library can be linked (x86-64
+    """The flags of a model's library: CFLAGS, ISA_FLAGS on an x86-64 Linux CPU with AVX2 and FMA, and where
+    glibc's vector math library can be linked (x86-64
     Linux, glibc >= 2.35, libmvec found), $COMPLIANT_NO_LANES is not set and lanes is true, -fopenmp-simd
     -DCM_LANES_OK, with which the generated batches run in SIMD lanes on a CPU with AVX2 (model.c.jinja);
     _compile links -lmvec then.
@@ -702,7 +703,8 @@ def optimized(flags: tuple[str, ...]) -> tuple[str, ...]:
 
 @functools.cache
 def _platform_flags() -> tuple[str, ...]:
-    """CFLAGS and the lanes' flags where this platform has them (model_flags); read once per process."""
+    """CFLAGS, the CPU's AVX2 and FMA instructions where Linux says it has them (ISA_FLAGS) and the lanes' flags
+    where this platform has them (model_flags); read once per process."""
     import ctypes.util
     import platform
 
@@ -711,12 +713,26 @@ def _platform_flags() -> tuple[str, ...]:
         new = tuple(int(v) for v in version.split(".")[:2]) >= (2, 35)
     except ValueError:
         new = False
-    ok = platform.system() == "Linux" and platform.machine() == "x86_64" and libc == "glibc" and new
-    ok = ok and os.environ.get(NO_LANES_ENV, "") in ("", "0")
-    return CFLAGS + (LANE_FLAGS if ok and ctypes.util.find_library("mvec") else ())
+    linux = platform.system() == "Linux" and platform.machine() == "x86_64"
+    isa = ISA_FLAGS if linux and {"avx2", "fma"} <= _cpu_flags() else ()
+    ok = linux and libc == "glibc" and new and os.environ.get(NO_LANES_ENV, "") in ("", "0")
+    return CFLAGS + isa + (LANE_FLAGS if ok and ctypes.util.find_library("mvec") else ())
+
+
+def _cpu_flags() -> set[str]:
+    """The CPU's feature flags as the Linux kernel lists them (those it lets programs use), else none."""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            return next((set(ln.split(":", 1)[1].split()) for ln in fh if ln.startswith("flags")), set())
+    except OSError:
+        return set()
 
 
 LANE_FLAGS = ("-fopenmp-simd", "-DCM_LANES_OK")
+# AVX2 and FMA encodings for every function (VEX three-operand code, 256-bit SLP vectors): the Panda's fbl 15 %
+# faster on B; no contraction into fused multiply-adds, so the same bits as without. The library's name holds its
+# flags: a cache shared with a CPU without AVX2 gives that CPU a library of its own, never this one.
+ISA_FLAGS = ("-mavx2", "-mfma", "-ffp-contract=off")
 
 
 def link_libraries(flags: tuple[str, ...]) -> list[str]:
