@@ -145,14 +145,10 @@ def call_single(fns, spec, row_args, p=None):
 
 
 def cpu_flags() -> set[str]:
-    """The CPU's feature flags (/proc/cpuinfo; empty where there is none)."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("flags"):
-                return set(line.split(":", 1)[1].split())
-    except OSError:
-        pass
-    return set()
+    """The CPU's feature flags (/proc/cpuinfo; empty where there is none): what the runtime reads for its flags."""
+    from generated._support import _cpu_flags
+
+    return _cpu_flags()
 
 
 def rel_err(a: np.ndarray, b: np.ndarray) -> float:

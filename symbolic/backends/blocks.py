@@ -143,6 +143,7 @@ class Blocked:
 def lower_blocked(spec: FunctionSpec, plan: Plan) -> Blocked:
     """CSE of what the function computes itself, the block definitions as atoms; then one schedule of its
     assignments, the block calls and the solves (each after what it reads)."""
+    check_names(spec)
     shared = set(plan.owner)
     exprs = _exprs(spec)
     nout = len(spec.out) + len(spec.checks)
@@ -271,8 +272,6 @@ class Lowering:
 def lower_all(specs: list[FunctionSpec], params: set[str]) -> Lowering:
     """CSE of every function of a model: against its shared blocks where it has some (then each whole function is
     inline()'s of its blocked form: no second CSE of the whole program), else one CSE per function (lower)."""
-    for spec in specs:
-        check_names(spec)
     plan = plan_blocks(specs, params)
     blocked = {s.name: lower_blocked(s, plan) for s in specs if plan and s.template is None}
     return Lowering([inline(blocked[s.name], plan) if s.name in blocked else lower(s) for s in specs], plan, blocked)

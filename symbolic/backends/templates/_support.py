@@ -686,10 +686,9 @@ def load_cached(stem: str, src_dir: Path, sources: tuple[str, ...], what: str, r
 
 def model_flags(module=None, lanes: bool = True) -> tuple[str, ...]:
     """The flags of a model's library: CFLAGS, ISA_FLAGS on an x86-64 Linux CPU with AVX2 and FMA, and where
-    glibc's vector math library can be linked (x86-64
-    Linux, glibc >= 2.35, libmvec found), $COMPLIANT_NO_LANES is not set and lanes is true, -fopenmp-simd
-    -DCM_LANES_OK, with which the generated batches run in SIMD lanes on a CPU with AVX2 (model.c.jinja);
-    _compile links -lmvec then.
+    glibc's vector math library can be linked (x86-64 Linux, glibc >= 2.35, libmvec found), $COMPLIANT_NO_LANES
+    is not set and lanes is true, -fopenmp-simd -DCM_LANES_OK, with which the generated batches run in SIMD lanes
+    on a CPU with AVX2 (model.c.jinja); _compile links -lmvec then.
     A one-joint model (module.LINKS == 1) is compiled at -O3: its rollouts run about 12 % faster (vsa2's
     fbl_robustness chunk, the same bits); the arms keep -O2 (the Panda's fbl is 5 % slower at -O3)."""
     flags = _platform_flags() if lanes else tuple(f for f in _platform_flags() if f not in LANE_FLAGS)
