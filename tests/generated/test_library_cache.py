@@ -19,6 +19,13 @@ from generated._support import BuildError
 from conftest import ROOT
 
 
+@pytest.fixture(autouse=True)
+def lane_free(monkeypatch):
+    """These are tests of the cache, not of the SIMD lanes (tests/generated/test_lanes.py): the libraries they
+    build are built without the lanes, which are two thirds of a one-joint model's compile."""
+    monkeypatch.setenv(_support.NO_LANES_ENV, "1")
+
+
 @pytest.fixture
 def cold(tmp_path, monkeypatch):
     """An empty cache directory, and nothing loaded in this process."""

@@ -9,7 +9,10 @@ from __future__ import annotations
 
 import functools
 import importlib
+import re
 import sys
+from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -17,6 +20,8 @@ import sympy as sp
 from scipy.integrate import quad
 from scipy.optimize import brentq
 
+from conftest import cpu_flags, random_args, rel_err
+from generated import _support
 from symbolic import models, pipeline
 from symbolic.spatial import planar
 from symbolic.models import PHI, THETA_C
@@ -84,6 +89,10 @@ def _laws(name):
 
 NAMES = [f"saft_{n}" for n in SAFTS] + [f"avsa_{n}" for n in ANTAGONISTIC] + [f"serial_{n}" for n in SERIAL]
 PKG = "spring_zoo_pkg"
+#: the models built with the SIMD lanes, whose batches are checked against their single calls: one of each kind,
+#: and between them every vector libm function that any zoo model's lanes call (checked). The others are built
+#: without the lanes (tests/generated/test_lanes.py tests them on the built-ins), two thirds less compiling each.
+LANES = ("saft_sinh", "saft_piecewise", "avsa_pair", "serial_exp")
 
 
 @pytest.fixture(scope="module")
@@ -97,7 +106,10 @@ def zoo(tmp_path_factory):
     sys.path.insert(0, str(tmp))
     try:
         mods = {n: importlib.import_module(f"{PKG}.{n}") for n in zoo_models()}
-        yield {n: (m.load("c"), m.load("casadi")) for n, m in mods.items()}, messages
+        c = {n: mods[n].load("c") for n in LANES}
+        mp.setenv(_support.NO_LANES_ENV, "1")
+        c.update({n: m.load("c") for n, m in mods.items() if n not in LANES})
+        yield {n: (c[n], m.load("casadi")) for n, m in mods.items()}, messages
     finally:
         sys.path.remove(str(tmp))
         for key in [k for k in sys.modules if k == PKG or k.startswith(PKG + ".")]:
@@ -158,6 +170,40 @@ def test_every_spring_generates_in_both_backends_and_they_agree(zoo):
                 assert np.allclose(x0c, ca_fns.gravity_free_state(x)[0], rtol=1e-10, atol=1e-12), name
             if name not in NO_ENERGY:
                 assert np.allclose(c_fns.energy(x), ca_fns.energy(x), rtol=1e-11, atol=1e-13), name
+
+
+def _lane_calls(mod) -> set[str]:
+    """The vector libm functions (cm_v<name>) that the model's C calls, declarations left out."""
+    src = (Path(mod.__file__).parent / f"{mod.MODEL}.c").read_text()
+    return set(re.findall(r"cm_v(\w+)\(", "\n".join(ln for ln in src.splitlines() if not ln.startswith("double "))))
+
+
+def test_lane_batches_of_the_lanes_builds_equal_their_single_calls(zoo):
+    """The LANES models' batches (8 rows at a time in AVX2 lanes where the machine has them) against one call per
+    row through the same library: the same statuses, the outputs within 1e-12 of each row's largest (libmvec is
+    within 4 ulp of libm)."""
+    fns, _ = zoo
+    calls = {n: _lane_calls(c.module) for n, (c, _) in fns.items()}
+    assert set().union(*calls.values()) <= set().union(*(calls[n] for n in LANES)), calls
+    assert {n.split("_")[0] for n in LANES} == {n.split("_")[0] for n in NAMES}
+    lanes_here = _support.LANE_FLAGS[-1] in _support._platform_flags() and "avx2" in cpu_flags()
+    assert not any(fns[n][0].lanes for n in NAMES if n not in LANES)
+    for name in LANES:
+        c = fns[name][0]
+        assert c.lanes == lanes_here, name
+        src = (Path(c.module.__file__).parent / f"{name}.c").read_text()
+        for k, fname in enumerate(re.findall(r"static int (\w+)_lanes\(long n", src)):
+            fn, sig = c._functions[fname], c.module.FUNCTIONS[fname]
+            args = SimpleNamespace(args=[SimpleNamespace(name=a, symbols=range(size)) for a, size in sig.args])
+            rows = [np.ascontiguousarray(a) for a in random_args(c.module, args, 61, seed=k)]  # 61: a padded group
+            pv = c.param_vector()
+            out, status, _ = fn.kernel.batch(1, *rows, pv)
+            single = [fn.kernel.status(*[r[i] for r in rows], pv) for i in range(61)]
+            assert [s for s, _ in single] == list(status), (name, fname)
+            ok = status == 0
+            assert ok.sum() >= 30, (name, fname, status)
+            want = np.array([o for _, o in single]).reshape(out.shape)
+            assert rel_err(out[ok], want[ok]) <= 1e-12, (name, fname)
 
 
 def test_no_complex_parts_and_no_case_split_on_parameters():

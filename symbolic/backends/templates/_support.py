@@ -691,6 +691,7 @@ def model_flags(module=None, lanes: bool = True) -> tuple[str, ...]:
     on a CPU with AVX2 (model.c.jinja); _compile links -lmvec then.
     A one-joint model (module.LINKS == 1) is compiled at -O3: its rollouts run about 12 % faster (vsa2's
     fbl_robustness chunk, the same bits); the arms keep -O2 (the Panda's fbl is 5 % slower at -O3)."""
+    lanes = lanes and os.environ.get(NO_LANES_ENV, "") in ("", "0")  # read at each call: a test may set it
     flags = _platform_flags() if lanes else tuple(f for f in _platform_flags() if f not in LANE_FLAGS)
     return optimized(flags) if getattr(module, "LINKS", 0) == 1 else flags
 
@@ -703,7 +704,8 @@ def optimized(flags: tuple[str, ...]) -> tuple[str, ...]:
 @functools.cache
 def _platform_flags() -> tuple[str, ...]:
     """CFLAGS, the CPU's AVX2 and FMA instructions where Linux says it has them (ISA_FLAGS) and the lanes' flags
-    where this platform has them (model_flags); read once per process."""
+    where this platform has them (model_flags leaves them out where $COMPLIANT_NO_LANES is set); read once per
+    process."""
     import ctypes.util
     import platform
 
@@ -714,7 +716,7 @@ def _platform_flags() -> tuple[str, ...]:
         new = False
     linux = platform.system() == "Linux" and platform.machine() == "x86_64"
     isa = ISA_FLAGS if linux and {"avx2", "fma"} <= _cpu_flags() else ()
-    ok = linux and libc == "glibc" and new and os.environ.get(NO_LANES_ENV, "") in ("", "0")
+    ok = linux and libc == "glibc" and new
     return CFLAGS + isa + (LANE_FLAGS if ok and ctypes.util.find_library("mvec") else ())
 
 
