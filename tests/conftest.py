@@ -171,6 +171,16 @@ def gen_module(name: str):
     return importlib.import_module(f"generated.{name}")
 
 
+@pytest.fixture
+def lane_free(monkeypatch):
+    """$COMPLIANT_NO_LANES=1 for a test that builds models of its own and runs no batch (their children inherit it):
+    its one-joint libraries compile in a third of the time. The lanes are tested on the built-ins
+    (tests/generated/test_lanes.py) and on four of the spring zoo's models."""
+    from generated import _support
+
+    monkeypatch.setenv(_support.NO_LANES_ENV, "1")
+
+
 def scalar_library(mod) -> ctypes.CDLL:
     """The model's library without lanes: every batch the loop of single calls, rollouts_summary the loop of
     single rollouts."""

@@ -17,6 +17,8 @@ import pytest
 
 from conftest import ROOT
 
+pytestmark = pytest.mark.usefixtures("lane_free")  # its models are its own and run no batch
+
 TINY = '''
 import sympy as sp
 from symbolic.models import PHI, saft

@@ -14,6 +14,8 @@ import numpy as np
 import pytest
 
 from conftest import MODELS, ROOT
+
+pytestmark = pytest.mark.usefixtures("lane_free")  # its models are its own and run no batch
 from symbolic import pipeline
 
 

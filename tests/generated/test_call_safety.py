@@ -8,6 +8,7 @@ of killing the test run."""
 from __future__ import annotations
 
 import ctypes
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -283,6 +284,15 @@ FALLBACK = """
 """
 
 
+def _cache_with_the_model(tmp_path):
+    """A cache directory of the test's own (so the extension is built or refused there, as the patch says) that
+    already holds the intact vsa2 library: the fallback calls that library, which need not be compiled again."""
+    lib = _support.library_path(vsa2)
+    for src in (lib, lib.with_name(lib.name + ".sha256")):
+        shutil.copy2(src, tmp_path / src.name)
+    return tmp_path
+
+
 @pytest.mark.parametrize("patch, warned", [
     # no Python headers: the extension cannot compile
     ("_support._extension_flags = lambda: ('-O2', '-fPIC', '-shared', '-I/nonexistent')", True),
@@ -293,7 +303,7 @@ def test_ctypes_fallback_gives_the_same_results(f, patch, warned, tmp_path):
 
     proc = subprocess.run([sys.executable, "-c", textwrap.dedent(FALLBACK.format(patch=patch))], cwd=ROOT,
                           capture_output=True, text=True, timeout=120,
-                          env={**__import__("os").environ, "COMPLIANT_BUILD_DIR": str(tmp_path)})
+                          env={**__import__("os").environ, "COMPLIANT_BUILD_DIR": str(_cache_with_the_model(tmp_path))})
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout)
     assert out["kind"] == "_CFunction"

@@ -18,12 +18,7 @@ from generated._support import BuildError
 
 from conftest import ROOT
 
-
-@pytest.fixture(autouse=True)
-def lane_free(monkeypatch):
-    """These are tests of the cache, not of the SIMD lanes (tests/generated/test_lanes.py): the libraries they
-    build are built without the lanes, which are two thirds of a one-joint model's compile."""
-    monkeypatch.setenv(_support.NO_LANES_ENV, "1")
+pytestmark = pytest.mark.usefixtures("lane_free")  # tests of the cache, not of the SIMD lanes
 
 
 @pytest.fixture

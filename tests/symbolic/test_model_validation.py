@@ -12,6 +12,8 @@ import pytest
 import sympy as sp
 
 from conftest import call_single, random_args, reference, rel_err
+
+pytestmark = pytest.mark.usefixtures("lane_free")  # its models are its own and run no batch
 from symbolic import models, pipeline
 from symbolic.derive.functions import derivation_and_functions
 from symbolic.derive.lie import derive
