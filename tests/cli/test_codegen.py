@@ -15,8 +15,9 @@ import pytest
 
 from conftest import MODELS, ROOT
 
-pytestmark = pytest.mark.usefixtures("lane_free")  # its models are its own and run no batch
 from symbolic import pipeline
+
+pytestmark = pytest.mark.usefixtures("lane_free")  # its models are its own and run no batch
 
 
 def codegen(*args, env=None, cwd=ROOT):

@@ -13,11 +13,12 @@ import sympy as sp
 
 from conftest import call_single, random_args, reference, rel_err
 
-pytestmark = pytest.mark.usefixtures("lane_free")  # its models are its own and run no batch
 from symbolic import models, pipeline
 from symbolic.derive.functions import derivation_and_functions
 from symbolic.derive.lie import derive
 from symbolic.models import PHI, ModelDefinitionError
+
+pytestmark = pytest.mark.usefixtures("lane_free")  # its models are its own and run no batch
 
 K, K_c = sp.symbols("K K_c")
 P = {"M": 8.333e-3, "B": 0.05, "D_q": 1e-4, "D_theta": 1e-3, "K": 0.1, "K_c": 0.5, "m": 0.1, "d": 0.25, "g0": 9.81}
