@@ -287,8 +287,9 @@ def _unevaluated(f, exprs: list):
 
 
 def real_abs(expr):
-    """|expr| of a real expression: never exp(re(...)) (real_form of sympy's Abs)."""
-    return real_form(sp.Abs(expr))
+    """|expr| of a real expression, unevaluated: sympy's evaluation of Abs asks the sign of every factor, seconds
+    for a VSA arm's margins, and writes |exp(z)| as exp(re(z)) for plain symbols (real_form undoes that)."""
+    return real_form(sp.Abs(expr, evaluate=False))
 
 
 def _almost_everywhere(expr):
