@@ -52,8 +52,13 @@ class CompliantObstacle:
         return np.where(delta > 0, -self.side * force, 0.0)
 
     def __call__(self, t: float, x) -> float:
+        """torque() at one state, on floats (the same operations; called at every RK4 stage)."""
         n = len(x) // 2
-        return float(self.torque(x[0], x[n]))
+        delta = self.side * (float(x[0]) - self.position)
+        if not delta > 0:
+            return 0.0
+        force = delta * (self.stiffness + self.damping * self.side * float(x[n]))
+        return -self.side * (force if force > 0.0 or force != force else 0.0)  # np.maximum(0, force), NaN kept
 
 
 class MomentumResidual:

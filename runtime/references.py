@@ -91,10 +91,13 @@ class Logistic(Reference):
         for _ in range(self.order):
             polys.append(P.polymul(c, P.polyder(polys[-1])))
         self.polys = polys
-        self._memo = None
+        self.coefficients = [p.tolist() for p in polys]
+        self._memo = self._scalar = None
 
     def derivatives(self, t, k: int) -> np.ndarray:
         t = np.asarray(t, dtype=float)
+        if t.ndim == 0:
+            return self._at(float(t), k)
         memo = self._memo
         if memo is not None and memo[1] >= k and memo[0].shape == t.shape and np.array_equal(memo[0], t):
             return memo[2][: k + 1].copy()  # StiffWhenSlow asks again for the same times
@@ -106,6 +109,23 @@ class Logistic(Reference):
         out[0] += self.start
         self._memo = (t.copy(), k, out)
         return out.copy()
+
+    def _at(self, t: float, k: int) -> np.ndarray:
+        """One instant (a sampled loop's period): polyval's Horner sums on floats, the same operations in the same
+        order as the array path, at a tenth of its cost; the last instant is remembered as the array path's are."""
+        memo = self._scalar
+        if memo is not None and memo[0] == t and memo[1] >= k:
+            return np.array(memo[2][: k + 1])
+        s = float(1.0 / (1.0 + np.exp(self.a - self.b * np.float64(t))))
+        out = []
+        for c in self.coefficients[: k + 1]:
+            acc = c[-1] + s * 0.0
+            for ci in c[-2::-1]:
+                acc = ci + acc * s
+            out.append(acc * self.amplitude)
+        out[0] += self.start
+        self._scalar = (t, k, out)
+        return np.array(out)
 
 
 class StiffWhenSlow(Reference):
@@ -119,12 +139,13 @@ class StiffWhenSlow(Reference):
     def derivatives(self, t, k: int) -> np.ndarray:
         if k > 2:
             raise ReferenceInputError(f"{self.name}: derivatives above order 2 are not provided")
-        _, w, w1, w2 = self.position.derivatives(t, 3)
+        d = self.position.derivatives(t, 3)
+        _, w, w1, w2 = d
         den = 1.0 + self.c * w
         s0 = self.sigma_init / den
         s1 = -self.sigma_init * self.c * w1 / den**2
         s2 = self.sigma_init * self.c * (2.0 * self.c * w1**2 / den**3 - w2 / den**2)
-        return np.stack([s0, s1, s2][: k + 1])
+        return np.array([s0, s1, s2][: k + 1]) if d.ndim == 1 else np.stack([s0, s1, s2][: k + 1])  # one instant
 
 
 class UserReference(Reference):

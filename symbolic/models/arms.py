@@ -16,6 +16,7 @@ link parameters (M, m, d, g0) are not.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
 
@@ -95,12 +96,33 @@ class Arm(Model):
 
 
 def mass_matrix_at(arm: "Arm", values: Mapping[sp.Symbol, float]) -> np.ndarray:
-    """M(q) as numbers: the program's definitions evaluated in order at the state and parameter values."""
-    num = {s: sp.Float(v) for s, v in values.items()}
+    """M(q) as numbers: the program's definitions evaluated in order at the state and parameter values, in
+    floating point (a sympy Float evaluation took a second for the Panda's four states, at every construction)."""
+    num = {s: float(v) for s, v in values.items()}
     for s, e in arm.program.needed(list(arm.mass_matrix)):
-        num[s] = e.xreplace(num)
-    M = arm.mass_matrix.xreplace(num)
-    return np.array([[float(M[i, j]) for j in range(M.shape[1])] for i in range(M.shape[0])])
+        num[s] = _float(e, num)
+    return np.array([[_float(e, num) for e in arm.mass_matrix.row(i)] for i in range(arm.mass_matrix.shape[0])])
+
+
+_FLOAT_FUNCTIONS = {sp.sin: math.sin, sp.cos: math.cos}
+
+
+def _float(e: sp.Expr, num: Mapping[sp.Symbol, float]) -> float:
+    """e at the values num (its free symbols), in floats: the sums, products, powers, sines and cosines of the
+    recursions; any other function through sympy."""
+    if e.is_Symbol:
+        return num[e]
+    if e.is_Number:
+        return float(e)
+    if e.is_Add:
+        return math.fsum(_float(a, num) for a in e.args)
+    if e.is_Mul:
+        return math.prod(_float(a, num) for a in e.args)
+    if e.is_Pow:
+        return _float(e.base, num) ** _float(e.exp, num)
+    if e.func in _FLOAT_FUNCTIONS:
+        return _FLOAT_FUNCTIONS[e.func](_float(e.args[0], num))
+    return float(e.xreplace({s: sp.Float(num[s]) for s in e.free_symbols}))
 
 
 def check_mass_matrix(arm: "Arm", states: int = 4, rtol: float = 1e-10) -> None:

@@ -17,12 +17,11 @@ import pytest
 
 from conftest import ROOT
 
+pytestmark = pytest.mark.usefixtures("lane_free")  # its models are its own and run no batch
 
 TINY = '''
 import sympy as sp
 from symbolic.models import PHI, saft
-
-pytestmark = pytest.mark.usefixtures("lane_free")  # its models are its own and run no batch
 
 K = sp.Symbol("K")
 P = {"M": 8.333e-3, "B": 0.05, "D_q": 1e-4, "D_theta": 1e-3, "K": 0.1, "m": 0.1, "d": 0.25, "g0": 9.81}

@@ -202,7 +202,8 @@ with cli_logging.announcing_first_compiles():
     generated.load("vsa2")
 assert generated.load is real
 """
-    env = {**os.environ, "COMPLIANT_BUILD_DIR": str(tmp_path / "cache"), "PYTHONPATH": str(ROOT)}
+    env = {**os.environ, "COMPLIANT_BUILD_DIR": str(tmp_path / "cache"), "PYTHONPATH": str(ROOT),
+           "COMPLIANT_NO_LANES": "1"}  # the note, not the lanes: a third of the compile
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     notes = [line for line in out.stdout.splitlines() if "compiling its generated C" in line]

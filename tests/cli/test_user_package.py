@@ -17,6 +17,8 @@ import pytest
 
 from conftest import ROOT
 
+pytestmark = pytest.mark.usefixtures("lane_free")  # its models are its own and run no batch
+
 MODEL = '''saft({name!r}, params=dict(P, K={k}), potential=K * PHI**2 / 2)'''
 HEAD = '''import sympy as sp
 from symbolic.catalog import BUILTIN

@@ -159,7 +159,7 @@ def test_falls_back_to_casadi_without_compiler(tmp_path):
 
 
 def test_corrupt_library_is_rebuilt_not_loaded(tmp_path):
-    env = {"COMPLIANT_BUILD_DIR": str(tmp_path)}
+    env = {"COMPLIANT_BUILD_DIR": str(tmp_path), "COMPLIANT_NO_LANES": "1"}  # a test of the cache: no batch
     code = """
         import numpy as np
         from generated import saft_cubic, _support
