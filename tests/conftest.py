@@ -1,8 +1,9 @@
-"""Shared helpers: the symbolic reference of every generated function, evaluated with sympy.lambdify."""
+"""Shared helpers: the symbolic reference of every generated function, its sympy expressions evaluated with numpy."""
 
 from __future__ import annotations
 
 import ctypes
+import functools
 import importlib
 import logging
 import sys
@@ -20,7 +21,7 @@ from symbolic import catalog  # noqa: E402
 from symbolic.derive.functions import model_functions  # noqa: E402
 
 MODELS = tuple(catalog.BUILTIN)
-ARMS = tuple(n for n in MODELS if catalog.get(n).typology == "arm")
+ARMS = tuple(n for n in MODELS if importlib.import_module(f"generated.{n}").TYPOLOGY == "arm")  # builds no model
 ONE_DOF = tuple(n for n in MODELS if n not in ARMS)
 
 
@@ -30,86 +31,86 @@ def specs(name: str):
 
 
 def reference(model, spec, arrays, p):
-    """Evaluate the un-CSE'd sympy expressions of `spec` with lambdify (numpy), rows of `arrays`."""
-
-    syms, cols = [], []
+    """The un-CSE'd sympy expressions of `spec` at the rows of `arrays`: their trees walked with numpy (_Numeric),
+    the arm's program definitions as they are needed and the solves' unknowns by numpy's LU, row by row."""
+    env = {}
     for a, arr in zip(spec.args, arrays):
         for j, s in enumerate(a.symbols):
-            if s not in syms:  # x0 shares q and dq with x: the first binding wins, as in the backends
-                syms.append(s)
-                cols.append(arr[:, j])
-    syms += list(model.param_symbols)
-    cols += [np.full(arrays[0].shape[0], v) for v in p]
+            env.setdefault(s, arr[:, j])  # x0 shares q and dq with x: the first binding wins, as in the backends
+    env.update({s: float(v) for s, v in zip(model.param_symbols, p)})
     n = arrays[0].shape[0]
-    program = _Program(spec, syms, cols, n)  # a spatial arm's straight-line program, level by level
-    program.run(0)
-    for level, sv in enumerate(spec.solves, 1):  # nested evaluation: the unknowns by numpy's LU, row by row
-        def ev(e, syms=tuple(syms), cols=tuple(cols)):
-            return _lambdified(e, syms, cols, n)
-
+    ev = _Numeric(env, spec.program, n)
+    for sv in spec.solves:  # nested evaluation: each solve's unknowns before the expressions that use them
         k = sv.matrix.shape[0]
         A = np.stack([np.stack([ev(sv.matrix[i, j]) for j in range(k)], -1) for i in range(k)], -2)
         R = np.stack([np.stack([ev(e) for e in sv.rhs.row(i)], -1) for i in range(k)], -2)
         X = np.linalg.solve(A, R).reshape(n, -1)
-        syms += list(sv.unknowns)
-        cols += [X[:, j] for j in range(X.shape[1])]
-        program.run(level)
-    out = np.empty((n, len(spec.out)))
-    for k, e in enumerate(spec.out):
-        out[:, k] = _lambdified(e, syms, cols, n)
-    return out
+        ev.bind(dict(zip(sv.unknowns, X.T)))
+    return np.stack([ev(e) for e in spec.out], -1).reshape(n, len(spec.out))
 
 
-def _lambdified(e, syms, cols, n: int) -> np.ndarray:
-    """e at the rows of cols, lambdify over the symbols it uses only (a spatial arm binds thousands)."""
-    free = e.free_symbols
-    used = [(s, c) for s, c in zip(syms, cols) if s in free]
-    f = _lambdify(tuple(s for s, _ in used), e)
-    return np.broadcast_to(f(*[c for _, c in used]), (n,)).astype(float)
+class _Numeric:
+    """Sympy expressions evaluated by walking their trees with numpy, each node once (memo): the reference is
+    sympy's own expression, read node by node, with no printer in between (neither ours nor lambdify's, whose
+    printing was most of the cost: an arm's program is thousands of definitions). The program's definitions are
+    evaluated where an expression first needs them. A node type without a rule here goes through lambdify."""
+
+    FUNCTIONS = {"sin": np.sin, "cos": np.cos, "tan": np.tan, "asin": np.arcsin, "acos": np.arccos,
+                 "atan": np.arctan, "atan2": np.arctan2, "exp": np.exp, "log": np.log, "sinh": np.sinh,
+                 "cosh": np.cosh, "tanh": np.tanh, "Abs": np.abs, "sign": np.sign, "Max": np.maximum,
+                 "Min": np.minimum, "StrictLessThan": np.less, "LessThan": np.less_equal,
+                 "StrictGreaterThan": np.greater, "GreaterThan": np.greater_equal, "Equality": np.equal,
+                 "Unequality": np.not_equal, "And": np.logical_and, "Or": np.logical_or}
+
+    def __init__(self, env: dict, program, n: int):
+        self.env, self.defs, self.n, self.memo = env, dict(program), n, {}
+
+    def bind(self, values: dict) -> None:
+        self.env.update(values)
+
+    def __call__(self, e) -> np.ndarray:
+        return np.broadcast_to(np.asarray(self.value(e), dtype=float), (self.n,))
+
+    def value(self, e):
+        if e in self.memo:
+            return self.memo[e]
+        if e.is_Symbol:
+            v = self.env[e] if e in self.env else self.value(self.defs[e])
+        elif e.is_Number or e.is_NumberSymbol:
+            v = float(e)
+        elif e.is_Boolean and e.is_Atom:  # true, false
+            v = bool(e)
+        elif e.is_Add or e.is_Mul:
+            op = np.add if e.is_Add else np.multiply
+            args = [self.value(a) for a in e.args]
+            v = args[0]
+            for a in args[1:]:
+                v = op(v, a)
+        elif e.is_Pow:
+            v = np.power(np.asarray(self.value(e.base), dtype=float), self.value(e.exp))
+        elif type(e).__name__ == "Piecewise":
+            conds = [np.broadcast_to(self.value(c), (self.n,)) for _, c in e.args]
+            v = np.select(conds, [np.broadcast_to(self.value(x), (self.n,)) for x, _ in e.args], np.nan)
+        elif type(e).__name__ == "Heaviside":
+            v = np.heaviside(self.value(e.args[0]), float(e.args[1]) if len(e.args) > 1 else 0.5)
+        elif type(e).__name__ == "Not":
+            v = np.logical_not(self.value(e.args[0]))
+        elif type(e).__name__ in self.FUNCTIONS:
+            f, args = self.FUNCTIONS[type(e).__name__], [self.value(a) for a in e.args]
+            v = f(*args) if len(args) <= 2 else functools.reduce(f, args)
+        else:
+            free = sorted(e.free_symbols, key=lambda s: s.name)
+            v = _lambdify(tuple(free), e)(*[self.value(s) for s in free])
+        self.memo[e] = v
+        return v
 
 
 @lru_cache(maxsize=None)
 def _lambdify(args: tuple, e):
-    """sympy.lambdify(args, e) with numpy, once per process: printing the expression is nearly all of a
-    reference's cost, and every expression is evaluated at two parameter sets and for both backends."""
+    """sympy.lambdify(args, e) with numpy, once per process."""
     import sympy as sp
 
     return sp.lambdify(list(args), e, modules="numpy")
-
-
-class _Program:
-    """The definitions of spec.program that the function uses, evaluated in order as extra columns (numpy); level
-    k: those that need the unknowns of solve k (evaluated after it)."""
-
-    def __init__(self, spec, syms: list, cols: list, n: int):
-        from sympy.printing.numpy import NumPyPrinter
-
-        from symbolic.backends.lowering import needed_definitions, straight_line
-
-        exprs = [*spec.out, *[c.expr for c in spec.checks], *[e for sv in spec.solves for e in (*sv.matrix, *sv.rhs)]]
-        self.defs = straight_line(needed_definitions(spec.program, exprs))
-        level = {u: k for k, sv in enumerate(spec.solves, 1) for u in sv.unknowns}
-        for s, e in self.defs:
-            level[s] = max([level.get(t, 0) for t in e.free_symbols], default=0)
-        self.level, self.syms, self.cols, self.n, self.printer = level, syms, cols, n, NumPyPrinter()
-
-    _printed: dict = {}  # (symbol, definition) -> its line: every function of an arm shares the program
-
-    def line(self, s, e) -> str:
-        key = (s, e)
-        if key not in self._printed:
-            self._printed[key] = f"{s.name} = {self.printer.doprint(e)}"
-        return self._printed[key]
-
-    def run(self, k: int) -> None:
-        todo = [(s, e) for s, e in self.defs if self.level[s] == k]
-        if not todo:
-            return
-        env = {"numpy": np, **{s.name: c for s, c in zip(self.syms, self.cols)}}
-        exec("\n".join(self.line(s, e) for s, e in todo), env)  # noqa: S102
-        for s, _ in todo:
-            self.syms.append(s)
-            self.cols.append(np.broadcast_to(np.asarray(env[s.name], float), (self.n,)))
 
 
 def random_args(mod, spec, n: int, seed: int):
@@ -158,9 +159,9 @@ def rel_err(a: np.ndarray, b: np.ndarray) -> float:
     return float((np.abs(a - b) / scale).max())
 
 
-# arm2_vsa2's references (lambdify of the VSA-II arm's fourth derivatives) take over 20 s per backend. Of the
-# spatial arms only the Panda runs the generic checks (about 40 s): the UR5 would add as much again, and it is
-# checked against Pinocchio in tests/spatial like the Panda.
+# arm2_vsa2 (the VSA-II arm's fourth derivatives: its derivation and calls) is slow. Of the spatial arms only the
+# Panda runs the generic checks: the UR5 would add as much again, and it is checked against Pinocchio in
+# tests/spatial like the Panda.
 @pytest.fixture(params=[pytest.param(n, marks=pytest.mark.slow) if n == "arm2_vsa2" else n for n in MODELS
                         if n != "ur5_saft"])
 def model_name(request):
