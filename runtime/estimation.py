@@ -294,20 +294,24 @@ class OddPolynomial:
         h = np.arange(1, n + 1)
         self.p = 2 * h - 1  # powers of phi in tau_e
         self.size = n
+        # per derivative k: the factors p (p - 1) ... (p - k + 1) (exact integers), the power of each term and
+        # the terms that vanish
+        self._terms = []
+        for k in range(4):
+            coef = np.ones(n)
+            for j in range(k):
+                coef = coef * (self.p - j)
+            self._terms.append((coef, np.maximum(self.p - k, 0), coef != 0))
 
     def regressor(self, phi: float) -> np.ndarray:
         return powers(phi, 2 * self.n)[self.p]
 
     def derivatives(self, alpha, phi: float) -> np.ndarray:
         """(tau_e, sigma, d sigma/d phi, d^2 sigma/d phi^2) at phi."""
-        p, a, pw = self.p, np.asarray(alpha, dtype=float), powers(phi, 2 * self.n)
+        a, pw = np.asarray(alpha, dtype=float), powers(phi, 2 * self.n)
         out = np.zeros(4)
-        for k in range(4):
-            coef = np.ones(self.n)
-            for j in range(k):
-                coef = coef * (p - j)
-            terms = np.where(coef != 0, coef * pw[np.maximum(p - k, 0)], 0.0)
-            out[k] = float(a @ terms)
+        for k, (coef, power, nonzero) in enumerate(self._terms):
+            out[k] = float(a @ np.where(nonzero, coef * pw[power], 0.0))
         return out
 
 
