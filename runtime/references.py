@@ -90,8 +90,7 @@ class Logistic(Reference):
         polys, c = [np.array([0.0, 1.0])], np.array([0.0, b, -b])  # P_0 = s; P_{k+1} = b s (1 - s) P_k'
         for _ in range(self.order):
             polys.append(P.polymul(c, P.polyder(polys[-1])))
-        self.polys = polys
-        self.coefficients = [p.tolist() for p in polys]
+        self.polys = [p.tolist() for p in polys]  # floats: the scalar path's Horner sums read them as they are
         self._memo = self._scalar = None
 
     def derivatives(self, t, k: int) -> np.ndarray:
@@ -118,7 +117,7 @@ class Logistic(Reference):
             return np.array(memo[2][: k + 1])
         s = float(1.0 / (1.0 + np.exp(self.a - self.b * np.float64(t))))
         out = []
-        for c in self.coefficients[: k + 1]:
+        for c in self.polys[: k + 1]:
             acc = c[-1] + s * 0.0
             for ci in c[-2::-1]:
                 acc = ci + acc * s

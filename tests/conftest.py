@@ -6,6 +6,7 @@ import ctypes
 import functools
 import importlib
 import logging
+import re
 import sys
 from contextlib import contextmanager
 from functools import lru_cache
@@ -60,7 +61,7 @@ class _Numeric:
                  "cosh": np.cosh, "tanh": np.tanh, "Abs": np.abs, "sign": np.sign, "Max": np.maximum,
                  "Min": np.minimum, "StrictLessThan": np.less, "LessThan": np.less_equal,
                  "StrictGreaterThan": np.greater, "GreaterThan": np.greater_equal, "Equality": np.equal,
-                 "Unequality": np.not_equal, "And": np.logical_and, "Or": np.logical_or}
+                 "Unequality": np.not_equal, "And": np.logical_and, "Or": np.logical_or, "Not": np.logical_not}
 
     def __init__(self, env: dict, program, n: int):
         self.env, self.defs, self.n, self.memo = env, dict(program), n, {}
@@ -93,8 +94,6 @@ class _Numeric:
             v = np.select(conds, [np.broadcast_to(self.value(x), (self.n,)) for x, _ in e.args], np.nan)
         elif type(e).__name__ == "Heaviside":
             v = np.heaviside(self.value(e.args[0]), float(e.args[1]) if len(e.args) > 1 else 0.5)
-        elif type(e).__name__ == "Not":
-            v = np.logical_not(self.value(e.args[0]))
         elif type(e).__name__ in self.FUNCTIONS:
             f, args = self.FUNCTIONS[type(e).__name__], [self.value(a) for a in e.args]
             v = f(*args) if len(args) <= 2 else functools.reduce(f, args)
@@ -150,6 +149,20 @@ def cpu_flags() -> set[str]:
     from generated._support import _cpu_flags
 
     return _cpu_flags()
+
+
+def lanes_expected(flags) -> bool:
+    """Whether a library built with `flags` runs its batches in SIMD lanes here: built with them, on a CPU with
+    AVX2."""
+    from generated._support import LANE_FLAGS
+
+    return LANE_FLAGS[-1] in flags and "avx2" in cpu_flags()
+
+
+def lane_functions(mod) -> list[str]:
+    """The functions whose batch has lanes in the model's generated C."""
+    src = (Path(mod.__file__).parent / f"{mod.MODEL}.c").read_text()
+    return re.findall(r"static int (\w+)_lanes\(long n", src)
 
 
 def rel_err(a: np.ndarray, b: np.ndarray) -> float:

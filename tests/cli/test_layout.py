@@ -185,6 +185,7 @@ def test_a_missing_codegen_package_names_it_and_the_extra(package, monkeypatch, 
     assert len(err.splitlines()) == 1 and package in err and "compliant-codegen[codegen]" in err, err
 
 
+@pytest.mark.usefixtures("lane_free")  # the note, not the lanes: a third of the compile
 def test_runtime_run_announces_the_first_compile_of_a_large_model(tmp_path):
     """Through generated.load inside announcing_first_compiles (what `python -m runtime run` wraps each scenario
     in): the note comes once, before the compile, and not for the library then cached. vsa2 stands in for a large
@@ -202,8 +203,7 @@ with cli_logging.announcing_first_compiles():
     generated.load("vsa2")
 assert generated.load is real
 """
-    env = {**os.environ, "COMPLIANT_BUILD_DIR": str(tmp_path / "cache"), "PYTHONPATH": str(ROOT),
-           "COMPLIANT_NO_LANES": "1"}  # the note, not the lanes: a third of the compile
+    env = {**os.environ, "COMPLIANT_BUILD_DIR": str(tmp_path / "cache"), "PYTHONPATH": str(ROOT)}
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     notes = [line for line in out.stdout.splitlines() if "compiling its generated C" in line]

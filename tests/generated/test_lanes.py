@@ -7,23 +7,15 @@ from __future__ import annotations
 
 import ctypes
 import platform
-import re
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from conftest import cpu_flags, gen_module, random_args, rel_err, scalar_library, specs
+from conftest import cpu_flags, gen_module, lane_functions, lanes_expected, random_args, rel_err, scalar_library, specs
 from generated import _support
 
 MODELS = ("saft_elastic", "saft_cubic", "vsa2", "avsa_cubic", "awas", "arm2_elastic")
 TOL = 1e-12  # per row, relative to the row's largest output: libmvec is within 4 ulp of libm
-
-
-def lane_functions(mod) -> list[str]:
-    """The functions whose batch has lanes in the generated C."""
-    src = (Path(mod.__file__).parent / f"{mod.MODEL}.c").read_text()
-    return re.findall(r"static int (\w+)_lanes\(long n", src)
 
 
 def c_batch(lib, mod, fname, arrays, size):
@@ -43,7 +35,7 @@ def c_batch(lib, mod, fname, arrays, size):
 def test_lanes_are_on_where_the_machine_has_them():
     f = gen_module("vsa2").load("c")
     libc, version = platform.libc_ver()
-    expected = (_support.LANE_FLAGS[-1] in _support.model_flags()) and ("avx2" in cpu_flags())
+    expected = lanes_expected(_support.model_flags())
     assert f.lanes == expected, (platform.machine(), libc, version, _support.model_flags())
     if platform.machine() == "x86_64" and libc == "glibc" and tuple(map(int, version.split(".")[:2])) >= (2, 35):
         assert f.lanes == ("avx2" in cpu_flags())  # here (and on CI) the flags are set: only the CPU decides

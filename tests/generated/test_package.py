@@ -158,8 +158,9 @@ def test_falls_back_to_casadi_without_compiler(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.usefixtures("lane_free")  # a test of the cache: no batch
 def test_corrupt_library_is_rebuilt_not_loaded(tmp_path):
-    env = {"COMPLIANT_BUILD_DIR": str(tmp_path), "COMPLIANT_NO_LANES": "1"}  # a test of the cache: no batch
+    env = {"COMPLIANT_BUILD_DIR": str(tmp_path)}
     code = """
         import numpy as np
         from generated import saft_cubic, _support

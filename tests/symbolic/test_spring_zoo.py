@@ -20,7 +20,7 @@ import sympy as sp
 from scipy.integrate import quad
 from scipy.optimize import brentq
 
-from conftest import cpu_flags, random_args, rel_err
+from conftest import lane_functions, lanes_expected, random_args, rel_err
 from generated import _support
 from symbolic import models, pipeline
 from symbolic.spatial import planar
@@ -186,13 +186,12 @@ def test_lane_batches_of_the_lanes_builds_equal_their_single_calls(zoo):
     calls = {n: _lane_calls(c.module) for n, (c, _) in fns.items()}
     assert set().union(*calls.values()) <= set().union(*(calls[n] for n in LANES)), calls
     assert {n.split("_")[0] for n in LANES} == {n.split("_")[0] for n in NAMES}
-    lanes_here = _support.LANE_FLAGS[-1] in _support._platform_flags() and "avx2" in cpu_flags()
+    lanes_here = lanes_expected(_support._platform_flags())  # the module's $COMPLIANT_NO_LANES left out
     assert not any(fns[n][0].lanes for n in NAMES if n not in LANES)
     for name in LANES:
         c = fns[name][0]
         assert c.lanes == lanes_here, name
-        src = (Path(c.module.__file__).parent / f"{name}.c").read_text()
-        for k, fname in enumerate(re.findall(r"static int (\w+)_lanes\(long n", src)):
+        for k, fname in enumerate(lane_functions(c.module)):
             fn, sig = c._functions[fname], c.module.FUNCTIONS[fname]
             args = SimpleNamespace(args=[SimpleNamespace(name=a, symbols=range(size)) for a, size in sig.args])
             rows = [np.ascontiguousarray(a) for a in random_args(c.module, args, 61, seed=k)]  # 61: a padded group
