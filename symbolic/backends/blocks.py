@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import sympy as sp
 
 from ..derive.spec import FunctionSpec
+from ..models.base import free_symbols
 from .lowering import (TEMP_PREFIX, Lowered, LoweredSolve, check_names, lower, needed_definitions, solve_ops,
                        split_solves, straight_line, topological)
 
@@ -86,7 +87,7 @@ def plan_blocks(specs: list[FunctionSpec], params: set[str]) -> Plan | None:
     while changed:  # a definition that uses a local one is local too
         changed = False
         for s in list(shared):
-            if any(t in value and t not in shared for t in value[s].free_symbols):
+            if any(t in value and t not in shared for t in free_symbols(value[s])):
                 shared.discard(s)
                 changed = True
     if not shared:
@@ -97,18 +98,18 @@ def plan_blocks(specs: list[FunctionSpec], params: set[str]) -> Plan | None:
     # blocks in dependency order (a block reads only blocks of strictly more users), ties by program position
     keys = sorted(groups, key=lambda g: (-len(g), order[groups[g][0]]))
     owner = {s: i for i, g in enumerate(keys) for s in groups[g]}
-    reads = [sorted({owner[t] for s in groups[g] for t in value[s].free_symbols if t in shared} - {i})
+    reads = [sorted({owner[t] for s in groups[g] for t in free_symbols(value[s]) if t in shared} - {i})
              for i, g in enumerate(keys)]
     read_outside: set[sp.Symbol] = set()
     for defs, s in zip(needs, specs):
         for sym, e in defs:
             if sym not in shared:
-                read_outside |= e.free_symbols & shared
+                read_outside |= free_symbols(e) & shared
         for e in _exprs(s):
-            read_outside |= sp.sympify(e).free_symbols & shared
+            read_outside |= free_symbols(sp.sympify(e)) & shared
     for i, g in enumerate(keys):
         for s in groups[g]:
-            read_outside |= {t for t in value[s].free_symbols if t in shared and owner[t] != i}
+            read_outside |= {t for t in free_symbols(value[s]) if t in shared and owner[t] != i}
     blocks = []
     for i, g in enumerate(keys):
         defs = [(s, value[s]) for s in groups[g]]
@@ -116,7 +117,7 @@ def plan_blocks(specs: list[FunctionSpec], params: set[str]) -> Plan | None:
                            order="canonical")
         assignments = straight_line(list(repl) + [(s, e) for (s, _), e in zip(defs, red)])
         inner = {a for a, _ in assignments}
-        free = set().union(*[e.free_symbols for _, e in assignments]) - inner
+        free = set().union(*[free_symbols(e) for _, e in assignments]) - inner
         provided = tuple(sorted((t for t in free if t not in shared and t.name not in params), key=lambda t: t.name))
         exports = tuple(s for s in groups[g] if s in read_outside)
         ops = sum(sp.count_ops(e) for _, e in assignments)
@@ -154,7 +155,7 @@ def lower_blocked(spec: FunctionSpec, plan: Plan) -> Blocked:
     while True:
         defs = needed_definitions(local_program, [*exprs, *extra])
         calls, stack = set(), [plan.owner[t] for e in [*exprs, *[e for _, e in defs]]
-                               for t in sp.sympify(e).free_symbols if t in shared]
+                               for t in free_symbols(sp.sympify(e)) if t in shared]
         while stack:
             b = stack.pop()
             if b not in calls:
@@ -190,7 +191,7 @@ def lower_blocked(spec: FunctionSpec, plan: Plan) -> Blocked:
             b = plan.blocks[key]
             out = [("b", j) for j in b.reads] + [("a", t) for t in b.provided if t in assigned]
         else:
-            fs = value[key].free_symbols
+            fs = free_symbols(value[key])
             out = [("b", plan.owner[t]) for t in fs if t in shared] + [("a", t) for t in fs if t in assigned]
         return sorted(out, key=str)
 
@@ -201,12 +202,12 @@ def lower_blocked(spec: FunctionSpec, plan: Plan) -> Blocked:
             block_level[key] = max([block_level[j] for j in b.reads] + [level.get(t, 0) for t in b.provided],
                                    default=0)
         else:
-            level[key] = max([sym_level(t) for t in value[key].free_symbols], default=0)
+            level[key] = max([sym_level(t) for t in free_symbols(value[key])], default=0)
     # stable by level: dependencies keep their order, and solve k goes after every level below k
     ranked = sorted(order, key=lambda n: block_level[n[1]] if n[0] == "b" else level[n[1]])
 
     def lev(e):
-        return max([sym_level(t) for t in sp.sympify(e).free_symbols], default=0)
+        return max([sym_level(t) for t in free_symbols(sp.sympify(e))], default=0)
 
     sequence, assignments = [], []
     pending = split_solves(spec, red[nout:], lev)

@@ -9,7 +9,7 @@ import re
 
 from ..derive.common import MAX_SUBSTEPS
 from ..derive.gravity import NEWTON_ITERATIONS, NEWTON_TOL
-from ..models.base import TAGS, Model
+from ..models.base import TAGS, Model, free_symbols
 from .blocks import Blocked, Lowering, Plan
 from .lowering import C_HELPERS, CPrinter, Lowered, array_name, bindings, by_name
 from .render import render
@@ -181,7 +181,7 @@ def _block(model: Model, plan: Plan, b, users: list[str]) -> dict:
     index = {p.name: i for i, p in enumerate(model.params)}
     names = {s: f"ws->{s.name}" for s in plan.owner if plan.owner[s] != b.index or s in b.exports}
     names.update({s: f"ws->{s.name}" for s in b.provided})
-    free = {t for _, e in b.assignments for t in e.free_symbols}
+    free = {t for _, e in b.assignments for t in free_symbols(e)}
     names.update({t: f"p[{index[t.name]}]" for t in free if t.name in index})
     pr = CPrinter(names)
     uses_p = any(t.name in index for t in free)

@@ -13,7 +13,7 @@ from sympy.printing.c import C99CodePrinter
 from sympy.printing.precedence import PRECEDENCE
 
 from ..derive.spec import FunctionSpec
-from ..models.base import FUNCTIONS
+from ..models.base import FUNCTIONS, free_symbols
 
 TEMP_PREFIX = "w_"
 # Names that generated code uses itself or that C/Python would misread.
@@ -93,7 +93,7 @@ class Lowered:
         used: set[sp.Symbol] = set()
         for e in (*[a[1] for a in self.assignments], *self.outputs, *self.checks,
                   *[x for s in self.solves for x in (*s.matrix, *s.rhs)]):
-            used |= e.free_symbols
+            used |= free_symbols(e)
         return used
 
     def steps(self):
@@ -156,12 +156,12 @@ def needed_definitions(program, exprs) -> list[tuple[sp.Symbol, sp.Expr]]:
         return []
     defs = dict(program)
     seen: set[sp.Symbol] = set()
-    stack = [s for e in exprs for s in e.free_symbols if s in defs]
+    stack = [s for e in exprs for s in free_symbols(e) if s in defs]
     while stack:
         s = stack.pop()
         if s not in seen:
             seen.add(s)
-            stack += [t for t in defs[s].free_symbols if t in defs and t not in seen]
+            stack += [t for t in free_symbols(defs[s]) if t in defs and t not in seen]
     return [(s, e) for s, e in program if s in seen]
 
 
@@ -188,7 +188,7 @@ def straight_line(assignments) -> tuple[tuple[sp.Symbol, sp.Expr], ...]:
     """The assignments ordered so that each follows those it uses (depth first, in the given order)."""
     defs = dict(assignments)
     order = topological([s for s, _ in assignments],
-                        lambda s: [t for t in sorted(defs[s].free_symbols, key=lambda x: x.name) if t in defs])
+                        lambda s: [t for t in sorted(free_symbols(defs[s]), key=lambda x: x.name) if t in defs])
     return tuple((s, defs[s]) for s in order)
 
 
@@ -199,7 +199,7 @@ def _schedule(spec: FunctionSpec, repl, solve_exprs):
         level.update({u: k for u in sv.unknowns})
 
     def lev(e):
-        return max([level.get(s, 0) for s in e.free_symbols], default=0)
+        return max([level.get(s, 0) for s in free_symbols(e)], default=0)
 
     for sym, e in repl:
         level[sym] = lev(e)

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import sympy as sp
 
 from ..models.arms import Arm
-from ..models.base import derivative, jacobian, min_of
+from ..models.base import derivative, free_symbols, jacobian, min_of
 from .control import explicit_solve
 from .lie import Derivation, DerivationError, check_regular_at_nominal
 from .spec import Arg, Check, FunctionSpec, Solve
@@ -35,7 +35,7 @@ def needed_solves(solves: tuple[Solve, ...], exprs, program) -> tuple[Solve, ...
     definitions of `program` they use."""
     def uses(es) -> set:
         es = [sp.sympify(e) for e in es]
-        return set().union(*[e.free_symbols for e in es], *[e.free_symbols for _, e in program.needed(es)])
+        return set().union(*[free_symbols(e) for e in es], *[free_symbols(e) for _, e in program.needed(es)])
 
     used = uses(exprs)
     keep = []
@@ -95,7 +95,7 @@ def derive_arm(arm: Arm, program) -> ArmDerivation:
     def d_dt(v, held, tag: str, parts=()) -> sp.Matrix:
         out = sp.Matrix(program.rate(list(v), {k: r for k, r in rates.items() if k not in held}, tag, parts))
         # the inputs must stay outside the program's definitions: Gamma and the blocks are read off the top
-        inside = {s for _, e in program.needed(out) for s in e.free_symbols} & motor
+        inside = {s for _, e in program.needed(out) for s in free_symbols(e)} & motor
         if inside:
             raise DerivationError(f"arm {arm.name!r}: the link terms' program depends on the motor variables "
                                   f"{sorted(s.name for s in inside)}; the joints must enter the link rows only "

@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 from typing import Mapping
 
 import sympy as sp
+from sympy.core.basic import Basic
+from sympy.core.function import AppliedUndef, ArgumentIndexError, Function
 
 #: Symbols users write their transmissions in: the deflection phi = q - theta and, for a serial VSA,
 #: the set-point variable theta_c; TAU is the torque in an inverse law phi = tau_e^-1(TAU).
@@ -245,6 +247,9 @@ def check_free_symbols(model: str, what: str, expr: sp.Expr, allowed: set[sp.Sym
         )
 
 
+_FUNCTION_CHAIN_RULE = Function._eval_derivative  # the default rules _diff applies itself
+_BASIC_N_TIMES = Basic._eval_derivative_n_times
+
 #: Functions that are differentiable only almost everywhere (README: allowed in user expressions).
 NONSMOOTH = (sp.Abs, sp.sign, sp.Max, sp.Min, sp.Heaviside, sp.Piecewise)
 
@@ -306,6 +311,65 @@ def _almost_everywhere(expr):
                         and e.args[1] > 0, fold)
 
 
+@functools.lru_cache(maxsize=1 << 16)
+def free_symbols(expr: sp.Basic) -> frozenset:
+    """expr.free_symbols, remembered: sympy walks the whole tree at every call, and the program, lowering and
+    block code ask it of the same definitions many times."""
+    return frozenset(expr.free_symbols)
+
+
+def _diff(expr: sp.Expr, wrt: tuple) -> sp.Expr:
+    """sp.diff(expr, *wrt), the same expression, faster for one variable: sympy's own rules for Add, Mul (Leibniz),
+    Pow with a constant exponent and the functions that use Function's chain rule, applied node by node (each
+    once) without sp.diff's per-node bookkeeping (free symbols, an is_zero query and a walk for unevaluated
+    Derivatives at every level: half of its time). Any other node goes to sp.diff itself."""
+    if len(wrt) != 1:
+        return sp.diff(expr, *wrt)
+    s = wrt[0]
+    memo: dict = {}
+
+    def d(e):
+        r = memo.get(e)
+        if r is not None:
+            return r
+        if e.is_Symbol:
+            r = sp.S.One if e == s else sp.S.Zero
+        elif e.is_Number:
+            r = sp.S.Zero
+        elif e.is_Add:
+            r = sp.Add(*[d(a) for a in e.args])
+        elif e.is_Mul:
+            args = e.args
+            terms = []
+            for i, a in enumerate(args):
+                da = d(a)
+                if da != 0:
+                    terms.append(sp.Mul(*args[:i], da, *args[i + 1:]))
+            r = sp.Add(*terms)
+        elif e.is_Pow and d(e.exp) == 0:  # Pow._eval_derivative with dexp = 0: self * (dbase * exp / base)
+            db = d(e.base)
+            r = sp.S.Zero if db == 0 else e * (db * e.exp / e.base)
+        elif e.is_Function and type(e)._eval_derivative is _FUNCTION_CHAIN_RULE \
+                and type(e)._eval_derivative_n_times is _BASIC_N_TIMES and not isinstance(e, AppliedUndef):
+            terms = []
+            for i, a in enumerate(e.args, 1):
+                da = d(a)
+                if da.is_zero:
+                    continue
+                try:
+                    df = e.fdiff(i)
+                except ArgumentIndexError:
+                    df = sp.Function.fdiff(e, i)
+                terms.append(df * da)
+            r = sp.Add(*terms)
+        else:
+            r = e.diff(s)
+        memo[e] = r
+        return r
+
+    return d(expr)
+
+
 def derivative(expr, *wrt: sp.Symbol):
     """d expr / d wrt (repeated symbols: higher derivatives) for real expressions of real variables.
 
@@ -315,10 +379,11 @@ def derivative(expr, *wrt: sp.Symbol):
     DiracDelta of d sign(x)/dx and d Heaviside(x)/dx is dropped (zero almost everywhere) and powers of sign
     and Heaviside are folded (_almost_everywhere).
     """
+    expr = sp.sympify(expr)
     if not expr.has(*NONSMOOTH):
-        return sp.diff(expr, *wrt)
+        return _diff(expr, wrt)
     real = _real_symbols(expr, *wrt)
-    d = sp.diff(expr.xreplace(real), *(real[w] for w in wrt))
+    d = _diff(expr.xreplace(real), tuple(real[w] for w in wrt))
     d = d.replace(lambda e: isinstance(e, sp.DiracDelta), lambda e: sp.S.Zero)
     return _almost_everywhere(d).xreplace({v: k for k, v in real.items()})
 

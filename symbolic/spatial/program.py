@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import sympy as sp
 
-from ..models.base import derivative
+from ..models.base import derivative, free_symbols
 
 
 class Program:
@@ -46,13 +46,13 @@ class Program:
     def needed(self, exprs) -> list[tuple[sp.Symbol, sp.Expr]]:
         """The definitions the expressions use, directly or through others, in program order."""
         seen: set[sp.Symbol] = set()
-        stack = [s for e in exprs for s in sp.sympify(e).free_symbols if s in self.defs]
+        stack = [s for e in exprs for s in free_symbols(sp.sympify(e)) if s in self.defs]
         while stack:
             s = stack.pop()
             if s in seen:
                 continue
             seen.add(s)
-            stack += [t for t in self.defs[s].free_symbols if t in self.defs and t not in seen]
+            stack += [t for t in free_symbols(self.defs[s]) if t in self.defs and t not in seen]
         return [(s, e) for s, e in self.defs.items() if s in seen]
 
     def inline(self, exprs) -> list[sp.Expr]:
@@ -78,7 +78,7 @@ class Program:
 
     def _rate(self, e: sp.Expr, rates, tag: str) -> sp.Expr:
         terms = []
-        for x in sorted(e.free_symbols, key=lambda s: s.name):
+        for x in sorted(free_symbols(e), key=lambda s: s.name):
             r = self._rates.get((tag, x), sp.S.Zero) if x in self.defs else rates.get(x, sp.S.Zero)
             if r != 0:
                 terms.append(derivative(e, x) * r)
