@@ -20,7 +20,8 @@ import sympy as sp
 
 from ..derive.spec import FunctionSpec
 from ..models.base import free_symbols
-from .lowering import (TEMP_PREFIX, Lowered, LoweredSolve, check_names, lower, needed_definitions, solve_ops,
+from .solves import solve_ops
+from .lowering import (TEMP_PREFIX, Lowered, LoweredSolve, check_names, lower, needed_definitions,
                        split_solves, straight_line, topological)
 
 

@@ -13,6 +13,7 @@ from ..models.base import TAGS, Model, free_symbols
 from .blocks import Blocked, Lowering, Plan
 from .lowering import C_HELPERS, CPrinter, Lowered, array_name, bindings, by_name
 from .render import render
+from .solves import solves_c
 
 ABI_VERSION = 4  # 2: status -2 (non-finite input) and -3 (parameter out of range); 3: rollout pc, rollouts;
 # 4: rollouts_summary
@@ -254,7 +255,7 @@ def context(model: Model, lowering: Lowering, banner: str, input_hash: str, b: d
                    for i, p in enumerate(model.params)],
         "tags": ", ".join(f"{k} {v}" for k, v in TAGS.items()),
         "bounds": ", ".join(f"{n} {op} 0" for n, op in b.items()) or "none",
-        "param_conds": [f"p[{index[n]}] {op} 0.0" for n, op in b.items()],
+        "param_conds": [f"(p[{index[n]}] {op} 0.0)" for n, op in b.items()],
         "has_solves": any(low.solves for low in lowered),
         "functions": [_function(model, lowered, low, pr, plan, blocked.get(low.spec.name)) for low in lowered],
         "flat": _flat(plan, blocked) if plan else set(),
@@ -269,6 +270,8 @@ def context(model: Model, lowering: Lowering, banner: str, input_hash: str, b: d
         "summary_args": SUMMARY_ARGS,
         "summary_longs": SUMMARY_LONGS,
     }
+    ctx["solves"] = solves_c([s for f in ctx["functions"] for s in f.get("steps", ()) if s["kind"] == "solve"],
+                             f"{ctx['NAME']}_INLINE")
     ctx["tables"] = tables(model)
     if has_tracking(lowered):
         tracking = by_name(lowered, "fbl_tracking")

@@ -14,6 +14,7 @@ from sympy.printing.precedence import PRECEDENCE
 
 from ..derive.spec import FunctionSpec
 from ..models.base import FUNCTIONS, free_symbols
+from .solves import solve_ops
 
 TEMP_PREFIX = "w_"
 # Names that generated code uses itself or that C/Python would misread.
@@ -105,12 +106,6 @@ class Lowered:
             yield "let", a
         for s in pending:
             yield "solve", s
-
-
-def solve_ops(n: int, k: int) -> int:
-    """Flops of the emitted Cholesky solve (spd_solve): factor, then forward and back substitution per column."""
-    factor = sum(2 * j + 1 + (n - 1 - j) * (2 * j + 1) for j in range(n))
-    return factor + k * 2 * n * n
 
 
 def by_name(lowered: list[Lowered], name: str) -> Lowered:

@@ -61,18 +61,20 @@ def check_model_name(name) -> None:
 #: symbolic.backends.lowering.bindings.)
 GENERATED_NAMES = frozenset({
     "x", "u", "v", "w", "p", "out", "x0", "u0", "ref", "gains", "guess", "obs", "pd", "step", "ca",
-    "sgn", "hvs", "spd_solve", "sin", "cos", "tan", "asin", "acos", "atan", "atan2", "exp", "log", "sinh", "cosh",
+    "sgn", "hvs", "sin", "cos", "tan", "asin", "acos", "atan", "atan2", "exp", "log", "sinh", "cosh",
     "tanh", "sqrt", "pow", "fabs", "fmax", "fmin", "isfinite", "isnan", "isinf", "NAN", "INFINITY", "HUGE_VAL",
-    "M_E", "M_PI", "M_PI_2", "M_PI_4", "M_1_PI", "M_2_PI", "M_2_SQRTPI", "M_SQRT2", "M_SQRT1_2", "M_LN2", "M_LN10",
+    "DBL_MAX", "M_E", "M_PI", "M_PI_2", "M_PI_4", "M_1_PI", "M_2_PI", "M_2_SQRTPI", "M_SQRT2", "M_SQRT1_2", "M_LN2",
+    "M_LN10",
     "M_LOG2E", "M_LOG10E",
     "auto", "break", "case", "char", "const", "continue", "default", "do", "double", "else", "enum", "extern",
     "float", "for", "goto", "if", "inline", "int", "long", "register", "restrict", "return", "short", "signed",
     "sizeof", "static", "struct", "switch", "typedef", "union", "unsigned", "void", "volatile", "while",
     *keyword.kwlist,
 })
-#: ... and the families it numbers: CSE temporaries w_k, integer powers p2.. (C) and _p2.. (casadi); a leading
-#: underscore is the generated module's own. (An arm's solve blocks S_k R_k X_k pivot_k: lowering.bindings.)
-GENERATED_PATTERN = re.compile(r"w_\d+|p\d+|_.*")
+#: ... and the families it numbers: CSE temporaries w_k, integer powers p2.. (C) and _p2.. (casadi), an arm's
+#: solve functions spd_factor_N and spd_substitute_NxK (C); a leading underscore is the generated module's own.
+#: (An arm's solve blocks S_k R_k X_k pivot_k: lowering.bindings.)
+GENERATED_PATTERN = re.compile(r"w_\d+|p\d+|spd_(factor|substitute)_\w+|_.*")
 
 
 def check_name(model: str, what: str, name: str) -> None:
