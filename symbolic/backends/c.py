@@ -255,7 +255,7 @@ def context(model: Model, lowering: Lowering, banner: str, input_hash: str, b: d
                    for i, p in enumerate(model.params)],
         "tags": ", ".join(f"{k} {v}" for k, v in TAGS.items()),
         "bounds": ", ".join(f"{n} {op} 0" for n, op in b.items()) or "none",
-        "param_conds": [f"(p[{index[n]}] {op} 0.0)" for n, op in b.items()],
+        "param_conds": [f"p[{index[n]}] {op} 0.0" for n, op in b.items()],
         "has_solves": any(low.solves for low in lowered),
         "functions": [_function(model, lowered, low, pr, plan, blocked.get(low.spec.name)) for low in lowered],
         "flat": _flat(plan, blocked) if plan else set(),
