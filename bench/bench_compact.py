@@ -179,11 +179,13 @@ def python_calls() -> list[list[str]]:
     xs = states(f, 200, seed=7)
     q, dq = np.array([ref.q(a) for a in xs[:, :n]]), xs[:, half:half + n]
     tau = -np.array([f.flexibility_torque(x) for x in xs]) - dq * 0.05
-    v = np.zeros(n)
-    ours = np.median([median_us(lambda x=x: f.fbl(x, v), 200) for x in xs[:20]])
-    aba = np.median([median_us(lambda a=a, b=b, c=c: pin.aba(model, data, a, b, c), 200)
-                     for a, b, c in zip(q[:20], dq[:20], tau[:20])])
-    dyn = np.median([median_us(lambda x=x: f.dynamics(x, np.zeros(n)), 200) for x in xs[:20]])
+    v, u = np.zeros(n), np.zeros(n)
+    # per state the three back to back, so that a change of the machine's load between them cannot make the ratio
+    times = np.array([(median_us(lambda x=x: f.fbl(x, v), 200),
+                       median_us(lambda a=a, b=b, c=c: pin.aba(model, data, a, b, c), 200),
+                       median_us(lambda x=x: f.dynamics(x, u), 200))
+                      for x, a, b, c in zip(xs[:20], q[:20], dq[:20], tau[:20])])
+    ours, aba, dyn = np.median(times, axis=0)
     return [["fbl (ours, C fast path from Python)", f"{ours:.2f}", "aba (Pinocchio from Python)", f"{aba:.2f}",
              f"{ours / aba:.2f}x"],
             ["dynamics (ours)", f"{dyn:.2f}", "aba", f"{aba:.2f}", f"{dyn / aba:.2f}x"]]
@@ -248,7 +250,8 @@ def main() -> None:
         f"({', '.join(sorted(same))}) show the noise: up to {noise:.0%} here.", "",
         "| function | baseline [ns] | today [ns] | today / baseline | failed |", "|---|---:|---:|---:|---:|",
         *["| " + " | ".join(r) + " |" for r in rows], "",
-        "From Python, us per call (median over 20 states of medians of 200 calls):", "",
+        "From Python, us per call (median over 20 states of medians of 200 calls, per state the three timed back to "
+        "back):", "",
         "| ours | [us] | Pinocchio | [us] | ratio |", "|---|---:|---|---:|---:|",
         *["| " + " | ".join(r) + " |" for r in py], "",
         "Goals:",
