@@ -166,6 +166,34 @@ def test_c_callers_get_distinct_statuses():
     assert status.tolist() == [-3, -3, -3]
 
 
+def test_a_single_nonfinite_value_anywhere_is_refused_and_no_finite_one_is():
+    """The C checks (all_finite: v * 0 summed in chains of eight values, then the tail) find one NaN, inf or -inf
+    at every position of the Panda's x (28), v (7) and p (99), and take -0.0, the smallest subnormal and 1e308
+    for the finite values they are."""
+    from generated import panda_saft
+
+    lib = _support.load_library(panda_saft)
+    fbl = lib.panda_saft_fbl
+    fbl.restype, fbl.argtypes = ctypes.c_int, [ctypes.c_void_p] * 4
+    args = [np.array(panda_saft.NOMINAL_STATE), np.zeros(7), np.array(list(panda_saft.PARAMS.values()))]
+    out = np.zeros(7)
+
+    def status(*a):
+        return fbl(*(b.ctypes.data for b in a), out.ctypes.data)
+
+    assert status(*args) == 0
+    for k, arg in enumerate(args):
+        for i in range(arg.size):
+            for bad in (np.nan, np.inf, -np.inf):
+                a = [b.copy() for b in args]
+                a[k][i] = bad
+                assert status(*a) == -2, (k, i, bad)
+            for fine in (-0.0, 5e-324, 1e308):
+                a = [b.copy() for b in args]
+                a[k][i] = fine
+                assert status(*a) != -2, (k, i, fine)
+
+
 def test_rollout_refuses_nonfinite_reference_rows(f):
     ref = np.tile([0.0] * 5 + [1.4, 0.0, 0.0], (5, 1))
     ref[3, 0] = np.nan
