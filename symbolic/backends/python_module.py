@@ -64,7 +64,7 @@ def _method(low: Lowered, model: Model) -> dict:
     docs += [f"{a.name}: ({len(a.symbols)},) {a.doc}" for a in s.args]
     docs.append("p: None for the nominal PARAMS, a dict overriding some, or param_vector(...)")
     docs.append(f"Returns {s.out_name}: {'float' if not s.shape else f'ndarray {tuple(s.shape)}'}, {s.out_doc}.")
-    docs += [f"Raises CheckError where {m if m.startswith('the ') else 'the ' + m}." for m in s.messages]
+    docs += [f"Raises CheckError (C status {k}): {m}." for k, m in enumerate(s.messages, 1)]
     return f | {"params": params, "returns": "ndarray" if s.shape else "float", "docs": docs,
                 "call": ", ".join(names + ["p"])}
 
