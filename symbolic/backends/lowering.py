@@ -13,7 +13,7 @@ from sympy.printing.c import C99CodePrinter
 from sympy.printing.precedence import PRECEDENCE
 
 from ..derive.spec import FunctionSpec
-from ..models.base import FUNCTIONS, free_symbols
+from ..models.base import FUNCTIONS, free_symbols, used_definitions
 from .solves import solve_ops
 
 TEMP_PREFIX = "w_"
@@ -149,14 +149,7 @@ def needed_definitions(program, exprs) -> list[tuple[sp.Symbol, sp.Expr]]:
     """The definitions of a straight-line program that the expressions use, directly or not, in program order."""
     if not program:
         return []
-    defs = dict(program)
-    seen: set[sp.Symbol] = set()
-    stack = [s for e in exprs for s in free_symbols(e) if s in defs]
-    while stack:
-        s = stack.pop()
-        if s not in seen:
-            seen.add(s)
-            stack += [t for t in free_symbols(defs[s]) if t in defs and t not in seen]
+    seen = used_definitions(dict(program), exprs)
     return [(s, e) for s, e in program if s in seen]
 
 

@@ -3,8 +3,9 @@ for each matrix size and column count a model uses.
 
 LDL^T instead of Cholesky: no square roots, and one reciprocal per pivot instead of a division per entry, so
 the substitutions multiply. Written out for the size, every value is a local: the compiler keeps the factor and
-the unknowns in registers, where loops over the arrays went through memory between dependent steps (a third of
-a 7-link solve's time). The CasADi backend's _spd_solve computes the same operations in the same order.
+the unknowns in registers, where loops over the arrays went through memory between dependent steps (the
+Panda's fbl 5 % faster than with the same LDL^T as loops). The CasADi backend's _spd_solve computes the same
+operations in the same order.
 """
 
 from __future__ import annotations

@@ -248,9 +248,6 @@ def check_free_symbols(model: str, what: str, expr: sp.Expr, allowed: set[sp.Sym
         )
 
 
-_FUNCTION_CHAIN_RULE = Function._eval_derivative  # the default rules _diff applies itself
-_BASIC_N_TIMES = Basic._eval_derivative_n_times
-
 #: Functions that are differentiable only almost everywhere (README: allowed in user expressions).
 NONSMOOTH = (sp.Abs, sp.sign, sp.Max, sp.Min, sp.Heaviside, sp.Piecewise)
 
@@ -317,6 +314,23 @@ def free_symbols(expr: sp.Basic) -> frozenset:
     """expr.free_symbols, remembered: sympy walks the whole tree at every call, and the program, lowering and
     block code ask it of the same definitions many times."""
     return frozenset(expr.free_symbols)
+
+
+def used_definitions(defs: Mapping, exprs) -> set:
+    """The symbols of the definitions defs (symbol -> expression) that the expressions use, directly or through
+    other definitions: the closure both a straight-line program (spatial.program) and the lowering need."""
+    seen: set = set()
+    stack = [t for e in exprs for t in free_symbols(sp.sympify(e)) if t in defs]
+    while stack:
+        t = stack.pop()
+        if t not in seen:
+            seen.add(t)
+            stack += [u for u in free_symbols(defs[t]) if u in defs and u not in seen]
+    return seen
+
+
+_FUNCTION_CHAIN_RULE = Function._eval_derivative  # the default rules _diff applies itself
+_BASIC_N_TIMES = Basic._eval_derivative_n_times
 
 
 def _diff(expr: sp.Expr, wrt: tuple) -> sp.Expr:

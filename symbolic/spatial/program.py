@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import sympy as sp
 
-from ..models.base import derivative, free_symbols
+from ..models.base import derivative, free_symbols, used_definitions
 
 
 class Program:
@@ -45,14 +45,7 @@ class Program:
 
     def needed(self, exprs) -> list[tuple[sp.Symbol, sp.Expr]]:
         """The definitions the expressions use, directly or through others, in program order."""
-        seen: set[sp.Symbol] = set()
-        stack = [s for e in exprs for s in free_symbols(sp.sympify(e)) if s in self.defs]
-        while stack:
-            s = stack.pop()
-            if s in seen:
-                continue
-            seen.add(s)
-            stack += [t for t in free_symbols(self.defs[s]) if t in self.defs and t not in seen]
+        seen = used_definitions(self.defs, exprs)
         return [(s, e) for s, e in self.defs.items() if s in seen]
 
     def inline(self, exprs) -> list[sp.Expr]:
